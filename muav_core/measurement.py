@@ -1,0 +1,143 @@
+r"""Bistatic time-delay / Doppler measurement model (paper eqs. 1-2), in range units.
+
+For a target state :math:`x = [n, e, v_n, v_e]`, a transmitter at the base
+:math:`b` (the origin of the local frame) and receiver :math:`i` at
+:math:`p_i` moving with ground velocity :math:`u_i`:
+
+.. math::
+
+    R_b = \lVert s - b \rVert, \qquad R_i = \lVert s - p_i \rVert, \qquad s = (n, e)
+
+    r_i = R_b + R_i = c\,\tau_i \qquad \text{(eq. 1)}
+
+    \dot r_i = \frac{(s-b)^T v}{R_b} + \frac{(s-p_i)^T (v-u_i)}{R_i}
+             = -\frac{c}{f_c} f_{D,i} \qquad \text{(eq. 2, with the 1/c the paper omits)}
+
+The measurement vector stacks all ranges, then all range rates, as the paper's
+eq. (4) stacks delays then Doppler: :math:`z = [r_1..r_N, \dot r_1..\dot r_N]`.
+Its Jacobian with respect to :math:`x` has the rows
+
+.. math::
+
+    \partial r_i/\partial s = e_b + e_i, \quad \partial r_i/\partial v = 0,
+
+    \partial \dot r_i/\partial s = \frac{v - (e_b^T v) e_b}{R_b}
+        + \frac{(v-u_i) - (e_i^T (v-u_i)) e_i}{R_i},
+    \quad \partial \dot r_i/\partial v = e_b + e_i,
+
+with unit vectors :math:`e_b = (s-b)/R_b`, :math:`e_i = (s-p_i)/R_i`.
+
+Degenerate geometry: a distance below :data:`MIN_RANGE_M` (target on the base
+or on a receiver) is clamped to it. The result is finite: the range is exact,
+the unit vector of that leg tends to zero and its range-rate term is bounded by
+``|v| / MIN_RANGE_M``. No NaN is ever produced from finite input.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from muav_core.config import SPEED_OF_LIGHT_MPS
+
+MIN_RANGE_M = 1e-3
+"""Distances below this are clamped (see the module docstring)."""
+
+F64 = NDArray[np.float64]
+
+
+def _as(a: ArrayLike) -> F64:
+    return np.asarray(a, dtype=np.float64)
+
+
+def predict(x: ArrayLike, rx_pos: ArrayLike, rx_vel: ArrayLike) -> tuple[F64, F64]:
+    """Bistatic range and range rate for every receiver (eqs. 1-2).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 4)
+        Target state [north_m, east_m, vn_mps, ve_mps].
+    rx_pos, rx_vel : array_like, shape (..., N, 2)
+        Receiver positions [m] and ground velocities [m/s], local NED.
+
+    Returns
+    -------
+    range_m, range_rate_mps : ndarray, shape (..., N)
+    """
+    xa, p, u = _as(x), _as(rx_pos), _as(rx_vel)
+    s = xa[..., None, 0:2]
+    v = xa[..., None, 2:4]
+    Rb = np.sqrt(np.sum(s * s, axis=-1))
+    d = s - p
+    Ri = np.sqrt(np.sum(d * d, axis=-1))
+    r = Rb + Ri
+    rdot = np.sum(s * v, axis=-1) / np.maximum(Rb, MIN_RANGE_M) + np.sum(
+        d * (v - u), axis=-1
+    ) / np.maximum(Ri, MIN_RANGE_M)
+    return np.broadcast_to(r, rdot.shape).copy(), rdot
+
+
+def jacobian_rows(x: ArrayLike, rx_pos: ArrayLike, rx_vel: ArrayLike) -> tuple[F64, F64]:
+    """Per-receiver Jacobian rows of range and range rate.
+
+    Returns
+    -------
+    g, h : ndarray, shape (..., N, 4)
+        ``g[..., i, :] = d r_i / d x`` and ``h[..., i, :] = d rdot_i / d x``
+        (module docstring), batched over leading axes and receivers.
+    """
+    xa, p, u = _as(x), _as(rx_pos), _as(rx_vel)
+    s = xa[..., None, 0:2]
+    v = xa[..., None, 2:4]
+    Rb = np.maximum(np.sqrt(np.sum(s * s, axis=-1, keepdims=True)), MIN_RANGE_M)
+    d = s - p
+    Ri = np.maximum(np.sqrt(np.sum(d * d, axis=-1, keepdims=True)), MIN_RANGE_M)
+    eb = s / Rb
+    ei = d / Ri
+    w = v - u
+    e_sum = eb + ei  # (..., N, 2)
+    dpos = (v - np.sum(eb * v, axis=-1, keepdims=True) * eb) / Rb + (
+        w - np.sum(ei * w, axis=-1, keepdims=True) * ei
+    ) / Ri
+    shape = np.broadcast_shapes(e_sum.shape, dpos.shape)
+    g = np.zeros(shape[:-1] + (4,))
+    h = np.empty(shape[:-1] + (4,))
+    g[..., 0:2] = e_sum
+    h[..., 0:2] = dpos
+    h[..., 2:4] = e_sum
+    return g, h
+
+
+def jacobian(x: ArrayLike, rx_pos: ArrayLike, rx_vel: ArrayLike) -> F64:
+    """Stacked Jacobian ``H`` of ``z = [r_1..r_N, rdot_1..rdot_N]``, shape (..., 2N, 4)."""
+    g, h = jacobian_rows(x, rx_pos, rx_vel)
+    return np.concatenate([g, h], axis=-2)
+
+
+def measure(x: ArrayLike, rx_pos: ArrayLike, rx_vel: ArrayLike) -> F64:
+    """Stacked measurement ``z = [r_1..r_N, rdot_1..rdot_N]``, shape (..., 2N)."""
+    r, rdot = predict(x, rx_pos, rx_vel)
+    return np.concatenate([r, rdot], axis=-1)
+
+
+# ----------------------------------------------------------------------- unit conversions
+
+
+def delay_to_range(delay_s: ArrayLike) -> F64:
+    """Bistatic range ``r = c tau`` [m] from delay [s] (eq. 1)."""
+    return _as(delay_s) * SPEED_OF_LIGHT_MPS
+
+
+def range_to_delay(range_m: ArrayLike) -> F64:
+    """Delay ``tau = r / c`` [s] from bistatic range [m] (eq. 1)."""
+    return _as(range_m) / SPEED_OF_LIGHT_MPS
+
+
+def doppler_to_range_rate(doppler_hz: ArrayLike, carrier_hz: ArrayLike) -> F64:
+    """Bistatic range rate ``rdot = -(c / f_c) f_D`` [m/s] from Doppler [Hz] (eq. 2)."""
+    return -_as(doppler_hz) * (SPEED_OF_LIGHT_MPS / _as(carrier_hz))
+
+
+def range_rate_to_doppler(range_rate_mps: ArrayLike, carrier_hz: ArrayLike) -> F64:
+    """Doppler ``f_D = -(f_c / c) rdot`` [Hz] from bistatic range rate [m/s] (eq. 2)."""
+    return -_as(range_rate_mps) * (_as(carrier_hz) / SPEED_OF_LIGHT_MPS)
