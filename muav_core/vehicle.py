@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as _np
+
 from muav_core.geometry import wrap_pi_scalar
 from muav_core.types import VehicleState
 
@@ -95,3 +97,17 @@ def advance(
         heading_rad=wrap_pi_scalar(cmd_rad + delta * math.exp(-alpha_psi * duration_s)),
         airspeed_mps=V,
     )
+
+
+def command_on_wire(cmd_rad: float) -> float:
+    """The heading set-point an aircraft actually receives [rad], in [-pi, pi).
+
+    Heading set-points travel as float32 degrees in [0, 360) (MAVLink COMMAND
+    param2). The in-process simulation applies the same rounding, so an aircraft
+    flies the identical command in process and over the link.
+    """
+    deg = math.degrees(cmd_rad) % 360.0
+    deg32 = float(_np.float32(deg))
+    if deg32 >= 360.0:  # float32 rounding can land on 360 exactly
+        deg32 = 0.0
+    return wrap_pi_scalar(math.radians(deg32))
