@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/muav demo --out out/demo
+	$(BIN)/muav simulate --scenario paper --planner ml --cost trace --out out/demo
 
 test: $(STAMP)
 	$(BIN)/ruff check muav_core ground_station sim_vehicles tests

@@ -104,7 +104,7 @@ class PlannerConfig:
 
     grid_step_deg: float = 1.0  # brute-force joint grid
     max_candidates: int = 50_000_000  # brute refuses a larger joint grid
-    chunk_candidates: int = 262_144  # brute evaluates the grid in chunks of this size
+    chunk_candidates: int = 16_384  # brute evaluates the grid in chunks of this size
     ml_samples: int = 4  # m in eq. (17)
     max_turn_deg: float | None = None  # maximum heading change per step
     info_horizon: int = 1  # n in the received-information cost
@@ -227,7 +227,9 @@ def _build(cls: type, table: Any, where: str) -> Any:
             and f.default_factory is dataclasses.MISSING
             and f.name not in kwargs
         ]
-        raise ConfigError(f"{where}.{missing[0] if missing else '?'}: required key missing") from exc
+        raise ConfigError(
+            f"{where}.{missing[0] if missing else '?'}: required key missing"
+        ) from exc
 
 
 def from_mapping(data: Mapping[str, Any]) -> Scenario:
@@ -300,9 +302,7 @@ def _validate(s: Scenario) -> None:
     _require(-180 <= s.base.lon_deg <= 180, "base.lon_deg", "must be in [-180, 180]")
     _require(s.radar.carrier_hz > 0, "radar.carrier_hz", "must be positive")
     _require(s.radar.range_var_m2 > 0, "radar.range_var_m2", "must be positive")
-    _require(
-        s.radar.range_rate_var_m2ps2 > 0, "radar.range_rate_var_m2ps2", "must be positive"
-    )
+    _require(s.radar.range_rate_var_m2ps2 > 0, "radar.range_rate_var_m2ps2", "must be positive")
     _require(_finite(*s.target.state), "target", "all values must be finite")
     _require(
         s.process_noise.model in PROCESS_NOISE_MODELS,
@@ -310,12 +310,8 @@ def _validate(s: Scenario) -> None:
         f"must be one of {PROCESS_NOISE_MODELS}",
     )
     _require(s.process_noise.q >= 0, "process_noise.q", "must be non-negative")
-    _require(
-        all(v > 0 for v in s.filter.initial_std), "filter.initial_std", "must all be positive"
-    )
-    _require(
-        0 < s.filter.gate_probability <= 1, "filter.gate_probability", "must be in (0, 1]"
-    )
+    _require(all(v > 0 for v in s.filter.initial_std), "filter.initial_std", "must all be positive")
+    _require(0 < s.filter.gate_probability <= 1, "filter.gate_probability", "must be in (0, 1]")
     for i, v in enumerate(s.vehicles):
         k = f"vehicle[{i}]"
         _require(_finite(v.north_m, v.east_m, v.heading_deg), k, "values must be finite")

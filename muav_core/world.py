@@ -48,7 +48,8 @@ class Truth:
         x = self.states[k]
         if tau == 0.0:
             return x.copy()
-        return np.asarray(motion.transition(tau) @ x, dtype=np.float64)
+        out: FloatArray = motion.transition(tau) @ x
+        return out
 
 
 def make_truth(scenario: Scenario, seed: int, extra_steps: int = 2) -> Truth:
@@ -103,9 +104,7 @@ def synthesize(
     )
     sr = math.sqrt(scenario.radar.range_var_m2)
     sd = math.sqrt(scenario.radar.range_rate_var_m2ps2)
-    noise = _rng(seed, _STREAM_MEAS, step_index(t_s, scenario.dt_s), receiver_id).standard_normal(
-        2
-    )
+    noise = _rng(seed, _STREAM_MEAS, step_index(t_s, scenario.dt_s), receiver_id).standard_normal(2)
     return RadarMeasurement(
         t_s=t_s,
         receiver_id=receiver_id,

@@ -1,0 +1,106 @@
+"""``muav simulate`` and ``muav bench``: the core's subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from muav_core import planners, simulate
+from muav_core.config import COSTS, PLANNERS, load_scenario
+from muav_core.report import write_run
+from muav_core.tracker import Tracker
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("simulate", help="run the closed loop in process (no MAVLink)")
+    p.add_argument("--scenario", default="paper", help="'paper' or a scenario TOML file")
+    p.add_argument("--planner", choices=PLANNERS, default="ml")
+    p.add_argument("--cost", choices=COSTS, default="trace")
+    p.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
+    p.add_argument("--duration", type=float, default=None, help="seconds (default: scenario)")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=run_simulate)
+
+    b = sub.add_parser("bench", help="measure planner decision times")
+    b.add_argument("--json", action="store_true", help="print a JSON list of rows")
+    b.add_argument("--repeats", type=int, default=50)
+    b.add_argument("--scenario", default="paper")
+    b.set_defaults(func=run_bench)
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    seed = scenario.seed if args.seed is None else args.seed
+    t0 = time.perf_counter()
+    try:
+        records = simulate.run(scenario, args.planner, args.cost, seed, args.duration)
+    except planners.PlannerError as exc:
+        print(f"muav simulate: {exc}", file=sys.stderr)
+        return 2
+    wall = time.perf_counter() - t0
+    meta = {"planner": args.planner, "cost": args.cost, "seed": seed, "wall_s": wall}
+    summary = write_run(args.out, scenario, meta, records, figures=not args.no_figures)
+    print(json.dumps(summary, indent=2))
+    print(f"outputs in {args.out}/ (summary.json, steps.csv, trajectories.png, criterion.png)")
+    return 0
+
+
+def _team(n: int, rng: np.random.Generator) -> planners.Team:
+    pos = rng.uniform(-2000.0, 2000.0, (n, 2))
+    hdg = rng.uniform(-np.pi, np.pi, n)
+    return planners.Team(
+        receiver_ids=tuple(range(1, n + 1)),
+        pos_m=pos,
+        heading_rad=hdg,
+        airspeed_mps=np.full(n, 10.0),
+        prev_cmd_rad=hdg.copy(),
+    )
+
+
+def bench_rows(scenario_spec: str, repeats: int) -> list[dict[str, Any]]:
+    """Median and p90 decision time per planner, cost and team size."""
+    scenario = load_scenario(scenario_spec)
+    estimate = Tracker.from_scenario(scenario, scenario.seed).estimate
+    sizes = {"brute": (2, 3), "ml": (2, 4, 8, 16, 32, 64), "guarded": (2, 4, 8, 16, 32, 64)}
+    rows = []
+    for cost in COSTS:
+        for name, ns in sizes.items():
+            for n in ns:
+                reps = repeats if not (name == "brute" and n >= 3) else 2
+                team = _team(n, np.random.default_rng(n))
+                planners.plan(name, cost, estimate, team, scenario)  # warm-up
+                times = []
+                for _ in range(reps):
+                    t0 = time.perf_counter()
+                    planners.plan(name, cost, estimate, team, scenario)
+                    times.append((time.perf_counter() - t0) * 1e3)
+                rows.append(
+                    {
+                        "planner": name,
+                        "cost": cost,
+                        "n": n,
+                        "median_ms": round(float(np.median(times)), 4),
+                        "p90_ms": round(float(np.percentile(times, 90)), 4),
+                    }
+                )
+    return rows
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    rows = bench_rows(args.scenario, args.repeats)
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(f"{'planner':8} {'cost':8} {'n':>3} {'median_ms':>10} {'p90_ms':>10}")
+    for r in rows:
+        print(
+            f"{r['planner']:8} {r['cost']:8} {r['n']:>3} {r['median_ms']:>10.4f} {r['p90_ms']:>10.4f}"
+        )
+    return 0

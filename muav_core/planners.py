@@ -1,0 +1,288 @@
+r"""Heading planners: ``brute`` (reference), ``ml`` (the paper's), ``straight``, ``guarded``.
+
+All planners are pure functions of one decision: the posterior, the team's
+state and the scenario. Each returns commanded headings for the next step and
+the criterion value of that command. All honour ``planner.max_turn_deg``, a
+maximum change of heading per step relative to each aircraft's current heading.
+
+``brute``
+    Exhaustive joint grid over all N headings (``grid_step_deg``, default 1 deg),
+    evaluated in chunks of ``chunk_candidates`` so memory stays bounded; a grid
+    larger than ``max_candidates`` is refused with :class:`PlannerError`. Ties go
+    to the first grid point. The reference the fast planners are tested against.
+``ml``
+    Paper section IV. For each aircraft i, with every other aircraft held at its
+    previous commanded heading (its initial heading at the first step), sample
+    the objective at :math:`t_j = 2\pi j / m` (eq. 17, m = ``ml_samples`` = 4),
+    fit :math:`J(\psi_i) = \alpha\cos(\psi_i + \theta) + \beta` by
+
+    .. math:: \hat\theta = \operatorname{atan2}\Big(-\sum_j J_j \sin t_j,\ \sum_j J_j \cos t_j\Big)
+
+    and command the minimiser :math:`\psi_i = \pi - \hat\theta` (the objective
+    is always minimised, so ``info`` -- maximised -- uses its negation, which is
+    the paper's maximiser :math:`-\hat\theta`). Samples are referred to their
+    mean first (the cost varies by well under 1% over a turn). With a turn limit
+    the minimiser is clamped to the nearer end of the feasible arc, which is the
+    constrained minimiser of the fitted sinusoid. A flat fit keeps the previous
+    command.
+``straight``
+    Hold the current heading: the no-control baseline.
+``guarded``
+    Our design, to remove the degenerate-geometry failures of ``ml`` (paper:
+    12% of random scenarios, where :math:`H^T H` is near rank-deficient and the
+    cost is far from a separable sinusoid). **Rule:** start from the ML command;
+    then, for up to ``guarded_rounds`` rounds, evaluate the *true joint*
+    objective for every single-aircraft change to each heading of a per-aircraft
+    grid (``guarded_grid_deg``, plus +-1 and +-0.25 grid steps around the current
+    choice), and move to the better of (a) all aircraft taking their individually
+    best heading at once and (b) the single best one-aircraft change, only if it
+    lowers the joint objective; stop when neither does. Finally keep whichever of
+    {ML command, refined command, previous command} has the lowest joint
+    objective. So ``guarded`` is never worse than ``ml`` on the planning
+    criterion, costs O(rounds * N * grid) evaluations, and is invariant to the
+    order of the aircraft (it never sweeps in index order).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from muav_core import costs
+from muav_core.config import PLANNERS, PlannerConfig, Scenario
+from muav_core.geometry import TWO_PI, wrap_pi
+from muav_core.types import RadarMeasurement, TargetEstimate
+
+F64 = NDArray[np.float64]
+
+
+class PlannerError(ValueError):
+    """A planner cannot run as configured (e.g. a brute-force grid that is too large)."""
+
+
+@dataclass(frozen=True)
+class Team:
+    """The aircraft side of one decision; arrays of length N in ``receiver_ids`` order.
+
+    Attributes
+    ----------
+    receiver_ids : tuple of int
+    pos_m : ndarray, shape (N, 2)
+        Positions at the decision [m].
+    heading_rad : ndarray, shape (N,)
+        Current headings [rad].
+    airspeed_mps : ndarray, shape (N,)
+    prev_cmd_rad : ndarray, shape (N,)
+        Previous commanded headings (initial headings at the first step).
+    """
+
+    receiver_ids: tuple[int, ...]
+    pos_m: F64
+    heading_rad: F64
+    airspeed_mps: F64
+    prev_cmd_rad: F64
+
+    @classmethod
+    def from_measurements(
+        cls,
+        measurements: list[RadarMeasurement] | tuple[RadarMeasurement, ...],
+        prev_cmd_rad: ArrayLike,
+        wind_n_mps: float,
+        wind_e_mps: float,
+    ) -> Team:
+        """The team as its measurements describe it (receiver state at the epoch).
+
+        Heading and airspeed come from the receiver's ground velocity less the
+        wind: ``V [cos psi, sin psi] = u - w``.
+        """
+        air_n = np.array([m.rx_vn_mps - wind_n_mps for m in measurements])
+        air_e = np.array([m.rx_ve_mps - wind_e_mps for m in measurements])
+        return cls(
+            receiver_ids=tuple(m.receiver_id for m in measurements),
+            pos_m=np.array([[m.rx_north_m, m.rx_east_m] for m in measurements]).reshape(-1, 2),
+            heading_rad=np.arctan2(air_e, air_n),
+            airspeed_mps=np.hypot(air_n, air_e),
+            prev_cmd_rad=np.asarray(prev_cmd_rad, dtype=np.float64).reshape(-1),
+        )
+
+    @property
+    def n(self) -> int:
+        return len(self.receiver_ids)
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Commanded headings (N,), the criterion value of that command, evaluations spent."""
+
+    cmd_rad: F64
+    cost: float
+    evaluations: int
+
+
+def _clamp_to_arc(psi: F64, center: F64, half_width: float | None) -> F64:
+    if half_width is None:
+        return np.asarray(wrap_pi(psi), dtype=np.float64)
+    d = wrap_pi(psi - center)
+    return np.asarray(wrap_pi(center + np.clip(d, -half_width, half_width)), dtype=np.float64)
+
+
+def _max_turn(cfg: PlannerConfig) -> float | None:
+    return None if cfg.max_turn_deg is None else math.radians(cfg.max_turn_deg)
+
+
+def _per_uav_grid(team: Team, cfg: PlannerConfig, step_deg: float) -> F64:
+    """Candidate headings per aircraft, shape (N, G)."""
+    step = math.radians(step_deg)
+    turn = _max_turn(cfg)
+    if turn is None or turn >= math.pi:
+        G = max(1, int(round(360.0 / step_deg)))
+        grid = np.arange(G) * (TWO_PI / G)
+        return np.asarray(wrap_pi(np.broadcast_to(grid, (team.n, G))), dtype=np.float64)
+    k = int(math.floor(turn / step + 1e-9))
+    offsets = np.arange(-k, k + 1) * step
+    if turn - k * step > 1e-12:  # include the exact limits
+        offsets = np.concatenate([[-turn], offsets, [turn]])
+    return np.asarray(wrap_pi(team.heading_rad[:, None] + offsets[None, :]), dtype=np.float64)
+
+
+def brute(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
+    """Exhaustive joint grid search (the reference planner)."""
+    grid = _per_uav_grid(team, cfg, cfg.grid_step_deg)  # (N, G)
+    N, G = grid.shape
+    total = G**N
+    if total > cfg.max_candidates:
+        raise PlannerError(
+            f"brute force grid of {G}^{N} = {total:,} candidates exceeds "
+            f"planner.max_candidates = {cfg.max_candidates:,}; coarsen planner.grid_step_deg "
+            f"or use the ml / guarded planner"
+        )
+    # Per-aircraft information tables, component-first: the joint information is their sum.
+    tables = np.ascontiguousarray(costs.uav_information(problem, grid.T).transpose(1, 2, 0))
+    best_val, best_idx = math.inf, 0
+    chunk = max(1, cfg.chunk_candidates)
+    strides = G ** np.arange(N - 1, -1, -1)
+    for start in range(0, total, chunk):
+        flat = np.arange(start, min(total, start + chunk))
+        info = tables[0][:, (flat // strides[0]) % G]
+        for i in range(1, N):
+            info = info + tables[i][:, (flat // strides[i]) % G]
+        obj = costs.objective_from_information_t(problem, info)
+        j = int(np.argmin(obj))
+        if obj[j] < best_val:
+            best_val, best_idx = float(obj[j]), int(flat[j])
+    digits = (best_idx // strides) % G
+    cmd = grid[np.arange(N), digits]
+    return PlanResult(cmd_rad=cmd, cost=costs.SENSE[problem.cost] * best_val, evaluations=total)
+
+
+def _ml_headings(
+    problem: costs.Problem, team: Team, cfg: PlannerConfig, base_cmd: F64
+) -> tuple[F64, int]:
+    m = cfg.ml_samples
+    t = np.arange(m) * (TWO_PI / m)
+    N = team.n
+    base_info = costs.uav_information(problem, base_cmd)  # (N, 10)
+    total = base_info.sum(axis=0)
+    samples = costs.uav_information(problem, np.broadcast_to(t[:, None], (m, N)))  # (m, N, 10)
+    # Candidate j for aircraft i: all others at base, aircraft i at t_j.
+    info = total[None, None, :] - base_info[None, :, :] + samples  # (m, N, 10)
+    J = costs.objective_from_information(problem, info)  # (m, N)
+    J = J - J.mean(axis=0, keepdims=True)  # refer to the mean: the variation is < 1%
+    s = -(J * np.sin(t)[:, None]).sum(axis=0)
+    c = (J * np.cos(t)[:, None]).sum(axis=0)
+    theta = np.arctan2(s, c)
+    psi = math.pi - theta
+    flat = ~np.isfinite(J).all(axis=0) | (np.hypot(s, c) <= 1e-300)
+    psi = np.where(flat, base_cmd, psi)
+    return _clamp_to_arc(psi, team.heading_rad, _max_turn(cfg)), m * N
+
+
+def ml(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
+    """The paper's closed-form ML-phase planner (section IV)."""
+    cmd, n_eval = _ml_headings(problem, team, cfg, team.prev_cmd_rad)
+    value = float(costs.evaluate(problem, cmd[None, :])[0])
+    return PlanResult(cmd_rad=cmd, cost=value, evaluations=n_eval + 1)
+
+
+def straight(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
+    """Hold the current heading (no control)."""
+    cmd = np.asarray(wrap_pi(team.heading_rad), dtype=np.float64)
+    return PlanResult(
+        cmd_rad=cmd, cost=float(costs.evaluate(problem, cmd[None, :])[0]), evaluations=1
+    )
+
+
+def guarded(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
+    """ML start, then order-invariant joint refinement (rule in the module docstring)."""
+    turn = _max_turn(cfg)
+    ml_cmd, n_eval = _ml_headings(problem, team, cfg, team.prev_cmd_rad)
+    grid = _per_uav_grid(team, cfg, cfg.guarded_grid_deg)  # (N, G)
+    fine = math.radians(cfg.guarded_grid_deg) * np.array([-1.0, -0.25, 0.25, 1.0])
+    N = team.n
+    cur = ml_cmd.copy()
+    cur_info = costs.uav_information(problem, cur)
+    cur_obj = float(costs.objective_from_information(problem, cur_info.sum(axis=0)))
+    n_eval += 1
+    for _ in range(cfg.guarded_rounds):
+        local = _clamp_to_arc(cur[:, None] + fine[None, :], team.heading_rad[:, None], turn)
+        cand = np.concatenate([grid, local], axis=1)  # (N, C)
+        C = cand.shape[1]
+        cand_info = costs.uav_information(problem, cand.T)  # (C, N, 10)
+        total = cur_info.sum(axis=0)
+        obj = costs.objective_from_information(
+            problem, total[None, None, :] - cur_info[None, :, :] + cand_info
+        )  # (C, N)
+        n_eval += C * N
+        best_c = np.argmin(obj, axis=0)  # per aircraft
+        best_single = obj[best_c, np.arange(N)]
+        i_star = int(np.argmin(best_single))
+        jacobi = cur.copy()
+        improve = best_single < cur_obj
+        jacobi[improve] = cand[np.arange(N), best_c][improve]
+        jac_obj = float(costs.objective(problem, jacobi[None, :])[0])
+        n_eval += 1
+        single_obj = float(best_single[i_star])
+        if jac_obj < cur_obj and jac_obj <= single_obj:
+            cur = jacobi
+        elif single_obj < cur_obj:
+            cur = cur.copy()
+            cur[i_star] = cand[i_star, best_c[i_star]]
+        else:
+            break
+        cur_info = costs.uav_information(problem, cur)
+        cur_obj = float(costs.objective_from_information(problem, cur_info.sum(axis=0)))
+    prev = _clamp_to_arc(team.prev_cmd_rad, team.heading_rad, turn)
+    options = np.stack([cur, ml_cmd, prev])
+    objs = costs.objective(problem, options)
+    n_eval += 3
+    k = int(np.argmin(objs))
+    return PlanResult(
+        cmd_rad=options[k], cost=costs.SENSE[problem.cost] * float(objs[k]), evaluations=n_eval
+    )
+
+
+_PLANNERS = {"brute": brute, "ml": ml, "straight": straight, "guarded": guarded}
+
+
+def plan(
+    planner: str, cost: str, estimate: TargetEstimate, team: Team, scenario: Scenario
+) -> PlanResult:
+    """Run one planner for one decision.
+
+    Parameters
+    ----------
+    planner : {"brute", "ml", "straight", "guarded"}
+    cost : {"trace", "info", "entropy"}
+    estimate : TargetEstimate
+        The posterior ``x_{k|k}, P_{k|k}`` the decision uses.
+    team : Team
+    scenario : Scenario
+        Supplies dt, Q, R, wind and the planner options.
+    """
+    if planner not in _PLANNERS:
+        raise PlannerError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
+    problem = costs.make_problem(estimate, team.pos_m, team.airspeed_mps, scenario, cost)
+    return _PLANNERS[planner](problem, team, scenario.planner)

@@ -1,0 +1,164 @@
+"""The in-process closed loop: truth, measurements, tracker, planner.
+
+One decision step (:func:`decide`) is shared with the ground station, so a run
+over MAVLink in lockstep and a run in process make identical decisions. The
+step sequence at epoch ``t_k = k dt``:
+
+1. every aircraft measures the target from its own state ``S_k``;
+2. the tracker predicts to ``t_k`` and applies those measurements;
+3. the planner decides from ``x_{k|k}, P_{k|k}`` and the team as the
+   measurements describe it (:meth:`Team.from_measurements`);
+4. each aircraft flies the command as it arrives on the wire
+   (:func:`muav_core.vehicle.command_on_wire`) for ``dt``:
+   ``S_{k+1} = advance(S_k, cmd_k, dt)``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from muav_core import vehicle, world
+from muav_core.config import Scenario
+from muav_core.geometry import wrap_pi_scalar
+from muav_core.planners import PlanResult, Team, plan
+from muav_core.report import StepRecord
+from muav_core.tracker import Tracker, UpdateReport
+from muav_core.types import RadarMeasurement, TargetEstimate, VehicleState
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What one step decided, and from what."""
+
+    estimate: TargetEstimate
+    team: Team
+    result: PlanResult
+    planner_ms: float
+    report: UpdateReport
+
+
+def initial_states(scenario: Scenario) -> list[VehicleState]:
+    """Aircraft states at t = 0 from the scenario."""
+    return [
+        VehicleState(
+            north_m=v.north_m,
+            east_m=v.east_m,
+            heading_rad=wrap_pi_scalar(math.radians(v.heading_deg)),
+            airspeed_mps=v.speed_mps,
+        )
+        for v in scenario.vehicles
+    ]
+
+
+def initial_commands(scenario: Scenario) -> dict[int, float]:
+    """Previous command of each receiver (sysid i + 1) before the first decision."""
+    return {
+        i + 1: wrap_pi_scalar(math.radians(v.heading_deg)) for i, v in enumerate(scenario.vehicles)
+    }
+
+
+def decide(
+    tracker: Tracker,
+    measurements: Sequence[RadarMeasurement],
+    prev_cmd_by_id: Mapping[int, float],
+    planner: str,
+    cost: str,
+    scenario: Scenario,
+) -> Decision:
+    """Apply one epoch's measurements and plan the next commands.
+
+    Only receivers whose measurement was applied take part in the plan; the
+    team is ordered by receiver id so the decision does not depend on arrival
+    order.
+    """
+    report = tracker.update(measurements)
+    applied = set(report.applied)
+    used = sorted(
+        (m for m in measurements if m.receiver_id in applied), key=lambda m: m.receiver_id
+    )
+    team = Team.from_measurements(
+        used,
+        [prev_cmd_by_id[m.receiver_id] for m in used],
+        scenario.wind.vn_mps,
+        scenario.wind.ve_mps,
+    )
+    estimate = tracker.estimate
+    t0 = time.perf_counter()  # instrumentation only: model time is never read from a clock
+    result = plan(planner, cost, estimate, team, scenario)
+    planner_ms = (time.perf_counter() - t0) * 1e3
+    return Decision(
+        estimate=estimate, team=team, result=result, planner_ms=planner_ms, report=report
+    )
+
+
+def record_of(
+    decision: Decision, truth_x: np.ndarray, used: Sequence[RadarMeasurement]
+) -> StepRecord:
+    """The steps.csv row of one decision."""
+    return StepRecord(
+        t_s=decision.estimate.t_s,
+        receiver_ids=decision.team.receiver_ids,
+        uav_pos_m=decision.team.pos_m,
+        uav_vel_mps=np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in used]).reshape(-1, 2),
+        uav_heading_rad=decision.team.heading_rad,
+        uav_airspeed_mps=decision.team.airspeed_mps,
+        prev_cmd_rad=decision.team.prev_cmd_rad,
+        cmd_heading_rad=decision.result.cmd_rad,
+        x=decision.estimate.x,
+        P=decision.estimate.P,
+        truth=np.asarray(truth_x, dtype=np.float64),
+        cost=decision.result.cost,
+        planner_ms=decision.planner_ms,
+    )
+
+
+def run(
+    scenario: Scenario,
+    planner: str,
+    cost: str,
+    seed: int | None = None,
+    duration_s: float | None = None,
+) -> list[StepRecord]:
+    """Run the closed loop in process; one record per planning step."""
+    seed = scenario.seed if seed is None else seed
+    steps = scenario.steps if duration_s is None else int(round(duration_s / scenario.dt_s))
+    truth = world.make_truth(scenario, seed, extra_steps=max(2, steps - scenario.steps + 2))
+    tracker = Tracker.from_scenario(scenario, seed)
+    states = initial_states(scenario)
+    prev = initial_commands(scenario)
+    wn, we = scenario.wind.vn_mps, scenario.wind.ve_mps
+    records: list[StepRecord] = []
+    for k in range(steps):
+        t_s = k * scenario.dt_s
+        meas = [
+            world.synthesize(
+                scenario,
+                seed,
+                truth,
+                t_s,
+                i + 1,
+                st.north_m,
+                st.east_m,
+                *vehicle.ground_velocity(st, wn, we),
+            )
+            for i, st in enumerate(states)
+        ]
+        d = decide(tracker, meas, prev, planner, cost, scenario)
+        used = [
+            m
+            for m in sorted(meas, key=lambda m: m.receiver_id)
+            if m.receiver_id in d.team.receiver_ids
+        ]
+        records.append(record_of(d, truth.at(t_s), used))
+        for rid, c in zip(d.team.receiver_ids, d.result.cmd_rad, strict=True):
+            prev[rid] = float(c)
+        for i, v in enumerate(scenario.vehicles):
+            states[i] = vehicle.advance(
+                states[i], vehicle.command_on_wire(prev[i + 1]), v.alpha_psi, scenario.dt_s, wn, we
+            )
+    return records

@@ -1,0 +1,218 @@
+r"""The target tracker: filterpy's ExtendedKalmanFilter on the CV model (eqs. 5-10).
+
+The one stateful object of ``muav_core``. Time is passed in: ``predict(t_s)``
+builds :math:`A(\Delta_t)` and :math:`Q(\Delta_t)` for the actual interval, and
+``update`` applies any subset of receivers' measurements taken at one epoch,
+each linearised at its own receiver position and velocity.
+
+Rejection, never silent: before the joint update every measurement is checked
+and, if bad, counted by reason in :attr:`Tracker.rejected` and reported:
+
+``non_finite``
+    any non-finite field, or a non-positive noise standard deviation;
+``duplicate``
+    a second measurement from the same receiver at the same epoch;
+``stale``
+    a time of validity before the tracker's current time;
+``gate``
+    the receiver's 2-dof innovation :math:`y_i^T S_i^{-1} y_i` exceeds the
+    chi-square quantile :math:`-2\ln(1-p)` of the configured gate probability.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from muav_core import measurement, motion, world
+from muav_core.config import ProcessNoise, Scenario
+from muav_core.types import FloatArray, RadarMeasurement, TargetEstimate
+
+REJECT_REASONS = ("non_finite", "duplicate", "stale", "gate")
+_TIME_EPS_S = 1e-9
+
+
+def chi2_gate_2dof(probability: float) -> float:
+    """Chi-square quantile with 2 degrees of freedom (closed form); inf for p = 1."""
+    return math.inf if probability >= 1.0 else -2.0 * math.log1p(-probability)
+
+
+@dataclass(frozen=True)
+class UpdateReport:
+    """What one :meth:`Tracker.update` did: receivers applied and rejections with reasons."""
+
+    t_s: float
+    applied: tuple[int, ...]
+    rejected: tuple[tuple[int, str], ...] = field(default=())
+
+
+def _is_finite(m: RadarMeasurement) -> bool:
+    vals = (
+        m.t_s,
+        m.range_m,
+        m.range_rate_mps,
+        m.range_std_m,
+        m.range_rate_std_mps,
+        m.rx_north_m,
+        m.rx_east_m,
+        m.rx_vn_mps,
+        m.rx_ve_mps,
+    )
+    return all(math.isfinite(v) for v in vals) and m.range_std_m > 0 and m.range_rate_std_mps > 0
+
+
+class Tracker:
+    """EKF tracker of one constant-velocity target from bistatic range / range rate.
+
+    Parameters
+    ----------
+    x0 : array_like, shape (4,)
+        Prior mean ``[n, e, vn, ve]`` at ``t0_s``.
+    P0 : array_like, shape (4, 4)
+        Prior covariance.
+    t0_s : float
+        Time of the prior on the vehicles' clock [s].
+    process_noise : ProcessNoise
+        Model used to build ``Q(dt)`` on every prediction.
+    gate_probability : float
+        Per-receiver chi-square gate probability (2 dof); 1.0 disables gating.
+    """
+
+    def __init__(
+        self,
+        x0: FloatArray,
+        P0: FloatArray,
+        t0_s: float,
+        process_noise: ProcessNoise,
+        gate_probability: float = 0.9999,
+    ) -> None:
+        x = np.asarray(x0, dtype=np.float64).reshape(4)
+        P = np.asarray(P0, dtype=np.float64).reshape(4, 4)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            raise ValueError("prior must be finite")
+        self._ekf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
+        self._ekf.x = x.copy()
+        self._ekf.P = P.copy()
+        self._t_s = float(t0_s)
+        self._process_noise = process_noise
+        self._gate = chi2_gate_2dof(gate_probability)
+        self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
+        self.applied = 0
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, seed: int, t0_s: float = 0.0) -> Tracker:
+        """Tracker with the scenario's seeded prior (:func:`muav_core.world.initial_prior`)."""
+        x0, P0 = world.initial_prior(scenario, seed)
+        return cls(x0, P0, t0_s, scenario.process_noise, scenario.filter.gate_probability)
+
+    @property
+    def t_s(self) -> float:
+        """Time of the current estimate [s]."""
+        return self._t_s
+
+    @property
+    def estimate(self) -> TargetEstimate:
+        """A copy of the current posterior."""
+        return TargetEstimate(
+            t_s=self._t_s, x=np.array(self._ekf.x, dtype=np.float64), P=np.array(self._ekf.P)
+        )
+
+    def predict(self, t_s: float) -> None:
+        """Time update to ``t_s`` (eqs. 6-7) with ``A`` and ``Q`` for the actual interval."""
+        dt = t_s - self._t_s
+        if dt < -_TIME_EPS_S:
+            raise ValueError(f"cannot predict backwards from {self._t_s} s to {t_s} s")
+        if dt <= _TIME_EPS_S:
+            return
+        self._ekf.F = motion.transition(dt)
+        self._ekf.Q = motion.process_noise(self._process_noise, dt)
+        self._ekf.predict()
+        # Keep P exactly symmetric: asymmetry accumulates over thousands of steps.
+        self._ekf.P = 0.5 * (self._ekf.P + self._ekf.P.T)
+        self._t_s = float(t_s)
+
+    def _reject(self, out: list[tuple[int, str]], m: RadarMeasurement, reason: str) -> None:
+        self.rejected[reason] += 1
+        out.append((m.receiver_id, reason))
+
+    def update(self, measurements: Sequence[RadarMeasurement]) -> UpdateReport:
+        """Measurement update (eqs. 8-10) with all measurements of one epoch.
+
+        The tracker first predicts to the epoch. Measurements are screened (see the
+        module docstring); the survivors are applied jointly in one EKF update.
+
+        Raises
+        ------
+        ValueError
+            If the measurements are not all of one epoch.
+        """
+        rejected: list[tuple[int, str]] = []
+        if not measurements:
+            return UpdateReport(t_s=self._t_s, applied=())
+        finite = []
+        for m in measurements:
+            if _is_finite(m):
+                finite.append(m)
+            else:
+                self._reject(rejected, m, "non_finite")
+        if not finite:
+            return UpdateReport(t_s=self._t_s, applied=(), rejected=tuple(rejected))
+        t_s = finite[0].t_s
+        if any(abs(m.t_s - t_s) > _TIME_EPS_S for m in finite):
+            raise ValueError("update() takes the measurements of one epoch")
+        if t_s < self._t_s - _TIME_EPS_S:
+            for m in finite:
+                self._reject(rejected, m, "stale")
+            return UpdateReport(t_s=self._t_s, applied=(), rejected=tuple(rejected))
+        self.predict(t_s)
+
+        x = np.asarray(self._ekf.x, dtype=np.float64)
+        P = np.asarray(self._ekf.P, dtype=np.float64)
+        seen: set[int] = set()
+        accepted: list[RadarMeasurement] = []
+        for m in finite:
+            if m.receiver_id in seen:
+                self._reject(rejected, m, "duplicate")
+                continue
+            pos = np.array([[m.rx_north_m, m.rx_east_m]])
+            vel = np.array([[m.rx_vn_mps, m.rx_ve_mps]])
+            H = measurement.jacobian(x, pos, vel)
+            z_hat = measurement.measure(x, pos, vel)
+            y = np.array([m.range_m, m.range_rate_mps]) - z_hat
+            S = H @ P @ H.T + np.diag([m.range_std_m**2, m.range_rate_std_mps**2])
+            d2 = float(y @ np.linalg.solve(S, y))
+            if not d2 <= self._gate:
+                self._reject(rejected, m, "gate")
+                continue
+            seen.add(m.receiver_id)
+            accepted.append(m)
+        if not accepted:
+            return UpdateReport(t_s=self._t_s, applied=(), rejected=tuple(rejected))
+
+        pos = np.array([[m.rx_north_m, m.rx_east_m] for m in accepted])
+        vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in accepted])
+        z = np.concatenate([[m.range_m for m in accepted], [m.range_rate_mps for m in accepted]])
+        R = np.diag(
+            np.concatenate(
+                [[m.range_std_m**2 for m in accepted], [m.range_rate_std_mps**2 for m in accepted]]
+            )
+        )
+        self._ekf.update(
+            z,
+            HJacobian=measurement.jacobian,
+            Hx=measurement.measure,
+            R=R,
+            args=(pos, vel),
+            hx_args=(pos, vel),
+        )
+        self._ekf.P = 0.5 * (self._ekf.P + self._ekf.P.T)
+        self.applied += len(accepted)
+        return UpdateReport(
+            t_s=self._t_s,
+            applied=tuple(m.receiver_id for m in accepted),
+            rejected=tuple(rejected),
+        )
