@@ -46,6 +46,7 @@ maximum change of heading per step relative to each aircraft's current heading.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,21 +162,75 @@ def brute(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
         )
     # Per-aircraft information tables, component-first: the joint information is their sum.
     tables = np.ascontiguousarray(costs.uav_information(problem, grid.T).transpose(1, 2, 0))
-    best_val, best_idx = math.inf, 0
-    chunk = max(1, cfg.chunk_candidates)
+    best_idx, best_val = joint_grid_argmin(
+        tables, lambda info: costs.objective_from_information_t(problem, info), cfg.chunk_candidates
+    )
     strides = G ** np.arange(N - 1, -1, -1)
+    digits = (best_idx // strides) % G
+    cmd = grid[np.arange(N), digits]
+    return PlanResult(cmd_rad=cmd, cost=costs.SENSE[problem.cost] * best_val, evaluations=total)
+
+
+def ml_minimiser(J: F64, fallback_rad: ArrayLike) -> F64:
+    """Closed-form minimiser of a sinusoid sampled at ``t_j = 2 pi j / m`` (eq. 17).
+
+    Parameters
+    ----------
+    J : ndarray, shape (m, ...)
+        Objective samples at headings ``t_j``.
+    fallback_rad : array_like, shape (...)
+        Returned where the samples are flat or not finite.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        ``pi - theta_ML`` wrapped to [-pi, pi), with
+        ``theta_ML = atan2(-sum J sin t, sum J cos t)``.
+    """
+    m = J.shape[0]
+    t = (np.arange(m) * (TWO_PI / m)).reshape((m,) + (1,) * (J.ndim - 1))
+    Jr = J - J.mean(axis=0, keepdims=True)  # refer to the mean: the variation is < 1%
+    s = -(Jr * np.sin(t)).sum(axis=0)
+    c = (Jr * np.cos(t)).sum(axis=0)
+    theta = np.arctan2(s, c)
+    flat = ~np.isfinite(J).all(axis=0) | (np.hypot(s, c) <= 1e-300)
+    return np.asarray(wrap_pi(np.where(flat, fallback_rad, math.pi - theta)), dtype=np.float64)
+
+
+def joint_grid_argmin(
+    tables: F64, objective_t: Callable[[F64], F64], chunk: int
+) -> tuple[int, float]:
+    """Exhaustive minimum over the joint grid of additive per-aircraft terms.
+
+    Parameters
+    ----------
+    tables : ndarray, shape (N, C, G)
+        Per-aircraft terms (C components) for each of G grid headings; the
+        joint candidate ``(d_1, ..., d_N)`` has the terms ``sum_i tables[i, :, d_i]``.
+    objective_t : callable
+        Maps summed terms (C, K) to K objective values.
+    chunk : int
+        Candidates evaluated at once (bounds memory).
+
+    Returns
+    -------
+    flat_index, value : int, float
+        Row-major index of the first minimal candidate and its objective.
+    """
+    N, _, G = tables.shape
+    total = G**N
+    strides = G ** np.arange(N - 1, -1, -1)
+    best_val, best_idx = math.inf, 0
     for start in range(0, total, chunk):
         flat = np.arange(start, min(total, start + chunk))
         info = tables[0][:, (flat // strides[0]) % G]
         for i in range(1, N):
             info = info + tables[i][:, (flat // strides[i]) % G]
-        obj = costs.objective_from_information_t(problem, info)
+        obj = objective_t(info)
         j = int(np.argmin(obj))
         if obj[j] < best_val:
             best_val, best_idx = float(obj[j]), int(flat[j])
-    digits = (best_idx // strides) % G
-    cmd = grid[np.arange(N), digits]
-    return PlanResult(cmd_rad=cmd, cost=costs.SENSE[problem.cost] * best_val, evaluations=total)
+    return best_idx, best_val
 
 
 def _ml_headings(
@@ -190,13 +245,7 @@ def _ml_headings(
     # Candidate j for aircraft i: all others at base, aircraft i at t_j.
     info = total[None, None, :] - base_info[None, :, :] + samples  # (m, N, 10)
     J = costs.objective_from_information(problem, info)  # (m, N)
-    J = J - J.mean(axis=0, keepdims=True)  # refer to the mean: the variation is < 1%
-    s = -(J * np.sin(t)[:, None]).sum(axis=0)
-    c = (J * np.cos(t)[:, None]).sum(axis=0)
-    theta = np.arctan2(s, c)
-    psi = math.pi - theta
-    flat = ~np.isfinite(J).all(axis=0) | (np.hypot(s, c) <= 1e-300)
-    psi = np.where(flat, base_cmd, psi)
+    psi = ml_minimiser(J, base_cmd)
     return _clamp_to_arc(psi, team.heading_rad, _max_turn(cfg)), m * N
 
 

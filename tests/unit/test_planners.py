@@ -1,0 +1,144 @@
+"""Planners: the ML closed form, brute force, order invariance, turn limits."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from muav_core import costs, planners
+from muav_core.config import PlannerConfig
+from muav_core.geometry import wrap_pi
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    alpha=st.floats(1e-6, 1e3).flatmap(lambda a: st.sampled_from([a, -a])),
+    theta=st.floats(-math.pi, math.pi),
+    beta=st.floats(-1e4, 1e4),
+    m=st.integers(3, 12),
+)
+def test_ml_recovers_phase_of_pure_sinusoid(alpha, theta, beta, m):
+    t = np.arange(m) * 2 * math.pi / m
+    J = alpha * np.cos(t + theta) + beta
+    psi = float(planners.ml_minimiser(J[:, None], np.zeros(1))[0])
+    # The true minimiser of alpha cos(psi + theta) + beta:
+    true = float(wrap_pi(math.pi - theta if alpha > 0 else -theta))
+    assert abs(float(wrap_pi(psi - true))) < 1e-6 * max(1.0, abs(beta) / abs(alpha))
+
+
+def test_ml_flat_keeps_previous():
+    psi = planners.ml_minimiser(np.full((4, 2), 3.0), np.array([0.1, -0.2]))
+    np.testing.assert_allclose(psi, [0.1, -0.2])
+
+
+def test_joint_grid_argmin_finds_known_minimum():
+    G, N = 36, 3
+    grid = np.arange(G) * 2 * math.pi / G
+    target = np.array([5, 17, 30])
+    # Additive terms whose sum is minimal exactly at `target`.
+    tables = np.stack([(1 - np.cos(grid - grid[d]))[None, :] for d in target])  # (N, 1, G)
+    idx, val = planners.joint_grid_argmin(tables, lambda s: s[0], chunk=1000)
+    digits = (idx // G ** np.arange(N - 1, -1, -1)) % G
+    np.testing.assert_array_equal(digits, target)
+    assert val == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("cost", ["trace", "info", "entropy"])
+def test_brute_is_grid_optimum(paper, paper_tracker, paper_team, cost):
+    scen = paper.replace(planner=PlannerConfig(grid_step_deg=10.0))
+    res = planners.plan("brute", cost, paper_tracker.estimate, paper_team, scen)
+    problem = costs.make_problem(paper_tracker.estimate, paper_team.pos_m, paper_team.airspeed_mps, scen, cost)
+    g = np.radians(np.arange(36) * 10.0)
+    a, b = np.meshgrid(g, g, indexing="ij")
+    obj = costs.objective(problem, np.stack([a.ravel(), b.ravel()], axis=1))
+    assert costs.SENSE[cost] * res.cost == pytest.approx(obj.min(), rel=1e-12)
+    assert res.evaluations == 36**2
+
+
+def test_brute_refuses_large_grid(paper, paper_tracker, paper_team):
+    scen = paper.replace(planner=PlannerConfig(max_candidates=1000))
+    with pytest.raises(planners.PlannerError, match="max_candidates"):
+        planners.plan("brute", "trace", paper_tracker.estimate, paper_team, scen)
+
+
+@pytest.mark.parametrize("cost", ["trace", "info", "entropy"])
+def test_ml_close_to_brute_on_paper_geometry(paper, paper_tracker, paper_team, cost):
+    est = paper_tracker.estimate
+    b = planners.plan("brute", cost, est, paper_team, paper)
+    m = planners.plan("ml", cost, est, paper_team, paper)
+    g = planners.plan("guarded", cost, est, paper_team, paper)
+    s = planners.plan("straight", cost, est, paper_team, paper)
+    sense = costs.SENSE[cost]
+    assert sense * b.cost <= sense * g.cost <= sense * m.cost + 1e-12
+    assert sense * m.cost < sense * s.cost
+    assert abs(m.cost - b.cost) <= 1e-4 * abs(b.cost)
+
+
+def _random_team(n, seed):
+    r = np.random.default_rng(seed)
+    h = r.uniform(-math.pi, math.pi, n)
+    return planners.Team(
+        receiver_ids=tuple(range(1, n + 1)),
+        pos_m=r.uniform(-2000, 2000, (n, 2)),
+        heading_rad=h,
+        airspeed_mps=np.full(n, 10.0),
+        prev_cmd_rad=r.uniform(-math.pi, math.pi, n),
+    )
+
+
+def _permute(team, perm):
+    return planners.Team(
+        receiver_ids=tuple(team.receiver_ids[i] for i in perm),
+        pos_m=team.pos_m[perm],
+        heading_rad=team.heading_rad[perm],
+        airspeed_mps=team.airspeed_mps[perm],
+        prev_cmd_rad=team.prev_cmd_rad[perm],
+    )
+
+
+@pytest.mark.parametrize("planner, n", [("ml", 5), ("guarded", 5), ("straight", 5), ("brute", 2)])
+@pytest.mark.parametrize("cost", ["trace", "info", "entropy"])
+def test_planners_invariant_to_order(paper, paper_tracker, planner, n, cost):
+    scen = paper.replace(planner=PlannerConfig(grid_step_deg=5.0))
+    team = _random_team(n, 7)
+    perm = np.random.default_rng(1).permutation(n) if n > 2 else np.array([1, 0])
+    a = planners.plan(planner, cost, paper_tracker.estimate, team, scen)
+    b = planners.plan(planner, cost, paper_tracker.estimate, _permute(team, perm), scen)
+    np.testing.assert_allclose(wrap_pi(b.cmd_rad - a.cmd_rad[perm]), 0.0, atol=1e-9)
+    assert b.cost == pytest.approx(a.cost, rel=1e-12)
+
+
+@pytest.mark.parametrize("planner", ["brute", "ml", "guarded", "straight"])
+def test_max_turn_is_honoured(paper, paper_tracker, planner):
+    scen = paper.replace(planner=PlannerConfig(max_turn_deg=7.5))
+    team = _random_team(2, 3)
+    res = planners.plan(planner, "trace", paper_tracker.estimate, team, scen)
+    assert np.all(np.abs(wrap_pi(res.cmd_rad - team.heading_rad)) <= math.radians(7.5) + 1e-12)
+
+
+def test_ml_decomposition_equals_direct_evaluation(paper, paper_tracker):
+    """The per-aircraft information split used by ml/guarded is exact."""
+    team = _random_team(6, 11)
+    problem = costs.make_problem(paper_tracker.estimate, team.pos_m, team.airspeed_mps, paper, "trace")
+    base = team.prev_cmd_rad
+    info = costs.uav_information(problem, base)
+    cand = base.copy()
+    cand[3] = 1.234
+    swapped = info.sum(axis=0) - info[3] + costs.uav_information(problem, cand)[3]
+    direct = costs.objective(problem, cand[None])[0]
+    assert costs.objective_from_information(problem, swapped) == pytest.approx(direct, rel=1e-12)
+
+
+def test_team_from_measurements_recovers_heading(paper):
+    from muav_core.types import RadarMeasurement
+
+    m = RadarMeasurement(0.0, 1, 1.0, 0.0, 1.0, 1.0, 5.0, 6.0, 10 * math.cos(0.3) + 1, 10 * math.sin(0.3) - 2)
+    team = planners.Team.from_measurements([m], [0.0], 1.0, -2.0)
+    assert team.heading_rad[0] == pytest.approx(0.3, abs=1e-12)
+    assert team.airspeed_mps[0] == pytest.approx(10.0)
+    assert dataclasses.is_dataclass(team)
