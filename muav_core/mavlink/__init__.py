@@ -1,0 +1,9 @@
+"""The only part of muav that knows MAVLink.
+
+* :mod:`muav_core.mavlink.dialect` generates and registers our dialect (``muav.xml``);
+  it is the only module that imports pymavlink's generator or a generated dialect.
+* :mod:`muav_core.mavlink.translate` converts messages <-> SI domain values.
+* :mod:`muav_core.mavlink.links` opens links from URLs (udpin, udpout, tcp, tlog, mem).
+
+Importing this package does not generate anything; the submodules do on first use.
+"""

@@ -1,0 +1,772 @@
+"""Links: one URL factory for every MAVLink transport, non-blocking, never raising on bad bytes.
+
+``open_link(url)`` gives the same interface for
+
+``udpin:HOST:PORT``
+    A listening UDP socket that talks to many peers. Each received packet
+    records the address its system id was last heard from; a sent message
+    with a non-zero ``target_system`` goes to that peer only, anything else
+    (HEARTBEAT, broadcasts) to every known peer. Port 0 binds an ephemeral port
+    (see :attr:`Link.local_address`).
+``udpout:HOST:PORT``
+    A UDP socket sending to one address (bound to an ephemeral local port) and
+    receiving whatever comes back, like one ArduPlane SITL serial port.
+``tcp:HOST:PORT``
+    A TCP client (a stream: frames may span reads).
+``tlog:PATH``
+    A reader of a ``.tlog``; :meth:`Link.recv` yields the logged packets in
+    order, each with ``_timestamp`` (s) and ``_tlog_usec`` / ``_tlog_sent``.
+    Read-only.
+``mem:NAME``
+    An in-memory bus for tests, like python-can's virtual bus: every endpoint
+    opened with the same NAME in this process receives every packet any other
+    endpoint sends (routing by ``target_system`` is the receiver's business,
+    as on a shared radio). Backed by Unix datagram socket pairs so that
+    :meth:`Link.fileno` works with ``select``/asyncio.
+
+Every link has non-blocking ``recv()``/``send(msg)`` and ``fileno()``. The
+parser frames bytes itself and decodes each frame with pymavlink's
+``MAVLink.decode``; junk bytes, bad CRC, unknown message ids, truncated frames
+(datagram ends mid-frame) and oversized frames (payload longer than the message
+defines) are counted in :class:`LinkStats` and dropped, never raised. After a
+bad frame it resynchronises one byte later, so a valid frame behind a corrupt
+one is not lost.
+
+Tlogs: :class:`TlogWriter` writes records of a big-endian uint64 timestamp in
+microseconds followed by the raw packet. The caller supplies the time (a clock
+callable passed to :meth:`Link.log_to`), so lockstep runs and replays write
+deterministic logs; only a realtime clock reads the wall clock. The low 2 bits
+of the timestamp mark the direction as MAVProxy does (it stores the receiving
+link number there and 3 for packets it sent): ``0`` = received by this end,
+``3`` = sent by this end, so MAVProxy's tools read our logs the same way.
+The writer flushes at least once a second of wall time (whenever it is
+written to or :meth:`TlogWriter.poll` is called) and on close.
+"""
+
+from __future__ import annotations
+
+import collections
+import errno
+import socket
+import struct
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from muav_core.mavlink import dialect
+
+Message = Any
+
+_MAGIC_V1 = 0xFE
+_MAGIC_V2 = 0xFD
+_MAX_FRAME = 10 + 255 + 2 + 13
+_RECV_BATCH = 512  # datagrams drained per recv() call, bounds the time one call takes
+
+
+class LinkError(OSError):
+    """A link cannot be opened or used (bad URL, read-only link, closed)."""
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link. Rejected input is counted here and dropped.
+
+    Attributes
+    ----------
+    rx_packets, rx_bytes, tx_packets, tx_bytes : int
+        Good packets received / sent and raw bytes.
+    junk_bytes : int
+        Bytes that were not part of any frame (runs before a start marker).
+    bad_crc : int
+        Frames whose CRC (or CRC_EXTRA) did not match.
+    unknown_id : int
+        Frames with a message id outside our dialect (untrusted, NOTES.md).
+    truncated : int
+        Frames cut short (a datagram ended mid-frame, or the stream closed).
+    oversized : int
+        Frames with a payload longer than their message defines.
+    bad_signature, bad_other : int
+        Signature rejected; any other decode failure.
+    tx_dropped : int
+        Sends that could not be delivered (no route yet, buffer full, refused).
+    """
+
+    rx_packets: int = 0
+    rx_bytes: int = 0
+    tx_packets: int = 0
+    tx_bytes: int = 0
+    junk_bytes: int = 0
+    bad_crc: int = 0
+    unknown_id: int = 0
+    truncated: int = 0
+    oversized: int = 0
+    bad_signature: int = 0
+    bad_other: int = 0
+    tx_dropped: int = 0
+
+    @property
+    def rejected(self) -> int:
+        """Frames rejected for any reason (junk byte runs not included)."""
+        return (
+            self.bad_crc
+            + self.unknown_id
+            + self.truncated
+            + self.oversized
+            + self.bad_signature
+            + self.bad_other
+        )
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: int(getattr(self, f.name)) for f in fields(self)}
+
+
+class FrameParser:
+    """Bytes -> messages, counting every kind of bad input instead of raising.
+
+    Parameters
+    ----------
+    stats : LinkStats
+        Where to count.
+    """
+
+    def __init__(self, stats: LinkStats) -> None:
+        self._mod = dialect.load()
+        self._mav = self._mod.MAVLink(None)
+        self._mav.robust_parsing = True
+        self.stats = stats
+        self._pending = bytearray()
+
+    @property
+    def mav(self) -> Any:
+        """The pymavlink ``MAVLink`` object used for decoding (signing setup goes here)."""
+        return self._mav
+
+    def feed(self, data: bytes, datagram: bool) -> list[Message]:
+        """Parse ``data``; a datagram must hold whole frames, a stream may split them."""
+        self.stats.rx_bytes += len(data)
+        buf = self._pending + data if self._pending else bytearray(data)
+        self._pending = bytearray()
+        out: list[Message] = []
+        i = 0
+        n = len(buf)
+        quiet_until = 0  # failures inside a span already counted as one bad frame are junk
+        counted_truncated = False
+        while i < n:
+            b = buf[i]
+            if b != _MAGIC_V2 and b != _MAGIC_V1:
+                j = i + 1
+                while j < n and buf[j] != _MAGIC_V2 and buf[j] != _MAGIC_V1:
+                    j += 1
+                if j > quiet_until:
+                    self.stats.junk_bytes += j - max(i, quiet_until)
+                i = j
+                continue
+            hlen = 10 if b == _MAGIC_V2 else 6
+            if n - i < 3:
+                total = -1
+            else:
+                total = hlen + buf[i + 1] + 2
+                if b == _MAGIC_V2 and buf[i + 2] & 0x01:
+                    total += 13
+            if total < 0 or n - i < total:
+                if not datagram:
+                    self._pending = buf[i:]
+                    return out
+                if not counted_truncated and i >= quiet_until:
+                    self.stats.truncated += 1
+                    counted_truncated = True
+                quiet_until = max(quiet_until, n)
+                i += 1
+                continue
+            frame = buf[i : i + total]
+            try:
+                m = self._mav.decode(frame)
+            except self._mod.MAVError as exc:
+                if i >= quiet_until:
+                    self._count_error(str(exc))
+                    quiet_until = i + total
+                i += 1
+                continue
+            except Exception:  # noqa: BLE001 - a hostile frame must never escape
+                if i >= quiet_until:
+                    self.stats.bad_other += 1
+                    quiet_until = i + total
+                i += 1
+                continue
+            if m.get_msgId() == self._mod.MAVLINK_MSG_ID_UNKNOWN or m.get_type().startswith(
+                "UNKNOWN_"
+            ):
+                self.stats.unknown_id += 1
+                i += total
+                continue
+            if m._header.mlen > type(m).unpacker.size:
+                self.stats.oversized += 1
+                i += total
+                continue
+            self.stats.rx_packets += 1
+            out.append(m)
+            i += total
+        return out
+
+    def _count_error(self, reason: str) -> None:
+        r = reason.lower()
+        if "crc" in r:
+            self.stats.bad_crc += 1
+        elif "signature" in r:
+            self.stats.bad_signature += 1
+        else:
+            self.stats.bad_other += 1
+
+
+class TlogWriter:
+    """Writes a ``.tlog``: big-endian uint64 microseconds + raw packet per record.
+
+    The low 2 bits of the timestamp mark the direction: 0 received, 3 sent
+    (module docstring). Usable by both ends of a link.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to create (truncated).
+    flush_interval_s : float
+        Longest wall time between flushes while being written to.
+    """
+
+    RECEIVED = 0
+    SENT = 3
+
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0) -> None:
+        self.path = Path(path)
+        self._f: BinaryIO = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._flush_interval_s = flush_interval_s
+        self._last_flush = time.monotonic()
+        self.records = 0
+
+    def write(self, t_us: int, packet: bytes, sent: bool) -> None:
+        """Append one packet logged at ``t_us`` (supplied by the caller)."""
+        stamp = (int(t_us) & ~3) | (self.SENT if sent else self.RECEIVED)
+        self._f.write(struct.pack(">Q", stamp & 0xFFFFFFFFFFFFFFFF))
+        self._f.write(packet)
+        self.records += 1
+        self.poll()
+
+    def poll(self) -> None:
+        """Flush if the last flush was ``flush_interval_s`` ago or more."""
+        now = time.monotonic()
+        if now - self._last_flush >= self._flush_interval_s:
+            self._f.flush()
+            self._last_flush = now
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.flush()
+            self._f.close()
+
+    def __enter__(self) -> TlogWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_tlog(path: str | Path) -> Iterator[tuple[int, bool, Message]]:
+    """Records of a tlog as ``(t_us, sent, message)``; bad records are skipped and counted.
+
+    ``t_us`` has the direction bits cleared. Frames are parsed as a stream after
+    each 8-byte timestamp (a record's packet is one frame).
+    """
+    link = TlogLink(f"tlog:{path}", str(path))
+    try:
+        while True:
+            msgs = link.recv()
+            if not msgs:
+                return
+            for m in msgs:
+                yield m._tlog_usec, m._tlog_sent, m
+    finally:
+        link.close()
+
+
+# ----------------------------------------------------------------------------- links
+
+
+class Link:
+    """Common part of every link: packing, parsing, stats, peers, logging.
+
+    Attributes
+    ----------
+    url : str
+        The URL it was opened with.
+    stats : LinkStats
+        Counters (see :class:`LinkStats`).
+    peers : dict[int, object]
+        System id -> the address it was last heard from.
+    """
+
+    datagram = True
+
+    def __init__(self, url: str, source_system: int, source_component: int) -> None:
+        self.url = url
+        self.stats = LinkStats()
+        self._parser = FrameParser(self.stats)
+        mod = dialect.load()
+        self._packer = mod.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self.peers: dict[int, Any] = {}
+        self._queue: collections.deque[Message] = collections.deque()
+        self._tlog: TlogWriter | None = None
+        self._clock_us: Callable[[], int] | None = None
+        self.closed = False
+
+    # -- identity
+    @property
+    def source_system(self) -> int:
+        return int(self._packer.srcSystem)
+
+    @property
+    def source_component(self) -> int:
+        return int(self._packer.srcComponent)
+
+    @property
+    def mav(self) -> Any:
+        """pymavlink ``MAVLink`` used to pack (``mav.xxx_encode`` builds messages)."""
+        return self._packer
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """Bound (host, port) of a socket link, else None."""
+        return None
+
+    def log_to(self, writer: TlogWriter | None, clock_us: Callable[[], int] | None) -> None:
+        """Log every packet sent and received to ``writer``, stamped by ``clock_us()``."""
+        self._tlog = writer
+        self._clock_us = clock_us
+
+    def _log(self, packet: bytes, sent: bool) -> None:
+        if self._tlog is not None and self._clock_us is not None:
+            self._tlog.write(self._clock_us(), packet, sent)
+
+    # -- receiving
+    def _ingest(self, data: bytes, addr: Any) -> None:
+        for m in self._parser.feed(data, self.datagram):
+            self.peers[int(m.get_srcSystem())] = addr
+            if self._tlog is not None:
+                self._log(bytes(m.get_msgbuf()), sent=False)
+            self._queue.append(m)
+
+    def _pump(self) -> None:
+        """Read whatever the transport has, without blocking."""
+
+    def recv(self, max_messages: int | None = None) -> list[Message]:
+        """Every message available now (at most ``max_messages``); never blocks."""
+        if not self.closed:
+            self._pump()
+        out: list[Message] = []
+        while self._queue and (max_messages is None or len(out) < max_messages):
+            out.append(self._queue.popleft())
+        return out
+
+    def recv_msg(self) -> Message | None:
+        """One message if available, else None."""
+        got = self.recv(1)
+        return got[0] if got else None
+
+    # -- sending
+    def pack(self, msg: Message) -> bytes:
+        """Serialise with this link's system/component id and sequence number."""
+        buf = bytes(msg.pack(self._packer))
+        self._packer.seq = (self._packer.seq + 1) % 256
+        return buf
+
+    def send(self, msg: Message) -> None:
+        """Pack and send; routing by ``target_system`` on ``udpin``. Never raises on loss."""
+        if self.closed:
+            raise LinkError(f"{self.url}: link is closed")
+        buf = self.pack(msg)
+        target = getattr(msg, "target_system", 0) if "target_system" in msg.get_fieldnames() else 0
+        self._log(buf, sent=True)
+        self.send_bytes(buf, int(target))
+
+    def send_bytes(self, data: bytes, target_system: int = 0) -> None:
+        """Send raw bytes (used for fault injection in tests)."""
+        raise NotImplementedError
+
+    def _count_tx(self, nbytes: int) -> None:
+        self.stats.tx_packets += 1
+        self.stats.tx_bytes += nbytes
+
+    def fileno(self) -> int:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        self.closed = True
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class UdpLink(Link):
+    """``udpin`` (listen, many peers) or ``udpout`` (one remote address)."""
+
+    def __init__(
+        self,
+        url: str,
+        host: str,
+        port: int,
+        listen: bool,
+        source_system: int,
+        source_component: int,
+    ) -> None:
+        super().__init__(url, source_system, source_component)
+        self.listen = listen
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        if listen:
+            self._sock.bind((host, port))
+            self._remote: tuple[str, int] | None = None
+        else:
+            self._sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else host, 0))
+            self._remote = (host, port)
+        self._sock.setblocking(False)
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
+    def _pump(self) -> None:
+        for _ in range(_RECV_BATCH):
+            try:
+                data, addr = self._sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except ConnectionRefusedError:  # ICMP from an earlier send; keep going
+                continue
+            except OSError:
+                return
+            self._ingest(data, addr)
+
+    def send_bytes(self, data: bytes, target_system: int = 0) -> None:
+        if self._remote is not None:
+            dests = [self._remote]
+        elif target_system and target_system in self.peers:
+            dests = [self.peers[target_system]]
+        else:
+            dests = list(dict.fromkeys(self.peers.values()))
+        if not dests:
+            self.stats.tx_dropped += 1
+            return
+        for addr in dests:
+            try:
+                self._sock.sendto(data, addr)
+                self._count_tx(len(data))
+            except OSError:
+                self.stats.tx_dropped += 1
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def close(self) -> None:
+        if not self.closed:
+            self._sock.close()
+        super().close()
+
+
+class TcpLink(Link):
+    """``tcp:HOST:PORT`` client."""
+
+    datagram = False
+
+    def __init__(
+        self,
+        url: str,
+        host: str,
+        port: int,
+        source_system: int,
+        source_component: int,
+        timeout_s: float = 5.0,
+    ) -> None:
+        super().__init__(url, source_system, source_component)
+        try:
+            self._sock = socket.create_connection((host, port), timeout=timeout_s)
+        except OSError as exc:
+            raise LinkError(f"{url}: {exc}") from exc
+        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._sock.setblocking(False)
+        self._out = bytearray()
+        self._addr = (host, port)
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
+    def _pump(self) -> None:
+        self._flush()
+        for _ in range(_RECV_BATCH):
+            try:
+                data = self._sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.close()
+                return
+            if not data:
+                if self._parser._pending:
+                    self.stats.truncated += 1
+                self.close()
+                return
+            self._ingest(data, self._addr)
+
+    def _flush(self) -> None:
+        while self._out:
+            try:
+                n = self._sock.send(self._out)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.stats.tx_dropped += 1
+                self._out.clear()
+                return
+            del self._out[:n]
+
+    def send_bytes(self, data: bytes, target_system: int = 0) -> None:
+        if len(self._out) > (1 << 22):  # peer not reading: drop rather than grow without bound
+            self.stats.tx_dropped += 1
+            return
+        self._out += data
+        self._count_tx(len(data))
+        self._flush()
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def close(self) -> None:
+        if not self.closed:
+            self._sock.close()
+        super().close()
+
+
+class _MemBus:
+    """Registry of named in-memory buses (the python-can virtual-bus pattern)."""
+
+    buses: dict[str, list[MemLink]] = {}
+
+
+class MemLink(Link):
+    """``mem:NAME``: an endpoint on an in-process bus."""
+
+    def __init__(self, url: str, name: str, source_system: int, source_component: int) -> None:
+        super().__init__(url, source_system, source_component)
+        self.name = name
+        self._rx, self._wx = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self._rx.setblocking(False)
+        self._wx.setblocking(False)
+        _MemBus.buses.setdefault(name, []).append(self)
+
+    def _pump(self) -> None:
+        for _ in range(_RECV_BATCH):
+            try:
+                data = self._rx.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            self._ingest(data, self.name)
+
+    def send_bytes(self, data: bytes, target_system: int = 0) -> None:
+        others = [e for e in _MemBus.buses.get(self.name, []) if e is not self]
+        if not others:
+            self.stats.tx_dropped += 1
+            return
+        for e in others:
+            try:
+                e._wx.send(data)
+                self._count_tx(len(data))
+            except OSError:
+                self.stats.tx_dropped += 1
+
+    def fileno(self) -> int:
+        return self._rx.fileno()
+
+    def close(self) -> None:
+        if not self.closed:
+            members = _MemBus.buses.get(self.name, [])
+            if self in members:
+                members.remove(self)
+            if not members:
+                _MemBus.buses.pop(self.name, None)
+            self._rx.close()
+            self._wx.close()
+        super().close()
+
+
+class TlogLink(Link):
+    """``tlog:PATH`` reader.
+
+    Messages carry ``_timestamp`` [s], ``_tlog_usec`` and ``_tlog_sent``.
+    """
+
+    datagram = True
+
+    def __init__(self, url: str, path: str) -> None:
+        super().__init__(url, 255, 0)
+        try:
+            self._f: BinaryIO = open(path, "rb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise LinkError(f"{url}: {exc}") from exc
+        self.eof = False
+
+    def _read_record(self) -> bool:
+        head = self._f.read(8)
+        if len(head) < 8:
+            if head:
+                self.stats.truncated += 1
+            self.eof = True
+            return False
+        (stamp,) = struct.unpack(">Q", head)
+        first = self._f.read(3)
+        if len(first) < 3:
+            self.stats.truncated += 1
+            self.eof = True
+            return False
+        if first[0] == _MAGIC_V2:
+            total = 10 + first[1] + 2 + (13 if first[2] & 1 else 0)
+        elif first[0] == _MAGIC_V1:
+            total = 6 + first[1] + 2
+        else:
+            # Not a packet start: resynchronise byte by byte is impossible without the
+            # record length, so count it and stop (a tlog is written by us or MAVProxy).
+            self.stats.junk_bytes += 3
+            self.eof = True
+            return False
+        rest = self._f.read(total - 3)
+        data = first + rest
+        before = len(self._queue)
+        self._ingest(data, "tlog")
+        for m in list(self._queue)[before:]:
+            m._tlog_usec = stamp & ~3
+            m._tlog_sent = (stamp & 3) == TlogWriter.SENT
+            m._timestamp = (stamp & ~3) / 1e6
+        return True
+
+    def _pump(self) -> None:
+        if self.eof:
+            return
+        for _ in range(_RECV_BATCH):
+            if not self._read_record():
+                return
+            if self._queue:
+                return
+
+    def recv(self, max_messages: int | None = None) -> list[Message]:
+        """The next logged message(s) in file order; empty at end of file."""
+        if not self._queue:
+            self._pump()
+        return super().recv(max_messages if max_messages is not None else 1)
+
+    def send_bytes(self, data: bytes, target_system: int = 0) -> None:
+        raise LinkError(f"{self.url}: a tlog link is read-only")
+
+    def send(self, msg: Message) -> None:
+        raise LinkError(f"{self.url}: a tlog link is read-only")
+
+    def fileno(self) -> int:
+        return self._f.fileno()
+
+    def close(self) -> None:
+        if not self.closed:
+            self._f.close()
+        super().close()
+
+
+def _host_port(url: str, rest: str) -> tuple[str, int]:
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host:
+        raise LinkError(f"{url}: expected HOST:PORT")
+    try:
+        p = int(port)
+    except ValueError as exc:
+        raise LinkError(f"{url}: bad port {port!r}") from exc
+    if not 0 <= p <= 65535:
+        raise LinkError(f"{url}: port out of range")
+    return host, p
+
+
+def open_link(
+    url: str,
+    source_system: int = 255,
+    source_component: int = 190,
+    timeout_s: float = 5.0,
+) -> Link:
+    """Open a link from a URL (module docstring lists the schemes).
+
+    Parameters
+    ----------
+    url : str
+        ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tlog:PATH``
+        or ``mem:NAME``. ``udp:`` is an alias of ``udpin:`` (pymavlink's meaning).
+    source_system, source_component : int
+        Our MAVLink identity on this link (a ground station: 255, 190).
+    timeout_s : float
+        TCP connect timeout.
+    """
+    scheme, sep, rest = url.partition(":")
+    if not sep:
+        raise LinkError(f"{url}: expected SCHEME:..., one of udpin udpout tcp tlog mem")
+    if scheme in ("udpin", "udp"):
+        host, port = _host_port(url, rest)
+        return UdpLink(url, host, port, True, source_system, source_component)
+    if scheme == "udpout":
+        host, port = _host_port(url, rest)
+        return UdpLink(url, host, port, False, source_system, source_component)
+    if scheme == "tcp":
+        host, port = _host_port(url, rest)
+        return TcpLink(url, host, port, source_system, source_component, timeout_s)
+    if scheme == "tlog":
+        return TlogLink(url, rest)
+    if scheme == "mem":
+        if not rest:
+            raise LinkError(f"{url}: expected mem:NAME")
+        return MemLink(url, rest, source_system, source_component)
+    raise LinkError(f"{url}: unknown scheme {scheme!r}")
+
+
+def wait_readable(links: list[Link], timeout_s: float) -> list[Link]:
+    """Block up to ``timeout_s`` until some link has data (``select``); returns those."""
+    import select
+
+    if timeout_s < 0:
+        timeout_s = 0.0
+    live = [lk for lk in links if not lk.closed]
+    if not live:
+        if timeout_s:
+            time.sleep(timeout_s)
+        return []
+    try:
+        ready, _, _ = select.select(live, [], [], timeout_s)
+    except OSError as exc:  # pragma: no cover - a link closed under us
+        if exc.errno == errno.EBADF:
+            return []
+        raise
+    return list(ready)
+
+
+__all__ = [
+    "FrameParser",
+    "Link",
+    "LinkError",
+    "LinkStats",
+    "MemLink",
+    "TcpLink",
+    "TlogLink",
+    "TlogWriter",
+    "UdpLink",
+    "open_link",
+    "read_tlog",
+    "wait_readable",
+]
+

@@ -1,0 +1,835 @@
+"""MAVLink messages <-> domain values: the only place that knows wire encodings.
+
+degE7, millimetres, centimetres per second, centidegrees, microseconds and
+float32 degree set-points live here and nowhere else; what goes in and comes out
+is SI with unit-suffixed names (``heading_rad``, ``t_s``, ``north_m``).
+
+Conventions
+-----------
+* Time of validity: ``time_usec = round(t_s * 1e6)`` on the vehicle clock (0 at
+  the start of a run); decoding gives ``time_usec / 1e6``. Use
+  :func:`usec_to_step` to recover the epoch index ``k`` of ``t_k = k dt`` exactly.
+* Radar: range units inside (:class:`~muav_core.types.RadarMeasurement`), physical
+  units on the wire (delay s, Doppler Hz, carrier Hz, all doubles). The encoder
+  picks, among the doubles next to ``r / c``, one that decodes back to exactly
+  ``r`` where one exists (and the same for Doppler): decode(encode(m)) equals
+  ``m`` bit for bit in ~90 % of draws and is within 1 ulp otherwise (the map
+  ``d -> d * c`` skips some doubles). Receiver position/velocity are doubles
+  and round-trip exactly.
+* Heading set-points: float32 degrees in [0, 360) in ``param2`` of
+  ``MAV_CMD_GUIDED_CHANGE_HEADING``. :func:`heading_deg_on_wire` does the rounding;
+  :func:`decode_heading_rad` gives exactly ``muav_core.vehicle.command_on_wire``
+  of the commanded heading, so in-process and over-the-wire runs fly the same
+  command bit for bit.
+* Geodetic: GLOBAL_POSITION_INT ``alt`` is taken as height above the WGS-84
+  ellipsoid (we have no geoid model) and ``relative_alt`` as height above the
+  base; ``hdg`` is course over ground, VFR_HUD ``heading`` and ATTITUDE ``yaw``
+  the vehicle heading (as ArduPlane reports them, NOTES.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+
+from muav_core.config import SPEED_OF_LIGHT_MPS
+from muav_core.geometry import geodetic_to_ned, ned_to_geodetic, wrap_pi_scalar
+from muav_core.mavlink import dialect
+from muav_core.types import RadarMeasurement
+
+mav: Any = dialect.load()
+"""The generated dialect module (constants such as ``mav.MAV_RESULT_ACCEPTED``)."""
+
+Message = Any  # a pymavlink MAVLink_message; the generated classes are untyped for mypy
+
+GCS_SYSID = 255
+"""ArduPlane's default MAV_GCS_SYSID."""
+UINT16_MAX = 65535
+
+# MAV_CMD / MAV_RESULT numbers used throughout (re-exported so callers need no dialect).
+CMD_GUIDED_CHANGE_HEADING = int(mav.MAV_CMD_GUIDED_CHANGE_HEADING)  # 43002
+CMD_DO_SET_MODE = int(mav.MAV_CMD_DO_SET_MODE)  # 176
+CMD_ARM_DISARM = int(mav.MAV_CMD_COMPONENT_ARM_DISARM)  # 400
+CMD_SET_MESSAGE_INTERVAL = int(mav.MAV_CMD_SET_MESSAGE_INTERVAL)  # 511
+CMD_REQUEST_MESSAGE = int(mav.MAV_CMD_REQUEST_MESSAGE)  # 512
+CMD_NAV_TAKEOFF = int(mav.MAV_CMD_NAV_TAKEOFF)  # 22
+
+RESULT_ACCEPTED = int(mav.MAV_RESULT_ACCEPTED)
+RESULT_TEMPORARILY_REJECTED = int(mav.MAV_RESULT_TEMPORARILY_REJECTED)
+RESULT_DENIED = int(mav.MAV_RESULT_DENIED)
+RESULT_UNSUPPORTED = int(mav.MAV_RESULT_UNSUPPORTED)
+RESULT_FAILED = int(mav.MAV_RESULT_FAILED)
+
+HEADING_TYPE_COURSE_OVER_GROUND = 0
+HEADING_TYPE_HEADING = 1
+HEADING_TYPE_DEFAULT = 2  # cancels the heading hold
+
+RADAR_FLAG_SIMULATED = int(mav.MUAV_RADAR_FLAG_SIMULATED)
+RADAR_FLAG_RX_POSITION_VALID = int(mav.MUAV_RADAR_FLAG_RX_POSITION_VALID)
+RADAR_FLAG_RX_VELOCITY_VALID = int(mav.MUAV_RADAR_FLAG_RX_VELOCITY_VALID)
+RADAR_FLAG_LOCKSTEP = int(mav.MUAV_RADAR_FLAG_LOCKSTEP)
+
+MSG_ID_RADAR = int(mav.MAVLINK_MSG_ID_MUAV_RADAR_MEASUREMENT)
+MSG_ID_STEP = int(mav.MAVLINK_MSG_ID_MUAV_STEP)
+
+
+class PlaneMode(IntEnum):
+    """ArduPlane custom modes (HEARTBEAT.custom_mode) that the emulated aircraft uses."""
+
+    MANUAL = 0
+    CIRCLE = 1
+    RTL = 11
+    LOITER = 12
+    TAKEOFF = 13
+    GUIDED = 15
+
+
+class WireError(ValueError):
+    """A message carries values that cannot be a valid domain object (NaN, out of range)."""
+
+
+# ----------------------------------------------------------------------------- time
+
+
+def t_to_usec(t_s: float) -> int:
+    """Vehicle-clock seconds to MAVLink microseconds (rounded)."""
+    return int(round(t_s * 1e6))
+
+
+def usec_to_t(time_usec: int) -> float:
+    """MAVLink microseconds to seconds."""
+    return time_usec / 1e6
+
+
+def usec_to_step(time_usec: int, dt_s: float) -> int:
+    """Epoch index ``k`` of ``time_usec = round(k dt 1e6)``."""
+    return int(round(time_usec / (dt_s * 1e6)))
+
+
+def _ms(t_s: float) -> int:
+    return int(t_s * 1000.0) & 0xFFFFFFFF
+
+
+# ----------------------------------------------------------------------------- radar
+
+
+def _exact_inverse(value: float, forward: float, decode: Any) -> float:
+    """Among the doubles near ``forward`` return one that ``decode`` maps to ``value``."""
+    if decode(forward) == value or not math.isfinite(forward):
+        return forward
+    up = dn = forward
+    for _ in range(4):
+        up = math.nextafter(up, math.inf)
+        if decode(up) == value:
+            return up
+        dn = math.nextafter(dn, -math.inf)
+        if decode(dn) == value:
+            return dn
+    return forward
+
+
+def range_to_delay_s(range_m: float) -> float:
+    """Bistatic range [m] to the wire delay [s] that decodes back to it where possible."""
+    return _exact_inverse(range_m, range_m / SPEED_OF_LIGHT_MPS, delay_to_range_m)
+
+
+def delay_to_range_m(delay_s: float) -> float:
+    """Wire delay [s] to bistatic range [m] (same arithmetic as muav_core.measurement)."""
+    return delay_s * SPEED_OF_LIGHT_MPS
+
+
+def range_rate_to_doppler_hz(range_rate_mps: float, carrier_hz: float) -> float:
+    """Bistatic range rate [m/s] to the wire Doppler [Hz], ``f_D = -(f_c / c) rdot``."""
+    return _exact_inverse(
+        range_rate_mps,
+        -range_rate_mps * (carrier_hz / SPEED_OF_LIGHT_MPS),
+        lambda f: doppler_to_range_rate_mps(f, carrier_hz),
+    )
+
+
+def doppler_to_range_rate_mps(doppler_hz: float, carrier_hz: float) -> float:
+    """Wire Doppler [Hz] to bistatic range rate [m/s] (same arithmetic as measurement)."""
+    return -doppler_hz * (SPEED_OF_LIGHT_MPS / carrier_hz)
+
+
+def radar_to_msg(
+    meas: RadarMeasurement,
+    carrier_hz: float,
+    origin: tuple[float, float, float],
+    rx_down_m: float = 0.0,
+    rx_vd_mps: float = 0.0,
+    flags: int = RADAR_FLAG_RX_POSITION_VALID | RADAR_FLAG_RX_VELOCITY_VALID,
+) -> Message:
+    """A ``MUAV_RADAR_MEASUREMENT`` from a measurement in range units.
+
+    Parameters
+    ----------
+    meas : RadarMeasurement
+        The measurement; ``receiver_id`` travels as the sender's system id (not here).
+    carrier_hz : float
+        Carrier frequency of the transmitter.
+    origin : tuple of float
+        Geodetic (lat_deg, lon_deg, alt_m) of the base, for the receiver's lat/lon/alt.
+    rx_down_m, rx_vd_mps : float
+        Receiver's down position and velocity (the paper's model is planar).
+    flags : int
+        ``MUAV_RADAR_FLAGS`` bits.
+    """
+    lat_deg, lon_deg, alt_m = ned_to_geodetic(meas.rx_north_m, meas.rx_east_m, rx_down_m, origin)
+    return mav.MAVLink_muav_radar_measurement_message(
+        time_usec=t_to_usec(meas.t_s),
+        delay=range_to_delay_s(meas.range_m),
+        doppler=range_rate_to_doppler_hz(meas.range_rate_mps, carrier_hz),
+        carrier_freq=carrier_hz,
+        delay_std=range_to_delay_s(meas.range_std_m),
+        doppler_std=abs(range_rate_to_doppler_hz(meas.range_rate_std_mps, carrier_hz)),
+        rx_north=meas.rx_north_m,
+        rx_east=meas.rx_east_m,
+        rx_down=rx_down_m,
+        rx_vn=meas.rx_vn_mps,
+        rx_ve=meas.rx_ve_mps,
+        rx_vd=rx_vd_mps,
+        lat=int(round(lat_deg * 1e7)),
+        lon=int(round(lon_deg * 1e7)),
+        alt=int(round(alt_m * 1000.0)),
+        flags=flags,
+        target_id=meas.target_id,
+    )
+
+
+def radar_from_msg(msg: Message) -> RadarMeasurement:
+    """A measurement in range units from a ``MUAV_RADAR_MEASUREMENT``.
+
+    ``receiver_id`` is the sender's system id. Raises :class:`WireError` on
+    non-finite values or a non-positive carrier.
+    """
+    vals = (
+        msg.delay, msg.doppler, msg.carrier_freq, msg.delay_std, msg.doppler_std,
+        msg.rx_north, msg.rx_east, msg.rx_vn, msg.rx_ve,
+    )  # fmt: skip
+    if not all(math.isfinite(v) for v in vals):
+        raise WireError("MUAV_RADAR_MEASUREMENT: non-finite field")
+    if msg.carrier_freq <= 0.0:
+        raise WireError("MUAV_RADAR_MEASUREMENT: carrier_freq must be positive")
+    return RadarMeasurement(
+        t_s=usec_to_t(msg.time_usec),
+        receiver_id=int(msg.get_srcSystem()),
+        range_m=delay_to_range_m(msg.delay),
+        range_rate_mps=doppler_to_range_rate_mps(msg.doppler, msg.carrier_freq),
+        range_std_m=delay_to_range_m(msg.delay_std),
+        range_rate_std_mps=abs(doppler_to_range_rate_mps(msg.doppler_std, msg.carrier_freq)),
+        rx_north_m=float(msg.rx_north),
+        rx_east_m=float(msg.rx_east),
+        rx_vn_mps=float(msg.rx_vn),
+        rx_ve_mps=float(msg.rx_ve),
+        target_id=int(msg.target_id),
+    )
+
+
+# ----------------------------------------------------------------------------- lockstep
+
+
+def step_msg(target_system: int, time_usec: int, n_commands: int = 1) -> Message:
+    """``MUAV_STEP``: the ground station releases the step that starts at ``time_usec``."""
+    return mav.MAVLink_muav_step_message(
+        time_usec=time_usec,
+        target_system=target_system,
+        target_component=1,
+        n_commands=min(max(n_commands, 0), 255),
+    )
+
+
+# ----------------------------------------------------------------------------- heading
+
+
+def heading_deg_on_wire(heading_rad: float) -> float:
+    """The float32 degree value in [0, 360) that carries ``heading_rad`` in param2."""
+    deg32 = float(np.float32(math.degrees(heading_rad) % 360.0))
+    return 0.0 if deg32 >= 360.0 else deg32  # float32 rounding can land on 360
+
+
+def decode_heading_rad(param2_deg: float) -> float:
+    """Heading [rad] in [-pi, pi) that an aircraft flies for a received param2.
+
+    Equals ``muav_core.vehicle.command_on_wire(cmd)`` when ``param2_deg =
+    heading_deg_on_wire(cmd)``.
+    """
+    return wrap_pi_scalar(math.radians(float(np.float32(param2_deg))))
+
+
+@dataclass(frozen=True)
+class HeadingRequest:
+    """A decoded ``MAV_CMD_GUIDED_CHANGE_HEADING``.
+
+    Attributes
+    ----------
+    heading_type : int
+        0 course over ground, 1 vehicle heading, 2 cancel (HEADING_TYPE).
+    heading_rad : float
+        Decoded set-point (see :func:`decode_heading_rad`); NaN when ``result`` is not accepted.
+    accel_mps2 : float
+        Lateral acceleration limit (param3); ArduPlane clamps values <= 0 to 0.05.
+    result : int
+        ``MAV_RESULT`` ArduPlane gives the parameters alone (ACCEPTED or DENIED).
+    reason : str
+        Why it is denied ("" when accepted).
+    """
+
+    heading_type: int
+    heading_rad: float
+    accel_mps2: float
+    result: int
+    reason: str = ""
+
+
+def decode_heading_request(p1: float, p2: float, p3: float) -> HeadingRequest:
+    """Validate and decode GUIDED_CHANGE_HEADING params as ArduPlane does (NOTES.md)."""
+    if not (math.isfinite(p1) and p1 in (0.0, 1.0, 2.0)):
+        return HeadingRequest(-1, math.nan, math.nan, RESULT_DENIED, f"bad heading type {p1!r}")
+    htype = int(p1)
+    if not math.isfinite(p3):
+        return HeadingRequest(htype, math.nan, math.nan, RESULT_DENIED, "non-finite accel")
+    accel = p3 if p3 > 0.05 else 0.05
+    if htype == HEADING_TYPE_DEFAULT:
+        return HeadingRequest(htype, math.nan, accel, RESULT_ACCEPTED)
+    if not (math.isfinite(p2) and 0.0 <= p2 < 360.0):
+        return HeadingRequest(htype, math.nan, accel, RESULT_DENIED, f"bad heading {p2!r}")
+    return HeadingRequest(htype, decode_heading_rad(p2), accel, RESULT_ACCEPTED)
+
+
+def heading_command_long(
+    target_system: int,
+    heading_rad: float,
+    accel_mps2: float,
+    heading_type: int = HEADING_TYPE_HEADING,
+    target_component: int = 1,
+    confirmation: int = 0,
+) -> Message:
+    """COMMAND_LONG ``MAV_CMD_GUIDED_CHANGE_HEADING`` (p1 type, p2 float32 deg, p3 accel)."""
+    return command_long(
+        target_system, CMD_GUIDED_CHANGE_HEADING,
+        (float(heading_type), heading_deg_on_wire(heading_rad), accel_mps2),
+        target_component, confirmation,
+    )  # fmt: skip
+
+
+def heading_command_int(
+    target_system: int,
+    heading_rad: float,
+    accel_mps2: float,
+    heading_type: int = HEADING_TYPE_HEADING,
+    target_component: int = 1,
+) -> Message:
+    """COMMAND_INT ``MAV_CMD_GUIDED_CHANGE_HEADING`` (how ArduPlane handles it natively)."""
+    return mav.MAVLink_command_int_message(
+        target_system=target_system,
+        target_component=target_component,
+        frame=int(mav.MAV_FRAME_GLOBAL),
+        command=CMD_GUIDED_CHANGE_HEADING,
+        current=0,
+        autocontinue=0,
+        param1=float(heading_type),
+        param2=heading_deg_on_wire(heading_rad),
+        param3=accel_mps2,
+        param4=0.0,
+        x=0,
+        y=0,
+        z=0.0,
+    )
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def command_long(
+    target_system: int,
+    command: int,
+    params: tuple[float, ...] = (),
+    target_component: int = 1,
+    confirmation: int = 0,
+) -> Message:
+    """A COMMAND_LONG with up to seven params (the rest 0)."""
+    p = [float(v) for v in params] + [0.0] * (7 - len(params))
+    return mav.MAVLink_command_long_message(
+        target_system, target_component, command, confirmation, *p[:7]
+    )
+
+
+@dataclass(frozen=True)
+class CommandRequest:
+    """A COMMAND_LONG or COMMAND_INT as received.
+
+    Attributes
+    ----------
+    sender_sysid, sender_compid : int
+        Who sent it (the ACK goes back to them).
+    target_system, target_component : int
+        Addressee (0 = broadcast).
+    command : int
+        MAV_CMD.
+    params : tuple of float
+        param1..param7; for COMMAND_INT, x and y as raw integers in param5/6 and z in param7.
+    is_int : bool
+        Came as COMMAND_INT.
+    """
+
+    sender_sysid: int
+    sender_compid: int
+    target_system: int
+    target_component: int
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    is_int: bool
+
+
+def parse_command(msg: Message) -> CommandRequest:
+    """COMMAND_LONG / COMMAND_INT to :class:`CommandRequest`."""
+    is_int = msg.get_type() == "COMMAND_INT"
+    if is_int:
+        params = (
+            float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
+            float(msg.x), float(msg.y), float(msg.z),
+        )  # fmt: skip
+    else:
+        params = (
+            float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
+            float(msg.param5), float(msg.param6), float(msg.param7),
+        )  # fmt: skip
+    return CommandRequest(
+        sender_sysid=int(msg.get_srcSystem()),
+        sender_compid=int(msg.get_srcComponent()),
+        target_system=int(msg.target_system),
+        target_component=int(msg.target_component),
+        command=int(msg.command),
+        params=params,
+        is_int=is_int,
+    )
+
+
+def command_ack_msg(
+    command: int, result: int, target_system: int = 0, target_component: int = 0
+) -> Message:
+    """COMMAND_ACK back to the sender of a command."""
+    return mav.MAVLink_command_ack_message(
+        command=command,
+        result=result,
+        progress=0,
+        result_param2=0,
+        target_system=target_system,
+        target_component=target_component,
+    )
+
+
+@dataclass(frozen=True)
+class CommandAck:
+    """A received COMMAND_ACK: who answered, which command, which MAV_RESULT."""
+
+    sysid: int
+    command: int
+    result: int
+
+
+def parse_command_ack(msg: Message) -> CommandAck:
+    """COMMAND_ACK to :class:`CommandAck`."""
+    return CommandAck(int(msg.get_srcSystem()), int(msg.command), int(msg.result))
+
+
+def set_mode_msg(target_system: int, mode: int) -> Message:
+    """SET_MODE with an ArduPlane custom mode (base_mode = CUSTOM_MODE_ENABLED)."""
+    return mav.MAVLink_set_mode_message(
+        target_system=target_system,
+        base_mode=int(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+        custom_mode=int(mode),
+    )
+
+
+def do_set_mode_command(target_system: int, mode: int, target_component: int = 1) -> Message:
+    """COMMAND_LONG MAV_CMD_DO_SET_MODE (p1 = 1 custom, p2 = ArduPlane mode)."""
+    return command_long(
+        target_system,
+        CMD_DO_SET_MODE,
+        (float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode)),
+        target_component,
+    )
+
+
+def arm_command(target_system: int, arm: bool, target_component: int = 1) -> Message:
+    """COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM."""
+    return command_long(target_system, CMD_ARM_DISARM, (1.0 if arm else 0.0,), target_component)
+
+
+def set_message_interval_command(
+    target_system: int, msg_id: int, interval_s: float | None, target_component: int = 1
+) -> Message:
+    """MAV_CMD_SET_MESSAGE_INTERVAL: ``None`` disables the stream, ``0`` restores the default."""
+    interval_us = -1.0 if interval_s is None else float(round(interval_s * 1e6))
+    return command_long(
+        target_system, CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval_us), target_component
+    )
+
+
+def request_message_command(target_system: int, msg_id: int, target_component: int = 1) -> Message:
+    """MAV_CMD_REQUEST_MESSAGE: send ``msg_id`` once."""
+    return command_long(target_system, CMD_REQUEST_MESSAGE, (float(msg_id),), target_component)
+
+
+def message_interval_msg(msg_id: int, interval_s: float | None) -> Message:
+    """MESSAGE_INTERVAL (reply to a SET_MESSAGE_INTERVAL); ``None`` = disabled."""
+    interval_us = -1 if interval_s is None else int(round(interval_s * 1e6))
+    return mav.MAVLink_message_interval_message(message_id=msg_id, interval_us=interval_us)
+
+
+# ----------------------------------------------------------------------------- heartbeat
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """A decoded HEARTBEAT."""
+
+    sysid: int
+    compid: int
+    mav_type: int
+    autopilot: int
+    base_mode: int
+    custom_mode: int
+    system_status: int
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & int(mav.MAV_MODE_FLAG_SAFETY_ARMED))
+
+    @property
+    def is_gcs(self) -> bool:
+        """Counts as a ground station for the failsafe (sysid 255 or MAV_TYPE_GCS)."""
+        return self.sysid == GCS_SYSID or self.mav_type == int(mav.MAV_TYPE_GCS)
+
+
+def heartbeat_msg(custom_mode: int, armed: bool, system_status: int | None = None) -> Message:
+    """A fixed-wing ArduPilot HEARTBEAT with an ArduPlane custom mode."""
+    base = int(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    if armed:
+        base |= int(mav.MAV_MODE_FLAG_SAFETY_ARMED)
+    if custom_mode == PlaneMode.GUIDED:
+        base |= int(mav.MAV_MODE_FLAG_GUIDED_ENABLED)
+    if custom_mode != PlaneMode.MANUAL:
+        base |= int(mav.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    status = (
+        system_status
+        if system_status is not None
+        else int(mav.MAV_STATE_ACTIVE if armed else mav.MAV_STATE_STANDBY)
+    )
+    return mav.MAVLink_heartbeat_message(
+        type=int(mav.MAV_TYPE_FIXED_WING),
+        autopilot=int(mav.MAV_AUTOPILOT_ARDUPILOTMEGA),
+        base_mode=base,
+        custom_mode=int(custom_mode),
+        system_status=status,
+        mavlink_version=3,
+    )
+
+
+def gcs_heartbeat_msg() -> Message:
+    """A ground-station HEARTBEAT (MAV_TYPE_GCS, no autopilot)."""
+    return mav.MAVLink_heartbeat_message(
+        type=int(mav.MAV_TYPE_GCS),
+        autopilot=int(mav.MAV_AUTOPILOT_INVALID),
+        base_mode=0,
+        custom_mode=0,
+        system_status=int(mav.MAV_STATE_ACTIVE),
+        mavlink_version=3,
+    )
+
+
+def parse_heartbeat(msg: Message) -> Heartbeat:
+    """HEARTBEAT to :class:`Heartbeat`."""
+    return Heartbeat(
+        sysid=int(msg.get_srcSystem()),
+        compid=int(msg.get_srcComponent()),
+        mav_type=int(msg.type),
+        autopilot=int(msg.autopilot),
+        base_mode=int(msg.base_mode),
+        custom_mode=int(msg.custom_mode),
+        system_status=int(msg.system_status),
+    )
+
+
+# ----------------------------------------------------------------------------- telemetry
+
+
+def _cdeg(angle_rad: float) -> int:
+    """Angle to centidegrees in [0, 36000)."""
+    c = int(round(math.degrees(angle_rad) % 360.0 * 100.0))
+    return 0 if c >= 36000 else c
+
+
+def _clamp_i16(v: float) -> int:
+    return max(-32768, min(32767, int(round(v))))
+
+
+@dataclass(frozen=True)
+class GlobalPosition:
+    """A decoded GLOBAL_POSITION_INT, with the local NED position about the base.
+
+    ``course_rad`` is None when the sender reports ``hdg`` unknown.
+    """
+
+    sysid: int
+    t_boot_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    relative_alt_m: float
+    north_m: float
+    east_m: float
+    down_m: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    course_rad: float | None
+
+
+def global_position_msg(
+    t_s: float,
+    north_m: float,
+    east_m: float,
+    down_m: float,
+    vn_mps: float,
+    ve_mps: float,
+    vd_mps: float,
+    origin: tuple[float, float, float],
+) -> Message:
+    """GLOBAL_POSITION_INT from a local NED state; ``hdg`` is the course over ground."""
+    lat_deg, lon_deg, alt_m = ned_to_geodetic(north_m, east_m, down_m, origin)
+    moving = math.hypot(vn_mps, ve_mps) > 1e-6
+    hdg = _cdeg(math.atan2(ve_mps, vn_mps)) if moving else UINT16_MAX
+    return mav.MAVLink_global_position_int_message(
+        time_boot_ms=_ms(t_s),
+        lat=int(round(lat_deg * 1e7)),
+        lon=int(round(lon_deg * 1e7)),
+        alt=int(round(alt_m * 1000.0)),
+        relative_alt=int(round(-down_m * 1000.0)),
+        vx=_clamp_i16(vn_mps * 100.0),
+        vy=_clamp_i16(ve_mps * 100.0),
+        vz=_clamp_i16(vd_mps * 100.0),
+        hdg=hdg,
+    )
+
+
+def parse_global_position(msg: Message, origin: tuple[float, float, float]) -> GlobalPosition:
+    """GLOBAL_POSITION_INT to :class:`GlobalPosition` (local NED about ``origin``)."""
+    lat_deg = msg.lat * 1e-7
+    lon_deg = msg.lon * 1e-7
+    alt_m = msg.alt * 1e-3
+    n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, origin)
+    return GlobalPosition(
+        sysid=int(msg.get_srcSystem()),
+        t_boot_s=msg.time_boot_ms / 1000.0,
+        lat_deg=lat_deg,
+        lon_deg=lon_deg,
+        alt_m=alt_m,
+        relative_alt_m=msg.relative_alt * 1e-3,
+        north_m=n,
+        east_m=e,
+        down_m=d,
+        vn_mps=msg.vx / 100.0,
+        ve_mps=msg.vy / 100.0,
+        vd_mps=msg.vz / 100.0,
+        course_rad=None if msg.hdg == UINT16_MAX else wrap_pi_scalar(math.radians(msg.hdg / 100.0)),
+    )
+
+
+@dataclass(frozen=True)
+class Hud:
+    """A decoded VFR_HUD: vehicle heading [rad, -pi..pi), speeds, altitude."""
+
+    sysid: int
+    airspeed_mps: float
+    groundspeed_mps: float
+    heading_rad: float
+    alt_m: float
+    climb_mps: float
+    throttle_pct: int
+
+
+def vfr_hud_msg(
+    airspeed_mps: float,
+    groundspeed_mps: float,
+    heading_rad: float,
+    alt_m: float,
+    climb_mps: float = 0.0,
+    throttle_pct: int = 50,
+) -> Message:
+    """VFR_HUD; ``heading`` is the vehicle heading in integer degrees [0, 360)."""
+    hdg = int(round(math.degrees(heading_rad) % 360.0)) % 360
+    return mav.MAVLink_vfr_hud_message(
+        airspeed=airspeed_mps,
+        groundspeed=groundspeed_mps,
+        heading=hdg,
+        throttle=throttle_pct,
+        alt=alt_m,
+        climb=climb_mps,
+    )
+
+
+def parse_vfr_hud(msg: Message) -> Hud:
+    """VFR_HUD to :class:`Hud`."""
+    return Hud(
+        sysid=int(msg.get_srcSystem()),
+        airspeed_mps=float(msg.airspeed),
+        groundspeed_mps=float(msg.groundspeed),
+        heading_rad=wrap_pi_scalar(math.radians(msg.heading)),
+        alt_m=float(msg.alt),
+        climb_mps=float(msg.climb),
+        throttle_pct=int(msg.throttle),
+    )
+
+
+@dataclass(frozen=True)
+class Attitude:
+    """A decoded ATTITUDE [rad, rad/s]."""
+
+    sysid: int
+    t_boot_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    yaw_rate_radps: float
+
+
+def attitude_msg(
+    t_s: float, roll_rad: float, pitch_rad: float, yaw_rad: float, yaw_rate_radps: float
+) -> Message:
+    """ATTITUDE; ``yaw`` in [-pi, pi)."""
+    return mav.MAVLink_attitude_message(
+        time_boot_ms=_ms(t_s),
+        roll=roll_rad,
+        pitch=pitch_rad,
+        yaw=wrap_pi_scalar(yaw_rad),
+        rollspeed=0.0,
+        pitchspeed=0.0,
+        yawspeed=yaw_rate_radps,
+    )
+
+
+def parse_attitude(msg: Message) -> Attitude:
+    """ATTITUDE to :class:`Attitude`."""
+    return Attitude(
+        sysid=int(msg.get_srcSystem()),
+        t_boot_s=msg.time_boot_ms / 1000.0,
+        roll_rad=float(msg.roll),
+        pitch_rad=float(msg.pitch),
+        yaw_rad=float(msg.yaw),
+        yaw_rate_radps=float(msg.yawspeed),
+    )
+
+
+@dataclass(frozen=True)
+class SysStatus:
+    """A decoded SYS_STATUS; the emulated aircraft reports its input-error counters here.
+
+    ``errors_comm`` = all rejected frames; ``errors_count1..4`` = bad CRC, unknown
+    message ids, truncated or oversized frames, commands with non-finite or
+    out-of-range values.
+    """
+
+    sysid: int
+    prearm_ok: bool
+    load_pct: float
+    errors_comm: int
+    errors_count: tuple[int, int, int, int]
+
+
+_SENSORS = (
+    int(mav.MAV_SYS_STATUS_SENSOR_3D_GYRO)
+    | int(mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
+    | int(mav.MAV_SYS_STATUS_SENSOR_GPS)
+    | int(mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL)
+    | int(mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION)
+    | int(mav.MAV_SYS_STATUS_SENSOR_YAW_POSITION)
+    | int(mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+)
+
+
+def sys_status_msg(
+    prearm_ok: bool,
+    load_pct: float,
+    errors_comm: int,
+    errors_count: tuple[int, int, int, int] = (0, 0, 0, 0),
+) -> Message:
+    """SYS_STATUS with healthy simulated sensors and the input-error counters."""
+    sensors = _SENSORS | (int(mav.MAV_SYS_STATUS_PREARM_CHECK) if prearm_ok else 0)
+
+    def u16(v: int) -> int:
+        return min(max(int(v), 0), UINT16_MAX)
+
+    return mav.MAVLink_sys_status_message(
+        onboard_control_sensors_present=sensors | int(mav.MAV_SYS_STATUS_PREARM_CHECK),
+        onboard_control_sensors_enabled=sensors,
+        onboard_control_sensors_health=sensors,
+        load=u16(round(load_pct * 10.0)),
+        voltage_battery=12600,
+        current_battery=-1,
+        battery_remaining=-1,
+        drop_rate_comm=0,
+        errors_comm=u16(errors_comm),
+        errors_count1=u16(errors_count[0]),
+        errors_count2=u16(errors_count[1]),
+        errors_count3=u16(errors_count[2]),
+        errors_count4=u16(errors_count[3]),
+    )
+
+
+def parse_sys_status(msg: Message) -> SysStatus:
+    """SYS_STATUS to :class:`SysStatus`."""
+    return SysStatus(
+        sysid=int(msg.get_srcSystem()),
+        prearm_ok=bool(msg.onboard_control_sensors_health & int(mav.MAV_SYS_STATUS_PREARM_CHECK)),
+        load_pct=msg.load / 10.0,
+        errors_comm=int(msg.errors_comm),
+        errors_count=(
+            int(msg.errors_count1),
+            int(msg.errors_count2),
+            int(msg.errors_count3),
+            int(msg.errors_count4),
+        ),
+    )
+
+
+def system_time_msg(t_s: float, unix_epoch_usec: int) -> Message:
+    """SYSTEM_TIME: boot time ``t_s`` and UNIX time ``unix_epoch_usec + t_s`` (0 = unknown)."""
+    unix = unix_epoch_usec + t_to_usec(t_s) if unix_epoch_usec > 0 else 0
+    return mav.MAVLink_system_time_message(time_unix_usec=unix, time_boot_ms=_ms(t_s))
+
+
+def parse_system_time(msg: Message) -> tuple[float, float | None]:
+    """SYSTEM_TIME to (boot time [s], UNIX time [s] or None when unknown)."""
+    unix = None if msg.time_unix_usec == 0 else msg.time_unix_usec / 1e6
+    return msg.time_boot_ms / 1000.0, unix
+
+
+# ----------------------------------------------------------------------------- statustext
+
+SEVERITY_EMERGENCY = int(mav.MAV_SEVERITY_EMERGENCY)
+SEVERITY_CRITICAL = int(mav.MAV_SEVERITY_CRITICAL)
+SEVERITY_WARNING = int(mav.MAV_SEVERITY_WARNING)
+SEVERITY_NOTICE = int(mav.MAV_SEVERITY_NOTICE)
+SEVERITY_INFO = int(mav.MAV_SEVERITY_INFO)
+
+
+def statustext_msg(text: str, severity: int = SEVERITY_INFO) -> Message:
+    """STATUSTEXT, text truncated to the 50 bytes the message holds."""
+    return mav.MAVLink_statustext_message(
+        severity=severity, text=text.encode("utf-8", "replace")[:50], id=0, chunk_seq=0
+    )
+
+
+def parse_statustext(msg: Message) -> tuple[int, str]:
+    """STATUSTEXT to (severity, text)."""
+    text = msg.text
+    if isinstance(text, bytes | bytearray):
+        text = bytes(text).decode("utf-8", "replace")
+    return int(msg.severity), str(text).rstrip("\x00")
