@@ -100,7 +100,6 @@ def run_bench(args: argparse.Namespace) -> int:
         return 0
     print(f"{'planner':8} {'cost':8} {'n':>3} {'median_ms':>10} {'p90_ms':>10}")
     for r in rows:
-        print(
-            f"{r['planner']:8} {r['cost']:8} {r['n']:>3} {r['median_ms']:>10.4f} {r['p90_ms']:>10.4f}"
-        )
+        cells = f"{r['planner']:8} {r['cost']:8} {r['n']:>3}"
+        print(f"{cells} {r['median_ms']:>10.4f} {r['p90_ms']:>10.4f}")
     return 0

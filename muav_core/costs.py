@@ -129,6 +129,40 @@ def spd4_inverse_diag_t(pt: F64) -> F64:
     return np.asarray(np.where(np.isfinite(d).all(axis=0), d, np.inf), dtype=np.float64)
 
 
+def spd4_inverse_t(pt: F64) -> tuple[F64, F64]:
+    """Packed inverse and log-determinant of packed SPD matrices, component-first.
+
+    Returns ``(inv (10, ...), logdet (...))``; NaN-free only for positive-definite input
+    (callers check ``logdet``).
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _spd4_cholesky(pt)
+        m00, m11, m22, m33 = 1.0 / l00, 1.0 / l11, 1.0 / l22, 1.0 / l33
+        m10 = -l10 * m00 * m11
+        m21 = -l21 * m11 * m22
+        m20 = -(l20 * m00 + l21 * m10) * m22
+        m32 = -l32 * m22 * m33
+        m31 = -(l31 * m11 + l32 * m21) * m33
+        m30 = -(l30 * m00 + l31 * m10 + l32 * m20) * m33
+        # inv = M^T M with M = L^{-1} lower triangular; packed order (i >= j).
+        inv = np.stack(
+            [
+                m00 * m00 + m10 * m10 + m20 * m20 + m30 * m30,
+                m11 * m10 + m21 * m20 + m31 * m30,
+                m22 * m20 + m32 * m30,
+                m33 * m30,
+                m11 * m11 + m21 * m21 + m31 * m31,
+                m22 * m21 + m32 * m31,
+                m33 * m31,
+                m22 * m22 + m32 * m32,
+                m33 * m32,
+                m33 * m33,
+            ]
+        )
+        logdet = np.log(l00 * l11 * l22 * l33) * 2.0
+    return inv, np.asarray(np.where(np.isnan(logdet), -np.inf, logdet), dtype=np.float64)
+
+
 def spd4_inverse_diag_logdet(p: F64) -> tuple[F64, F64]:
     """Diagonal of the inverse and log-determinant of packed 4x4 SPD matrices.
 
@@ -275,6 +309,128 @@ def objective_from_information_t(problem: Problem, info_t: F64) -> F64:
 def objective_from_information(problem: Problem, info_packed: F64) -> F64:
     """Objective (always minimised) from the summed packed information (..., 10)."""
     return objective_from_information_t(problem, np.moveaxis(info_packed, -1, 0))
+
+
+def uav_factors(problem: Problem, headings_rad: ArrayLike, uav: int) -> F64:
+    """Square-root factors ``U = [g / sigma_r, h / sigma_rdot]`` of one receiver's information.
+
+    ``I(psi) = U U^T``; shape (G, 4, 2) for G candidate headings. For the info cost
+    (horizon 1 only) the rows are referred to time k (times ``A^{-1}``).
+    """
+    if problem.cost == "info" and problem.horizon != 1:
+        raise ValueError("factors of the info cost exist for horizon 1 only")
+    psi = np.asarray(headings_rad, dtype=np.float64)
+    V = problem.airspeed_mps[uav]
+    vel = np.stack([V * np.cos(psi), V * np.sin(psi)], axis=-1) + problem.wind_mps
+    pos = problem.pos_m[uav] + problem.dt_s * vel
+    g, h = measurement.jacobian_rows(problem.x_pred, pos[:, None, :], vel[:, None, :])
+    if problem.cost == "info":
+        g = g @ problem.A_inv_powers[0]
+        h = h @ problem.A_inv_powers[0]
+    return np.stack(
+        [g[:, 0] * math.sqrt(problem.inv_var_range), h[:, 0] * math.sqrt(problem.inv_var_rate)],
+        axis=-1,
+    )
+
+
+_ROW_PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
+
+
+def info_logdet_pairs(U1: F64, U2: F64) -> F64:
+    r"""``log det(U1 U1^T + U2 U2^T)`` for every pair of two receivers' candidates.
+
+    With two receivers the received information is :math:`M M^T`, :math:`M = [U_1\ U_2]`
+    (4 x 4), so :math:`\log\det = 2 \log|\det M|`; Laplace expansion of
+    :math:`\det M` by complementary 2 x 2 minors makes all G1 x G2 pairs one
+    matrix product.
+
+    Parameters
+    ----------
+    U1, U2 : ndarray, shapes (G1, 4, 2) and (G2, 4, 2)
+
+    Returns
+    -------
+    ndarray, shape (G1, G2); ``-inf`` where singular.
+    """
+
+    def minors(U: F64) -> F64:
+        return np.stack(
+            [U[:, r, 0] * U[:, q, 1] - U[:, q, 0] * U[:, r, 1] for r, q in _ROW_PAIRS], axis=-1
+        )
+
+    m1, m2 = minors(U1), minors(U2)
+    # Complement of pair (r, q) and the sign of the permutation (r, q, complement).
+    comp = [5, 4, 3, 2, 1, 0]
+    sign = np.array([1.0, -1.0, 1.0, 1.0, -1.0, 1.0])
+    det = m1 @ (m2[:, comp] * sign).T
+    with np.errstate(divide="ignore"):
+        return np.asarray(2.0 * np.log(np.abs(det)), dtype=np.float64)
+
+
+def _packed_quadratic_coeffs(U: F64) -> F64:
+    """Coefficients c with ``(U^T M U)_{kl} = sum_q M_packed[q] c[q, (k, l)]``.
+
+    U has shape (G, 4, 2); returns (10, G * 3) for (k, l) in (00, 01, 11).
+    """
+    G = U.shape[0]
+    out = np.empty((10, G, 3))
+    for q, (i, j) in enumerate(zip(PACK_I, PACK_J, strict=True)):
+        for c, (k, l) in enumerate(((0, 0), (0, 1), (1, 1))):
+            v = U[:, i, k] * U[:, j, l]
+            if i != j:
+                v = v + U[:, j, k] * U[:, i, l]
+            out[q, :, c] = v
+    return out.reshape(10, G * 3)
+
+
+def objective_rank2_last(problem: Problem, prefix_info_t: F64, U_last: F64) -> F64:
+    r"""Objective of every (prefix, last-receiver heading) pair by a rank-2 update.
+
+    With ``C = Y_pred + sum of the prefix receivers' information`` and the last
+    receiver's factor ``U`` (``I = U U^T``), the determinant lemma and Woodbury give
+
+    .. math::
+
+        \log\det(C + U U^T) = \log\det C + \log\det(I_2 + U^T C^{-1} U)
+
+        \mathrm{tr}\,W (C + U U^T)^{-1} = \mathrm{tr}\,W C^{-1}
+            - \mathrm{tr}\big[(I_2 + U^T C^{-1} U)^{-1} U^T C^{-1} W C^{-1} U\big]
+
+    so the inner loop over the last receiver's G headings is one matrix product
+    and a few 2x2 operations. Trace and entropy costs only.
+
+    Parameters
+    ----------
+    prefix_info_t : ndarray, shape (10, P)
+        Summed packed information of the other receivers, component-first.
+    U_last : ndarray, shape (G, 4, 2)
+        From :func:`uav_factors`.
+
+    Returns
+    -------
+    ndarray, shape (P, G)
+    """
+    C = prefix_info_t + problem.Y_pred_packed[:, None]
+    Cinv, logdetC = spd4_inverse_t(C)  # (10, P), (P,)
+    coeffs = _packed_quadratic_coeffs(U_last)  # (10, 3G)
+    G = U_last.shape[0]
+    W = (Cinv.T @ coeffs).reshape(-1, G, 3)
+    w00, w01, w11 = 1.0 + W[..., 0], W[..., 1], 1.0 + W[..., 2]
+    det2 = w00 * w11 - w01 * w01
+    if problem.cost == "entropy":
+        with np.errstate(invalid="ignore", divide="ignore"):
+            logdet = logdetC[:, None] + np.log(det2)
+        return np.asarray(0.5 * (4.0 * _LOG_2PIE - np.where(np.isnan(logdet), -np.inf, logdet)))
+    Cm = unpack(Cinv.T)  # (P, 4, 4)
+    Wt = problem.weights
+    CWC = pack(np.einsum("pij,j,pjk->pik", Cm, Wt, Cm))  # (P, 10)
+    V = (CWC @ coeffs).reshape(-1, G, 3)
+    tr_c = np.einsum("j,pj->p", Wt, np.diagonal(Cm, axis1=1, axis2=2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = (w11 * V[..., 0] - 2.0 * w01 * V[..., 1] + w00 * V[..., 2]) / det2
+        val = tr_c[:, None] - corr
+    ok = np.isfinite(logdetC)[:, None] & (det2 > 0) & np.isfinite(val)
+    return np.asarray(np.where(ok, val, np.inf), dtype=np.float64)
 
 
 def objective(problem: Problem, headings_rad: ArrayLike) -> F64:

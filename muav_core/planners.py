@@ -20,7 +20,8 @@ maximum change of heading per step relative to each aircraft's current heading.
 
     and command the minimiser :math:`\psi_i = \pi - \hat\theta` (the objective
     is always minimised, so ``info`` -- maximised -- uses its negation, which is
-    the paper's maximiser :math:`-\hat\theta`). Samples are referred to their
+    the paper's maximiser :math:`-\hat\theta`; for ``info`` the fitted samples
+    are the paper's :math:`\det\mathcal{J}` itself, eq. 13). Samples are referred to their
     mean first (the cost varies by well under 1% over a turn). With a turn limit
     the minimiser is clamped to the nearer end of the feasible arc, which is the
     constrained minimiser of the fitted sinusoid. A flat fit keeps the previous
@@ -160,11 +161,22 @@ def brute(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
             f"planner.max_candidates = {cfg.max_candidates:,}; coarsen planner.grid_step_deg "
             f"or use the ml / guarded planner"
         )
-    # Per-aircraft information tables, component-first: the joint information is their sum.
-    tables = np.ascontiguousarray(costs.uav_information(problem, grid.T).transpose(1, 2, 0))
-    best_idx, best_val = joint_grid_argmin(
-        tables, lambda info: costs.objective_from_information_t(problem, info), cfg.chunk_candidates
-    )
+    if problem.cost != "info":
+        best_idx, best_val = _brute_rank2(problem, grid, cfg.chunk_candidates)
+    elif N == 2 and problem.horizon == 1:
+        obj = -costs.info_logdet_pairs(
+            costs.uav_factors(problem, grid[0], 0), costs.uav_factors(problem, grid[1], 1)
+        )
+        best_idx = int(np.argmin(obj))
+        best_val = float(obj.flat[best_idx])
+    else:
+        # Per-aircraft information tables, component-first: the joint information is their sum.
+        tables = np.ascontiguousarray(costs.uav_information(problem, grid.T).transpose(1, 2, 0))
+        best_idx, best_val = joint_grid_argmin(
+            tables,
+            lambda info: costs.objective_from_information_t(problem, info),
+            cfg.chunk_candidates,
+        )
     strides = G ** np.arange(N - 1, -1, -1)
     digits = (best_idx // strides) % G
     cmd = grid[np.arange(N), digits]
@@ -233,6 +245,33 @@ def joint_grid_argmin(
     return best_idx, best_val
 
 
+def _brute_rank2(problem: costs.Problem, grid: F64, chunk: int) -> tuple[int, float]:
+    """Joint grid minimum with the last aircraft handled by a rank-2 update (trace, entropy)."""
+    N, G = grid.shape
+    U_last = costs.uav_factors(problem, grid[N - 1], N - 1)
+    if N == 1:
+        obj = costs.objective_rank2_last(problem, np.zeros((10, 1)), U_last)[0]
+        j = int(np.argmin(obj))
+        return j, float(obj[j])
+    tables = np.ascontiguousarray(
+        costs.uav_information(problem, grid[: N - 1].T, np.arange(N - 1)).transpose(1, 2, 0)
+    )  # (N-1, 10, G)
+    n_prefix = G ** (N - 1)
+    strides = G ** np.arange(N - 2, -1, -1)
+    per_chunk = max(1, chunk // G)
+    best_val, best_idx = math.inf, 0
+    for start in range(0, n_prefix, per_chunk):
+        flat = np.arange(start, min(n_prefix, start + per_chunk))
+        info = tables[0][:, (flat // strides[0]) % G]
+        for i in range(1, N - 1):
+            info = info + tables[i][:, (flat // strides[i]) % G]
+        obj = costs.objective_rank2_last(problem, info, U_last)  # (P, G)
+        j = int(np.argmin(obj))
+        if obj.flat[j] < best_val:
+            best_val, best_idx = float(obj.flat[j]), int(flat[j // G]) * G + j % G
+    return best_idx, best_val
+
+
 def _ml_headings(
     problem: costs.Problem, team: Team, cfg: PlannerConfig, base_cmd: F64
 ) -> tuple[F64, int]:
@@ -245,6 +284,11 @@ def _ml_headings(
     # Candidate j for aircraft i: all others at base, aircraft i at t_j.
     info = total[None, None, :] - base_info[None, :, :] + samples  # (m, N, 10)
     J = costs.objective_from_information(problem, info)  # (m, N)
+    if problem.cost == "info":
+        # Fit the paper's own criterion, det J (eq. 13), not its log: the sinusoid
+        # model is of det J, and fitting it tracks brute force closer (README).
+        # Scaling by the best sample leaves the phase unchanged and avoids overflow.
+        J = -np.exp(-(J - J.min(axis=0, keepdims=True)))
     psi = ml_minimiser(J, base_cmd)
     return _clamp_to_arc(psi, team.heading_rad, _max_turn(cfg)), m * N
 

@@ -47,7 +47,7 @@ class Truth:
         tau = t_s - k * self.dt_s
         x = self.states[k]
         if tau == 0.0:
-            return x.copy()
+            return np.array(x, dtype=np.float64)
         out: FloatArray = motion.transition(tau) @ x
         return out
 

@@ -46,8 +46,10 @@ def test_bad_key_is_named(tmp_path, extra, key):
 
 
 def test_bad_value_in_existing_table(tmp_path):
-    text = (REPO / "scenarios" / "paper.toml").read_text().replace(
-        "range_var_m2 = 10.0", "range_var_m2 = -1.0"
+    text = (
+        (REPO / "scenarios" / "paper.toml")
+        .read_text()
+        .replace("range_var_m2 = 10.0", "range_var_m2 = -1.0")
     )
     p = tmp_path / "s.toml"
     p.write_text(text)
@@ -66,7 +68,16 @@ def test_cli_reports_bad_file_and_runs_nothing(tmp_path):
     p = _write(tmp_path, "\n[planner]\nml_samples = 2\n")
     out = tmp_path / "out"
     res = subprocess.run(
-        [sys.executable, "-m", "muav_core.cli", "simulate", "--scenario", str(p), "--out", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "muav_core.cli",
+            "simulate",
+            "--scenario",
+            str(p),
+            "--out",
+            str(out),
+        ],
         capture_output=True,
         text=True,
         timeout=120,

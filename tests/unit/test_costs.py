@@ -68,7 +68,9 @@ def test_entropy_equals_filterpy_and_block_form(paper, paper_tracker, paper_team
 
 
 @pytest.mark.parametrize("horizon", [1, 3])
-def test_info_is_logdet_of_received_information(paper, paper_tracker, paper_team, candidates, horizon):
+def test_info_is_logdet_of_received_information(
+    paper, paper_tracker, paper_team, candidates, horizon
+):
     scen = paper.replace(planner=paper.planner.__class__(info_horizon=horizon))
     est = paper_tracker.estimate
     problem = costs.make_problem(est, paper_team.pos_m, paper_team.airspeed_mps, scen, "info")

@@ -47,7 +47,9 @@ def test_process_noise_models():
 
 
 def test_transition_composes():
-    np.testing.assert_allclose(motion.transition(0.3) @ motion.transition(0.7), motion.transition(1.0))
+    np.testing.assert_allclose(
+        motion.transition(0.3) @ motion.transition(0.7), motion.transition(1.0)
+    )
 
 
 def test_truth_between_steps_is_cv(paper):

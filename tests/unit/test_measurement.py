@@ -90,6 +90,6 @@ def test_conversions_round_trip(delay_s, carrier_hz, doppler_hz):
 def test_conversion_constants():
     assert float(measurement.delay_to_range(1e-6)) == pytest.approx(SPEED_OF_LIGHT_MPS * 1e-6)
     # Closing target (negative range rate) gives positive Doppler: f_D = -(f_c / c) rdot.
-    assert float(measurement.range_rate_to_doppler(-SPEED_OF_LIGHT_MPS / 1e9, 1e9)) == pytest.approx(
-        1.0
-    )
+    assert float(
+        measurement.range_rate_to_doppler(-SPEED_OF_LIGHT_MPS / 1e9, 1e9)
+    ) == pytest.approx(1.0)

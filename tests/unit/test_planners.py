@@ -52,7 +52,9 @@ def test_joint_grid_argmin_finds_known_minimum():
 def test_brute_is_grid_optimum(paper, paper_tracker, paper_team, cost):
     scen = paper.replace(planner=PlannerConfig(grid_step_deg=10.0))
     res = planners.plan("brute", cost, paper_tracker.estimate, paper_team, scen)
-    problem = costs.make_problem(paper_tracker.estimate, paper_team.pos_m, paper_team.airspeed_mps, scen, cost)
+    problem = costs.make_problem(
+        paper_tracker.estimate, paper_team.pos_m, paper_team.airspeed_mps, scen, cost
+    )
     g = np.radians(np.arange(36) * 10.0)
     a, b = np.meshgrid(g, g, indexing="ij")
     obj = costs.objective(problem, np.stack([a.ravel(), b.ravel()], axis=1))
@@ -124,7 +126,9 @@ def test_max_turn_is_honoured(paper, paper_tracker, planner):
 def test_ml_decomposition_equals_direct_evaluation(paper, paper_tracker):
     """The per-aircraft information split used by ml/guarded is exact."""
     team = _random_team(6, 11)
-    problem = costs.make_problem(paper_tracker.estimate, team.pos_m, team.airspeed_mps, paper, "trace")
+    problem = costs.make_problem(
+        paper_tracker.estimate, team.pos_m, team.airspeed_mps, paper, "trace"
+    )
     base = team.prev_cmd_rad
     info = costs.uav_information(problem, base)
     cand = base.copy()
@@ -137,7 +141,9 @@ def test_ml_decomposition_equals_direct_evaluation(paper, paper_tracker):
 def test_team_from_measurements_recovers_heading(paper):
     from muav_core.types import RadarMeasurement
 
-    m = RadarMeasurement(0.0, 1, 1.0, 0.0, 1.0, 1.0, 5.0, 6.0, 10 * math.cos(0.3) + 1, 10 * math.sin(0.3) - 2)
+    m = RadarMeasurement(
+        0.0, 1, 1.0, 0.0, 1.0, 1.0, 5.0, 6.0, 10 * math.cos(0.3) + 1, 10 * math.sin(0.3) - 2
+    )
     team = planners.Team.from_measurements([m], [0.0], 1.0, -2.0)
     assert team.heading_rad[0] == pytest.approx(0.3, abs=1e-12)
     assert team.airspeed_mps[0] == pytest.approx(10.0)

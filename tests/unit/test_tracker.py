@@ -35,8 +35,14 @@ def test_update_equals_plain_filterpy_ekf(paper):
         pos = np.array([[m.rx_north_m, m.rx_east_m] for m in ms])
         vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in ms])
         z = np.array([ms[0].range_m, ms[1].range_m, ms[0].range_rate_mps, ms[1].range_rate_mps])
-        ref.update(z, measurement.jacobian, measurement.measure, R=10.0 * np.eye(4),
-                   args=(pos, vel), hx_args=(pos, vel))
+        ref.update(
+            z,
+            measurement.jacobian,
+            measurement.measure,
+            R=10.0 * np.eye(4),
+            args=(pos, vel),
+            hx_args=(pos, vel),
+        )
         rep = tr.update(ms)
         assert rep.applied == (1, 2)
     np.testing.assert_allclose(tr.estimate.x, ref.x, rtol=1e-12)
