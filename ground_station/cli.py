@@ -1,0 +1,279 @@
+"""``muav gcs``, ``muav demo`` and ``muav replay``."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ground_station.clock import Clock, LockstepClock, RealtimeClock
+from ground_station.loop import GroundStation, StationConfig
+from ground_station.replay import check, read_sidecar, resend, write_sidecar
+from ground_station.runner import TARGET_SYSID, Mirror, StationRunner, stderr_if_tty
+from muav_core.config import COSTS, PLANNERS, Scenario, load_scenario
+from muav_core.mavlink.links import Link, LinkError, TlogWriter, open_link
+from muav_core.report import write_run
+from muav_core.world import make_truth
+
+
+def register(sub: Any) -> None:
+    g = sub.add_parser("gcs", help="ground station: track and command the team over MAVLink")
+    _common(g)
+    src = g.add_mutually_exclusive_group()
+    src.add_argument("--listen", default=None, metavar="URL",
+                     help="one socket for the whole team (default udpin:0.0.0.0:14550)")
+    src.add_argument("--vehicle", action="append", default=None, metavar="URL",
+                     help="one link per aircraft (repeat), e.g. udpout:127.0.0.1:14551")
+    g.add_argument("--tlog", type=Path, default=None, help="tlog file (default OUT/gcs.tlog)")
+    g.add_argument("--max-wall", type=float, default=math.inf, metavar="S",
+                   help="stop after S seconds of wall time")
+    g.add_argument("--idle-timeout", type=float, default=10.0, metavar="S",
+                   help="stop when no packet arrived for S wall seconds (after the first)")
+    g.set_defaults(func=run_gcs)
+
+    d = sub.add_parser("demo", help="emulated fleet + ground station on loopback")
+    _common(d)
+    d.add_argument("--speedup", type=float, default=10.0,
+                   help="fleet speed-up with --clock realtime (default 10)")
+    d.set_defaults(func=run_demo, out=None)
+
+    r = sub.add_parser("replay", help="re-check a tlog's decisions, or re-send its traffic")
+    r.add_argument("tlog", type=Path)
+    r.add_argument("--out", type=Path, default=None, help="write the recomputed run here")
+    r.add_argument("--to", default=None, metavar="URL",
+                   help="re-send the aircraft traffic to URL (e.g. udpout:127.0.0.1:14550)")
+    r.add_argument("--speed", type=float, default=1.0, help="time scale for --to (default 1)")
+    r.add_argument("--scenario", default=None, help="override the sidecar's scenario")
+    r.add_argument("--planner", choices=PLANNERS, default=None)
+    r.add_argument("--cost", choices=COSTS, default=None)
+    r.add_argument("--seed", type=int, default=None)
+    r.add_argument("--no-figures", action="store_true")
+    r.set_defaults(func=run_replay)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper", help="'paper' or a scenario TOML file")
+    p.add_argument("--planner", choices=PLANNERS, default="ml")
+    p.add_argument("--cost", choices=COSTS, default="trace")
+    p.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="vehicle seconds to plan (default: the scenario's duration)")
+    p.add_argument("--clock", choices=("auto", "lockstep", "realtime"), default="auto",
+                   help="auto follows the aircraft's LOCKSTEP flag")
+    p.add_argument("--out", type=Path, help="output directory")
+    p.add_argument("--mirror", default=None, metavar="URL",
+                   help=f"forward traffic and the target estimate (sysid {TARGET_SYSID})")
+    p.add_argument("--no-truth", action="store_true",
+                   help="never report error figures against the scenario's truth")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+
+
+def _clock(name: str) -> Clock | None:
+    if name == "lockstep":
+        return LockstepClock()
+    if name == "realtime":
+        return RealtimeClock()
+    return None
+
+
+def _spec(spec: str) -> str:
+    """Scenario spec as stored in the sidecar: 'paper' or an absolute path."""
+    return spec if spec == "paper" else str(Path(spec).resolve())
+
+
+@contextlib.contextmanager
+def _links(urls: list[str]) -> Iterator[list[Link]]:
+    opened: list[Link] = []
+    try:
+        for u in urls:
+            opened.append(open_link(u))
+        yield opened
+    finally:
+        for lk in opened:
+            lk.close()
+
+
+def _open_or_explain(url: str, cmd: str, source_system: int = 255) -> Link:
+    try:
+        return open_link(url, source_system=source_system)
+    except LinkError as exc:
+        raise SystemExit(f"muav {cmd}: {exc}") from exc
+    except OSError as exc:
+        hint = " (is another ground station using that port?)" if exc.errno == 98 else ""
+        raise SystemExit(f"muav {cmd}: cannot open {url}: {exc.strerror}{hint}") from exc
+
+
+def run_station(
+    scenario: Scenario,
+    scenario_spec: str,
+    args: argparse.Namespace,
+    links: list[Link],
+    cmd: str,
+    max_wall_s: float = math.inf,
+    idle_timeout_s: float = 10.0,
+) -> tuple[int, dict[str, Any]]:
+    """Run a ground station on open links until the scenario's steps are planned."""
+    seed = scenario.seed if args.seed is None else args.seed
+    steps = scenario.steps if args.duration is None else int(round(args.duration / scenario.dt_s))
+    config = StationConfig(planner=args.planner, cost=args.cost, seed=seed)
+    truth = None if args.no_truth else make_truth(scenario, seed, extra_steps=max(2, steps))
+    st = GroundStation(scenario, config, clock=_clock(args.clock), truth=truth)
+    out_dir: Path = args.out
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tlog_path: Path = getattr(args, "tlog", None) or out_dir / "gcs.tlog"
+    mirror = None
+    if args.mirror:
+        mirror = Mirror(_open_or_explain(args.mirror, cmd, TARGET_SYSID), scenario.base.origin)
+    meta_run = {"scenario": _spec(scenario_spec), "planner": args.planner, "cost": args.cost,
+                "seed": seed, "truth": truth is not None, "gcs_sysid": config.gcs_sysid}
+    write_sidecar(tlog_path, meta_run)
+    with TlogWriter(tlog_path) as tlog:
+        runner = StationRunner(st, links, tlog=tlog, mirror=mirror,
+                               status=None if args.quiet else (stderr_if_tty() or sys.stderr))
+        res = runner.run(lambda s: s.counters.steps >= steps, max_wall_s=max_wall_s,
+                         idle_timeout_s=idle_timeout_s)
+        records_tlog = tlog.records
+    if mirror is not None:
+        mirror.link.close()
+    if not st.records:
+        print(f"muav {cmd}: no planning step completed ({res.reason}); heard "
+              f"{len(st.team.aircraft)} aircraft", file=sys.stderr)
+        return 1, {}
+    lat = np.asarray(st.last_tick_latency_ms)
+    meta: dict[str, Any] = {
+        "planner": args.planner,
+        "cost": args.cost,
+        "seed": seed,
+        "wall_s": res.wall_s,
+        "clock": st.clock.name if st.clock is not None else "none",
+        "ended": res.reason,
+        "tlog": str(tlog_path),
+        "tlog_records": records_tlog,
+        "rejected": st.rejected(),
+        "unplanned_steps": st.counters.unplanned_steps,
+        "command_retries": st.counters.retries,
+        "tick_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,
+        "aircraft": {
+            str(a.sysid): {"packets": a.packets, "radar": a.radar, "drops": a.drops,
+                           "rejoins": a.rejoins, "degraded": a.degraded, "mode": a.mode_name}
+            for a in st.team.aircraft.values()
+        },
+    }
+    summary = write_run(out_dir, scenario, meta, st.records, figures=not args.no_figures)
+    code = 0 if st.counters.steps >= steps else 1
+    return code, summary
+
+
+def run_gcs(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    if args.out is None:
+        raise SystemExit("muav gcs: --out DIR is required")
+    urls = args.vehicle or [args.listen or "udpin:0.0.0.0:14550"]
+    links = [_open_or_explain(u, "gcs") for u in urls]
+    try:
+        code, summary = run_station(scenario, args.scenario, args, links, "gcs",
+                                    max_wall_s=args.max_wall, idle_timeout_s=args.idle_timeout)
+    finally:
+        for lk in links:
+            lk.close()
+    if summary:
+        print(json.dumps(summary, indent=2))
+        print(f"outputs in {args.out}/ (summary.json, steps.csv, figures, gcs.tlog)")
+    return code
+
+
+def fleet_command(
+    scenario_spec: str, gcs_port: int, clock: str, seed: int, speedup: float
+) -> list[str]:
+    """The ``muav vehicles`` command line that the demo starts."""
+    return [
+        sys.executable, "-m", "muav_core.cli", "vehicles",
+        "--scenario", scenario_spec,
+        "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+        "--clock", clock,
+        "--seed", str(seed),
+        "--speedup", str(speedup),
+    ]  # fmt: skip
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    seed = scenario.seed if args.seed is None else args.seed
+    args.out = args.out or Path("out/demo")
+    clock = "lockstep" if args.clock in ("auto", "lockstep") else "realtime"
+    link = _open_or_explain("udpin:127.0.0.1:0", "demo")
+    port = link.local_address[1]
+    cmd = fleet_command(_spec(args.scenario), port, clock, seed, args.speedup)
+    if args.duration is not None:
+        cmd += ["--duration", str(args.duration)]
+    t0 = time.perf_counter()
+    fleet = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=dict(os.environ))
+    try:
+        code, summary = run_station(scenario, args.scenario, args, [link], "demo",
+                                    idle_timeout_s=5.0)
+    finally:
+        link.close()
+        fleet.terminate()
+        try:
+            fleet.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            fleet.kill()
+            fleet.wait()
+    if summary:
+        keys = ("scenario", "planner", "cost", "seed", "steps", "n_vehicles", "mean_trace_P",
+                "final_trace_P", "pos_rmse_m", "vel_rmse_mps", "planner_ms_mean", "wall_s",
+                "clock", "tlog")
+        print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+        print(f"demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/")
+    return code
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    if not args.tlog.exists():
+        print(f"muav replay: {args.tlog}: no such file", file=sys.stderr)
+        return 2
+    if args.to:
+        link = _open_or_explain(args.to, "replay")
+        try:
+            n = resend(args.tlog, link, speed=args.speed)
+        finally:
+            link.close()
+        print(f"re-sent {n} packets to {args.to}")
+        return 0
+    side = read_sidecar(args.tlog)
+    spec = args.scenario or side.get("scenario") or "paper"
+    scenario = load_scenario(spec)
+    seed = args.seed if args.seed is not None else int(side.get("seed", scenario.seed))
+    config = StationConfig(
+        planner=args.planner or side.get("planner", "ml"),
+        cost=args.cost or side.get("cost", "trace"),
+        seed=seed,
+        gcs_sysid=int(side.get("gcs_sysid", 255)),
+    )
+    truth = make_truth(scenario, seed, extra_steps=max(2, scenario.steps)) if side.get(
+        "truth", True) else None
+    t0 = time.perf_counter()
+    res = check(args.tlog, scenario, config, truth)
+    wall = time.perf_counter() - t0
+    if args.out is not None and res.station.records:
+        meta = {"planner": config.planner, "cost": config.cost, "seed": seed, "wall_s": wall,
+                "replay_of": str(args.tlog), "replay_ok": res.ok,
+                "rejected": res.station.rejected()}
+        write_run(args.out, scenario, meta, res.station.records, figures=not args.no_figures)
+    if not res.ok:
+        print(f"muav replay: {res.mismatch}", file=sys.stderr)
+        return 1
+    print(f"replay ok: {len(res.logged)} set-points over {len(res.station.records)} steps "
+          f"match the log ({wall:.2f} s)")
+    return 0

@@ -1,0 +1,122 @@
+"""When a planning tick fires: three small clocks over the vehicles' time.
+
+The ground station never takes its loop time from the host. Radar epochs
+``t_k = k dt`` come from the aircraft; a clock only decides *when* the epoch
+``k`` is complete enough to plan on. Each clock answers two questions:
+
+``ready(...)``
+    Asked after every inbound message and on every poll: should the oldest open
+    epoch be planned now?
+``on_forced(...)``
+    What happens to the aircraft that did not report before a forced tick.
+
+:class:`LockstepClock`
+    The world waits for us, so an epoch is complete when every live aircraft
+    has reported. An aircraft that has not reported after ``wait_host_s`` of host
+    time (the world cannot advance without us, so vehicle time stands still)
+    is dropped; it rejoins when it is heard again.
+:class:`RealtimeClock`
+    Complete as above, or once the vehicles' clock has passed ``t_k +
+    grace_s`` (later measurements of ``k`` are stale), or after ``wait_host_s``
+    of host time as a last resort. Missing aircraft are not dropped at a tick:
+    a lost datagram is not a lost aircraft (silence decides that, see
+    :class:`~ground_station.team.TeamRegistry`).
+:class:`ReplayClock`
+    Never ready on its own: replay ticks exactly where the logged run ticked,
+    at the first logged outbound set-point or MUAV_STEP after that epoch's
+    measurements (see :mod:`ground_station.replay`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class EpochView:
+    """What a clock sees of the oldest open epoch.
+
+    Attributes
+    ----------
+    t_s : float
+        The epoch's time of validity [s, vehicle clock].
+    reported : frozenset of int
+        Sysids whose measurement of this epoch arrived.
+    expected : frozenset of int
+        Sysids currently live.
+    vehicle_s : float
+        The team's vehicle clock (latest time heard) [s].
+    opened_host_s : float or None
+        Host time the epoch's first measurement arrived (None in replay) [s].
+    """
+
+    t_s: float
+    reported: frozenset[int]
+    expected: frozenset[int]
+    vehicle_s: float
+    opened_host_s: float | None
+
+    @property
+    def complete(self) -> bool:
+        return self.expected <= self.reported
+
+
+class LockstepClock:
+    """Tick when every live aircraft reported; a host timeout drops the missing ones."""
+
+    name = "lockstep"
+    drops_missing = True
+
+    def __init__(self, wait_host_s: float = 1.0) -> None:
+        self.wait_host_s = wait_host_s
+
+    def ready(self, ep: EpochView, host_s: float | None) -> bool:
+        if ep.complete:
+            return True
+        return (
+            host_s is not None
+            and ep.opened_host_s is not None
+            and host_s - ep.opened_host_s >= self.wait_host_s
+        )
+
+
+class RealtimeClock:
+    """Tick when complete, when vehicle time passed ``t_k + grace_s``, or on a host timeout."""
+
+    name = "realtime"
+    drops_missing = False
+
+    def __init__(self, grace_s: float = 0.5, wait_host_s: float = 1.0) -> None:
+        self.grace_s = grace_s
+        self.wait_host_s = wait_host_s
+
+    def ready(self, ep: EpochView, host_s: float | None) -> bool:
+        if ep.complete or ep.vehicle_s >= ep.t_s + self.grace_s:
+            return True
+        return (
+            host_s is not None
+            and ep.opened_host_s is not None
+            and host_s - ep.opened_host_s >= self.wait_host_s
+        )
+
+
+class ReplayClock:
+    """Ticks only when told to (at the logged run's own tick points)."""
+
+    name = "replay"
+    drops_missing = False
+
+    def ready(self, ep: EpochView, host_s: float | None) -> bool:
+        return False
+
+
+Clock = LockstepClock | RealtimeClock | ReplayClock
+
+
+def next_deadline(clock: Clock, opened_host_s: float | None) -> float:
+    """Host time at which ``clock`` forces the open epoch (inf when never)."""
+    wait = getattr(clock, "wait_host_s", None)
+    if wait is None or opened_host_s is None:
+        return math.inf
+    return opened_host_s + float(wait)

@@ -1,0 +1,435 @@
+"""The ground station's protocol core: ingest -> estimate -> plan -> command.
+
+Sans-I/O in the manner of aioquic: :class:`GroundStation` is fed decoded MAVLink
+messages with :meth:`~GroundStation.receive` and asked for due work with
+:meth:`~GroundStation.poll`; both return the messages to send as
+:class:`Outbound` items. It never reads a clock. The vehicles' clock (radar
+times of validity, SYSTEM_TIME, telemetry boot times) is the loop time; the host
+time ``host_s`` that the real-time adapter passes in only paces retransmissions,
+heartbeats and the last-resort timeouts of :mod:`ground_station.clock`, and is
+``None`` in replay.
+
+A planning tick for the epoch ``t_k`` (fired by the clock):
+
+1. the epoch's measurements, one per live receiver, ordered by sysid, go to
+   :func:`muav_core.simulate.decide` -- the very step ``muav simulate`` runs --
+   which predicts the track to ``t_k``, applies them (each carries its
+   receiver's own state at ``t_k``) and plans;
+2. each planned aircraft gets ``MAV_CMD_GUIDED_CHANGE_HEADING`` (COMMAND_LONG,
+   p1 = 1 vehicle heading, p2 degrees, p3 = ``fleet.heading_accel_mps2``), tracked
+   until its COMMAND_ACK, retransmitted a bounded number of times, then the
+   aircraft is marked degraded;
+3. in lockstep, every live aircraft then gets ``MUAV_STEP(t_k)``: the world
+   may advance to ``t_{k+1}``.
+
+Measurements of an epoch that was already planned are stale: counted, never
+applied. An aircraft that goes silent is left out of planning (the rest keep
+flying their plan) and rejoins when it is heard again.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ground_station.clock import Clock, EpochView, LockstepClock, RealtimeClock, next_deadline
+from ground_station.team import Aircraft, TeamRegistry
+from muav_core import vehicle
+from muav_core.config import Scenario
+from muav_core.mavlink import translate as tr
+from muav_core.report import StepRecord
+from muav_core.simulate import Decision, decide, initial_commands, record_of
+from muav_core.tracker import Tracker
+from muav_core.types import RadarMeasurement
+from muav_core.world import Truth
+
+Message = Any
+
+
+@dataclass(frozen=True)
+class Outbound:
+    """A message to send: to one aircraft (``sysid``) or to every known one (``None``)."""
+
+    sysid: int | None
+    msg: Message
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """Ground-station settings (everything but the scenario).
+
+    Attributes
+    ----------
+    planner, cost : str
+        Names as in ``muav simulate``.
+    seed : int
+        Seed of the tracker's prior (and of the truth used for error figures).
+    heartbeat_period_s : float
+        GCS HEARTBEAT period, on the vehicle clock and on the host clock,
+        whichever comes first (at 10x speed-up the aircraft's 5 s failsafe is
+        0.5 s of wall time).
+    set_guided : bool
+        Send GUIDED to armed aircraft in another mode.
+    expect_scenario_team : bool
+        Until first heard (or given up by a clock timeout), the aircraft the
+        scenario describes (sysids 1..N) count as expected at every epoch, so the
+        first tick does not fire on whichever aircraft spoke first.
+    """
+
+    planner: str = "ml"
+    cost: str = "trace"
+    seed: int = 0
+    gcs_sysid: int = tr.GCS_SYSID
+    heartbeat_period_s: float = 1.0
+    silent_after_s: float = 3.0
+    host_silent_after_s: float = 2.0
+    ack_timeout_s: float = 0.25
+    max_retries: int = 3
+    set_guided: bool = True
+    expect_scenario_team: bool = True
+
+
+@dataclass
+class _Epoch:
+    k: int
+    t_s: float
+    meas: dict[int, RadarMeasurement] = field(default_factory=dict)
+    lockstep: bool = False
+    opened_host_s: float | None = None
+
+
+@dataclass
+class Counters:
+    """Traffic and rejection counts (shown in the status line and the summary)."""
+
+    received: int = 0
+    radar: int = 0
+    stale: int = 0
+    bad_radar: int = 0
+    duplicates: int = 0
+    commands: int = 0
+    retries: int = 0
+    steps: int = 0
+    unplanned_steps: int = 0
+
+
+class GroundStation:
+    """The ground station's state machine (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        dt, planner options, wind, the fleet's heading acceleration and, for the
+        aircraft it describes (sysid i + 1 is ``vehicles[i]``), the initial
+        headings that stand for "previous command" before the first decision.
+    config : StationConfig
+    clock : Clock or None
+        None follows the aircraft: lockstep when their radar messages carry the
+        LOCKSTEP flag, realtime otherwise.
+    truth : Truth or None
+        For error figures only (emulated runs); None writes NaN truth columns.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        config: StationConfig,
+        clock: Clock | None = None,
+        truth: Truth | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.config = config
+        self.clock: Clock | None = clock
+        self.truth = truth
+        self.team = TeamRegistry(
+            silent_after_s=config.silent_after_s,
+            host_silent_after_s=config.host_silent_after_s,
+            ack_timeout_s=config.ack_timeout_s,
+            max_retries=config.max_retries,
+            gcs_sysid=config.gcs_sysid,
+        )
+        self.tracker = Tracker.from_scenario(scenario, config.seed)
+        self.prev_cmd: dict[int, float] = initial_commands(scenario)
+        self.records: list[StepRecord] = []
+        self.decisions: list[tuple[int, dict[int, float]]] = []  # (k, {sysid: cmd_rad})
+        self.counters = Counters()
+        self.simulated = True  # every radar so far says it was synthesised from a truth
+        self._open: dict[int, _Epoch] = {}
+        self._last_k = -1
+        self._last_hb_vehicle_s = -math.inf
+        self._last_hb_host_s = -math.inf
+        self._hb_pending = True
+        self.last_planner_ms = math.nan
+        self.last_tick_latency_ms: list[float] = []
+
+    # ------------------------------------------------------------------ ingest
+    def receive(self, msg: Message, route: object = None, host_s: float | None = None) -> list[
+        Outbound
+    ]:
+        """Ingest one decoded message from an aircraft; returns what to send now."""
+        sysid = int(msg.get_srcSystem())
+        if sysid == self.config.gcs_sysid:
+            return []
+        out: list[Outbound] = []
+        self.counters.received += 1
+        was_live = sysid in self.team.aircraft and self.team.aircraft[sysid].live
+        ac = self.team.heard(sysid, route, -math.inf if host_s is None else host_s)
+        if not was_live and ac.rejoins and ac.last_cmd_rad is not None:
+            out += self._heading(ac, ac.last_cmd_rad, host_s)  # rejoined: restate its set-point
+        mtype = msg.get_type()
+        if mtype == "MUAV_RADAR_MEASUREMENT":
+            out += self._radar(ac, msg, host_s)
+        elif mtype == "HEARTBEAT":
+            out += self._heartbeat(ac, msg, host_s)
+        elif mtype == "COMMAND_ACK":
+            a = tr.parse_command_ack(msg)
+            settled = self.team.ack(ac, a.command, a.result)
+            if (
+                a.command == tr.CMD_GUIDED_CHANGE_HEADING
+                and a.result in (tr.RESULT_TEMPORARILY_REJECTED, tr.RESULT_FAILED)
+                and settled is not None
+            ):
+                # Not in GUIDED: ask for it; the set-point is restated on the mode change.
+                out.append(Outbound(sysid, tr.do_set_mode_command(sysid, tr.PlaneMode.GUIDED)))
+        elif mtype == "SYSTEM_TIME":
+            boot_s, _unix = tr.parse_system_time(msg)
+            self.team.timed(ac, boot_s)
+        elif mtype in ("GLOBAL_POSITION_INT", "ATTITUDE"):
+            self.team.timed(ac, msg.time_boot_ms / 1000.0)
+        # Silence on the vehicle clock is judged on every message, so a replay of
+        # the same inbound traffic drops and readmits aircraft at the same points.
+        self.team.check_silence(None)
+        out += self._tick_ready(host_s)
+        out += self._heartbeat_due(host_s)
+        return out
+
+    def _radar(self, ac: Aircraft, msg: Message, host_s: float | None) -> list[Outbound]:
+        self.counters.radar += 1
+        ac.radar += 1
+        try:
+            m = tr.radar_from_msg(msg)
+        except tr.WireError:
+            self.counters.bad_radar += 1
+            return []
+        flags = int(msg.flags)
+        if not flags & tr.RADAR_FLAG_SIMULATED:
+            self.simulated = False
+        if self.clock is None:
+            self.clock = LockstepClock() if flags & tr.RADAR_FLAG_LOCKSTEP else RealtimeClock()
+        self.team.timed(ac, m.t_s)
+        k = tr.usec_to_step(int(msg.time_usec), self.scenario.dt_s)
+        if k <= self._last_k:
+            self.counters.stale += 1  # its epoch was already planned
+            return []
+        ep = self._open.get(k)
+        if ep is None:
+            ep = self._open[k] = _Epoch(k=k, t_s=m.t_s, opened_host_s=host_s)
+        if ac.sysid in ep.meas:
+            self.counters.duplicates += 1
+            return []
+        ep.meas[ac.sysid] = m
+        ep.lockstep = ep.lockstep or bool(flags & tr.RADAR_FLAG_LOCKSTEP)
+        return []
+
+    def _heartbeat(self, ac: Aircraft, msg: Message, host_s: float | None) -> list[Outbound]:
+        hb = tr.parse_heartbeat(msg)
+        if hb.is_gcs:
+            return []
+        prev_mode = ac.custom_mode
+        self.team.heartbeat(ac, hb.custom_mode, hb.armed)
+        out: list[Outbound] = []
+        guided = hb.custom_mode == tr.PlaneMode.GUIDED
+        if not guided and hb.armed and self.config.set_guided:
+            out.append(Outbound(ac.sysid, tr.do_set_mode_command(ac.sysid, tr.PlaneMode.GUIDED)))
+        changed = prev_mode is not None and prev_mode != hb.custom_mode
+        if guided and changed and ac.last_cmd_rad is not None:
+            # Any mode change drops ArduPlane's heading hold: restate the set-point.
+            out += self._heading(ac, ac.last_cmd_rad, host_s)
+        return out
+
+    # ------------------------------------------------------------------ timers
+    def poll(self, host_s: float | None) -> list[Outbound]:
+        """Due work on the host clock: retries, silence, forced ticks, heartbeats."""
+        out: list[Outbound] = []
+        if host_s is not None:
+            for ac, p in self.team.due_retries(host_s):
+                self.counters.retries += 1
+                out.append(
+                    Outbound(
+                        ac.sysid,
+                        tr.command_long(ac.sysid, p.command, p.params, 1, p.attempts - 1),
+                    )
+                )
+        self.team.check_silence(host_s)
+        out += self._tick_ready(host_s)
+        out += self._heartbeat_due(host_s)
+        return out
+
+    def next_deadline(self, host_s: float) -> float:
+        """Host time by which :meth:`poll` should be called next."""
+        d = min(host_s + 0.1, self._last_hb_host_s + self.config.heartbeat_period_s)
+        if self._open and self.clock is not None:
+            d = min(d, next_deadline(self.clock, self._open[min(self._open)].opened_host_s))
+        return d
+
+    def _heartbeat_due(self, host_s: float | None) -> list[Outbound]:
+        period = self.config.heartbeat_period_s
+        by_vehicle = self.team.vehicle_s - self._last_hb_vehicle_s >= period
+        by_host = host_s is not None and host_s - self._last_hb_host_s >= period
+        if not (self._hb_pending or by_vehicle or by_host) or not self.team.aircraft:
+            return []
+        self._hb_pending = False
+        self._last_hb_vehicle_s = self.team.vehicle_s
+        if host_s is not None:
+            self._last_hb_host_s = host_s
+        return [Outbound(None, tr.gcs_heartbeat_msg())]
+
+    # ------------------------------------------------------------------ planning
+    def _expected(self) -> frozenset[int]:
+        ids = set(self.team.live_ids())
+        if self.config.expect_scenario_team:
+            ids |= set(range(1, self.scenario.n_vehicles + 1)) - set(self.team.aircraft)
+        return frozenset(ids)
+
+    def _drop_missing(self, ep: _Epoch) -> None:
+        for sysid in sorted(self._expected() - set(ep.meas)):
+            self.team.give_up(sysid, f"no measurement at t={ep.t_s:g} s")
+
+    def _view(self, ep: _Epoch) -> EpochView:
+        return EpochView(
+            t_s=ep.t_s,
+            reported=frozenset(ep.meas),
+            expected=self._expected(),
+            vehicle_s=self.team.vehicle_s,
+            opened_host_s=ep.opened_host_s,
+        )
+
+    def _tick_ready(self, host_s: float | None) -> list[Outbound]:
+        out: list[Outbound] = []
+        while self._open and self.clock is not None:
+            ep = self._open[min(self._open)]
+            view = self._view(ep)
+            if not self.clock.ready(view, host_s):
+                break
+            if not view.complete and self.clock.drops_missing:
+                self._drop_missing(ep)
+            out += self._tick(ep, host_s)
+        return out
+
+    def force_tick(self, host_s: float | None = None) -> list[Outbound]:
+        """Plan the oldest open epoch now, whatever the clock says (replay).
+
+        A lockstep epoch is only ever forced by the timeout that drops the
+        aircraft missing from it, so those are dropped here too.
+        """
+        if not self._open:
+            return []
+        ep = self._open[min(self._open)]
+        if ep.lockstep:
+            self._drop_missing(ep)
+        return self._tick(ep, host_s)
+
+    @property
+    def open_epochs(self) -> int:
+        return len(self._open)
+
+    @property
+    def oldest_open_k(self) -> int:
+        """Index of the oldest epoch awaiting its tick (-1 when none)."""
+        return min(self._open) if self._open else -1
+
+    def _prev_for(self, m: RadarMeasurement) -> float:
+        prev = self.prev_cmd.get(m.receiver_id)
+        if prev is None:
+            # An aircraft the scenario does not describe: its current heading (u - w).
+            w = self.scenario.wind
+            prev = math.atan2(m.rx_ve_mps - w.ve_mps, m.rx_vn_mps - w.vn_mps)
+            self.prev_cmd[m.receiver_id] = prev
+        return prev
+
+    def _tick(self, ep: _Epoch, host_s: float | None) -> list[Outbound]:
+        t0 = time.perf_counter()  # instrumentation only (latency figures), never loop time
+        del self._open[ep.k]
+        self._last_k = max(self._last_k, ep.k)
+        # Older epochs than this one can no longer be planned: their late measurements are stale.
+        for k in [k for k in self._open if k < ep.k]:
+            self.counters.stale += len(self._open.pop(k).meas)
+        meas = [ep.meas[s] for s in sorted(ep.meas)]
+        prev = {m.receiver_id: self._prev_for(m) for m in meas}
+        self.counters.steps += 1
+        out: list[Outbound] = []
+        d = self._decide(meas, prev) if meas else None
+        if d is None or d.team.n == 0:
+            self.counters.unplanned_steps += 1
+        else:
+            used = [m for m in meas if m.receiver_id in d.team.receiver_ids]
+            truth_x = (
+                self.truth.at(ep.t_s)
+                if self.truth is not None and self.simulated
+                else np.full(4, math.nan)
+            )
+            self.records.append(record_of(d, truth_x, used))
+            self.last_planner_ms = d.planner_ms
+            cmds: dict[int, float] = {}
+            for rid, c in zip(d.team.receiver_ids, d.result.cmd_rad, strict=True):
+                self.prev_cmd[rid] = float(c)
+                cmds[rid] = float(c)
+                out += self._heading(self.team.aircraft[rid], float(c), host_s)
+            self.decisions.append((ep.k, cmds))
+        if ep.lockstep:
+            usec = tr.t_to_usec(ep.t_s)
+            n_by_id = {rid: 1 for rid in (d.team.receiver_ids if d is not None else ())}
+            for sysid in self.team.live_ids():
+                out.append(Outbound(sysid, tr.step_msg(sysid, usec, n_by_id.get(sysid, 0))))
+        self.last_tick_latency_ms.append((time.perf_counter() - t0) * 1e3)
+        return out
+
+    def _decide(self, meas: list[RadarMeasurement], prev: dict[int, float]) -> Decision:
+        cfg = self.config
+        return decide(self.tracker, meas, prev, cfg.planner, cfg.cost, self.scenario)
+
+    def _heading(self, ac: Aircraft, cmd_rad: float, host_s: float | None) -> list[Outbound]:
+        accel = self.scenario.fleet.heading_accel_mps2
+        msg = tr.heading_command_long(ac.sysid, cmd_rad, accel)
+        params = (
+            float(tr.HEADING_TYPE_HEADING),
+            tr.heading_deg_on_wire(cmd_rad),
+            accel,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        )
+        sent_s = -math.inf if host_s is None else host_s
+        self.team.sent(ac, tr.CMD_GUIDED_CHANGE_HEADING, params, sent_s)
+        ac.last_cmd_rad = cmd_rad
+        self.counters.commands += 1
+        return [Outbound(ac.sysid, msg)]
+
+    # ------------------------------------------------------------------ reporting
+    def status_line(self) -> str:
+        """One line: vehicle time, aircraft and link health, trace P, planner time."""
+        est = self.tracker.estimate
+        c = self.counters
+        return (
+            f"t={self.team.vehicle_s:7.1f}s step={c.steps:5d} | {self.team.status()} | "
+            f"trP={float(np.trace(est.P)):9.2f} | plan {self.last_planner_ms:6.3f} ms | "
+            f"rx {c.received} cmd {c.commands} retry {c.retries} stale {c.stale}"
+        )
+
+    def rejected(self) -> dict[str, int]:
+        """Rejected measurements by reason (tracker's plus the loop's own)."""
+        out = dict(self.tracker.rejected)
+        out["stale"] = out.get("stale", 0) + self.counters.stale
+        out["bad_wire"] = self.counters.bad_radar
+        out["duplicate"] = out.get("duplicate", 0) + self.counters.duplicates
+        return out
+
+
+def expected_wire_command(cmd_rad: float) -> float:
+    """The heading an aircraft flies for ``cmd_rad`` (float32 degrees on the wire)."""
+    return vehicle.command_on_wire(cmd_rad)

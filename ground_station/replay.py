@@ -1,0 +1,168 @@
+"""Replay of a ground-station tlog: re-check the decisions, or re-send the traffic.
+
+:func:`check` feeds the logged inbound traffic, in order, to a fresh
+:class:`~ground_station.loop.GroundStation` driven by a
+:class:`~ground_station.clock.ReplayClock`, and compares every heading set-point
+it decides with the ones the logged run sent (first transmissions only:
+retransmissions carry ``confirmation > 0``). The replay ticks where the logged
+run ticked: at the first logged outbound set-point or ``MUAV_STEP`` after an
+epoch's measurements. Nothing else is taken from the outbound side.
+
+:func:`resend` re-sends the logged aircraft traffic (inbound packets) to a link
+with its original timing, scaled by ``speed``, so a stock ground station can
+watch a past run.
+
+Each tlog written by ``muav gcs`` has a sidecar ``<tlog>.json`` naming the
+scenario, planner, cost and seed; the command line can override each.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ground_station.clock import ReplayClock
+from ground_station.loop import GroundStation, Outbound, StationConfig
+from muav_core.config import Scenario
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import Link, read_tlog
+from muav_core.world import Truth
+
+
+def sidecar_path(tlog: str | Path) -> Path:
+    """``run.tlog`` -> ``run.tlog.json``."""
+    p = Path(tlog)
+    return p.with_name(p.name + ".json")
+
+
+def write_sidecar(tlog: str | Path, meta: dict[str, Any]) -> None:
+    sidecar_path(tlog).write_text(json.dumps(meta, indent=2) + "\n")
+
+
+def read_sidecar(tlog: str | Path) -> dict[str, Any]:
+    p = sidecar_path(tlog)
+    if not p.exists():
+        return {}
+    data: dict[str, Any] = json.loads(p.read_text())
+    return data
+
+
+@dataclass(frozen=True)
+class SetPoint:
+    """One heading set-point: which step (when known), which aircraft, param2 degrees."""
+
+    k: int
+    sysid: int
+    deg: float
+
+
+@dataclass
+class ReplayResult:
+    """Outcome of :func:`check`."""
+
+    station: GroundStation
+    logged: list[SetPoint] = field(default_factory=list)
+    recomputed: list[SetPoint] = field(default_factory=list)
+    mismatch: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.mismatch is None and len(self.logged) > 0
+
+
+def _is_first_heading(msg: Any) -> bool:
+    return (
+        msg.get_type() == "COMMAND_LONG"
+        and int(msg.command) == tr.CMD_GUIDED_CHANGE_HEADING
+        and int(msg.confirmation) == 0
+    )
+
+
+def check(
+    tlog: str | Path,
+    scenario: Scenario,
+    config: StationConfig,
+    truth: Truth | None = None,
+) -> ReplayResult:
+    """Re-run estimator and planner on the logged inbound traffic; compare set-points.
+
+    The comparison is exact on the float32 degrees that travelled in param2.
+    ``mismatch`` names the first differing step, or says how the counts differ.
+    """
+    st = GroundStation(scenario, config, clock=ReplayClock(), truth=truth)
+    res = ReplayResult(station=st)
+    step_of_tick = -1
+
+    def collect(out: list[Outbound]) -> None:
+        for o in out:
+            if _is_first_heading(o.msg):
+                res.recomputed.append(SetPoint(step_of_tick, int(o.msg.target_system),
+                                               float(o.msg.param2)))
+
+    for _t_us, sent, msg in read_tlog(tlog):
+        if sent:
+            marker = _is_first_heading(msg) or msg.get_type() == "MUAV_STEP"
+            if marker and st.open_epochs:
+                step_of_tick = st.oldest_open_k
+                collect(st.force_tick(None))
+            if _is_first_heading(msg):
+                res.logged.append(SetPoint(-1, int(msg.target_system), float(msg.param2)))
+            continue
+        collect(st.receive(msg, None, None))
+    while st.open_epochs:  # measurements after the last logged tick: planned, not compared
+        st.force_tick(None)
+    res.mismatch = _compare(res.logged, res.recomputed)
+    return res
+
+
+def _compare(logged: list[SetPoint], recomputed: list[SetPoint]) -> str | None:
+    for i, (a, b) in enumerate(zip(logged, recomputed, strict=False)):
+        if a.sysid != b.sysid or a.deg != b.deg:
+            return (
+                f"first mismatch at step {b.k} (set-point #{i}): logged sysid {a.sysid} "
+                f"{a.deg!r} deg, recomputed sysid {b.sysid} {b.deg!r} deg"
+            )
+    if len(logged) > len(recomputed):
+        return f"the log has {len(logged) - len(recomputed)} set-points the replay did not decide"
+    if not logged:
+        return "no heading set-points in the log"
+    return None
+
+
+def resend(
+    tlog: str | Path,
+    link: Link,
+    speed: float = 1.0,
+    sleep: Callable[[float], None] = time.sleep,
+    monotonic: Callable[[], float] = time.monotonic,
+    max_packets: int | None = None,
+) -> int:
+    """Re-send the logged aircraft packets with their original timing / ``speed``.
+
+    Returns the number of packets sent. Our own logged packets are not re-sent:
+    the watcher is shown the aircraft, not an old ground station's commands.
+    """
+    if not speed > 0 or not math.isfinite(speed):
+        raise ValueError("speed must be a positive number")
+    t0_us: int | None = None
+    start = monotonic()
+    n = 0
+    for t_us, sent, msg in read_tlog(tlog):
+        if sent:
+            continue
+        if t0_us is None:
+            t0_us = t_us
+        due = start + (t_us - t0_us) / 1e6 / speed
+        wait = due - monotonic()
+        if wait > 0:
+            sleep(wait)
+        link.send_bytes(bytes(msg.get_msgbuf()))
+        n += 1
+        if max_packets is not None and n >= max_packets:
+            break
+    return n

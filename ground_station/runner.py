@@ -1,0 +1,215 @@
+"""The socket adapter around :class:`~ground_station.loop.GroundStation`.
+
+The only part of the ground station that reads the host's clock
+(``time.monotonic`` for timeouts and heartbeat pacing, ``time.time`` once for
+the tlog's epoch). It drains every link without blocking, feeds each message to
+the protocol core, sends what the core returns, writes every packet in and out
+to the tlog, and forwards the aircraft's traffic plus the target estimate to an
+optional mirror.
+
+The tlog is stamped ``epoch + vehicle time``: the vehicle clock, not the host's,
+so a lockstep run that took 3 s of wall time logs its 900 s of flight, and
+``muav replay --to`` re-sends it with the aircraft's own timing.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+from ground_station.loop import GroundStation, Outbound
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import Link, TlogWriter, wait_readable
+
+TARGET_SYSID = 251
+"""System id under which the mirror publishes the target estimate (aircraft use 1..250)."""
+
+
+class Mirror:
+    """Forward aircraft traffic and publish the target estimate as its own MAVLink system.
+
+    The target appears as system :data:`TARGET_SYSID` with a HEARTBEAT
+    (MAV_TYPE_GROUND_ROVER) and a GLOBAL_POSITION_INT at the estimate's position
+    and velocity, which stock ground stations (MAVProxy, QGroundControl) draw on
+    their map like any vehicle.
+
+    Parameters
+    ----------
+    link : Link
+        A link opened with ``source_system = TARGET_SYSID``.
+    origin : tuple of float
+        Geodetic (lat, lon, alt) of the base, the local frame's origin.
+    """
+
+    def __init__(self, link: Link, origin: tuple[float, float, float]) -> None:
+        self.link = link
+        self.origin = origin
+        self.forwarded = 0
+        self.published = 0
+        self._hb = tr.mav.MAVLink_heartbeat_message(
+            type=int(tr.mav.MAV_TYPE_GROUND_ROVER),
+            autopilot=int(tr.mav.MAV_AUTOPILOT_GENERIC),
+            base_mode=0,
+            custom_mode=0,
+            system_status=int(tr.mav.MAV_STATE_ACTIVE),
+            mavlink_version=3,
+        )
+
+    def forward(self, msg: Any) -> None:
+        self.link.send_bytes(bytes(msg.get_msgbuf()))
+        self.forwarded += 1
+
+    def publish(self, t_s: float, x: Any) -> None:
+        """Send the target at estimate ``x = [n, e, vn, ve]`` valid at ``t_s``."""
+        self.link.send(self._hb)
+        self.link.send(
+            tr.global_position_msg(
+                t_s, float(x[0]), float(x[1]), 0.0, float(x[2]), float(x[3]), 0.0, self.origin
+            )
+        )
+        self.published += 1
+
+
+@dataclass
+class RunResult:
+    """How a run ended."""
+
+    reason: str
+    wall_s: float
+
+
+class StationRunner:
+    """Drive a :class:`GroundStation` over real links (the real-time adapter).
+
+    Parameters
+    ----------
+    station : GroundStation
+    links : list of Link
+        One ``udpin`` link for many aircraft, or one link per aircraft.
+    tlog : TlogWriter or None
+        Every packet in and out, stamped on the vehicle clock.
+    mirror : Mirror or None
+    status : TextIO or None
+        Where the live one-line status goes (``\\r``-refreshed on a TTY).
+    status_period_s : float
+        Host seconds between status lines.
+    """
+
+    def __init__(
+        self,
+        station: GroundStation,
+        links: list[Link],
+        tlog: TlogWriter | None = None,
+        mirror: Mirror | None = None,
+        status: TextIO | None = None,
+        status_period_s: float = 0.5,
+    ) -> None:
+        self.station = station
+        self.links = links
+        self.tlog = tlog
+        self.mirror = mirror
+        self.status = status
+        self.status_period_s = status_period_s
+        self._epoch_us = int(time.time() * 1e6)  # tlog epoch only; never loop time
+        self._last_status_host_s = -math.inf
+        self._published = 0
+        if tlog is not None:
+            for lk in links:
+                lk.log_to(tlog, self._tlog_us)
+
+    def _tlog_us(self) -> int:
+        v = self.station.team.vehicle_s
+        return self._epoch_us + (int(round(v * 1e6)) if math.isfinite(v) and v > 0 else 0)
+
+    def _send(self, items: list[Outbound]) -> None:
+        for o in items:
+            if len(self.links) == 1:
+                self.links[0].send(o.msg)
+                continue
+            for lk in self.links:
+                if o.sysid is None or o.sysid in lk.peers:
+                    lk.send(o.msg)
+
+    def step(self, host_s: float) -> int:
+        """Drain every link once, feed the core, send its answers; returns messages read."""
+        n = 0
+        st = self.station
+        for lk in self.links:
+            msgs = lk.recv()
+            n += len(msgs)
+            for m in msgs:
+                if self.mirror is not None and m.get_srcSystem() != st.config.gcs_sysid:
+                    self.mirror.forward(m)
+                out = st.receive(m, lk, host_s)
+                if out:
+                    self._send(out)
+        if host_s >= st.next_deadline(self._last_poll_host_s) or n == 0:
+            self._last_poll_host_s = host_s
+            self._send(st.poll(host_s))
+        if self.mirror is not None and len(st.records) > self._published:
+            self._published = len(st.records)
+            est = st.records[-1]
+            self.mirror.publish(est.t_s, est.x)
+        if self.tlog is not None:
+            self.tlog.poll()
+        if self.status is not None and host_s - self._last_status_host_s >= self.status_period_s:
+            self._last_status_host_s = host_s
+            self.print_status()
+        return n
+
+    _last_poll_host_s = -math.inf
+
+    def print_status(self, final: bool = False) -> None:
+        if self.status is None:
+            return
+        line = self.station.status_line()
+        tty = getattr(self.status, "isatty", lambda: False)()
+        if tty and not final:
+            self.status.write("\r" + line[:200] + "\x1b[K")
+        else:
+            self.status.write(line + "\n")
+        self.status.flush()
+
+    def run(
+        self,
+        done: Callable[[GroundStation], bool],
+        max_wall_s: float = math.inf,
+        idle_timeout_s: float = math.inf,
+    ) -> RunResult:
+        """Run until ``done(station)``, ``max_wall_s`` of wall time, or no traffic for
+        ``idle_timeout_s`` after the first packet (host seconds)."""
+        t0 = time.monotonic()
+        last_rx = t0
+        heard = False
+        reason = "done"
+        try:
+            while True:
+                host_s = time.monotonic()
+                n = self.step(host_s)
+                if n:
+                    last_rx = host_s
+                    heard = True
+                if done(self.station):
+                    break
+                if host_s - t0 > max_wall_s:
+                    reason = "wall-time limit"
+                    break
+                if heard and host_s - last_rx > idle_timeout_s:
+                    reason = "no traffic"
+                    break
+                if n == 0:
+                    wait = min(self.station.next_deadline(host_s), host_s + 0.05) - host_s
+                    wait_readable(self.links, max(0.0, wait))
+        except KeyboardInterrupt:
+            reason = "interrupted"
+        self.print_status(final=True)
+        return RunResult(reason=reason, wall_s=time.monotonic() - t0)
+
+
+def stderr_if_tty() -> TextIO | None:
+    """The live status goes to stderr when it is a terminal."""
+    return sys.stderr if sys.stderr.isatty() else None

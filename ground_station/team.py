@@ -1,0 +1,270 @@
+"""Per-sysid registry of the aircraft the ground station has heard: link health, mode, acks.
+
+Sans-I/O: every method takes the times it needs. Two clocks are kept apart on
+purpose:
+
+* ``vehicle_s`` -- the vehicles' clock (times of validity, SYSTEM_TIME). Silence
+  is judged on it, so an accelerated world or a replay drops and readmits
+  aircraft exactly as a real-time one does.
+* ``host_s`` -- the host's monotonic clock, supplied by the real-time adapter
+  only. It paces retransmissions and catches a world that stopped altogether
+  (no vehicle time advances when every aircraft is gone).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+# ArduPlane custom modes (HEARTBEAT.custom_mode), as NOTES.md records them.
+PLANE_MODE_MANUAL = 0
+PLANE_MODE_RTL = 11
+PLANE_MODE_LOITER = 12
+PLANE_MODE_GUIDED = 15
+PLANE_MODE_NAMES = {
+    0: "MANUAL",
+    1: "CIRCLE",
+    2: "STABILIZE",
+    5: "FBWA",
+    6: "FBWB",
+    10: "AUTO",
+    PLANE_MODE_RTL: "RTL",
+    PLANE_MODE_LOITER: "LOITER",
+    13: "TAKEOFF",
+    PLANE_MODE_GUIDED: "GUIDED",
+}
+
+# MAV_RESULT values (common.xml).
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+MAV_RESULT_IN_PROGRESS = 5
+
+
+class LinkState(Enum):
+    """Whether an aircraft takes part in planning."""
+
+    LIVE = "live"
+    SILENT = "silent"
+
+
+@dataclass
+class PendingCommand:
+    """A COMMAND_LONG awaiting its COMMAND_ACK.
+
+    Attributes
+    ----------
+    command : int
+        MAV_CMD id.
+    params : tuple of 7 floats
+        param1..param7 as sent.
+    attempts : int
+        Transmissions so far (the next retry carries ``confirmation = attempts``).
+    sent_host_s : float
+        Host time of the latest transmission [s].
+    """
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    attempts: int
+    sent_host_s: float
+
+
+@dataclass
+class Aircraft:
+    """What the ground station knows about one MAVLink system."""
+
+    sysid: int
+    route: object = None  # adapter-defined address (socket address or link) to reach it
+    state: LinkState = LinkState.LIVE
+    custom_mode: int | None = None
+    armed: bool = False
+    last_vehicle_s: float = -math.inf
+    last_host_s: float = -math.inf
+    packets: int = 0
+    radar: int = 0
+    drops: int = 0
+    rejoins: int = 0
+    degraded: bool = False
+    acks: dict[int, int] = field(default_factory=dict)  # MAV_RESULT -> count
+    retries: int = 0
+    pending: dict[int, PendingCommand] = field(default_factory=dict)  # by MAV_CMD id
+    last_cmd_rad: float | None = None  # latest heading set-point sent [rad]
+
+    @property
+    def mode_name(self) -> str:
+        if self.custom_mode is None:
+            return "?"
+        return PLANE_MODE_NAMES.get(self.custom_mode, str(self.custom_mode))
+
+    @property
+    def live(self) -> bool:
+        return self.state is LinkState.LIVE
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """A change of an aircraft's link state, for the log and the status line."""
+
+    sysid: int
+    state: LinkState
+    vehicle_s: float
+    reason: str
+
+
+class TeamRegistry:
+    """All aircraft heard so far, keyed by MAVLink system id.
+
+    Parameters
+    ----------
+    silent_after_s : float
+        An aircraft whose latest timed message is this much older than the team's
+        vehicle clock is dropped from planning [s of vehicle time].
+    host_silent_after_s : float
+        An aircraft unheard for this long on the host clock is dropped even if the
+        vehicle clock stands still (the whole world stopped) [s].
+    ack_timeout_s : float
+        Host time to wait for a COMMAND_ACK before retransmitting [s].
+    max_retries : int
+        Retransmissions of one command before the aircraft is marked degraded.
+    gcs_sysid : int
+        Our own system id; packets from it (our own echo) are not aircraft.
+    """
+
+    def __init__(
+        self,
+        silent_after_s: float = 3.0,
+        host_silent_after_s: float = 2.0,
+        ack_timeout_s: float = 0.25,
+        max_retries: int = 3,
+        gcs_sysid: int = 255,
+    ) -> None:
+        self.silent_after_s = silent_after_s
+        self.host_silent_after_s = host_silent_after_s
+        self.ack_timeout_s = ack_timeout_s
+        self.max_retries = max_retries
+        self.gcs_sysid = gcs_sysid
+        self.aircraft: dict[int, Aircraft] = {}
+        self.vehicle_s = -math.inf  # the team's vehicle clock: latest time heard from anyone
+        self.events: list[LinkEvent] = []
+
+    # ------------------------------------------------------------------ ingest
+    def heard(self, sysid: int, route: object, host_s: float) -> Aircraft:
+        """Register any packet from ``sysid``; readmit it if it was silent."""
+        ac = self.aircraft.get(sysid)
+        if ac is None:
+            ac = Aircraft(sysid=sysid, route=route)
+            self.aircraft[sysid] = ac
+            self.events.append(LinkEvent(sysid, LinkState.LIVE, self.vehicle_s, "discovered"))
+        elif ac.state is LinkState.SILENT:
+            ac.state = LinkState.LIVE
+            ac.rejoins += 1
+            self.events.append(LinkEvent(sysid, LinkState.LIVE, self.vehicle_s, "rejoined"))
+        ac.route = route
+        ac.packets += 1
+        # Hearing anything means alive at the team's present vehicle time.
+        ac.last_vehicle_s = max(ac.last_vehicle_s, self.vehicle_s)
+        ac.last_host_s = host_s
+        return ac
+
+    def timed(self, ac: Aircraft, vehicle_s: float) -> None:
+        """Note a time of validity from ``ac`` on the vehicles' clock."""
+        if math.isfinite(vehicle_s):
+            ac.last_vehicle_s = max(ac.last_vehicle_s, vehicle_s)
+            self.vehicle_s = max(self.vehicle_s, vehicle_s)
+
+    def heartbeat(self, ac: Aircraft, custom_mode: int, armed: bool) -> bool:
+        """Record a HEARTBEAT; True when the mode changed (set-points must be re-sent)."""
+        changed = ac.custom_mode is not None and ac.custom_mode != custom_mode
+        ac.custom_mode = custom_mode
+        ac.armed = armed
+        return changed
+
+    def ack(self, ac: Aircraft, command: int, result: int) -> PendingCommand | None:
+        """Record a COMMAND_ACK; returns the command it settles, if one was pending."""
+        ac.acks[result] = ac.acks.get(result, 0) + 1
+        if result == MAV_RESULT_IN_PROGRESS:
+            return None
+        pending = ac.pending.pop(command, None)
+        if result == MAV_RESULT_ACCEPTED:
+            ac.degraded = False
+        return pending
+
+    # ------------------------------------------------------------------ commands
+    def sent(
+        self,
+        ac: Aircraft,
+        command: int,
+        params: tuple[float, float, float, float, float, float, float],
+        host_s: float,
+    ) -> None:
+        """Note a first transmission of ``command`` (it supersedes one still pending)."""
+        ac.pending[command] = PendingCommand(command, params, 1, host_s)
+
+    def due_retries(self, host_s: float) -> list[tuple[Aircraft, PendingCommand]]:
+        """Commands whose ack is overdue and that still have retries left.
+
+        Each returned command is counted as retransmitted now; commands out of
+        retries are dropped and their aircraft marked degraded.
+        """
+        due: list[tuple[Aircraft, PendingCommand]] = []
+        for ac in self.aircraft.values():
+            for cmd_id, p in list(ac.pending.items()):
+                if host_s - p.sent_host_s < self.ack_timeout_s:
+                    continue
+                if p.attempts > self.max_retries or not ac.live:
+                    del ac.pending[cmd_id]
+                    ac.degraded = ac.degraded or ac.live
+                    continue
+                p.attempts += 1
+                p.sent_host_s = host_s
+                ac.retries += 1
+                due.append((ac, p))
+        return due
+
+    # ------------------------------------------------------------------ health
+    def check_silence(self, host_s: float | None) -> list[Aircraft]:
+        """Drop aircraft that went quiet; returns those dropped now."""
+        dropped = []
+        for ac in self.aircraft.values():
+            if not ac.live:
+                continue
+            quiet_vehicle = self.vehicle_s - ac.last_vehicle_s > self.silent_after_s
+            quiet_host = host_s is not None and host_s - ac.last_host_s > self.host_silent_after_s
+            if quiet_vehicle or quiet_host:
+                self.drop(ac, "silent (vehicle clock)" if quiet_vehicle else "silent (host clock)")
+                dropped.append(ac)
+        return dropped
+
+    def drop(self, ac: Aircraft, reason: str) -> None:
+        """Take ``ac`` out of planning until it is heard again."""
+        if ac.live:
+            ac.state = LinkState.SILENT
+            ac.drops += 1
+            ac.pending.clear()
+            self.events.append(LinkEvent(ac.sysid, LinkState.SILENT, self.vehicle_s, reason))
+
+    def give_up(self, sysid: int, reason: str) -> None:
+        """Mark an aircraft silent, registering it first if it was never heard."""
+        ac = self.aircraft.get(sysid)
+        if ac is None:
+            ac = self.aircraft[sysid] = Aircraft(sysid=sysid, state=LinkState.SILENT)
+            self.events.append(LinkEvent(sysid, LinkState.SILENT, self.vehicle_s, reason))
+            return
+        self.drop(ac, reason)
+
+    def live_ids(self) -> list[int]:
+        """System ids currently taking part in planning, sorted."""
+        return sorted(s for s, a in self.aircraft.items() if a.live)
+
+    def status(self) -> str:
+        """One short token per aircraft, e.g. ``1:GUIDED 2:silent 3:GUIDED!`` (! = degraded)."""
+        parts = []
+        for s in sorted(self.aircraft):
+            a = self.aircraft[s]
+            tag = a.mode_name if a.live else "silent"
+            parts.append(f"{s}:{tag}{'!' if a.degraded else ''}")
+        return " ".join(parts)

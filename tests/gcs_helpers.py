@@ -1,0 +1,144 @@
+"""Test helpers for the ground station: a minimal lockstep team, free ports, a listener.
+
+:class:`MiniTeam` is a deliberately small emulated team (not ``sim_vehicles``):
+each aircraft is its own MAVLink system with its own link, flies eq. 3 with the
+command it received, and reports one radar measurement per epoch synthesised
+by ``muav_core.world`` exactly as ``muav simulate`` does, then waits for
+``MUAV_STEP``. It lets a test script outages (an aircraft falling silent for a
+range of steps) independently of the real fleet.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+from muav_core import simulate, vehicle, world
+from muav_core.config import Scenario
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import Link, open_link, wait_readable
+
+
+def free_udp_port() -> int:
+    """An ephemeral UDP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class MiniTeam:
+    """A lockstep team of ``scenario.n_vehicles`` aircraft talking to ``gcs_url``.
+
+    Attributes
+    ----------
+    outage : dict[int, tuple[int, int]]
+        sysid -> (first step, last step) during which that aircraft neither sends
+        nor listens (it keeps flying its last command).
+    steps : int
+        Epochs to run.
+    step_timeout_s : float
+        Wall time to wait for MUAV_STEP before advancing anyway.
+    """
+
+    scenario: Scenario
+    gcs_url: str
+    seed: int = 0
+    steps: int = 20
+    outage: dict[int, tuple[int, int]] = field(default_factory=dict)
+    step_timeout_s: float = 2.0
+    telemetry_per_step: int = 1
+    commands: dict[int, list[float]] = field(default_factory=dict)
+    acks: list[int] = field(default_factory=list)
+    timeouts: int = 0
+
+    def __post_init__(self) -> None:
+        self.links: list[Link] = [
+            open_link(self.gcs_url, source_system=i + 1, source_component=1)
+            for i in range(self.scenario.n_vehicles)
+        ]
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+
+    def silent(self, sysid: int, k: int) -> bool:
+        o = self.outage.get(sysid)
+        return o is not None and o[0] <= k <= o[1]
+
+    def run(self) -> None:
+        sc = self.scenario
+        truth = world.make_truth(sc, self.seed)
+        states = simulate.initial_states(sc)
+        cmd = [vehicle.command_on_wire(c) for c in simulate.initial_commands(sc).values()]
+        wn, we = sc.wind.vn_mps, sc.wind.ve_mps
+        for k in range(self.steps):
+            if self._stop.is_set():
+                return
+            t_s = k * sc.dt_s
+            live = [i for i in range(sc.n_vehicles) if not self.silent(i + 1, k)]
+            for i in live:
+                st = states[i]
+                vn, ve = vehicle.ground_velocity(st, wn, we)
+                lk = self.links[i]
+                lk.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
+                for _ in range(self.telemetry_per_step):
+                    lk.send(tr.global_position_msg(t_s, st.north_m, st.east_m, -100.0, vn, ve,
+                                                   0.0, sc.base.origin))
+                lk.send(tr.system_time_msg(t_s, 0))
+                m = world.synthesize(sc, self.seed, truth, t_s, i + 1, st.north_m, st.east_m,
+                                     vn, ve)
+                lk.send(tr.radar_to_msg(
+                    m, sc.radar.carrier_hz, sc.base.origin,
+                    flags=tr.RADAR_FLAG_SIMULATED | tr.RADAR_FLAG_LOCKSTEP
+                    | tr.RADAR_FLAG_RX_POSITION_VALID | tr.RADAR_FLAG_RX_VELOCITY_VALID))
+            waiting = set(live)
+            deadline = time.monotonic() + self.step_timeout_s
+            while waiting and time.monotonic() < deadline and not self._stop.is_set():
+                wait_readable([self.links[i] for i in waiting], 0.05)
+                for i in list(waiting):
+                    for msg in self.links[i].recv():
+                        if msg.get_type() == "COMMAND_LONG" and msg.target_system == i + 1:
+                            req = tr.decode_heading_request(msg.param1, msg.param2, msg.param3)
+                            self.links[i].send(tr.command_ack_msg(int(msg.command), req.result,
+                                                                  255, 190))
+                            self.acks.append(req.result)
+                            if req.result == tr.RESULT_ACCEPTED:
+                                cmd[i] = req.heading_rad
+                                self.commands.setdefault(i + 1, []).append(msg.param2)
+                        elif (msg.get_type() == "MUAV_STEP" and msg.target_system == i + 1
+                              and msg.time_usec >= tr.t_to_usec(t_s)):
+                            waiting.discard(i)
+            if waiting:
+                self.timeouts += 1
+            for i, v in enumerate(sc.vehicles):
+                states[i] = vehicle.advance(states[i], cmd[i], v.alpha_psi, sc.dt_s, wn, we)
+            # Drain what silent aircraft were sent: a dead radio hears nothing.
+            for i in range(sc.n_vehicles):
+                if i not in live:
+                    self.links[i].recv()
+
+    def _target(self) -> None:
+        try:
+            self.run()
+        except BaseException as exc:  # noqa: BLE001 - surfaced by join()
+            self.error = exc
+
+    def start(self) -> MiniTeam:
+        self._thread = threading.Thread(target=self._target, daemon=True)
+        self._thread.start()
+        return self
+
+    def join(self, timeout_s: float = 30.0) -> None:
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        if self.error is not None:
+            raise self.error
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        for lk in self.links:
+            lk.close()
