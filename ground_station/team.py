@@ -173,6 +173,10 @@ class TeamRegistry:
     def timed(self, ac: Aircraft, vehicle_s: float) -> None:
         """Note a time of validity from ``ac`` on the vehicles' clock."""
         if math.isfinite(vehicle_s):
+            if self.vehicle_s == -math.inf:
+                # The vehicle clock starts now: whoever was heard before it was heard "now".
+                for other in self.aircraft.values():
+                    other.last_vehicle_s = max(other.last_vehicle_s, vehicle_s)
             ac.last_vehicle_s = max(ac.last_vehicle_s, vehicle_s)
             self.vehicle_s = max(self.vehicle_s, vehicle_s)
 

@@ -142,3 +142,38 @@ class MiniTeam:
             self._thread.join(5.0)
         for lk in self.links:
             lk.close()
+
+
+class Wire:
+    """Round-trips messages through real MAVLink bytes, as sent by ``sysid``.
+
+    ``Wire().from_(2, msg)`` is what the ground station would decode from
+    aircraft 2 sending ``msg``.
+    """
+
+    def __init__(self) -> None:
+        from muav_core.mavlink.links import FrameParser, LinkStats
+
+        self.stats = LinkStats()
+        self._parser = FrameParser(self.stats)
+        self._packers: dict[int, object] = {}
+
+    def from_(self, sysid: int, msg: object) -> object:
+        p = self._packers.get(sysid)
+        if p is None:
+            p = self._packers[sysid] = tr.mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        (out,) = self._parser.feed(bytes(msg.pack(p)), datagram=True)  # type: ignore[attr-defined]
+        return out
+
+
+def radar_msg(
+    scenario: Scenario, sysid: int, k: int, north_m: float, east_m: float, vn_mps: float,
+    ve_mps: float, seed: int = 0, lockstep: bool = True, truth: world.Truth | None = None,
+) -> object:
+    """The MUAV_RADAR_MEASUREMENT aircraft ``sysid`` sends at epoch ``k``."""
+    truth = truth or world.make_truth(scenario, seed)
+    m = world.synthesize(scenario, seed, truth, k * scenario.dt_s, sysid, north_m, east_m,
+                         vn_mps, ve_mps)
+    flags = tr.RADAR_FLAG_SIMULATED | tr.RADAR_FLAG_RX_POSITION_VALID
+    flags |= tr.RADAR_FLAG_RX_VELOCITY_VALID | (tr.RADAR_FLAG_LOCKSTEP if lockstep else 0)
+    return tr.radar_to_msg(m, scenario.radar.carrier_hz, scenario.base.origin, flags=flags)

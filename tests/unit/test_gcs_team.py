@@ -1,0 +1,78 @@
+"""The ground station's aircraft registry: discovery, silence, rejoin, acks and retries."""
+
+from __future__ import annotations
+
+from ground_station.team import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    LinkState,
+    TeamRegistry,
+)
+
+PARAMS = (1.0, 90.0, 10.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_discovery_and_silence_on_the_vehicle_clock() -> None:
+    reg = TeamRegistry(silent_after_s=3.0, host_silent_after_s=1e9)
+    a1 = reg.heard(1, "addr1", host_s=0.0)
+    a2 = reg.heard(2, "addr2", host_s=0.0)
+    reg.timed(a1, 0.0)
+    reg.timed(a2, 0.0)
+    assert reg.live_ids() == [1, 2]
+    # Aircraft 1 keeps talking; 2 falls quiet. Nothing happens until 3 s of vehicle time.
+    for t in (1.0, 2.0, 3.0):
+        reg.timed(reg.heard(1, "addr1", host_s=t), t)
+        assert reg.check_silence(None) == []
+    reg.timed(reg.heard(1, "addr1", host_s=3.5), 3.5)
+    assert [a.sysid for a in reg.check_silence(None)] == [2]
+    assert reg.live_ids() == [1]
+    assert a2.state is LinkState.SILENT and a2.drops == 1
+    # Any packet readmits it, counted as a rejoin, with its new route.
+    reg.heard(2, "addr2b", host_s=4.0)
+    assert reg.live_ids() == [1, 2]
+    assert a2.rejoins == 1 and a2.route == "addr2b"
+    reasons = [e.reason for e in reg.events]
+    assert reasons == ["discovered", "discovered", "silent (vehicle clock)", "rejoined"]
+
+
+def test_newly_heard_aircraft_is_not_silent_before_its_first_timed_message() -> None:
+    reg = TeamRegistry(silent_after_s=3.0)
+    reg.timed(reg.heard(1, None, 0.0), 100.0)
+    reg.heard(2, None, 0.0)  # a HEARTBEAT: no time of its own
+    assert reg.check_silence(None) == []
+
+
+def test_host_clock_silence_catches_a_stopped_world() -> None:
+    reg = TeamRegistry(silent_after_s=3.0, host_silent_after_s=2.0)
+    reg.timed(reg.heard(1, None, host_s=10.0), 5.0)
+    assert reg.check_silence(11.9) == []
+    assert [a.sysid for a in reg.check_silence(12.1)] == [1]
+
+
+def test_ack_settles_and_retries_are_bounded_then_degraded() -> None:
+    reg = TeamRegistry(ack_timeout_s=0.25, max_retries=2)
+    ac = reg.heard(1, None, 0.0)
+    reg.sent(ac, 43002, PARAMS, host_s=0.0)
+    assert reg.due_retries(0.1) == []
+    first = reg.due_retries(0.3)
+    assert [(a.sysid, p.attempts) for a, p in first] == [(1, 2)]
+    assert [p.attempts for _, p in reg.due_retries(0.6)] == [3]
+    assert not ac.degraded
+    assert reg.due_retries(0.9) == []  # out of retries: dropped, aircraft degraded
+    assert ac.degraded and ac.retries == 2 and not ac.pending
+    # A later accepted command clears the degraded mark.
+    reg.sent(ac, 43002, PARAMS, host_s=1.0)
+    assert reg.ack(ac, 43002, MAV_RESULT_IN_PROGRESS) is None  # still pending
+    settled = reg.ack(ac, 43002, MAV_RESULT_ACCEPTED)
+    assert settled is not None and settled.params == PARAMS
+    assert not ac.degraded and not ac.pending
+    assert ac.acks == {MAV_RESULT_IN_PROGRESS: 1, MAV_RESULT_ACCEPTED: 1}
+
+
+def test_give_up_registers_a_never_heard_aircraft_as_silent() -> None:
+    reg = TeamRegistry()
+    reg.give_up(3, "never heard")
+    assert reg.live_ids() == []
+    reg.heard(3, None, 0.0)
+    assert reg.live_ids() == [3] and reg.aircraft[3].rejoins == 1
+    assert "3:" in reg.status()
