@@ -287,7 +287,14 @@ class HeadingRequest:
 
 
 def decode_heading_request(p1: float, p2: float, p3: float) -> HeadingRequest:
-    """Validate and decode GUIDED_CHANGE_HEADING params as ArduPlane does (NOTES.md)."""
+    """Validate and decode GUIDED_CHANGE_HEADING params as ArduPlane does (NOTES.md).
+
+    ArduPlane checks param2 in [0, 360) first (for every heading type), then the
+    heading type. It lets a NaN param2 through its range test; we deny NaN and
+    infinities (the issue requires a non-finite heading to be refused).
+    """
+    if not (math.isfinite(p2) and 0.0 <= p2 < 360.0):
+        return HeadingRequest(-1, math.nan, math.nan, RESULT_DENIED, f"bad heading {p2!r}")
     if not (math.isfinite(p1) and p1 in (0.0, 1.0, 2.0)):
         return HeadingRequest(-1, math.nan, math.nan, RESULT_DENIED, f"bad heading type {p1!r}")
     htype = int(p1)
@@ -296,8 +303,6 @@ def decode_heading_request(p1: float, p2: float, p3: float) -> HeadingRequest:
     accel = p3 if p3 > 0.05 else 0.05
     if htype == HEADING_TYPE_DEFAULT:
         return HeadingRequest(htype, math.nan, accel, RESULT_ACCEPTED)
-    if not (math.isfinite(p2) and 0.0 <= p2 < 360.0):
-        return HeadingRequest(htype, math.nan, accel, RESULT_DENIED, f"bad heading {p2!r}")
     return HeadingRequest(htype, decode_heading_rad(p2), accel, RESULT_ACCEPTED)
 
 
@@ -809,6 +814,45 @@ def parse_system_time(msg: Message) -> tuple[float, float | None]:
     """SYSTEM_TIME to (boot time [s], UNIX time [s] or None when unknown)."""
     unix = None if msg.time_unix_usec == 0 else msg.time_unix_usec / 1e6
     return msg.time_boot_ms / 1000.0, unix
+
+
+def autopilot_version_msg(uid: int) -> Message:
+    """AUTOPILOT_VERSION of the emulated autopilot (MAVLink 2, COMMAND_INT capable)."""
+    caps = (
+        int(mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+        | int(mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        | int(mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
+    )
+    return mav.MAVLink_autopilot_version_message(
+        capabilities=caps,
+        flight_sw_version=(4 << 24) | (7 << 16),  # reports itself like ArduPlane 4.7
+        middleware_sw_version=0,
+        os_sw_version=0,
+        board_version=0,
+        flight_custom_version=[0] * 8,
+        middleware_custom_version=[0] * 8,
+        os_custom_version=[0] * 8,
+        vendor_id=0,
+        product_id=0,
+        uid=uid,
+    )
+
+
+def home_position_msg(origin: tuple[float, float, float], t_s: float = 0.0) -> Message:
+    """HOME_POSITION at the base (local frame origin)."""
+    return mav.MAVLink_home_position_message(
+        latitude=int(round(origin[0] * 1e7)),
+        longitude=int(round(origin[1] * 1e7)),
+        altitude=int(round(origin[2] * 1000.0)),
+        x=0.0,
+        y=0.0,
+        z=0.0,
+        q=[1.0, 0.0, 0.0, 0.0],
+        approach_x=0.0,
+        approach_y=0.0,
+        approach_z=0.0,
+        time_usec=t_to_usec(t_s),
+    )
 
 
 # ----------------------------------------------------------------------------- statustext

@@ -107,7 +107,8 @@ def test_heading_near_360_lands_on_zero() -> None:
     [
         (1.0, 90.0, 10.0, tr.RESULT_ACCEPTED),
         (0.0, 0.0, 10.0, tr.RESULT_ACCEPTED),
-        (2.0, math.nan, 10.0, tr.RESULT_ACCEPTED),  # cancel ignores p2
+        (2.0, 0.0, 10.0, tr.RESULT_ACCEPTED),  # cancel
+        (2.0, math.nan, 10.0, tr.RESULT_DENIED),  # ArduPlane range-checks p2 first
         (1.0, math.nan, 10.0, tr.RESULT_DENIED),
         (1.0, math.inf, 10.0, tr.RESULT_DENIED),
         (1.0, 360.0, 10.0, tr.RESULT_DENIED),

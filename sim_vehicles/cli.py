@@ -1,0 +1,99 @@
+"""``muav vehicles``: run the emulated fleet against a ground station."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+from types import FrameType
+from typing import Any
+
+from muav_core.config import load_scenario
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``vehicles`` subcommand."""
+    p = subparsers.add_parser(
+        "vehicles",
+        help="emulate the scenario's aircraft and target over MAVLink",
+        description=(
+            "One process emulating the scenario's N fixed-wing aircraft (MAVLink sysid 1..N, "
+            "component 1, one socket each) and the truth target. See sim_vehicles/fleet.py "
+            "for the lockstep handshake."
+        ),
+    )
+    p.add_argument("--scenario", default="paper", help="'paper' or a scenario TOML file")
+    p.add_argument(
+        "--gcs",
+        required=True,
+        help="ground station URL: udpout:HOST:PORT (usual), udpin:HOST:PORT (aircraft i "
+        "listens on PORT+i-1), tcp:HOST:PORT or mem:NAME",
+    )
+    p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--speedup", type=float, default=1.0, help="realtime: vehicle s per wall s")
+    p.add_argument("--seed", type=int, default=None, help="truth/noise seed (scenario's)")
+    p.add_argument("--duration", type=float, default=None, help="vehicle seconds to run")
+    p.add_argument(
+        "--lockstep-timeout", type=float, default=5.0, help="wall s to wait for MUAV_STEP"
+    )
+    p.add_argument(
+        "--start-timeout",
+        type=float,
+        default=None,
+        help="lockstep: wall s to wait for the first GCS heartbeat (default: forever)",
+    )
+    p.add_argument("--tlog", default=None, help="write the aircraft's traffic to this tlog")
+    p.add_argument("--quiet", action="store_true", help="only warnings on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the fleet until its duration ends or SIGINT/SIGTERM; print a JSON summary."""
+    from sim_vehicles.fleet import Fleet, FleetOptions
+
+    logging.basicConfig(
+        level=logging.WARNING if args.quiet else logging.INFO,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
+    if args.speedup <= 0:
+        print("muav vehicles: --speedup must be positive", file=sys.stderr)
+        return 2
+    scenario = load_scenario(args.scenario)
+    options = FleetOptions(
+        clock=args.clock,
+        speedup=args.speedup,
+        seed=args.seed,
+        duration_s=args.duration,
+        lockstep_timeout_s=args.lockstep_timeout,
+        start_timeout_s=args.start_timeout,
+        tlog_path=args.tlog,
+    )
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
+    try:
+        fleet = Fleet(scenario, args.gcs, options, stop=stop)
+    except ValueError as exc:
+        print(f"muav vehicles: {exc}", file=sys.stderr)
+        return 2
+    logging.getLogger("muav.vehicles").info(
+        "%d aircraft (sysid 1..%d) -> %s, clock %s x%g, seed %d",
+        len(fleet.aircraft), len(fleet.aircraft), args.gcs, args.clock, args.speedup, fleet.seed,
+    )
+    with fleet:
+        report = fleet.run()
+    print(json.dumps({
+        "clock": report.clock, "steps": report.steps, "t_end_s": report.t_end_s,
+        "wall_s": round(report.wall_s, 3), "lockstep_timeouts": report.lockstep_timeouts,
+        "sent": report.sent, "aircraft": report.aircraft,
+    }, sort_keys=True))  # fmt: skip
+    return 0

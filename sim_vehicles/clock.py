@@ -1,0 +1,52 @@
+"""Clocks of the emulated world. Only :class:`RealtimeClock` reads the wall clock.
+
+The models never read a clock; the world asks its clock for the vehicle-clock
+time ``t_s`` and passes it down.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+
+class RealtimeClock:
+    """Vehicle time = (wall time since start) x speedup.
+
+    Parameters
+    ----------
+    speedup : float
+        Vehicle seconds per wall second.
+    wall_s : callable
+        Monotonic wall clock [s] (injectable for tests).
+    """
+
+    def __init__(self, speedup: float = 1.0, wall_s: Callable[[], float] = time.monotonic) -> None:
+        if not speedup > 0:
+            raise ValueError("speedup must be positive")
+        self.speedup = speedup
+        self._wall_s = wall_s
+        self._t0 = wall_s()
+        self.unix_epoch_usec = int(time.time() * 1e6)  # UNIX time of t = 0, for SYSTEM_TIME
+
+    def now_s(self) -> float:
+        return (self._wall_s() - self._t0) * self.speedup
+
+    def wall_until_s(self, t_s: float) -> float:
+        """Wall seconds until vehicle time ``t_s`` (negative if past)."""
+        return (t_s - self.now_s()) / self.speedup
+
+
+class LockstepClock:
+    """Vehicle time set by the world, one step at a time; never reads the wall clock."""
+
+    unix_epoch_usec = 0  # unknown: keeps lockstep output identical run to run
+
+    def __init__(self) -> None:
+        self._t_s = 0.0
+
+    def set(self, t_s: float) -> None:
+        self._t_s = t_s
+
+    def now_s(self) -> float:
+        return self._t_s

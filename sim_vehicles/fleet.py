@@ -1,0 +1,416 @@
+"""The emulated world: N aircraft, the truth target, the clock and the sockets.
+
+Each aircraft is its own MAVLink system (sysid 1..N, component 1) with its own
+link, like N ArduPlane SITL instances: for ``--gcs udpout:HOST:P`` each aircraft
+opens its own UDP socket sending to HOST:P (a ground station on ``udpin:P`` sees
+N peers and routes replies by sysid); ``udpin:HOST:P`` makes aircraft ``i``
+listen on port ``P + i - 1``; ``tcp:HOST:P`` makes each connect as a client;
+``mem:NAME`` puts them all on one in-memory bus (tests).
+
+Step sequence (fixed design, shared with ``muav simulate``)
+-----------------------------------------------------------
+Vehicle time starts at 0. At epoch ``t_k = k dt``:
+
+1. every aircraft advances its chain to ``S_k`` (one ``vehicle.advance`` of
+   length ``dt`` from ``S_{k-1}`` under the command held for step ``k-1``);
+2. periodic telemetry due at ``t_k`` is sent (HEARTBEAT, SYS_STATUS, ...);
+3. every aircraft sends ``MUAV_RADAR_MEASUREMENT`` for ``t_k`` built from ``S_k``
+   (its own position and ground velocity at ``t_k``, doubles);
+4. lockstep only: the world waits for the handshake below;
+5. telemetry between ``t_k`` and ``t_{k+1}`` is computed from ``S_k`` and the
+   held command and sent; it never alters the chain.
+
+Lockstep handshake
+------------------
+After step 3 the world reads its links (at vehicle time ``t_k``) until every
+live aircraft has received ``MUAV_STEP`` (id 61001) with ``time_usec >=
+round(t_k * 1e6)``, or until ``lockstep_timeout_s`` of wall time has passed
+(default 5 s; then it advances holding each late aircraft's last command and
+counts a timeout per late aircraft). A ground station therefore, for each
+step: receives the radar messages with ``time_usec = T``, sends each aircraft
+its ``MAV_CMD_GUIDED_CHANGE_HEADING`` (COMMAND_LONG or COMMAND_INT), then
+``MUAV_STEP(target_system = sysid, time_usec = T)`` on the same link. The
+command received before the aircraft's ``MUAV_STEP`` flies over ``[T, T + dt]``;
+a command received after it flies from the next step. Nothing else is read
+between epochs, so the run is a function of the seed and the ground station's
+answers: repeated runs are identical bit for bit.
+
+Vehicle time drives everything, including the GCS failsafe: ``MUAV_STEP``
+counts as a ground-station heartbeat in lockstep, so a ground station that
+answers every step never trips it however fast the steps go. Before ``t = 0``
+the world sends HEARTBEATs once a wall second and starts when every aircraft
+has heard a ground-station HEARTBEAT (or ``MUAV_STEP``), so the ground station
+can learn the peers first; ``start_timeout_s`` bounds that wait.
+
+Realtime
+--------
+No handshake: vehicle time is (wall time - start) x speedup, events are sent
+when due and commands apply from the moment they are read.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from muav_core.config import Scenario
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import Link, TlogWriter, open_link, wait_readable
+from muav_core.types import VehicleState
+from sim_vehicles.aircraft import Aircraft
+from sim_vehicles.clock import LockstepClock, RealtimeClock
+from sim_vehicles.radar import RadarSynth
+
+log = logging.getLogger("muav.vehicles")
+
+Message = Any
+_EPS_S = 1e-9
+_BAD_INPUT_LOG_INTERVAL_S = 5.0
+
+
+@dataclass(frozen=True)
+class FleetOptions:
+    """How the world runs.
+
+    Attributes
+    ----------
+    clock : str
+        ``"realtime"`` or ``"lockstep"``.
+    speedup : float
+        Realtime: vehicle seconds per wall second.
+    seed : int, optional
+        Truth and noise seed (default: the scenario's).
+    duration_s : float, optional
+        Stop after this much vehicle time (default: the scenario's duration).
+    lockstep_timeout_s : float
+        Wall seconds to wait for ``MUAV_STEP`` before advancing anyway.
+    start_timeout_s : float, optional
+        Lockstep: wall seconds to wait for the first ground-station heartbeat
+        (None: forever, as SITL waits for its first client).
+    tlog_path : str, optional
+        Write every packet the aircraft send and receive to this tlog, stamped
+        with vehicle time (+ the UNIX time of t = 0 in realtime).
+    record_states : bool
+        Keep every aircraft's ``S_k`` and command segments in :attr:`Fleet.history`.
+    """
+
+    clock: str = "realtime"
+    speedup: float = 1.0
+    seed: int | None = None
+    duration_s: float | None = None
+    lockstep_timeout_s: float = 5.0
+    start_timeout_s: float | None = None
+    tlog_path: str | None = None
+    record_states: bool = False
+
+
+@dataclass
+class FleetReport:
+    """What a run did (also printed by ``muav vehicles``)."""
+
+    clock: str
+    steps: int = 0
+    t_end_s: float = 0.0
+    wall_s: float = 0.0
+    lockstep_timeouts: int = 0
+    sent: int = 0
+    aircraft: dict[int, dict[str, Any]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class EpochRecord:
+    """One aircraft at one epoch: ``S_k`` and the segments it then flew over the step."""
+
+    k: int
+    sysid: int
+    state: VehicleState
+    segments: tuple[tuple[float, float], ...]
+
+
+def aircraft_url(gcs_url: str, sysid: int) -> str:
+    """The link URL aircraft ``sysid`` opens for the ground-station URL."""
+    scheme, _, rest = gcs_url.partition(":")
+    if scheme in ("udpin", "udp"):
+        host, _, port = rest.rpartition(":")
+        return f"udpin:{host}:{int(port) + sysid - 1}"
+    return gcs_url
+
+
+class Fleet:
+    """N emulated aircraft and the truth target, each aircraft on its own link.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The aircraft, target, radar and fleet settings.
+    gcs_url : str
+        Where the ground station is (see the module docstring).
+    options : FleetOptions
+        Clock and run options.
+    stop : threading.Event, optional
+        Set it to end the run early (the run returns its report).
+    link_factory : callable, optional
+        ``(url, sysid) -> Link``; defaults to :func:`open_link` with component 1.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        gcs_url: str,
+        options: FleetOptions | None = None,
+        stop: threading.Event | None = None,
+        link_factory: Callable[[str, int], Link] | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.options = options or FleetOptions()
+        if self.options.clock not in ("realtime", "lockstep"):
+            raise ValueError(f"clock must be realtime or lockstep, not {self.options.clock!r}")
+        self.lockstep = self.options.clock == "lockstep"
+        self.stop = stop or threading.Event()
+        self.seed = scenario.seed if self.options.seed is None else self.options.seed
+        self.duration_s = self.options.duration_s or scenario.duration_s
+        self.steps = int(round(self.duration_s / scenario.dt_s))
+        self.radar = RadarSynth(scenario, self.seed, self.duration_s)
+        self.clock: RealtimeClock | LockstepClock = (
+            LockstepClock() if self.lockstep else RealtimeClock(self.options.speedup)
+        )
+        factory = link_factory or (lambda url, sysid: open_link(url, sysid, 1))
+        self.aircraft: list[Aircraft] = []
+        self.links: list[Link] = []
+        self._t_s = 0.0
+        self.history: list[EpochRecord] = []
+        self.report = FleetReport(clock=self.options.clock)
+        self._tlog: TlogWriter | None = None
+        try:
+            if self.options.tlog_path:
+                self._tlog = TlogWriter(self.options.tlog_path)
+            for i, init in enumerate(scenario.vehicles):
+                sysid = i + 1
+                ac = Aircraft(sysid, init, scenario, self.lockstep, self.clock.unix_epoch_usec)
+                link = factory(aircraft_url(gcs_url, sysid), sysid)
+                ac.link_stats = link.stats
+                if self._tlog is not None:
+                    epoch = self.clock.unix_epoch_usec
+                    link.log_to(self._tlog, lambda e=epoch: e + tr.t_to_usec(self._t_s))
+                self.aircraft.append(ac)
+                self.links.append(link)
+        except Exception:
+            self.close()
+            raise
+        self._by_fd = {lk.fileno(): i for i, lk in enumerate(self.links)}
+        self._last_err: list[tuple[int, ...]] = [ac.error_counts() for ac in self.aircraft]
+        self._next_err_log_s = _BAD_INPUT_LOG_INTERVAL_S
+
+    # ------------------------------------------------------------------ plumbing
+
+    def close(self) -> None:
+        """Close every link and the tlog (idempotent)."""
+        for link in self.links:
+            link.close()
+        if self._tlog is not None:
+            self._tlog.close()
+
+    def __enter__(self) -> Fleet:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _send(self, i: int, msgs: list[Message]) -> None:
+        if not msgs or not self.aircraft[i].alive:
+            return
+        link = self.links[i]
+        for m in msgs:
+            link.send(m)
+        self.report.sent += len(msgs)
+
+    def _flush_logs(self) -> None:
+        for ac in self.aircraft:
+            for line in ac.log:
+                log.info("sysid %d: %s", ac.sysid, line)
+            ac.log.clear()
+        if self._t_s >= self._next_err_log_s:
+            self._next_err_log_s = self._t_s + _BAD_INPUT_LOG_INTERVAL_S
+            for i, ac in enumerate(self.aircraft):
+                now = ac.error_counts()
+                if now != self._last_err[i]:
+                    self._last_err[i] = now
+                    log.warning("sysid %d: bad input so far: %s", ac.sysid, ac.error_text())
+        if self._tlog is not None:
+            self._tlog.poll()
+
+    def _service(self, links: list[Link], t_cap_s: float | None = None) -> None:
+        """Read and handle everything the given links have, at the current vehicle time."""
+        for link in links:
+            i = self._by_fd.get(link.fileno())
+            if i is None:
+                continue
+            ac = self.aircraft[i]
+            for msg in link.recv():
+                if not ac.alive:
+                    continue
+                t = self.clock.now_s()
+                if t_cap_s is not None:
+                    t = min(t, t_cap_s)
+                self._t_s = t  # stamps the tlog
+                self._send(i, ac.handle(msg, t))
+
+    def _events_at(self, t_s: float) -> None:
+        """Failsafe checks, guidance ticks and periodic messages due at ``t_s``."""
+        self._t_s = t_s
+        for i, ac in enumerate(self.aircraft):
+            if not ac.alive:
+                continue
+            out = ac.check_failsafe(t_s)
+            if ac.next_control_s() <= t_s + _EPS_S:
+                ac.control(t_s)
+            if ac.next_stream_s() <= t_s + _EPS_S:
+                out += ac.due_streams(t_s)
+            self._send(i, out)
+
+    def _next_event_s(self) -> float:
+        return min(
+            (min(ac.next_stream_s(), ac.next_control_s()) for ac in self.aircraft if ac.alive),
+            default=math.inf,
+        )
+
+    def _events_before(self, t_end_s: float) -> None:
+        """Every aircraft event strictly before ``t_end_s`` (minus tolerance), in time order."""
+        while True:
+            t = self._next_event_s()
+            if t >= t_end_s - _EPS_S:
+                return
+            self._events_at(t)
+
+    def _epoch(self, k: int) -> None:
+        """Steps 1-3 of the module docstring at ``t_k``."""
+        t_k = k * self.scenario.dt_s
+        if self.lockstep:
+            assert isinstance(self.clock, LockstepClock)
+            self.clock.set(t_k)
+        for ac in self.aircraft:
+            if k > 0:
+                ac.begin_epoch(k)
+        self._t_s = t_k
+        # Events within tolerance of t_k belong to the epoch (after the chain advanced).
+        while self._next_event_s() <= t_k + _EPS_S:
+            self._events_at(t_k)
+        for i, ac in enumerate(self.aircraft):
+            if not ac.alive:
+                continue
+            meas = self.radar.measure(t_k, ac.sysid, ac.state)
+            self._send(i, [self.radar.message(meas, ac.alt_m, self.lockstep)])
+        self.report.steps = k + 1
+        self.report.t_end_s = t_k
+
+    def _record(self) -> None:
+        if self.options.record_states:
+            for ac in self.aircraft:
+                self.history.append(EpochRecord(ac.epoch_k, ac.sysid, ac.state, ac.segments))
+
+    # ------------------------------------------------------------------ run
+
+    def run(self) -> FleetReport:
+        """Run until the duration is reached or :attr:`stop` is set; returns the report."""
+        wall0 = time.monotonic()
+        try:
+            if self.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            self.report.wall_s = time.monotonic() - wall0
+            for ac, link in zip(self.aircraft, self.links, strict=True):
+                self.report.aircraft[ac.sysid] = {
+                    "mode": ac.mode.name,
+                    "failsafe": ac.failsafe,
+                    **ac.counters,
+                    **{f"link_{k}": v for k, v in link.stats.as_dict().items()},
+                }
+            self._flush_logs()
+        return self.report
+
+    def _wait_for_gcs(self) -> bool:
+        deadline = (
+            None
+            if self.options.start_timeout_s is None
+            else time.monotonic() + self.options.start_timeout_s
+        )
+        next_hb = 0.0
+        while not self.stop.is_set():
+            if all(ac.gcs_seen for ac in self.aircraft if ac.alive):
+                return True
+            now = time.monotonic()
+            if deadline is not None and now >= deadline:
+                log.warning("lockstep: no ground-station heartbeat within the start timeout")
+                return False
+            if now >= next_hb:
+                next_hb = now + 1.0
+                for i, ac in enumerate(self.aircraft):
+                    self._send(i, [ac.message(0, 0.0)])
+            self._service(wait_readable(self.links, min(0.2, max(0.0, next_hb - now))))
+        return False
+
+    def _run_lockstep(self) -> None:
+        if not self._wait_for_gcs():
+            return
+        dt = self.scenario.dt_s
+        for k in range(self.steps):
+            if self.stop.is_set():
+                return
+            self._epoch(k)
+            self._record()
+            self._await_release(tr.t_to_usec(k * dt))
+            self._events_before((k + 1) * dt)
+            self._flush_logs()
+
+    def _await_release(self, time_usec: int) -> None:
+        deadline = time.monotonic() + self.options.lockstep_timeout_s
+        while not self.stop.is_set():
+            waiting = [ac for ac in self.aircraft if ac.alive and not ac.released_for(time_usec)]
+            if not waiting:
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.report.lockstep_timeouts += len(waiting)
+                log.warning(
+                    "lockstep: no MUAV_STEP for t=%.3fs from sysid %s; holding last command",
+                    time_usec / 1e6,
+                    ",".join(str(ac.sysid) for ac in waiting),
+                )
+                return
+            self._service(wait_readable(self.links, min(remaining, 0.5)))
+
+    def _run_realtime(self) -> None:
+        dt = self.scenario.dt_s
+        k = 0
+        self._epoch(0)
+        self._record()
+        t_stop = self.steps * dt
+        while not self.stop.is_set():
+            now = self.clock.now_s()
+            t_next_epoch = (k + 1) * dt
+            t_ev = self._next_event_s()
+            if t_next_epoch <= t_stop + _EPS_S and t_next_epoch <= now and (
+                t_ev >= t_next_epoch - _EPS_S
+            ):
+                k += 1
+                self._epoch(k)
+                self._record()
+                continue
+            if t_ev <= now and t_ev < t_next_epoch - _EPS_S:
+                self._events_at(t_ev)
+                continue
+            if now >= t_stop:
+                return
+            self._flush_logs()
+            t_wake = min(t_ev, t_next_epoch, t_stop)
+            wait_s = max(0.0, (t_wake - now) / self.options.speedup)
+            ready = wait_readable(self.links, min(wait_s, 0.25))
+            if ready:
+                self._service(ready, t_cap_s=t_next_epoch)
