@@ -217,7 +217,7 @@ def plot_run(
     a1.plot(t, [r.cost for r in records])
     a1.set_ylabel(f"criterion ({summary.get('cost')})")
     a1.set_title(title)
-    a2.semilogy(t, [float(np.trace(r.P)) for r in records])
+    a2.plot(t, [float(np.trace(r.P)) for r in records])
     a2.set_ylabel("trace P_k|k")
     a2.set_xlabel("t [s]")
     fig.tight_layout()
