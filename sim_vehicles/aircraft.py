@@ -118,8 +118,8 @@ class Stream:
 
     def set_interval(self, interval_s: float | None, t_s: float) -> None:
         self.interval_s = interval_s
-        if interval_s is not None:
-            self.n = max(0, math.ceil(t_s / interval_s - 1e-9))
+        if interval_s is not None:  # next boundary strictly after now
+            self.n = math.floor(t_s / interval_s + 1e-9) + 1
 
 
 def _finite(*vals: float) -> bool:

@@ -1,0 +1,103 @@
+"""The emulated aircraft's heading follows eq. 3: exponential convergence, the short way round."""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from muav_core import vehicle
+from muav_core.config import VehicleInit, paper_scenario
+from muav_core.geometry import wrap_pi_scalar
+from muav_core.mavlink import translate as tr
+from sim_vehicles.aircraft import Aircraft
+from tests.fleet_helpers import wire
+
+deg = st.floats(0.0, 359.999)
+
+
+def _aircraft(heading_deg: float, alpha: float, speed: float = 10.0) -> Aircraft:
+    sc = paper_scenario()
+    init = VehicleInit(north_m=0.0, east_m=0.0, heading_deg=heading_deg, speed_mps=speed,
+                       alpha_psi=alpha)
+    return Aircraft(1, init, sc.replace(vehicles=(init,)), lockstep=False)
+
+
+def _command(ac: Aircraft, cmd_deg: float) -> float:
+    ac.handle(wire(tr.heading_command_long(1, math.radians(cmd_deg), 10.0)), 0.0)
+    return ac.command_rad
+
+
+@settings(max_examples=200, deadline=None)
+@given(h0=deg, c=deg, alpha=st.floats(0.1, 3.0), t=st.floats(0.0, 1.0))
+def test_heading_is_exact_solution_of_eq3(h0: float, c: float, alpha: float, t: float) -> None:
+    ac = _aircraft(h0, alpha)
+    cmd = _command(ac, c)
+    psi0 = ac.state.heading_rad
+    got = ac.state_at(t).heading_rad
+    want = wrap_pi_scalar(cmd + wrap_pi_scalar(psi0 - cmd) * math.exp(-alpha * t))
+    assert abs(wrap_pi_scalar(got - want)) < 1e-12
+
+
+@settings(max_examples=100, deadline=None)
+@given(h0=deg, c=deg, alpha=st.floats(0.2, 2.0))
+def test_turns_the_short_way_and_converges(h0: float, c: float, alpha: float) -> None:
+    ac = _aircraft(h0, alpha)
+    cmd = _command(ac, c)
+    e0 = wrap_pi_scalar(ac.state.heading_rad - cmd)
+    prev = abs(e0)
+    for k in range(1, 31):
+        for j in range(1, 10):
+            e = wrap_pi_scalar(ac.state_at((k - 1) + j * 0.1).heading_rad - cmd)
+            # Same side of the command (never the long way), shrinking.
+            assert abs(e) <= prev + 1e-12
+            assert e == 0.0 or e0 == 0.0 or (e > 0) == (e0 > 0) or abs(e) < 1e-9
+            prev = abs(e)
+        ac.begin_epoch(k)
+    assert abs(wrap_pi_scalar(ac.state.heading_rad - cmd)) <= abs(e0) * math.exp(-30 * alpha) + 1e-9
+
+
+def test_across_north_goes_through_north() -> None:
+    ac = _aircraft(350.0, 1.0)
+    cmd = _command(ac, 10.0)
+    seen = []
+    for j in range(0, 60):
+        seen.append(math.degrees(ac.state_at(j * 0.05 if j < 20 else 1.0).heading_rad))
+        if j == 19:
+            ac.begin_epoch(1)
+    # Headings run from -10 up through 0 to +10 degrees; none near 180.
+    assert all(-10.0 - 1e-9 <= h <= 10.0 + 1e-9 for h in seen)
+    assert min(seen) < 0.0 < max(seen)
+    assert abs(ac.state.heading_rad - cmd) < math.radians(20) * math.exp(-1.0) + 1e-9
+
+
+@settings(max_examples=50, deadline=None)
+@given(h0=deg, c=deg, alpha=st.floats(0.3, 2.0), speed=st.floats(5.0, 30.0))
+def test_position_is_the_integral_of_eq3(h0: float, c: float, alpha: float, speed: float) -> None:
+    ac = _aircraft(h0, alpha, speed)
+    cmd = _command(ac, c)
+    psi0 = ac.state.heading_rad
+    n = e = 0.0
+    steps = 4000
+    h = 1.0 / steps
+    for i in range(steps):  # midpoint rule on the exact heading
+        psi = vehicle.heading_after(psi0, cmd, alpha, (i + 0.5) * h)
+        n += speed * math.cos(psi) * h
+        e += speed * math.sin(psi) * h
+    ac.begin_epoch(1)
+    # Simpson on 0.1 s panels (muav_core.vehicle): bound ~ n h^5 V (alpha pi)^4 / 1440.
+    assert math.hypot(ac.state.north_m - n, ac.state.east_m - e) < 1e-5 * speed * alpha**4 + 1e-7
+
+
+@settings(max_examples=60, deadline=None)
+@given(h0=deg, c=deg)
+def test_hud_reaches_command_within_eq3_time(h0: float, c: float) -> None:
+    ac = _aircraft(h0, 1.0)
+    cmd = _command(ac, c)
+    t_reach = vehicle.time_to_within(ac.state.heading_rad, cmd, 1.0, math.radians(1.5))
+    k = math.ceil(t_reach)
+    for i in range(1, k + 1):
+        ac.begin_epoch(i)
+    hud = tr.parse_vfr_hud(wire(ac.message(74, float(k)), 1))
+    assert abs(wrap_pi_scalar(hud.heading_rad - math.radians(c))) <= math.radians(2.0)
