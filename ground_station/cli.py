@@ -3,20 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ground_station.clock import Clock, LockstepClock, RealtimeClock
+from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.replay import check, read_sidecar, resend, write_sidecar
 from ground_station.runner import TARGET_SYSID, Mirror, StationRunner, stderr_if_tty
@@ -92,20 +91,10 @@ def _spec(spec: str) -> str:
     return spec if spec == "paper" else str(Path(spec).resolve())
 
 
-@contextlib.contextmanager
-def _links(urls: list[str]) -> Iterator[list[Link]]:
-    opened: list[Link] = []
+def _open_or_explain(url: str, cmd: str, source_system: int = 255, gcs: bool = False) -> Link:
     try:
-        for u in urls:
-            opened.append(open_link(u))
-        yield opened
-    finally:
-        for lk in opened:
-            lk.close()
-
-
-def _open_or_explain(url: str, cmd: str, source_system: int = 255) -> Link:
-    try:
+        if gcs:
+            return open_gcs_link(url, source_system)  # type: ignore[no-any-return]
         return open_link(url, source_system=source_system)
     except LinkError as exc:
         raise SystemExit(f"muav {cmd}: {exc}") from exc
@@ -180,7 +169,7 @@ def run_gcs(args: argparse.Namespace) -> int:
     if args.out is None:
         raise SystemExit("muav gcs: --out DIR is required")
     urls = args.vehicle or [args.listen or "udpin:0.0.0.0:14550"]
-    links = [_open_or_explain(u, "gcs") for u in urls]
+    links = [_open_or_explain(u, "gcs", gcs=True) for u in urls]
     try:
         code, summary = run_station(scenario, args.scenario, args, links, "gcs",
                                     max_wall_s=args.max_wall, idle_timeout_s=args.idle_timeout)
@@ -212,7 +201,7 @@ def run_demo(args: argparse.Namespace) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     args.out = args.out or Path("out/demo")
     clock = "lockstep" if args.clock in ("auto", "lockstep") else "realtime"
-    link = _open_or_explain("udpin:127.0.0.1:0", "demo")
+    link = _open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
     port = link.local_address[1]
     cmd = fleet_command(_spec(args.scenario), port, clock, seed, args.speedup)
     if args.duration is not None:

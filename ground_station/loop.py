@@ -162,6 +162,7 @@ class GroundStation:
         self._last_k = -1
         self._last_hb_vehicle_s = -math.inf
         self._last_hb_host_s = -math.inf
+        self._next_silence_check_s = -math.inf
         self._hb_pending = True
         self.last_planner_ms = math.nan
         self.last_tick_latency_ms: list[float] = []
@@ -176,8 +177,12 @@ class GroundStation:
             return []
         out: list[Outbound] = []
         self.counters.received += 1
-        was_live = sysid in self.team.aircraft and self.team.aircraft[sysid].live
+        known = sysid in self.team.aircraft
+        was_live = known and self.team.aircraft[sysid].live
         ac = self.team.heard(sysid, route, -math.inf if host_s is None else host_s)
+        if not known:
+            # Greet a new aircraft at once: a lockstep world starts on our first HEARTBEAT.
+            out.append(Outbound(sysid, tr.gcs_heartbeat_msg()))
         if not was_live and ac.rejoins and ac.last_cmd_rad is not None:
             out += self._heading(ac, ac.last_cmd_rad, host_s)  # rejoined: restate its set-point
         mtype = msg.get_type()
@@ -198,11 +203,14 @@ class GroundStation:
         elif mtype == "SYSTEM_TIME":
             boot_s, _unix = tr.parse_system_time(msg)
             self.team.timed(ac, boot_s)
-        elif mtype in ("GLOBAL_POSITION_INT", "ATTITUDE"):
+        elif mtype == "GLOBAL_POSITION_INT":
             self.team.timed(ac, msg.time_boot_ms / 1000.0)
-        # Silence on the vehicle clock is judged on every message, so a replay of
-        # the same inbound traffic drops and readmits aircraft at the same points.
-        self.team.check_silence(None)
+        # Silence on the vehicle clock is judged as the vehicle clock advances (every
+        # 0.1 s of it), so a replay of the same inbound traffic drops and readmits
+        # aircraft at the same points.
+        if self.team.vehicle_s >= self._next_silence_check_s:
+            self._next_silence_check_s = self.team.vehicle_s + 0.1
+            self.team.check_silence(None)
         out += self._tick_ready(host_s)
         out += self._heartbeat_due(host_s)
         return out
@@ -271,7 +279,9 @@ class GroundStation:
 
     def next_deadline(self, host_s: float) -> float:
         """Host time by which :meth:`poll` should be called next."""
-        d = min(host_s + 0.1, self._last_hb_host_s + self.config.heartbeat_period_s)
+        d = host_s + 0.1
+        if self.team.aircraft:
+            d = min(d, self._last_hb_host_s + self.config.heartbeat_period_s)
         if self._open and self.clock is not None:
             d = min(d, next_deadline(self.clock, self._open[min(self._open)].opened_host_s))
         return d

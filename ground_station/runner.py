@@ -97,6 +97,9 @@ class StationRunner:
         Where the live one-line status goes (``\\r``-refreshed on a TTY).
     status_period_s : float
         Host seconds between status lines.
+    coalesce_s : float
+        Pause after a read that completed no epoch, so the rest of a burst is
+        read in one go [s]; bounds the added latency.
     """
 
     def __init__(
@@ -107,6 +110,7 @@ class StationRunner:
         mirror: Mirror | None = None,
         status: TextIO | None = None,
         status_period_s: float = 0.5,
+        coalesce_s: float = 0.0003,
     ) -> None:
         self.station = station
         self.links = links
@@ -114,6 +118,7 @@ class StationRunner:
         self.mirror = mirror
         self.status = status
         self.status_period_s = status_period_s
+        self.coalesce_s = coalesce_s
         self._epoch_us = int(time.time() * 1e6)  # tlog epoch only; never loop time
         self._last_status_host_s = -math.inf
         self._published = 0
@@ -189,6 +194,7 @@ class StationRunner:
         try:
             while True:
                 host_s = time.monotonic()
+                steps_before = self.station.counters.steps
                 n = self.step(host_s)
                 if n:
                     last_rx = host_s
@@ -204,6 +210,10 @@ class StationRunner:
                 if n == 0:
                     wait = min(self.station.next_deadline(host_s), host_s + 0.05) - host_s
                     wait_readable(self.links, max(0.0, wait))
+                elif self.coalesce_s > 0 and self.station.counters.steps == steps_before:
+                    # Mid-burst: let the rest of the epoch's datagrams queue up, so one
+                    # wake-up reads many instead of one wake-up (and context switch) each.
+                    time.sleep(self.coalesce_s)
         except KeyboardInterrupt:
             reason = "interrupted"
         self.print_status(final=True)

@@ -1,0 +1,87 @@
+"""A ``udpin`` link that does not decode the telemetry the ground station never reads.
+
+A team at 10 Hz sends ~40 packets per aircraft per second, of which the
+ground station acts on a handful (radar, HEARTBEAT, COMMAND_ACK, SYSTEM_TIME,
+GLOBAL_POSITION_INT). Decoding the rest (ATTITUDE, VFR_HUD, SYS_STATUS,
+GPS_RAW_INT) costs ~20 us each in pymavlink for nothing. This link reads the
+MAVLink 2 frame header (framing only: start byte, length, flags, sysid, msgid)
+and, for those ids from an already-known system, hands on a :class:`RawFrame`
+that still routes, logs to the tlog and mirrors like any packet, but is only
+evidence that the aircraft is alive. Everything else, and any frame from a
+system not yet seen, goes through the full parser with its CRC check, so a
+corrupt header can never create an aircraft.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from muav_core.mavlink.links import UdpLink
+
+_MAGIC_V2 = 0xFD
+
+# Message ids the ground station never looks into (common.xml numbers).
+SKIPPED_IDS = frozenset({1, 24, 30, 74})  # SYS_STATUS, GPS_RAW_INT, ATTITUDE, VFR_HUD
+_NAMES = {1: "SYS_STATUS", 24: "GPS_RAW_INT", 30: "ATTITUDE", 74: "VFR_HUD"}
+
+
+class RawFrame:
+    """An undecoded frame: enough of the message interface for routing and logging."""
+
+    __slots__ = ("_buf", "_msgid", "_sysid")
+
+    def __init__(self, buf: bytes, sysid: int, msgid: int) -> None:
+        self._buf = buf
+        self._sysid = sysid
+        self._msgid = msgid
+
+    def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's interface
+        return self._sysid
+
+    def get_msgId(self) -> int:  # noqa: N802
+        return self._msgid
+
+    def get_type(self) -> str:
+        return _NAMES.get(self._msgid, f"RAW_{self._msgid}")
+
+    def get_msgbuf(self) -> bytes:
+        return self._buf
+
+
+class SelectiveUdpLink(UdpLink):
+    """``udpin`` that passes :data:`SKIPPED_IDS` from known systems on undecoded."""
+
+    def __init__(self, host: str, port: int, source_system: int = 255,
+                 source_component: int = 190) -> None:
+        super().__init__(f"udpin:{host}:{port}", host, port, True, source_system,
+                         source_component)
+        self.skipped = 0
+
+    def _ingest(self, data: bytes, addr: Any) -> None:
+        n = len(data)
+        if n >= 12 and data[0] == _MAGIC_V2:
+            total = 12 + data[1] + (13 if data[2] & 0x01 else 0)
+            if total == n:
+                sysid = data[5]
+                msgid = data[7] | (data[8] << 8) | (data[9] << 16)
+                if msgid in SKIPPED_IDS and sysid in self.peers:
+                    self.peers[sysid] = addr
+                    self.stats.rx_bytes += n
+                    self.stats.rx_packets += 1
+                    self.skipped += 1
+                    if self._tlog is not None:
+                        self._log(data, sent=False)
+                    self._queue.append(RawFrame(data, sysid, msgid))
+                    return
+        super()._ingest(data, addr)
+
+
+def open_gcs_link(url: str, source_system: int = 255) -> Any:
+    """Like :func:`muav_core.mavlink.links.open_link`, with the selective ``udpin``."""
+    from muav_core.mavlink.links import _host_port, open_link
+
+    scheme, _, rest = url.partition(":")
+    if scheme in ("udpin", "udp"):
+        host, port = _host_port(url, rest)
+        return SelectiveUdpLink(host, port, source_system)
+    return open_link(url, source_system=source_system)
