@@ -172,7 +172,9 @@ def _main(argv: list[str]) -> int:
     if argv[0] == "run" and len(argv) >= 2:
         load()
         os.environ.setdefault("MAVLINK20", "1")
-        script = shutil.which(argv[1]) or argv[1]
+        # Console scripts live beside the interpreter even when its bin/ is not on PATH.
+        beside = Path(sys.executable).parent / argv[1]
+        script = shutil.which(argv[1]) or (str(beside) if beside.exists() else argv[1])
         sys.argv = [script, *argv[2:]]
         runpy.run_path(script, run_name="__main__")
         return 0
