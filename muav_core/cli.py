@@ -17,6 +17,7 @@ from muav_core.config import ConfigError
 
 COMMAND_MODULES = (
     "muav_core.commands",
+    "muav_core.experiments",
     "sim_vehicles.cli",
     "ground_station.cli",
 )

@@ -1,0 +1,50 @@
+"""``muav paper`` and ``muav montecarlo``: reproducing the paper and sweeping at scale.
+
+Registered with the CLI dispatcher through :func:`register`. The heavy modules
+(:mod:`.paper`, :mod:`.montecarlo`) are imported when a command runs, so that
+``muav --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    """Add the ``paper`` and ``montecarlo`` subcommands."""
+    p = sub.add_parser("paper", help="reproduce the paper's figures 2-6 and its table")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument(
+        "--duration", type=float, default=None, help="seconds per run (default: the paper's 900)"
+    )
+    p.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
+    p.set_defaults(func=_run_paper)
+
+    m = sub.add_parser(
+        "montecarlo", help="random scenarios: ML and guarded against brute force, failure rates"
+    )
+    m.add_argument("--runs", type=int, default=200)
+    m.add_argument("--duration", type=float, default=300.0, help="seconds per run")
+    m.add_argument("--seed", type=int, default=0, help="master seed: results depend on it only")
+    eng = m.add_mutually_exclusive_group()
+    eng.add_argument(
+        "--workers", type=int, default=None, help="local processes (default: CPU count)"
+    )
+    eng.add_argument("--dask", metavar="ADDRESS", default=None, help="Dask scheduler address")
+    m.add_argument("--out", required=True, type=Path, help="output directory")
+    m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    m.set_defaults(func=_run_montecarlo)
+
+
+def _run_paper(args: argparse.Namespace) -> int:
+    from muav_core.experiments import paper
+
+    return paper.run_paper_cli(args)
+
+
+def _run_montecarlo(args: argparse.Namespace) -> int:
+    from muav_core.experiments import montecarlo
+
+    return montecarlo.run_montecarlo_cli(args)

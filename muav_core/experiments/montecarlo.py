@@ -1,0 +1,531 @@
+"""``muav montecarlo``: the paper's random-scenario study (section V), on a pool or Dask.
+
+Scenarios (our reading of section V; the paper gives only the area):
+
+- the target and every aircraft start uniformly in the square
+  ``[0, area] x [0, area]`` (north, east) with ``area = 1000 m``; the base
+  station (transmitter, origin of the frame) sits at its south-west corner;
+- every heading (the aircraft's and the target's course) is uniform in
+  ``[0, 360)`` degrees; the target flies at the paper's 20 m/s, the aircraft at
+  10 m/s, ``alpha_psi = 1/s``;
+- the tracker's innovation gate is off (``filter.gate_probability = 1``), as
+  in the paper's EKF: the simulated measurements have no clutter, and with the
+  gate on a 100 m prior near the base occasionally rejects a good measurement,
+  which leaves a one-receiver team for which the ``info`` criterion is undefined;
+- everything else is the paper preset (``Q = R = 10 I``, dt = 1 s, prior
+  ``truth + N(0, diag(100^2, 100^2, 10^2, 10^2))``, no wind, truth without
+  process noise), brute force on the 1 degree joint grid.
+
+Run ``i`` of master seed ``S`` draws its geometry and its simulation seed from
+``numpy.random.default_rng([S, i])`` only, and every planner of a run shares
+that simulation seed (common random numbers). So a run's figures depend on
+``(S, i, duration)`` only: never on the number of workers, the engine or the
+order in which runs finish. Timing columns (``*_ms_*``) are measurements and
+the only columns that vary between repetitions.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from muav_core import costs, simulate
+from muav_core.config import COSTS, Scenario, Target, VehicleInit, paper_scenario
+from muav_core.experiments import metrics, stats
+
+MC_PLANNERS = ("brute", "ml", "guarded")
+TESTED = ("ml", "guarded")
+
+
+@dataclass(frozen=True)
+class Task:
+    """One Monte Carlo run: everything its result depends on."""
+
+    master_seed: int
+    index: int
+    duration_s: float
+    area_m: float = 1000.0
+    target_speed_mps: float = 20.0
+    n_uav: int = 2
+
+
+def random_scenario(task: Task, base: Scenario | None = None) -> tuple[Scenario, dict[str, Any]]:
+    """The random scenario of ``task`` and its initial geometry (module docstring).
+
+    Returns
+    -------
+    scenario : Scenario
+    geometry : dict
+        ``sim_seed``, target position and course, aircraft positions and
+        headings, and the initial smallest aircraft separation.
+    """
+    b = paper_scenario() if base is None else base
+    rng = np.random.default_rng([task.master_seed, task.index])
+    tgt = rng.uniform(0.0, task.area_m, 2)
+    course = rng.uniform(0.0, 2.0 * math.pi)
+    uav = rng.uniform(0.0, task.area_m, (task.n_uav, 2))
+    hdg = rng.uniform(0.0, 360.0, task.n_uav)
+    sim_seed = int(rng.integers(0, 2**31 - 1))
+    template = b.vehicles[0]
+    vehicles = tuple(
+        VehicleInit(
+            north_m=float(uav[i, 0]),
+            east_m=float(uav[i, 1]),
+            heading_deg=float(hdg[i]),
+            speed_mps=template.speed_mps,
+            alpha_psi=template.alpha_psi,
+            alt_m=template.alt_m,
+        )
+        for i in range(task.n_uav)
+    )
+    v = task.target_speed_mps
+    target = Target(
+        north_m=float(tgt[0]),
+        east_m=float(tgt[1]),
+        vn_mps=v * math.cos(course),
+        ve_mps=v * math.sin(course),
+    )
+    scenario = b.replace(
+        filter=dataclasses.replace(b.filter, gate_probability=1.0),
+        name=f"mc-{task.master_seed}-{task.index}",
+        duration_s=task.duration_s,
+        seed=sim_seed,
+        target=target,
+        vehicles=vehicles,
+    )
+    d = np.sqrt(((uav[:, None, :] - uav[None, :, :]) ** 2).sum(axis=-1))
+    geometry: dict[str, Any] = {
+        "sim_seed": sim_seed,
+        "target_north_m": float(tgt[0]),
+        "target_east_m": float(tgt[1]),
+        "target_course_deg": math.degrees(course),
+    }
+    for i in range(task.n_uav):
+        geometry[f"uav{i + 1}_north_m"] = float(uav[i, 0])
+        geometry[f"uav{i + 1}_east_m"] = float(uav[i, 1])
+        geometry[f"uav{i + 1}_heading_deg"] = float(hdg[i])
+    geometry["init_sep_m"] = float(d[np.triu_indices(task.n_uav, 1)].min())
+    return scenario, geometry
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Run one random scenario under every cost and planner; one CSV row.
+
+    Columns: ``run``, ``master_seed``, the geometry of :func:`random_scenario`,
+    then ``{cost}_{planner}_{figure}`` for the figures of
+    :func:`muav_core.experiments.metrics.run_figures`, and
+    ``{cost}_{planner}_excess`` (relative excess of the time-averaged criterion
+    over brute force's, :func:`muav_core.experiments.stats.relative_excess`)
+    for ``ml`` and ``guarded``. A run that raises is not dropped: its figures
+    are NaN (a NaN excess counts as a failure) and ``errors`` says why.
+    """
+    scenario, geometry = random_scenario(task)
+    row: dict[str, Any] = {"run": task.index, "master_seed": task.master_seed}
+    row.update(geometry)
+    errors: list[str] = []
+    for cost in COSTS:
+        figs = {}
+        for planner in MC_PLANNERS:
+            try:
+                records = simulate.run(scenario, planner, cost)
+                figs[planner] = metrics.run_figures(scenario, cost, records)
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+                errors.append(f"{cost}/{planner}: {exc}")
+                figs[planner] = dict.fromkeys(metrics.FIGURES, math.nan)
+            for key, value in figs[planner].items():
+                row[f"{cost}_{planner}_{key}"] = value
+        ref = figs["brute"]["criterion_mean"]
+        for planner in TESTED:
+            row[f"{cost}_{planner}_excess"] = float(
+                stats.relative_excess(figs[planner]["criterion_mean"], ref, costs.SENSE[cost])
+            )
+    row["errors"] = "; ".join(errors)
+    return row
+
+
+# --------------------------------------------------------------------------- engines
+
+ProgressFn = Callable[[int], None]
+
+
+@contextmanager
+def _single_threaded_blas() -> Iterator[None]:
+    """Child processes started inside inherit one BLAS thread each (no oversubscription)."""
+    names = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {n: os.environ.get(n) for n in names}
+    for n in names:
+        os.environ[n] = "1"
+    try:
+        yield
+    finally:
+        for n, v in saved.items():
+            if v is None:
+                os.environ.pop(n, None)
+            else:
+                os.environ[n] = v
+
+
+def run_local(tasks: Sequence[Task], workers: int, progress: ProgressFn) -> list[dict[str, Any]]:
+    """Run tasks in this process (``workers == 1``) or a spawned process pool."""
+    if workers <= 1:
+        out = []
+        for t in tasks:
+            out.append(run_task(t))
+            progress(1)
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")
+    results: dict[int, dict[str, Any]] = {}
+    with _single_threaded_blas(), ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        futures = {ex.submit(run_task, t): t.index for t in tasks}
+        for f in as_completed(futures):
+            results[futures[f]] = f.result()
+            progress(1)
+    return [results[t.index] for t in tasks]
+
+
+def run_dask(tasks: Sequence[Task], address: str, progress: ProgressFn) -> list[dict[str, Any]]:
+    """Run tasks on an existing Dask distributed scheduler at ``address``.
+
+    The workers must be able to import ``muav_core`` (same environment).
+    """
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise RuntimeError("--dask needs the 'dask' extra: pip install 'muav[dask]'") from exc
+    results: dict[int, dict[str, Any]] = {}
+    with Client(address) as client:  # type: ignore[no-untyped-call]
+        futures = [client.submit(run_task, t, pure=False) for t in tasks]
+        index = {f.key: t.index for f, t in zip(futures, tasks, strict=True)}
+        for f in as_completed(futures):  # type: ignore[no-untyped-call]
+            results[index[f.key]] = f.result()
+            progress(1)
+    return [results[t.index] for t in tasks]
+
+
+def run_all(
+    tasks: Sequence[Task],
+    workers: int = 1,
+    dask_address: str | None = None,
+    show_progress: bool = False,
+) -> list[dict[str, Any]]:
+    """Run every task on the chosen engine, with a tqdm progress bar if asked.
+
+    Returns the rows in task order whatever the engine.
+    """
+    from tqdm import tqdm
+
+    with tqdm(total=len(tasks), unit="run", disable=not show_progress) as bar:
+
+        def progress(n: int) -> None:
+            bar.update(n)
+
+        if dask_address is not None:
+            return run_dask(tasks, dask_address, progress)
+        return run_local(tasks, workers, progress)
+
+
+def deterministic_columns(row: Mapping[str, Any]) -> dict[str, Any]:
+    """A row without its timing columns: what must not depend on the engine."""
+    return {k: v for k, v in row.items() if "_ms_" not in k}
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+def failure_table(
+    rows: Sequence[Mapping[str, Any]],
+    thresholds: Sequence[float] = stats.FAIL_THRESHOLDS,
+) -> list[dict[str, Any]]:
+    """Failure counts, rates and Wilson 95% intervals per cost, planner and threshold."""
+    out = []
+    n = len(rows)
+    for cost in COSTS:
+        for planner in TESTED:
+            excess = np.array([float(r[f"{cost}_{planner}_excess"]) for r in rows])
+            flags = stats.classify(excess, thresholds)
+            for j, thr in enumerate(thresholds):
+                k = int(flags[:, j].sum())
+                lo, hi = stats.wilson_interval(k, n)
+                out.append(
+                    {
+                        "cost": cost,
+                        "planner": planner,
+                        "threshold": thr,
+                        "failures": k,
+                        "runs": n,
+                        "rate": k / n,
+                        "ci_low": lo,
+                        "ci_high": hi,
+                    }
+                )
+    return out
+
+
+def any_cost_failures(rows: Sequence[Mapping[str, Any]], planner: str, threshold: float) -> int:
+    """Runs in which ``planner`` fails for at least one cost."""
+    count = 0
+    for r in rows:
+        ex = np.array([float(r[f"{c}_{planner}_excess"]) for c in COSTS])
+        count += int(stats.classify(ex, (threshold,)).any())
+    return count
+
+
+def write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Per-run CSV; floats with 17 significant digits."""
+    cols = list(rows[0])
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in cols])
+
+
+def plot_failures(path: Path, rows: Sequence[Mapping[str, Any]], threshold: float = 0.10) -> None:
+    """Failures of ``ml`` against its runs' smallest separation and worst H^T H conditioning."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(COSTS), figsize=(15, 4.6), sharey=True)
+    for ax, cost in zip(axes, COSTS, strict=True):
+        sep = np.array([float(r[f"{cost}_ml_min_sep_m"]) for r in rows])
+        cond = np.array([float(r[f"{cost}_ml_log10_worst_cond_HtH"]) for r in rows])
+        ex = np.array([float(r[f"{cost}_ml_excess"]) for r in rows])
+        fail = stats.classify(ex, (threshold,))[:, 0]
+        ax.scatter(sep[~fail], cond[~fail], s=14, c="tab:blue", alpha=0.6, label="ml ok")
+        ax.scatter(sep[fail], cond[fail], s=40, c="tab:red", marker="x", label="ml fails")
+        ax.set_xscale("log")
+        ax.set_xlabel("min UAV separation over the ML run [m]")
+        ax.set_title(f"{cost}: {int(fail.sum())}/{len(rows)} ml failures (>{threshold:.0%})")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("log10 worst cond(H^T H) over the ML run")
+    axes[0].legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_excess(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Distribution of the relative excess over brute force, per cost and planner."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(COSTS), figsize=(15, 4.2))
+    for ax, cost in zip(axes, COSTS, strict=True):
+        for planner, color in (("ml", "tab:orange"), ("guarded", "tab:green")):
+            ex = np.sort([float(r[f"{cost}_{planner}_excess"]) for r in rows])
+            frac = 1.0 - np.arange(ex.size) / ex.size
+            ax.step(np.maximum(ex, 1e-6) * 100, frac, where="post", color=color, label=planner)
+        for thr in stats.FAIL_THRESHOLDS:
+            ax.axvline(thr * 100, color="grey", ls=":", lw=1)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("excess over brute force [%] (clipped at 1e-4 %)")
+        ax.set_ylabel("fraction of runs with at least this excess")
+        ax.set_title(cost)
+        ax.legend(fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fmt_pct(x: float) -> str:
+    return f"{100.0 * x:.1f}%"
+
+
+def report_markdown(
+    rows: Sequence[Mapping[str, Any]],
+    table: Sequence[Mapping[str, Any]],
+    meta: Mapping[str, Any],
+) -> str:
+    """The Monte Carlo report (markdown): set-up, failure table, where we differ."""
+    n = len(rows)
+    lines = [
+        "# muav Monte Carlo: ML-phase and guarded planners against brute force",
+        "",
+        f"- runs: {n}, duration {meta['duration_s']:g} s each, master seed {meta['seed']}",
+        f"- engine: {meta['engine']}; wall time {meta['wall_s']:.1f} s "
+        f"({meta['wall_s'] / 60:.2f} min) on {meta['machine']}, {meta['date']}",
+        "- scenario: target and 2 UAVs uniform in [0, 1000] x [0, 1000] m (north, east), "
+        "base (transmitter) at the origin = the square's south-west corner; uniform headings; "
+        "target 20 m/s, UAVs 10 m/s; paper preset Q = R = 10 I; innovation gate off; "
+        "brute force on the 1 degree joint grid (360 x 360 candidates per decision).",
+        "- failure: a planner's time-averaged criterion (trace P_{k+1|k+1}; det J_{k+1,k}; "
+        "H(x|y) in nats) worse than brute force's on the same scenario by more than "
+        "10% / 25% / 50% of brute force's value. Each planner flies its own closed loop.",
+        "",
+        "## Failure rates (95% Wilson intervals)",
+        "",
+        "| cost | planner | > 10% | > 25% | > 50% |",
+        "|---|---|---|---|---|",
+    ]
+    for cost in COSTS:
+        for planner in TESTED:
+            cells = []
+            for thr in stats.FAIL_THRESHOLDS:
+                e = next(
+                    t
+                    for t in table
+                    if t["cost"] == cost and t["planner"] == planner and t["threshold"] == thr
+                )
+                cells.append(
+                    f"{e['failures']}/{e['runs']} = {_fmt_pct(e['rate'])} "
+                    f"[{_fmt_pct(e['ci_low'])}, {_fmt_pct(e['ci_high'])}]"
+                )
+            lines.append(f"| {cost} | {planner} | " + " | ".join(cells) + " |")
+    lines += ["", "Runs failing for at least one of the three costs:", ""]
+    for planner in TESTED:
+        parts = []
+        for thr in stats.FAIL_THRESHOLDS:
+            k = any_cost_failures(rows, planner, thr)
+            lo, hi = stats.wilson_interval(k, n)
+            parts.append(f"> {thr:.0%}: {k}/{n} [{_fmt_pct(lo)}, {_fmt_pct(hi)}]")
+        lines.append(f"- {planner}: " + "; ".join(parts))
+    errs = [r for r in rows if r.get("errors")]
+    lines += ["", f"Runs with a planner error (counted as failures): {len(errs)}."]
+    lines += ["", "## Excess over brute force", ""]
+    lines += ["| cost | planner | median | 90th pct | 99th pct | max | runs better than brute |"]
+    lines += ["|---|---|---|---|---|---|---|"]
+    for cost in COSTS:
+        for planner in TESTED:
+            ex = np.array([float(r[f"{cost}_{planner}_excess"]) for r in rows])
+            q = np.nanpercentile(ex, [50, 90, 99])
+            lines.append(
+                f"| {cost} | {planner} | {_fmt_pct(q[0])} | {_fmt_pct(q[1])} | "
+                f"{_fmt_pct(q[2])} | {_fmt_pct(float(np.nanmax(ex)))} | "
+                f"{int((ex < 0).sum())}/{n} |"
+            )
+    lines += [
+        "",
+        "![failures](failures.png)",
+        "",
+        "![excess](excess.png)",
+        "",
+        "## Failures against geometry",
+        "",
+    ]
+    lines += _geometry_lines(rows)
+    lines += [
+        "",
+        "## Where we differ from the paper",
+        "",
+        "The paper reports that the closed-form (ML) method failed to perform like direct "
+        "minimisation in 12% of random scenarios, consistently over the three costs, and "
+        "attributes the failures to a low-rank H^T H (UAVs close together, or symmetric about "
+        "the target's velocity). Our figures are in the tables above; the paper does not "
+        "define 'failed to give similar performance', its run length, the base position or "
+        "the target speed, so the comparison is of orders of magnitude, not of a number. "
+        "See the README's experiments section for the discussion of the measured run.",
+        "",
+        "Files: `runs.csv` (one row per run: initial geometry, minimum UAV separation and worst "
+        "log10 cond(H^T H) per planner run, every planner's figures and its excess over brute "
+        "force), `failure_rates.csv`, `summary.json`, `failures.png`, `excess.png`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _geometry_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Median separation and conditioning of failing against passing ML runs (10%)."""
+    out = ["| cost | ml runs | median min sep [m] | median log10 worst cond(H^T H) |"]
+    out.append("|---|---|---|---|")
+    for cost in COSTS:
+        ex = np.array([float(r[f"{cost}_ml_excess"]) for r in rows])
+        fail = stats.classify(ex, (0.10,))[:, 0]
+        sep = np.array([float(r[f"{cost}_ml_min_sep_m"]) for r in rows])
+        cond = np.array([float(r[f"{cost}_ml_log10_worst_cond_HtH"]) for r in rows])
+        for label, mask in (("failing (>10%)", fail), ("passing", ~fail)):
+            if mask.any():
+                out.append(
+                    f"| {cost} | {label}: {int(mask.sum())} | {np.nanmedian(sep[mask]):.0f} | "
+                    f"{np.nanmedian(cond[mask]):.2f} |"
+                )
+            else:
+                out.append(f"| {cost} | {label}: 0 | - | - |")
+    return out
+
+
+def write_outputs(
+    out: Path,
+    rows: Sequence[Mapping[str, Any]],
+    meta: Mapping[str, Any],
+) -> list[dict[str, Any]]:
+    """Write runs.csv, failure_rates.csv, summary.json, the figures and report.md."""
+    import json
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(out / "runs.csv", rows)
+    table = failure_table(rows)
+    with open(out / "failure_rates.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(table[0]))
+        w.writeheader()
+        w.writerows(table)
+    (out / "summary.json").write_text(
+        json.dumps({"meta": dict(meta), "failure_rates": table}, indent=2) + "\n"
+    )
+    plot_failures(out / "failures.png", rows)
+    plot_excess(out / "excess.png", rows)
+    (out / "report.md").write_text(report_markdown(rows, table, meta))
+    return table
+
+
+def machine_description() -> str:
+    """CPU model and count, for the report (reads /proc/cpuinfo where present)."""
+    model = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model} x {os.cpu_count()} logical CPUs"
+
+
+def run_montecarlo_cli(args: Any) -> int:
+    """``muav montecarlo``: run, then write the outputs; prints the failure table."""
+    import datetime
+
+    if args.runs < 1:
+        print("muav montecarlo: --runs must be at least 1")
+        return 2
+    tasks = [Task(args.seed, i, float(args.duration)) for i in range(args.runs)]
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    engine = f"dask at {args.dask}" if args.dask else f"local process pool, {workers} worker(s)"
+    t0 = time.perf_counter()  # wall time for the report only
+    rows = run_all(tasks, workers, args.dask, show_progress=not args.no_progress)
+    wall = time.perf_counter() - t0
+    meta = {
+        "runs": args.runs,
+        "duration_s": float(args.duration),
+        "seed": args.seed,
+        "engine": engine,
+        "wall_s": wall,
+        "machine": machine_description(),
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+    }
+    table = write_outputs(Path(args.out), rows, meta)
+    for t in table:
+        print(
+            f"{t['cost']:8} {t['planner']:8} >{t['threshold']:.0%}: {t['failures']:4d}/{t['runs']}"
+            f" = {100 * t['rate']:5.1f}% [{100 * t['ci_low']:.1f}, {100 * t['ci_high']:.1f}]"
+        )
+    print(f"wall time {wall:.1f} s; outputs in {args.out}/ (report.md, runs.csv, failures.png)")
+    return 0

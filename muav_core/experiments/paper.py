@@ -1,0 +1,347 @@
+"""``muav paper``: the paper's section V scenario under every cost and planner.
+
+Writes ``report.md`` with the table (mean and final trace P, RMSE, sqrt PCRLB,
+NEES, ratio to brute force, planner times) and the figures that correspond to
+the paper's:
+
+- ``fig2_info_surface.png``: the n = 10 received-information surface over
+  (psi1, psi2) and its psi2 = 0 slice (we plot ``log det J_{k+10,k}`` on the
+  surface, where ``det`` spans decades, and ``det J / max det J`` on the slice,
+  the paper's own quantity on a linear axis);
+- ``fig3_trace.png``, ``fig4_info.png``, ``fig5_entropy.png``: trajectories
+  (left) and the criterion over time, ML against brute force (right);
+- ``fig6_surfaces.png``: the three one-step criteria over (psi1, psi2).
+
+The surfaces are taken at the first decision of the paper scenario (t = 0,
+the posterior after the first measurement update, the aircraft at their
+initial positions). Each run's ``steps.csv`` and ``summary.json`` are kept in
+``runs/{cost}_{planner}/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from muav_core import costs, simulate
+from muav_core.config import COSTS, PLANNERS, Scenario, paper_scenario
+from muav_core.experiments import metrics
+from muav_core.report import StepRecord, write_run
+from muav_core.types import TargetEstimate
+
+F64 = NDArray[np.float64]
+FIGURE_FILES = (
+    "fig2_info_surface.png",
+    "fig3_trace.png",
+    "fig4_info.png",
+    "fig5_entropy.png",
+    "fig6_surfaces.png",
+)
+_FIG_OF_COST = {"trace": "fig3_trace.png", "info": "fig4_info.png", "entropy": "fig5_entropy.png"}
+
+
+def surface(
+    scenario: Scenario, cost: str, record: StepRecord, step_deg: float = 1.0
+) -> tuple[F64, F64]:
+    """Natural criterion value over a (psi1, psi2) grid at one decision.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Supplies the cost options (``planner.info_horizon`` for ``info``).
+    cost : str
+    record : StepRecord
+        The decision: its posterior and the two aircraft's positions and airspeeds.
+    step_deg : float
+        Grid step.
+
+    Returns
+    -------
+    psi_deg : ndarray, shape (G,)
+        Grid headings in [0, 360).
+    values : ndarray, shape (G, G)
+        ``values[i, j]`` at ``psi1 = psi_deg[i]``, ``psi2 = psi_deg[j]``
+        (:func:`muav_core.costs.evaluate`: trace, log det J or entropy).
+    """
+    est = TargetEstimate(t_s=record.t_s, x=record.x, P=record.P)
+    problem = costs.make_problem(est, record.uav_pos_m, record.uav_airspeed_mps, scenario, cost)
+    psi_deg = np.arange(0.0, 360.0, step_deg)
+    p1, p2 = np.meshgrid(np.radians(psi_deg), np.radians(psi_deg), indexing="ij")
+    cand = np.stack([p1.ravel(), p2.ravel()], axis=-1)
+    vals = costs.evaluate(problem, cand).reshape(p1.shape)
+    return psi_deg, np.asarray(vals, dtype=np.float64)
+
+
+def max_separation_m(a: Sequence[StepRecord], b: Sequence[StepRecord]) -> float:
+    """Largest distance between the same aircraft in two runs at the same step."""
+    n = min(len(a), len(b))
+    pa = np.array([r.uav_pos_m for r in a[:n]])
+    pb = np.array([r.uav_pos_m for r in b[:n]])
+    return float(np.sqrt(((pa - pb) ** 2).sum(axis=-1)).max())
+
+
+def run_all(
+    scenario: Scenario, seed: int, duration_s: float | None
+) -> dict[tuple[str, str], list[StepRecord]]:
+    """Every (cost, planner) closed loop on the paper scenario."""
+    return {(c, p): simulate.run(scenario, p, c, seed, duration_s) for c in COSTS for p in PLANNERS}
+
+
+def table_rows(
+    scenario: Scenario, runs: Mapping[tuple[str, str], Sequence[StepRecord]]
+) -> list[dict[str, Any]]:
+    """One row of figures per (cost, planner), with the ratio to brute force."""
+    rows = []
+    for cost in COSTS:
+        ref = metrics.time_averaged(cost, runs[(cost, "brute")])
+        for planner in PLANNERS:
+            f = metrics.run_figures(scenario, cost, runs[(cost, planner)])
+            f.update(cost=cost, planner=planner, ratio_to_brute=f["criterion_mean"] / ref)
+            rows.append(f)
+    return rows
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_cost_figure(
+    path: Path, cost: str, runs: Mapping[tuple[str, str], Sequence[StepRecord]]
+) -> None:
+    """Figs. 3-5: trajectories (left), criterion over time ML against brute force (right)."""
+    plt = _plt()
+    fig = plt.figure(figsize=(14, 6))
+    ax = fig.add_subplot(1, 2, 1)
+    ax.plot(0, 0, "ko", ms=10, label="base")
+    styles = {"brute": "-", "ml": "--", "guarded": ":"}
+    for planner, ls in styles.items():
+        recs = runs[(cost, planner)]
+        pos = np.array([r.uav_pos_m for r in recs])
+        for i in range(pos.shape[1]):
+            ax.plot(
+                pos[:, i, 1],
+                pos[:, i, 0],
+                ls,
+                lw=1.2,
+                color=f"C{i}",
+                label=f"UAV {i + 1} ({planner})",
+            )
+            ax.plot(pos[0, i, 1], pos[0, i, 0], "o", ms=12, mfc="none", color=f"C{i}")
+    truth = np.array([r.truth for r in runs[(cost, "brute")]])
+    ax.plot(truth[:, 1], truth[:, 0], "k-", lw=0.8, label="target")
+    ax.plot(truth[0, 1], truth[0, 0], "kD", ms=10)
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"{cost}: trajectories")
+    t = np.array([r.t_s for r in runs[(cost, "brute")]])
+    a1 = fig.add_subplot(2, 2, 2)
+    a2 = fig.add_subplot(2, 2, 4, sharex=a1)
+    ref = metrics.criterion_series(cost, runs[(cost, "brute")])
+    for planner, ls in styles.items():
+        y = metrics.criterion_series(cost, runs[(cost, planner)])
+        a1.plot(t[: y.size], y, ls, label=planner)
+        n = min(y.size, ref.size)
+        a2.plot(t[:n], 100.0 * (y[:n] - ref[:n]) / np.abs(ref[:n]), ls, label=planner)
+    if cost != "entropy":
+        a1.set_yscale("log")
+    a1.set_ylabel(metrics.COMPARISON_LABEL[cost])
+    a1.legend(fontsize=8)
+    a1.set_title(f"{cost}: criterion of each planner's own command")
+    a2.set_ylabel("difference to brute [%]")
+    a2.set_xlabel("t [s]")
+    a2.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_fig2(path: Path, psi: F64, logdet: F64) -> None:
+    """Fig. 2: n = 10 information surface (log det) and its psi2 = 0 slice (det / max)."""
+    plt = _plt()
+    fig = plt.figure(figsize=(13, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    s = max(1, int(round(3.0 / (psi[1] - psi[0]))))
+    g1, g2 = np.meshgrid(psi[::s], psi[::s], indexing="ij")
+    ax.plot_surface(g1, g2, logdet[::s, ::s], cmap="viridis", linewidth=0)
+    ax.set_xlabel("psi1 [deg]")
+    ax.set_ylabel("psi2 [deg]")
+    ax.set_zlabel("log det J_{k+10,k}")
+    ax.set_title("(a) received information, n = 10")
+    b = fig.add_subplot(1, 2, 2)
+    sl = logdet[:, 0]
+    b.plot(psi, np.exp(sl - sl.max()))
+    b.set_xlabel("psi1 [deg]")
+    b.set_ylabel("det J_{k+10,k} / max (psi2 = 0)")
+    b.set_title("(b) slice psi2 = 0")
+    b.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_fig6(path: Path, psi: F64, surfaces: Mapping[str, F64]) -> None:
+    """Fig. 6: the three one-step criteria over (psi1, psi2)."""
+    plt = _plt()
+    fig = plt.figure(figsize=(16, 5))
+    labels = {"trace": "trace P_{k+1|k+1}", "info": "log det J_{k+1,k}", "entropy": "H(x|y)"}
+    s = max(1, int(round(3.0 / (psi[1] - psi[0]))))
+    g1, g2 = np.meshgrid(psi[::s], psi[::s], indexing="ij")
+    for i, cost in enumerate(COSTS):
+        ax = fig.add_subplot(1, 3, i + 1, projection="3d")
+        ax.plot_surface(g1, g2, surfaces[cost][::s, ::s], cmap="viridis", linewidth=0)
+        ax.set_xlabel("psi1 [deg]")
+        ax.set_ylabel("psi2 [deg]")
+        ax.set_title(labels[cost])
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _relative_span(v: F64) -> float:
+    """Peak-to-peak variation relative to the mean magnitude."""
+    return float((v.max() - v.min()) / np.abs(v).mean())
+
+
+def _f(x: Any, fmt: str = ".3g") -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def report_markdown(
+    scenario: Scenario,
+    rows: Sequence[Mapping[str, Any]],
+    runs: Mapping[tuple[str, str], Sequence[StepRecord]],
+    surf: Mapping[str, Any],
+    meta: Mapping[str, Any],
+) -> str:
+    """The paper-reproduction report (markdown)."""
+    steps = len(runs[(COSTS[0], PLANNERS[0])])
+    lines = [
+        "# muav: reproduction of Casbeer, Zhan & Swindlehurst, section V",
+        "",
+        f"Paper scenario, {steps} steps of {scenario.dt_s:g} s, seed {meta['seed']}; "
+        f"brute force on the {scenario.planner.grid_step_deg:g} degree joint grid; "
+        f"wall time {meta['wall_s']:.1f} s. Conventions: NOTES.md.",
+        "",
+        "The criterion column is the time average of the planner's own criterion at its "
+        "commands (trace P_{k+1|k+1}; det J_{k+1,k}; H(x|y) in nats); the ratio is that "
+        "average over brute force's (info is maximised: a ratio below 1 is worse).",
+        "",
+        "| cost | planner | criterion | ratio to brute | mean tr P | final tr P | "
+        "pos RMSE [m] | vel RMSE [m/s] | sqrt PCRLB pos [m] | NEES | planner ms mean | p99 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['cost']} | {r['planner']} | {_f(r['criterion_mean'], '.5g')} | "
+            f"{_f(r['ratio_to_brute'], '.4f')} | {_f(r['mean_trace_P'], '.4g')} | "
+            f"{_f(r['final_trace_P'], '.4g')} | {_f(r['pos_rmse_m'])} | "
+            f"{_f(r['vel_rmse_mps'])} | {_f(r['sqrt_pcrlb_pos_m'])} | {_f(r['nees_mean'])} | "
+            f"{_f(r['planner_ms_mean'], '.2f')} | {_f(r['planner_ms_p99'], '.2f')} |"
+        )
+    lines += ["", "## Figures", ""]
+    lines += [
+        "Fig. 2 (n = 10 received information over (psi1, psi2), and the psi2 = 0 slice): "
+        "the surface is log det J_{k+10,k}; the slice is det J / max det J.",
+        "",
+        "![fig2](fig2_info_surface.png)",
+        "",
+    ]
+    for cost, fig in _FIG_OF_COST.items():
+        lines += [f"Fig. {fig[3]} ({cost}): trajectories; criterion over time.", ""]
+        lines += [f"![{fig}]({fig})", ""]
+    lines += ["Fig. 6 (the three one-step criteria at the same decision):", ""]
+    lines += ["![fig6](fig6_surfaces.png)", ""]
+    lines += ["## Where we differ from the paper", ""]
+    for cost in COSTS:
+        d = max_separation_m(runs[(cost, "brute")], runs[(cost, "ml")])
+        ratio = next(
+            r["ratio_to_brute"] for r in rows if r["cost"] == cost and r["planner"] == "ml"
+        )
+        lines.append(
+            f"- {cost}: ML / brute time-averaged criterion {ratio:.4f}; the ML and brute-force "
+            f"trajectories are at most {d:.0f} m apart (the paper: 'the difference in "
+            "trajectories ... was minimal')."
+        )
+    span10 = surf["span_info10"]
+    lines += [
+        f"- Fig. 2: over the whole (psi1, psi2) grid det J_{{k+10,k}} varies by a factor "
+        f"{surf['det_ratio_info10']:.4f} (max / min), i.e. by {100 * span10:.3f}% "
+        "peak to peak relative to its mean on the psi2 = 0 slice. The paper's surface shows "
+        "a deep, clearly sinusoidal variation; ours has the same sinusoidal shape but a "
+        "tiny relative depth, because one step of 10 m/s barely moves the aircraft relative to "
+        "ranges of kilometres (NOTES.md). That is why every cost evaluation must be done in "
+        "float64 without cancellation, and why the paper's plots (which show the shape) "
+        "cannot be compared with ours on absolute scale.",
+        f"- Fig. 6: one-step relative span of trace {100 * surf['span_trace']:.4f}%, "
+        f"log det J {100 * surf['span_info']:.4f}% and H(x|y) {100 * surf['span_entropy']:.5f}%"
+        " over the grid.",
+        "- The paper does not give dt, the target's course, the initial headings or the prior;"
+        " we use NOTES.md's choices (dt = 1 s, due east, north, 100 m / 10 m/s prior). Its "
+        "eq. (13) writes argmin of the information; we maximise it (its text).",
+        "- The Monte Carlo comparison (the paper's 12% failure rate) is `muav montecarlo`;"
+        " the README's experiments section reports the measured run.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def reproduce(
+    out: Path, seed: int | None = None, duration_s: float | None = None
+) -> dict[str, Any]:
+    """Run everything and write ``report.md``, the figures and the per-run outputs."""
+    scenario = paper_scenario()
+    seed = scenario.seed if seed is None else seed
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()  # wall time for the report only
+    runs = run_all(scenario, seed, duration_s)
+    wall = time.perf_counter() - t0
+    for (cost, planner), recs in runs.items():
+        meta = {"planner": planner, "cost": cost, "seed": seed}
+        write_run(out / "runs" / f"{cost}_{planner}", scenario, meta, recs, figures=False)
+    rows = table_rows(scenario, runs)
+    first = runs[("trace", "brute")][0]
+    sc10 = scenario.replace(planner=replace(scenario.planner, info_horizon=10))
+    psi, info10 = surface(sc10, "info", first)
+    surfaces = {c: surface(scenario, c, first)[1] for c in COSTS}
+    plot_fig2(out / "fig2_info_surface.png", psi, info10)
+    plot_fig6(out / "fig6_surfaces.png", psi, surfaces)
+    for cost in COSTS:
+        plot_cost_figure(out / _FIG_OF_COST[cost], cost, runs)
+    slice_det = np.exp(info10[:, 0] - info10[:, 0].max())
+    surf = {
+        "det_ratio_info10": float(np.exp(info10.max() - info10.min())),
+        "span_info10": _relative_span(slice_det),
+        "span_trace": _relative_span(surfaces["trace"]),
+        "span_info": _relative_span(surfaces["info"]),
+        "span_entropy": _relative_span(surfaces["entropy"]),
+    }
+    report = report_markdown(scenario, rows, runs, surf, {"seed": seed, "wall_s": wall})
+    (out / "report.md").write_text(report)
+    return {"rows": rows, "surfaces": surf, "wall_s": wall}
+
+
+def run_paper_cli(args: argparse.Namespace) -> int:
+    """``muav paper``."""
+    res = reproduce(Path(args.out), args.seed, args.duration)
+    for r in res["rows"]:
+        print(
+            f"{r['cost']:8} {r['planner']:8} criterion {r['criterion_mean']:.6g} "
+            f"ratio {r['ratio_to_brute']:.4f} mean trP {r['mean_trace_P']:.4g}"
+        )
+    print(f"wall {res['wall_s']:.1f} s; report in {args.out}/report.md")
+    return 0
