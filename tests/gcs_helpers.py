@@ -10,9 +10,13 @@ range of steps) independently of the real fleet.
 
 from __future__ import annotations
 
+import contextlib
 import socket
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 from muav_core import simulate, vehicle, world
@@ -78,6 +82,7 @@ class MiniTeam:
                 return
             t_s = k * sc.dt_s
             live = [i for i in range(sc.n_vehicles) if not self.silent(i + 1, k)]
+            # As the fleet does: every aircraft's telemetry first, then every radar message.
             for i in live:
                 st = states[i]
                 vn, ve = vehicle.ground_velocity(st, wn, we)
@@ -87,6 +92,10 @@ class MiniTeam:
                     lk.send(tr.global_position_msg(t_s, st.north_m, st.east_m, -100.0, vn, ve,
                                                    0.0, sc.base.origin))
                 lk.send(tr.system_time_msg(t_s, 0))
+            for i in live:
+                st = states[i]
+                vn, ve = vehicle.ground_velocity(st, wn, we)
+                lk = self.links[i]
                 m = world.synthesize(sc, self.seed, truth, t_s, i + 1, st.north_m, st.east_m,
                                      vn, ve)
                 lk.send(tr.radar_to_msg(
@@ -177,3 +186,37 @@ def radar_msg(
     flags = tr.RADAR_FLAG_SIMULATED | tr.RADAR_FLAG_RX_POSITION_VALID
     flags |= tr.RADAR_FLAG_RX_VELOCITY_VALID | (tr.RADAR_FLAG_LOCKSTEP if lockstep else 0)
     return tr.radar_to_msg(m, scenario.radar.carrier_hz, scenario.base.origin, flags=flags)
+
+
+@contextlib.contextmanager
+def fleet_process(
+    gcs_port: int, clock: str = "lockstep", duration_s: float = 60.0, speedup: float = 10.0,
+    seed: int = 0, scenario: str = "paper", start_timeout_s: float = 20.0,
+) -> Iterator[subprocess.Popen[str]]:
+    """``muav vehicles`` sending to 127.0.0.1:gcs_port; always killed on exit."""
+    from ground_station.cli import fleet_command
+
+    cmd = fleet_command(scenario, gcs_port, clock, seed, speedup)
+    cmd += ["--duration", str(duration_s), "--quiet", "--start-timeout", str(start_timeout_s)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for f in (proc.stdout, proc.stderr):
+            if f is not None:
+                f.close()
+
+
+def run_muav(args: list[str], timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    """``muav ARGS`` as a subprocess (killed on timeout)."""
+    return subprocess.run(
+        [sys.executable, "-m", "muav_core.cli", *args],
+        capture_output=True, text=True, timeout=timeout_s,
+    )
