@@ -179,10 +179,17 @@ def test_lockstep_repeats_exactly_over_udp() -> None:
     assert [b for *_, b in sorted(g3.radar, key=key)] != [b for *_, b in p1]
 
 
-def test_lockstep_chain_matches_in_process_bit_for_bit() -> None:
+def test_lockstep_chain_matches_in_process_bit_for_bit(tmp_path) -> None:
     steps = 30
+    tlog = tmp_path / "fleet.tlog"
     fleet, g = _lockstep_run(0, steps, url=f"mem:fleet-{os.getpid()}-{next(_bus)}",
-                             record_states=True)  # fmt: skip
+                             record_states=True, tlog_path=str(tlog))  # fmt: skip
+    # The tlog is stamped with vehicle time (lockstep: UNIX epoch unknown = 0).
+    recs = list(links.read_tlog(tlog))
+    sent_radar = [(t, m.time_usec) for t, sent, m in recs
+                  if sent and m.get_type() == "MUAV_RADAR_MEASUREMENT"]  # fmt: skip
+    assert len(sent_radar) == 2 * steps and all(t == tu for t, tu in sent_radar)
+    assert any(not sent and m.get_type() == "MUAV_STEP" for _, sent, m in recs)
     sc = paper_scenario()
     synth = RadarSynth(sc, 0, steps * 1.0)
     states = [vehicle.VehicleState(v.north_m, v.east_m, wrap_pi_scalar(math.radians(v.heading_deg)),
@@ -301,3 +308,13 @@ def test_gcs_failsafe_over_udp() -> None:
         assert time.monotonic() - t0 >= 0.15  # 2 s of vehicle time at 10x
     gcs.close()
     assert {sid for sid, t in texts if "GCS" in t} == {1, 2}
+
+
+def test_bench_smoke() -> None:
+    from sim_vehicles.bench import run_bench
+
+    r = run_bench(4, 2.0, warmup_s=2.5)
+    assert r["aircraft"] == 4
+    assert float(r["gpi_hz_min"]) >= 9.0  # type: ignore[arg-type]
+    assert float(r["radar_hz_min"]) >= 0.5  # type: ignore[arg-type]
+    assert 0.0 < float(r["fleet_cpu_pct_of_one_core"]) < 100.0  # type: ignore[arg-type]
