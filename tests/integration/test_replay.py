@@ -1,0 +1,178 @@
+"""``muav demo`` leaves a tlog; replay re-checks it, mavlogdump and mavutil read it."""
+
+from __future__ import annotations
+
+import json
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from gcs_helpers import free_udp_port, run_muav
+
+from muav_core.mavlink import dialect
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import TlogWriter, read_tlog
+
+DEMO_S = 60
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("demo")
+    res = run_muav(["demo", "--out", str(out), "--duration", str(DEMO_S), "--quiet",
+                    "--no-figures"], timeout_s=120.0)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == DEMO_S and summary["clock"] == "lockstep"
+    assert "demo done" in res.stdout
+    return out
+
+
+def test_demo_outputs_have_the_simulate_schema(demo: Path) -> None:
+    from muav_core.report import csv_header, read_steps
+
+    rows = read_steps(demo / "steps.csv")
+    assert len(rows) == DEMO_S and list(rows[0]) == csv_header(2)
+    summary = json.loads((demo / "summary.json").read_text())
+    for key in ("scenario", "planner", "cost", "seed", "dt_s", "steps", "n_vehicles",
+                "mean_trace_P", "final_trace_P", "mean_cost", "pos_rmse_m", "vel_rmse_mps",
+                "nees_mean", "sqrt_pcrlb_pos_m", "planner_ms_mean", "planner_ms_p99", "wall_s"):
+        assert key in summary, key
+    assert summary["pos_rmse_m"] is not None  # emulated run: truth known
+    assert (demo / "gcs.tlog").stat().st_size > 0
+
+
+def test_replay_of_the_demo_tlog_matches(demo: Path, tmp_path: Path) -> None:
+    res = run_muav(["replay", str(demo / "gcs.tlog"), "--out", str(tmp_path / "r"),
+                    "--no-figures"])
+    assert res.returncode == 0, res.stderr
+    assert f"{2 * DEMO_S} set-points over {DEMO_S} steps match" in res.stdout
+    a = (demo / "steps.csv").read_text().splitlines()
+    b = (tmp_path / "r" / "steps.csv").read_text().splitlines()
+    # Same decisions, same estimates; only the measured planner time differs.
+    strip = [line.rsplit(",", 1)[0] for line in a]
+    assert strip == [line.rsplit(",", 1)[0] for line in b]
+
+
+def _tamper(src: Path, dst: Path, step: int) -> None:
+    """Copy a tlog, changing param2 of the first set-point logged after MUAV_STEP ``step - 1``."""
+    packer = tr.mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    data = src.read_bytes()
+    out = bytearray()
+    steps_seen = 0
+    done = False
+    i = 0
+    while i < len(data):
+        stamp = data[i : i + 8]
+        first = data[i + 8 : i + 11]
+        total = 10 + first[1] + 2 + (13 if first[2] & 1 else 0)
+        pkt = data[i + 8 : i + 8 + total]
+        i += 8 + total
+        sent = (struct.unpack(">Q", stamp)[0] & 3) == TlogWriter.SENT
+        msgid = pkt[7] | pkt[8] << 8 | pkt[9] << 16
+        if sent and msgid == tr.MSG_ID_STEP and pkt[5] == 255:
+            steps_seen += 1
+        if sent and not done and msgid == 76 and steps_seen >= 2 * step:  # COMMAND_LONG
+            msg = packer.decode(bytearray(pkt))
+            if msg.command == tr.CMD_GUIDED_CHANGE_HEADING:
+                msg.param2 = (msg.param2 + 1.0) % 360.0
+                packer.seq = pkt[4]
+                pkt = bytes(msg.pack(packer))
+                done = True
+        out += stamp + pkt
+    assert done
+    dst.write_bytes(bytes(out))
+    dst.with_name(dst.name + ".json").write_text(
+        src.with_name(src.name + ".json").read_text())
+
+
+def test_replay_reports_the_first_differing_step(demo: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "tampered.tlog"
+    _tamper(demo / "gcs.tlog", bad, step=7)
+    res = run_muav(["replay", str(bad)])
+    assert res.returncode == 1
+    assert "first mismatch at step 7" in res.stderr, res.stderr
+
+
+def test_mavlogdump_lists_radar_messages_by_name(demo: Path) -> None:
+    res = run_muav_script(["mavlogdump.py", "--dialect=muav",
+                           "--types=MUAV_RADAR_MEASUREMENT", str(demo / "gcs.tlog")])
+    assert res.returncode == 0, res.stderr
+    lines = [ln for ln in res.stdout.splitlines() if "MUAV_RADAR_MEASUREMENT {" in ln]
+    assert len(lines) == 2 * DEMO_S
+    assert "time_usec : 0" in lines[0] and "delay :" in lines[0] and "rx_north :" in lines[0]
+
+
+def run_muav_script(args: list[str]) -> subprocess.CompletedProcess[str]:
+    """A pymavlink tool from the venv, run with our dialect registered."""
+    script = str(Path(sys.executable).with_name(args[0]))
+    return subprocess.run(
+        [sys.executable, "-m", "muav_core.mavlink.dialect", "run", script, *args[1:]],
+        capture_output=True, text=True, timeout=60,
+    )
+
+
+def test_tlog_reads_back_with_mavutil_and_marks_direction(demo: Path) -> None:
+    from pymavlink import mavutil
+
+    dialect.load()
+    conn = mavutil.mavlink_connection(str(demo / "gcs.tlog"), dialect="muav")
+    counts: dict[str, int] = {}
+    stamps = []
+    while True:
+        m = conn.recv_match()
+        if m is None:
+            break
+        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+        stamps.append(m._timestamp)
+    conn.close()
+    assert counts["MUAV_RADAR_MEASUREMENT"] == 2 * DEMO_S
+    assert counts["MUAV_STEP"] == 2 * DEMO_S
+    # Stamped on the vehicle clock: the 60 s of flight span ~59 s of log time.
+    assert 58.0 <= stamps[-1] - stamps[0] <= 61.0
+    sent = [(s, m.get_srcSystem()) for _, s, m in read_tlog(demo / "gcs.tlog")]
+    assert {sysid for s, sysid in sent if s} == {255}
+    assert {sysid for s, sysid in sent if not s} == {1, 2}
+
+
+def test_replay_to_resends_aircraft_traffic_with_its_timing(demo: Path) -> None:
+    from pymavlink import mavutil
+
+    dialect.load()
+    port = free_udp_port()
+    listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="muav")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "muav_core.cli", "replay", str(demo / "gcs.tlog"),
+         "--to", f"udpout:127.0.0.1:{port}", "--speed", "40"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        t_first = None
+        radar_t = []
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            m = listener.recv_match(blocking=True, timeout=0.5)
+            if m is None:
+                if proc.poll() is not None:
+                    break
+                continue
+            now = time.monotonic()
+            t_first = t_first or now
+            assert m.get_srcSystem() in (1, 2)  # aircraft traffic only
+            if m.get_type() == "MUAV_RADAR_MEASUREMENT":
+                radar_t.append((m.time_usec, now - t_first))
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        listener.close()
+    assert proc.returncode == 0, err
+    assert len(radar_t) == 2 * DEMO_S
+    # 59 s of vehicle time at 40x: ~1.5 s of wall time, in order.
+    span = radar_t[-1][1] - radar_t[0][1]
+    assert 1.2 <= span <= 4.0, span
+    assert [u for u, _ in radar_t] == sorted(u for u, _ in radar_t)
