@@ -71,12 +71,14 @@ def _cpu_s(pid: int) -> float:
 def run_bench(n: int, seconds: float, warmup_s: float = 3.0, hz: float = 10.0) -> dict[str, object]:
     """Run the benchmark; returns the figures."""
     gcs = links.open_link("udpin:127.0.0.1:0", 255, 190)
+    addr = gcs.local_address
+    assert addr is not None
     with tempfile.TemporaryDirectory() as tmp:
         scen = Path(tmp) / "bench.toml"
         scen.write_text(ring_scenario_toml(n))
         proc = subprocess.Popen(
             [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", str(scen),
-             "--gcs", f"udpout:127.0.0.1:{gcs.local_address[1]}", "--clock", "realtime",
+             "--gcs", f"udpout:127.0.0.1:{addr[1]}", "--clock", "realtime",
              "--quiet"],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip

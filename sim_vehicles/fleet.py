@@ -195,8 +195,7 @@ class Fleet:
                 link = factory(aircraft_url(gcs_url, sysid), sysid)
                 ac.link_stats = link.stats
                 if self._tlog is not None:
-                    epoch = self.clock.unix_epoch_usec
-                    link.log_to(self._tlog, lambda e=epoch: e + tr.t_to_usec(self._t_s))
+                    link.log_to(self._tlog, self._tlog_usec)
                 self.aircraft.append(ac)
                 self.links.append(link)
         except Exception:
@@ -207,6 +206,10 @@ class Fleet:
         self._next_err_log_s = _BAD_INPUT_LOG_INTERVAL_S
 
     # ------------------------------------------------------------------ plumbing
+
+    def _tlog_usec(self) -> int:
+        """Tlog stamp: vehicle time (+ the UNIX time of t = 0 in realtime)."""
+        return self.clock.unix_epoch_usec + tr.t_to_usec(self._t_s)
 
     def close(self) -> None:
         """Close every link and the tlog (idempotent)."""

@@ -318,3 +318,39 @@ def test_bench_smoke() -> None:
     assert float(r["gpi_hz_min"]) >= 9.0  # type: ignore[arg-type]
     assert float(r["radar_hz_min"]) >= 0.5  # type: ignore[arg-type]
     assert 0.0 < float(r["fleet_cpu_pct_of_one_core"]) < 100.0  # type: ignore[arg-type]
+
+
+def _two_free_consecutive_udp_ports() -> int:
+    import socket
+
+    for _ in range(50):
+        a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        a.bind(("127.0.0.1", 0))
+        p = a.getsockname()[1]
+        b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            b.bind(("127.0.0.1", p + 1))
+        except OSError:
+            continue
+        finally:
+            a.close()
+            b.close()
+        return int(p)
+    raise RuntimeError("no two consecutive free UDP ports")
+
+
+def test_udpin_fleet_listens_one_port_per_aircraft() -> None:
+    base = _two_free_consecutive_udp_ports()
+    fleet = Fleet(paper_scenario(), f"udpin:127.0.0.1:{base}", FleetOptions(duration_s=60.0))
+    with FleetThread(fleet):
+        outs = [links.open_link(f"udpout:127.0.0.1:{base + i}") for i in range(2)]
+        try:
+            for sid, out in enumerate(outs, start=1):
+                got: set[int] = set()
+                out.send(tr.gcs_heartbeat_msg())  # like SITL, it answers once it hears us
+                assert pump(out, lambda g=got: bool(g), 3.0,
+                            lambda m, g=got: g.add(m.get_srcSystem()))  # fmt: skip
+                assert got == {sid}
+        finally:
+            for out in outs:
+                out.close()
