@@ -20,8 +20,9 @@ Run ``i`` of master seed ``S`` draws its geometry and its simulation seed from
 ``numpy.random.default_rng([S, i])`` only, and every planner of a run shares
 that simulation seed (common random numbers). So a run's figures depend on
 ``(S, i, duration)`` only: never on the number of workers, the engine or the
-order in which runs finish. Timing columns (``*_ms_*``) are measurements and
-the only columns that vary between repetitions.
+order in which runs finish. Timing columns (names containing ``_ms_``:
+planner times and ``cpu_ms_run``, the run's CPU time) are measurements and the
+only columns that vary between repetitions.
 """
 
 from __future__ import annotations
@@ -129,6 +130,7 @@ def run_task(task: Task) -> dict[str, Any]:
     for ``ml`` and ``guarded``. A run that raises is not dropped: its figures
     are NaN (a NaN excess counts as a failure) and ``errors`` says why.
     """
+    cpu0 = time.process_time()  # measurement for the report only (column cpu_ms_run)
     scenario, geometry = random_scenario(task)
     row: dict[str, Any] = {"run": task.index, "master_seed": task.master_seed}
     row.update(geometry)
@@ -150,6 +152,7 @@ def run_task(task: Task) -> dict[str, Any]:
                 stats.relative_excess(figs[planner]["criterion_mean"], ref, costs.SENSE[cost])
             )
     row["errors"] = "; ".join(errors)
+    row["cpu_ms_run"] = (time.process_time() - cpu0) * 1e3
     return row
 
 

@@ -280,13 +280,13 @@ def report_markdown(
     span10 = surf["span_info10"]
     lines += [
         f"- Fig. 2: over the whole (psi1, psi2) grid det J_{{k+10,k}} varies by a factor "
-        f"{surf['det_ratio_info10']:.4f} (max / min), i.e. by {100 * span10:.3f}% "
-        "peak to peak relative to its mean on the psi2 = 0 slice. The paper's surface shows "
-        "a deep, clearly sinusoidal variation; ours has the same sinusoidal shape but a "
-        "tiny relative depth, because one step of 10 m/s barely moves the aircraft relative to "
-        "ranges of kilometres (NOTES.md). That is why every cost evaluation must be done in "
-        "float64 without cancellation, and why the paper's plots (which show the shape) "
-        "cannot be compared with ours on absolute scale.",
+        f"{surf['det_ratio_info10']:.4f} (max / min); on the psi2 = 0 slice det J varies by "
+        f"{100 * span10:.3f}% peak to peak relative to its mean. The paper's figure shows the "
+        "shape (sinusoidal in each heading) without a legible scale, so we compare the shape "
+        "only: ours is sinusoidal in psi1 on the slice, as the ML-phase model assumes. Over "
+        "one step (n = 1, Fig. 6 row below) the variation is far smaller, because one 1 s step "
+        "at 10 m/s barely moves the aircraft relative to ranges of kilometres (NOTES.md): "
+        "every cost evaluation must be float64 without cancellation.",
         f"- Fig. 6: one-step relative span of trace {100 * surf['span_trace']:.4f}%, "
         f"log det J {100 * surf['span_info']:.4f}% and H(x|y) {100 * surf['span_entropy']:.5f}%"
         " over the grid.",

@@ -1,0 +1,98 @@
+"""Wilson intervals, relative excess and failure classification of the Monte Carlo study."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from muav_core.experiments import montecarlo as mc
+from muav_core.experiments import stats
+
+
+def test_wilson_matches_scipy_and_hand_values():
+    scipy_stats = pytest.importorskip("scipy.stats")
+    for k, n in ((24, 200), (0, 200), (1, 200), (7, 30), (200, 200), (3, 4)):
+        ci = scipy_stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        lo, hi = stats.wilson_interval(k, n)
+        assert lo == pytest.approx(ci.low, abs=1e-9)
+        assert hi == pytest.approx(ci.high, abs=1e-9)
+    # By hand: p = 0.12, n = 200 -> (0.1296 -+ 0.04605) / 1.01921.
+    lo, hi = stats.wilson_interval(24, 200)
+    assert lo == pytest.approx(0.0820, abs=1e-4)
+    assert hi == pytest.approx(0.1723, abs=1e-4)
+
+
+def test_wilson_edges_and_rule_of_three():
+    lo, hi = stats.wilson_interval(0, 200)
+    assert lo == 0.0
+    # Zero failures in 200: the upper bound is near 3.84 / (n + 3.84), below the rule of three.
+    assert hi == pytest.approx(3.8415 / 203.8415, rel=1e-3)
+    assert stats.wilson_interval(10, 10)[1] == 1.0
+    lo5, hi5 = stats.wilson_interval(5, 10)
+    assert lo5 < 0.5 < hi5 and 0.5 - lo5 == pytest.approx(hi5 - 0.5)
+
+
+def test_wilson_rejects_bad_counts():
+    with pytest.raises(ValueError):
+        stats.wilson_interval(1, 0)
+    with pytest.raises(ValueError):
+        stats.wilson_interval(3, 2)
+
+
+def test_wilson_covers_at_nominal_rate():
+    # Coverage by simulation: Wilson is near 95% for moderate n.
+    rng = np.random.default_rng(3)
+    p, n = 0.12, 200
+    k = rng.binomial(n, p, size=4000)
+    cover = np.mean([lo <= p <= hi for lo, hi in (stats.wilson_interval(int(x), n) for x in k)])
+    assert 0.93 < cover < 0.97
+
+
+def test_relative_excess_follows_the_sense():
+    # Minimised (trace, entropy): higher is worse.
+    assert stats.relative_excess(110.0, 100.0, 1.0) == pytest.approx(0.10)
+    assert stats.relative_excess(90.0, 100.0, 1.0) == pytest.approx(-0.10)
+    # Maximised (info): lower is worse.
+    assert stats.relative_excess(0.8, 1.0, -1.0) == pytest.approx(0.2)
+    assert stats.relative_excess(1.2, 1.0, -1.0) == pytest.approx(-0.2)
+    # Relative to |reference| for a negative reference (an entropy below zero).
+    assert stats.relative_excess(-0.9, -1.0, 1.0) == pytest.approx(0.1)
+    assert stats.relative_excess(0.0, 0.0, 1.0) == 0.0
+
+
+def test_classify_thresholds_strict_and_nan_fails():
+    ex = np.array([0.05, 0.10, 0.1000001, 0.3, 0.6, np.nan, -0.5])
+    flags = stats.classify(ex)
+    assert flags.shape == (7, 3)
+    expected = [
+        [False, False, False],
+        [False, False, False],  # exactly 10% is not "more than 10%"
+        [True, False, False],
+        [True, True, False],
+        [True, True, True],
+        [True, True, True],  # a planner without a finite criterion fails
+        [False, False, False],
+    ]
+    assert flags.tolist() == expected
+
+
+def _row(excess):
+    row = {}
+    for cost in ("trace", "info", "entropy"):
+        for planner in ("ml", "guarded"):
+            row[f"{cost}_{planner}_excess"] = excess.get((cost, planner), 0.0)
+    return row
+
+
+def test_failure_table_counts_and_intervals():
+    rows = [_row({("trace", "ml"): 0.2}), _row({("trace", "ml"): 0.6}), _row({}), _row({})]
+    table = mc.failure_table(rows)
+    get = {(t["cost"], t["planner"], t["threshold"]): t for t in table}
+    assert get[("trace", "ml", 0.10)]["failures"] == 2
+    assert get[("trace", "ml", 0.25)]["failures"] == 1
+    assert get[("trace", "ml", 0.50)]["failures"] == 1
+    assert get[("info", "ml", 0.10)]["failures"] == 0
+    t = get[("trace", "ml", 0.10)]
+    assert (t["ci_low"], t["ci_high"]) == stats.wilson_interval(2, 4)
+    assert mc.any_cost_failures(rows, "ml", 0.10) == 2
+    assert mc.any_cost_failures(rows, "guarded", 0.10) == 0
