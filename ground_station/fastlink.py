@@ -22,7 +22,10 @@ _MAGIC_V2 = 0xFD
 
 # Message ids the ground station never looks into (common.xml numbers).
 SKIPPED_IDS = frozenset({1, 24, 30, 74})  # SYS_STATUS, GPS_RAW_INT, ATTITUDE, VFR_HUD
-_NAMES = {1: "SYS_STATUS", 24: "GPS_RAW_INT", 30: "ATTITUDE", 74: "VFR_HUD"}
+GLOBAL_POSITION_INT_ID = 33
+"""Also skipped in lockstep, where radar epochs and SYSTEM_TIME alone carry the clock."""
+_NAMES = {1: "SYS_STATUS", 24: "GPS_RAW_INT", 30: "ATTITUDE", 33: "GLOBAL_POSITION_INT",
+          74: "VFR_HUD"}
 
 
 class RawFrame:
@@ -42,20 +45,26 @@ class RawFrame:
         return self._msgid
 
     def get_type(self) -> str:
-        return _NAMES.get(self._msgid, f"RAW_{self._msgid}")
+        """``RAW:<NAME>``: never mistaken for a decoded message by a type check."""
+        return "RAW:" + _NAMES.get(self._msgid, str(self._msgid))
 
     def get_msgbuf(self) -> bytes:
         return self._buf
 
 
 class SelectiveUdpLink(UdpLink):
-    """``udpin`` that passes :data:`SKIPPED_IDS` from known systems on undecoded."""
+    """``udpin`` that passes ``skip_ids`` from known systems on undecoded.
+
+    ``skip_ids`` starts as :data:`SKIPPED_IDS`; the runner adds
+    GLOBAL_POSITION_INT once the team is known to run in lockstep.
+    """
 
     def __init__(self, host: str, port: int, source_system: int = 255,
                  source_component: int = 190) -> None:
         super().__init__(f"udpin:{host}:{port}", host, port, True, source_system,
                          source_component)
         self.skipped = 0
+        self.skip_ids: frozenset[int] = SKIPPED_IDS
 
     def _ingest(self, data: bytes, addr: Any) -> None:
         n = len(data)
@@ -64,7 +73,7 @@ class SelectiveUdpLink(UdpLink):
             if total == n:
                 sysid = data[5]
                 msgid = data[7] | (data[8] << 8) | (data[9] << 16)
-                if msgid in SKIPPED_IDS and sysid in self.peers:
+                if msgid in self.skip_ids and sysid in self.peers:
                     self.peers[sysid] = addr
                     self.stats.rx_bytes += n
                     self.stats.rx_packets += 1

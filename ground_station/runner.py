@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TextIO
 
+from ground_station.fastlink import GLOBAL_POSITION_INT_ID, SKIPPED_IDS, SelectiveUdpLink
 from ground_station.loop import GroundStation, Outbound
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, TlogWriter, wait_readable
@@ -119,6 +120,7 @@ class StationRunner:
         self.status = status
         self.status_period_s = status_period_s
         self.coalesce_s = coalesce_s
+        self.tick_latency_ms: list[float] = []
         self._epoch_us = int(time.time() * 1e6)  # tlog epoch only; never loop time
         self._last_status_host_s = -math.inf
         self._published = 0
@@ -144,17 +146,27 @@ class StationRunner:
         n = 0
         st = self.station
         for lk in self.links:
+            t_read = time.monotonic()  # latency instrumentation only
             msgs = lk.recv()
             n += len(msgs)
             for m in msgs:
                 if self.mirror is not None and m.get_srcSystem() != st.config.gcs_sysid:
                     self.mirror.forward(m)
+                steps_before = st.counters.steps
                 out = st.receive(m, lk, host_s)
                 if out:
                     self._send(out)
+                if st.counters.steps != steps_before:
+                    # From reading the epoch's last measurement to its commands sent.
+                    self.tick_latency_ms.append((time.monotonic() - t_read) * 1e3)
         if host_s >= st.next_deadline(self._last_poll_host_s) or n == 0:
             self._last_poll_host_s = host_s
             self._send(st.poll(host_s))
+        if not self._lockstep_tuned and st.clock is not None and st.clock.name == "lockstep":
+            self._lockstep_tuned = True
+            for lk in self.links:
+                if isinstance(lk, SelectiveUdpLink):
+                    lk.skip_ids = SKIPPED_IDS | {GLOBAL_POSITION_INT_ID}
         if self.mirror is not None and len(st.records) > self._published:
             self._published = len(st.records)
             est = st.records[-1]
@@ -167,6 +179,7 @@ class StationRunner:
         return n
 
     _last_poll_host_s = -math.inf
+    _lockstep_tuned = False
 
     def print_status(self, final: bool = False) -> None:
         if self.status is None:
