@@ -133,13 +133,13 @@ def run_station(
         res = runner.run(lambda s: s.counters.steps >= steps, max_wall_s=max_wall_s,
                          idle_timeout_s=idle_timeout_s)
         records_tlog = tlog.records
+        lat = np.asarray(runner.tick_latency_ms)
     if mirror is not None:
         mirror.link.close()
     if not st.records:
         print(f"muav {cmd}: no planning step completed ({res.reason}); heard "
               f"{len(st.team.aircraft)} aircraft", file=sys.stderr)
         return 1, {}
-    lat = np.asarray(st.last_tick_latency_ms)
     meta: dict[str, Any] = {
         "planner": args.planner,
         "cost": args.cost,
@@ -152,7 +152,8 @@ def run_station(
         "rejected": st.rejected(),
         "unplanned_steps": st.counters.unplanned_steps,
         "command_retries": st.counters.retries,
-        "tick_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,
+        "command_latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
+        "command_latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,
         "aircraft": {
             str(a.sysid): {"packets": a.packets, "radar": a.radar, "drops": a.drops,
                            "rejoins": a.rejoins, "degraded": a.degraded, "mode": a.mode_name}

@@ -30,7 +30,6 @@ flying their plan) and rejoins when it is heard again.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -165,7 +164,6 @@ class GroundStation:
         self._next_silence_check_s = -math.inf
         self._hb_pending = True
         self.last_planner_ms = math.nan
-        self.last_tick_latency_ms: list[float] = []
 
     # ------------------------------------------------------------------ ingest
     def receive(self, msg: Message, route: object = None, host_s: float | None = None) -> list[
@@ -362,7 +360,6 @@ class GroundStation:
         return prev
 
     def _tick(self, ep: _Epoch, host_s: float | None) -> list[Outbound]:
-        t0 = time.perf_counter()  # instrumentation only (latency figures), never loop time
         del self._open[ep.k]
         self._last_k = max(self._last_k, ep.k)
         # Older epochs than this one can no longer be planned: their late measurements are stale.
@@ -395,7 +392,6 @@ class GroundStation:
             n_by_id = {rid: 1 for rid in (d.team.receiver_ids if d is not None else ())}
             for sysid in self.team.live_ids():
                 out.append(Outbound(sysid, tr.step_msg(sysid, usec, n_by_id.get(sysid, 0))))
-        self.last_tick_latency_ms.append((time.perf_counter() - t0) * 1e3)
         return out
 
     def _decide(self, meas: list[RadarMeasurement], prev: dict[int, float]) -> Decision:

@@ -1,0 +1,137 @@
+"""Benchmarks of the ground station over loopback UDP (printed, not timed tests).
+
+``python -m ground_station.bench lockstep``
+    The paper's 900 s closed loop in lockstep: wall time of the ground station
+    loop and of the fleet, and the ground station's CPU time.
+``python -m ground_station.bench team --n 64 --duration 30``
+    N aircraft in real time (10 Hz telemetry, 1 Hz radar): radar received
+    against sent, stale measurements, command latency (from reading an epoch's
+    last measurement off the socket to its last set-point handed to the
+    kernel), CPU share of the ground station.
+
+The fleet runs as a separate ``muav vehicles`` process, as in ``muav demo``.
+"""
+
+from __future__ import annotations
+
+import os
+
+# One BLAS thread: on this 2-core machine OpenBLAS's threads fight the fleet process
+# and make a 128 x 128 inverse (the 64-receiver EKF update) ~10x slower. Must be set
+# before numpy loads; the fleet subprocess inherits it.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from ground_station.cli import fleet_command  # noqa: E402
+from ground_station.fastlink import open_gcs_link  # noqa: E402
+from ground_station.loop import GroundStation, StationConfig  # noqa: E402
+from ground_station.runner import StationRunner  # noqa: E402
+from muav_core.config import load_scenario  # noqa: E402
+
+
+def team_scenario_toml(n: int, radius_m: float = 3000.0) -> str:
+    """The paper scenario with ``n`` aircraft on a ring about the base, headings tangential."""
+    paper = (Path(__file__).resolve().parent.parent / "muav_core" / "scenarios" / "paper.toml")
+    text = paper.read_text()
+    head = text.split("[[vehicle]]")[0].replace('name = "paper"', f'name = "ring{n}"')
+    parts = [head]
+    for i in range(n):
+        a = 2.0 * math.pi * i / n
+        parts.append(
+            "[[vehicle]]\n"
+            f"north_m = {radius_m * math.cos(a):.3f}\n"
+            f"east_m = {radius_m * math.sin(a):.3f}\n"
+            f"heading_deg = {math.degrees(a + math.pi / 2) % 360.0:.3f}\n"
+            "speed_mps = 10.0\nalpha_psi = 1.0\n\n"
+        )
+    return "".join(parts)
+
+
+def _run(scenario_spec: str, clock: str, duration_s: float, speedup: float) -> dict[str, Any]:
+    scenario = load_scenario(scenario_spec)
+    steps = int(round(duration_s / scenario.dt_s))
+    link = open_gcs_link("udpin:127.0.0.1:0")
+    port = link.local_address[1]
+    cmd = fleet_command(scenario_spec, port, clock, scenario.seed, speedup)
+    cmd += ["--duration", str(duration_s), "--quiet"]
+    fleet = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    st = GroundStation(scenario, StationConfig())
+    runner = StationRunner(st, [link])
+    try:
+        c0 = time.process_time()
+        res = runner.run(lambda s: s.counters.steps >= steps, max_wall_s=duration_s / speedup
+                         * 3 + 60, idle_timeout_s=10.0)
+        gcs_cpu = time.process_time() - c0
+        out, _ = fleet.communicate(timeout=60)
+    finally:
+        if fleet.poll() is None:
+            fleet.kill()
+            fleet.wait()
+        link.close()
+    rep = json.loads(out) if out.strip() else {}
+    fleet_cpu = None
+    lat = np.asarray(runner.tick_latency_ms)
+    radar_sent = steps * scenario.n_vehicles
+    radar_used = sum(len(r.receiver_ids) for r in st.records)
+    return {
+        "scenario": scenario.name,
+        "clock": clock,
+        "n_vehicles": scenario.n_vehicles,
+        "steps_planned": len(st.records),
+        "gcs_wall_s": round(res.wall_s, 3),
+        "fleet_wall_s": rep.get("wall_s"),
+        "gcs_cpu_s": round(gcs_cpu, 3),
+        "gcs_cpu_share": round(gcs_cpu / res.wall_s, 3) if res.wall_s > 0 else None,
+        "fleet_cpu_s": fleet_cpu,
+        "radar_received": st.counters.radar,
+        "radar_expected": radar_sent,
+        "radar_used_in_plans": radar_used,
+        "stale": st.counters.stale,
+        "rejected": st.rejected(),
+        "undecoded_frames": getattr(link, "skipped", 0),
+        "link_rejected": link.stats.rejected,
+        "command_latency_ms_p50": round(float(np.percentile(lat, 50)), 3) if lat.size else None,
+        "command_latency_ms_p99": round(float(np.percentile(lat, 99)), 3) if lat.size else None,
+        "command_latency_ms_max": round(float(lat.max()), 3) if lat.size else None,
+        "planner_ms_mean": round(float(np.mean([r.planner_ms for r in st.records])), 3),
+        "ended": res.reason,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m ground_station.bench")
+    sub = ap.add_subparsers(dest="which", required=True)
+    ls = sub.add_parser("lockstep", help="the paper's 900 s closed loop in lockstep")
+    ls.add_argument("--duration", type=float, default=900.0)
+    tm = sub.add_parser("team", help="N aircraft in real time")
+    tm.add_argument("--n", type=int, default=64)
+    tm.add_argument("--duration", type=float, default=30.0)
+    tm.add_argument("--speedup", type=float, default=1.0)
+    args = ap.parse_args(argv)
+    machine = f"{os.cpu_count()} CPUs, {os.uname().machine}, Python {sys.version.split()[0]}"
+    if args.which == "lockstep":
+        row = _run("paper", "lockstep", args.duration, 1.0)
+    else:
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / f"ring{args.n}.toml"
+            path.write_text(team_scenario_toml(args.n))
+            row = _run(str(path), "realtime", args.duration, args.speedup)
+    row["date"] = time.strftime("%Y-%m-%d")
+    row["machine"] = machine
+    print(json.dumps(row, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
