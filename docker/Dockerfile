@@ -3,6 +3,7 @@
 #   docker build -f docker/Dockerfile -t muav .                 # from the repository root
 #   docker build -f docker/Dockerfile --build-arg BASE_IMAGE=localhost/debian:bookworm -t muav .
 #
+# syntax note: RUN --mount needs BuildKit (docker >= 23 default) or podman/buildah.
 # BASE_IMAGE is any Debian/Ubuntu-like image; python:3.11-slim-bookworm by default. Where no
 # registry is reachable, point it at a local image (docker/make-base-image.sh builds one from
 # Debian's packages with debootstrap). If the base has no python3 >= 3.11, it is installed with apt.
@@ -31,7 +32,11 @@ COPY ground_station ./ground_station
 COPY sim_vehicles ./sim_vehicles
 COPY scenarios ./scenarios
 # Generate the MAVLink dialect once at build time into a cache every user can read.
-RUN pip install . && \
+# Behind a TLS-intercepting proxy, pass its CA bundle as a build secret (never stored in the
+# image): --secret id=cacert,src=/etc/ssl/certs/ca-certificates.crt
+RUN --mount=type=secret,id=cacert \
+    if [ -s /run/secrets/cacert ]; then export PIP_CERT=/run/secrets/cacert; fi && \
+    pip install . && \
     python -m muav_core.mavlink.dialect path && \
     chmod -R a+rX /var/cache/muav && \
     useradd --system --create-home muav && mkdir -p /out && chown muav /out

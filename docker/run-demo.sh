@@ -2,8 +2,10 @@
 # Build the muav image and run the demo in containers: the emulated fleet and the ground station
 # in two containers on their own network, then print the ground station's summary.
 #
-#   docker/run-demo.sh [--base IMAGE] [--engine docker|podman] [--out DIR]
+#   docker/run-demo.sh [--base IMAGE] [--engine docker|podman] [--out DIR] [--ca FILE]
 #
+# --ca: a CA bundle for pip inside the build, passed as a build secret (default: $PIP_CERT or
+# $SSL_CERT_FILE when set), for networks whose TLS is intercepted by a proxy.
 # --base: the base image (default python:3.11-slim-bookworm); where no registry is reachable use a
 # local one, e.g. from docker/make-base-image.sh. With podman on a machine whose kernel or
 # container sandbox is restricted, set PODMAN_OPTS (default here: --runtime runc, lowered ulimits).
@@ -13,12 +15,14 @@ repo=$(dirname "$here")
 base=python:3.11-slim-bookworm
 engine=${ENGINE:-}
 out=$repo/out/containers
+ca=${PIP_CERT:-${SSL_CERT_FILE:-}}
 while [ $# -gt 0 ]; do
   case $1 in
     --base) base=$2; shift 2 ;;
     --engine) engine=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
-    *) echo "usage: $0 [--base IMAGE] [--engine docker|podman] [--out DIR]" >&2; exit 2 ;;
+    --ca) ca=$2; shift 2 ;;
+    *) echo "usage: $0 [--base IMAGE] [--engine docker|podman] [--out DIR] [--ca FILE]" >&2; exit 2 ;;
   esac
 done
 [ -n "$engine" ] || engine=$(command -v podman >/dev/null && echo podman || echo docker)
@@ -36,13 +40,15 @@ cleanup() {
 }
 trap cleanup EXIT
 
-"$engine" build "${opts[@]}" -f "$repo/docker/Dockerfile" --build-arg "BASE_IMAGE=$base" \
+build_opts=()
+[ -n "$ca" ] && [ -s "$ca" ] && build_opts=(--secret "id=cacert,src=$ca")
+"$engine" build "${opts[@]}" "${build_opts[@]}" -f "$repo/docker/Dockerfile" --build-arg "BASE_IMAGE=$base" \
     -t muav:latest "$repo"
 "$engine" network create "$net" >/dev/null
 "$engine" run -d "${opts[@]}" --name "$net-gcs" --network "$net" --network-alias gcs \
     -v "$out:/out" muav:latest \
     gcs --listen udpin:0.0.0.0:14550 --scenario paper --planner ml --cost trace \
-        --out /out/gcs --idle-timeout 20 >/dev/null
+        --duration 300 --out /out/gcs --idle-timeout 20 >/dev/null
 "$engine" run -d "${opts[@]}" --name "$net-vehicles" --network "$net" muav:latest \
     vehicles --scenario paper --gcs udpout:gcs:14550 --clock realtime --speedup 20 \
         --duration 300 >/dev/null

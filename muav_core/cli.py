@@ -4,6 +4,10 @@ A subcommand module exposes ``register(subparsers)``, adding parsers whose
 ``func`` default takes the parsed namespace and returns an exit code. Modules
 are imported by name so that ``muav_core`` itself never depends on the ground
 station or the aircraft; a package that is absent simply adds no commands.
+
+Only the module that owns the invoked command is imported (``COMMAND_OWNERS``),
+so ``muav vehicles`` does not pay for the ground station's imports; ``muav``
+alone or ``muav --help`` imports them all to list every command.
 """
 
 from __future__ import annotations
@@ -23,12 +27,27 @@ COMMAND_MODULES = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+COMMAND_OWNERS = {
+    "simulate": "muav_core.commands",
+    "bench": "muav_core.commands",
+    "paper": "muav_core.experiments",
+    "montecarlo": "muav_core.experiments",
+    "vehicles": "sim_vehicles.cli",
+    "gcs": "ground_station.cli",
+    "demo": "ground_station.cli",
+    "replay": "ground_station.cli",
+}
+"""Which module registers each command; a command not listed here makes every module load."""
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``muav`` parser; with ``command``, only the module that owns it is imported."""
     parser = argparse.ArgumentParser(
         prog="muav", description="Cooperative bistatic tracking by a team of MUAVs."
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    owner = COMMAND_OWNERS.get(command) if command else None
+    for name in (owner,) if owner else COMMAND_MODULES:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
@@ -40,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

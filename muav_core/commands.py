@@ -9,12 +9,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from muav_core import planners, simulate
 from muav_core.config import COSTS, PLANNERS, load_scenario
-from muav_core.report import write_run
-from muav_core.tracker import Tracker
+
+# The engine (filterpy, scipy, matplotlib) is imported inside the commands, not here: every
+# `muav` invocation builds the whole parser, and `muav vehicles` must start in well under 3 s.
 
 
 def register(sub: Any) -> None:
@@ -36,6 +34,9 @@ def register(sub: Any) -> None:
 
 
 def run_simulate(args: argparse.Namespace) -> int:
+    from muav_core import planners, simulate
+    from muav_core.report import write_run
+
     scenario = load_scenario(args.scenario)
     seed = scenario.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
@@ -52,7 +53,11 @@ def run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _team(n: int, rng: np.random.Generator) -> planners.Team:
+def _team(n: int, rng: Any) -> Any:
+    import numpy as np
+
+    from muav_core import planners
+
     pos = rng.uniform(-2000.0, 2000.0, (n, 2))
     hdg = rng.uniform(-np.pi, np.pi, n)
     return planners.Team(
@@ -66,6 +71,11 @@ def _team(n: int, rng: np.random.Generator) -> planners.Team:
 
 def bench_rows(scenario_spec: str, repeats: int) -> list[dict[str, Any]]:
     """Median and p90 decision time per planner, cost and team size."""
+    import numpy as np
+
+    from muav_core import planners
+    from muav_core.tracker import Tracker
+
     scenario = load_scenario(scenario_spec)
     estimate = Tracker.from_scenario(scenario, scenario.seed).estimate
     sizes = {"brute": (2, 3), "ml": (2, 4, 8, 16, 32, 64), "guarded": (2, 4, 8, 16, 32, 64)}

@@ -10,10 +10,12 @@ command across north turns through north. With the command held, the heading
 has the exact solution :math:`\psi(t) = \psi^c + \delta e^{-\alpha_\psi t}`,
 :math:`\delta = \mathrm{wrap}(\psi_0 - \psi^c)`; the position is its integral,
 computed with composite Simpson's rule on sub-steps of at most ``max_step_s``
-(exact to ~1e-9 m for 0.1 s sub-steps at the paper's speeds).
+(0.1 s sub-steps: error below ~3e-6 m per 1 s step in a hard turn, far below any
+measurement noise).
 
 Both hosts of an aircraft (the in-process simulation and the emulated MAVLink
-vehicle) call :func:`advance`, so the two agree bit for bit for the same calls.
+vehicle) call :func:`advance`, so the two agree bit for bit for the same calls,
+whatever that integration error.
 """
 
 from __future__ import annotations
