@@ -24,7 +24,7 @@ from typing import Any, TextIO
 from ground_station.fastlink import GLOBAL_POSITION_INT_ID, SKIPPED_IDS, SelectiveUdpLink
 from ground_station.loop import GroundStation, Outbound
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import Link, TlogWriter, wait_readable
+from muav_core.mavlink.links import Link, TlogWriter, UdpLink, wait_readable
 
 TARGET_SYSID = 251
 """System id under which the mirror publishes the target estimate (aircraft use 1..250)."""
@@ -133,6 +133,11 @@ class StationRunner:
         return self._epoch_us + (int(round(v * 1e6)) if math.isfinite(v) and v > 0 else 0)
 
     def _send(self, items: list[Outbound]) -> None:
+        if not items:
+            return
+        if len(self.links) == 1 and isinstance(self.links[0], UdpLink) and self.links[0].listen:
+            self._send_coalesced(self.links[0], items)
+            return
         for o in items:
             if len(self.links) == 1:
                 self.links[0].send(o.msg)
@@ -140,6 +145,27 @@ class StationRunner:
             for lk in self.links:
                 if o.sysid is None or o.sysid in lk.peers:
                     lk.send(o.msg)
+
+    def _send_coalesced(self, lk: UdpLink, items: list[Outbound]) -> None:
+        """One datagram per aircraft for everything due to it now.
+
+        MAVLink over UDP allows several frames per datagram (pymavlink, MAVProxy
+        and ArduPilot parse a datagram as a byte stream). A step's set-point and
+        MUAV_STEP then cost the aircraft one wake-up instead of two. Each frame
+        is still logged as its own tlog record, in order.
+        """
+        per_sysid: dict[int, bytearray] = {}
+        for o in items:
+            buf = lk.pack(o.msg)
+            if self.tlog is not None:
+                self.tlog.write(self._tlog_us(), buf, sent=True)
+            if o.sysid is not None and o.sysid in lk.peers and _targeted(o.msg):
+                per_sysid.setdefault(o.sysid, bytearray()).extend(buf)
+            else:  # broadcast (HEARTBEAT) or not yet routable: every known aircraft
+                for sysid in lk.peers:
+                    per_sysid.setdefault(sysid, bytearray()).extend(buf)
+        for sysid, data in per_sysid.items():
+            lk.send_bytes(bytes(data), sysid)
 
     def step(self, host_s: float) -> int:
         """Drain every link once, feed the core, send its answers; returns messages read."""
@@ -231,6 +257,10 @@ class StationRunner:
             reason = "interrupted"
         self.print_status(final=True)
         return RunResult(reason=reason, wall_s=time.monotonic() - t0)
+
+
+def _targeted(msg: Any) -> bool:
+    return "target_system" in msg.get_fieldnames() and int(msg.target_system) != 0
 
 
 def stderr_if_tty() -> TextIO | None:
