@@ -115,7 +115,8 @@ def run_station(
     """Run a ground station on open links until the scenario's steps are planned."""
     seed = scenario.seed if args.seed is None else args.seed
     steps = scenario.steps if args.duration is None else int(round(args.duration / scenario.dt_s))
-    config = StationConfig(planner=args.planner, cost=args.cost, seed=seed)
+    config = StationConfig(planner=args.planner, cost=args.cost, seed=seed,
+                           announce=bool(getattr(args, "vehicle", None)))
     truth = None if args.no_truth else make_truth(scenario, seed, extra_steps=max(2, steps))
     st = GroundStation(scenario, config, clock=_clock(args.clock), truth=truth)
     out_dir: Path = args.out
@@ -203,7 +204,9 @@ def run_demo(args: argparse.Namespace) -> int:
     args.out = args.out or Path("out/demo")
     clock = "lockstep" if args.clock in ("auto", "lockstep") else "realtime"
     link = _open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
-    port = link.local_address[1]
+    bound = link.local_address
+    assert bound is not None  # a UDP link always has one
+    port = bound[1]
     cmd = fleet_command(_spec(args.scenario), port, clock, seed, args.speedup)
     if args.duration is not None:
         cmd += ["--duration", str(args.duration)]

@@ -77,6 +77,10 @@ class StationConfig:
         Until first heard (or given up by a clock timeout), the aircraft the
         scenario describes (sysids 1..N) count as expected at every epoch, so the
         first tick does not fire on whichever aircraft spoke first.
+    announce : bool
+        Send HEARTBEATs before any aircraft is heard: needed on ``udpout`` links
+        to aircraft that listen (``--vehicle``), which learn where we are from
+        our first packet.
     """
 
     planner: str = "ml"
@@ -90,6 +94,7 @@ class StationConfig:
     max_retries: int = 3
     set_guided: bool = True
     expect_scenario_team: bool = True
+    announce: bool = False
 
 
 @dataclass
@@ -278,7 +283,7 @@ class GroundStation:
     def next_deadline(self, host_s: float) -> float:
         """Host time by which :meth:`poll` should be called next."""
         d = host_s + 0.1
-        if self.team.aircraft:
+        if self.team.aircraft or self.config.announce:
             d = min(d, self._last_hb_host_s + self.config.heartbeat_period_s)
         if self._open and self.clock is not None:
             d = min(d, next_deadline(self.clock, self._open[min(self._open)].opened_host_s))
@@ -288,7 +293,9 @@ class GroundStation:
         period = self.config.heartbeat_period_s
         by_vehicle = self.team.vehicle_s - self._last_hb_vehicle_s >= period
         by_host = host_s is not None and host_s - self._last_hb_host_s >= period
-        if not (self._hb_pending or by_vehicle or by_host) or not self.team.aircraft:
+        if not (self._hb_pending or by_vehicle or by_host):
+            return []
+        if not self.team.aircraft and not (self.config.announce and by_host):
             return []
         self._hb_pending = False
         self._last_hb_vehicle_s = self.team.vehicle_s

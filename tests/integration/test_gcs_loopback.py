@@ -222,3 +222,35 @@ def test_mirror_shows_the_team_and_the_target_to_a_pymavlink_listener(paper: Sce
     assert abs(n - x[0]) < 0.05 and abs(e - x[1]) < 0.05
     assert abs(last.vx / 100.0 - x[2]) <= 0.006 and abs(last.vy / 100.0 - x[3]) <= 0.006
 
+
+
+def test_one_link_per_aircraft_with_vehicle_urls(paper: Scenario) -> None:
+    """``--vehicle udpout:...`` per aircraft: the aircraft listen, we speak first."""
+    steps = 20
+    base = free_udp_port()
+    while True:  # the fleet listens on base and base + 1
+        try:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                s.bind(("127.0.0.1", base + 1))
+            break
+        except OSError:
+            base = free_udp_port()
+    links = [open_gcs_link(f"udpout:127.0.0.1:{base + i}") for i in range(2)]
+    st = GroundStation(paper, StationConfig(announce=True))
+    cmd = [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", "paper",
+           "--gcs", f"udpin:127.0.0.1:{base}", "--clock", "lockstep", "--duration", str(steps),
+           "--quiet", "--start-timeout", "20"]
+    fleet = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        runner = StationRunner(st, links)  # type: ignore[arg-type]
+        res = runner.run(lambda s: s.counters.steps >= steps, max_wall_s=30.0)
+        assert res.reason == "done", st.status_line()
+    finally:
+        fleet.kill()
+        fleet.wait()
+        for lk in links:
+            lk.close()
+    ref = simulate.run(paper, "ml", "trace", 0, duration_s=float(steps))
+    for a, b in zip(st.records, ref, strict=True):
+        np.testing.assert_allclose(a.cmd_heading_rad, b.cmd_heading_rad, rtol=0, atol=1e-9)
+    assert {lk.peers.get(i + 1) is not None for i, lk in enumerate(links)} == {True}
