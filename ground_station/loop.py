@@ -428,8 +428,11 @@ class GroundStation:
         """One line: vehicle time, aircraft and link health, trace P, planner time."""
         est = self.tracker.estimate
         c = self.counters
+        v = self.team.vehicle_s
+        t = f"{v:7.1f}s" if math.isfinite(v) else "      -"
+        team = self.team.status() or "waiting for aircraft"
         return (
-            f"t={self.team.vehicle_s:7.1f}s step={c.steps:5d} | {self.team.status()} | "
+            f"t={t} step={c.steps:5d} | {team} | "
             f"trP={float(np.trace(est.P)):9.2f} | plan {self.last_planner_ms:6.3f} ms | "
             f"rx {c.received} cmd {c.commands} retry {c.retries} stale {c.stale}"
         )

@@ -249,9 +249,14 @@ class StationRunner:
                 if n == 0:
                     wait = min(self.station.next_deadline(host_s), host_s + 0.05) - host_s
                     wait_readable(self.links, max(0.0, wait))
-                elif self.coalesce_s > 0 and self.station.counters.steps == steps_before:
-                    # Mid-burst: let the rest of the epoch's datagrams queue up, so one
-                    # wake-up reads many instead of one wake-up (and context switch) each.
+                elif (
+                    self.coalesce_s > 0
+                    and self.station.counters.steps == steps_before
+                    and self.station.open_epochs == 0
+                ):
+                    # Mid-burst of telemetry: let the rest queue up, so one wake-up reads
+                    # many datagrams instead of one each. Once an epoch's radar has begun
+                    # to arrive (radar ends a burst) we read at once, to answer quickly.
                     time.sleep(self.coalesce_s)
         except KeyboardInterrupt:
             reason = "interrupted"
