@@ -14,30 +14,25 @@ The fleet runs as a separate ``muav vehicles`` process, as in ``muav demo``.
 
 from __future__ import annotations
 
+import argparse
+import json
+import math
 import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
 
-# One BLAS thread: on this 2-core machine OpenBLAS's threads fight the fleet process
-# and make a 128 x 128 inverse (the 64-receiver EKF update) ~10x slower. Must be set
-# before numpy loads; the fleet subprocess inherits it.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from ground_station.cli import fleet_command  # noqa: E402
-from ground_station.fastlink import open_gcs_link  # noqa: E402
-from ground_station.loop import GroundStation, StationConfig  # noqa: E402
-from ground_station.runner import StationRunner  # noqa: E402
-from muav_core.config import load_scenario  # noqa: E402
+from ground_station.cli import fleet_command
+from ground_station.fastlink import open_gcs_link
+from ground_station.loop import GroundStation, StationConfig
+from ground_station.runner import StationRunner
+from muav_core.config import load_scenario
 
 
 def team_scenario_toml(n: int, radius_m: float = 3000.0) -> str:
@@ -80,7 +75,8 @@ def _run(scenario_spec: str, clock: str, duration_s: float, speedup: float) -> d
             fleet.wait()
         link.close()
     rep = json.loads(out) if out.strip() else {}
-    fleet_cpu = None
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)  # the fleet, start-up included
+    fleet_cpu = round(ru.ru_utime + ru.ru_stime, 3)
     lat = np.asarray(runner.tick_latency_ms)
     radar_sent = steps * scenario.n_vehicles
     radar_used = sum(len(r.receiver_ids) for r in st.records)
@@ -93,7 +89,7 @@ def _run(scenario_spec: str, clock: str, duration_s: float, speedup: float) -> d
         "fleet_wall_s": rep.get("wall_s"),
         "gcs_cpu_s": round(gcs_cpu, 3),
         "gcs_cpu_share": round(gcs_cpu / res.wall_s, 3) if res.wall_s > 0 else None,
-        "fleet_cpu_s": fleet_cpu,
+        "fleet_cpu_s_incl_startup": fleet_cpu,
         "radar_received": st.counters.radar,
         "radar_expected": radar_sent,
         "radar_used_in_plans": radar_used,
