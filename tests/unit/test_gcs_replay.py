@@ -1,0 +1,94 @@
+"""Replay without sockets: a tlog from an in-memory closed loop, compared and re-sent."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gcs_helpers import Wire, radar_msg
+
+from ground_station.clock import LockstepClock
+from ground_station.loop import GroundStation, StationConfig
+from ground_station.replay import SetPoint, _compare, check, resend
+from muav_core import simulate, vehicle, world
+from muav_core.config import Scenario
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import TlogWriter
+
+
+def _logged_run(paper: Scenario, path: Path, steps: int) -> GroundStation:
+    """A lockstep run fed through real MAVLink bytes, logged like the runner logs it."""
+    wire = Wire()
+    packer = tr.mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    truth = world.make_truth(paper, 0)
+    states = simulate.initial_states(paper)
+    cmd = {i + 1: c for i, c in enumerate(simulate.initial_commands(paper).values())}
+    st = GroundStation(paper, StationConfig(), clock=LockstepClock())
+    with TlogWriter(path) as log:
+        for k in range(steps):
+            for i, s in enumerate(states):
+                vn, ve = vehicle.ground_velocity(s, 0.0, 0.0)
+                m = wire.from_(i + 1, radar_msg(paper, i + 1, k, s.north_m, s.east_m, vn, ve,
+                                                truth=truth))
+                log.write(k * 1_000_000, bytes(m.get_msgbuf()), sent=False)
+                for o in st.receive(m, None, float(k)):
+                    buf = bytes(o.msg.pack(packer))
+                    log.write(k * 1_000_000, buf, sent=True)
+                    if o.msg.get_type() == "COMMAND_LONG":
+                        cmd[o.sysid] = tr.decode_heading_rad(o.msg.param2)
+            for i, v in enumerate(paper.vehicles):
+                states[i] = vehicle.advance(states[i], cmd[i + 1], v.alpha_psi, paper.dt_s)
+    return st
+
+
+def test_replay_recomputes_every_logged_set_point(paper: Scenario, tmp_path: Path) -> None:
+    st = _logged_run(paper, tmp_path / "run.tlog", steps=15)
+    res = check(tmp_path / "run.tlog", paper, StationConfig())
+    assert res.ok, res.mismatch
+    assert len(res.logged) == len(res.recomputed) == 30
+    assert [p.k for p in res.recomputed] == [k for k in range(15) for _ in (1, 2)]
+    for a, b in zip(res.station.records, st.records, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.cmd_heading_rad, b.cmd_heading_rad)
+
+
+def test_replay_with_another_planner_mismatches_at_step_0(paper: Scenario, tmp_path: Path) -> None:
+    _logged_run(paper, tmp_path / "run.tlog", steps=3)
+    res = check(tmp_path / "run.tlog", paper, StationConfig(planner="straight"))
+    assert not res.ok and res.mismatch is not None
+    assert res.mismatch.startswith("first mismatch at step 0")
+
+
+def test_compare_reports_missing_and_empty() -> None:
+    a = [SetPoint(-1, 1, 10.0), SetPoint(-1, 2, 20.0)]
+    assert _compare(a, [SetPoint(0, 1, 10.0), SetPoint(0, 2, 20.0)]) is None
+    assert "did not decide" in str(_compare(a, [SetPoint(0, 1, 10.0)]))
+    assert "no heading set-points" in str(_compare([], []))
+    assert "step 4" in str(_compare(a, [SetPoint(4, 1, 11.0), SetPoint(4, 2, 20.0)]))
+
+
+def test_resend_keeps_the_logged_timing_scaled(paper: Scenario, tmp_path: Path) -> None:
+    _logged_run(paper, tmp_path / "run.tlog", steps=5)
+
+    class Sink:
+        def __init__(self) -> None:
+            self.sent: list[tuple[float, bytes]] = []
+
+        def send_bytes(self, data: bytes, target_system: int = 0) -> None:
+            self.sent.append((clock[0], data))
+
+    clock = [0.0]
+
+    def sleep(s: float) -> None:
+        clock[0] += s
+
+    sink = Sink()
+    n = resend(tmp_path / "run.tlog", sink, speed=2.0, sleep=sleep,  # type: ignore[arg-type]
+               monotonic=lambda: clock[0])
+    assert n == 10  # the aircraft's radar messages only, never our own commands
+    assert all(data[5] in (1, 2) for _, data in sink.sent)
+    # 4 s of vehicle time at 2x: the last packet goes out 2 s after the first.
+    assert sink.sent[-1][0] - sink.sent[0][0] == pytest.approx(2.0)
+    with pytest.raises(ValueError):
+        resend(tmp_path / "run.tlog", sink, speed=0.0)  # type: ignore[arg-type]
