@@ -100,6 +100,7 @@ class StationConfig:
 @dataclass
 class _Epoch:
     k: int
+    usec: int
     t_s: float
     meas: dict[int, RadarMeasurement] = field(default_factory=dict)
     lockstep: bool = False
@@ -162,8 +163,10 @@ class GroundStation:
         self.decisions: list[tuple[int, dict[int, float]]] = []  # (k, {sysid: cmd_rad})
         self.counters = Counters()
         self.simulated = True  # every radar so far says it was synthesised from a truth
+        # Open epochs keyed by their exact time of validity (us): one tracker update
+        # takes measurements of one instant, whatever grid the senders keep.
         self._open: dict[int, _Epoch] = {}
-        self._last_k = -1
+        self._last_usec = -1
         self._last_hb_vehicle_s = -math.inf
         self._last_hb_host_s = -math.inf
         self._next_silence_check_s = -math.inf
@@ -232,13 +235,14 @@ class GroundStation:
         if self.clock is None:
             self.clock = LockstepClock() if flags & tr.RADAR_FLAG_LOCKSTEP else RealtimeClock()
         self.team.timed(ac, m.t_s)
-        k = tr.usec_to_step(int(msg.time_usec), self.scenario.dt_s)
-        if k <= self._last_k:
-            self.counters.stale += 1  # its epoch was already planned
+        usec = int(msg.time_usec)
+        if usec <= self._last_usec:
+            self.counters.stale += 1  # its epoch (or a later one) was already planned
             return []
-        ep = self._open.get(k)
+        ep = self._open.get(usec)
         if ep is None:
-            ep = self._open[k] = _Epoch(k=k, t_s=m.t_s, opened_host_s=host_s)
+            k = tr.usec_to_step(usec, self.scenario.dt_s)
+            ep = self._open[usec] = _Epoch(k=k, usec=usec, t_s=m.t_s, opened_host_s=host_s)
         if ac.sysid in ep.meas:
             self.counters.duplicates += 1
             return []
@@ -355,7 +359,7 @@ class GroundStation:
     @property
     def oldest_open_k(self) -> int:
         """Index of the oldest epoch awaiting its tick (-1 when none)."""
-        return min(self._open) if self._open else -1
+        return self._open[min(self._open)].k if self._open else -1
 
     def _prev_for(self, m: RadarMeasurement) -> float:
         prev = self.prev_cmd.get(m.receiver_id)
@@ -367,11 +371,11 @@ class GroundStation:
         return prev
 
     def _tick(self, ep: _Epoch, host_s: float | None) -> list[Outbound]:
-        del self._open[ep.k]
-        self._last_k = max(self._last_k, ep.k)
+        del self._open[ep.usec]
+        self._last_usec = max(self._last_usec, ep.usec)
         # Older epochs than this one can no longer be planned: their late measurements are stale.
-        for k in [k for k in self._open if k < ep.k]:
-            self.counters.stale += len(self._open.pop(k).meas)
+        for u in [u for u in self._open if u < ep.usec]:
+            self.counters.stale += len(self._open.pop(u).meas)
         meas = [ep.meas[s] for s in sorted(ep.meas)]
         prev = {m.receiver_id: self._prev_for(m) for m in meas}
         self.counters.steps += 1
@@ -395,7 +399,7 @@ class GroundStation:
                 out += self._heading(self.team.aircraft[rid], float(c), host_s)
             self.decisions.append((ep.k, cmds))
         if ep.lockstep:
-            usec = tr.t_to_usec(ep.t_s)
+            usec = ep.usec
             n_by_id = {rid: 1 for rid in (d.team.receiver_ids if d is not None else ())}
             for sysid in self.team.live_ids():
                 out.append(Outbound(sysid, tr.step_msg(sysid, usec, n_by_id.get(sysid, 0))))
