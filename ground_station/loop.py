@@ -163,6 +163,7 @@ class GroundStation:
         self.decisions: list[tuple[int, dict[int, float]]] = []  # (k, {sysid: cmd_rad})
         self.counters = Counters()
         self.simulated = True  # every radar so far says it was synthesised from a truth
+        self.not_aircraft: set[int] = set()  # systems that announced themselves as a GCS
         # Open epochs keyed by their exact time of validity (us): one tracker update
         # takes measurements of one instant, whatever grid the senders keep.
         self._open: dict[int, _Epoch] = {}
@@ -179,7 +180,12 @@ class GroundStation:
     ]:
         """Ingest one decoded message from an aircraft; returns what to send now."""
         sysid = int(msg.get_srcSystem())
-        if sysid == self.config.gcs_sysid:
+        if sysid == self.config.gcs_sysid or sysid in self.not_aircraft:
+            return []
+        if msg.get_type() == "HEARTBEAT" and tr.parse_heartbeat(msg).is_gcs:
+            # Another ground station (or MAVProxy) on the link: never a team member.
+            self.not_aircraft.add(sysid)
+            self.team.aircraft.pop(sysid, None)
             return []
         out: list[Outbound] = []
         self.counters.received += 1
@@ -252,8 +258,6 @@ class GroundStation:
 
     def _heartbeat(self, ac: Aircraft, msg: Message, host_s: float | None) -> list[Outbound]:
         hb = tr.parse_heartbeat(msg)
-        if hb.is_gcs:
-            return []
         prev_mode = ac.custom_mode
         self.team.heartbeat(ac, hb.custom_mode, hb.armed)
         out: list[Outbound] = []

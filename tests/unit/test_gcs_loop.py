@@ -181,3 +181,13 @@ def test_initial_previous_command_is_the_scenario_heading(paper: Scenario) -> No
     st = GroundStation(paper, StationConfig())
     assert st.prev_cmd == {1: 0.0, 2: 0.0}
     assert vehicle.command_on_wire(st.prev_cmd[1]) == 0.0
+
+
+def test_another_ground_station_is_never_a_team_member(paper: Scenario, wire: Wire) -> None:
+    st = GroundStation(paper, StationConfig())
+    assert st.receive(wire.from_(200, tr.gcs_heartbeat_msg()), None, 0.0) == []
+    st.receive(wire.from_(200, tr.statustext_msg("hello")), None, 0.0)
+    assert 200 not in st.team.aircraft and st.team.live_ids() == []
+    st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1)), None, 0.0)
+    st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.0)
+    assert st.counters.steps == 1 and st.team.live_ids() == [1, 2]
