@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/muav simulate --scenario paper --planner ml --cost trace --out out/demo
+	$(BIN)/muav demo --out out/demo
 
 test: $(STAMP)
 	$(BIN)/ruff check muav_core ground_station sim_vehicles tests
