@@ -34,7 +34,18 @@ def register(sub: Any) -> None:
     )
     eng.add_argument("--dask", metavar="ADDRESS", default=None, help="Dask scheduler address")
     m.add_argument("--out", required=True, type=Path, help="output directory")
+    m.add_argument(
+        "--brute-grid-deg",
+        type=float,
+        default=1.0,
+        help="grid step of the brute-force reference (default 1; the report states it)",
+    )
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    m.add_argument(
+        "--diagnose",
+        action="store_true",
+        help="replay failing runs and report their one-step regret against brute force",
+    )
     m.set_defaults(func=_run_montecarlo)
 
 

@@ -14,7 +14,8 @@ Scenarios (our reading of section V; the paper gives only the area):
   which leaves a one-receiver team for which the ``info`` criterion is undefined;
 - everything else is the paper preset (``Q = R = 10 I``, dt = 1 s, prior
   ``truth + N(0, diag(100^2, 100^2, 10^2, 10^2))``, no wind, truth without
-  process noise), brute force on the 1 degree joint grid.
+  process noise), brute force on the 1 degree joint grid (``--brute-grid-deg``
+  changes it, and the report says so).
 
 Run ``i`` of master seed ``S`` draws its geometry and its simulation seed from
 ``numpy.random.default_rng([S, i])`` only, and every planner of a run shares
@@ -58,6 +59,7 @@ class Task:
     area_m: float = 1000.0
     target_speed_mps: float = 20.0
     n_uav: int = 2
+    brute_grid_deg: float = 1.0  # planner.grid_step_deg of the brute-force reference
 
 
 def random_scenario(task: Task, base: Scenario | None = None) -> tuple[Scenario, dict[str, Any]]:
@@ -98,6 +100,7 @@ def random_scenario(task: Task, base: Scenario | None = None) -> tuple[Scenario,
     )
     scenario = b.replace(
         filter=dataclasses.replace(b.filter, gate_probability=1.0),
+        planner=dataclasses.replace(b.planner, grid_step_deg=task.brute_grid_deg),
         name=f"mc-{task.master_seed}-{task.index}",
         duration_s=task.duration_s,
         seed=sim_seed,
@@ -154,6 +157,95 @@ def run_task(task: Task) -> dict[str, Any]:
     row["errors"] = "; ".join(errors)
     row["cpu_ms_run"] = (time.process_time() - cpu0) * 1e3
     return row
+
+
+def one_step_regret(scenario: Scenario, cost: str, planner: str) -> dict[str, Any]:
+    """Replay ``planner``'s closed loop and plan brute force at each of its decisions.
+
+    Separates the two ways a planner can end up worse than brute force over a
+    run: a *planning* failure (its command is worse than the 1 degree grid
+    optimum at the same state: a large one-step regret) and a *closed-loop
+    divergence* (near-optimal commands at every step, but a different branch of
+    the greedy one-step trajectory, which brute force follows only by
+    construction).
+
+    Returns
+    -------
+    dict
+        ``criterion_mean`` of the replayed run, ``max_regret`` and
+        ``mean_regret`` (relative, :func:`stats.relative_excess` of the planner's
+        criterion at its command over brute force's at the same state) and
+        ``steps_regret_over_1pct``.
+    """
+    from muav_core import planners
+    from muav_core.types import TargetEstimate
+
+    records = simulate.run(scenario, planner, cost)
+    reg = np.empty(len(records))
+    for k, r in enumerate(records):
+        team = planners.Team(
+            r.receiver_ids, r.uav_pos_m, r.uav_heading_rad, r.uav_airspeed_mps, r.prev_cmd_rad
+        )
+        best = planners.plan("brute", cost, TargetEstimate(r.t_s, r.x, r.P), team, scenario)
+        reg[k] = float(stats.relative_excess(r.cost, best.cost, costs.SENSE[cost]))
+    return {
+        "criterion_mean": metrics.time_averaged(cost, records),
+        "max_regret": float(reg.max()),
+        "mean_regret": float(reg.mean()),
+        "steps_regret_over_1pct": int((reg > 0.01).sum()),
+    }
+
+
+def diagnose(
+    rows: Sequence[Mapping[str, Any]],
+    duration_s: float,
+    threshold: float = 0.10,
+    grid_deg: float = 1.0,
+) -> list[dict[str, Any]]:
+    """One-step regret of every failing (run, cost, planner) at ``threshold``.
+
+    Rows may come from :func:`run_task` or from ``runs.csv`` (strings): a run is
+    rebuilt from its master seed and index, so ``reproduced`` checks that the
+    replay gives the run's recorded criterion exactly.
+    """
+    out = []
+    for r in rows:
+        task = Task(int(r["master_seed"]), int(r["run"]), duration_s, brute_grid_deg=grid_deg)
+        for cost in COSTS:
+            for planner in TESTED:
+                excess = float(r[f"{cost}_{planner}_excess"])
+                if not stats.classify(excess, (threshold,))[0]:
+                    continue
+                scenario, _ = random_scenario(task)
+                d = one_step_regret(scenario, cost, planner)
+                recorded = float(r[f"{cost}_{planner}_criterion_mean"])
+                out.append(
+                    {
+                        "run": task.index,
+                        "cost": cost,
+                        "planner": planner,
+                        "excess": excess,
+                        "reproduced": d.pop("criterion_mean") == recorded,
+                        **d,
+                    }
+                )
+    return out
+
+
+def diagnosis_lines(diag: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Markdown table of :func:`diagnose`."""
+    lines = [
+        "| run | cost | planner | excess over brute (run) | max one-step regret | "
+        "mean one-step regret | steps with regret > 1% | replay identical |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for d in diag:
+        lines.append(
+            f"| {d['run']} | {d['cost']} | {d['planner']} | {_fmt_pct(d['excess'])} | "
+            f"{100 * d['max_regret']:.3f}% | {100 * d['mean_regret']:.4f}% | "
+            f"{d['steps_regret_over_1pct']} | {d['reproduced']} |"
+        )
+    return lines
 
 
 # --------------------------------------------------------------------------- engines
@@ -369,7 +461,13 @@ def report_markdown(
         "- scenario: target and 2 UAVs uniform in [0, 1000] x [0, 1000] m (north, east), "
         "base (transmitter) at the origin = the square's south-west corner; uniform headings; "
         "target 20 m/s, UAVs 10 m/s; paper preset Q = R = 10 I; innovation gate off; "
-        "brute force on the 1 degree joint grid (360 x 360 candidates per decision).",
+        f"brute force on the {meta.get('brute_grid_deg', 1.0):g} degree joint grid "
+        f"({round(360 / meta.get('brute_grid_deg', 1.0))}^2 candidates per decision)"
+        + (
+            "."
+            if meta.get("brute_grid_deg", 1.0) == 1.0
+            else ": **coarser than the 1 degree reference of `muav paper`**."
+        ),
         "- failure: a planner's time-averaged criterion (trace P_{k+1|k+1}; det J_{k+1,k}; "
         "H(x|y) in nats) worse than brute force's on the same scenario by more than "
         "10% / 25% / 50% of brute force's value. Each planner flies its own closed loop.",
@@ -425,6 +523,19 @@ def report_markdown(
         "",
     ]
     lines += _geometry_lines(rows)
+    if meta.get("diagnosis") is not None:
+        lines += [
+            "",
+            "## Why the failing runs fail (one-step regret, `--diagnose`)",
+            "",
+            "Each failing planner run is replayed and brute force is planned at each of its "
+            "decisions. A small one-step regret with a large run excess means the planner "
+            "chose (near-)optimal commands but the closed loop took another branch of the "
+            "greedy trajectory: brute force is a greedy one-step planner, not a closed-loop "
+            "optimum, and other planners beat it in many runs (table above).",
+            "",
+        ]
+        lines += diagnosis_lines(meta["diagnosis"])
     lines += [
         "",
         "## Where we differ from the paper",
@@ -483,6 +594,12 @@ def write_outputs(
     (out / "summary.json").write_text(
         json.dumps({"meta": dict(meta), "failure_rates": table}, indent=2) + "\n"
     )
+    diag = meta.get("diagnosis")
+    if diag:
+        with open(out / "diagnosis.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(diag[0]))
+            w.writeheader()
+            w.writerows(diag)
     plot_failures(out / "failures.png", rows)
     plot_excess(out / "excess.png", rows)
     (out / "report.md").write_text(report_markdown(rows, table, meta))
@@ -509,7 +626,10 @@ def run_montecarlo_cli(args: Any) -> int:
     if args.runs < 1:
         print("muav montecarlo: --runs must be at least 1")
         return 2
-    tasks = [Task(args.seed, i, float(args.duration)) for i in range(args.runs)]
+    grid = float(args.brute_grid_deg)
+    tasks = [
+        Task(args.seed, i, float(args.duration), brute_grid_deg=grid) for i in range(args.runs)
+    ]
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     engine = f"dask at {args.dask}" if args.dask else f"local process pool, {workers} worker(s)"
     t0 = time.perf_counter()  # wall time for the report only
@@ -520,10 +640,14 @@ def run_montecarlo_cli(args: Any) -> int:
         "duration_s": float(args.duration),
         "seed": args.seed,
         "engine": engine,
+        "brute_grid_deg": grid,
         "wall_s": wall,
         "machine": machine_description(),
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
     }
+    if args.diagnose:
+        diag = diagnose(rows, float(args.duration), grid_deg=grid)
+        meta["diagnosis"] = diag
     table = write_outputs(Path(args.out), rows, meta)
     for t in table:
         print(

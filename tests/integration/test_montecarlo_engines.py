@@ -89,3 +89,20 @@ def test_different_seed_gives_different_runs(serial_rows):
     other = mc.run_all([mc.Task(SEED + 1, 0, DURATION)], workers=1)[0]
     assert other["target_north_m"] != serial_rows[0]["target_north_m"]
     assert other["trace_brute_criterion_mean"] != serial_rows[0]["trace_brute_criterion_mean"]
+
+
+def test_diagnose_replays_failing_runs_exactly(serial_rows):
+    row = dict(serial_rows[0])
+    for cost in ("trace", "info", "entropy"):
+        for planner in ("ml", "guarded"):
+            row[f"{cost}_{planner}_excess"] = 0.0
+    row["trace_ml_excess"] = 0.5  # pretend ML failed this run for the trace cost
+    diag = mc.diagnose([row], DURATION)
+    assert len(diag) == 1
+    d = diag[0]
+    assert (d["run"], d["cost"], d["planner"]) == (0, "trace", "ml")
+    assert d["reproduced"] is True  # the replay is the recorded run, bit for bit
+    # Brute force is the 1 degree grid optimum: ML (continuous headings) can beat it by
+    # at most the grid's discretisation, never by a percent.
+    assert d["max_regret"] > -0.01 and d["mean_regret"] > -0.01
+    assert 0 <= d["steps_regret_over_1pct"] <= int(DURATION)
