@@ -91,11 +91,13 @@ def _spec(spec: str) -> str:
     return spec if spec == "paper" else str(Path(spec).resolve())
 
 
-def _open_or_explain(url: str, cmd: str, source_system: int = 255, gcs: bool = False) -> Link:
+def _open_or_explain(
+    url: str, cmd: str, source_system: int = 255, gcs: bool = False, component: int = 190
+) -> Link:
     try:
         if gcs:
             return open_gcs_link(url, source_system)  # type: ignore[no-any-return]
-        return open_link(url, source_system=source_system)
+        return open_link(url, source_system=source_system, source_component=component)
     except LinkError as exc:
         raise SystemExit(f"muav {cmd}: {exc}") from exc
     except OSError as exc:
@@ -124,7 +126,8 @@ def run_station(
     tlog_path: Path = getattr(args, "tlog", None) or out_dir / "gcs.tlog"
     mirror = None
     if args.mirror:
-        mirror = Mirror(_open_or_explain(args.mirror, cmd, TARGET_SYSID), scenario.base.origin)
+        mirror = Mirror(_open_or_explain(args.mirror, cmd, TARGET_SYSID, component=1),
+                        scenario.base.origin)
     meta_run = {"scenario": _spec(scenario_spec), "planner": args.planner, "cost": args.cost,
                 "seed": seed, "truth": truth is not None, "gcs_sysid": config.gcs_sysid}
     write_sidecar(tlog_path, meta_run)

@@ -41,7 +41,8 @@ class Mirror:
     Parameters
     ----------
     link : Link
-        A link opened with ``source_system = TARGET_SYSID``.
+        A link opened with ``source_system = TARGET_SYSID`` (component 1, so the
+        target looks like any vehicle's autopilot).
     origin : tuple of float
         Geodetic (lat, lon, alt) of the base, the local frame's origin.
     """

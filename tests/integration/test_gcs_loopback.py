@@ -183,8 +183,8 @@ def test_mirror_shows_the_team_and_the_target_to_a_pymavlink_listener(paper: Sce
     port = link.local_address[1]
     steps = 12
     team = MiniTeam(paper, f"udpout:127.0.0.1:{port}", steps=steps)
-    mirror = Mirror(open_link(f"udpout:127.0.0.1:{mport}", source_system=TARGET_SYSID),
-                    paper.base.origin)
+    mirror = Mirror(open_link(f"udpout:127.0.0.1:{mport}", source_system=TARGET_SYSID,
+                              source_component=1), paper.base.origin)
     st = GroundStation(paper, StationConfig())
     try:
         team.start()
@@ -254,3 +254,35 @@ def test_one_link_per_aircraft_with_vehicle_urls(paper: Scenario) -> None:
     for a, b in zip(st.records, ref, strict=True):
         np.testing.assert_allclose(a.cmd_heading_rad, b.cmd_heading_rad, rtol=0, atol=1e-9)
     assert {lk.peers.get(i + 1) is not None for i, lk in enumerate(links)} == {True}
+
+
+def test_mavproxy_detects_the_mirrored_target_as_a_vehicle(paper: Scenario, tmp_path: Path) -> None:
+    """A stock ground station (MAVProxy, headless) on the mirror sees aircraft and target."""
+    mavproxy = Path(sys.executable).with_name("mavproxy.py")
+    if not mavproxy.exists():
+        pytest.skip("mavproxy.py not installed (test extra)")
+    mport = free_udp_port()
+    mp = subprocess.Popen(
+        [sys.executable, "-m", "muav_core.mavlink.dialect", "run", str(mavproxy),
+         "--dialect=muav", f"--master=udpin:127.0.0.1:{mport}", "--non-interactive",
+         "--state-basedir", str(tmp_path)],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    link = open_gcs_link("udpin:127.0.0.1:0")
+    team = MiniTeam(paper, f"udpout:127.0.0.1:{link.local_address[1]}", steps=10,
+                    step_timeout_s=5.0)
+    mirror = Mirror(open_link(f"udpout:127.0.0.1:{mport}", source_system=TARGET_SYSID,
+                              source_component=1), paper.base.origin)
+    try:
+        time.sleep(2.0)  # MAVProxy binds its port
+        team.start()
+        _run_station(GroundStation(paper, StationConfig()), link, 10, 30.0, mirror=mirror)
+        time.sleep(1.0)
+    finally:
+        team.close()
+        link.close()
+        mirror.link.close()
+        mp.kill()
+        out = mp.communicate(timeout=10)[0]
+    for sysid in (1, 2, TARGET_SYSID):
+        assert f"Detected vehicle {sysid}:1" in out, out[-2000:]
