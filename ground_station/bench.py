@@ -106,6 +106,7 @@ def _run(scenario_spec: str, clock: str, duration_s: float, speedup: float) -> d
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one benchmark and print its JSON row."""
     ap = argparse.ArgumentParser(prog="python -m ground_station.bench")
     sub = ap.add_subparsers(dest="which", required=True)
     ls = sub.add_parser("lockstep", help="the paper's 900 s closed loop in lockstep")

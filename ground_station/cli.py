@@ -26,6 +26,7 @@ from muav_core.world import make_truth
 
 
 def register(sub: Any) -> None:
+    """Add ``gcs``, ``demo`` and ``replay`` to the ``muav`` subparsers."""
     g = sub.add_parser("gcs", help="ground station: track and command the team over MAVLink")
     _common(g)
     src = g.add_mutually_exclusive_group()
@@ -170,6 +171,7 @@ def run_station(
 
 
 def run_gcs(args: argparse.Namespace) -> int:
+    """``muav gcs``: run the ground station on the given links until the steps are planned."""
     scenario = load_scenario(args.scenario)
     if args.out is None:
         raise SystemExit("muav gcs: --out DIR is required")
@@ -202,6 +204,7 @@ def fleet_command(
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    """``muav demo``: ``muav vehicles`` in a subprocess and the ground station, on loopback."""
     scenario = load_scenario(args.scenario)
     seed = scenario.seed if args.seed is None else args.seed
     args.out = args.out or Path("out/demo")
@@ -236,6 +239,7 @@ def run_demo(args: argparse.Namespace) -> int:
 
 
 def run_replay(args: argparse.Namespace) -> int:
+    """``muav replay``: re-check a tlog's decisions (exit 1 on mismatch) or re-send it."""
     if not args.tlog.exists():
         print(f"muav replay: {args.tlog}: no such file", file=sys.stderr)
         return 2

@@ -59,6 +59,7 @@ class EpochView:
 
     @property
     def complete(self) -> bool:
+        """Every expected aircraft has reported."""
         return self.expected <= self.reported
 
 
@@ -72,6 +73,7 @@ class LockstepClock:
         self.wait_host_s = wait_host_s
 
     def ready(self, ep: EpochView, host_s: float | None) -> bool:
+        """Should the oldest open epoch ``ep`` be planned now?"""
         if ep.complete:
             return True
         return (
@@ -92,6 +94,7 @@ class RealtimeClock:
         self.wait_host_s = wait_host_s
 
     def ready(self, ep: EpochView, host_s: float | None) -> bool:
+        """Should the oldest open epoch ``ep`` be planned now?"""
         if ep.complete or ep.vehicle_s >= ep.t_s + self.grace_s:
             return True
         return (
@@ -108,6 +111,7 @@ class ReplayClock:
     drops_missing = False
 
     def ready(self, ep: EpochView, host_s: float | None) -> bool:
+        """Should the oldest open epoch ``ep`` be planned now?"""
         return False
 
 

@@ -358,6 +358,7 @@ class GroundStation:
 
     @property
     def open_epochs(self) -> int:
+        """Epochs with measurements awaiting their tick."""
         return len(self._open)
 
     @property

@@ -41,10 +41,12 @@ def sidecar_path(tlog: str | Path) -> Path:
 
 
 def write_sidecar(tlog: str | Path, meta: dict[str, Any]) -> None:
+    """Write the run's metadata beside its tlog."""
     sidecar_path(tlog).write_text(json.dumps(meta, indent=2) + "\n")
 
 
 def read_sidecar(tlog: str | Path) -> dict[str, Any]:
+    """The run's metadata, or ``{}`` when the tlog has no sidecar."""
     p = sidecar_path(tlog)
     if not p.exists():
         return {}
@@ -72,6 +74,7 @@ class ReplayResult:
 
     @property
     def ok(self) -> bool:
+        """Every logged set-point was recomputed identically."""
         return self.mismatch is None and len(self.logged) > 0
 
 

@@ -62,6 +62,7 @@ class Mirror:
         )
 
     def forward(self, msg: Any) -> None:
+        """Forward one received packet as it came."""
         self.link.send_bytes(bytes(msg.get_msgbuf()))
         self.forwarded += 1
 
@@ -209,6 +210,7 @@ class StationRunner:
     _lockstep_tuned = False
 
     def print_status(self, final: bool = False) -> None:
+        """Write the one-line status (refreshed in place on a TTY)."""
         if self.status is None:
             return
         line = self.station.status_line()

@@ -96,12 +96,14 @@ class Aircraft:
 
     @property
     def mode_name(self) -> str:
+        """ArduPlane mode name from the latest HEARTBEAT ("?" before one)."""
         if self.custom_mode is None:
             return "?"
         return PLANE_MODE_NAMES.get(self.custom_mode, str(self.custom_mode))
 
     @property
     def live(self) -> bool:
+        """Takes part in planning."""
         return self.state is LinkState.LIVE
 
 
