@@ -5,6 +5,7 @@ Every test uses ephemeral ports and stops what it starts.
 
 from __future__ import annotations
 
+import json
 import socket
 import subprocess
 import sys
@@ -286,3 +287,39 @@ def test_mavproxy_detects_the_mirrored_target_as_a_vehicle(paper: Scenario, tmp_
         out = mp.communicate(timeout=10)[0]
     for sysid in (1, 2, TARGET_SYSID):
         assert f"Detected vehicle {sysid}:1" in out, out[-2000:]
+
+
+def test_muav_gcs_writes_its_tlog_as_it_goes(tmp_path: Path) -> None:
+    """``muav gcs`` against the fleet in real time: the tlog grows while the run is on."""
+    port = free_udp_port()
+    out = tmp_path / "run"
+    gcs = subprocess.Popen(
+        [sys.executable, "-m", "muav_core.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
+         "--duration", "5", "--out", str(out), "--no-figures", "--max-wall", "40"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:  # until it holds its port
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                try:
+                    s.bind(("127.0.0.1", port))
+                except OSError:
+                    break
+            time.sleep(0.1)
+        with fleet_process(port, "realtime", duration_s=6.0, speedup=1.0):
+            sizes = []
+            for _ in range(3):
+                time.sleep(1.2)
+                tlog = out / "gcs.tlog"
+                sizes.append(tlog.stat().st_size if tlog.exists() else 0)
+            stdout, stderr = gcs.communicate(timeout=30)
+    finally:
+        if gcs.poll() is None:
+            gcs.kill()
+            gcs.wait()
+    assert gcs.returncode == 0, stderr
+    assert 0 < sizes[0] < sizes[1] < sizes[2], sizes  # flushed at least once a second
+    assert "step=" in stderr and "1:GUIDED 2:GUIDED" in stderr  # the live status line
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 5 and summary["clock"] == "realtime"
