@@ -37,7 +37,6 @@ import numpy as np
 
 from ground_station.clock import Clock, EpochView, LockstepClock, RealtimeClock, next_deadline
 from ground_station.team import Aircraft, TeamRegistry
-from muav_core import vehicle
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.report import StepRecord
@@ -454,7 +453,3 @@ class GroundStation:
         out["duplicate"] = out.get("duplicate", 0) + self.counters.duplicates
         return out
 
-
-def expected_wire_command(cmd_rad: float) -> float:
-    """The heading an aircraft flies for ``cmd_rad`` (float32 degrees on the wire)."""
-    return vehicle.command_on_wire(cmd_rad)
