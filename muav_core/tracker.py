@@ -173,23 +173,34 @@ class Tracker:
         x = np.asarray(self._ekf.x, dtype=np.float64)
         P = np.asarray(self._ekf.P, dtype=np.float64)
         seen: set[int] = set()
-        accepted: list[RadarMeasurement] = []
+        unique: list[RadarMeasurement] = []
         for m in finite:
             if m.receiver_id in seen:
                 self._reject(rejected, m, "duplicate")
-                continue
-            pos = np.array([[m.rx_north_m, m.rx_east_m]])
-            vel = np.array([[m.rx_vn_mps, m.rx_ve_mps]])
-            H = measurement.jacobian(x, pos, vel)
-            z_hat = measurement.measure(x, pos, vel)
-            y = np.array([m.range_m, m.range_rate_mps]) - z_hat
-            S = H @ P @ H.T + np.diag([m.range_std_m**2, m.range_rate_std_mps**2])
-            d2 = float(y @ np.linalg.solve(S, y))
-            if not d2 <= self._gate:
+            else:
+                seen.add(m.receiver_id)
+                unique.append(m)
+        # Per-receiver chi-square gate, all receivers at once: y_i^T S_i^{-1} y_i with the
+        # 2x2 innovation covariance S_i = H_i P H_i^T + R_i of receiver i alone.
+        pos = np.array([[m.rx_north_m, m.rx_east_m] for m in unique])
+        vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in unique])
+        g, h = measurement.jacobian_rows(x, pos, vel)
+        r_hat, rdot_hat = measurement.predict(x, pos, vel)
+        y_r = np.array([m.range_m for m in unique]) - r_hat
+        y_d = np.array([m.range_rate_mps for m in unique]) - rdot_hat
+        gP, hP = g @ P, h @ P
+        s_rr = np.einsum("ij,ij->i", gP, g) + np.array([m.range_std_m**2 for m in unique])
+        s_rd = np.einsum("ij,ij->i", gP, h)
+        s_dd = np.einsum("ij,ij->i", hP, h) + np.array([m.range_rate_std_mps**2 for m in unique])
+        det = s_rr * s_dd - s_rd * s_rd
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d2 = (s_dd * y_r * y_r - 2.0 * s_rd * y_r * y_d + s_rr * y_d * y_d) / det
+        accepted: list[RadarMeasurement] = []
+        for m, d in zip(unique, d2, strict=True):
+            if d <= self._gate:  # NaN (degenerate S) fails the test too
+                accepted.append(m)
+            else:
                 self._reject(rejected, m, "gate")
-                continue
-            seen.add(m.receiver_id)
-            accepted.append(m)
         if not accepted:
             return UpdateReport(t_s=self._t_s, applied=(), rejected=tuple(rejected))
 
