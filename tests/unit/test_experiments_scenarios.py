@@ -31,9 +31,8 @@ def test_random_scenarios_fill_the_area_with_the_paper_speeds():
     courses = np.array([g["target_course_deg"] for _, g in geos])
     assert courses.min() < 30.0 and courses.max() > 330.0
     for s, g in geos[:10]:
-        assert math.hypot(s.target.vn_mps, s.target.ve_mps) == 20.0 or math.isclose(
-            math.hypot(s.target.vn_mps, s.target.ve_mps), 20.0
-        )
+        assert math.isclose(math.hypot(s.target.vn_mps, s.target.ve_mps), 20.0)
+        assert s.planner.grid_step_deg == 1.0  # the 1 degree brute-force reference by default
         assert all(v.speed_mps == 10.0 for v in s.vehicles)
         assert s.filter.gate_probability == 1.0
         sep = math.hypot(
