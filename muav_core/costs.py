@@ -367,23 +367,25 @@ def info_logdet_pairs(U1: F64, U2: F64) -> F64:
         return np.asarray(2.0 * np.log(np.abs(det)), dtype=np.float64)
 
 
-def _packed_quadratic_coeffs(U: F64) -> F64:
-    """Coefficients c with ``(U^T M U)_{kl} = sum_q M_packed[q] c[q, (k, l)]``.
+def packed_quadratic_coeffs(U: F64) -> F64:
+    """Coefficients c with ``(U^T M U)_{kl} = sum_q M_packed[q] c[(k, l), q]``.
 
-    U has shape (G, 4, 2); returns (10, G * 3) for (k, l) in (00, 01, 11).
+    U has shape (G, 4, 2); returns (3, 10, G) for (k, l) in (00, 01, 11).
     """
     G = U.shape[0]
-    out = np.empty((10, G, 3))
+    out = np.empty((3, 10, G))
     for q, (i, j) in enumerate(zip(PACK_I, PACK_J, strict=True)):
         for c, (k, l) in enumerate(((0, 0), (0, 1), (1, 1))):
             v = U[:, i, k] * U[:, j, l]
             if i != j:
                 v = v + U[:, j, k] * U[:, i, l]
-            out[q, :, c] = v
-    return out.reshape(10, G * 3)
+            out[c, q] = v
+    return out
 
 
-def objective_rank2_last(problem: Problem, prefix_info_t: F64, U_last: F64) -> F64:
+def objective_rank2_last(
+    problem: Problem, prefix_info_t: F64, U_last: F64, coeffs: F64 | None = None
+) -> F64:
     r"""Objective of every (prefix, last-receiver heading) pair by a rank-2 update.
 
     With ``C = Y_pred + sum of the prefix receivers' information`` and the last
@@ -405,6 +407,8 @@ def objective_rank2_last(problem: Problem, prefix_info_t: F64, U_last: F64) -> F
         Summed packed information of the other receivers, component-first.
     U_last : ndarray, shape (G, 4, 2)
         From :func:`uav_factors`.
+    coeffs : ndarray, shape (3, 10, G), optional
+        ``packed_quadratic_coeffs(U_last)``, to reuse across chunks of prefixes.
 
     Returns
     -------
@@ -412,25 +416,47 @@ def objective_rank2_last(problem: Problem, prefix_info_t: F64, U_last: F64) -> F
     """
     C = prefix_info_t + problem.Y_pred_packed[:, None]
     Cinv, logdetC = spd4_inverse_t(C)  # (10, P), (P,)
-    coeffs = _packed_quadratic_coeffs(U_last)  # (10, 3G)
-    G = U_last.shape[0]
-    W = (Cinv.T @ coeffs).reshape(-1, G, 3)
-    w00, w01, w11 = 1.0 + W[..., 0], W[..., 1], 1.0 + W[..., 2]
-    det2 = w00 * w11 - w01 * w01
+    if coeffs is None:
+        coeffs = packed_quadratic_coeffs(U_last)  # (3, 10, G)
+    CinvT = Cinv.T  # (P, 10)
+    # Components of W = U^T C^{-1} U as contiguous (P, G) arrays; the arithmetic below
+    # runs in place because this is the inner loop of the brute-force search.
+    w00 = CinvT @ coeffs[0]
+    w01 = CinvT @ coeffs[1]
+    w11 = CinvT @ coeffs[2]
+    w00 += 1.0
+    w11 += 1.0
+    det2 = w00 * w11
+    tmp = w01 * w01
+    det2 -= tmp
+    bad_prefix = ~np.isfinite(logdetC)
     if problem.cost == "entropy":
         with np.errstate(invalid="ignore", divide="ignore"):
-            logdet = logdetC[:, None] + np.log(det2)
-        return np.asarray(0.5 * (4.0 * _LOG_2PIE - np.where(np.isnan(logdet), -np.inf, logdet)))
-    Cm = unpack(Cinv.T)  # (P, 4, 4)
-    Wt = problem.weights
-    CWC = pack(np.einsum("pij,j,pjk->pik", Cm, Wt, Cm))  # (P, 10)
-    V = (CWC @ coeffs).reshape(-1, G, 3)
-    tr_c = np.einsum("j,pj->p", Wt, np.diagonal(Cm, axis1=1, axis2=2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = (w11 * V[..., 0] - 2.0 * w01 * V[..., 1] + w00 * V[..., 2]) / det2
-        val = tr_c[:, None] - corr
-    ok = np.isfinite(logdetC)[:, None] & (det2 > 0) & np.isfinite(val)
-    return np.asarray(np.where(ok, val, np.inf), dtype=np.float64)
+            np.log(det2, out=det2)
+        det2 += logdetC[:, None]  # log det (C + U U^T)
+        det2 *= -0.5
+        det2 += 2.0 * _LOG_2PIE
+        out = det2
+    else:
+        Cm = unpack(CinvT)  # (P, 4, 4)
+        Wt = problem.weights
+        CWCT = pack(np.einsum("pij,j,pjk->pik", Cm, Wt, Cm))  # (P, 10)
+        num = w11
+        num *= CWCT @ coeffs[0]
+        np.multiply(w01, CWCT @ coeffs[1], out=tmp)
+        tmp *= 2.0
+        num -= tmp
+        np.multiply(w00, CWCT @ coeffs[2], out=tmp)
+        num += tmp
+        with np.errstate(invalid="ignore", divide="ignore"):
+            num /= det2
+        tr_c = np.einsum("j,pj->p", Wt, np.diagonal(Cm, axis1=1, axis2=2))
+        np.subtract(tr_c[:, None], num, out=num)
+        out = num
+    out[np.isnan(out)] = np.inf
+    if bad_prefix.any():
+        out[bad_prefix] = np.inf
+    return out
 
 
 def objective(problem: Problem, headings_rad: ArrayLike) -> F64:

@@ -249,6 +249,7 @@ def _brute_rank2(problem: costs.Problem, grid: F64, chunk: int) -> tuple[int, fl
     """Joint grid minimum with the last aircraft handled by a rank-2 update (trace, entropy)."""
     N, G = grid.shape
     U_last = costs.uav_factors(problem, grid[N - 1], N - 1)
+    coeffs = costs.packed_quadratic_coeffs(U_last)  # shared by every chunk
     if N == 1:
         obj = costs.objective_rank2_last(problem, np.zeros((10, 1)), U_last)[0]
         j = int(np.argmin(obj))
@@ -265,7 +266,7 @@ def _brute_rank2(problem: costs.Problem, grid: F64, chunk: int) -> tuple[int, fl
         info = tables[0][:, (flat // strides[0]) % G]
         for i in range(1, N - 1):
             info = info + tables[i][:, (flat // strides[i]) % G]
-        obj = costs.objective_rank2_last(problem, info, U_last)  # (P, G)
+        obj = costs.objective_rank2_last(problem, info, U_last, coeffs)  # (P, G)
         j = int(np.argmin(obj))
         if obj.flat[j] < best_val:
             best_val, best_idx = float(obj.flat[j]), int(flat[j // G]) * G + j % G
@@ -374,8 +375,17 @@ def plan(
     team : Team
     scenario : Scenario
         Supplies dt, Q, R, wind and the planner options.
+
+    Notes
+    -----
+    A team too small for the criterion (no receiver at all, or one receiver under
+    ``info``, whose received information is then singular) cannot be planned for:
+    every aircraft holds its previous command and the returned cost is NaN. This
+    happens when the tracker rejects measurements (gate, non-finite) at an epoch.
     """
     if planner not in _PLANNERS:
         raise PlannerError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
+    if team.n == 0 or (cost == "info" and team.n < 2):
+        return PlanResult(cmd_rad=team.prev_cmd_rad.copy(), cost=math.nan, evaluations=0)
     problem = costs.make_problem(estimate, team.pos_m, team.airspeed_mps, scenario, cost)
     return _PLANNERS[planner](problem, team, scenario.planner)

@@ -116,7 +116,9 @@ def summarize(scenario: Scenario, records: Sequence[StepRecord]) -> dict[str, An
     out: dict[str, Any] = {
         "mean_trace_P": float(tr.mean()),
         "final_trace_P": float(tr[-1]),
-        "mean_cost": float(cost.mean()),
+        # NaN marks steps that could not be planned (too few receivers): not averaged.
+        "mean_cost": float(np.nanmean(cost)) if np.isfinite(cost).any() else None,
+        "unplannable_steps": int(np.count_nonzero(~np.isfinite(cost))),
         "planner_ms_mean": float(pms.mean()),
         "planner_ms_p99": float(np.percentile(pms, 99)),
         "pos_rmse_m": None,

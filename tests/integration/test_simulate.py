@@ -153,3 +153,15 @@ def test_wind_moves_the_aircraft(paper):
     # Straight north at 10 m/s airspeed plus 3 m/s tailwind for 10 s.
     assert recs[-1].uav_pos_m[0, 0] - recs[0].uav_pos_m[0, 0] == pytest.approx(130.0, rel=1e-9)
     assert math.isclose(recs[-1].uav_heading_rad[0], 0.0, abs_tol=1e-12)
+
+
+def test_gated_receiver_under_info_cost_keeps_the_run_going(paper):
+    from muav_core.config import FilterConfig
+
+    # A gate so tight that receivers are rejected: info with < 2 receivers cannot be planned.
+    s = paper.replace(filter=FilterConfig(gate_probability=0.5))
+    recs = simulate.run(s, "ml", "info", duration_s=60)
+    assert len(recs) == 60
+    summary = report.summarize(s, recs)
+    assert summary["unplannable_steps"] > 0
+    assert summary["mean_cost"] is not None and math.isfinite(summary["mean_cost"])

@@ -148,3 +148,15 @@ def test_team_from_measurements_recovers_heading(paper):
     assert team.heading_rad[0] == pytest.approx(0.3, abs=1e-12)
     assert team.airspeed_mps[0] == pytest.approx(10.0)
     assert dataclasses.is_dataclass(team)
+
+
+@pytest.mark.parametrize("planner", ["brute", "ml", "guarded", "straight"])
+def test_team_too_small_for_the_cost_holds_previous_commands(paper, paper_tracker, planner):
+    one = _random_team(1, 5)
+    res = planners.plan(planner, "info", paper_tracker.estimate, one, paper)
+    np.testing.assert_array_equal(res.cmd_rad, one.prev_cmd_rad)
+    assert math.isnan(res.cost) and res.evaluations == 0
+    # The other costs plan a single receiver normally.
+    assert math.isfinite(planners.plan(planner, "trace", paper_tracker.estimate, one, paper).cost)
+    empty = _random_team(0, 5)
+    assert planners.plan(planner, "trace", paper_tracker.estimate, empty, paper).cmd_rad.size == 0
