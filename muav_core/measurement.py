@@ -50,6 +50,22 @@ def _as(a: ArrayLike) -> F64:
     return np.asarray(a, dtype=np.float64)
 
 
+def _components(
+    x: ArrayLike, rx_pos: ArrayLike, rx_vel: ArrayLike
+) -> tuple[F64, F64, F64, F64, F64, F64, F64, F64]:
+    """Target and receiver components, broadcast to (..., N).
+
+    Component arithmetic rather than reductions over a length-2 axis: this runs
+    inside every cost evaluation, where per-call overhead dominates.
+    """
+    xa, p, u = _as(x), _as(rx_pos), _as(rx_vel)
+    sn, se = xa[..., 0, None], xa[..., 1, None]
+    vn, ve = xa[..., 2, None], xa[..., 3, None]
+    dn, de = sn - p[..., 0], se - p[..., 1]
+    wn, we = vn - u[..., 0], ve - u[..., 1]
+    return sn, se, vn, ve, dn, de, wn, we
+
+
 def predict(x: ArrayLike, rx_pos: ArrayLike, rx_vel: ArrayLike) -> tuple[F64, F64]:
     """Bistatic range and range rate for every receiver (eqs. 1-2).
 
@@ -64,16 +80,13 @@ def predict(x: ArrayLike, rx_pos: ArrayLike, rx_vel: ArrayLike) -> tuple[F64, F6
     -------
     range_m, range_rate_mps : ndarray, shape (..., N)
     """
-    xa, p, u = _as(x), _as(rx_pos), _as(rx_vel)
-    s = xa[..., None, 0:2]
-    v = xa[..., None, 2:4]
-    Rb = np.sqrt(np.sum(s * s, axis=-1))
-    d = s - p
-    Ri = np.sqrt(np.sum(d * d, axis=-1))
+    sn, se, vn, ve, dn, de, wn, we = _components(x, rx_pos, rx_vel)
+    Rb = np.hypot(sn, se)
+    Ri = np.hypot(dn, de)
+    rdot = (sn * vn + se * ve) / np.maximum(Rb, MIN_RANGE_M) + (dn * wn + de * we) / np.maximum(
+        Ri, MIN_RANGE_M
+    )
     r = Rb + Ri
-    rdot = np.sum(s * v, axis=-1) / np.maximum(Rb, MIN_RANGE_M) + np.sum(
-        d * (v - u), axis=-1
-    ) / np.maximum(Ri, MIN_RANGE_M)
     return np.broadcast_to(r, rdot.shape).copy(), rdot
 
 
@@ -86,25 +99,22 @@ def jacobian_rows(x: ArrayLike, rx_pos: ArrayLike, rx_vel: ArrayLike) -> tuple[F
         ``g[..., i, :] = d r_i / d x`` and ``h[..., i, :] = d rdot_i / d x``
         (module docstring), batched over leading axes and receivers.
     """
-    xa, p, u = _as(x), _as(rx_pos), _as(rx_vel)
-    s = xa[..., None, 0:2]
-    v = xa[..., None, 2:4]
-    Rb = np.maximum(np.sqrt(np.sum(s * s, axis=-1, keepdims=True)), MIN_RANGE_M)
-    d = s - p
-    Ri = np.maximum(np.sqrt(np.sum(d * d, axis=-1, keepdims=True)), MIN_RANGE_M)
-    eb = s / Rb
-    ei = d / Ri
-    w = v - u
-    e_sum = eb + ei  # (..., N, 2)
-    dpos = (v - np.sum(eb * v, axis=-1, keepdims=True) * eb) / Rb + (
-        w - np.sum(ei * w, axis=-1, keepdims=True) * ei
-    ) / Ri
-    shape = np.broadcast_shapes(e_sum.shape, dpos.shape)
-    g = np.zeros(shape[:-1] + (4,))
-    h = np.empty(shape[:-1] + (4,))
-    g[..., 0:2] = e_sum
-    h[..., 0:2] = dpos
-    h[..., 2:4] = e_sum
+    sn, se, vn, ve, dn, de, wn, we = _components(x, rx_pos, rx_vel)
+    Rb = np.maximum(np.hypot(sn, se), MIN_RANGE_M)
+    Ri = np.maximum(np.hypot(dn, de), MIN_RANGE_M)
+    ebn, ebe = sn / Rb, se / Rb
+    ein, eie = dn / Ri, de / Ri
+    pb = ebn * vn + ebe * ve  # e_b . v
+    pi = ein * wn + eie * we  # e_i . (v - u_i)
+    shape = np.broadcast_shapes(ebn.shape, ein.shape, wn.shape)
+    g = np.zeros(shape + (4,))
+    h = np.empty(shape + (4,))
+    g[..., 0] = ebn + ein
+    g[..., 1] = ebe + eie
+    h[..., 0] = (vn - pb * ebn) / Rb + (wn - pi * ein) / Ri
+    h[..., 1] = (ve - pb * ebe) / Rb + (we - pi * eie) / Ri
+    h[..., 2] = g[..., 0]
+    h[..., 3] = g[..., 1]
     return g, h
 
 
