@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -33,6 +34,7 @@ COMMAND_OWNERS = {
     "paper": "muav_core.experiments",
     "montecarlo": "muav_core.experiments",
     "vehicles": "sim_vehicles.cli",
+    "radar": "sim_vehicles.cli",
     "gcs": "ground_station.cli",
     "demo": "ground_station.cli",
     "replay": "ground_station.cli",
@@ -59,6 +61,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # One BLAS thread unless the user says otherwise: muav's matrices are 4x4 to 2N x 2N, and
+    # a BLAS thread pool only contends with the planner, the fleet and the other workers
+    # (2-3x slower brute force measured on 2 cores). Effective because numpy loads later.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
