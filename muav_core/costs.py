@@ -456,7 +456,8 @@ def objective_rank2_last(
     out[np.isnan(out)] = np.inf
     if bad_prefix.any():
         out[bad_prefix] = np.inf
-    return out
+    result: F64 = out
+    return result
 
 
 def objective(problem: Problem, headings_rad: ArrayLike) -> F64:
