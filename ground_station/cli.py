@@ -164,6 +164,13 @@ def run_station(
                            "rejoins": a.rejoins, "degraded": a.degraded, "mode": a.mode_name}
             for a in st.team.aircraft.values()
         },
+        "bringup": {
+            str(s): {"phase": bu.phase.value, "acks": [list(x) for x in bu.acks],
+                     "events": bu.events, "fallback_streams": bu.fallback_streams}
+            for s, bu in sorted(st.bringups.items())
+        },
+        "not_ready_radar": st.counters.not_ready,
+        "rate_limited": st.counters.rate_limited,
     }
     summary = write_run(out_dir, scenario, meta, st.records, figures=not args.no_figures)
     code = 0 if st.counters.steps >= steps else 1

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from ground_station.bringup import Bringup
 from ground_station.clock import Clock, EpochView, LockstepClock, RealtimeClock, next_deadline
 from ground_station.team import Aircraft, TeamRegistry
 from muav_core.config import Scenario
@@ -119,6 +120,8 @@ class Counters:
     retries: int = 0
     steps: int = 0
     unplanned_steps: int = 0
+    not_ready: int = 0  # radar from aircraft still in their bring-up (not planned on)
+    rate_limited: int = 0  # heading decisions not sent (gcs.heading_min_interval_s)
 
 
 class GroundStation:
@@ -172,6 +175,8 @@ class GroundStation:
         self._next_silence_check_s = -math.inf
         self._hb_pending = True
         self.last_planner_ms = math.nan
+        self.bringups: dict[int, Bringup] = {}  # aircraft first heard disarmed (bringup.py)
+        self._last_heading_t_s: dict[int, float] = {}
 
     # ------------------------------------------------------------------ ingest
     def receive(self, msg: Message, route: object = None, host_s: float | None = None) -> list[
@@ -197,10 +202,12 @@ class GroundStation:
         if not was_live and ac.rejoins and ac.last_cmd_rad is not None:
             out += self._heading(ac, ac.last_cmd_rad, host_s)  # rejoined: restate its set-point
         mtype = msg.get_type()
+        out += self._bringup(ac, msg, host_s)
         if mtype == "MUAV_RADAR_MEASUREMENT":
             out += self._radar(ac, msg, host_s)
         elif mtype == "HEARTBEAT":
-            out += self._heartbeat(ac, msg, host_s)
+            if tr.parse_heartbeat(msg).is_autopilot:  # not a payload's own HEARTBEAT
+                out += self._heartbeat(ac, msg, host_s)
         elif mtype == "COMMAND_ACK":
             a = tr.parse_command_ack(msg)
             settled = self.team.ack(ac, a.command, a.result)
@@ -226,6 +233,42 @@ class GroundStation:
         out += self._heartbeat_due(host_s)
         return out
 
+    @property
+    def bringing_up(self) -> bool:
+        """Some aircraft is in its bring-up (it needs SYS_STATUS decoded)."""
+        return any(not bu.ready for bu in self.bringups.values())
+
+    def ready(self, sysid: int) -> bool:
+        """May ``sysid`` be planned (and commanded)? False while its bring-up runs."""
+        bu = self.bringups.get(sysid)
+        return bu is None or bu.ready
+
+    def _bringup(self, ac: Aircraft, msg: Message, host_s: float | None) -> list[Outbound]:
+        """Start (first HEARTBEAT disarmed) or drive an aircraft's bring-up."""
+        bu = self.bringups.get(ac.sysid)
+        if bu is None:
+            if not self.scenario.gcs.bringup or msg.get_type() != "HEARTBEAT":
+                return []
+            hb = tr.parse_heartbeat(msg)
+            if not hb.is_autopilot or hb.armed or ac.custom_mode is not None:
+                return []  # first heard armed: ready as it is (never re-launched later)
+            g = self.scenario.gcs
+            i = ac.sysid - 1
+            cruise = (self.scenario.vehicles[i].alt_m if 0 <= i < self.scenario.n_vehicles
+                      else g.takeoff_alt_m or 100.0)  # fmt: skip
+            bu = self.bringups[ac.sysid] = Bringup(
+                ac.sysid, g, g.takeoff_alt_m if g.takeoff_alt_m is not None else cruise, cruise,
+                gcs_sysid=self.config.gcs_sysid,
+            )  # fmt: skip
+            return [Outbound(ac.sysid, m) for m in bu.start(host_s)]
+        if bu.ready:
+            return []
+        out = [Outbound(ac.sysid, m) for m in bu.on_message(msg, host_s)]
+        if bu.ready:
+            # It joins the plan flying its own course: "previous command" = its heading.
+            self.prev_cmd.pop(ac.sysid, None)
+        return out
+
     def _radar(self, ac: Aircraft, msg: Message, host_s: float | None) -> list[Outbound]:
         self.counters.radar += 1
         ac.radar += 1
@@ -240,6 +283,9 @@ class GroundStation:
         if self.clock is None:
             self.clock = LockstepClock() if flags & tr.RADAR_FLAG_LOCKSTEP else RealtimeClock()
         self.team.timed(ac, m.t_s)
+        if not self.ready(ac.sysid):
+            self.counters.not_ready += 1  # still on its way up: not planned on
+            return []
         usec = int(msg.time_usec)
         if usec <= self._last_usec:
             self.counters.stale += 1  # its epoch (or a later one) was already planned
@@ -260,6 +306,8 @@ class GroundStation:
         prev_mode = ac.custom_mode
         self.team.heartbeat(ac, hb.custom_mode, hb.armed)
         out: list[Outbound] = []
+        if not self.ready(ac.sysid):
+            return out  # its bring-up sets the modes
         guided = hb.custom_mode == tr.PlaneMode.GUIDED
         if not guided and hb.armed and self.config.set_guided:
             out.append(Outbound(ac.sysid, tr.do_set_mode_command(ac.sysid, tr.PlaneMode.GUIDED)))
@@ -282,6 +330,8 @@ class GroundStation:
                         tr.command_long(ac.sysid, p.command, p.params, 1, p.attempts - 1),
                     )
                 )
+        for sysid, bu in self.bringups.items():
+            out += [Outbound(sysid, m) for m in bu.poll(host_s)]
         self.team.check_silence(host_s)
         out += self._tick_ready(host_s)
         out += self._heartbeat_due(host_s)
@@ -312,7 +362,7 @@ class GroundStation:
 
     # ------------------------------------------------------------------ planning
     def _expected(self) -> frozenset[int]:
-        ids = set(self.team.live_ids())
+        ids = {s for s in self.team.live_ids() if self.ready(s)}
         if self.config.expect_scenario_team:
             ids |= set(range(1, self.scenario.n_vehicles + 1)) - set(self.team.aircraft)
         return frozenset(ids)
@@ -397,7 +447,13 @@ class GroundStation:
             self.records.append(record_of(d, truth_x, used))
             self.last_planner_ms = d.planner_ms
             cmds: dict[int, float] = {}
+            min_gap_s = self.scenario.gcs.heading_min_interval_s
             for rid, c in zip(d.team.receiver_ids, d.result.cmd_rad, strict=True):
+                last_s = self._last_heading_t_s.get(rid, -math.inf)
+                if min_gap_s > 0 and ep.t_s - last_s < min_gap_s - 1e-9:
+                    self.counters.rate_limited += 1  # it keeps flying its last set-point
+                    continue
+                self._last_heading_t_s[rid] = ep.t_s
                 self.prev_cmd[rid] = float(c)
                 cmds[rid] = float(c)
                 out += self._heading(self.team.aircraft[rid], float(c), host_s)

@@ -26,6 +26,8 @@ from ground_station.loop import GroundStation, Outbound
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, TlogWriter, UdpLink, wait_readable
 
+SYS_STATUS_ID = 1
+
 TARGET_SYSID = 251
 """System id under which the mirror publishes the target estimate (aircraft use 1..250)."""
 
@@ -195,6 +197,15 @@ class StationRunner:
             for lk in self.links:
                 if isinstance(lk, SelectiveUdpLink):
                     lk.skip_ids = SKIPPED_IDS | {GLOBAL_POSITION_INT_ID}
+        if st.bringing_up != self._decoding_status:
+            # A bring-up waits for the SYS_STATUS pre-arm bit: decode it meanwhile.
+            self._decoding_status = st.bringing_up
+            for lk in self.links:
+                if isinstance(lk, SelectiveUdpLink):
+                    if self._decoding_status:
+                        lk.skip_ids = lk.skip_ids - {SYS_STATUS_ID}
+                    else:
+                        lk.skip_ids = lk.skip_ids | {SYS_STATUS_ID}
         if self.mirror is not None and len(st.records) > self._published:
             self._published = len(st.records)
             est = st.records[-1]
@@ -208,6 +219,7 @@ class StationRunner:
 
     _last_poll_host_s = -math.inf
     _lockstep_tuned = False
+    _decoding_status = False
 
     def print_status(self, final: bool = False) -> None:
         """Write the one-line status (refreshed in place on a TTY)."""

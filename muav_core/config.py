@@ -124,6 +124,45 @@ class FleetConfig:
 
 
 @dataclass(frozen=True)
+class GcsConfig:
+    """How the ground station brings aircraft up and commands them (``[gcs]``).
+
+    Attributes
+    ----------
+    bringup : bool
+        Take an aircraft first heard *disarmed* through streams, position fix,
+        pre-arm, arm, TAKEOFF and GUIDED before it joins the plan
+        (``ground_station/bringup.py``); false: never arm anything.
+    takeoff_alt_m : float or None
+        ``TKOFF_ALT`` set before take-off [m above home]; None: each aircraft's
+        ``vehicle.alt_m``.
+    hold_alt : bool
+        Once in GUIDED, command ``vehicle.alt_m`` with MAV_CMD_GUIDED_CHANGE_ALTITUDE.
+    alt_reached_m : float
+        Within this of the take-off altitude the climb counts as done [m].
+    climb_rate_mps : float
+        param3 (climb rate) of GUIDED_CHANGE_ALTITUDE; 0 = the autopilot's default.
+    position_hz, status_hz : float
+        Requested rates of GLOBAL_POSITION_INT and of SYS_STATUS.
+    retry_s : float
+        Host seconds between re-sends of an unanswered (or refused) bring-up request.
+    heading_min_interval_s : float
+        At most one heading set-point per aircraft per this many seconds of
+        vehicle time; a decision inside the interval is not sent (0 = no limit).
+    """
+
+    bringup: bool = True
+    takeoff_alt_m: float | None = None
+    hold_alt: bool = True
+    alt_reached_m: float = 5.0
+    climb_rate_mps: float = 0.0
+    position_hz: float = 10.0
+    status_hz: float = 2.0
+    retry_s: float = 1.0
+    heading_min_interval_s: float = 0.0
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole run: geometry, noise, filter, planner and fleet settings."""
 
@@ -140,6 +179,7 @@ class Scenario:
     vehicles: tuple[VehicleInit, ...] = ()
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     fleet: FleetConfig = field(default_factory=FleetConfig)
+    gcs: GcsConfig = field(default_factory=GcsConfig)
 
     @property
     def n_vehicles(self) -> int:
@@ -167,6 +207,7 @@ _TABLES: dict[str, type] = {
     "wind": Wind,
     "planner": PlannerConfig,
     "fleet": FleetConfig,
+    "gcs": GcsConfig,
 }
 _TOP_SCALARS = {"name": str, "duration_s": float, "dt_s": float, "seed": int}
 
@@ -337,3 +378,19 @@ def _validate(s: Scenario) -> None:
     _require(f.gcs_timeout_s > 0, "fleet.gcs_timeout_s", "must be positive")
     _require(f.profile in ("guided", "arduplane"), "fleet.profile", "guided or arduplane")
     _require(f.heading_accel_mps2 > 0, "fleet.heading_accel_mps2", "must be positive")
+    g = s.gcs
+    _require(
+        g.takeoff_alt_m is None or 0 < g.takeoff_alt_m <= 10_000,
+        "gcs.takeoff_alt_m",
+        "must be in (0, 10000]",
+    )
+    _require(0 < g.alt_reached_m <= 1_000, "gcs.alt_reached_m", "must be in (0, 1000]")
+    _require(0 <= g.climb_rate_mps <= 100, "gcs.climb_rate_mps", "must be in [0, 100]")
+    _require(0 < g.position_hz <= 100, "gcs.position_hz", "must be in (0, 100]")
+    _require(0 < g.status_hz <= 100, "gcs.status_hz", "must be in (0, 100]")
+    _require(0 < g.retry_s <= 60, "gcs.retry_s", "must be in (0, 60]")
+    _require(
+        0 <= g.heading_min_interval_s <= 3600,
+        "gcs.heading_min_interval_s",
+        "must be in [0, 3600]",
+    )

@@ -143,6 +143,18 @@ class Aircraft:
         UNIX time of ``t = 0`` for SYSTEM_TIME (0 = unknown).
     """
 
+    carries_radar = True
+    """The world sends this aircraft's radar measurement at every epoch."""
+
+    def __new__(cls, sysid: int, init: VehicleInit, scenario: Scenario, *args: Any,
+                **kwargs: Any) -> Aircraft:  # fmt: skip
+        """``fleet.profile = "arduplane"`` builds a ``profiles.ArduPlaneAircraft``."""
+        if cls is Aircraft and scenario.fleet.profile == "arduplane":
+            from sim_vehicles.profiles import ArduPlaneAircraft
+
+            return super().__new__(ArduPlaneAircraft)
+        return super().__new__(cls)
+
     def __init__(
         self,
         sysid: int,
@@ -151,11 +163,6 @@ class Aircraft:
         lockstep: bool,
         unix_epoch_usec: int = 0,
     ) -> None:
-        if scenario.fleet.profile != "guided":
-            raise ValueError(
-                f"fleet.profile = {scenario.fleet.profile!r}: the emulated fleet implements "
-                "'guided' only (the on-the-ground ArduPlane profile comes with the SITL issue)"
-            )
         self.sysid = sysid
         self.init = init
         self.alpha_psi = init.alpha_psi

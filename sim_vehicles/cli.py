@@ -46,8 +46,18 @@ def register(subparsers: Any) -> None:
         help="lockstep: wall s to wait for the first GCS heartbeat (default: forever)",
     )
     p.add_argument("--tlog", default=None, help="write the aircraft's traffic to this tlog")
+    p.add_argument(
+        "--payload",
+        default=None,
+        metavar="URL",
+        help="udpout:HOST:PORT: every aircraft also talks to a radar payload there (its "
+        "SERIAL1, for muav radar; fleet.profile = 'arduplane' carries no radar)",
+    )
     p.add_argument("--quiet", action="store_true", help="only warnings on stderr")
     p.set_defaults(func=run)
+    from sim_vehicles import payload
+
+    payload.register(subparsers)  # muav radar
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,7 +91,12 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
     try:
-        fleet = Fleet(scenario, args.gcs, options, stop=stop)
+        factory = None
+        if args.payload:
+            from sim_vehicles.profiles import second_port_factory
+
+            factory = second_port_factory(args.payload)
+        fleet = Fleet(scenario, args.gcs, options, stop=stop, link_factory=factory)
     except ValueError as exc:
         print(f"muav vehicles: {exc}", file=sys.stderr)
         return 2

@@ -304,7 +304,7 @@ class Fleet:
         while self._next_event_s() <= t_k + _EPS_S:
             self._events_at(t_k)
         for i, ac in enumerate(self.aircraft):
-            if not ac.alive:
+            if not ac.alive or not ac.carries_radar:  # arduplane profile: no radar (SITL)
                 continue
             meas = self.radar.measure(t_k, ac.sysid, ac.state)
             self._send(i, [self.radar.message(meas, ac.alt_m, self.lockstep)])

@@ -314,6 +314,7 @@ class Link:
         mod = dialect.load()
         self._packer = mod.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self.peers: dict[int, Any] = {}
+        self._autopilots: set[int] = set()  # systems whose component 1 was heard
         self._queue: collections.deque[Message] = collections.deque()
         self._tlog: TlogWriter | None = None
         self._clock_us: Callable[[], int] | None = None
@@ -350,7 +351,15 @@ class Link:
     # -- receiving
     def _ingest(self, data: bytes, addr: Any) -> None:
         for m in self._parser.feed(data, self.datagram):
-            self.peers[int(m.get_srcSystem())] = addr
+            sysid = int(m.get_srcSystem())
+            # A system is reached where its autopilot (component 1) speaks from: once it
+            # has been heard, another component of that system (a radar payload on its
+            # own socket) never takes the route.
+            if m.get_srcComponent() == 1:
+                self._autopilots.add(sysid)
+                self.peers[sysid] = addr
+            elif sysid not in self._autopilots:
+                self.peers[sysid] = addr
             if self._tlog is not None:
                 self._log(bytes(m.get_msgbuf()), sent=False)
             self._queue.append(m)

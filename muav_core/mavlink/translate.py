@@ -57,6 +57,9 @@ CMD_ARM_DISARM = int(mav.MAV_CMD_COMPONENT_ARM_DISARM)  # 400
 CMD_SET_MESSAGE_INTERVAL = int(mav.MAV_CMD_SET_MESSAGE_INTERVAL)  # 511
 CMD_REQUEST_MESSAGE = int(mav.MAV_CMD_REQUEST_MESSAGE)  # 512
 CMD_NAV_TAKEOFF = int(mav.MAV_CMD_NAV_TAKEOFF)  # 22
+CMD_GUIDED_CHANGE_ALTITUDE = int(mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE)  # 43001
+COMP_ID_AUTOPILOT = int(mav.MAV_COMP_ID_AUTOPILOT1)  # 1
+COMP_ID_PERIPHERAL = int(mav.MAV_COMP_ID_PERIPHERAL)  # 158, the radar payload
 
 RESULT_ACCEPTED = int(mav.MAV_RESULT_ACCEPTED)
 RESULT_TEMPORARILY_REJECTED = int(mav.MAV_RESULT_TEMPORARILY_REJECTED)
@@ -82,6 +85,8 @@ class PlaneMode(IntEnum):
 
     MANUAL = 0
     CIRCLE = 1
+    FBWA = 5
+    AUTO = 10
     RTL = 11
     LOITER = 12
     TAKEOFF = 13
@@ -482,6 +487,59 @@ def request_message_command(target_system: int, msg_id: int, target_component: i
     return command_long(target_system, CMD_REQUEST_MESSAGE, (float(msg_id),), target_component)
 
 
+def request_data_stream_msg(
+    target_system: int, stream_id: int, rate_hz: int, target_component: int = 1
+) -> Message:
+    """REQUEST_DATA_STREAM (deprecated, the fallback for autopilots without message intervals)."""
+    return mav.MAVLink_request_data_stream_message(
+        target_system=target_system, target_component=target_component,
+        req_stream_id=stream_id, req_message_rate=int(rate_hz), start_stop=1,
+    )  # fmt: skip
+
+
+DATA_STREAM_EXTENDED_STATUS = int(mav.MAV_DATA_STREAM_EXTENDED_STATUS)  # SYS_STATUS, GPS_RAW_INT
+DATA_STREAM_POSITION = int(mav.MAV_DATA_STREAM_POSITION)  # GLOBAL_POSITION_INT
+
+
+def change_altitude_command_int(
+    target_system: int, alt_rel_m: float, rate_mps: float = 0.0, target_component: int = 1
+) -> Message:
+    """COMMAND_INT ``MAV_CMD_GUIDED_CHANGE_ALTITUDE``: z = height above home, p3 = climb rate."""
+    return mav.MAVLink_command_int_message(
+        target_system=target_system, target_component=target_component,
+        frame=int(mav.MAV_FRAME_GLOBAL_RELATIVE_ALT), command=CMD_GUIDED_CHANGE_ALTITUDE,
+        current=0, autocontinue=0, param1=0.0, param2=0.0, param3=float(rate_mps), param4=0.0,
+        x=0, y=0, z=float(alt_rel_m),
+    )  # fmt: skip
+
+
+def param_set_msg(
+    target_system: int, name: str, value: float, target_component: int = 1
+) -> Message:
+    """PARAM_SET of a REAL32 parameter (ArduPilot answers with PARAM_VALUE)."""
+    return mav.MAVLink_param_set_message(
+        target_system=target_system, target_component=target_component,
+        param_id=name.encode("ascii")[:16], param_value=float(value),
+        param_type=int(mav.MAV_PARAM_TYPE_REAL32),
+    )  # fmt: skip
+
+
+def param_value_msg(name: str, value: float, index: int = 65535, count: int = 0) -> Message:
+    """PARAM_VALUE (REAL32)."""
+    return mav.MAVLink_param_value_message(
+        param_id=name.encode("ascii")[:16], param_value=float(value),
+        param_type=int(mav.MAV_PARAM_TYPE_REAL32), param_count=count, param_index=index,
+    )  # fmt: skip
+
+
+def param_name(msg: Message) -> str:
+    """The ``param_id`` of a PARAM_SET / PARAM_VALUE / PARAM_REQUEST_READ as text."""
+    pid = msg.param_id
+    if isinstance(pid, bytes | bytearray):
+        pid = bytes(pid).decode("ascii", "replace")
+    return str(pid).rstrip("\x00")
+
+
 def message_interval_msg(msg_id: int, interval_s: float | None) -> Message:
     """MESSAGE_INTERVAL (reply to a SET_MESSAGE_INTERVAL); ``None`` = disabled."""
     interval_us = -1 if interval_s is None else int(round(interval_s * 1e6))
@@ -506,6 +564,11 @@ class Heartbeat:
     @property
     def armed(self) -> bool:
         return bool(self.base_mode & int(mav.MAV_MODE_FLAG_SAFETY_ARMED))
+
+    @property
+    def is_autopilot(self) -> bool:
+        """Sent by a flight controller (not a GCS, payload or companion computer)."""
+        return self.autopilot != int(mav.MAV_AUTOPILOT_INVALID)
 
     @property
     def is_gcs(self) -> bool:
@@ -533,6 +596,18 @@ def heartbeat_msg(custom_mode: int, armed: bool, system_status: int | None = Non
         base_mode=base,
         custom_mode=int(custom_mode),
         system_status=status,
+        mavlink_version=3,
+    )
+
+
+def payload_heartbeat_msg() -> Message:
+    """HEARTBEAT of an onboard payload component (MAV_TYPE_ONBOARD_CONTROLLER, no autopilot)."""
+    return mav.MAVLink_heartbeat_message(
+        type=int(mav.MAV_TYPE_ONBOARD_CONTROLLER),
+        autopilot=int(mav.MAV_AUTOPILOT_INVALID),
+        base_mode=0,
+        custom_mode=0,
+        system_status=int(mav.MAV_STATE_ACTIVE),
         mavlink_version=3,
     )
 
@@ -596,6 +671,11 @@ class GlobalPosition:
     vd_mps: float
     course_rad: float | None
 
+    @property
+    def has_fix(self) -> bool:
+        """ArduPilot sends lat = lon = 0 until its EKF has an origin (no position yet)."""
+        return not (self.lat_deg == 0.0 and self.lon_deg == 0.0)
+
 
 def global_position_msg(
     t_s: float,
@@ -622,6 +702,19 @@ def global_position_msg(
         vz=_clamp_i16(vd_mps * 100.0),
         hdg=hdg,
     )
+
+
+def fix_and_height(msg: Message) -> tuple[bool, float]:
+    """Of a GLOBAL_POSITION_INT: (has a position, relative_alt [m above home])."""
+    return not (msg.lat == 0 and msg.lon == 0), msg.relative_alt * 1e-3
+
+
+def no_fix_global_position_msg(t_s: float) -> Message:
+    """GLOBAL_POSITION_INT before a position fix: zeros, as ArduPilot sends it."""
+    return mav.MAVLink_global_position_int_message(
+        time_boot_ms=_ms(t_s), lat=0, lon=0, alt=0, relative_alt=0, vx=0, vy=0, vz=0,
+        hdg=UINT16_MAX,
+    )  # fmt: skip
 
 
 def parse_global_position(msg: Message, origin: tuple[float, float, float]) -> GlobalPosition:

@@ -208,7 +208,11 @@ def test_course_over_ground_uses_wind_triangle() -> None:
     assert math.atan2(ve, vn) == pytest.approx(math.radians(90.0), abs=1e-6)
 
 
-def test_other_profile_refused_clearly() -> None:
+def test_arduplane_profile_builds_its_aircraft_and_refuses_lockstep() -> None:
+    from sim_vehicles.profiles import ArduPlaneAircraft
+
     sc = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
-    with pytest.raises(ValueError, match="SITL"):
-        Aircraft(1, sc.vehicles[0], sc, lockstep=False)
+    ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
+    assert isinstance(ac, ArduPlaneAircraft) and not ac.armed and ac.mode == tr.PlaneMode.MANUAL
+    with pytest.raises(ValueError, match="realtime"):
+        Aircraft(1, sc.vehicles[0], sc, lockstep=True)

@@ -1,0 +1,294 @@
+"""Bring-up of one aircraft from the ground to GUIDED, as ArduPlane expects (sans-I/O).
+
+:class:`Bringup` is fed every decoded message from its aircraft with
+:meth:`~Bringup.on_message` and asked for due re-sends with :meth:`~Bringup.poll`;
+both take the host time ``now`` (seconds, or None in replay, which never
+re-sends) and return the messages to send to that aircraft. It reads no clock
+and owns no socket. Every transition is caused by what the aircraft says (an
+ACK, a PARAM_VALUE, a HEARTBEAT, telemetry), so the same inbound traffic walks
+it through the same phases; ``now`` only paces re-sends of requests the
+aircraft has not answered or refused (every ``gcs.retry_s``).
+
+Phases (NOTES.md, "ArduPlane SITL facts")
+-----------------------------------------
+``STREAMS``
+    ``SET_MESSAGE_INTERVAL`` for GLOBAL_POSITION_INT (``gcs.position_hz``) and
+    SYS_STATUS (``gcs.status_hz``): ArduPlane streams about 1 Hz by default.
+    ACCEPTED for both moves on; a refusal (DENIED / UNSUPPORTED / FAILED) or
+    no answer after three tries falls back to REQUEST_DATA_STREAM (POSITION and
+    EXTENDED_STATUS), which has no answer.
+``FIX``
+    Until GLOBAL_POSITION_INT carries a position (ArduPilot sends lat = lon = 0
+    before its EKF has an origin).
+``PREARM``
+    Until SYS_STATUS reports the ``MAV_SYS_STATUS_PREARM_CHECK`` health bit; no
+    mode is set before it (ArduPlane's RC mode channel overrides an early one).
+``TKOFF_ALT``
+    PARAM_SET ``TKOFF_ALT`` = the take-off altitude, until PARAM_VALUE echoes it.
+``ARM``
+    ``MAV_CMD_COMPONENT_ARM_DISARM`` (400, p1 = 1) until ACCEPTED (or a HEARTBEAT
+    shows it armed); FAILED (with an "Arm: ..." STATUSTEXT) is re-tried.
+``TAKEOFF``
+    ``MAV_CMD_DO_SET_MODE`` TAKEOFF (13) until ACCEPTED. A refusal (an ArduPlane
+    without TAKEOFF mode) ends in ``FAILED``: the NAV_TAKEOFF-mission fallback is
+    not implemented.
+``CLIMB``
+    Until GLOBAL_POSITION_INT.relative_alt is within ``gcs.alt_reached_m`` of the
+    take-off altitude (if the mode is seen leaving TAKEOFF, back to ``TAKEOFF``).
+``GUIDED``
+    ``MAV_CMD_DO_SET_MODE`` GUIDED (15) until ACCEPTED and a HEARTBEAT in GUIDED.
+``ALTITUDE``
+    With ``gcs.hold_alt``: ``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (COMMAND_INT, frame
+    relative) to the aircraft's ``alt_m`` until ACCEPTED (FAILED = not in GUIDED:
+    back to ``GUIDED``).
+``READY``
+    The aircraft joins the plan; the loop sends its heading set-points (and
+    restates them after every later mode change).
+
+An aircraft first heard armed never gets a bring-up: it is ready at once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from muav_core.config import GcsConfig
+from muav_core.mavlink import translate as tr
+
+Message = Any
+
+MSG_SYS_STATUS = 1
+MSG_GLOBAL_POSITION_INT = 33
+STREAM_TRIES = 3
+
+
+class Phase(Enum):
+    """Where an aircraft is in its bring-up (module docstring)."""
+
+    STREAMS = "streams"
+    FIX = "fix"
+    PREARM = "prearm"
+    TKOFF_ALT = "tkoff_alt"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    CLIMB = "climb"
+    GUIDED = "guided"
+    ALTITUDE = "altitude"
+    READY = "ready"
+    FAILED = "failed"
+
+
+@dataclass
+class Bringup:
+    """One aircraft's bring-up state machine.
+
+    Parameters
+    ----------
+    sysid : int
+        The aircraft.
+    config : GcsConfig
+        Rates, altitudes, retry pacing.
+    takeoff_alt_m : float
+        ``TKOFF_ALT`` to set [m above home].
+    cruise_alt_m : float
+        Height to hold in GUIDED [m above home] (with ``config.hold_alt``).
+
+    Attributes
+    ----------
+    phase : Phase
+    acks : list of (command, result)
+        Every COMMAND_ACK the aircraft sent during the bring-up, in order.
+    events : list of str
+        Phase changes and refusals, for the log and the summary.
+    """
+
+    sysid: int
+    config: GcsConfig
+    takeoff_alt_m: float
+    cruise_alt_m: float
+    gcs_sysid: int = tr.GCS_SYSID
+    phase: Phase = Phase.STREAMS
+    acks: list[tuple[int, int]] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+    fallback_streams: bool = False
+    _last_sent: float = -math.inf
+    _tries: int = 0
+    _streams_accepted: int = 0
+    _guided_acked: bool = False
+    _mode: int | None = None
+    _armed: bool = False
+    _started: bool = False
+
+    @property
+    def ready(self) -> bool:
+        """The aircraft may join the plan."""
+        return self.phase is Phase.READY
+
+    # ------------------------------------------------------------------ driving
+    def start(self, now: float | None) -> list[Message]:
+        """First requests (the streams)."""
+        self._started = True
+        return self._enter(Phase.STREAMS, now)
+
+    def poll(self, now: float | None) -> list[Message]:
+        """Re-send the current request if unanswered for ``config.retry_s`` (host s)."""
+        if not self._started or now is None or self.phase in (Phase.READY, Phase.FAILED):
+            return []
+        if now - self._last_sent < self.config.retry_s:
+            return []
+        if self.phase is Phase.STREAMS and self._tries >= STREAM_TRIES:
+            self.events.append("no answer to SET_MESSAGE_INTERVAL: REQUEST_DATA_STREAM")
+            return self._fallback(now)
+        return self._request(now)
+
+    def on_message(self, msg: Message, now: float | None) -> list[Message]:
+        """React to one message from the aircraft's autopilot."""
+        typ = msg.get_type()
+        if typ == "HEARTBEAT":
+            hb = tr.parse_heartbeat(msg)
+            if not hb.is_autopilot:
+                return []
+            self._mode, self._armed = hb.custom_mode, hb.armed
+            return self._on_heartbeat(now)
+        if typ == "COMMAND_ACK":
+            if int(getattr(msg, "target_system", 0)) not in (0, self.gcs_sysid):
+                return []  # the answer to someone else's command (a payload's)
+            a = tr.parse_command_ack(msg)
+            return self._on_ack(a.command, a.result, now)
+        if typ == "GLOBAL_POSITION_INT":
+            return self._on_position(msg, now)
+        if (
+            typ == "SYS_STATUS"
+            and self.phase is Phase.PREARM
+            and tr.parse_sys_status(msg).prearm_ok
+        ):
+            return self._enter(Phase.TKOFF_ALT, now)
+        if (
+            typ == "PARAM_VALUE"
+            and self.phase is Phase.TKOFF_ALT
+            and tr.param_name(msg) == "TKOFF_ALT"
+            and abs(float(msg.param_value) - self.takeoff_alt_m) < 0.01
+        ):
+            return self._enter(Phase.ARM, now)
+        if typ == "STATUSTEXT" and self.phase is Phase.ARM:
+            _sev, text = tr.parse_statustext(msg)
+            if text.startswith(("Arm", "PreArm")):
+                self.events.append(f"aircraft: {text}")
+        return []
+
+    # ------------------------------------------------------------------ transitions
+    def _enter(self, phase: Phase, now: float | None) -> list[Message]:
+        if phase is not self.phase:
+            self.events.append(f"{self.phase.value} -> {phase.value}")
+        self.phase = phase
+        self._tries = 0
+        self._guided_acked = False
+        if phase in (Phase.FIX, Phase.PREARM, Phase.CLIMB, Phase.READY, Phase.FAILED):
+            return []
+        return self._request(now)
+
+    def _request(self, now: float | None) -> list[Message]:
+        """(Re-)send the request of the current phase."""
+        self._tries += 1
+        self._last_sent = -math.inf if now is None else now
+        s = self.sysid
+        p = self.phase
+        if p is Phase.STREAMS:
+            self._streams_accepted = 0
+            return [
+                tr.set_message_interval_command(
+                    s, MSG_GLOBAL_POSITION_INT, 1.0 / self.config.position_hz),
+                tr.set_message_interval_command(s, MSG_SYS_STATUS, 1.0 / self.config.status_hz),
+            ]  # fmt: skip
+        if p is Phase.TKOFF_ALT:
+            return [tr.param_set_msg(s, "TKOFF_ALT", self.takeoff_alt_m)]
+        if p is Phase.ARM:
+            return [tr.arm_command(s, True)]
+        if p is Phase.TAKEOFF:
+            return [tr.do_set_mode_command(s, tr.PlaneMode.TAKEOFF)]
+        if p is Phase.GUIDED:
+            return [tr.do_set_mode_command(s, tr.PlaneMode.GUIDED)]
+        if p is Phase.ALTITUDE:
+            return [tr.change_altitude_command_int(s, self.cruise_alt_m,
+                                                   self.config.climb_rate_mps)]  # fmt: skip
+        return []
+
+    def _fallback(self, now: float | None) -> list[Message]:
+        self.fallback_streams = True
+        s = self.sysid
+        out = [
+            tr.request_data_stream_msg(s, tr.DATA_STREAM_POSITION,
+                                       max(1, round(self.config.position_hz))),
+            tr.request_data_stream_msg(s, tr.DATA_STREAM_EXTENDED_STATUS,
+                                       max(1, round(self.config.status_hz))),
+        ]  # fmt: skip
+        return out + self._enter(Phase.FIX, now)
+
+    def _on_ack(self, command: int, result: int, now: float | None) -> list[Message]:
+        self.acks.append((command, result))
+        p = self.phase
+        ok = result == tr.RESULT_ACCEPTED
+        refused = result in (tr.RESULT_DENIED, tr.RESULT_UNSUPPORTED, tr.RESULT_FAILED)
+        if p is Phase.STREAMS and command == tr.CMD_SET_MESSAGE_INTERVAL:
+            if ok:
+                # An ACK does not say which stream it answers: both were asked for at once.
+                self._streams_accepted += 1
+                if self._streams_accepted >= 2:
+                    return self._enter(Phase.FIX, now)
+            elif refused:
+                self.events.append(f"SET_MESSAGE_INTERVAL refused ({result}): REQUEST_DATA_STREAM")
+                return self._fallback(now)
+            return []
+        if p is Phase.ARM and command == tr.CMD_ARM_DISARM:
+            if ok:
+                return self._enter(Phase.TAKEOFF, now)
+            self.events.append(f"arm refused ({result}); retrying")
+            return []
+        if p is Phase.TAKEOFF and command == tr.CMD_DO_SET_MODE:
+            if ok:
+                return self._enter(Phase.CLIMB, now)
+            if refused:
+                self.events.append(f"TAKEOFF mode refused ({result}): no fallback implemented")
+                return self._enter(Phase.FAILED, now)
+            return []
+        if p is Phase.GUIDED and command == tr.CMD_DO_SET_MODE:
+            self._guided_acked = self._guided_acked or ok
+            if ok and self._mode == tr.PlaneMode.GUIDED:
+                return self._after_guided(now)
+            return []
+        if p is Phase.ALTITUDE and command == tr.CMD_GUIDED_CHANGE_ALTITUDE:
+            if ok:
+                return self._enter(Phase.READY, now)
+            if result == tr.RESULT_FAILED:
+                return self._enter(Phase.GUIDED, now)  # not in GUIDED (any more)
+            self.events.append(f"altitude refused ({result}); keeping the current height")
+            return self._enter(Phase.READY, now)
+        return []
+
+    def _after_guided(self, now: float | None) -> list[Message]:
+        return self._enter(Phase.ALTITUDE if self.config.hold_alt else Phase.READY, now)
+
+    def _on_heartbeat(self, now: float | None) -> list[Message]:
+        p = self.phase
+        if p is Phase.ARM and self._armed:
+            return self._enter(Phase.TAKEOFF, now)
+        if p is Phase.CLIMB and self._mode != tr.PlaneMode.TAKEOFF:
+            self.events.append(f"left TAKEOFF (mode {self._mode}) while climbing")
+            return self._enter(Phase.TAKEOFF, now)
+        if p is Phase.GUIDED and self._mode == tr.PlaneMode.GUIDED and self._guided_acked:
+            return self._after_guided(now)
+        return []
+
+    def _on_position(self, msg: Message, now: float | None) -> list[Message]:
+        p = self.phase
+        if p not in (Phase.FIX, Phase.CLIMB):
+            return []
+        has_fix, height_m = tr.fix_and_height(msg)
+        if p is Phase.FIX and has_fix:
+            return self._enter(Phase.PREARM, now)
+        if p is Phase.CLIMB and height_m >= self.takeoff_alt_m - self.config.alt_reached_m:
+            return self._enter(Phase.GUIDED, now)
+        return []

@@ -1,0 +1,355 @@
+"""``muav radar``: the radar payload for aircraft that carry none (ArduPlane SITL).
+
+It reads each aircraft's GLOBAL_POSITION_INT, simulates the scenario's truth
+target (:mod:`muav_core.world`, the same counter-based truth and noise as the
+emulated fleet and ``muav simulate``) and sends one ``MUAV_RADAR_MEASUREMENT``
+per epoch for that aircraft into the ground station's link, as MAVLink system
+= the aircraft's sysid, component :data:`PAYLOAD_COMPID` (158,
+MAV_COMP_ID_PERIPHERAL). The ground station routes commands to the aircraft's
+autopilot (component 1), never to the payload (``links.Link`` keeps a system's
+route where its component 1 speaks from).
+
+Timing (fixed design)
+---------------------
+* Each aircraft's clock is its boot clock, ``GLOBAL_POSITION_INT.time_boot_ms``:
+  ``t = 0`` is the aircraft's boot (for the emulated fleet, the world's start),
+  and the epochs are ``t_k = k dt`` on it, ``dt = scenario.dt_s``. The
+  measurement's time of validity is ``t_k`` (``time_usec = round(t_k 1e6)``), so
+  it lines up with the aircraft's own telemetry and SYSTEM_TIME in the ground
+  station. The truth target is evaluated at ``t_k`` too: the target starts at
+  ``[target]`` at each aircraft's boot. Aircraft booted together (SITL starts
+  when the ground station connects to SERIAL0) share the epochs; the ground
+  station groups measurements by exact ``time_usec``.
+* The receiver's state at ``t_k`` comes from the two GLOBAL_POSITION_INT samples
+  that bracket it (``t_a < t_k <= t_b``): position by cubic Hermite
+  interpolation with the reported ground velocities as end slopes, velocity
+  linearly. A sample exactly at ``t_k`` is used as it is. An epoch whose
+  bracket is longer than ``max_gap_s`` is skipped (counted), as is any epoch
+  before the first position fix (lat = lon = 0) or across a reboot (the boot
+  clock going back).
+* Positions come from lat/lon/alt through :mod:`muav_core.mavlink.translate`
+  about the scenario's base origin (the local NED frame), velocities from
+  vx/vy/vz.
+* ArduPlane streams GLOBAL_POSITION_INT at about 1 Hz by default: the payload
+  asks each aircraft for ``position_hz`` with ``SET_MESSAGE_INTERVAL`` (re-sent
+  every 5 s of host time until ACCEPTED).
+
+:class:`RadarPayload` is the sans-I/O core (times passed in); :func:`run` is
+the socket loop behind the command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+from muav_core import world
+from muav_core.config import Scenario, load_scenario
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import Link, open_link, wait_readable
+from muav_core.types import RadarMeasurement
+
+log = logging.getLogger("muav.radar")
+
+Message = Any
+PAYLOAD_COMPID = tr.COMP_ID_PERIPHERAL
+PAYLOAD_SYSID_TO_AIRCRAFT = 254
+"""System id the payload uses for its requests to the autopilots (not a GCS: 255)."""
+MSG_GLOBAL_POSITION_INT = 33
+REQUEST_EVERY_S = 5.0
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One GLOBAL_POSITION_INT in the local frame: time [s, boot clock], NED [m], [m/s]."""
+
+    t_s: float
+    n_m: float
+    e_m: float
+    d_m: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+
+
+def interpolate(a: Sample, b: Sample, t_s: float) -> Sample:
+    """Receiver state at ``t_s`` in ``[a.t_s, b.t_s]``: cubic Hermite position, linear velocity."""
+    if t_s == b.t_s:
+        return b
+    if t_s == a.t_s:
+        return a
+    h = b.t_s - a.t_s
+    s = (t_s - a.t_s) / h
+    h00 = 2 * s**3 - 3 * s**2 + 1
+    h10 = s**3 - 2 * s**2 + s
+    h01 = -2 * s**3 + 3 * s**2
+    h11 = s**3 - s**2
+
+    def pos(pa: float, va: float, pb: float, vb: float) -> float:
+        return h00 * pa + h10 * h * va + h01 * pb + h11 * h * vb
+
+    def lin(x: float, y: float) -> float:
+        return x + s * (y - x)
+
+    return Sample(
+        t_s,
+        pos(a.n_m, a.vn_mps, b.n_m, b.vn_mps),
+        pos(a.e_m, a.ve_mps, b.e_m, b.ve_mps),
+        pos(a.d_m, a.vd_mps, b.d_m, b.vd_mps),
+        lin(a.vn_mps, b.vn_mps),
+        lin(a.ve_mps, b.ve_mps),
+        lin(a.vd_mps, b.vd_mps),
+    )
+
+
+@dataclass
+class ReceiverTrack:
+    """What the payload knows of one aircraft."""
+
+    sysid: int
+    last: Sample | None = None
+    next_k: int | None = None
+    samples: int = 0
+    no_fix: int = 0
+    emitted: int = 0
+    gaps: int = 0
+    reboots: int = 0
+    stream_accepted: bool = False
+    next_request_host_s: float = -math.inf
+    offsets_s: list[float] = field(default_factory=list)
+
+
+class RadarPayload:
+    """Sans-I/O radar payload: positions in, measurements out (module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Base origin, radar, target, noise and ``dt_s``.
+    seed : int
+        Truth and noise seed (use the ground station's for its error figures).
+    max_gap_s : float, optional
+        Longest bracket of samples to interpolate across (default ``2 dt``).
+    """
+
+    def __init__(self, scenario: Scenario, seed: int, max_gap_s: float | None = None) -> None:
+        self.scenario = scenario
+        self.seed = seed
+        self.dt_s = scenario.dt_s
+        self.max_gap_s = 2.0 * scenario.dt_s if max_gap_s is None else max_gap_s
+        # Truth for the scenario's duration and as long again; beyond, CV extrapolation.
+        self.truth = world.make_truth(scenario, seed, extra_steps=max(2, scenario.steps))
+        self.tracks: dict[int, ReceiverTrack] = {}
+        self.flags = (
+            tr.RADAR_FLAG_SIMULATED | tr.RADAR_FLAG_RX_POSITION_VALID
+            | tr.RADAR_FLAG_RX_VELOCITY_VALID
+        )  # fmt: skip
+
+    def track(self, sysid: int) -> ReceiverTrack:
+        """The aircraft's track (created on first use)."""
+        tk = self.tracks.get(sysid)
+        if tk is None:
+            tk = self.tracks[sysid] = ReceiverTrack(sysid)
+        return tk
+
+    def on_position(self, msg: Message) -> list[tuple[RadarMeasurement, Message]]:
+        """One GLOBAL_POSITION_INT from an autopilot: the epochs it completes."""
+        sysid = int(msg.get_srcSystem())
+        tk = self.track(sysid)
+        has_fix, _h = tr.fix_and_height(msg)
+        if not has_fix:
+            tk.no_fix += 1
+            return []
+        gp = tr.parse_global_position(msg, self.scenario.base.origin)
+        b = Sample(gp.t_boot_s, gp.north_m, gp.east_m, gp.down_m, gp.vn_mps, gp.ve_mps,
+                   gp.vd_mps)  # fmt: skip
+        tk.samples += 1
+        a = tk.last
+        if a is not None and b.t_s < a.t_s - 1.0:
+            tk.reboots += 1  # boot clock went back: start over
+            a = None
+            tk.next_k = None
+        if a is not None and b.t_s <= a.t_s:
+            return []  # duplicate or reordered sample
+        tk.last = b
+        if tk.next_k is None:
+            # First epoch at or after the first sample (an epoch exactly on it is kept).
+            tk.next_k = math.ceil(b.t_s / self.dt_s - 1e-9)
+            if a is None and abs(tk.next_k * self.dt_s - b.t_s) > 1e-9:
+                return []
+            a = a or b
+        out: list[tuple[RadarMeasurement, Message]] = []
+        while tk.next_k * self.dt_s <= b.t_s + 1e-9:
+            t_k = tk.next_k * self.dt_s
+            tk.next_k += 1
+            if b.t_s - a.t_s > self.max_gap_s:
+                tk.gaps += 1
+                continue
+            rx = b if abs(b.t_s - t_k) <= 1e-9 else interpolate(a, b, t_k)
+            meas = world.synthesize(
+                self.scenario, self.seed, self.truth, t_k, sysid, rx.n_m, rx.e_m, rx.vn_mps,
+                rx.ve_mps,
+            )  # fmt: skip
+            msg_out = tr.radar_to_msg(
+                meas, self.scenario.radar.carrier_hz, self.scenario.base.origin,
+                rx_down_m=rx.d_m, rx_vd_mps=rx.vd_mps, flags=self.flags,
+            )  # fmt: skip
+            tk.emitted += 1
+            out.append((meas, msg_out))
+        return out
+
+    def report(self) -> dict[str, dict[str, Any]]:
+        """Per aircraft: samples, measurements, skipped epochs, boot-clock offset to sysid 1."""
+        ref = self.tracks.get(min(self.tracks)) if self.tracks else None
+        out: dict[str, dict[str, Any]] = {}
+        for s, tk in sorted(self.tracks.items()):
+            off = None
+            if ref is not None and tk.offsets_s and ref.offsets_s:
+                off = min(tk.offsets_s) - min(ref.offsets_s)
+            out[str(s)] = {"samples": tk.samples, "emitted": tk.emitted, "gaps": tk.gaps,
+                           "no_fix": tk.no_fix, "reboots": tk.reboots,
+                           "stream_accepted": tk.stream_accepted,
+                           "boot_offset_s": off}  # fmt: skip
+        return out
+
+
+# ----------------------------------------------------------------------------- I/O
+
+
+class Sender:
+    """Packs each message as (aircraft sysid, payload component) and sends it on ``link``."""
+
+    def __init__(self, link: Link) -> None:
+        self.link = link
+        self._packers: dict[int, Any] = {}
+
+    def send(self, sysid: int, msg: Message) -> None:
+        p = self._packers.get(sysid)
+        if p is None:
+            p = self._packers[sysid] = tr.mav.MAVLink(None, srcSystem=sysid,
+                                                      srcComponent=PAYLOAD_COMPID)  # fmt: skip
+        self.link.send_bytes(bytes(msg.pack(p)))
+
+
+def run(
+    scenario: Scenario,
+    vehicle_urls: list[str],
+    out_url: str,
+    seed: int,
+    position_hz: float = 10.0,
+    max_gap_s: float | None = None,
+    max_wall_s: float = math.inf,
+    duration_s: float = math.inf,
+    stop: threading.Event | None = None,
+) -> dict[str, Any]:
+    """Serve until ``stop``, ``max_wall_s`` wall seconds or ``duration_s`` of any boot clock."""
+    stop = stop or threading.Event()
+    payload = RadarPayload(scenario, seed, max_gap_s)
+    links: list[Link] = []
+    try:
+        for u in vehicle_urls:
+            links.append(open_link(u, source_system=PAYLOAD_SYSID_TO_AIRCRAFT,
+                                   source_component=PAYLOAD_COMPID))  # fmt: skip
+        out = open_link(out_url, source_system=PAYLOAD_SYSID_TO_AIRCRAFT,
+                        source_component=PAYLOAD_COMPID)  # fmt: skip
+        links.append(out)
+        sender = Sender(out)
+        t0 = time.monotonic()
+        next_hb = t0
+        latest_boot_s = 0.0
+        while not stop.is_set():
+            now = time.monotonic()
+            if now - t0 > max_wall_s or latest_boot_s >= duration_s:
+                break
+            if now >= next_hb:
+                next_hb = now + 1.0
+                for s in payload.tracks:
+                    sender.send(s, tr.payload_heartbeat_msg())
+            for lk in wait_readable(links, 0.05):
+                for m in lk.recv():
+                    if lk is out:
+                        continue  # the ground station's traffic is not for us
+                    sysid = int(m.get_srcSystem())
+                    if m.get_srcComponent() != 1 or sysid == PAYLOAD_SYSID_TO_AIRCRAFT:
+                        continue
+                    tk = payload.track(sysid)
+                    typ = m.get_type()
+                    if typ == "GLOBAL_POSITION_INT":
+                        tk.offsets_s.append(time.monotonic() - m.time_boot_ms / 1000.0)
+                        del tk.offsets_s[:-50]
+                        latest_boot_s = max(latest_boot_s, m.time_boot_ms / 1000.0)
+                        for _meas, msg in payload.on_position(m):
+                            sender.send(sysid, msg)
+                    elif (typ == "COMMAND_ACK" and m.command == tr.CMD_SET_MESSAGE_INTERVAL
+                          and m.target_system in (0, PAYLOAD_SYSID_TO_AIRCRAFT)
+                          and m.result == tr.RESULT_ACCEPTED):  # fmt: skip
+                        tk.stream_accepted = True
+                    if not tk.stream_accepted and now >= tk.next_request_host_s:
+                        tk.next_request_host_s = now + REQUEST_EVERY_S
+                        lk.send(tr.set_message_interval_command(
+                            sysid, MSG_GLOBAL_POSITION_INT, 1.0 / position_hz))  # fmt: skip
+    finally:
+        for lk in links:
+            lk.close()
+    return payload.report()
+
+
+def register(sub: Any) -> None:
+    """Add ``muav radar``."""
+    p = sub.add_parser(
+        "radar",
+        help="radar payload for aircraft without one (ArduPlane SITL)",
+        description="Synthesise each aircraft's bistatic radar measurement of the scenario's "
+        "truth target from its GLOBAL_POSITION_INT and send it into the ground station's link "
+        "(see sim_vehicles/payload.py for the timing).",
+    )
+    p.add_argument("--vehicle", action="append", required=True, metavar="URL",
+                   help="a link to the aircraft (repeat): e.g. tcp:127.0.0.1:5762 (SITL "
+                   "SERIAL1) or udpin:127.0.0.1:14560 (an emulated fleet's --payload)")
+    p.add_argument("--scenario", default="paper", help="'paper' or a scenario TOML file")
+    p.add_argument("--out-link", required=True, metavar="URL",
+                   help="the ground station's link, e.g. udpout:127.0.0.1:14551")
+    p.add_argument("--seed", type=int, default=None, help="truth/noise seed (scenario's)")
+    p.add_argument("--position-hz", type=float, default=10.0,
+                   help="GLOBAL_POSITION_INT rate to request (default 10)")
+    p.add_argument("--max-gap", type=float, default=None, metavar="S",
+                   help="longest sample gap to interpolate across (default 2 dt)")
+    p.add_argument("--duration", type=float, default=math.inf, metavar="S",
+                   help="stop once an aircraft's boot clock passes S")
+    p.add_argument("--max-wall", type=float, default=math.inf, metavar="S",
+                   help="stop after S wall seconds")
+    p.add_argument("--quiet", action="store_true", help="only warnings on stderr")
+    p.set_defaults(func=_main)  # fmt: skip
+
+
+def _main(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+                        stream=sys.stderr)  # fmt: skip
+    if not args.position_hz > 0:
+        print("muav radar: --position-hz must be positive", file=sys.stderr)
+        return 2
+    scenario = load_scenario(args.scenario)
+    seed = scenario.seed if args.seed is None else args.seed
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
+    log.info("radar payload for %s -> %s, seed %d", ", ".join(args.vehicle), args.out_link, seed)
+    report = run(scenario, args.vehicle, args.out_link, seed, args.position_hz, args.max_gap,
+                 args.max_wall, args.duration, stop)  # fmt: skip
+    print(json.dumps({"aircraft": report}, sort_keys=True))
+    return 0

@@ -1,0 +1,400 @@
+"""The ``arduplane`` profile: an emulated aircraft that starts like ArduPlane SITL.
+
+``fleet.profile = "arduplane"`` makes :class:`sim_vehicles.aircraft.Aircraft`
+build an :class:`ArduPlaneAircraft` instead. It reproduces what NOTES.md records
+of ArduPlane master under SITL for every step a ground station takes to get it
+flying, refusals included. The model never reads a clock: every time is the
+vehicle-clock ``t_s`` the world passes in (``t = 0`` is boot).
+
+Start-up
+--------
+* On the ground at its scenario position, disarmed, in MANUAL, airspeed 0,
+  height 0; the wind does not move a parked aircraft.
+* Streams: HEARTBEAT, SYSTEM_TIME, SYS_STATUS, GLOBAL_POSITION_INT, ATTITUDE,
+  VFR_HUD at 1 Hz (ArduPlane's MAV1_* defaults, whatever ``fleet.telemetry_hz``
+  says); ``SET_MESSAGE_INTERVAL`` changes them (ACCEPTED).
+* No position until :data:`FIX_S`: GLOBAL_POSITION_INT carries lat = lon = 0,
+  as ArduPilot sends it before its EKF has an origin.
+* Pre-arm checks pass at :data:`PREARM_S` (23 s): from then on SYS_STATUS has
+  the ``MAV_SYS_STATUS_PREARM_CHECK`` health bit.
+* A mode set before pre-arm passes is ACCEPTED and then overridden back to
+  MANUAL :data:`RC_OVERRIDE_S` later (ArduPlane's RC mode channel did this to a
+  mode set 1.7 s after boot).
+
+Commands
+--------
+* Arming (400, p1 = 1): FAILED with an ``Arm: ...`` STATUSTEXT until pre-arm
+  passes (force-arm p2 = 2989 arms anyway); then ACCEPTED. Disarm in flight:
+  FAILED unless forced (p2 = 21196).
+* Modes (SET_MODE, ``MAV_CMD_DO_SET_MODE`` p1 = 1): MANUAL, CIRCLE, FBWA, RTL,
+  LOITER, TAKEOFF, GUIDED; others FAILED. Any mode change drops the heading hold.
+* TAKEOFF, armed: at the next radar epoch the aircraft starts its take-off run at
+  its scenario airspeed along its heading and climbs at
+  :data:`TAKEOFF_CLIMB_MPS` (40 m in 7 s, as measured) to ``TKOFF_ALT``
+  (parameter, default 50 m); then "Takeoff complete" and it circles there,
+  still in TAKEOFF.
+* GUIDED: holds the height it entered at and circles the entry point until a
+  ``MAV_CMD_GUIDED_CHANGE_HEADING`` (inherited semantics: FAILED outside GUIDED,
+  DENIED for bad p1/p2). ``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (43001, z = height
+  above home, p3 = climb rate, 0 = default): FAILED outside GUIDED, DENIED for
+  z = 0 or -1 or non-finite.
+* PARAM_SET / PARAM_REQUEST_READ for ``TKOFF_ALT``, ``FS_GCS_ENABL``,
+  ``FS_LONG_TIMEOUT``, ``FS_LONG_ACTN``, ``MAV_GCS_SYSID`` answer PARAM_VALUE;
+  unknown names get no answer.
+
+GCS failsafe (FS_* semantics)
+-----------------------------
+``FS_GCS_ENABL`` 0 (the default) is off. With 1, once a HEARTBEAT from system
+``MAV_GCS_SYSID`` has been heard, ``FS_LONG_TIMEOUT`` s of vehicle time without
+one (COMMAND_* do not count) while armed triggers it: in GUIDED / TAKEOFF
+``FS_LONG_ACTN`` 0 continues, 1 RTL, 2 glides (FBWA); in other modes 0 and 1
+RTL, 2 FBWA. When heartbeats resume it says "Cleared" and keeps the mode.
+
+No radar: a SITL aircraft carries none (``carries_radar = False``); ``muav
+radar`` (``sim_vehicles/payload.py``) synthesises it from the telemetry.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+from muav_core import vehicle
+from muav_core.config import Scenario, VehicleInit
+from muav_core.geometry import wrap_pi_scalar
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import Link, UdpLink
+from muav_core.types import VehicleState
+from sim_vehicles import aircraft as base
+
+Message = Any
+
+PREARM_S = 23.0
+"""Vehicle time at which ArduPlane SITL's pre-arm checks passed (NOTES.md)."""
+FIX_S = 3.0
+"""Vehicle time from which GLOBAL_POSITION_INT carries a position."""
+RC_OVERRIDE_S = 0.5
+"""Delay after which a mode set before pre-arm is overridden back to MANUAL."""
+TAKEOFF_CLIMB_MPS = 40.0 / 7.0
+"""Climb rate in TAKEOFF (and the default of GUIDED_CHANGE_ALTITUDE)."""
+DEFAULT_STREAM_INTERVAL_S = 1.0
+FORCE_ARM_MAGIC = 2989.0
+TKOFF_ALT_DEFAULT_M = 50.0
+
+_MODES = (
+    tr.PlaneMode.MANUAL,
+    tr.PlaneMode.CIRCLE,
+    tr.PlaneMode.FBWA,
+    tr.PlaneMode.RTL,
+    tr.PlaneMode.LOITER,
+    tr.PlaneMode.TAKEOFF,
+    tr.PlaneMode.GUIDED,
+)
+_AUTO_MODES = (tr.PlaneMode.GUIDED, tr.PlaneMode.TAKEOFF, tr.PlaneMode.AUTO)
+
+
+class ArduPlaneAircraft(base.Aircraft):
+    """An emulated ArduPlane that starts on the ground (module docstring).
+
+    Parameters are those of :class:`sim_vehicles.aircraft.Aircraft`; ``lockstep``
+    must be False (no onboard radar, so nothing would release lockstep steps).
+    """
+
+    carries_radar = False
+
+    def __init__(
+        self,
+        sysid: int,
+        init: VehicleInit,
+        scenario: Scenario,
+        lockstep: bool,
+        unix_epoch_usec: int = 0,
+    ) -> None:
+        if lockstep:
+            raise ValueError(
+                "fleet.profile = 'arduplane' runs with --clock realtime only: like SITL it "
+                "carries no radar, so no lockstep step would ever be released"
+            )
+        super().__init__(sysid, init, scenario, lockstep, unix_epoch_usec)
+        self.cruise_speed_mps = init.speed_mps
+        h0 = self._S.heading_rad
+        self._S = VehicleState(init.north_m, init.east_m, h0, 0.0)
+        self._segments = [(0.0, h0)]
+        self._invalidate()
+        self.mode = tr.PlaneMode.MANUAL
+        self.armed = False
+        self.guided_heading_rad = None
+        self.airborne = False
+        self.takeoff_complete = False
+        self.alt_m = 0.0
+        self._alt_ref = (0.0, 0.0)  # (t_s, height) where the current climb started
+        self._alt_target_m = 0.0
+        self._climb_mps = TAKEOFF_CLIMB_MPS
+        self._revert_at_s: float | None = None
+        self._outbox: list[Message] = []
+        self.params: dict[str, float] = {
+            "TKOFF_ALT": TKOFF_ALT_DEFAULT_M,
+            "FS_GCS_ENABL": 0.0,
+            "FS_LONG_TIMEOUT": scenario.fleet.gcs_timeout_s,
+            "FS_LONG_ACTN": 0.0,
+            "MAV_GCS_SYSID": float(tr.GCS_SYSID),
+        }
+        for s in self.streams.values():
+            s.default_interval_s = DEFAULT_STREAM_INTERVAL_S
+            s.interval_s = DEFAULT_STREAM_INTERVAL_S
+        self.counters["arm_failed"] = 0
+        self.counters["mode_overridden"] = 0
+
+    def _invalidate(self) -> None:
+        """Forget any cached ``state_at`` (the chain or the ground/air state changed)."""
+        self._memo_t_s = math.nan
+
+    # ------------------------------------------------------------------ height
+
+    def height_at(self, t_s: float) -> float:
+        """Height above home [m] at ``t_s`` (a constant-rate climb or descent to the target)."""
+        t0, h0 = self._alt_ref
+        step = self._climb_mps * max(t_s - t0, 0.0)
+        target = self._alt_target_m
+        return min(h0 + step, target) if target >= h0 else max(h0 - step, target)
+
+    def _set_height_target(self, t_s: float, target_m: float, rate_mps: float) -> None:
+        self._alt_ref = (t_s, self.height_at(t_s))
+        self._alt_target_m = target_m
+        self._climb_mps = rate_mps
+
+    # ------------------------------------------------------------------ dynamics
+
+    def _advance_to(self, offset_s: float, full_step: bool = False) -> VehicleState:
+        if not self.airborne:
+            return self._S  # parked: neither the wind nor a command moves it
+        return super()._advance_to(offset_s, full_step)
+
+    def begin_epoch(self, k: int) -> None:
+        super().begin_epoch(k)
+        t = self.epoch_t_s
+        self.alt_m = self.height_at(t)
+        if not self.airborne and self.armed and self.mode == tr.PlaneMode.TAKEOFF:
+            self.airborne = True
+            self._S = replace(self._S, airspeed_mps=self.cruise_speed_mps)
+            self._invalidate()
+            self._set_height_target(t, self.params["TKOFF_ALT"], TAKEOFF_CLIMB_MPS)
+            self.log.append(f"takeoff run at t={t:.1f}s to {self.params['TKOFF_ALT']:g} m")
+
+    # ------------------------------------------------------------------ guidance
+
+    def next_control_s(self) -> float:
+        nxt = super().next_control_s()
+        if self._revert_at_s is not None:
+            nxt = min(nxt, self._revert_at_s)
+        if self.mode == tr.PlaneMode.TAKEOFF and self.airborne and not self.takeoff_complete:
+            nxt = min(nxt, self._next_control_n * base.CONTROL_INTERVAL_S)
+        return nxt
+
+    def control(self, t_s: float) -> None:
+        if self._revert_at_s is not None and t_s >= self._revert_at_s - 1e-9:
+            self._revert_at_s = None
+            if self.mode != tr.PlaneMode.MANUAL:
+                self.counters["mode_overridden"] += 1
+                super()._set_mode(tr.PlaneMode.MANUAL, t_s)
+                self._outbox.append(tr.statustext_msg("Mode MANUAL (RC mode channel)"))
+        if self.mode == tr.PlaneMode.TAKEOFF and self.airborne and not self.takeoff_complete:
+            self._next_control_n = math.floor(t_s / base.CONTROL_INTERVAL_S + 1e-9) + 1
+            if self.height_at(t_s) >= self.params["TKOFF_ALT"] - 1e-6:
+                self.takeoff_complete = True
+                st = self.state_at(t_s)
+                self.loiter_center = (st.north_m, st.east_m)
+                self._outbox.append(tr.statustext_msg("Takeoff complete at "
+                                                      f"{self.height_at(t_s):.1f}m"))  # fmt: skip
+                self.log.append("takeoff complete")
+            return  # climbing out: wings level on the take-off heading
+        super().control(t_s)
+
+    def _set_mode(self, mode: int, t_s: float) -> None:
+        super()._set_mode(mode, t_s)
+        if self.mode == tr.PlaneMode.TAKEOFF:
+            self.loiter_center = None  # climb out straight; circle once at altitude
+            self.takeoff_complete = False
+            self.set_command(t_s, self.state_at(t_s).heading_rad)
+        if self.mode in (tr.PlaneMode.GUIDED, tr.PlaneMode.LOITER, tr.PlaneMode.CIRCLE):
+            self._set_height_target(t_s, self.height_at(t_s), TAKEOFF_CLIMB_MPS)  # hold
+
+    def _mode_result(self, mode_f: float, t_s: float) -> int:
+        if not math.isfinite(mode_f):
+            self.counters["non_finite"] += 1
+            return tr.RESULT_DENIED
+        mode = int(mode_f)
+        if mode != mode_f or mode not in _MODES:
+            return tr.RESULT_FAILED
+        if mode != self.mode:
+            self._set_mode(mode, t_s)
+        if t_s < PREARM_S and mode != tr.PlaneMode.MANUAL:
+            self._revert_at_s = t_s + RC_OVERRIDE_S
+        return tr.RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ failsafe
+
+    def check_failsafe(self, t_s: float) -> list[Message]:
+        out, self._outbox = self._outbox, []
+        if self.params["FS_GCS_ENABL"] < 1.0 or not self.armed:
+            return out
+        if not self.gcs_seen or self.failsafe:
+            return out
+        if t_s - self.last_gcs_t_s <= self.params["FS_LONG_TIMEOUT"]:
+            return out
+        self.failsafe = True
+        out.append(tr.statustext_msg("Failsafe. Long event on: type=2", tr.SEVERITY_CRITICAL))
+        action = int(self.params["FS_LONG_ACTN"])
+        new_mode: int | None
+        if self.mode in _AUTO_MODES:
+            new_mode = {0: None, 1: tr.PlaneMode.RTL, 2: tr.PlaneMode.FBWA}.get(action)
+        else:
+            new_mode = tr.PlaneMode.FBWA if action == 2 else tr.PlaneMode.RTL
+        if new_mode is not None and new_mode != self.mode:
+            self._set_mode(new_mode, t_s)
+            out.append(tr.statustext_msg(f"Flight mode = {self.mode.name} (GCS failsafe)"))
+        self.log.append(f"GCS failsafe at t={t_s:.1f}s, mode {self.mode.name}")
+        return out
+
+    # ------------------------------------------------------------------ input
+
+    def handle(self, msg: Message, t_s: float) -> list[Message]:
+        typ = msg.get_type()
+        if typ == "HEARTBEAT":
+            if int(msg.get_srcSystem()) == int(self.params["MAV_GCS_SYSID"]):
+                return self._gcs_alive(t_s)
+            return []
+        if typ in ("PARAM_SET", "PARAM_REQUEST_READ"):
+            if msg.target_system != self.sysid:
+                self.counters["other_target"] += 1
+                return []
+            name = tr.param_name(msg)
+            if name not in self.params:
+                return []  # ArduPilot stays silent about parameters it does not have
+            if typ == "PARAM_SET":
+                value = float(msg.param_value)
+                if not math.isfinite(value):
+                    self.counters["non_finite"] += 1
+                    return []
+                self.params[name] = value
+                self.log.append(f"param {name} = {value:g}")
+            index = sorted(self.params).index(name)
+            return [tr.param_value_msg(name, self.params[name], index, len(self.params))]
+        return super().handle(msg, t_s)
+
+    def _handle_command(self, cmd: tr.CommandRequest, t_s: float) -> list[Message]:
+        if cmd.target_system not in (0, self.sysid) or cmd.target_component not in (0, 1):
+            self.counters["other_target"] += 1
+            return []
+        p = cmd.params
+        if cmd.command == tr.CMD_ARM_DISARM:
+            out: list[Message] = []
+            result = self._arm(p[0], p[1], t_s, out)
+            return [self._ack(cmd.command, result, cmd.sender_sysid, cmd.sender_compid), *out]
+        if cmd.command == tr.CMD_GUIDED_CHANGE_ALTITUDE:
+            result = self._change_altitude(p[6], p[2], t_s)
+            return [self._ack(cmd.command, result, cmd.sender_sysid, cmd.sender_compid)]
+        return super()._handle_command(cmd, t_s)
+
+    def _arm(self, p1: float, p2: float, t_s: float, out: list[Message]) -> int:
+        if not (math.isfinite(p1) and math.isfinite(p2)):
+            self.counters["non_finite"] += 1
+            return tr.RESULT_DENIED
+        if p1 == 1.0:
+            if self.armed:
+                return tr.RESULT_ACCEPTED
+            if t_s < PREARM_S and p2 != FORCE_ARM_MAGIC:
+                self.counters["arm_failed"] += 1
+                out.append(tr.statustext_msg("Arm: AHRS not healthy (pre-arm checks)",
+                                             tr.SEVERITY_CRITICAL))  # fmt: skip
+                return tr.RESULT_FAILED
+            self.armed = True
+            out.append(tr.statustext_msg("Throttle armed"))
+            self.log.append(f"armed at t={t_s:.1f}s")
+            return tr.RESULT_ACCEPTED
+        if p1 == 0.0:
+            if self.airborne and p2 != base.FORCE_DISARM_MAGIC:
+                out.append(tr.statustext_msg("Disarm: flying", tr.SEVERITY_WARNING))
+                return tr.RESULT_FAILED
+            self.armed = False
+            return tr.RESULT_ACCEPTED
+        return tr.RESULT_DENIED
+
+    def _change_altitude(self, z_m: float, rate_mps: float, t_s: float) -> int:
+        if self.mode != tr.PlaneMode.GUIDED:
+            return tr.RESULT_FAILED
+        if not (math.isfinite(z_m) and math.isfinite(rate_mps)) or z_m in (0.0, -1.0):
+            return tr.RESULT_DENIED
+        self._set_height_target(t_s, z_m, rate_mps if rate_mps > 0 else TAKEOFF_CLIMB_MPS)
+        return tr.RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ output
+
+    def message(self, msg_id: int, t_s: float) -> Message:
+        if msg_id == base.MSG_SYS_STATUS:
+            e = self.error_counts()
+            return tr.sys_status_msg(t_s >= PREARM_S, 5.0, e[0], (e[1], e[2], e[3], e[4]))
+        if msg_id == base.MSG_GLOBAL_POSITION_INT:
+            if t_s < FIX_S:
+                return tr.no_fix_global_position_msg(t_s)
+            st = self.state_at(t_s)
+            h = self.height_at(t_s)
+            vn = ve = vd = 0.0
+            if self.airborne:
+                vn, ve = vehicle.ground_velocity(st, self.wind_n_mps, self.wind_e_mps)
+                if h != self._alt_target_m:
+                    vd = -math.copysign(self._climb_mps, self._alt_target_m - h)
+            return tr.global_position_msg(t_s, st.north_m, st.east_m, -h, vn, ve, vd,
+                                          self.origin)  # fmt: skip
+        if msg_id == base.MSG_VFR_HUD:
+            st = self.state_at(t_s)
+            gs = math.hypot(*vehicle.ground_velocity(st, self.wind_n_mps, self.wind_e_mps))
+            return tr.vfr_hud_msg(st.airspeed_mps, gs if self.airborne else 0.0,
+                                  wrap_pi_scalar(st.heading_rad),
+                                  self.origin[2] + self.height_at(t_s))  # fmt: skip
+        return super().message(msg_id, t_s)
+
+
+# ----------------------------------------------------------------------------- SERIAL1
+
+
+class SecondPortUdpLink(UdpLink):
+    """An aircraft's ``udpout`` link that also talks to a second peer (its SERIAL1).
+
+    SITL gives each aircraft several MAVLink serial ports carrying the same
+    telemetry; this emulates two with one socket: every datagram goes to the
+    ground station and to ``second`` (a radar payload), and both are heard.
+    """
+
+    def __init__(self, url: str, host: str, port: int, second: tuple[str, int],
+                 source_system: int, source_component: int = 1) -> None:  # fmt: skip
+        super().__init__(url, host, port, False, source_system, source_component)
+        self.second = second
+
+    def send_bytes(self, data: bytes, target_system: int = 0) -> None:
+        super().send_bytes(data, target_system)
+        try:
+            self._sock.sendto(data, self.second)
+        except OSError:
+            self.stats.tx_dropped += 1
+
+
+def second_port_factory(payload_url: str) -> Callable[[str, int], Link]:
+    """``link_factory`` for :class:`~sim_vehicles.fleet.Fleet`: each aircraft's link also
+    reaches ``payload_url`` (``udpout:HOST:PORT``); the ground-station URL must be udpout too."""
+    scheme, _, rest = payload_url.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme != "udpout" or not port.isdigit():
+        raise ValueError(f"--payload {payload_url!r}: expected udpout:HOST:PORT")
+    second = (host, int(port))
+
+    def factory(url: str, sysid: int) -> Link:
+        g_scheme, _, g_rest = url.partition(":")
+        g_host, _, g_port = g_rest.rpartition(":")
+        if g_scheme != "udpout" or not g_port.isdigit():
+            raise ValueError(f"--payload needs --gcs udpout:HOST:PORT, not {url!r}")
+        return SecondPortUdpLink(url, g_host, int(g_port), second, sysid)
+
+    return factory
