@@ -67,22 +67,36 @@ class SelectiveUdpLink(UdpLink):
         self.skip_ids: frozenset[int] = SKIPPED_IDS
 
     def _ingest(self, data: bytes, addr: Any) -> None:
+        # A datagram may hold several frames (the fleet sends an instant's messages
+        # together): walk the headers, pass skippable frames on undecoded and parse the
+        # others one by one, in order. Anything that does not frame cleanly goes, from
+        # there on, to the full parser.
         n = len(data)
-        if n >= 12 and data[0] == _MAGIC_V2:
-            total = 12 + data[1] + (13 if data[2] & 0x01 else 0)
-            if total == n:
-                sysid = data[5]
-                msgid = data[7] | (data[8] << 8) | (data[9] << 16)
-                if msgid in self.skip_ids and sysid in self.peers:
-                    self.peers[sysid] = addr
-                    self.stats.rx_bytes += n
-                    self.stats.rx_packets += 1
-                    self.skipped += 1
-                    if self._tlog is not None:
-                        self._log(data, sent=False)
-                    self._queue.append(RawFrame(data, sysid, msgid))
-                    return
-        super()._ingest(data, addr)
+        i = 0
+        while i < n:
+            if n - i < 12 or data[i] != _MAGIC_V2:
+                break
+            total = 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)
+            if i + total > n:
+                break
+            sysid = data[i + 5]
+            msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            frame = data[i : i + total] if (i or total != n) else data
+            i += total
+            if msgid in self.skip_ids and sysid in self.peers:
+                self.stats.rx_bytes += total
+                if not self.accept_frame(frame):  # signing: checked even undecoded
+                    continue
+                self.peers[sysid] = addr
+                self.stats.rx_packets += 1
+                self.skipped += 1
+                if self._tlog is not None:
+                    self._log(frame, sent=False)
+                self._queue.append(RawFrame(frame, sysid, msgid))
+            else:
+                super()._ingest(frame, addr)
+        if i < n:
+            super()._ingest(data[i:], addr)
 
 
 def open_gcs_link(url: str, source_system: int = 255) -> Any:

@@ -6,6 +6,7 @@ exact at any range (a flat-earth approximation drifts by metres at 10 km).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -48,7 +49,9 @@ def _geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> NDArray[n
     )
 
 
-def _ecef_to_geodetic(p: NDArray[np.float64]) -> tuple[float, float, float]:
+def _ecef_to_geodetic(
+    p: NDArray[np.float64] | tuple[float, float, float],
+) -> tuple[float, float, float]:
     x, y, z = (float(v) for v in p)
     lon = math.atan2(y, x)
     rho = math.hypot(x, y)
@@ -87,6 +90,21 @@ def geodetic_to_ned(
     return float(n), float(e), float(dn)
 
 
+@functools.lru_cache(maxsize=64)
+def _origin_frame(
+    origin: tuple[float, float, float],
+) -> tuple[tuple[float, float, float], tuple[tuple[float, float, float], ...]]:
+    # The origin's ECEF position and NED->ECEF rotation (as plain floats), computed once
+    # per origin: a fleet converts every GLOBAL_POSITION_INT about the same base, and
+    # scalar arithmetic on three numbers is several times cheaper than numpy's. Results
+    # differ from the former numpy product by at most ~1e-14 deg (summation order).
+    o = _geodetic_to_ecef(*origin)
+    rt = _ned_rotation(origin[0], origin[1]).T
+    return (float(o[0]), float(o[1]), float(o[2])), tuple(
+        (float(r[0]), float(r[1]), float(r[2])) for r in rt
+    )
+
+
 def ned_to_geodetic(
     north_m: float,
     east_m: float,
@@ -94,6 +112,10 @@ def ned_to_geodetic(
     origin: tuple[float, float, float],
 ) -> tuple[float, float, float]:
     """Local NED metres about ``origin`` to geodetic (deg, deg, m)."""
-    o = _geodetic_to_ecef(*origin)
-    p = o + _ned_rotation(origin[0], origin[1]).T @ np.array([north_m, east_m, down_m])
-    return _ecef_to_geodetic(p)
+    (ox, oy, oz), (r0, r1, r2) = _origin_frame(
+        (float(origin[0]), float(origin[1]), float(origin[2]))
+    )
+    x = ox + (r0[0] * north_m + r0[1] * east_m + r0[2] * down_m)
+    y = oy + (r1[0] * north_m + r1[1] * east_m + r1[2] * down_m)
+    z = oz + (r2[0] * north_m + r2[1] * east_m + r2[2] * down_m)
+    return _ecef_to_geodetic((x, y, z))

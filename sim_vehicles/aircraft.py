@@ -181,6 +181,11 @@ class Aircraft:
         self.epoch_k = 0
         self.epoch_t_s = 0.0
         self._segments: list[tuple[float, float]] = [(0.0, h0)]
+        # state_at(t) for the latest t asked: the messages of one instant (position,
+        # attitude, HUD) share one advance. Invalidated whenever the chain or the
+        # segments change, so it never alters what is computed, only how often.
+        self._memo_t_s = math.nan
+        self._memo_state = self._S
         self._deferred_cmd: float | None = None
         self.released_usec = -1  # highest MUAV_STEP time_usec received
 
@@ -215,6 +220,8 @@ class Aircraft:
             "ignored_type": 0,
         }
         self.link_stats: LinkStats | None = None
+        self._sys_status_key: tuple[int, ...] | None = None
+        self._sys_status: Message = None
         self.log: list[str] = []  # human-readable events the world prints and clears
 
     # ------------------------------------------------------------------ dynamics
@@ -236,8 +243,12 @@ class Aircraft:
 
     def state_at(self, t_s: float) -> VehicleState:
         """State at ``t_s`` in ``[t_k, t_k + dt]`` from ``S_k`` through the segments."""
-        offset = t_s - self.epoch_t_s
-        return self._advance_to(offset)
+        if t_s == self._memo_t_s:
+            return self._memo_state
+        st = self._advance_to(t_s - self.epoch_t_s)
+        self._memo_t_s = t_s
+        self._memo_state = st
+        return st
 
     def _advance_to(self, offset_s: float, full_step: bool = False) -> VehicleState:
         segs = self._segments
@@ -265,6 +276,7 @@ class Aircraft:
     def set_command(self, t_s: float, cmd_rad: float) -> None:
         """The command in force from ``t_s`` (within the current epoch) on."""
         offset = min(max(t_s - self.epoch_t_s, 0.0), self.dt_s)
+        self._memo_t_s = math.nan
         segs = self._segments
         # A command stamped at or before the last segment's start supersedes it.
         while len(segs) > 1 and segs[-1][0] >= offset:
@@ -279,6 +291,7 @@ class Aircraft:
         if k != self.epoch_k + 1:
             raise ValueError(f"epoch {k} after {self.epoch_k}")
         self._S = self._advance_to(self.dt_s, full_step=True)
+        self._memo_t_s = math.nan
         last = self._segments[-1][1]
         if self._deferred_cmd is not None:
             last = self._deferred_cmd
@@ -555,7 +568,10 @@ class Aircraft:
             return tr.system_time_msg(t_s, self.unix_epoch_usec)
         if msg_id == MSG_SYS_STATUS:
             e = self.error_counts()
-            return tr.sys_status_msg(True, 5.0, e[0], (e[1], e[2], e[3], e[4]))
+            if e != self._sys_status_key:  # unchanged counters: the same message (10 Hz)
+                self._sys_status_key = e
+                self._sys_status = tr.sys_status_msg(True, 5.0, e[0], (e[1], e[2], e[3], e[4]))
+            return self._sys_status
         if msg_id == MSG_HOME_POSITION:
             return tr.home_position_msg(self.origin, t_s)
         if msg_id == MSG_AUTOPILOT_VERSION:

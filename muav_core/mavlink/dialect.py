@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.machinery
 import importlib.util
 import io
 import os
@@ -130,6 +131,27 @@ def module_path() -> Path:
     return target / "muav.py"
 
 
+def _bytecode_spec(path: Path) -> importlib.machinery.ModuleSpec | None:
+    """Spec loading the generated module from bytecode kept beside it in our cache.
+
+    The module is ~1 MB of Python: compiling it costs ~0.35 s per process, and
+    Python's own bytecode cache is off where ``PYTHONDONTWRITEBYTECODE`` is set (as
+    on this project's machines). The cache directory is keyed by the source's
+    content, so bytecode compiled once stays valid; it is named by interpreter.
+    """
+    import importlib.machinery
+    import py_compile
+
+    pyc = path.with_name(f"muav.{sys.implementation.cache_tag}.pyc")
+    try:
+        if not pyc.exists():
+            py_compile.compile(str(path), cfile=str(pyc), doraise=True)  # atomic write
+        loader = importlib.machinery.SourcelessFileLoader(MODULE_NAME_V20, str(pyc))
+        return importlib.util.spec_from_file_location(MODULE_NAME_V20, str(path), loader=loader)
+    except (OSError, py_compile.PyCompileError):
+        return None
+
+
 @cache
 def load() -> ModuleType:
     """Generate (once), import and register the dialect; return the module.
@@ -140,7 +162,7 @@ def load() -> ModuleType:
     import pymavlink.dialects.v20 as v20
 
     path = module_path()
-    spec = importlib.util.spec_from_file_location(MODULE_NAME_V20, path)
+    spec = _bytecode_spec(path) or importlib.util.spec_from_file_location(MODULE_NAME_V20, path)
     if spec is None or spec.loader is None:  # pragma: no cover
         raise ImportError(f"cannot load generated dialect {path}")
     module = importlib.util.module_from_spec(spec)
