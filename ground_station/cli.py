@@ -77,6 +77,10 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="never report error figures against the scenario's truth")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing on the team links: 32 raw bytes, or a passphrase "
+                   "(SHA-256, as MAVProxy); unsigned / wrongly signed / replayed input is "
+                   "rejected and counted")
 
 
 def _clock(name: str) -> Clock | None:
@@ -116,6 +120,15 @@ def run_station(
     idle_timeout_s: float = 10.0,
 ) -> tuple[int, dict[str, Any]]:
     """Run a ground station on open links until the scenario's steps are planned."""
+    if getattr(args, "signing_key", None):
+        from muav_core.mavlink.signing import SigningKeyError, load_key
+
+        try:
+            key = load_key(args.signing_key)
+        except SigningKeyError as exc:
+            raise SystemExit(f"muav {cmd}: --signing-key {exc}") from exc
+        for i, lk in enumerate(links):
+            lk.setup_signing(key, link_id=i % 256)
     seed = scenario.seed if args.seed is None else args.seed
     steps = scenario.steps if args.duration is None else int(round(args.duration / scenario.dt_s))
     config = StationConfig(planner=args.planner, cost=args.cost, seed=seed,
@@ -155,6 +168,7 @@ def run_station(
         "tlog": str(tlog_path),
         "tlog_records": records_tlog,
         "rejected": st.rejected(),
+        "links": {lk.url: lk.stats.as_dict() for lk in links},  # bad input, by kind
         "unplanned_steps": st.counters.unplanned_steps,
         "command_retries": st.counters.retries,
         "command_latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
@@ -221,6 +235,8 @@ def run_demo(args: argparse.Namespace) -> int:
     assert bound is not None  # a UDP link always has one
     port = bound[1]
     cmd = fleet_command(_spec(args.scenario), port, clock, seed, args.speedup)
+    if args.signing_key:
+        cmd += ["--signing-key", str(Path(args.signing_key).resolve())]
     if args.duration is not None:
         cmd += ["--duration", str(args.duration)]
     t0 = time.perf_counter()

@@ -54,10 +54,64 @@ def register(subparsers: Any) -> None:
         "SERIAL1, for muav radar; fleet.profile = 'arduplane' carries no radar)",
     )
     p.add_argument("--quiet", action="store_true", help="only warnings on stderr")
+    add_link_security_and_fault_args(p)
     p.set_defaults(func=run)
     from sim_vehicles import payload
 
     payload.register(subparsers)  # muav radar
+
+
+def add_link_security_and_fault_args(p: argparse.ArgumentParser) -> None:
+    """``--signing-key``, the fault flags, ``--only`` and ``--start-unix`` (issue 6)."""
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing: 32 raw bytes, or a passphrase (SHA-256, as "
+                   "MAVProxy); unsigned and wrongly signed input is rejected and counted")
+    p.add_argument("--allow-unsigned-heartbeat", action="store_true",
+                   help="with --signing-key: accept unsigned HEARTBEAT (RADIO_STATUS always)")
+    f = p.add_argument_group(
+        "injected link faults",
+        "per datagram, seeded from the run seed; VALUE applies both ways, UP:DOWN sets "
+        "ground station->aircraft and aircraft->ground station separately; delays are "
+        "vehicle-clock ms in realtime, wall ms in lockstep (sim_vehicles/faultlink.py)",
+    )
+    f.add_argument("--loss", default="0", metavar="P", help="loss probability")
+    f.add_argument("--delay-ms", default="0", metavar="D", help="fixed delay [ms]")
+    f.add_argument("--jitter-ms", default="0", metavar="J", help="extra U(0, J) delay [ms]")
+    f.add_argument("--duplicate", default="0", metavar="P", help="duplication probability")
+    f.add_argument("--reorder", default="0", metavar="P",
+                   help="probability that a datagram leaves the FIFO and is overtaken")
+    f.add_argument("--corrupt", default="0", metavar="P", help="one bit flipped, probability")
+    p.add_argument("--only", default=None, metavar="SYSID[,SYSID...]",
+                   help="emulate only these aircraft of the scenario (one per process)")
+    p.add_argument("--start-unix", type=float, default=None, metavar="T",
+                   help="realtime: UNIX time of vehicle t = 0, shared by separately started "
+                   "or restarted fleet processes")
+
+
+def link_options(args: argparse.Namespace) -> dict[str, Any]:
+    """FleetOptions fields from the flags of :func:`add_link_security_and_fault_args`.
+
+    Raises
+    ------
+    ValueError
+        A bad key file or fault value (the message names it).
+    """
+    from muav_core.mavlink.faults import specs_from_flags
+    from muav_core.mavlink.signing import load_key
+
+    up, down = specs_from_flags(args.loss, args.delay_ms, args.jitter_ms, args.duplicate,
+                                args.reorder, args.corrupt)
+    only = None
+    if args.only:
+        only = tuple(int(x) for x in args.only.split(","))
+    return {
+        "signing_key": load_key(args.signing_key) if args.signing_key else None,
+        "allow_unsigned_heartbeat": args.allow_unsigned_heartbeat,
+        "faults_up": up,
+        "faults_down": down,
+        "only": only,
+        "start_unix_s": args.start_unix,
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,7 +127,13 @@ def run(args: argparse.Namespace) -> int:
         print("muav vehicles: --speedup must be positive", file=sys.stderr)
         return 2
     scenario = load_scenario(args.scenario)
+    try:
+        extra = link_options(args)
+    except ValueError as exc:
+        print(f"muav vehicles: {exc}", file=sys.stderr)
+        return 2
     options = FleetOptions(
+        **extra,
         clock=args.clock,
         speedup=args.speedup,
         seed=args.seed,

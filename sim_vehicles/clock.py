@@ -19,15 +19,25 @@ class RealtimeClock:
         Vehicle seconds per wall second.
     wall_s : callable
         Monotonic wall clock [s] (injectable for tests).
+    start_unix_s : float, optional
+        UNIX time of vehicle ``t = 0`` (default: now). Processes given the same value
+        share one vehicle clock, so a restarted one continues on it.
     """
 
-    def __init__(self, speedup: float = 1.0, wall_s: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        speedup: float = 1.0,
+        wall_s: Callable[[], float] = time.monotonic,
+        start_unix_s: float | None = None,
+    ) -> None:
         if not speedup > 0:
             raise ValueError("speedup must be positive")
         self.speedup = speedup
         self._wall_s = wall_s
-        self._t0 = wall_s()
-        self.unix_epoch_usec = int(time.time() * 1e6)  # UNIX time of t = 0, for SYSTEM_TIME
+        now_unix = time.time()
+        start = now_unix if start_unix_s is None else start_unix_s
+        self._t0 = wall_s() - (now_unix - start)  # the monotonic time of t = 0
+        self.unix_epoch_usec = int(start * 1e6)  # UNIX time of t = 0, for SYSTEM_TIME
 
     def now_s(self) -> float:
         return (self._wall_s() - self._t0) * self.speedup

@@ -60,10 +60,12 @@ from typing import Any
 
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.faults import FaultSpec
 from muav_core.mavlink.links import Link, TlogWriter, open_link, wait_readable
 from muav_core.types import VehicleState
 from sim_vehicles.aircraft import Aircraft
 from sim_vehicles.clock import LockstepClock, RealtimeClock
+from sim_vehicles.faultlink import FaultInjector
 from sim_vehicles.radar import RadarSynth
 
 log = logging.getLogger("muav.vehicles")
@@ -97,6 +99,19 @@ class FleetOptions:
         with vehicle time (+ the UNIX time of t = 0 in realtime).
     record_states : bool
         Keep every aircraft's ``S_k`` and command segments in :attr:`Fleet.history`.
+    signing_key : bytes, optional
+        MAVLink 2 signing: every aircraft signs what it sends and accepts only
+        correctly signed, fresh frames (RADIO_STATUS unsigned; HEARTBEAT too with
+        ``allow_unsigned_heartbeat``). See :mod:`muav_core.mavlink.signing`.
+    faults_up, faults_down : FaultSpec, optional
+        Injected link faults, ground station -> aircraft and back
+        (:mod:`sim_vehicles.faultlink`), seeded from the run seed.
+    only : tuple of int, optional
+        Emulate only these system ids of the scenario (one aircraft per process).
+    start_unix_s : float, optional
+        Realtime: the UNIX time of vehicle t = 0, so separately started (or
+        restarted) processes share one vehicle clock; a process started later
+        begins at the current epoch, its aircraft at their initial state.
     """
 
     clock: str = "realtime"
@@ -107,6 +122,12 @@ class FleetOptions:
     start_timeout_s: float | None = None
     tlog_path: str | None = None
     record_states: bool = False
+    signing_key: bytes | None = None
+    allow_unsigned_heartbeat: bool = False
+    faults_up: FaultSpec | None = None
+    faults_down: FaultSpec | None = None
+    only: tuple[int, ...] | None = None
+    start_unix_s: float | None = None
 
 
 @dataclass
@@ -177,12 +198,16 @@ class Fleet:
         self.steps = int(round(self.duration_s / scenario.dt_s))
         self.radar = RadarSynth(scenario, self.seed, self.duration_s)
         self.clock: RealtimeClock | LockstepClock = (
-            LockstepClock() if self.lockstep else RealtimeClock(self.options.speedup)
+            LockstepClock()
+            if self.lockstep
+            else RealtimeClock(self.options.speedup, start_unix_s=self.options.start_unix_s)
         )
         factory = link_factory or (lambda url, sysid: open_link(url, sysid, 1))
         self.aircraft: list[Aircraft] = []
         self.links: list[Link] = []
         self._t_s = 0.0
+        self._outbox: dict[int, list[Message]] | None = None
+        self._k_start = 0  # first epoch of this process (> 0: joined a shared clock late)
         self.history: list[EpochRecord] = []
         self.report = FleetReport(clock=self.options.clock)
         self._tlog: TlogWriter | None = None
@@ -191,8 +216,15 @@ class Fleet:
                 self._tlog = TlogWriter(self.options.tlog_path)
             for i, init in enumerate(scenario.vehicles):
                 sysid = i + 1
+                if self.options.only is not None and sysid not in self.options.only:
+                    continue
                 ac = Aircraft(sysid, init, scenario, self.lockstep, self.clock.unix_epoch_usec)
                 link = factory(aircraft_url(gcs_url, sysid), sysid)
+                if self.options.signing_key is not None:
+                    link.setup_signing(
+                        self.options.signing_key,
+                        allow_unsigned_heartbeat=self.options.allow_unsigned_heartbeat,
+                    )
                 ac.link_stats = link.stats
                 if self._tlog is not None:
                     link.log_to(self._tlog, self._tlog_usec)
@@ -201,6 +233,17 @@ class Fleet:
         except Exception:
             self.close()
             raise
+        if not self.aircraft:
+            self.close()
+            raise ValueError(f"no aircraft with sysid in {self.options.only}")
+        self.faults: FaultInjector | None = None
+        up, down = self.options.faults_up, self.options.faults_down
+        if (up is not None and up.active) or (down is not None and down.active):
+            self.faults = FaultInjector(
+                self.links, [ac.sysid for ac in self.aircraft], up or FaultSpec(),
+                down or FaultSpec(), self.seed,
+                time.monotonic if self.lockstep else self.clock.now_s,
+            )  # fmt: skip
         self._by_fd = {lk.fileno(): i for i, lk in enumerate(self.links)}
         self._last_err: list[tuple[int, ...]] = [ac.error_counts() for ac in self.aircraft]
         self._next_err_log_s = _BAD_INPUT_LOG_INTERVAL_S
@@ -227,10 +270,21 @@ class Fleet:
     def _send(self, i: int, msgs: list[Message]) -> None:
         if not msgs or not self.aircraft[i].alive:
             return
-        link = self.links[i]
-        for m in msgs:
-            link.send(m)
+        if self._outbox is not None:
+            self._outbox.setdefault(i, []).extend(msgs)
+            return
+        self.links[i].send_batch(msgs)
         self.report.sent += len(msgs)
+
+    def _collect(self) -> None:
+        """From now until :meth:`_flush_out`, gather each aircraft's messages."""
+        self._outbox = {}
+
+    def _flush_out(self) -> None:
+        """Send what each aircraft gathered as one datagram (one wake-up for the receiver)."""
+        box, self._outbox = self._outbox, None
+        for i, msgs in (box or {}).items():
+            self._send(i, msgs)
 
     def _flush_logs(self) -> None:
         for ac in self.aircraft:
@@ -254,19 +308,23 @@ class Fleet:
             if i is None:
                 continue
             ac = self.aircraft[i]
-            for msg in link.recv():
-                if not ac.alive:
-                    continue
-                t = self.clock.now_s()
-                if t_cap_s is not None:
-                    t = min(t, t_cap_s)
-                self._t_s = t  # stamps the tlog
-                self._send(i, ac.handle(msg, t))
+            self._collect()  # the replies to everything read now: one datagram
+            try:
+                for msg in link.recv():
+                    if not ac.alive:
+                        continue
+                    t = self.clock.now_s()
+                    if t_cap_s is not None:
+                        t = min(t, t_cap_s)
+                    self._t_s = t  # stamps the tlog
+                    self._send(i, ac.handle(msg, t))
+            finally:
+                self._flush_out()
 
     def _events_at(self, t_s: float) -> None:
         """Failsafe checks, guidance ticks and periodic messages due at ``t_s``."""
         self._t_s = t_s
-        for i, ac in enumerate(self.aircraft):
+        for i, ac in enumerate(self.aircraft):  # each aircraft's output: one datagram
             if not ac.alive:
                 continue
             out = ac.check_failsafe(t_s)
@@ -297,9 +355,11 @@ class Fleet:
             assert isinstance(self.clock, LockstepClock)
             self.clock.set(t_k)
         for ac in self.aircraft:
-            if k > 0:
+            if k > self._k_start:
                 ac.begin_epoch(k)
         self._t_s = t_k
+        # The epoch's telemetry and radar go out as one datagram per aircraft.
+        self._collect()
         # Events within tolerance of t_k belong to the epoch (after the chain advanced).
         while self._next_event_s() <= t_k + _EPS_S:
             self._events_at(t_k)
@@ -308,6 +368,7 @@ class Fleet:
                 continue
             meas = self.radar.measure(t_k, ac.sysid, ac.state)
             self._send(i, [self.radar.message(meas, ac.alt_m, self.lockstep)])
+        self._flush_out()
         self.report.steps = k + 1
         self.report.t_end_s = t_k
 
@@ -335,6 +396,11 @@ class Fleet:
                     **ac.counters,
                     **{f"link_{k}": v for k, v in link.stats.as_dict().items()},
                 }
+                if self.faults is not None:
+                    i = self.links.index(link)
+                    self.report.aircraft[ac.sysid].update(
+                        {f"fault_{k}": v for k, v in self.faults.report(i).items()}
+                    )
             self._flush_logs()
         return self.report
 
@@ -356,8 +422,25 @@ class Fleet:
                 next_hb = now + 1.0
                 for i, ac in enumerate(self.aircraft):
                     self._send(i, [ac.message(0, 0.0)])
-            self._service(wait_readable(self.links, min(0.2, max(0.0, next_hb - now))))
+            self._service(self._wait(min(0.2, max(0.0, next_hb - now))))
         return False
+
+    def _wait(self, timeout_s: float) -> list[Link]:
+        """Wait up to ``timeout_s`` wall seconds for input; the links with something to read.
+
+        With injected faults the wait also ends when a held datagram is due, and
+        links that were just delivered a held datagram count as readable.
+        """
+        if self.faults is None:
+            return wait_readable(self.links, timeout_s)
+        due = self.faults.next_due_s() - self.faults.now_s()
+        if not self.lockstep:
+            due /= self.options.speedup
+        ready = wait_readable(self.links, max(0.0, min(timeout_s, due)))
+        got = self.faults.release()
+        if got:
+            ready = list(dict.fromkeys([*ready, *(self.links[i] for i in sorted(got))]))
+        return ready
 
     def _run_lockstep(self) -> None:
         if not self._wait_for_gcs():
@@ -387,12 +470,19 @@ class Fleet:
                     ",".join(str(ac.sysid) for ac in waiting),
                 )
                 return
-            self._service(wait_readable(self.links, min(remaining, 0.5)))
+            self._service(self._wait(min(remaining, 0.5)))
 
     def _run_realtime(self) -> None:
         dt = self.scenario.dt_s
-        k = 0
-        self._epoch(0)
+        # On a shared clock (start_unix_s) a process started late joins at the current
+        # epoch, its aircraft at their initial state (as a rebooted SITL at home).
+        k = max(0, math.floor(self.clock.now_s() / dt + _EPS_S))
+        if k > 0:
+            self._k_start = k
+            for ac in self.aircraft:
+                ac.epoch_k = k
+                ac.epoch_t_s = k * dt
+        self._epoch(k)
         self._record()
         t_stop = self.steps * dt
         while not self.stop.is_set():
@@ -414,6 +504,6 @@ class Fleet:
             self._flush_logs()
             t_wake = min(t_ev, t_next_epoch, t_stop)
             wait_s = max(0.0, (t_wake - now) / self.options.speedup)
-            ready = wait_readable(self.links, min(wait_s, 0.25))
+            ready = self._wait(min(wait_s, 0.25))
             if ready:
                 self._service(ready, t_cap_s=t_next_epoch)

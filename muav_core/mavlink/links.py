@@ -56,6 +56,13 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from muav_core.mavlink import dialect
+from muav_core.mavlink.signing import (
+    MSG_ID_HEARTBEAT,
+    MSG_ID_RADIO_STATUS,
+    Signer,
+    Verdict,
+    Verifier,
+)
 
 Message = Any
 
@@ -63,6 +70,7 @@ _MAGIC_V1 = 0xFE
 _MAGIC_V2 = 0xFD
 _MAX_FRAME = 10 + 255 + 2 + 13
 _RECV_BATCH = 512  # datagrams drained per recv() call, bounds the time one call takes
+MAX_DATAGRAM_BYTES = 1400  # send_batch splits above this: fits a 1500-byte Ethernet MTU
 
 
 class LinkError(OSError):
@@ -87,8 +95,16 @@ class LinkStats:
         Frames cut short (a datagram ended mid-frame, or the stream closed).
     oversized : int
         Frames with a payload longer than their message defines.
-    bad_signature, bad_other : int
-        Signature rejected; any other decode failure.
+    bad_signature : int
+        Signed frames whose signature does not match our key, or malformed
+        signed frames (signing links only).
+    unsigned : int
+        Unsigned frames on a signing link, other than the ids allowed unsigned.
+    replay : int
+        Correctly signed frames whose timestamp is not newer than their stream's
+        (replayed, duplicated or reordered), or a new stream over a minute old.
+    bad_other : int
+        Any other decode failure.
     tx_dropped : int
         Sends that could not be delivered (no route yet, buffer full, refused).
     """
@@ -103,8 +119,11 @@ class LinkStats:
     truncated: int = 0
     oversized: int = 0
     bad_signature: int = 0
+    unsigned: int = 0
+    replay: int = 0
     bad_other: int = 0
     tx_dropped: int = 0
+    tx_datagrams: int = 0
 
     @property
     def rejected(self) -> int:
@@ -115,6 +134,8 @@ class LinkStats:
             + self.truncated
             + self.oversized
             + self.bad_signature
+            + self.unsigned
+            + self.replay
             + self.bad_other
         )
 
@@ -137,6 +158,7 @@ class FrameParser:
         self._mav.robust_parsing = True
         self.stats = stats
         self._pending = bytearray()
+        self.verifier: Verifier | None = None  # set by Link.setup_signing
 
     @property
     def mav(self) -> Any:
@@ -181,6 +203,12 @@ class FrameParser:
                 i += 1
                 continue
             frame = buf[i : i + total]
+            if self.verifier is not None and not self.check_signature(frame, i >= quiet_until):
+                # Checked on the raw frame before decoding: an id our dialect does not
+                # know, or any other, never bypasses it. Resynchronise as after bad CRC.
+                quiet_until = max(quiet_until, i + total)
+                i += 1
+                continue
             try:
                 m = self._mav.decode(frame)
             except self._mod.MAVError as exc:
@@ -210,6 +238,26 @@ class FrameParser:
             i += total
         return out
 
+    def check_signature(self, frame: bytes | bytearray, count: bool = True) -> bool:
+        """Signing links: verify one raw frame, counting a rejection; True if accepted.
+
+        ``count=False`` inside a span already counted as one bad frame (resync).
+        """
+        if self.verifier is None:
+            return True
+        v = self.verifier.check(frame)
+        if v.accepted:
+            return True
+        if not count:
+            return False
+        if v is Verdict.UNSIGNED:
+            self.stats.unsigned += 1
+        elif v in (Verdict.REPLAY, Verdict.STALE_STREAM):
+            self.stats.replay += 1
+        else:
+            self.stats.bad_signature += 1
+        return False
+
     def _count_error(self, reason: str) -> None:
         r = reason.lower()
         if "crc" in r:
@@ -218,6 +266,26 @@ class FrameParser:
             self.stats.bad_signature += 1
         else:
             self.stats.bad_other += 1
+
+
+def count_frames(data: bytes | bytearray) -> int:
+    """Frames in a datagram, by walking the headers (at least 1 for non-empty data)."""
+    n = len(data)
+    i = 0
+    frames = 0
+    while i + 3 <= n and data[i] in (_MAGIC_V1, _MAGIC_V2):
+        b = data[i]
+        total = (10 if b == _MAGIC_V2 else 6) + data[i + 1] + 2
+        if b == _MAGIC_V2 and data[i + 2] & 0x01:
+            total += 13
+        i += total
+        frames += 1
+    return frames if frames else (1 if n else 0)
+
+
+def _target_of(msg: Message) -> int:
+    """``target_system`` of a message (0 = broadcast, or a message without one)."""
+    return int(getattr(msg, "target_system", 0)) if "target_system" in msg.get_fieldnames() else 0
 
 
 class TlogWriter:
@@ -319,6 +387,11 @@ class Link:
         self._tlog: TlogWriter | None = None
         self._clock_us: Callable[[], int] | None = None
         self.closed = False
+        self._signer: Signer | None = None
+        # Fault injection and other adapters: when set, raw datagrams go through these
+        # instead of straight to the socket / the parser (see :meth:`deliver`).
+        self.tx_interceptor: Callable[[bytes, int], None] | None = None
+        self.rx_interceptor: Callable[[bytes, Any], None] | None = None
 
     # -- identity
     @property
@@ -339,6 +412,40 @@ class Link:
         """Bound (host, port) of a socket link, else None."""
         return None
 
+    # -- signing
+    def setup_signing(
+        self,
+        key: bytes,
+        link_id: int = 0,
+        allow_unsigned_heartbeat: bool = False,
+        clock_s: Callable[[], float] = time.time,
+    ) -> None:
+        """Sign every frame sent and accept only correctly signed, fresh frames.
+
+        Unsigned frames are accepted only for RADIO_STATUS (as ArduPilot does) and,
+        with ``allow_unsigned_heartbeat``, HEARTBEAT. Rejections are counted in
+        :attr:`stats` (``unsigned``, ``bad_signature``, ``replay``); see
+        :mod:`muav_core.mavlink.signing`.
+        """
+        allowed = {MSG_ID_RADIO_STATUS}
+        if allow_unsigned_heartbeat:
+            allowed.add(MSG_ID_HEARTBEAT)
+        self._parser.verifier = Verifier(key, frozenset(allowed), clock_s)
+        self._signer = Signer(key, link_id, clock_s)
+        sig = self._packer.signing
+        sig.secret_key = key
+        sig.link_id = link_id
+        sig.sign_outgoing = True
+
+    @property
+    def signing(self) -> bool:
+        """Whether this link signs and verifies."""
+        return self._signer is not None
+
+    def accept_frame(self, frame: bytes | bytearray) -> bool:
+        """Signature check of one raw frame for code that bypasses the parser (counted)."""
+        return self._parser.check_signature(frame)
+
     def log_to(self, writer: TlogWriter | None, clock_us: Callable[[], int] | None) -> None:
         """Log every packet sent and received to ``writer``, stamped by ``clock_us()``."""
         self._tlog = writer
@@ -349,6 +456,17 @@ class Link:
             self._tlog.write(self._clock_us(), packet, sent)
 
     # -- receiving
+    def _receive(self, data: bytes, addr: Any) -> None:
+        """A datagram (or stream chunk) off the transport."""
+        if self.rx_interceptor is not None:
+            self.rx_interceptor(data, addr)
+        else:
+            self._ingest(data, addr)
+
+    def deliver(self, data: bytes, addr: Any) -> None:
+        """Hand raw bytes to the parser as if just received (for an ``rx_interceptor``)."""
+        self._ingest(data, addr)
+
     def _ingest(self, data: bytes, addr: Any) -> None:
         for m in self._parser.feed(data, self.datagram):
             sysid = int(m.get_srcSystem())
@@ -383,7 +501,10 @@ class Link:
 
     # -- sending
     def pack(self, msg: Message) -> bytes:
-        """Serialise with this link's system/component id and sequence number."""
+        """Serialise with this link's system/component id and sequence number (signed
+        when :meth:`setup_signing` was called)."""
+        if self._signer is not None:
+            self._packer.signing.timestamp = self._signer.next_timestamp()
         buf = bytes(msg.pack(self._packer))
         self._packer.seq = (self._packer.seq + 1) % 256
         return buf
@@ -393,17 +514,54 @@ class Link:
         if self.closed:
             raise LinkError(f"{self.url}: link is closed")
         buf = self.pack(msg)
-        target = getattr(msg, "target_system", 0) if "target_system" in msg.get_fieldnames() else 0
         self._log(buf, sent=True)
-        self.send_bytes(buf, int(target))
+        self._transmit(buf, _target_of(msg))
+
+    def send_batch(self, msgs: list[Message]) -> None:
+        """Send several messages as few datagrams as possible.
+
+        Several MAVLink frames in one datagram are valid (pymavlink, MAVProxy and
+        ArduPilot parse a datagram as a byte stream). Frames for the same
+        destination are concatenated in order, up to :data:`MAX_DATAGRAM_BYTES`
+        per datagram; each frame is still its own tlog record.
+        """
+        if self.closed:
+            raise LinkError(f"{self.url}: link is closed")
+        groups: dict[int, bytearray] = {}
+        for msg in msgs:
+            buf = self.pack(msg)
+            self._log(buf, sent=True)
+            target = self._route_key(_target_of(msg))
+            cur = groups.get(target)
+            if cur is not None and len(cur) + len(buf) > MAX_DATAGRAM_BYTES:
+                self._transmit(bytes(cur), target)
+                cur = None
+            if cur is None:
+                groups[target] = bytearray(buf)
+            else:
+                cur.extend(buf)
+        for target, data in groups.items():
+            if data:
+                self._transmit(bytes(data), target)
+
+    def _route_key(self, target_system: int) -> int:
+        """Messages with equal keys go to the same destinations (0 = broadcast)."""
+        return 0
+
+    def _transmit(self, data: bytes, target_system: int) -> None:
+        if self.tx_interceptor is not None:
+            self.tx_interceptor(data, target_system)
+        else:
+            self.send_bytes(data, target_system)
 
     def send_bytes(self, data: bytes, target_system: int = 0) -> None:
         """Send raw bytes (used for fault injection in tests)."""
         raise NotImplementedError
 
-    def _count_tx(self, nbytes: int) -> None:
-        self.stats.tx_packets += 1
-        self.stats.tx_bytes += nbytes
+    def _count_tx(self, data: bytes) -> None:
+        self.stats.tx_datagrams += 1
+        self.stats.tx_packets += count_frames(data)
+        self.stats.tx_bytes += len(data)
 
     def fileno(self) -> int:
         raise NotImplementedError
@@ -457,7 +615,12 @@ class UdpLink(Link):
                 continue
             except OSError:
                 return
-            self._ingest(data, addr)
+            self._receive(data, addr)
+
+    def _route_key(self, target_system: int) -> int:
+        if self._remote is not None:
+            return 0
+        return target_system if target_system and target_system in self.peers else 0
 
     def send_bytes(self, data: bytes, target_system: int = 0) -> None:
         if self._remote is not None:
@@ -472,7 +635,7 @@ class UdpLink(Link):
         for addr in dests:
             try:
                 self._sock.sendto(data, addr)
-                self._count_tx(len(data))
+                self._count_tx(data)
             except OSError:
                 self.stats.tx_dropped += 1
 
@@ -529,7 +692,7 @@ class TcpLink(Link):
                     self.stats.truncated += 1
                 self.close()
                 return
-            self._ingest(data, self._addr)
+            self._receive(data, self._addr)
 
     def _flush(self) -> None:
         while self._out:
@@ -548,7 +711,7 @@ class TcpLink(Link):
             self.stats.tx_dropped += 1
             return
         self._out += data
-        self._count_tx(len(data))
+        self._count_tx(data)
         self._flush()
 
     def fileno(self) -> int:
@@ -584,7 +747,7 @@ class MemLink(Link):
                 data = self._rx.recv(65535)
             except (BlockingIOError, InterruptedError):
                 return
-            self._ingest(data, self.name)
+            self._receive(data, self.name)
 
     def send_bytes(self, data: bytes, target_system: int = 0) -> None:
         others = [e for e in _MemBus.buses.get(self.name, []) if e is not self]
@@ -594,7 +757,7 @@ class MemLink(Link):
         for e in others:
             try:
                 e._wx.send(data)
-                self._count_tx(len(data))
+                self._count_tx(data)
             except OSError:
                 self.stats.tx_dropped += 1
 
