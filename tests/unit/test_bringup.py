@@ -1,0 +1,232 @@
+"""Bring-up state machine (ground_station/bringup.py) and the arduplane profile it flies."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+
+from ground_station.bringup import Bringup, Phase
+from muav_core.config import FleetConfig, GcsConfig, Wind, paper_scenario
+from muav_core.mavlink import translate as tr
+from sim_vehicles.aircraft import Aircraft
+from sim_vehicles.profiles import PREARM_S, ArduPlaneAircraft
+from tests.fleet_helpers import acks, wire
+
+SC = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
+H = tr.CMD_GUIDED_CHANGE_HEADING
+
+
+def _plane(sc: Any = SC) -> ArduPlaneAircraft:
+    ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
+    assert isinstance(ac, ArduPlaneAircraft)
+    return ac
+
+
+class World:
+    """One emulated ArduPlane driven the way the fleet drives it, plus what it sent."""
+
+    def __init__(self, ac: ArduPlaneAircraft) -> None:
+        self.ac = ac
+        self.t_s = 0.0
+        self.sent: list[Any] = []
+
+    def run_to(self, t_end_s: float) -> list[Any]:
+        """Every event (epochs, guidance, streams) up to ``t_end_s``; returns the messages."""
+        ac = self.ac
+        out: list[Any] = []
+        while True:
+            t_epoch = (ac.epoch_k + 1) * ac.dt_s
+            t_ev = min(ac.next_control_s(), ac.next_stream_s())
+            t = min(t_epoch, t_ev)
+            if t > t_end_s + 1e-9:
+                break
+            if t_epoch <= t_ev + 1e-9:
+                ac.begin_epoch(ac.epoch_k + 1)
+            out += ac.check_failsafe(t)
+            if ac.next_control_s() <= t + 1e-9:
+                ac.control(t)
+            if ac.next_stream_s() <= t + 1e-9:
+                out += ac.due_streams(t)
+        self.t_s = t_end_s
+        self.sent += out
+        return out
+
+    def send(self, msg: Any, sysid: int = 255) -> list[Any]:
+        return self.ac.handle(wire(msg, sysid), self.t_s)
+
+
+def _texts(msgs: list[Any]) -> list[str]:
+    return [tr.parse_statustext(m)[1] for m in msgs if m.get_type() == "STATUSTEXT"]
+
+
+# ----------------------------------------------------------------------------- the profile
+
+
+def test_starts_on_the_ground_and_arming_fails_until_prearm() -> None:
+    w = World(_plane())
+    msgs = w.run_to(2.0)
+    gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert gpi and all(not tr.fix_and_height(wire(m, 1))[0] for m in gpi)  # no fix yet
+    hb = tr.parse_heartbeat(wire([m for m in msgs if m.get_type() == "HEARTBEAT"][-1], 1))
+    assert hb.custom_mode == tr.PlaneMode.MANUAL and not hb.armed
+    w.run_to(10.0)
+    replies = w.send(tr.arm_command(1, True))
+    assert acks(replies) == [(tr.CMD_ARM_DISARM, tr.RESULT_FAILED)]
+    assert any(t.startswith("Arm: ") for t in _texts(replies))
+    sys_status = [m for m in w.sent if m.get_type() == "SYS_STATUS"]
+    assert not tr.parse_sys_status(wire(sys_status[-1], 1)).prearm_ok
+    w.run_to(PREARM_S + 1.0)
+    sys_status = [m for m in w.sent if m.get_type() == "SYS_STATUS"]
+    assert tr.parse_sys_status(wire(sys_status[-1], 1)).prearm_ok
+    assert acks(w.send(tr.arm_command(1, True))) == [(tr.CMD_ARM_DISARM, tr.RESULT_ACCEPTED)]
+    # Parked, even in wind, and still not moving while armed on the ground in MANUAL.
+    assert w.ac.state.north_m == SC.vehicles[0].north_m
+
+
+def test_parked_aircraft_does_not_drift_in_wind() -> None:
+    w = World(_plane(SC.replace(wind=Wind(vn_mps=5.0, ve_mps=-3.0))))
+    msgs = w.run_to(8.0)
+    last = tr.parse_global_position(
+        wire([m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"][-1], 1), SC.base.origin)
+    assert last.north_m == pytest.approx(SC.vehicles[0].north_m, abs=0.02)
+    assert last.vn_mps == 0.0 and last.ve_mps == 0.0
+
+
+def test_mode_before_prearm_is_overridden_back_to_manual() -> None:
+    w = World(_plane())
+    w.run_to(1.7)
+    assert acks(w.send(tr.do_set_mode_command(1, tr.PlaneMode.GUIDED))) == [
+        (tr.CMD_DO_SET_MODE, tr.RESULT_ACCEPTED)]  # fmt: skip
+    assert w.ac.mode == tr.PlaneMode.GUIDED
+    w.run_to(3.0)
+    assert w.ac.mode == tr.PlaneMode.MANUAL and w.ac.counters["mode_overridden"] == 1
+
+
+def test_heading_refusals_and_modes_by_set_mode() -> None:
+    w = World(_plane())
+    w.run_to(PREARM_S + 1)
+    assert acks(w.send(tr.heading_command_long(1, 1.0, 10.0))) == [(H, tr.RESULT_FAILED)]
+    sm = w.send(tr.set_mode_msg(1, tr.PlaneMode.GUIDED))
+    assert acks(sm) == [(11, tr.RESULT_ACCEPTED)] and w.ac.mode == tr.PlaneMode.GUIDED
+    assert acks(w.send(tr.command_long(1, H, (3.0, 90.0, 10.0)))) == [(H, tr.RESULT_DENIED)]
+    assert acks(w.send(tr.command_long(1, H, (1.0, 360.0, 10.0)))) == [(H, tr.RESULT_DENIED)]
+    assert acks(w.send(tr.set_mode_msg(1, 99))) == [(11, tr.RESULT_FAILED)]
+    assert acks(w.send(tr.command_long(1, 31999, ()))) == [(31999, tr.RESULT_UNSUPPORTED)]
+
+
+def test_takeoff_climbs_40_m_in_about_7_s_then_guided_holds_heading_until_mode_change() -> None:
+    w = World(_plane())
+    w.run_to(PREARM_S + 0.5)
+    (pv,) = w.send(tr.param_set_msg(1, "TKOFF_ALT", 40.0))
+    assert pv.get_type() == "PARAM_VALUE" and tr.param_name(wire(pv, 1)) == "TKOFF_ALT"
+    assert w.send(tr.param_set_msg(1, "NO_SUCH_PARAM", 1.0)) == []
+    w.send(tr.arm_command(1, True))
+    w.send(tr.do_set_mode_command(1, tr.PlaneMode.TAKEOFF))
+    t_roll = math.ceil(w.t_s)  # the take-off run starts at the next epoch
+    w.run_to(t_roll + 6.5)
+    assert 35.0 < w.ac.height_at(w.t_s) < 40.0
+    w.run_to(t_roll + 8.0)
+    assert w.ac.height_at(w.t_s) == 40.0 and "Takeoff complete at 40.0m" in _texts(w.sent)
+    assert w.ac.mode == tr.PlaneMode.TAKEOFF
+    assert acks(w.send(tr.change_altitude_command_int(1, 100.0))) == [
+        (tr.CMD_GUIDED_CHANGE_ALTITUDE, tr.RESULT_FAILED)]  # fmt: skip
+    w.send(tr.do_set_mode_command(1, tr.PlaneMode.GUIDED))
+    assert acks(w.send(tr.change_altitude_command_int(1, 0.0))) == [
+        (tr.CMD_GUIDED_CHANGE_ALTITUDE, tr.RESULT_DENIED)]  # fmt: skip
+    assert acks(w.send(tr.change_altitude_command_int(1, 100.0))) == [
+        (tr.CMD_GUIDED_CHANGE_ALTITUDE, tr.RESULT_ACCEPTED)]  # fmt: skip
+    assert acks(w.send(tr.heading_command_long(1, math.pi / 2, 10.0))) == [(H, 0)]
+    w.run_to(w.t_s + 20.0)
+    assert w.ac.state.heading_rad == pytest.approx(math.pi / 2, abs=1e-3)
+    assert w.ac.height_at(w.t_s) == pytest.approx(100.0)
+    w.send(tr.do_set_mode_command(1, tr.PlaneMode.LOITER))
+    w.send(tr.do_set_mode_command(1, tr.PlaneMode.GUIDED))
+    assert w.ac.guided_heading_rad is None  # dropped: the ground station must restate it
+
+
+@pytest.mark.parametrize(("action", "mode"), [(0, tr.PlaneMode.GUIDED), (1, tr.PlaneMode.RTL),
+                                              (2, tr.PlaneMode.FBWA)])  # fmt: skip
+def test_gcs_failsafe_follows_fs_params(action: int, mode: int) -> None:
+    w = World(_plane())
+    w.run_to(PREARM_S + 0.5)
+    w.send(tr.gcs_heartbeat_msg())
+    w.send(tr.arm_command(1, True))
+    w.send(tr.do_set_mode_command(1, tr.PlaneMode.GUIDED))
+    w.run_to(40.0)  # FS_GCS_ENABL = 0 (default): no failsafe however long
+    assert not w.ac.failsafe
+    w.send(tr.param_set_msg(1, "FS_GCS_ENABL", 1.0))
+    w.send(tr.param_set_msg(1, "FS_LONG_ACTN", float(action)))
+    w.send(tr.gcs_heartbeat_msg())
+    w.send(tr.heading_command_long(1, 1.0, 10.0))  # COMMAND_* do not reset the timer
+    w.run_to(44.0)
+    assert not w.ac.failsafe
+    w.run_to(46.5)
+    assert w.ac.failsafe and w.ac.mode == mode
+    cleared = w.send(tr.gcs_heartbeat_msg())
+    assert "GCS Failsafe Cleared" in _texts(cleared) and w.ac.mode == mode
+
+
+# ----------------------------------------------------------------------------- the bring-up
+
+
+def _drive(bu: Bringup, w: World, t_end_s: float, now0: float = 0.0) -> None:
+    """Shuttle messages between the bring-up and the aircraft; host time = vehicle time."""
+    out = bu.start(now0)
+    while w.t_s < t_end_s and not bu.ready:
+        for m in out:
+            for r in w.send(m):
+                bu_out = bu.on_message(wire(r, 1, 1), w.t_s)
+                out_next = bu_out
+                out += out_next
+        out = []
+        for m in w.run_to(w.t_s + 0.1):
+            out += bu.on_message(wire(m, 1, 1), w.t_s)
+        out += bu.poll(w.t_s)
+
+
+def test_bringup_takes_the_emulated_arduplane_to_guided() -> None:
+    w = World(_plane())
+    bu = Bringup(1, GcsConfig(), takeoff_alt_m=40.0, cruise_alt_m=100.0)
+    _drive(bu, w, 80.0)
+    assert bu.phase is Phase.READY, bu.events
+    assert w.ac.mode == tr.PlaneMode.GUIDED and w.ac.armed and w.ac.airborne
+    assert w.ac.params["TKOFF_ALT"] == 40.0 and w.ac.counters["arm_failed"] == 0
+    assert [a for a in bu.acks if a[1] != tr.RESULT_ACCEPTED] == []
+    assert [c for c, _ in bu.acks] == [511, 511, 400, 176, 176, 43001]
+    assert w.ac.streams[33].interval_s == pytest.approx(0.1)
+    assert [e for e in bu.events if "->" in e][-1] == "altitude -> ready"
+
+
+def _ack(command: int, result: int, target: int = 255) -> Any:
+    return wire(tr.command_ack_msg(command, result, target, 190), 1, 1)
+
+
+def test_bringup_falls_back_to_request_data_stream_and_retries_refusals() -> None:
+    bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0)
+    first = bu.start(0.0)
+    assert [m.command for m in first] == [511, 511]
+    assert bu.on_message(_ack(511, tr.RESULT_ACCEPTED, target=254), 0.1) == []  # not ours
+    assert bu.poll(0.5) == []
+    assert [m.get_type() for m in bu.poll(1.0)] == ["COMMAND_LONG"] * 2
+    out = bu.on_message(_ack(511, tr.RESULT_UNSUPPORTED), 1.1)
+    assert [m.get_type() for m in out] == ["REQUEST_DATA_STREAM"] * 2
+    assert bu.phase is Phase.FIX and bu.fallback_streams
+    bu.phase = Phase.ARM
+    assert bu.on_message(_ack(400, tr.RESULT_FAILED), 2.0) == [] and bu.phase is Phase.ARM
+    assert [m.command for m in bu.poll(3.5)] == [400]  # re-sent after retry_s
+    assert bu.poll(None) == []  # replay never re-sends
+    out = bu.on_message(_ack(400, tr.RESULT_ACCEPTED), 3.6)
+    assert bu.phase is Phase.TAKEOFF and [(m.command, m.param2) for m in out] == [(176, 13.0)]
+    bu.on_message(_ack(176, tr.RESULT_UNSUPPORTED), 3.7)
+    assert bu.phase is Phase.FAILED and not bu.ready
+
+
+def test_bringup_without_an_answer_to_set_message_interval_falls_back() -> None:
+    bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0)
+    bu.start(0.0)
+    bu.poll(1.0)
+    bu.poll(2.0)
+    out = bu.poll(3.0)
+    assert [m.get_type() for m in out] == ["REQUEST_DATA_STREAM"] * 2 and bu.phase is Phase.FIX
