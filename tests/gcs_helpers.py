@@ -192,12 +192,14 @@ def radar_msg(
 def fleet_process(
     gcs_port: int, clock: str = "lockstep", duration_s: float = 60.0, speedup: float = 10.0,
     seed: int = 0, scenario: str = "paper", start_timeout_s: float = 20.0,
+    extra: list[str] | None = None,
 ) -> Iterator[subprocess.Popen[str]]:
-    """``muav vehicles`` sending to 127.0.0.1:gcs_port; always killed on exit."""
+    """``muav vehicles`` sending to 127.0.0.1:gcs_port (plus ``extra`` flags); always killed."""
     from ground_station.cli import fleet_command
 
     cmd = fleet_command(scenario, gcs_port, clock, seed, speedup)
     cmd += ["--duration", str(duration_s), "--quiet", "--start-timeout", str(start_timeout_s)]
+    cmd += extra or []
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         yield proc
