@@ -56,3 +56,45 @@ def test_base_image_is_a_build_argument(monkeypatch):
     monkeypatch.setenv("MUAV_BASE_IMAGE", "localhost/muav-base:bookworm")
     cfg = _config()
     assert cfg["services"]["gcs"]["build"]["args"]["BASE_IMAGE"] == "localhost/muav-base:bookworm"
+
+
+def _arg(cmd: list[str], flag: str) -> list[str]:
+    return [cmd[i + 1] for i, a in enumerate(cmd) if a == flag]
+
+
+def test_sitl_profile_is_consistent():
+    from muav_core.config import paper_scenario
+
+    services = _config("sitl")["services"]
+    assert {"gcs", "vehicles", "sitl1", "sitl2", "radar", "gcs-sitl"} <= set(services)
+    # Only `--profile sitl` starts them (docker-compose 1.29's `config` lists every service).
+    for name in ("sitl1", "sitl2", "radar", "gcs-sitl"):
+        assert services[name]["profiles"] == ["sitl"]
+    assert "profiles" not in services["gcs"] and "profiles" not in services["vehicles"]
+    parser = build_parser()
+    for name in ("radar", "gcs-sitl"):  # every muav service parses with muav's own parser
+        ns = parser.parse_args(services[name]["command"])
+        assert ns.command == name.split("-")[0]
+    base = paper_scenario().base
+    serial: dict[int, list[int]] = {}
+    for i, name in enumerate(("sitl1", "sitl2")):
+        svc = services[name]
+        assert svc["build"]["dockerfile"] == "Dockerfile.sitl" and svc["profiles"] == ["sitl"]
+        assert (REPO / "docker" / svc["build"]["dockerfile"]).exists()
+        cmd = svc["command"]
+        inst = int(next(a for a in cmd if a.startswith("-I"))[2:])
+        assert inst == i
+        assert _arg(cmd, "--sysid") == [str(i + 1)]
+        lat, lon, alt, _hdg = (float(v) for v in _arg(cmd, "--home")[0].split(","))
+        assert (lat, lon, alt) == base.origin  # home at the scenario's base origin
+        serial[i + 1] = [5760 + 10 * inst, 5762 + 10 * inst]  # SERIAL0, SERIAL1
+    gcs = services["gcs-sitl"]["command"]
+    radar = services["radar"]["command"]
+    # The ground station takes each instance's SERIAL0, the payload its SERIAL1.
+    assert _arg(gcs, "--vehicle")[:2] == [f"tcp:sitl{s}:{serial[s][0]}" for s in (1, 2)]
+    assert _arg(radar, "--vehicle") == [f"tcp:sitl{s}:{serial[s][1]}" for s in (1, 2)]
+    # The payload sends into the ground station's own listening link.
+    inlet = _arg(gcs, "--vehicle")[2]
+    assert inlet.startswith("udpin:")
+    assert _arg(radar, "--out-link") == [f"udpout:gcs-sitl:{inlet.rsplit(':', 1)[1]}"]
+    assert _arg(gcs, "--scenario") == _arg(radar, "--scenario")
