@@ -170,6 +170,7 @@ class GroundStation:
         # takes measurements of one instant, whatever grid the senders keep.
         self._open: dict[int, _Epoch] = {}
         self._last_usec = -1
+        self._planned: dict[int, frozenset[int]] = {}
         self._last_hb_vehicle_s = -math.inf
         self._last_hb_host_s = -math.inf
         self._next_silence_check_s = -math.inf
@@ -288,7 +289,10 @@ class GroundStation:
             return []
         usec = int(msg.time_usec)
         if usec <= self._last_usec:
-            self.counters.stale += 1  # its epoch (or a later one) was already planned
+            if ac.sysid in self._planned.get(usec, ()):
+                self.counters.duplicates += 1  # a copy of one already applied
+            else:
+                self.counters.stale += 1  # its epoch (or a later one) was already planned
             return []
         ep = self._open.get(usec)
         if ep is None:
@@ -427,6 +431,11 @@ class GroundStation:
     def _tick(self, ep: _Epoch, host_s: float | None) -> list[Outbound]:
         del self._open[ep.usec]
         self._last_usec = max(self._last_usec, ep.usec)
+        # Who was applied at the latest instants: a duplicated datagram arriving after
+        # its epoch's tick is then counted as a duplicate, not as a late measurement.
+        self._planned[ep.usec] = frozenset(ep.meas)
+        while len(self._planned) > 32:
+            del self._planned[min(self._planned)]
         # Older epochs than this one can no longer be planned: their late measurements are stale.
         for u in [u for u in self._open if u < ep.usec]:
             self.counters.stale += len(self._open.pop(u).meas)
