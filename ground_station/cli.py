@@ -35,6 +35,8 @@ def register(sub: Any) -> None:
     src.add_argument("--vehicle", action="append", default=None, metavar="URL",
                      help="one link per aircraft (repeat), e.g. udpout:127.0.0.1:14551")
     g.add_argument("--tlog", type=Path, default=None, help="tlog file (default OUT/gcs.tlog)")
+    g.add_argument("--resume", type=Path, default=None, metavar="TLOG",
+                   help="after a crash: replay a previous run's tlog and continue its track")
     g.add_argument("--max-wall", type=float, default=math.inf, metavar="S",
                    help="stop after S seconds of wall time")
     g.add_argument("--idle-timeout", type=float, default=10.0, metavar="S",
@@ -135,6 +137,12 @@ def run_station(
                            announce=bool(getattr(args, "vehicle", None)))
     truth = None if args.no_truth else make_truth(scenario, seed, extra_steps=max(2, steps))
     st = GroundStation(scenario, config, clock=_clock(args.clock), truth=truth)
+    resume = getattr(args, "resume", None)
+    if resume is not None:
+        if not Path(resume).exists():
+            raise SystemExit(f"muav {cmd}: --resume {resume}: no such file")
+        # read_tlog stops cleanly at a record cut off by the crash.
+        st.adopt_track(check(resume, scenario, config, truth).station)
     out_dir: Path = args.out
     out_dir.mkdir(parents=True, exist_ok=True)
     tlog_path: Path = getattr(args, "tlog", None) or out_dir / "gcs.tlog"

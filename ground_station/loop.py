@@ -496,6 +496,17 @@ class GroundStation:
         self.counters.commands += 1
         return [Outbound(ac.sysid, msg)]
 
+    def adopt_track(self, other: GroundStation) -> None:
+        """Continue ``other``'s track: its tracker, previous commands and planned epochs.
+
+        A ground station restarted after a crash (``muav gcs --resume TLOG``) replays the
+        dead one's tlog into ``other`` and carries on from its estimate, instead of a
+        prior drawn at t = 0 that, predicted to the present, the gates may never accept.
+        """
+        self.tracker = other.tracker
+        self.prev_cmd = dict(other.prev_cmd)
+        self._last_usec = max(self._last_usec, other._last_usec)
+
     # ------------------------------------------------------------------ reporting
     def status_line(self) -> str:
         """One line: vehicle time, aircraft and link health, trace P, planner time."""
