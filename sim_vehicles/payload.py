@@ -56,6 +56,7 @@ from muav_core import world
 from muav_core.config import Scenario, load_scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, open_link, wait_readable
+from muav_core.mavlink.signing import Signer, SigningKeyError, load_key
 from muav_core.types import RadarMeasurement
 
 log = logging.getLogger("muav.radar")
@@ -228,15 +229,21 @@ class RadarPayload:
 class Sender:
     """Packs each message as (aircraft sysid, payload component) and sends it on ``link``."""
 
-    def __init__(self, link: Link) -> None:
+    def __init__(self, link: Link, signing_key: bytes | None = None) -> None:
         self.link = link
         self._packers: dict[int, Any] = {}
+        self._signer = Signer(signing_key) if signing_key is not None else None
 
     def send(self, sysid: int, msg: Message) -> None:
         p = self._packers.get(sysid)
         if p is None:
             p = self._packers[sysid] = tr.mav.MAVLink(None, srcSystem=sysid,
                                                       srcComponent=PAYLOAD_COMPID)  # fmt: skip
+            if self._signer is not None:  # --signing-key: a stream of our own per sysid
+                p.signing.secret_key = self._signer.key
+                p.signing.sign_outgoing = True
+        if self._signer is not None:
+            p.signing.timestamp = self._signer.next_timestamp()
         self.link.send_bytes(bytes(msg.pack(p)))
 
 
@@ -250,8 +257,12 @@ def run(
     max_wall_s: float = math.inf,
     duration_s: float = math.inf,
     stop: threading.Event | None = None,
+    signing_key: bytes | None = None,
 ) -> dict[str, Any]:
-    """Serve until ``stop``, ``max_wall_s`` wall seconds or ``duration_s`` of any boot clock."""
+    """Serve until ``stop``, ``max_wall_s`` wall seconds or ``duration_s`` of any boot clock.
+
+    With ``signing_key`` every link signs and verifies (MAVLink 2 signing).
+    """
     stop = stop or threading.Event()
     payload = RadarPayload(scenario, seed, max_gap_s)
     links: list[Link] = []
@@ -262,7 +273,10 @@ def run(
         out = open_link(out_url, source_system=PAYLOAD_SYSID_TO_AIRCRAFT,
                         source_component=PAYLOAD_COMPID)  # fmt: skip
         links.append(out)
-        sender = Sender(out)
+        if signing_key is not None:
+            for lk in links:
+                lk.setup_signing(signing_key)
+        sender = Sender(out, signing_key)
         t0 = time.monotonic()
         next_hb = t0
         latest_boot_s = 0.0
@@ -328,6 +342,8 @@ def register(sub: Any) -> None:
     p.add_argument("--max-wall", type=float, default=math.inf, metavar="S",
                    help="stop after S wall seconds")
     p.add_argument("--quiet", action="store_true", help="only warnings on stderr")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing on every link: 32 raw bytes or a passphrase")
     p.set_defaults(func=_main)  # fmt: skip
 
 
@@ -349,7 +365,14 @@ def _main(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
     log.info("radar payload for %s -> %s, seed %d", ", ".join(args.vehicle), args.out_link, seed)
+    key = None
+    if args.signing_key:
+        try:
+            key = load_key(args.signing_key)
+        except SigningKeyError as exc:
+            print(f"muav radar: --signing-key {exc}", file=sys.stderr)
+            return 2
     report = run(scenario, args.vehicle, args.out_link, seed, args.position_hz, args.max_gap,
-                 args.max_wall, args.duration, stop)  # fmt: skip
+                 args.max_wall, args.duration, stop, signing_key=key)  # fmt: skip
     print(json.dumps({"aircraft": report}, sort_keys=True))
     return 0

@@ -216,3 +216,18 @@ def test_batched_datagram_of_signed_frames() -> None:
         got = _drain(gcs, 3)
         assert [m.get_type() for m in got] == ["HEARTBEAT", "SYSTEM_TIME", "STATUSTEXT"]
         assert ac.stats.tx_datagrams == 1 and ac.stats.tx_packets == 3
+
+
+def test_radar_payload_signs_what_it_sends_for_each_aircraft() -> None:
+    from sim_vehicles.payload import PAYLOAD_COMPID, Sender
+
+    url = _bus()
+    with links.open_link(url, 255, 190) as gcs, links.open_link(url, 254, PAYLOAD_COMPID) as out:
+        gcs.setup_signing(KEY)
+        sender = Sender(out, KEY)
+        for sysid in (1, 2, 1):
+            sender.send(sysid, tr.statustext_msg("radar"))
+        got = _drain(gcs, 3)
+        assert [m.get_srcSystem() for m in got] == [1, 2, 1] and gcs.stats.rejected == 0
+        Sender(out).send(1, tr.statustext_msg("unsigned"))  # without the key: rejected
+        assert _settle(gcs) == [] and gcs.stats.unsigned == 1
