@@ -26,7 +26,7 @@ Timing (fixed design)
   linearly. A sample exactly at ``t_k`` is used as it is. An epoch whose
   bracket is longer than ``max_gap_s`` is skipped (counted), as is any epoch
   before the first position fix (lat = lon = 0) or across a reboot (the boot
-  clock going back).
+  clock going back). A sample whose lat/lon is not on Earth is dropped (counted).
 * Positions come from lat/lon/alt through :mod:`muav_core.mavlink.translate`
   about the scenario's base origin (the local NED frame), velocities from
   vx/vy/vz.
@@ -124,6 +124,7 @@ class ReceiverTrack:
     emitted: int = 0
     gaps: int = 0
     reboots: int = 0
+    bad: int = 0
     stream_accepted: bool = False
     next_request_host_s: float = -math.inf
     offsets_s: list[float] = field(default_factory=list)
@@ -171,6 +172,12 @@ class RadarPayload:
             tk.no_fix += 1
             return []
         gp = tr.parse_global_position(msg, self.scenario.base.origin)
+        fields = (gp.north_m, gp.east_m, gp.down_m, gp.vn_mps, gp.ve_mps, gp.vd_mps)
+        if not (abs(gp.lat_deg) <= 90.0 and abs(gp.lon_deg) <= 180.0) or not all(
+            math.isfinite(v) for v in fields
+        ):
+            tk.bad += 1  # not a position on Earth: never measured from
+            return []
         b = Sample(gp.t_boot_s, gp.north_m, gp.east_m, gp.down_m, gp.vn_mps, gp.ve_mps,
                    gp.vd_mps)  # fmt: skip
         tk.samples += 1
@@ -217,7 +224,7 @@ class RadarPayload:
             if ref is not None and tk.offsets_s and ref.offsets_s:
                 off = min(tk.offsets_s) - min(ref.offsets_s)
             out[str(s)] = {"samples": tk.samples, "emitted": tk.emitted, "gaps": tk.gaps,
-                           "no_fix": tk.no_fix, "reboots": tk.reboots,
+                           "no_fix": tk.no_fix, "reboots": tk.reboots, "bad": tk.bad,
                            "stream_accepted": tk.stream_accepted,
                            "boot_offset_s": off}  # fmt: skip
         return out
