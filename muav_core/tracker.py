@@ -9,7 +9,8 @@ Rejection, never silent: before the joint update every measurement is checked
 and, if bad, counted by reason in :attr:`Tracker.rejected` and reported:
 
 ``non_finite``
-    any non-finite field, or a non-positive noise standard deviation;
+    any non-finite field, a non-positive noise standard deviation, or one whose
+    variance overflows;
 ``duplicate``
     a second measurement from the same receiver at the same epoch;
 ``stale``
@@ -62,7 +63,13 @@ def _is_finite(m: RadarMeasurement) -> bool:
         m.rx_vn_mps,
         m.rx_ve_mps,
     )
-    return all(math.isfinite(v) for v in vals) and m.range_std_m > 0 and m.range_rate_std_mps > 0
+    # Variances by multiplication: float ** raises OverflowError where * gives inf.
+    variances = (m.range_std_m * m.range_std_m, m.range_rate_std_mps * m.range_rate_std_mps)
+    return (
+        all(math.isfinite(v) for v in vals + variances)
+        and m.range_std_m > 0
+        and m.range_rate_std_mps > 0
+    )
 
 
 class Tracker:
@@ -189,9 +196,13 @@ class Tracker:
         y_r = np.array([m.range_m for m in unique]) - r_hat
         y_d = np.array([m.range_rate_mps for m in unique]) - rdot_hat
         gP, hP = g @ P, h @ P
-        s_rr = np.einsum("ij,ij->i", gP, g) + np.array([m.range_std_m**2 for m in unique])
+        s_rr = np.einsum("ij,ij->i", gP, g) + np.array(
+            [m.range_std_m * m.range_std_m for m in unique]
+        )
         s_rd = np.einsum("ij,ij->i", gP, h)
-        s_dd = np.einsum("ij,ij->i", hP, h) + np.array([m.range_rate_std_mps**2 for m in unique])
+        s_dd = np.einsum("ij,ij->i", hP, h) + np.array(
+            [m.range_rate_std_mps * m.range_rate_std_mps for m in unique]
+        )
         det = s_rr * s_dd - s_rd * s_rd
         with np.errstate(invalid="ignore", divide="ignore"):
             d2 = (s_dd * y_r * y_r - 2.0 * s_rd * y_r * y_d + s_rr * y_d * y_d) / det
@@ -209,7 +220,10 @@ class Tracker:
         z = np.concatenate([[m.range_m for m in accepted], [m.range_rate_mps for m in accepted]])
         R = np.diag(
             np.concatenate(
-                [[m.range_std_m**2 for m in accepted], [m.range_rate_std_mps**2 for m in accepted]]
+                [
+                    [m.range_std_m * m.range_std_m for m in accepted],
+                    [m.range_rate_std_mps * m.range_rate_std_mps for m in accepted],
+                ]
             )
         )
         self._ekf.update(

@@ -104,3 +104,11 @@ def test_chi2_gate_quantile():
     q = chi2_gate_2dof(0.99)
     assert 1 - math.exp(-q / 2) == pytest.approx(0.99)
     assert chi2_gate_2dof(1.0) == math.inf
+
+
+def test_overflowing_noise_is_rejected_not_raised(paper):
+    tr = Tracker.from_scenario(paper, 0)
+    good, other = _meas(paper, 0.0)
+    huge = dataclasses.replace(other, range_std_m=1e200)
+    rep = tr.update([good, huge])
+    assert rep.applied == (1,) and rep.rejected == ((2, "non_finite"),)
