@@ -225,7 +225,8 @@ def test_aircraft_handle_hostile_commands(kind: str, p: list[float], cmd: int, t
         r.pack(MAV.MAVLink(None, 1, 1))
     st_ = ac.state_at(0.9)
     assert all(math.isfinite(v) for v in (st_.north_m, st_.east_m, st_.heading_rad))
-    nonfinite = not all(math.isfinite(v) for v in p)
+    sent = p if kind == "long" else [p[0], p[1], p[2], p[3], p[6]]  # COMMAND_INT: x, y ints
+    nonfinite = not all(math.isfinite(v) for v in sent)
     if kind in ("long", "int") and nonfinite and tgt in (0, 1) and comp in (0, 1):
         assert ac.counters["non_finite"] == before["non_finite"] + 1
 
