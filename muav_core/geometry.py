@@ -57,10 +57,16 @@ def _ecef_to_geodetic(
     rho = math.hypot(x, y)
     lat = math.atan2(z, rho * (1.0 - _WGS84_E2))
     alt = 0.0
-    for _ in range(8):  # converges to < 1e-9 m in 3-4 iterations at aircraft altitudes
+    # Fixed-point iteration on latitude: at aircraft altitudes it contracts by ~e^2 per
+    # step, so it settles to the last bit in 3-4 steps; stop there (a fleet converts
+    # every GLOBAL_POSITION_INT), never after more than 8.
+    for _ in range(8):
         n = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * math.sin(lat) ** 2)
         alt = rho / math.cos(lat) - n
-        lat = math.atan2(z, rho * (1.0 - _WGS84_E2 * n / (n + alt)))
+        new_lat = math.atan2(z, rho * (1.0 - _WGS84_E2 * n / (n + alt)))
+        if new_lat == lat:
+            break
+        lat = new_lat
     return math.degrees(lat), math.degrees(lon), alt
 
 

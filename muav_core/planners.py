@@ -279,9 +279,13 @@ def _ml_headings(
     m = cfg.ml_samples
     t = np.arange(m) * (TWO_PI / m)
     N = team.n
-    base_info = costs.uav_information(problem, base_cmd)  # (N, 10)
+    # One call for the held headings (row 0) and the m samples (rows 1..m).
+    headings = np.empty((m + 1, N))
+    headings[0] = base_cmd
+    headings[1:] = t[:, None]
+    both = costs.uav_information(problem, headings)  # (m + 1, N, 10)
+    base_info, samples = both[0], both[1:]
     total = base_info.sum(axis=0)
-    samples = costs.uav_information(problem, np.broadcast_to(t[:, None], (m, N)))  # (m, N, 10)
     # Candidate j for aircraft i: all others at base, aircraft i at t_j.
     info = total[None, None, :] - base_info[None, :, :] + samples  # (m, N, 10)
     J = costs.objective_from_information(problem, info)  # (m, N)
