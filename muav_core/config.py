@@ -119,7 +119,9 @@ class FleetConfig:
 
     telemetry_hz: float = 10.0
     gcs_timeout_s: float = 5.0  # GCS-loss failsafe after this long without a GCS HEARTBEAT
-    profile: str = "guided"  # "guided": airborne in GUIDED; "arduplane": on the ground, MANUAL
+    # "guided": airborne in GUIDED; "arduplane": on the ground, MANUAL; "arduplane-notakeoff":
+    # the same without TAKEOFF mode (take off with a NAV_TAKEOFF mission in AUTO)
+    profile: str = "guided"
     heading_accel_mps2: float = 10.0  # param3 of GUIDED_CHANGE_HEADING
 
 
@@ -376,7 +378,8 @@ def _validate(s: Scenario) -> None:
     f = s.fleet
     _require(0 < f.telemetry_hz <= 100, "fleet.telemetry_hz", "must be in (0, 100]")
     _require(f.gcs_timeout_s > 0, "fleet.gcs_timeout_s", "must be positive")
-    _require(f.profile in ("guided", "arduplane"), "fleet.profile", "guided or arduplane")
+    _require(f.profile in ("guided", "arduplane", "arduplane-notakeoff"), "fleet.profile",
+             "guided, arduplane or arduplane-notakeoff")  # fmt: skip
     _require(f.heading_accel_mps2 > 0, "fleet.heading_accel_mps2", "must be positive")
     g = s.gcs
     _require(

@@ -148,8 +148,8 @@ class Aircraft:
 
     def __new__(cls, sysid: int, init: VehicleInit, scenario: Scenario, *args: Any,
                 **kwargs: Any) -> Aircraft:  # fmt: skip
-        """``fleet.profile = "arduplane"`` builds a ``profiles.ArduPlaneAircraft``."""
-        if cls is Aircraft and scenario.fleet.profile == "arduplane":
+        """``fleet.profile = "arduplane[-notakeoff]"`` builds a ``profiles.ArduPlaneAircraft``."""
+        if cls is Aircraft and scenario.fleet.profile in ("arduplane", "arduplane-notakeoff"):
             from sim_vehicles.profiles import ArduPlaneAircraft
 
             return super().__new__(ArduPlaneAircraft)

@@ -1,7 +1,9 @@
 """The ``arduplane`` profile: an emulated aircraft that starts like ArduPlane SITL.
 
 ``fleet.profile = "arduplane"`` makes :class:`sim_vehicles.aircraft.Aircraft`
-build an :class:`ArduPlaneAircraft` instead. It reproduces what NOTES.md records
+build an :class:`ArduPlaneAircraft` instead; ``"arduplane-notakeoff"`` builds the
+same aircraft without TAKEOFF mode (an ArduPlane build or vehicle that lacks it),
+which must take off with a NAV_TAKEOFF mission in AUTO. It reproduces what NOTES.md records
 of ArduPlane master under SITL for every step a ground station takes to get it
 flying, refusals included. The model never reads a clock: every time is the
 vehicle-clock ``t_s`` the world passes in (``t = 0`` is boot).
@@ -26,8 +28,29 @@ Commands
 * Arming (400, p1 = 1): FAILED with an ``Arm: ...`` STATUSTEXT until pre-arm
   passes (force-arm p2 = 2989 arms anyway); then ACCEPTED. Disarm in flight:
   FAILED unless forced (p2 = 21196).
-* Modes (SET_MODE, ``MAV_CMD_DO_SET_MODE`` p1 = 1): MANUAL, CIRCLE, FBWA, RTL,
-  LOITER, TAKEOFF, GUIDED; others FAILED. Any mode change drops the heading hold.
+* Modes (SET_MODE, ``MAV_CMD_DO_SET_MODE`` p1 = 1): MANUAL, CIRCLE, FBWA, AUTO,
+  RTL, LOITER, TAKEOFF (not in ``arduplane-notakeoff``), GUIDED; any other number
+  is answered as ArduPlane answers a mode it does not have: FAILED and a
+  ``No such mode N`` STATUSTEXT, the mode unchanged. Any mode change drops the
+  heading hold.
+* Mission upload (MissionItemProtocol): MISSION_COUNT n starts it (n = 0 clears;
+  n > :data:`MISSION_MAX_ITEMS` NO_SPACE; an upload from another sender in
+  progress DENIED; a fence/rally type UNSUPPORTED; the same sender restarts it),
+  then MISSION_REQUEST_INT for seq 0..n-1, each answered by MISSION_ITEM_INT, and
+  MISSION_ACK ACCEPTED after the last. An item out of sequence gets
+  INVALID_SEQUENCE (the upload goes on); from another sender DENIED; without an
+  upload ERROR; a frame other than GLOBAL[_INT] / GLOBAL_RELATIVE_ALT[_INT]
+  UNSUPPORTED_FRAME, a non-finite value INVALID, a command other than NAV_TAKEOFF
+  and NAV_LOITER_UNLIM after home UNSUPPORTED (the emulated subset): these abandon
+  the upload. The request is re-sent after :data:`MISSION_RESEND_S` without the
+  item and the upload cancelled (OPERATION_CANCELLED) after
+  :data:`MISSION_UPLOAD_TIMEOUT_S`. Item 0 is home whatever was sent.
+* AUTO runs the mission from item 1 (MISSION_CURRENT and a ``Mission: N ...``
+  STATUSTEXT per item): NAV_TAKEOFF, armed, climbs out like TAKEOFF mode to the
+  item's altitude, then ``Takeoff complete``, MISSION_ITEM_REACHED and the next
+  item; NAV_LOITER_UNLIM circles its location (lat = lon = 0: where the aircraft
+  is) at its altitude for ever; past the last item, or with no items beyond home,
+  "Mission complete, changing mode to RTL".
 * TAKEOFF, armed: at the next radar epoch the aircraft starts its take-off run at
   its scenario airspeed along its heading and climbs at
   :data:`TAKEOFF_CLIMB_MPS` (40 m in 7 s, as measured) to ``TKOFF_ALT``
@@ -58,12 +81,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from muav_core import vehicle
 from muav_core.config import Scenario, VehicleInit
-from muav_core.geometry import wrap_pi_scalar
+from muav_core.geometry import geodetic_to_ned, wrap_pi_scalar
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, UdpLink
 from muav_core.types import VehicleState
@@ -82,16 +105,38 @@ TAKEOFF_CLIMB_MPS = 40.0 / 7.0
 DEFAULT_STREAM_INTERVAL_S = 1.0
 FORCE_ARM_MAGIC = 2989.0
 TKOFF_ALT_DEFAULT_M = 50.0
+MISSION_MAX_ITEMS = 100
+"""Mission storage of the emulation (ArduPlane's depends on the board); more: NO_SPACE."""
+MISSION_RESEND_S = 1.0
+"""An upload's item request is re-sent after this long without the item (vehicle s)."""
+MISSION_UPLOAD_TIMEOUT_S = 8.0
+"""An upload without an item for this long is cancelled (MAV_MISSION_OPERATION_CANCELLED)."""
 
 _MODES = (
     tr.PlaneMode.MANUAL,
     tr.PlaneMode.CIRCLE,
     tr.PlaneMode.FBWA,
+    tr.PlaneMode.AUTO,
     tr.PlaneMode.RTL,
     tr.PlaneMode.LOITER,
     tr.PlaneMode.TAKEOFF,
     tr.PlaneMode.GUIDED,
 )
+_MISSION_FRAMES = (tr.FRAME_GLOBAL, tr.FRAME_GLOBAL_INT, tr.FRAME_GLOBAL_RELATIVE_ALT,
+                   tr.FRAME_GLOBAL_RELATIVE_ALT_INT)  # fmt: skip
+_RELATIVE_FRAMES = (tr.FRAME_GLOBAL_RELATIVE_ALT, tr.FRAME_GLOBAL_RELATIVE_ALT_INT)
+_ITEM_NAMES = {tr.CMD_NAV_TAKEOFF: "Takeoff", tr.CMD_NAV_LOITER_UNLIM: "LoiterUnlim"}
+
+
+@dataclass
+class _Upload:
+    """A mission upload in progress (MissionItemProtocol state)."""
+
+    sender: tuple[int, int]
+    count: int
+    items: list[tr.MissionItem] = field(default_factory=list)
+    last_rx_s: float = 0.0
+    last_request_s: float = 0.0
 _AUTO_MODES = (tr.PlaneMode.GUIDED, tr.PlaneMode.TAKEOFF, tr.PlaneMode.AUTO)
 
 
@@ -146,6 +191,13 @@ class ArduPlaneAircraft(base.Aircraft):
             s.interval_s = DEFAULT_STREAM_INTERVAL_S
         self.counters["arm_failed"] = 0
         self.counters["mode_overridden"] = 0
+        self.counters["mission_refused"] = 0
+        self.has_takeoff_mode = scenario.fleet.profile != "arduplane-notakeoff"
+        self._modes = tuple(m for m in _MODES
+                            if self.has_takeoff_mode or m != tr.PlaneMode.TAKEOFF)  # fmt: skip
+        self.mission: list[tr.MissionItem] = [tr.home_item(self.origin)]
+        self.mission_seq = 1  # the item AUTO starts (or resumes) at
+        self._upload: _Upload | None = None
 
     def _invalidate(self) -> None:
         """Forget any cached ``state_at`` (the chain or the ground/air state changed)."""
@@ -176,12 +228,29 @@ class ArduPlaneAircraft(base.Aircraft):
         super().begin_epoch(k)
         t = self.epoch_t_s
         self.alt_m = self.height_at(t)
-        if not self.airborne and self.armed and self.mode == tr.PlaneMode.TAKEOFF:
+        target_m = self._takeoff_target_m()
+        if not self.airborne and self.armed and target_m is not None:
             self.airborne = True
             self._S = replace(self._S, airspeed_mps=self.cruise_speed_mps)
             self._invalidate()
-            self._set_height_target(t, self.params["TKOFF_ALT"], TAKEOFF_CLIMB_MPS)
-            self.log.append(f"takeoff run at t={t:.1f}s to {self.params['TKOFF_ALT']:g} m")
+            self._set_height_target(t, target_m, TAKEOFF_CLIMB_MPS)
+            self.log.append(f"takeoff run at t={t:.1f}s to {target_m:g} m ({self.mode.name})")
+
+    def _takeoff_target_m(self) -> float | None:
+        """Take-off height [m above home] of TAKEOFF mode or of AUTO's NAV_TAKEOFF, else None."""
+        if self.mode == tr.PlaneMode.TAKEOFF:
+            return self.params["TKOFF_ALT"]
+        if self.mode == tr.PlaneMode.AUTO and self.mission_seq < len(self.mission):
+            item = self.mission[self.mission_seq]
+            if item.command == tr.CMD_NAV_TAKEOFF:
+                return self._item_height_m(item)
+        return None
+
+    def _item_height_m(self, item: tr.MissionItem) -> float:
+        return item.alt_m if item.frame in _RELATIVE_FRAMES else item.alt_m - self.origin[2]
+
+    def _climbing_out(self) -> bool:
+        return self.airborne and not self.takeoff_complete and self._takeoff_target_m() is not None
 
     # ------------------------------------------------------------------ guidance
 
@@ -189,7 +258,7 @@ class ArduPlaneAircraft(base.Aircraft):
         nxt = super().next_control_s()
         if self._revert_at_s is not None:
             nxt = min(nxt, self._revert_at_s)
-        if self.mode == tr.PlaneMode.TAKEOFF and self.airborne and not self.takeoff_complete:
+        if self._climbing_out():
             nxt = min(nxt, self._next_control_n * base.CONTROL_INTERVAL_S)
         return nxt
 
@@ -200,33 +269,86 @@ class ArduPlaneAircraft(base.Aircraft):
                 self.counters["mode_overridden"] += 1
                 super()._set_mode(tr.PlaneMode.MANUAL, t_s)
                 self._outbox.append(tr.statustext_msg("Mode MANUAL (RC mode channel)"))
-        if self.mode == tr.PlaneMode.TAKEOFF and self.airborne and not self.takeoff_complete:
+        target_m = self._takeoff_target_m()
+        if self._climbing_out() and target_m is not None:
             self._next_control_n = math.floor(t_s / base.CONTROL_INTERVAL_S + 1e-9) + 1
-            if self.height_at(t_s) >= self.params["TKOFF_ALT"] - 1e-6:
+            if self.height_at(t_s) >= target_m - 1e-6:
                 self.takeoff_complete = True
                 st = self.state_at(t_s)
                 self.loiter_center = (st.north_m, st.east_m)
                 self._outbox.append(tr.statustext_msg("Takeoff complete at "
                                                       f"{self.height_at(t_s):.1f}m"))  # fmt: skip
                 self.log.append("takeoff complete")
+                if self.mode == tr.PlaneMode.AUTO:
+                    self._outbox.append(tr.mission_item_reached_msg(self.mission_seq))
+                    self._next_item(t_s)
             return  # climbing out: wings level on the take-off heading
         super().control(t_s)
 
     def _set_mode(self, mode: int, t_s: float) -> None:
         super()._set_mode(mode, t_s)
         if self.mode == tr.PlaneMode.TAKEOFF:
-            self.loiter_center = None  # climb out straight; circle once at altitude
-            self.takeoff_complete = False
-            self.set_command(t_s, self.state_at(t_s).heading_rad)
+            self._climb_out(t_s)
         if self.mode in (tr.PlaneMode.GUIDED, tr.PlaneMode.LOITER, tr.PlaneMode.CIRCLE):
             self._set_height_target(t_s, self.height_at(t_s), TAKEOFF_CLIMB_MPS)  # hold
+        if self.mode == tr.PlaneMode.AUTO:
+            if len(self.mission) <= 1:
+                self._mission_complete(t_s)  # nothing but home
+            else:
+                self._start_item(min(self.mission_seq, len(self.mission) - 1), t_s)
+
+    def _climb_out(self, t_s: float) -> None:
+        """Climb out straight on the current heading; circle once at altitude."""
+        self.loiter_center = None
+        self.takeoff_complete = False
+        self.set_command(t_s, self.state_at(t_s).heading_rad)
+
+    # ------------------------------------------------------------------ AUTO
+
+    def _start_item(self, seq: int, t_s: float) -> None:
+        """Begin executing mission item ``seq`` in AUTO (NAV_TAKEOFF or NAV_LOITER_UNLIM)."""
+        self.mission_seq = seq
+        item = self.mission[seq]
+        self._outbox.append(tr.mission_current_msg(seq, len(self.mission) - 1))
+        name = _ITEM_NAMES.get(item.command, str(item.command))
+        self._outbox.append(tr.statustext_msg(f"Mission: {seq} {name}"))
+        height_m = self._item_height_m(item)
+        if item.command == tr.CMD_NAV_TAKEOFF:
+            self._climb_out(t_s)
+            if self.airborne:  # already flying: climb to the item's height from here
+                self._set_height_target(t_s, height_m, TAKEOFF_CLIMB_MPS)
+            return
+        st = self.state_at(t_s)
+        center = (st.north_m, st.east_m)
+        if not (item.lat_deg == 0.0 and item.lon_deg == 0.0):
+            n, e, _d = geodetic_to_ned(item.lat_deg, item.lon_deg, self.origin[2], self.origin)
+            center = (n, e)
+        self.loiter_center = center  # NAV_LOITER_UNLIM: circle there for ever
+        if self.airborne:
+            self._set_height_target(t_s, height_m, TAKEOFF_CLIMB_MPS)
+
+    def _next_item(self, t_s: float) -> None:
+        if self.mission_seq + 1 < len(self.mission):
+            self._start_item(self.mission_seq + 1, t_s)
+        else:
+            self._mission_complete(t_s)
+
+    def _mission_complete(self, t_s: float) -> None:
+        self._outbox.append(tr.statustext_msg("Mission complete, changing mode to RTL"))
+        self.mission_seq = 1
+        self._set_mode(tr.PlaneMode.RTL, t_s)
+        self._set_height_target(t_s, self.height_at(t_s), TAKEOFF_CLIMB_MPS)
 
     def _mode_result(self, mode_f: float, t_s: float) -> int:
         if not math.isfinite(mode_f):
             self.counters["non_finite"] += 1
             return tr.RESULT_DENIED
         mode = int(mode_f)
-        if mode != mode_f or mode not in _MODES:
+        if mode != mode_f:
+            return tr.RESULT_FAILED
+        if mode not in self._modes:
+            # ArduPlane's answer to a mode number it does not have (notify_no_such_mode).
+            self._outbox.append(tr.statustext_msg(f"No such mode {mode}", tr.SEVERITY_WARNING))
             return tr.RESULT_FAILED
         if mode != self.mode:
             self._set_mode(mode, t_s)
@@ -237,6 +359,7 @@ class ArduPlaneAircraft(base.Aircraft):
     # ------------------------------------------------------------------ failsafe
 
     def check_failsafe(self, t_s: float) -> list[Message]:
+        self._mission_tick(t_s)
         out, self._outbox = self._outbox, []
         if self.params["FS_GCS_ENABL"] < 1.0 or not self.armed:
             return out
@@ -282,7 +405,94 @@ class ArduPlaneAircraft(base.Aircraft):
                 self.log.append(f"param {name} = {value:g}")
             index = sorted(self.params).index(name)
             return [tr.param_value_msg(name, self.params[name], index, len(self.params))]
+        if typ in ("MISSION_COUNT", "MISSION_ITEM_INT"):
+            if msg.target_system != self.sysid:
+                self.counters["other_target"] += 1
+                return []
+            sender = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+            if typ == "MISSION_COUNT":
+                return self._mission_count(sender, int(msg.count), int(msg.mission_type), t_s)
+            return self._mission_item(sender, tr.parse_mission_item_int(msg), t_s)
         return super().handle(msg, t_s)
+
+    # ------------------------------------------------------------------ mission upload
+
+    def _mission_ack(self, sender: tuple[int, int], result: int) -> Message:
+        if result != tr.MISSION_ACCEPTED:
+            self.counters["mission_refused"] += 1
+        return tr.mission_ack_msg(sender[0], sender[1], result)
+
+    def _mission_count(self, sender: tuple[int, int], count: int, mission_type: int,
+                       t_s: float) -> list[Message]:  # fmt: skip
+        """MISSION_COUNT: start an upload (or restart it, from the same sender)."""
+        if mission_type != tr.MISSION_TYPE_MISSION:
+            return [self._mission_ack(sender, tr.MISSION_UNSUPPORTED)]  # no fence/rally here
+        if self._upload is not None and self._upload.sender != sender:
+            return [self._mission_ack(sender, tr.MISSION_DENIED)]  # someone else is uploading
+        if count > MISSION_MAX_ITEMS:
+            self._upload = None
+            return [self._mission_ack(sender, tr.MISSION_NO_SPACE),
+                    tr.statustext_msg(f"Only {MISSION_MAX_ITEMS} items are supported",
+                                      tr.SEVERITY_WARNING)]  # fmt: skip
+        if count == 0:
+            self._upload = None
+            self.mission = [tr.home_item(self.origin)]
+            self.mission_seq = 1
+            return [self._mission_ack(sender, tr.MISSION_ACCEPTED)]
+        self._upload = _Upload(sender, count, last_rx_s=t_s, last_request_s=t_s)
+        return [tr.mission_request_int_msg(sender[0], sender[1], 0)]
+
+    def _item_result(self, item: tr.MissionItem) -> int:
+        """MAV_MISSION_RESULT of storing ``item`` (the subset of commands emulated here)."""
+        if item.mission_type != tr.MISSION_TYPE_MISSION:
+            return tr.MISSION_UNSUPPORTED
+        if item.frame not in _MISSION_FRAMES:
+            return tr.MISSION_UNSUPPORTED_FRAME
+        values = (*item.params_1_to_4, item.lat_deg, item.lon_deg, item.alt_m)
+        if not all(math.isfinite(v) for v in values):
+            self.counters["non_finite"] += 1
+            return tr.MISSION_INVALID
+        if item.seq == 0:
+            return tr.MISSION_ACCEPTED  # home: ArduPilot keeps its own
+        if item.command not in _ITEM_NAMES:
+            return tr.MISSION_UNSUPPORTED  # not emulated (waypoints, landing, DO_*)
+        return tr.MISSION_ACCEPTED
+
+    def _mission_item(self, sender: tuple[int, int], item: tr.MissionItem,
+                      t_s: float) -> list[Message]:  # fmt: skip
+        """MISSION_ITEM_INT of an upload: store it, ask for the next or finish."""
+        up = self._upload
+        if up is None:
+            return [self._mission_ack(sender, tr.MISSION_ERROR)]  # not uploading
+        if item.seq != len(up.items):
+            return [self._mission_ack(sender, tr.MISSION_INVALID_SEQUENCE)]  # upload goes on
+        if sender != up.sender:
+            return [self._mission_ack(sender, tr.MISSION_DENIED)]
+        result = self._item_result(item)
+        if result != tr.MISSION_ACCEPTED:
+            self._upload = None  # ArduPilot abandons the upload
+            return [self._mission_ack(sender, result)]
+        up.items.append(tr.home_item(self.origin) if item.seq == 0 else item)
+        up.last_rx_s = up.last_request_s = t_s
+        if len(up.items) < up.count:
+            return [tr.mission_request_int_msg(sender[0], sender[1], len(up.items))]
+        self.mission = up.items
+        self.mission_seq = 1
+        self._upload = None
+        self.log.append(f"mission of {len(self.mission)} items at t={t_s:.1f}s")
+        return [self._mission_ack(sender, tr.MISSION_ACCEPTED)]
+
+    def _mission_tick(self, t_s: float) -> None:
+        """Re-request an overdue item; cancel an upload gone silent (vehicle time)."""
+        up = self._upload
+        if up is None:
+            return
+        if t_s - up.last_rx_s > MISSION_UPLOAD_TIMEOUT_S:
+            self._upload = None
+            self._outbox.append(self._mission_ack(up.sender, tr.MISSION_OPERATION_CANCELLED))
+        elif t_s - up.last_request_s > MISSION_RESEND_S:
+            up.last_request_s = t_s
+            self._outbox.append(tr.mission_request_int_msg(*up.sender, len(up.items)))
 
     def _handle_command(self, cmd: tr.CommandRequest, t_s: float) -> list[Message]:
         if cmd.target_system not in (0, self.sysid) or cmd.target_component not in (0, 1):

@@ -513,6 +513,127 @@ def change_altitude_command_int(
     )  # fmt: skip
 
 
+# ----------------------------------------------------------------------------- mission protocol
+
+CMD_NAV_WAYPOINT = int(mav.MAV_CMD_NAV_WAYPOINT)  # 16 (ArduPilot's item 0, home)
+CMD_NAV_LOITER_UNLIM = int(mav.MAV_CMD_NAV_LOITER_UNLIM)  # 17
+FRAME_GLOBAL = int(mav.MAV_FRAME_GLOBAL)  # 0, absolute altitude (home item)
+FRAME_GLOBAL_INT = int(mav.MAV_FRAME_GLOBAL_INT)  # 5
+FRAME_GLOBAL_RELATIVE_ALT = int(mav.MAV_FRAME_GLOBAL_RELATIVE_ALT)  # 3
+FRAME_GLOBAL_RELATIVE_ALT_INT = int(mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)  # 6
+MISSION_TYPE_MISSION = int(mav.MAV_MISSION_TYPE_MISSION)  # 0 (not fence, not rally)
+MISSION_ACCEPTED = int(mav.MAV_MISSION_ACCEPTED)  # 0
+MISSION_ERROR = int(mav.MAV_MISSION_ERROR)  # 1
+MISSION_UNSUPPORTED_FRAME = int(mav.MAV_MISSION_UNSUPPORTED_FRAME)  # 2
+MISSION_UNSUPPORTED = int(mav.MAV_MISSION_UNSUPPORTED)  # 3
+MISSION_NO_SPACE = int(mav.MAV_MISSION_NO_SPACE)  # 4
+MISSION_INVALID = int(mav.MAV_MISSION_INVALID)  # 5
+MISSION_INVALID_SEQUENCE = int(mav.MAV_MISSION_INVALID_SEQUENCE)  # 13
+MISSION_DENIED = int(mav.MAV_MISSION_DENIED)  # 14
+MISSION_OPERATION_CANCELLED = int(mav.MAV_MISSION_OPERATION_CANCELLED)  # 15
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item in SI units (MISSION_ITEM_INT carries lat/lon in degE7).
+
+    ``lat_deg = lon_deg = 0`` means "where the aircraft is" (ArduPilot's reading of a
+    zero location); ``alt_m`` is read in ``frame`` (relative: metres above home).
+    """
+
+    seq: int
+    command: int
+    frame: int
+    params_1_to_4: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    lat_deg: float = 0.0
+    lon_deg: float = 0.0
+    alt_m: float = 0.0
+    current: bool = False
+    autocontinue: bool = True
+    mission_type: int = MISSION_TYPE_MISSION
+
+
+def home_item(origin: tuple[float, float, float]) -> MissionItem:
+    """Item 0 of an ArduPilot mission: home (NAV_WAYPOINT at the base, absolute altitude)."""
+    return MissionItem(0, CMD_NAV_WAYPOINT, FRAME_GLOBAL, lat_deg=origin[0], lon_deg=origin[1],
+                       alt_m=origin[2])  # fmt: skip
+
+
+def takeoff_item(seq: int, pitch_deg: float, alt_rel_m: float) -> MissionItem:
+    """``MAV_CMD_NAV_TAKEOFF``: p1 = minimum pitch [deg], z = altitude above home [m]."""
+    return MissionItem(seq, CMD_NAV_TAKEOFF, FRAME_GLOBAL_RELATIVE_ALT_INT,
+                       (float(pitch_deg), 0.0, 0.0, 0.0), alt_m=float(alt_rel_m))  # fmt: skip
+
+
+def loiter_unlim_item(seq: int, alt_rel_m: float) -> MissionItem:
+    """``MAV_CMD_NAV_LOITER_UNLIM`` where the aircraft is (lat = lon = 0), z above home [m]."""
+    return MissionItem(seq, CMD_NAV_LOITER_UNLIM, FRAME_GLOBAL_RELATIVE_ALT_INT,
+                       alt_m=float(alt_rel_m))  # fmt: skip
+
+
+def mission_item_int_msg(
+    target_system: int, item: MissionItem, target_component: int = 1
+) -> Message:
+    """MISSION_ITEM_INT of ``item`` (lat/lon to degE7)."""
+    p = item.params_1_to_4
+    return mav.MAVLink_mission_item_int_message(
+        target_system=target_system, target_component=target_component, seq=item.seq,
+        frame=item.frame, command=item.command, current=int(item.current),
+        autocontinue=int(item.autocontinue), param1=p[0], param2=p[1], param3=p[2], param4=p[3],
+        x=int(round(item.lat_deg * 1e7)), y=int(round(item.lon_deg * 1e7)), z=float(item.alt_m),
+        mission_type=item.mission_type,
+    )  # fmt: skip
+
+
+def parse_mission_item_int(msg: Message) -> MissionItem:
+    """MISSION_ITEM_INT to :class:`MissionItem` (degE7 to degrees)."""
+    return MissionItem(
+        seq=int(msg.seq), command=int(msg.command), frame=int(msg.frame),
+        params_1_to_4=(float(msg.param1), float(msg.param2), float(msg.param3),
+                       float(msg.param4)),
+        lat_deg=msg.x * 1e-7, lon_deg=msg.y * 1e-7, alt_m=float(msg.z),
+        current=bool(msg.current), autocontinue=bool(msg.autocontinue),
+        mission_type=int(getattr(msg, "mission_type", 0)),
+    )  # fmt: skip
+
+
+def mission_count_msg(
+    target_system: int, count: int, target_component: int = 1,
+    mission_type: int = MISSION_TYPE_MISSION,
+) -> Message:  # fmt: skip
+    """MISSION_COUNT: starts an upload of ``count`` items (item 0 is home on ArduPilot)."""
+    return mav.MAVLink_mission_count_message(
+        target_system=target_system, target_component=target_component, count=int(count),
+        mission_type=mission_type,
+    )  # fmt: skip
+
+
+def mission_request_int_msg(target_system: int, target_component: int, seq: int) -> Message:
+    """MISSION_REQUEST_INT: the aircraft asks the uploader for item ``seq``."""
+    return mav.MAVLink_mission_request_int_message(
+        target_system=target_system, target_component=target_component, seq=int(seq),
+        mission_type=MISSION_TYPE_MISSION,
+    )  # fmt: skip
+
+
+def mission_ack_msg(target_system: int, target_component: int, result: int) -> Message:
+    """MISSION_ACK with a MAV_MISSION_RESULT (``type``)."""
+    return mav.MAVLink_mission_ack_message(
+        target_system=target_system, target_component=target_component, type=int(result),
+        mission_type=MISSION_TYPE_MISSION,
+    )  # fmt: skip
+
+
+def mission_current_msg(seq: int, total: int) -> Message:
+    """MISSION_CURRENT: the item the aircraft is executing, of ``total`` (excluding home)."""
+    return mav.MAVLink_mission_current_message(seq=int(seq), total=int(total))
+
+
+def mission_item_reached_msg(seq: int) -> Message:
+    """MISSION_ITEM_REACHED: item ``seq`` completed."""
+    return mav.MAVLink_mission_item_reached_message(seq=int(seq))
+
+
 def param_set_msg(
     target_system: int, name: str, value: float, target_component: int = 1
 ) -> Message:
