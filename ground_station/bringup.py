@@ -29,12 +29,32 @@ Phases (NOTES.md, "ArduPlane SITL facts")
     ``MAV_CMD_COMPONENT_ARM_DISARM`` (400, p1 = 1) until ACCEPTED (or a HEARTBEAT
     shows it armed); FAILED (with an "Arm: ..." STATUSTEXT) is re-tried.
 ``TAKEOFF``
-    ``MAV_CMD_DO_SET_MODE`` TAKEOFF (13) until ACCEPTED. A refusal (an ArduPlane
-    without TAKEOFF mode) ends in ``FAILED``: the NAV_TAKEOFF-mission fallback is
-    not implemented.
+    ``MAV_CMD_DO_SET_MODE`` TAKEOFF (13) until ACCEPTED (``takeoff_method =
+    "mode"``). A refusal, i.e. the ACK says DENIED, UNSUPPORTED or FAILED (an
+    ArduPlane without TAKEOFF mode answers FAILED with a "No such mode 13"
+    STATUSTEXT and its HEARTBEAT stays in the old mode), goes to ``MISSION``.
+    An ACCEPTED mode change that the HEARTBEAT never shows is not a refusal: it
+    is re-sent from ``CLIMB`` as before.
+``MISSION``
+    Upload of a three-item mission with the mission protocol: MISSION_COUNT = 3,
+    then each MISSION_REQUEST_INT (or MISSION_REQUEST) from the aircraft is
+    answered with that MISSION_ITEM_INT: 0 = home (the scenario's base), 1 =
+    ``MAV_CMD_NAV_TAKEOFF`` (p1 = :data:`TAKEOFF_PITCH_DEG`, z = take-off altitude,
+    frame GLOBAL_RELATIVE_ALT_INT), 2 = ``MAV_CMD_NAV_LOITER_UNLIM`` at that
+    altitude where the aircraft is (lat = lon = 0), so AUTO circles after the
+    take-off instead of ending the mission (ArduPlane then switches to RTL).
+    MISSION_ACK ACCEPTED after the last item goes to ``AUTO``. INVALID_SEQUENCE
+    is ignored (the aircraft asks again); another error, or ``gcs.retry_s``
+    without any request or ack, restarts the upload with MISSION_COUNT, at most
+    :data:`MISSION_TRIES` times, then ``FAILED``.
+``AUTO``
+    ``MAV_CMD_DO_SET_MODE`` AUTO (10) until ACCEPTED (``takeoff_method =
+    "mission"``); a refusal ends in ``FAILED``. The aircraft is already armed
+    (``ARM`` comes first: ArduPlane starts the NAV_TAKEOFF when armed in AUTO).
 ``CLIMB``
     Until GLOBAL_POSITION_INT.relative_alt is within ``gcs.alt_reached_m`` of the
-    take-off altitude (if the mode is seen leaving TAKEOFF, back to ``TAKEOFF``).
+    take-off altitude (if the mode is seen leaving TAKEOFF, resp. AUTO, back to
+    ``TAKEOFF``, resp. ``AUTO``).
 ``GUIDED``
     ``MAV_CMD_DO_SET_MODE`` GUIDED (15) until ACCEPTED and a HEARTBEAT in GUIDED.
 ``ALTITUDE``
@@ -63,6 +83,10 @@ Message = Any
 MSG_SYS_STATUS = 1
 MSG_GLOBAL_POSITION_INT = 33
 STREAM_TRIES = 3
+MISSION_TRIES = 3
+"""Mission uploads (MISSION_COUNT sends) before the bring-up gives up."""
+TAKEOFF_PITCH_DEG = 15.0
+"""p1 of the mission's NAV_TAKEOFF: minimum climb-out pitch [deg]."""
 
 
 class Phase(Enum):
@@ -74,6 +98,8 @@ class Phase(Enum):
     TKOFF_ALT = "tkoff_alt"
     ARM = "arm"
     TAKEOFF = "takeoff"
+    MISSION = "mission"
+    AUTO = "auto"
     CLIMB = "climb"
     GUIDED = "guided"
     ALTITUDE = "altitude"
@@ -95,6 +121,8 @@ class Bringup:
         ``TKOFF_ALT`` to set [m above home].
     cruise_alt_m : float
         Height to hold in GUIDED [m above home] (with ``config.hold_alt``).
+    home : tuple of float
+        (lat_deg, lon_deg, alt_m) of the mission's item 0 (the scenario's base).
 
     Attributes
     ----------
@@ -103,6 +131,11 @@ class Bringup:
         Every COMMAND_ACK the aircraft sent during the bring-up, in order.
     events : list of str
         Phase changes and refusals, for the log and the summary.
+    takeoff_method : str or None
+        ``"mode"`` (TAKEOFF mode) or ``"mission"`` (NAV_TAKEOFF in AUTO) once the
+        aircraft accepted it.
+    mission_acks : list of int
+        Every MISSION_ACK result (MAV_MISSION_RESULT) of the upload, in order.
     """
 
     sysid: int
@@ -114,6 +147,10 @@ class Bringup:
     acks: list[tuple[int, int]] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
     fallback_streams: bool = False
+    home: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    takeoff_method: str | None = None
+    mission_acks: list[int] = field(default_factory=list)
+    _item_sent: int = -1
     _last_sent: float = -math.inf
     _tries: int = 0
     _streams_accepted: int = 0
@@ -142,6 +179,9 @@ class Bringup:
         if self.phase is Phase.STREAMS and self._tries >= STREAM_TRIES:
             self.events.append("no answer to SET_MESSAGE_INTERVAL: REQUEST_DATA_STREAM")
             return self._fallback(now)
+        if self.phase is Phase.MISSION and self._tries >= MISSION_TRIES:
+            self.events.append(f"mission upload unanswered after {MISSION_TRIES} tries")
+            return self._enter(Phase.FAILED, now)
         return self._request(now)
 
     def on_message(self, msg: Message, now: float | None) -> list[Message]:
@@ -160,6 +200,15 @@ class Bringup:
             return self._on_ack(a.command, a.result, now)
         if typ == "GLOBAL_POSITION_INT":
             return self._on_position(msg, now)
+        if typ in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
+            if self.phase is not Phase.MISSION or (
+                int(msg.target_system) not in (0, self.gcs_sysid)
+                or int(getattr(msg, "mission_type", 0)) != tr.MISSION_TYPE_MISSION
+            ):
+                return []
+            if typ == "MISSION_ACK":
+                return self._on_mission_ack(int(msg.type), now)
+            return self._on_item_request(int(msg.seq), now)
         if (
             typ == "SYS_STATUS"
             and self.phase is Phase.PREARM
@@ -173,9 +222,9 @@ class Bringup:
             and abs(float(msg.param_value) - self.takeoff_alt_m) < 0.01
         ):
             return self._enter(Phase.ARM, now)
-        if typ == "STATUSTEXT" and self.phase is Phase.ARM:
+        if typ == "STATUSTEXT" and self.phase is not Phase.READY:
             _sev, text = tr.parse_statustext(msg)
-            if text.startswith(("Arm", "PreArm")):
+            if text.startswith(("Arm", "PreArm", "No such mode", "Mission")):
                 self.events.append(f"aircraft: {text}")
         return []
 
@@ -209,6 +258,11 @@ class Bringup:
             return [tr.arm_command(s, True)]
         if p is Phase.TAKEOFF:
             return [tr.do_set_mode_command(s, tr.PlaneMode.TAKEOFF)]
+        if p is Phase.MISSION:
+            self._item_sent = -1
+            return [tr.mission_count_msg(s, len(self.mission_items()))]
+        if p is Phase.AUTO:
+            return [tr.do_set_mode_command(s, tr.PlaneMode.AUTO)]
         if p is Phase.GUIDED:
             return [tr.do_set_mode_command(s, tr.PlaneMode.GUIDED)]
         if p is Phase.ALTITUDE:
@@ -249,9 +303,18 @@ class Bringup:
             return []
         if p is Phase.TAKEOFF and command == tr.CMD_DO_SET_MODE:
             if ok:
+                self.takeoff_method = "mode"
                 return self._enter(Phase.CLIMB, now)
             if refused:
-                self.events.append(f"TAKEOFF mode refused ({result}): no fallback implemented")
+                self.events.append(f"TAKEOFF mode refused ({result}): NAV_TAKEOFF mission")
+                return self._enter(Phase.MISSION, now)
+            return []
+        if p is Phase.AUTO and command == tr.CMD_DO_SET_MODE:
+            if ok:
+                self.takeoff_method = "mission"
+                return self._enter(Phase.CLIMB, now)
+            if refused:
+                self.events.append(f"AUTO refused ({result})")
                 return self._enter(Phase.FAILED, now)
             return []
         if p is Phase.GUIDED and command == tr.CMD_DO_SET_MODE:
@@ -268,6 +331,33 @@ class Bringup:
             return self._enter(Phase.READY, now)
         return []
 
+    def mission_items(self) -> list[tr.MissionItem]:
+        """The take-off mission: home, NAV_TAKEOFF, NAV_LOITER_UNLIM (module docstring)."""
+        return [tr.home_item(self.home),
+                tr.takeoff_item(1, TAKEOFF_PITCH_DEG, self.takeoff_alt_m),
+                tr.loiter_unlim_item(2, self.takeoff_alt_m)]  # fmt: skip
+
+    def _on_item_request(self, seq: int, now: float | None) -> list[Message]:
+        items = self.mission_items()
+        if not 0 <= seq < len(items):
+            self.events.append(f"aircraft asked for mission item {seq} of {len(items)}")
+            return []
+        self._item_sent = max(self._item_sent, seq)
+        self._last_sent = -math.inf if now is None else now  # the upload is progressing
+        return [tr.mission_item_int_msg(self.sysid, items[seq])]
+
+    def _on_mission_ack(self, result: int, now: float | None) -> list[Message]:
+        self.mission_acks.append(result)
+        if result == tr.MISSION_ACCEPTED and self._item_sent == len(self.mission_items()) - 1:
+            return self._enter(Phase.AUTO, now)
+        if result in (tr.MISSION_INVALID_SEQUENCE, tr.MISSION_ACCEPTED):
+            return []  # the aircraft keeps the upload open and asks again (or a stale ACK)
+        if self._tries >= MISSION_TRIES:
+            self.events.append(f"mission refused ({result}) {self._tries} times")
+            return self._enter(Phase.FAILED, now)
+        self.events.append(f"mission refused ({result}); uploading again")
+        return self._request(now)
+
     def _after_guided(self, now: float | None) -> list[Message]:
         return self._enter(Phase.ALTITUDE if self.config.hold_alt else Phase.READY, now)
 
@@ -275,9 +365,12 @@ class Bringup:
         p = self.phase
         if p is Phase.ARM and self._armed:
             return self._enter(Phase.TAKEOFF, now)
-        if p is Phase.CLIMB and self._mode != tr.PlaneMode.TAKEOFF:
-            self.events.append(f"left TAKEOFF (mode {self._mode}) while climbing")
-            return self._enter(Phase.TAKEOFF, now)
+        if p is Phase.CLIMB:
+            by_mission = self.takeoff_method == "mission"
+            climb_mode = tr.PlaneMode.AUTO if by_mission else tr.PlaneMode.TAKEOFF
+            if self._mode != climb_mode:
+                self.events.append(f"left {climb_mode.name} (mode {self._mode}) while climbing")
+                return self._enter(Phase.AUTO if by_mission else Phase.TAKEOFF, now)
         if p is Phase.GUIDED and self._mode == tr.PlaneMode.GUIDED and self._guided_acked:
             return self._after_guided(now)
         return []

@@ -188,7 +188,8 @@ def run_station(
         },
         "bringup": {
             str(s): {"phase": bu.phase.value, "acks": [list(x) for x in bu.acks],
-                     "events": bu.events, "fallback_streams": bu.fallback_streams}
+                     "events": bu.events, "fallback_streams": bu.fallback_streams,
+                     "takeoff_method": bu.takeoff_method, "mission_acks": bu.mission_acks}
             for s, bu in sorted(st.bringups.items())
         },
         "not_ready_radar": st.counters.not_ready,

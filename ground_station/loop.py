@@ -259,7 +259,7 @@ class GroundStation:
                       else g.takeoff_alt_m or 100.0)  # fmt: skip
             bu = self.bringups[ac.sysid] = Bringup(
                 ac.sysid, g, g.takeoff_alt_m if g.takeoff_alt_m is not None else cruise, cruise,
-                gcs_sysid=self.config.gcs_sysid,
+                gcs_sysid=self.config.gcs_sysid, home=self.scenario.base.origin,
             )  # fmt: skip
             return [Outbound(ac.sysid, m) for m in bu.start(host_s)]
         if bu.ready:

@@ -219,8 +219,8 @@ def test_bringup_falls_back_to_request_data_stream_and_retries_refusals() -> Non
     assert bu.poll(None) == []  # replay never re-sends
     out = bu.on_message(_ack(400, tr.RESULT_ACCEPTED), 3.6)
     assert bu.phase is Phase.TAKEOFF and [(m.command, m.param2) for m in out] == [(176, 13.0)]
-    bu.on_message(_ack(176, tr.RESULT_UNSUPPORTED), 3.7)
-    assert bu.phase is Phase.FAILED and not bu.ready
+    out = bu.on_message(_ack(176, tr.RESULT_UNSUPPORTED), 3.7)  # no TAKEOFF mode: a mission
+    assert bu.phase is Phase.MISSION and not bu.ready and _types(out) == ["MISSION_COUNT"]
 
 
 def test_bringup_without_an_answer_to_set_message_interval_falls_back() -> None:
@@ -230,3 +230,191 @@ def test_bringup_without_an_answer_to_set_message_interval_falls_back() -> None:
     bu.poll(2.0)
     out = bu.poll(3.0)
     assert [m.get_type() for m in out] == ["REQUEST_DATA_STREAM"] * 2 and bu.phase is Phase.FIX
+
+
+# ----------------------------------------------------------------------------- no TAKEOFF mode
+
+NT = paper_scenario().replace(fleet=FleetConfig(profile="arduplane-notakeoff"))
+
+
+def _types(msgs: list[Any]) -> list[str]:
+    return [m.get_type() for m in msgs]
+
+
+def _mission_acks(msgs: list[Any]) -> list[int]:
+    return [int(m.type) for m in msgs if m.get_type() == "MISSION_ACK"]
+
+
+def _upload(w: World, items: list[tr.MissionItem]) -> list[Any]:
+    """Upload ``items`` by the book; returns every reply (asserting each request's seq)."""
+    got = w.send(tr.mission_count_msg(1, len(items)))
+    replies = list(got)
+    for item in items:
+        (req,) = got
+        assert req.get_type() == "MISSION_REQUEST_INT" and req.seq == item.seq
+        assert (req.target_system, req.target_component) == (255, 190)
+        got = w.send(tr.mission_item_int_msg(1, item))
+        replies += got
+    return replies
+
+
+def test_notakeoff_answers_takeoff_like_an_unknown_mode() -> None:
+    w = World(_plane(NT))
+    w.run_to(PREARM_S + 0.5)
+    assert acks(w.send(tr.do_set_mode_command(1, tr.PlaneMode.TAKEOFF))) == [
+        (tr.CMD_DO_SET_MODE, tr.RESULT_FAILED)]  # fmt: skip
+    assert acks(w.send(tr.set_mode_msg(1, tr.PlaneMode.TAKEOFF))) == [(11, tr.RESULT_FAILED)]
+    msgs = w.run_to(w.t_s + 1.0)
+    assert _texts(msgs).count("No such mode 13") == 2
+    hb = tr.parse_heartbeat(wire([m for m in msgs if m.get_type() == "HEARTBEAT"][-1], 1))
+    assert hb.custom_mode == tr.PlaneMode.MANUAL
+    # The full profile still has it.
+    w2 = World(_plane())
+    assert acks(w2.send(tr.do_set_mode_command(1, tr.PlaneMode.TAKEOFF))) == [
+        (tr.CMD_DO_SET_MODE, tr.RESULT_ACCEPTED)]  # fmt: skip
+
+
+def test_mission_upload_by_the_protocol_and_its_refusals() -> None:
+    w = World(_plane(NT))
+    items = [tr.home_item(NT.base.origin), tr.takeoff_item(1, 15.0, 60.0),
+             tr.loiter_unlim_item(2, 60.0)]  # fmt: skip
+    # Item without an upload; out of sequence (the upload goes on); from someone else.
+    assert _mission_acks(w.send(tr.mission_item_int_msg(1, items[0]))) == [tr.MISSION_ERROR]
+    (req0,) = w.send(tr.mission_count_msg(1, 3))
+    assert req0.get_type() == "MISSION_REQUEST_INT" and req0.seq == 0
+    assert _mission_acks(w.send(tr.mission_item_int_msg(1, items[1]))) == [
+        tr.MISSION_INVALID_SEQUENCE]  # fmt: skip
+    assert _mission_acks(w.send(tr.mission_count_msg(1, 3), sysid=254)) == [tr.MISSION_DENIED]
+    (req1,) = w.send(tr.mission_item_int_msg(1, items[0]))
+    assert req1.seq == 1
+    # A frame ArduPilot cannot store: refused and the upload abandoned.
+    bad = tr.MissionItem(1, tr.CMD_NAV_TAKEOFF, 1, alt_m=60.0)  # MAV_FRAME_LOCAL_NED
+    assert _mission_acks(w.send(tr.mission_item_int_msg(1, bad))) == [
+        tr.MISSION_UNSUPPORTED_FRAME]  # fmt: skip
+    assert _mission_acks(w.send(tr.mission_item_int_msg(1, items[1]))) == [tr.MISSION_ERROR]
+    unsupported = tr.MissionItem(1, 21, tr.FRAME_GLOBAL_RELATIVE_ALT_INT)  # NAV_LAND
+    w.send(tr.mission_count_msg(1, 2))
+    w.send(tr.mission_item_int_msg(1, items[0]))
+    assert _mission_acks(w.send(tr.mission_item_int_msg(1, unsupported))) == [
+        tr.MISSION_UNSUPPORTED]  # fmt: skip
+    assert _mission_acks(w.send(tr.mission_count_msg(1, 101))) == [tr.MISSION_NO_SPACE]
+    # By the book.
+    replies = _upload(w, items)
+    assert _mission_acks(replies) == [tr.MISSION_ACCEPTED]
+    assert [i.command for i in w.ac.mission] == [16, tr.CMD_NAV_TAKEOFF, tr.CMD_NAV_LOITER_UNLIM]
+    assert w.ac.mission[1].alt_m == 60.0 and w.ac.mission[1].params_1_to_4[0] == 15.0
+    assert w.ac.counters["mission_refused"] == 7
+
+
+def test_mission_upload_re_requests_then_cancels_on_vehicle_time() -> None:
+    w = World(_plane(NT))
+    w.run_to(5.0)
+    w.send(tr.mission_count_msg(1, 3))
+    msgs = w.run_to(7.5)
+    reqs = [m.seq for m in msgs if m.get_type() == "MISSION_REQUEST_INT"]
+    assert reqs and set(reqs) == {0}  # re-requested about every second
+    msgs = w.run_to(14.0)
+    assert _mission_acks(msgs) == [tr.MISSION_OPERATION_CANCELLED]
+    assert _mission_acks(w.send(tr.mission_item_int_msg(1, tr.home_item(NT.base.origin)))) == [
+        tr.MISSION_ERROR]  # fmt: skip
+
+
+def test_auto_flies_the_nav_takeoff_then_loiters_and_a_takeoff_only_mission_ends_in_rtl() -> None:
+    for with_loiter in (True, False):
+        w = World(_plane(NT))
+        w.run_to(PREARM_S + 0.5)
+        items = [tr.home_item(NT.base.origin), tr.takeoff_item(1, 15.0, 30.0)]
+        if with_loiter:
+            items.append(tr.loiter_unlim_item(2, 30.0))
+        _upload(w, items)
+        w.send(tr.arm_command(1, True))
+        assert acks(w.send(tr.do_set_mode_command(1, tr.PlaneMode.AUTO))) == [
+            (tr.CMD_DO_SET_MODE, tr.RESULT_ACCEPTED)]  # fmt: skip
+        t_roll = math.ceil(w.t_s)
+        w.run_to(t_roll + 4.0)
+        assert w.ac.airborne and 20.0 < w.ac.height_at(w.t_s) < 30.0
+        msgs = w.run_to(t_roll + 8.0)
+        assert w.ac.height_at(w.t_s) == 30.0
+        texts = _texts(w.sent)
+        assert "Mission: 1 Takeoff" in texts and "Takeoff complete at 30.0m" in texts
+        assert [m.seq for m in msgs if m.get_type() == "MISSION_ITEM_REACHED"] == [1]
+        if with_loiter:
+            assert w.ac.mode == tr.PlaneMode.AUTO and w.ac.mission_seq == 2
+            assert [m.seq for m in w.sent if m.get_type() == "MISSION_CURRENT"] == [1, 2]
+            assert w.ac.loiter_center is not None
+        else:
+            assert w.ac.mode == tr.PlaneMode.RTL
+            assert "Mission complete, changing mode to RTL" in texts
+
+
+def test_bringup_takes_the_notakeoff_arduplane_up_with_a_mission() -> None:
+    w = World(_plane(NT))
+    bu = Bringup(1, GcsConfig(), takeoff_alt_m=40.0, cruise_alt_m=100.0, home=NT.base.origin)
+    _drive(bu, w, 90.0)
+    assert bu.phase is Phase.READY, bu.events
+    assert bu.takeoff_method == "mission" and bu.mission_acks == [tr.MISSION_ACCEPTED]
+    assert w.ac.mode == tr.PlaneMode.GUIDED and w.ac.armed and w.ac.airborne
+    assert [i.command for i in w.ac.mission] == [16, tr.CMD_NAV_TAKEOFF, tr.CMD_NAV_LOITER_UNLIM]
+    assert bu.acks == [(511, 0), (511, 0), (400, 0), (176, tr.RESULT_FAILED), (176, 0), (176, 0),
+                       (43001, 0)]  # fmt: skip
+    phases = [e for e in bu.events if "->" in e]
+    i = phases.index("takeoff -> mission")
+    assert phases[i:i + 4] == ["takeoff -> mission", "mission -> auto", "auto -> climb",
+                           "climb -> guided"]  # fmt: skip
+    assert "aircraft: No such mode 13" in bu.events
+    assert w.ac.height_at(w.t_s) >= 40.0 - GcsConfig().alt_reached_m
+
+
+def _mack(result: int) -> Any:
+    return wire(tr.mission_ack_msg(255, 190, result), 1, 1)
+
+
+def _mreq(seq: int) -> Any:
+    return wire(tr.mission_request_int_msg(255, 190, seq), 1, 1)
+
+
+def test_bringup_mission_states_sans_io() -> None:
+    bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0, home=(40.0, -111.0, 1400.0))
+    bu.start(0.0)
+    bu.phase = Phase.TAKEOFF
+    out = bu.on_message(_ack(176, tr.RESULT_FAILED), 1.0)
+    assert bu.phase is Phase.MISSION and _types(out) == ["MISSION_COUNT"] and out[0].count == 3
+    (item0,) = bu.on_message(_mreq(0), 1.1)
+    assert item0.get_type() == "MISSION_ITEM_INT" and item0.seq == 0 and item0.x == 400000000
+    assert bu.poll(1.5) == [] and bu.poll(2.15) != []  # silence for retry_s: MISSION_COUNT again
+    (it1,) = bu.on_message(_mreq(1), 2.2)
+    assert (it1.command, it1.frame, it1.param1, it1.z) == (22, 6, 15.0, 40.0)
+    assert bu.on_message(_mreq(7), 2.3) == []  # not ours to give
+    assert bu.on_message(_mack(tr.MISSION_INVALID_SEQUENCE), 2.4) == []
+    assert bu.on_message(_mack(tr.MISSION_ACCEPTED), 2.5) == []  # not all items sent yet
+    (it2,) = bu.on_message(_mreq(2), 2.6)
+    assert it2.command == tr.CMD_NAV_LOITER_UNLIM and it2.x == 0 and it2.y == 0
+    assert bu.on_message(wire(tr.mission_ack_msg(254, 190, 0), 1, 1), 2.7) == []  # not ours
+    out = bu.on_message(_mack(tr.MISSION_ACCEPTED), 2.7)
+    assert bu.phase is Phase.AUTO and [(m.command, m.param2) for m in out] == [(176, 10.0)]
+    bu.on_message(_ack(176, tr.RESULT_ACCEPTED), 2.8)
+    assert bu.phase is Phase.CLIMB and bu.takeoff_method == "mission"
+    hb = wire(tr.heartbeat_msg(tr.PlaneMode.RTL, True), 1, 1)
+    out = bu.on_message(hb, 3.0)  # left AUTO while climbing: AUTO again
+    assert bu.phase is Phase.AUTO and [m.param2 for m in out] == [10.0]
+    bu.on_message(_ack(176, tr.RESULT_DENIED), 3.1)
+    assert bu.phase is Phase.FAILED
+
+
+def test_bringup_mission_upload_is_bounded() -> None:
+    # Refused every time: MISSION_TRIES uploads, then FAILED.
+    bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0)
+    bu.start(0.0)
+    bu.phase = Phase.TAKEOFF
+    bu.on_message(_ack(176, tr.RESULT_UNSUPPORTED), 1.0)
+    counts = 1
+    for _ in range(5):
+        counts += _types(bu.on_message(_mack(tr.MISSION_DENIED), 1.1)).count("MISSION_COUNT")
+    assert counts == 3 and bu.phase is Phase.FAILED and len(bu.mission_acks) == 3
+    # Never answered: re-sent every retry_s, then FAILED.
+    bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0)
+    bu.start(0.0)
+    bu.phase = Phase.TAKEOFF
+    bu.on_message(_ack(176, tr.RESULT_FAILED), 1.0)
+    sent = [_types(bu.poll(t)) for t in (2.0, 3.0, 4.0, 5.0)]
+    assert sent[:2] == [["MISSION_COUNT"]] * 2 and sent[2] == [] and bu.phase is Phase.FAILED
