@@ -177,6 +177,8 @@ class GroundStation:
         self._hb_pending = True
         self.last_planner_ms = math.nan
         self.bringups: dict[int, Bringup] = {}  # aircraft first heard disarmed (bringup.py)
+        self._expected_key: tuple[int, int, int] | None = None
+        self._expected_ids: frozenset[int] = frozenset()
         self._last_heading_t_s: dict[int, float] = {}
 
     # ------------------------------------------------------------------ ingest
@@ -366,10 +368,21 @@ class GroundStation:
 
     # ------------------------------------------------------------------ planning
     def _expected(self) -> frozenset[int]:
-        ids = {s for s in self.team.live_ids() if self.ready(s)}
-        if self.config.expect_scenario_team:
-            ids |= set(range(1, self.scenario.n_vehicles + 1)) - set(self.team.aircraft)
-        return frozenset(ids)
+        # Asked on every message while an epoch is open (hundreds per epoch for a large
+        # team), but it changes only with a link event (every liveness change appends
+        # one), team membership or a bring-up becoming ready: recompute on those only.
+        key = (
+            len(self.team.events),
+            len(self.team.aircraft),
+            sum(1 for bu in self.bringups.values() if bu.ready),
+        )
+        if key != self._expected_key:
+            ids = {s for s in self.team.live_ids() if self.ready(s)}
+            if self.config.expect_scenario_team:
+                ids |= set(range(1, self.scenario.n_vehicles + 1)) - set(self.team.aircraft)
+            self._expected_ids = frozenset(ids)
+            self._expected_key = key
+        return self._expected_ids
 
     def _drop_missing(self, ep: _Epoch) -> None:
         for sysid in sorted(self._expected() - set(ep.meas)):
