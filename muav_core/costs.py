@@ -93,6 +93,23 @@ def _spd4_cholesky(p: F64) -> tuple[F64, ...]:
     return l00, l10, l20, l30, l11, l21, l31, l22, l32, l33
 
 
+def _spd4_inverse_factor(pt: F64) -> tuple[tuple[F64, ...], F64]:
+    """Entries of ``M = L^{-1}`` (lower triangular) and the product of L's pivots.
+
+    ``M`` is returned as (m00, m10, m20, m30, m11, m21, m31, m22, m32, m33); the
+    inverse of the matrix is ``M^T M``. Callers hold ``np.errstate``.
+    """
+    l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _spd4_cholesky(pt)
+    m00, m11, m22, m33 = 1.0 / l00, 1.0 / l11, 1.0 / l22, 1.0 / l33
+    m10 = -l10 * m00 * m11
+    m21 = -l21 * m11 * m22
+    m20 = -(l20 * m00 + l21 * m10) * m22
+    m32 = -l32 * m22 * m33
+    m31 = -(l31 * m11 + l32 * m21) * m33
+    m30 = -(l30 * m00 + l31 * m10 + l32 * m20) * m33
+    return (m00, m10, m20, m30, m11, m21, m31, m22, m32, m33), l00 * l11 * l22 * l33
+
+
 def spd4_logdet_t(pt: F64) -> F64:
     """``log det`` of packed SPD matrices given component-first, shape (10, ...).
 
@@ -110,14 +127,7 @@ def spd4_inverse_diag_t(pt: F64) -> F64:
     ``inf`` where the matrix is not positive definite.
     """
     with np.errstate(invalid="ignore", divide="ignore"):
-        l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _spd4_cholesky(pt)
-        m00, m11, m22, m33 = 1.0 / l00, 1.0 / l11, 1.0 / l22, 1.0 / l33
-        m10 = -l10 * m00 * m11
-        m21 = -l21 * m11 * m22
-        m20 = -(l20 * m00 + l21 * m10) * m22
-        m32 = -l32 * m22 * m33
-        m31 = -(l31 * m11 + l32 * m21) * m33
-        m30 = -(l30 * m00 + l31 * m10 + l32 * m20) * m33
+        (m00, m10, m20, m30, m11, m21, m31, m22, m32, m33), _ = _spd4_inverse_factor(pt)
         d = np.stack(
             [
                 m00 * m00 + m10 * m10 + m20 * m20 + m30 * m30,
@@ -136,14 +146,7 @@ def spd4_inverse_t(pt: F64) -> tuple[F64, F64]:
     (callers check ``logdet``).
     """
     with np.errstate(invalid="ignore", divide="ignore"):
-        l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _spd4_cholesky(pt)
-        m00, m11, m22, m33 = 1.0 / l00, 1.0 / l11, 1.0 / l22, 1.0 / l33
-        m10 = -l10 * m00 * m11
-        m21 = -l21 * m11 * m22
-        m20 = -(l20 * m00 + l21 * m10) * m22
-        m32 = -l32 * m22 * m33
-        m31 = -(l31 * m11 + l32 * m21) * m33
-        m30 = -(l30 * m00 + l31 * m10 + l32 * m20) * m33
+        (m00, m10, m20, m30, m11, m21, m31, m22, m32, m33), pivots = _spd4_inverse_factor(pt)
         # inv = M^T M with M = L^{-1} lower triangular; packed order (i >= j).
         inv = np.stack(
             [
@@ -159,7 +162,7 @@ def spd4_inverse_t(pt: F64) -> tuple[F64, F64]:
                 m33 * m33,
             ]
         )
-        logdet = np.log(l00 * l11 * l22 * l33) * 2.0
+        logdet = np.log(pivots) * 2.0
     return inv, np.asarray(np.where(np.isnan(logdet), -np.inf, logdet), dtype=np.float64)
 
 
