@@ -5,13 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
-import threading
-from types import FrameType
 from typing import Any
 
 from muav_core.config import load_scenario
+from sim_vehicles.process import stop_event
 
 
 def register(subparsers: Any) -> None:
@@ -142,14 +140,7 @@ def run(args: argparse.Namespace) -> int:
         start_timeout_s=args.start_timeout,
         tlog_path=args.tlog,
     )
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+    stop = stop_event()
     try:
         factory = None
         if args.payload:

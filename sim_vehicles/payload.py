@@ -44,12 +44,10 @@ import argparse
 import json
 import logging
 import math
-import signal
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from types import FrameType
 from typing import Any
 
 from muav_core import world
@@ -58,6 +56,7 @@ from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, open_link, wait_readable
 from muav_core.mavlink.signing import Signer, SigningKeyError, load_key
 from muav_core.types import RadarMeasurement
+from sim_vehicles.process import stop_event
 
 log = logging.getLogger("muav.radar")
 
@@ -363,14 +362,7 @@ def _main(args: argparse.Namespace) -> int:
         return 2
     scenario = load_scenario(args.scenario)
     seed = scenario.seed if args.seed is None else args.seed
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+    stop = stop_event()
     log.info("radar payload for %s -> %s, seed %d", ", ".join(args.vehicle), args.out_link, seed)
     key = None
     if args.signing_key:
