@@ -38,11 +38,18 @@ def _write(tmp_path: Path, text: str) -> Path:
         ("\n[planner]\nml_samples = 2\n", "planner.ml_samples"),
         ("\n[fleet]\nbogus = 1\n", "fleet.bogus"),
         ("\n[planner]\ngrid_step_deg = 'one'\n", "planner.grid_step_deg"),
+        ("\n[fleet]\nprofile = 'arduplane-nosuch'\n", "fleet.profile"),
     ],
 )
 def test_bad_key_is_named(tmp_path, extra, key):
     with pytest.raises(config.ConfigError, match=key.replace(".", r"\.")):
         config.from_toml(_write(tmp_path, extra))
+
+
+def test_arduplane_profiles_load(tmp_path):
+    for profile in ("arduplane", "arduplane-notakeoff"):
+        sc = config.from_toml(_write(tmp_path, f"\n[fleet]\nprofile = '{profile}'\n"))
+        assert sc.fleet.profile == profile
 
 
 def test_bad_value_in_existing_table(tmp_path):
