@@ -45,6 +45,7 @@ written to or :meth:`TlogWriter.poll` is called) and on close.
 
 from __future__ import annotations
 
+import abc
 import collections
 import errno
 import socket
@@ -360,7 +361,7 @@ def read_tlog(path: str | Path) -> Iterator[tuple[int, bool, Message]]:
 # ----------------------------------------------------------------------------- links
 
 
-class Link:
+class Link(abc.ABC):
     """Common part of every link: packing, parsing, stats, peers, logging.
 
     Attributes
@@ -482,6 +483,7 @@ class Link:
                 self._log(bytes(m.get_msgbuf()), sent=False)
             self._queue.append(m)
 
+    @abc.abstractmethod
     def _pump(self) -> None:
         """Read whatever the transport has, without blocking."""
 
@@ -554,17 +556,18 @@ class Link:
         else:
             self.send_bytes(data, target_system)
 
+    @abc.abstractmethod
     def send_bytes(self, data: bytes, target_system: int = 0) -> None:
-        """Send raw bytes (used for fault injection in tests)."""
-        raise NotImplementedError
+        """Send raw bytes to ``target_system``'s route (0: every peer)."""
 
     def _count_tx(self, data: bytes) -> None:
         self.stats.tx_datagrams += 1
         self.stats.tx_packets += count_frames(data)
         self.stats.tx_bytes += len(data)
 
+    @abc.abstractmethod
     def fileno(self) -> int:
-        raise NotImplementedError
+        """A descriptor that becomes readable when input may be waiting (for select)."""
 
     def close(self) -> None:
         self.closed = True
