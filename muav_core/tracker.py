@@ -203,8 +203,9 @@ class Tracker:
         s_dd = np.einsum("ij,ij->i", hP, h) + np.array(
             [m.range_rate_std_mps * m.range_rate_std_mps for m in unique]
         )
-        det = s_rr * s_dd - s_rd * s_rd
-        with np.errstate(invalid="ignore", divide="ignore"):
+        # Extreme (finite) values may overflow to inf or NaN here: the gate rejects both.
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            det = s_rr * s_dd - s_rd * s_rd
             d2 = (s_dd * y_r * y_r - 2.0 * s_rd * y_r * y_d + s_rr * y_d * y_d) / det
         accepted: list[RadarMeasurement] = []
         for m, d in zip(unique, d2, strict=True):

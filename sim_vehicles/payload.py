@@ -194,13 +194,18 @@ class RadarPayload:
             if a is None and abs(tk.next_k * self.dt_s - b.t_s) > 1e-9:
                 return []
             a = a or b
+        assert a is not None  # set above whenever next_k is
         out: list[tuple[RadarMeasurement, Message]] = []
+        if b.t_s - a.t_s > self.max_gap_s:
+            # Too long without a position to interpolate across: skip every epoch up to b
+            # at once (a jump of the boot clock can span thousands of epochs).
+            last_k = math.floor(b.t_s / self.dt_s + 1e-9)
+            if last_k >= tk.next_k:
+                tk.gaps += last_k - tk.next_k + 1
+                tk.next_k = last_k + 1
         while tk.next_k * self.dt_s <= b.t_s + 1e-9:
             t_k = tk.next_k * self.dt_s
             tk.next_k += 1
-            if b.t_s - a.t_s > self.max_gap_s:
-                tk.gaps += 1
-                continue
             rx = b if abs(b.t_s - t_k) <= 1e-9 else interpolate(a, b, t_k)
             meas = world.synthesize(
                 self.scenario, self.seed, self.truth, t_k, sysid, rx.n_m, rx.e_m, rx.vn_mps,
