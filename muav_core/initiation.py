@@ -1,0 +1,302 @@
+r"""Single-epoch track initiation from bistatic range / range rate (no filter state needed).
+
+When the tracker's prior is stale (a ground station restarted without its log) or the
+track is lost (the gates reject everything), an EKF update from the predicted state
+diverges. :func:`initiate` instead solves the epoch's measurements directly.
+
+Position. With the transmitter at the origin of the local frame and receiver :math:`i`
+at :math:`p_i`, each bistatic range :math:`r_i = \lVert s \rVert + \lVert s - p_i \rVert`
+puts the target on an ellipse with foci :math:`0` and :math:`p_i`. Two ellipses meet in
+up to four points, so the weak prior :math:`(\bar s, \bar P_{ss})` chooses between them:
+
+.. math::
+
+    J(s) = \sum_i \frac{(r_i - \lVert s \rVert - \lVert s - p_i \rVert)^2}{\sigma_{r,i}^2}
+         + (s - \bar s)^T \bar P_{ss}^{-1} (s - \bar s)
+
+is evaluated on a coarse grid over :math:`\bar s \pm 4 \sigma` (each axis, clipped to
+``max_half_extent_m``); the best few local minima of the grid are refined by damped
+Gauss-Newton (Levenberg-Marquardt) on :math:`J`; each then gets its velocity and the
+joint refinement below, and the one of lowest full cost wins.
+
+Velocity. Given :math:`s`, the range rates are linear in :math:`v`:
+
+.. math::
+
+    \dot r_i = (e_b + e_i)^T v - e_i^T u_i, \qquad
+    e_b = s / \lVert s \rVert,\; e_i = (s - p_i) / \lVert s - p_i \rVert,
+
+solved by weighted least squares with the prior's velocity information
+:math:`\bar P_{vv}^{-1}` added (so two parallel bisectors never make it singular).
+
+Joint refinement and covariance. A few Gauss-Newton steps on the full state then
+minimise all residuals (ranges and rates) plus the full prior term
+:math:`(x - \bar x)^T \bar P^{-1} (x - \bar x)`, accepted only while they lower it, and the
+covariance is the inverse Fisher information at the solution,
+
+.. math::
+
+    P = \left(H^T R^{-1} H + \bar P^{-1}\right)^{-1},
+
+with :math:`H` the stacked Jacobian of :mod:`muav_core.measurement` (never singular thanks
+to the prior information). Everything is pure numpy; no clock is read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from muav_core import measurement
+from muav_core.types import RadarMeasurement
+
+F64 = NDArray[np.float64]
+
+N_SIGMA = 4.0
+"""Half-width of the coarse grid in prior standard deviations (per axis)."""
+MAX_HALF_EXTENT_M = 20_000.0
+"""The grid never reaches further than this from the prior mean (per axis) [m]."""
+
+
+def _inv_spd(a: F64) -> F64 | None:
+    """Inverse of a symmetric positive-definite matrix, or None if it is not one."""
+    if not np.all(np.isfinite(a)):
+        return None
+    try:
+        c = np.linalg.cholesky(0.5 * (a + a.T))
+    except np.linalg.LinAlgError:
+        return None
+    ci = np.linalg.inv(c)
+    out: F64 = ci.T @ ci
+    return out if np.all(np.isfinite(out)) else None
+
+
+def range_cost(
+    s: ArrayLike, r: F64, rx_pos: F64, w_r: F64, prior_s: F64, info_ss: F64
+) -> F64:
+    r"""The position cost :math:`J(s)` of the module docstring, batched over ``s``.
+
+    Parameters
+    ----------
+    s : array_like, shape (..., 2)
+        Candidate target positions [m].
+    r : ndarray, shape (N,)
+        Measured bistatic ranges [m].
+    rx_pos : ndarray, shape (N, 2)
+        Receiver positions [m].
+    w_r : ndarray, shape (N,)
+        Range weights :math:`1 / \sigma_{r,i}^2`.
+    prior_s, info_ss : ndarray, shapes (2,), (2, 2)
+        Prior position mean and information :math:`\bar P_{ss}^{-1}`.
+
+    Returns
+    -------
+    ndarray, shape (...)
+    """
+    sa = np.asarray(s, dtype=np.float64)
+    sn, se = sa[..., 0, None], sa[..., 1, None]
+    rb = np.hypot(sn, se)
+    ri = np.hypot(sn - rx_pos[:, 0], se - rx_pos[:, 1])
+    res = r - rb - ri
+    d = sa - prior_s
+    prior = np.einsum("...i,ij,...j->...", d, info_ss, d)
+    out: F64 = np.sum(w_r * res * res, axis=-1) + prior
+    return out
+
+
+def _grid_minima(cost: F64, k: int) -> list[tuple[int, int]]:
+    """Indices of the ``k`` lowest local minima (3x3 neighbourhood) of a 2-D grid."""
+    pad = np.pad(cost, 1, mode="constant", constant_values=np.inf)
+    centre = pad[1:-1, 1:-1]
+    is_min = np.ones(cost.shape, dtype=bool)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                nb = pad[1 + di : pad.shape[0] - 1 + di, 1 + dj : pad.shape[1] - 1 + dj]
+                is_min &= centre <= nb
+    idx = np.flatnonzero(is_min & np.isfinite(cost))
+    if idx.size == 0:
+        idx = np.array([int(np.argmin(cost))])
+    best = idx[np.argsort(cost.ravel()[idx])[:k]]
+    return [(int(i), int(j)) for i, j in zip(*np.unravel_index(best, cost.shape), strict=True)]
+
+
+def _refine_position(
+    s0: F64, r: F64, rx_pos: F64, w_r: F64, prior_s: F64, info_ss: F64, iters: int = 30
+) -> tuple[F64, float]:
+    """Levenberg-Marquardt on :math:`J(s)` from ``s0``; returns (s, J(s))."""
+    s = s0.astype(np.float64).copy()
+    j = float(range_cost(s, r, rx_pos, w_r, prior_s, info_ss))
+    lam = 1e-3
+    zero_v = np.zeros((rx_pos.shape[0], 2))
+    for _ in range(iters):
+        g, _h = measurement.jacobian_rows(np.array([s[0], s[1], 0.0, 0.0]), rx_pos, zero_v)
+        gs = g[:, :2]
+        r_hat, _ = measurement.predict(np.array([s[0], s[1], 0.0, 0.0]), rx_pos, zero_v)
+        res = r - r_hat
+        a = gs.T @ (w_r[:, None] * gs) + info_ss
+        b = gs.T @ (w_r * res) - info_ss @ (s - prior_s)
+        improved = False
+        for _try in range(10):
+            try:
+                step = np.linalg.solve(a + lam * np.diag(np.diag(a)), b)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            s_new = s + step
+            j_new = float(range_cost(s_new, r, rx_pos, w_r, prior_s, info_ss))
+            if np.isfinite(j_new) and j_new <= j:
+                s, lam = s_new, max(lam / 10.0, 1e-9)
+                improved = j - j_new > 1e-12 * max(j, 1.0)
+                j = j_new
+                break
+            lam *= 10.0
+        if not improved:
+            break
+    return s, j
+
+
+def _velocity(
+    s: F64,
+    rdot: F64,
+    rx_pos: F64,
+    rx_vel: F64,
+    w_d: F64,
+    prior_v: F64,
+    info_vv: F64,
+) -> F64 | None:
+    """Weighted linear least squares for ``v`` given ``s`` (module docstring)."""
+    eb = s / max(float(np.hypot(s[0], s[1])), measurement.MIN_RANGE_M)
+    d = s - rx_pos
+    ei = d / np.maximum(np.hypot(d[:, 0], d[:, 1]), measurement.MIN_RANGE_M)[:, None]
+    a = eb + ei  # (N, 2)
+    y = rdot + np.einsum("ij,ij->i", ei, rx_vel)
+    info = a.T @ (w_d[:, None] * a) + info_vv
+    try:
+        v: F64 = np.linalg.solve(info, a.T @ (w_d * y) + info_vv @ prior_v)
+    except np.linalg.LinAlgError:
+        return None
+    return v if np.all(np.isfinite(v)) else None
+
+
+def _full_cost(x: F64, z: F64, pos: F64, vel: F64, w: F64, prior_x: F64, info: F64) -> float:
+    res = z - measurement.measure(x, pos, vel)
+    d = x - prior_x
+    return float(np.sum(w * res * res) + d @ info @ d)
+
+
+def _joint_refine(
+    x: F64, z: F64, pos: F64, vel: F64, w: F64, px: F64, info: F64
+) -> tuple[F64, float]:
+    """Gauss-Newton on every residual plus the full prior, while it lowers the cost."""
+    jx = _full_cost(x, z, pos, vel, w, px, info)
+    for _ in range(10):
+        H = measurement.jacobian(x, pos, vel)
+        res = z - measurement.measure(x, pos, vel)
+        a = H.T @ (w[:, None] * H) + info
+        try:
+            x_new = x + np.linalg.solve(a, H.T @ (w * res) - info @ (x - px))
+        except np.linalg.LinAlgError:
+            break
+        j_new = _full_cost(x_new, z, pos, vel, w, px, info)
+        if not (np.isfinite(j_new) and j_new < jx):
+            break
+        done = jx - j_new <= 1e-10 * max(jx, 1.0)
+        x, jx = x_new, j_new
+        if done:
+            break
+    return x, jx
+
+
+def initiate(
+    measurements: Sequence[RadarMeasurement],
+    prior_x: ArrayLike,
+    prior_P: ArrayLike,
+    *,
+    grid_n: int = 161,
+    n_starts: int = 6,
+    n_sigma: float = N_SIGMA,
+    max_half_extent_m: float = MAX_HALF_EXTENT_M,
+) -> tuple[F64, F64] | None:
+    """Target state and covariance from one epoch of measurements (module docstring).
+
+    Parameters
+    ----------
+    measurements : sequence of RadarMeasurement
+        One epoch, at least two distinct receivers; each carries its receiver's
+        position and velocity and its noise standard deviations. Only the first
+        measurement of a receiver is used.
+    prior_x : array_like, shape (4,)
+        Weak prior mean ``[n, e, vn, ve]`` at the epoch (e.g. a stale track predicted to it).
+    prior_P : array_like, shape (4, 4)
+        Its covariance (symmetric positive definite).
+    grid_n : int
+        Grid points per axis of the coarse position search.
+    n_starts : int
+        Grid minima refined by Gauss-Newton.
+    n_sigma, max_half_extent_m : float
+        Grid half-width: ``min(n_sigma * std, max_half_extent_m)`` per axis.
+
+    Returns
+    -------
+    (x, P) or None
+        The state ``[n, e, vn, ve]`` and its covariance
+        ``(H^T R^-1 H + prior_P^-1)^-1``; None with fewer than two receivers, a
+        non-finite or non-positive-definite input, or a singular solution.
+    """
+    seen: set[int] = set()
+    ms: list[RadarMeasurement] = []
+    for m in measurements:
+        if m.receiver_id not in seen:
+            seen.add(m.receiver_id)
+            ms.append(m)
+    if len(ms) < 2:
+        return None
+    px = np.asarray(prior_x, dtype=np.float64).reshape(4)
+    pP = np.asarray(prior_P, dtype=np.float64).reshape(4, 4)
+    info = _inv_spd(pP)
+    if info is None or not np.all(np.isfinite(px)):
+        return None
+    pos = np.array([[m.rx_north_m, m.rx_east_m] for m in ms], dtype=np.float64)
+    vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in ms], dtype=np.float64)
+    r = np.array([m.range_m for m in ms], dtype=np.float64)
+    rdot = np.array([m.range_rate_mps for m in ms], dtype=np.float64)
+    sr = np.array([m.range_std_m for m in ms], dtype=np.float64)
+    sd = np.array([m.range_rate_std_mps for m in ms], dtype=np.float64)
+    data = np.concatenate([pos.ravel(), vel.ravel(), r, rdot, sr, sd])
+    if not np.all(np.isfinite(data)) or np.any(sr <= 0) or np.any(sd <= 0):
+        return None
+    w_r, w_d = 1.0 / (sr * sr), 1.0 / (sd * sd)
+    info_ss = _inv_spd(pP[:2, :2])
+    info_vv = _inv_spd(pP[2:, 2:])
+    if info_ss is None or info_vv is None:
+        return None
+
+    # Coarse grid over the prior's region, all points and receivers at once.
+    half = np.minimum(n_sigma * np.sqrt(np.diag(pP)[:2]), max_half_extent_m)
+    gn = np.linspace(px[0] - half[0], px[0] + half[0], grid_n)
+    ge = np.linspace(px[1] - half[1], px[1] + half[1], grid_n)
+    grid = np.stack(np.meshgrid(gn, ge, indexing="ij"), axis=-1)
+    cost = range_cost(grid, r, pos, w_r, px[:2], info_ss)
+    z = np.concatenate([r, rdot])
+    w = np.concatenate([w_r, w_d])
+    best_x: F64 | None = None
+    best_j = np.inf
+    for i, j in _grid_minima(cost, n_starts):
+        s, _jv = _refine_position(grid[i, j], r, pos, w_r, px[:2], info_ss)
+        v = _velocity(s, rdot, pos, vel, w_d, px[2:], info_vv)
+        if v is None:
+            continue
+        x, jx = _joint_refine(np.concatenate([s, v]), z, pos, vel, w, px, info)
+        if jx < best_j:
+            best_x, best_j = x, jx
+    if best_x is None or not np.isfinite(best_j):
+        return None
+    x = best_x
+    H = measurement.jacobian(x, pos, vel)
+    P = _inv_spd(H.T @ (w[:, None] * H) + info)
+    if P is None:
+        return None
+    return x, 0.5 * (P + P.T)
