@@ -194,6 +194,7 @@ def run_station(
         },
         "not_ready_radar": st.counters.not_ready,
         "rate_limited": st.counters.rate_limited,
+        "track_initiations": st.counters.track_initiations,
     }
     summary = write_run(out_dir, scenario, meta, st.records, figures=not args.no_figures)
     code = 0 if st.counters.steps >= steps else 1

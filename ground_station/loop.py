@@ -39,6 +39,7 @@ from ground_station.bringup import Bringup
 from ground_station.clock import Clock, EpochView, LockstepClock, RealtimeClock, next_deadline
 from ground_station.team import Aircraft, TeamRegistry
 from muav_core.config import Scenario
+from muav_core.initiation import initiate
 from muav_core.mavlink import translate as tr
 from muav_core.report import StepRecord
 from muav_core.simulate import Decision, decide, initial_commands, record_of
@@ -122,6 +123,7 @@ class Counters:
     unplanned_steps: int = 0
     not_ready: int = 0  # radar from aircraft still in their bring-up (not planned on)
     rate_limited: int = 0  # heading decisions not sent (gcs.heading_min_interval_s)
+    track_initiations: int = 0  # tracks initiated from one epoch (stale prior, track loss)
 
 
 class GroundStation:
@@ -180,6 +182,8 @@ class GroundStation:
         self._expected_key: tuple[int, int, int] | None = None
         self._expected_ids: frozenset[int] = frozenset()
         self._last_heading_t_s: dict[int, float] = {}
+        self._planned_any = False  # has an epoch with measurements been ticked yet
+        self._gate_lost = 0  # consecutive epochs whose every measurement the gate rejected
 
     # ------------------------------------------------------------------ ingest
     def receive(self, msg: Message, route: object = None, host_s: float | None = None) -> list[
@@ -456,7 +460,15 @@ class GroundStation:
         prev = {m.receiver_id: self._prev_for(m) for m in meas}
         self.counters.steps += 1
         out: list[Outbound] = []
+        if meas:
+            self._initiate_if_needed(ep.t_s, meas)
         d = self._decide(meas, prev) if meas else None
+        if d is not None and meas:
+            rep = d.report
+            if rep.applied:
+                self._gate_lost = 0
+            elif rep.rejected and all(why == "gate" for _rid, why in rep.rejected):
+                self._gate_lost += 1
         if d is None or d.team.n == 0:
             self.counters.unplanned_steps += 1
         else:
@@ -486,6 +498,43 @@ class GroundStation:
             for sysid in self.team.live_ids():
                 out.append(Outbound(sysid, tr.step_msg(sysid, usec, n_by_id.get(sysid, 0))))
         return out
+
+    def _initiate_if_needed(self, t_s: float, meas: list[RadarMeasurement]) -> None:
+        """Initiate the track from this epoch when the prior is stale or the track lost.
+
+        Stale: at the first epoch planned, the prior predicted to it has a position
+        standard deviation (largest axis) above ``gcs.initiate_pos_std_m`` -- a station
+        started without its old log late in a flight. Lost: the gate rejected every
+        measurement of ``gcs.reinitiate_after_epochs`` consecutive epochs; the prior
+        handed to :func:`~muav_core.initiation.initiate` is then widened by the
+        scenario's initial covariance scaled to that standard deviation.
+
+        The tracker is reset to the initiated state with the *prior* covariance: the
+        epoch's own EKF update, linearised at that state, then brings it to the
+        initiation's ``(H^T R^-1 H + P^-1)^-1`` without counting the epoch twice.
+        """
+        g = self.scenario.gcs
+        first = not self._planned_any
+        self._planned_any = True
+        lost = 0 < g.reinitiate_after_epochs <= self._gate_lost
+        if not (first or lost) or t_s < self.tracker.t_s:
+            return
+        pred = self.tracker.predicted(t_s)
+        prior_P = pred.P
+        if lost:
+            std0 = np.asarray(self.scenario.filter.initial_std, dtype=np.float64)
+            k = g.initiate_pos_std_m / float(np.min(std0[:2]))
+            prior_P = prior_P + np.diag((k * std0) ** 2)
+        else:
+            pos_std = math.sqrt(max(float(np.max(np.linalg.eigvalsh(pred.P[:2, :2]))), 0.0))
+            if pos_std <= g.initiate_pos_std_m:
+                return
+        out = initiate(meas, pred.x, prior_P)
+        if out is None:
+            return  # too few receivers or singular: try again at the next epoch
+        self.tracker.reinitialize(out[0], prior_P, t_s)
+        self.counters.track_initiations += 1
+        self._gate_lost = 0
 
     def _decide(self, meas: list[RadarMeasurement], prev: dict[int, float]) -> Decision:
         cfg = self.config

@@ -151,6 +151,13 @@ class GcsConfig:
     heading_min_interval_s : float
         At most one heading set-point per aircraft per this many seconds of
         vehicle time; a decision inside the interval is not sent (0 = no limit).
+    initiate_pos_std_m : float
+        At the first epoch it plans, the ground station initiates the track from that
+        epoch's measurements (:mod:`muav_core.initiation`) when the prior predicted to it
+        has a position standard deviation (largest axis) above this [m].
+    reinitiate_after_epochs : int
+        Track loss: after this many consecutive epochs in which the gate rejected every
+        measurement, the track is initiated again from the next epoch (0 = never).
     """
 
     bringup: bool = True
@@ -162,6 +169,8 @@ class GcsConfig:
     status_hz: float = 2.0
     retry_s: float = 1.0
     heading_min_interval_s: float = 0.0
+    initiate_pos_std_m: float = 500.0
+    reinitiate_after_epochs: int = 3
 
 
 @dataclass(frozen=True)
@@ -397,3 +406,7 @@ def _validate(s: Scenario) -> None:
         "gcs.heading_min_interval_s",
         "must be in [0, 3600]",
     )
+    _require(g.initiate_pos_std_m > 0 and math.isfinite(g.initiate_pos_std_m),
+             "gcs.initiate_pos_std_m", "must be a positive number")  # fmt: skip
+    _require(0 <= g.reinitiate_after_epochs <= 10_000, "gcs.reinitiate_after_epochs",
+             "must be in [0, 10000]")  # fmt: skip

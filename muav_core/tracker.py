@@ -109,6 +109,7 @@ class Tracker:
         self._gate = chi2_gate_2dof(gate_probability)
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         self.applied = 0
+        self.reinitialized = 0
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, seed: int, t0_s: float = 0.0) -> Tracker:
@@ -141,6 +142,34 @@ class Tracker:
         # Keep P exactly symmetric: asymmetry accumulates over thousands of steps.
         self._ekf.P = 0.5 * (self._ekf.P + self._ekf.P.T)
         self._t_s = float(t_s)
+
+    def predicted(self, t_s: float) -> TargetEstimate:
+        """The estimate predicted to ``t_s`` (eqs. 6-7), without changing the tracker."""
+        dt = t_s - self._t_s
+        if dt <= _TIME_EPS_S:
+            return self.estimate
+        A = motion.transition(dt)
+        x = A @ np.asarray(self._ekf.x, dtype=np.float64)
+        P = A @ np.asarray(self._ekf.P, dtype=np.float64) @ A.T
+        P = P + motion.process_noise(self._process_noise, dt)
+        return TargetEstimate(t_s=float(t_s), x=x, P=0.5 * (P + P.T))
+
+    def reinitialize(self, x: FloatArray, P: FloatArray, t_s: float) -> None:
+        """Reset the filter to ``(x, P)`` at ``t_s`` (track initiation); counted.
+
+        Raises
+        ------
+        ValueError
+            If ``x`` or ``P`` is not finite.
+        """
+        xa = np.asarray(x, dtype=np.float64).reshape(4)
+        Pa = np.asarray(P, dtype=np.float64).reshape(4, 4)
+        if not (np.all(np.isfinite(xa)) and np.all(np.isfinite(Pa))):
+            raise ValueError("reinitialize: state must be finite")
+        self._ekf.x = xa.copy()
+        self._ekf.P = 0.5 * (Pa + Pa.T)
+        self._t_s = float(t_s)
+        self.reinitialized += 1
 
     def _reject(self, out: list[tuple[int, str]], m: RadarMeasurement, reason: str) -> None:
         self.rejected[reason] += 1

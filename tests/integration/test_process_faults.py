@@ -124,8 +124,47 @@ def test_ground_station_sigkill_failsafe_readable_tlog_and_restart(tmp_path: Pat
     summary = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert summary["steps"] >= 20
     assert {a["mode"] for a in summary["aircraft"].values()} == {"GUIDED"}
-    assert summary["pos_rmse_m"] is not None and summary["pos_rmse_m"] < 50.0
+    # Comparable to an uninterrupted track: within 3x `muav simulate`'s pos RMSE (the
+    # restarted team flies a different, loiter-perturbed geometry, hence the margin).
+    ref = subprocess.run([sys.executable, "-m", "muav_core.cli", "simulate", "--scenario",
+                          "paper", "--out", str(tmp_path / "ref"), "--no-figures"],
+                         capture_output=True, text=True, timeout=60)
+    assert ref.returncode == 0, ref.stderr[-2000:]
+    ref_rmse = json.loads((tmp_path / "ref" / "summary.json").read_text())["pos_rmse_m"]
+    assert summary["pos_rmse_m"] is not None and summary["pos_rmse_m"] < 3.0 * ref_rmse
     hb2 = [m for _t, sent, m in read_tlog(tmp_path / "b" / "gcs.tlog")
            if not sent and m.get_type() == "HEARTBEAT" and m.get_srcSystem() in (1, 2)]
     assert hb2 and hb2[0].custom_mode == 12  # it found them loitering
     assert os.path.getsize(tmp_path / "b" / "gcs.tlog") > 0
+
+
+def test_ground_station_restarted_without_resume_initiates_a_track(tmp_path: Path) -> None:
+    """SIGKILL the ground station, restart it with no tlog: it initiates and tracks."""
+    dialect.load()
+    port = free_udp_port()
+    start = time.time() + 1.0
+    fleet = gcs1 = None
+    gcs_cmd = [sys.executable, "-m", "muav_core.cli", "gcs", "--listen",
+               f"udpin:127.0.0.1:{port}", "--no-figures", "--quiet", "--max-wall", "25",
+               "--idle-timeout", "5"]
+    try:
+        gcs1 = subprocess.Popen([*gcs_cmd, "--out", str(tmp_path / "a")],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(1.0)
+        fleet = _vehicles(port, start, None, 200.0)
+        time.sleep(4.0)  # ~30 s of flight under the first ground station
+        gcs1.send_signal(signal.SIGKILL)
+        gcs1.wait()
+        time.sleep(1.5)  # past the GCS failsafe: the prior at t = 0 is ~45 s stale
+        gcs2 = subprocess.run([*gcs_cmd, "--out", str(tmp_path / "b"), "--duration", "20"],
+                              capture_output=True, text=True, timeout=40)
+    finally:
+        _stop(gcs1, fleet)
+    assert gcs2.returncode == 0, gcs2.stderr[-2000:]
+    summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+    print(json.dumps({k: summary.get(k) for k in ("steps", "unplanned_steps", "pos_rmse_m",
+                                                   "track_initiations", "rejected")}))
+    assert summary["track_initiations"] >= 1
+    assert summary["steps"] >= 20 and summary["unplanned_steps"] <= 2
+    assert {a["mode"] for a in summary["aircraft"].values()} == {"GUIDED"}
+    assert summary["pos_rmse_m"] is not None and summary["pos_rmse_m"] < 50.0
