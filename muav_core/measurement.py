@@ -30,7 +30,9 @@ with unit vectors :math:`e_b = (s-b)/R_b`, :math:`e_i = (s-p_i)/R_i`.
 Degenerate geometry: a distance below :data:`MIN_RANGE_M` (target on the base
 or on a receiver) is clamped to it. The result is finite: the range is exact,
 the unit vector of that leg tends to zero and its range-rate term is bounded by
-``|v| / MIN_RANGE_M``. No NaN is ever produced from finite input.
+``|v| / MIN_RANGE_M``. No NaN is produced from finite input of physical magnitude;
+values near the float64 limit (|x| > ~1e150, as in fuzzing) may overflow to inf or NaN,
+which the tracker's screening and gate reject.
 """
 
 from __future__ import annotations

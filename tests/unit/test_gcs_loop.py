@@ -194,3 +194,25 @@ def test_another_ground_station_is_never_a_team_member(paper: Scenario, wire: Wi
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1)), None, 0.0)
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.0)
     assert st.counters.steps == 1 and st.team.live_ids() == [1, 2]
+
+
+def test_track_loss_is_recovered_by_initiation(paper: Scenario, wire: Wire) -> None:
+    """After `reinitiate_after_epochs` epochs whose every measurement fails the gate, the
+    station initiates a new track from an epoch and tracks on (here the target the team
+    measures is suddenly 1.5 km from the track, as after a missed manoeuvre)."""
+    truth = world.make_truth(paper, 0)
+    jumped = world.Truth(dt_s=truth.dt_s, states=truth.states + np.array([1500.0, 0, 0, 0]))
+    st = GroundStation(paper, StationConfig(), truth=jumped)
+    after = paper.gcs.reinitiate_after_epochs
+    assert after >= 1
+    for k in range(4 + after + 4):
+        src = truth if k < 4 else jumped
+        for sysid, (n, e, vn, ve) in ((1, P1), (2, P2)):
+            # Receivers held where they start: the geometry is not what this tests.
+            st.receive(wire.from_(sysid, radar_msg(paper, sysid, k, n, e, vn, ve, truth=src)),
+                       None, float(k))  # fmt: skip
+    assert st.counters.track_initiations == 1
+    assert st.rejected()["gate"] == 2 * after  # both receivers, every lost epoch
+    err = np.hypot(*(st.tracker.estimate.x[:2] - jumped.at(st.tracker.t_s)[:2]))
+    assert err < 30.0  # re-acquired: within a few sigma of the new truth
+    assert st.counters.steps == 4 + after + 4
