@@ -76,11 +76,16 @@ class LockstepClock:
         """Should the oldest open epoch ``ep`` be planned now?"""
         if ep.complete:
             return True
-        return (
-            host_s is not None
-            and ep.opened_host_s is not None
-            and host_s - ep.opened_host_s >= self.wait_host_s
-        )
+        return _waited(ep, host_s, self.wait_host_s)
+
+
+def _waited(ep: EpochView, host_s: float | None, wait_host_s: float) -> bool:
+    """Has epoch ``ep`` been open for ``wait_host_s`` of host time (never in replay)?"""
+    return (
+        host_s is not None
+        and ep.opened_host_s is not None
+        and host_s - ep.opened_host_s >= wait_host_s
+    )
 
 
 class RealtimeClock:
@@ -97,11 +102,7 @@ class RealtimeClock:
         """Should the oldest open epoch ``ep`` be planned now?"""
         if ep.complete or ep.vehicle_s >= ep.t_s + self.grace_s:
             return True
-        return (
-            host_s is not None
-            and ep.opened_host_s is not None
-            and host_s - ep.opened_host_s >= self.wait_host_s
-        )
+        return _waited(ep, host_s, self.wait_host_s)
 
 
 class ReplayClock:

@@ -139,3 +139,13 @@ class ScriptedGcs:
             return len(self.radar) >= want
 
         return pump(self.link, done, timeout_s, self.handle)
+
+
+def drain(link: links.Link, want: int, timeout_s: float = 2.0) -> list[Any]:
+    """Read from ``link`` until ``want`` messages arrived or ``timeout_s`` passed."""
+    got: list[Any] = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < want and time.monotonic() < deadline:
+        links.wait_readable([link], 0.05)
+        got += link.recv()
+    return got

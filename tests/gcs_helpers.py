@@ -222,3 +222,20 @@ def run_muav(args: list[str], timeout_s: float = 60.0) -> subprocess.CompletedPr
         [sys.executable, "-m", "muav_core.cli", *args],
         capture_output=True, text=True, timeout=timeout_s,
     )
+
+
+def muav_cmd(*args: str) -> list[str]:
+    """The ``muav ARGS`` command line for a subprocess."""
+    return [sys.executable, "-m", "muav_core.cli", *args]
+
+
+def stop_process(proc: subprocess.Popen[str]) -> str:
+    """Terminate ``proc`` (kill if it lingers) and return its stdout."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        out, _ = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return out or ""

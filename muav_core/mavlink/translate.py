@@ -721,28 +721,26 @@ def heartbeat_msg(custom_mode: int, armed: bool, system_status: int | None = Non
     )
 
 
-def payload_heartbeat_msg() -> Message:
-    """HEARTBEAT of an onboard payload component (MAV_TYPE_ONBOARD_CONTROLLER, no autopilot)."""
+def _component_heartbeat_msg(mav_type: int) -> Message:
+    """HEARTBEAT of a component that is not an autopilot (no modes, always active)."""
     return mav.MAVLink_heartbeat_message(
-        type=int(mav.MAV_TYPE_ONBOARD_CONTROLLER),
+        type=int(mav_type),
         autopilot=int(mav.MAV_AUTOPILOT_INVALID),
         base_mode=0,
         custom_mode=0,
         system_status=int(mav.MAV_STATE_ACTIVE),
         mavlink_version=3,
     )
+
+
+def payload_heartbeat_msg() -> Message:
+    """HEARTBEAT of an onboard payload component (MAV_TYPE_ONBOARD_CONTROLLER, no autopilot)."""
+    return _component_heartbeat_msg(mav.MAV_TYPE_ONBOARD_CONTROLLER)
 
 
 def gcs_heartbeat_msg() -> Message:
     """A ground-station HEARTBEAT (MAV_TYPE_GCS, no autopilot)."""
-    return mav.MAVLink_heartbeat_message(
-        type=int(mav.MAV_TYPE_GCS),
-        autopilot=int(mav.MAV_AUTOPILOT_INVALID),
-        base_mode=0,
-        custom_mode=0,
-        system_status=int(mav.MAV_STATE_ACTIVE),
-        mavlink_version=3,
-    )
+    return _component_heartbeat_msg(mav.MAV_TYPE_GCS)
 
 
 def parse_heartbeat(msg: Message) -> Heartbeat:

@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
-from tests.gcs_helpers import free_udp_port
+from tests.gcs_helpers import free_udp_port, muav_cmd, stop_process
 
 REPO = Path(__file__).resolve().parents[2]
 STEPS = 30
@@ -33,37 +32,22 @@ def arduplane_scenario(tmp: Path, duration_s: float = STEPS, profile: str = "ard
     return path
 
 
-def _muav(*args: str) -> list[str]:
-    return [sys.executable, "-m", "muav_core.cli", *args]
-
-
-def _stop(proc: subprocess.Popen[str]) -> str:
-    if proc.poll() is None:
-        proc.terminate()
-    try:
-        out, _ = proc.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return out or ""
-
-
 def _run_three(sc: Path, out: Path) -> tuple[subprocess.Popen[str], str, str, str]:
     """``muav gcs`` + ``muav radar`` + ``muav vehicles`` on 127.0.0.1; all stopped on return."""
     gcs_port, payload_port = free_udp_port(), free_udp_port()
     gcs = subprocess.Popen(
-        _muav("gcs", "--listen", f"udpin:127.0.0.1:{gcs_port}", "--scenario", str(sc),
+        muav_cmd("gcs", "--listen", f"udpin:127.0.0.1:{gcs_port}", "--scenario", str(sc),
               "--out", str(out), "--quiet", "--no-figures", "--max-wall", "60"),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     radar = subprocess.Popen(
-        _muav("radar", "--vehicle", f"udpin:127.0.0.1:{payload_port}", "--out-link",
+        muav_cmd("radar", "--vehicle", f"udpin:127.0.0.1:{payload_port}", "--out-link",
               f"udpout:127.0.0.1:{gcs_port}", "--scenario", str(sc), "--max-wall", "60",
               "--quiet"),
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip
     fleet = subprocess.Popen(
-        _muav("vehicles", "--scenario", str(sc), "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+        muav_cmd("vehicles", "--scenario", str(sc), "--gcs", f"udpout:127.0.0.1:{gcs_port}",
               "--payload", f"udpout:127.0.0.1:{payload_port}", "--clock", "realtime",
               "--speedup", "20", "--duration", "150", "--quiet"),
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
@@ -71,9 +55,9 @@ def _run_three(sc: Path, out: Path) -> tuple[subprocess.Popen[str], str, str, st
     try:
         gcs_out, _ = gcs.communicate(timeout=90)
     finally:
-        _stop(gcs)
-        radar_out = _stop(radar)
-        fleet_out = _stop(fleet)
+        stop_process(gcs)
+        radar_out = stop_process(radar)
+        fleet_out = stop_process(fleet)
     return gcs, gcs_out or "", radar_out, fleet_out
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.gcs_helpers import free_udp_port
+from tests.gcs_helpers import free_udp_port, muav_cmd, stop_process
 
 STEPS = 60
 MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
@@ -49,25 +49,10 @@ def _cmds(run: Path) -> list[tuple[str, str]]:
         return [(r["uav1_cmd_heading_rad"], r["uav2_cmd_heading_rad"]) for r in csv.DictReader(f)]
 
 
-def _muav(*args: str) -> list[str]:
-    return [sys.executable, "-m", "muav_core.cli", *args]
-
-
-def _stop(proc: subprocess.Popen[str]) -> str:
-    if proc.poll() is None:
-        proc.terminate()
-    try:
-        out, _ = proc.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return out or ""
-
-
 def test_routed_through_mavproxy_gives_the_same_headings(tmp_path: Path) -> None:
     direct = tmp_path / "direct"
     res = subprocess.run(
-        _muav("demo", "--duration", str(STEPS), "--out", str(direct), "--quiet", "--no-figures"),
+        muav_cmd("demo", "--duration", str(STEPS), "--out", str(direct), "--quiet", "--no-figures"),
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert res.returncode == 0, res.stderr[-2000:]
@@ -76,7 +61,7 @@ def test_routed_through_mavproxy_gives_the_same_headings(tmp_path: Path) -> None
     gcs_port = free_udp_port()
     p = _two_free_ports()
     gcs = subprocess.Popen(
-        _muav("gcs", "--listen", f"udpin:127.0.0.1:{gcs_port}", "--duration", str(STEPS),
+        muav_cmd("gcs", "--listen", f"udpin:127.0.0.1:{gcs_port}", "--duration", str(STEPS),
               "--clock", "lockstep", "--out", str(routed), "--quiet", "--no-figures",
               "--max-wall", "90"),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -89,16 +74,16 @@ def test_routed_through_mavproxy_gives_the_same_headings(tmp_path: Path) -> None
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
     )  # fmt: skip
     fleet = subprocess.Popen(
-        _muav("vehicles", "--scenario", "paper", "--gcs", f"udpin:127.0.0.1:{p}", "--clock",
+        muav_cmd("vehicles", "--scenario", "paper", "--gcs", f"udpin:127.0.0.1:{p}", "--clock",
               "lockstep", "--duration", str(STEPS), "--start-timeout", "30", "--quiet"),
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip
     try:
         gcs_out, _ = gcs.communicate(timeout=120)
     finally:
-        _stop(gcs)
-        fleet_out = _stop(fleet)
-        proxy_out = _stop(proxy)
+        stop_process(gcs)
+        fleet_out = stop_process(fleet)
+        proxy_out = stop_process(proxy)
     assert gcs.returncode == 0, (gcs_out[-1500:], proxy_out[-1500:])
     assert "Detected vehicle 1:1" in proxy_out and "Detected vehicle 2:1" in proxy_out
     assert '"lockstep_timeouts": 0' in fleet_out, fleet_out[-500:]

@@ -16,6 +16,7 @@ from pymavlink import mavutil
 
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
+from tests.fleet_helpers import drain
 
 MAV = tr.mav
 _names = itertools.count()
@@ -23,15 +24,6 @@ _names = itertools.count()
 
 def _bus() -> str:
     return f"mem:test-links-{next(_names)}"
-
-
-def _drain(link: links.Link, want: int, timeout_s: float = 2.0) -> list:
-    got: list = []
-    deadline = time.monotonic() + timeout_s
-    while len(got) < want and time.monotonic() < deadline:
-        links.wait_readable([link], 0.05)
-        got += link.recv()
-    return got
 
 
 def _frame(msg, sysid: int = 1) -> bytes:
@@ -54,7 +46,7 @@ def test_mem_bus_round_trip_and_select() -> None:
         assert m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
         assert gcs.peers == {1: url[4:]}
         gcs.send(tr.gcs_heartbeat_msg())
-        assert _drain(ac, 1)[0].get_srcSystem() == 255
+        assert drain(ac, 1)[0].get_srcSystem() == 255
         assert ac.stats.tx_packets == 1 and gcs.stats.rx_packets == 1
 
 
@@ -66,14 +58,14 @@ def test_udpin_routes_replies_by_sysid() -> None:
         try:
             a1.send(tr.heartbeat_msg(15, True))
             a2.send(tr.heartbeat_msg(15, True))
-            got = _drain(gcs, 2)
+            got = drain(gcs, 2)
             assert sorted(m.get_srcSystem() for m in got) == [1, 2]
             assert gcs.peers[1] != gcs.peers[2]
             gcs.send(tr.heading_command_long(2, 1.0, 10.0))  # target_system 2 only
             gcs.send(tr.gcs_heartbeat_msg())  # no target: to everyone
-            r2 = _drain(a2, 2)
+            r2 = drain(a2, 2)
             assert [m.get_type() for m in r2] == ["COMMAND_LONG", "HEARTBEAT"]
-            r1 = _drain(a1, 1)
+            r1 = drain(a1, 1)
             time.sleep(0.05)
             r1 += a1.recv()
             assert [m.get_type() for m in r1] == ["HEARTBEAT"]
@@ -165,7 +157,7 @@ def test_tcp_client_against_local_server() -> None:
     th.start()
     try:
         with links.open_link(f"tcp:127.0.0.1:{port}", 255, 190) as link:
-            got = _drain(link, 3)
+            got = drain(link, 3)
             assert [tr.parse_statustext(m)[1] for m in got] == ["t0", "t1", "t2"]
             link.send(tr.gcs_heartbeat_msg())
             th.join(3.0)
@@ -183,7 +175,7 @@ def test_tlog_writer_reader_and_pymavlink(tmp_path: Path) -> None:
         gcs.log_to(log, lambda: t_us[0])
         ac.send(tr.heartbeat_msg(15, True))
         t_us[0] = 2_000_003  # direction bits are overwritten
-        assert len(_drain(gcs, 1)) == 1
+        assert len(drain(gcs, 1)) == 1
         t_us[0] = 3_000_000
         gcs.send(tr.gcs_heartbeat_msg())
         assert path.stat().st_size > 0  # flushed while open

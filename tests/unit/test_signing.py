@@ -11,6 +11,7 @@ import pytest
 
 from muav_core.mavlink import links, signing
 from muav_core.mavlink import translate as tr
+from tests.fleet_helpers import drain
 
 MAV = tr.mav
 KEY = hashlib.sha256(b"muav test key").digest()
@@ -20,15 +21,6 @@ _names = itertools.count()
 
 def _bus() -> str:
     return f"mem:test-signing-{next(_names)}"
-
-
-def _drain(link: links.Link, want: int, timeout_s: float = 2.0) -> list:
-    got: list = []
-    deadline = time.monotonic() + timeout_s
-    while len(got) < want and time.monotonic() < deadline:
-        links.wait_readable([link], 0.05)
-        got += link.recv()
-    return got
 
 
 def _settle(link: links.Link, timeout_s: float = 0.3) -> list:
@@ -78,7 +70,7 @@ def test_signed_round_trip_and_pymavlink_agrees() -> None:
         gcs.setup_signing(KEY)
         ac.setup_signing(KEY)
         gcs.send(_cmd())
-        (m,) = _drain(ac, 1)
+        (m,) = drain(ac, 1)
         assert m.get_type() == "COMMAND_LONG"
         buf = bytes(m.get_msgbuf())
         assert buf[2] & signing.IFLAG_SIGNED and len(buf) == 12 + buf[1] + 13
@@ -89,7 +81,7 @@ def test_signed_round_trip_and_pymavlink_agrees() -> None:
         assert rx.signing.badsig_count == 0
         # ... and we accept what pymavlink signed.
         ac.send_bytes(bytes(_cmd(255).pack(_packer(7, 1, KEY))))
-        (m2,) = _drain(gcs, 1)
+        (m2,) = drain(gcs, 1)
         assert m2.get_srcSystem() == 7
         assert ac.stats.rejected == 0 and gcs.stats.rejected == 0
 
@@ -152,7 +144,7 @@ def test_replayed_and_reordered_signed_frames_are_rejected() -> None:
         p2 = _packer(key=KEY)
         p2.signing.link_id = 3
         raw.send_bytes(bytes(_cmd().pack(p2)))
-        assert len(_drain(ac, 1)) == 1
+        assert len(drain(ac, 1)) == 1
 
 
 def test_new_stream_more_than_a_minute_old_is_rejected() -> None:
@@ -213,7 +205,7 @@ def test_batched_datagram_of_signed_frames() -> None:
         gcs.setup_signing(KEY)
         ac.send_batch([tr.heartbeat_msg(tr.PlaneMode.GUIDED, True), tr.system_time_msg(1.0, 0),
                        tr.statustext_msg("hello")])
-        got = _drain(gcs, 3)
+        got = drain(gcs, 3)
         assert [m.get_type() for m in got] == ["HEARTBEAT", "SYSTEM_TIME", "STATUSTEXT"]
         assert ac.stats.tx_datagrams == 1 and ac.stats.tx_packets == 3
 
@@ -227,7 +219,7 @@ def test_radar_payload_signs_what_it_sends_for_each_aircraft() -> None:
         sender = Sender(out, KEY)
         for sysid in (1, 2, 1):
             sender.send(sysid, tr.statustext_msg("radar"))
-        got = _drain(gcs, 3)
+        got = drain(gcs, 3)
         assert [m.get_srcSystem() for m in got] == [1, 2, 1] and gcs.stats.rejected == 0
         Sender(out).send(1, tr.statustext_msg("unsigned"))  # without the key: rejected
         assert _settle(gcs) == [] and gcs.stats.unsigned == 1
