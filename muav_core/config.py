@@ -111,6 +111,8 @@ class PlannerConfig:
     trace_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     guarded_grid_deg: float = 5.0
     guarded_rounds: int = 3
+    guarded_pair_grid_deg: float = 30.0  # grid of the two-aircraft start
+    guarded_pair_max_candidates: int = 20_000  # skip the pair start above this (0: never)
 
 
 @dataclass(frozen=True)
@@ -384,6 +386,13 @@ def _validate(s: Scenario) -> None:
     _require(all(w >= 0 for w in p.trace_weights), "planner.trace_weights", "must be >= 0")
     _require(0 < p.guarded_grid_deg <= 90, "planner.guarded_grid_deg", "must be in (0, 90]")
     _require(p.guarded_rounds >= 0, "planner.guarded_rounds", "must be >= 0")
+    _require(
+        0 < p.guarded_pair_grid_deg <= 90,
+        "planner.guarded_pair_grid_deg",
+        "must be in (0, 90]",
+    )
+    _require(p.guarded_pair_max_candidates >= 0, "planner.guarded_pair_max_candidates",
+             "must be >= 0")  # fmt: skip
     f = s.fleet
     _require(0 < f.telemetry_hz <= 100, "fleet.telemetry_hz", "must be in (0, 100]")
     _require(f.gcs_timeout_s > 0, "fleet.gcs_timeout_s", "must be positive")

@@ -37,11 +37,20 @@ maximum change of heading per step relative to each aircraft's current heading.
     grid (``guarded_grid_deg``, plus +-1 and +-0.25 grid steps around the current
     choice), and move to the better of (a) all aircraft taking their individually
     best heading at once and (b) the single best one-aircraft change, only if it
-    lowers the joint objective; stop when neither does. Finally keep whichever of
-    {ML command, refined command, previous command} has the lowest joint
-    objective. So ``guarded`` is never worse than ``ml`` on the planning
-    criterion, costs O(rounds * N * grid) evaluations, and is invariant to the
-    order of the aircraft (it never sweeps in index order).
+    lowers the joint objective; stop when neither does. Then search every *pair*
+    of aircraft jointly on a coarse grid (``guarded_pair_grid_deg``, default
+    30 deg; the others at the refined command): single-aircraft moves cannot
+    leave a mode in which two aircraft would have to turn at once, such as the
+    two swapping sides of the target, where each change alone is worse. If the
+    best pair candidate lies in another mode (a heading more than one pair-grid
+    step from the refined command), refine it the same way. Finally keep
+    whichever of {refined command(s), previous command} has the lowest joint
+    objective (the refined command is never worse than the ML command it started
+    from). So ``guarded`` is never worse than ``ml`` on the planning criterion,
+    costs O(rounds * N * grid + N^2 / 2 * pair_grid^2) evaluations (the pair
+    search is skipped above ``guarded_pair_max_candidates``, so at N = 64 it is
+    the refinement alone), and is invariant to the order of the aircraft up to
+    exact ties (it never sweeps in index order).
 """
 
 from __future__ import annotations
@@ -313,17 +322,21 @@ def straight(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResu
     )
 
 
-def guarded(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
-    """ML start, then order-invariant joint refinement (rule in the module docstring)."""
+def _refine(
+    problem: costs.Problem, team: Team, cfg: PlannerConfig, start: F64, grid: F64
+) -> tuple[F64, float, int]:
+    """Order-invariant joint refinement from ``start`` (rounds of the module docstring).
+
+    Returns the refined command, its objective and the evaluations spent.
+    """
     turn = _max_turn(cfg)
-    ml_cmd, n_eval = _ml_headings(problem, team, cfg, team.prev_cmd_rad)
-    grid = _per_uav_grid(team, cfg, cfg.guarded_grid_deg)  # (N, G)
     fine = math.radians(cfg.guarded_grid_deg) * np.array([-1.0, -0.25, 0.25, 1.0])
     N = team.n
-    cur = ml_cmd.copy()
-    cur_info = costs.uav_information(problem, cur)
+    rows = np.arange(N)
+    cur = start.copy()
+    cur_info = costs.uav_information(problem, cur)  # (N, 10)
     cur_obj = float(costs.objective_from_information(problem, cur_info.sum(axis=0)))
-    n_eval += 1
+    n_eval = 1
     for _ in range(cfg.guarded_rounds):
         local = _clamp_to_arc(cur[:, None] + fine[None, :], team.heading_rad[:, None], turn)
         cand = np.concatenate([grid, local], axis=1)  # (N, C)
@@ -335,30 +348,88 @@ def guarded(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResul
         )  # (C, N)
         n_eval += C * N
         best_c = np.argmin(obj, axis=0)  # per aircraft
-        best_single = obj[best_c, np.arange(N)]
+        best_single = obj[best_c, rows]
         i_star = int(np.argmin(best_single))
-        jacobi = cur.copy()
         improve = best_single < cur_obj
-        jacobi[improve] = cand[np.arange(N), best_c][improve]
-        jac_obj = float(costs.objective(problem, jacobi[None, :])[0])
+        # Per-aircraft information is separable: the Jacobi move's comes from the table.
+        jac_info = np.where(improve[:, None], cand_info[best_c, rows], cur_info)
+        jac_obj = float(costs.objective_from_information(problem, jac_info.sum(axis=0)))
         n_eval += 1
         single_obj = float(best_single[i_star])
         if jac_obj < cur_obj and jac_obj <= single_obj:
-            cur = jacobi
+            cur = np.where(improve, cand[rows, best_c], cur)
+            cur_info, cur_obj = jac_info, jac_obj
         elif single_obj < cur_obj:
             cur = cur.copy()
             cur[i_star] = cand[i_star, best_c[i_star]]
+            cur_info = cur_info.copy()
+            cur_info[i_star] = cand_info[best_c[i_star], i_star]
+            cur_obj = single_obj
         else:
             break
-        cur_info = costs.uav_information(problem, cur)
-        cur_obj = float(costs.objective_from_information(problem, cur_info.sum(axis=0)))
+    return cur, cur_obj, n_eval
+
+
+def _pair_start(
+    problem: costs.Problem, team: Team, cfg: PlannerConfig, base: F64
+) -> tuple[F64 | None, float, int]:
+    """Best joint change of any two aircraft on the coarse pair grid, the rest at ``base``.
+
+    Coordinate moves cannot leave a mode in which two aircraft would have to
+    turn at once (two aircraft swapping sides of the target: each change alone
+    is worse); this coarse two-aircraft search finds such a mode. Returns the
+    candidate, its objective and the evaluations spent; skipped (None, inf) when
+    ``N (N - 1) / 2 * G^2`` exceeds ``guarded_pair_max_candidates``.
+    """
+    N = team.n
+    if N < 2:
+        return None, math.inf, 0
+    grid = _per_uav_grid(team, cfg, cfg.guarded_pair_grid_deg)  # (N, G)
+    G = grid.shape[1]
+    n_pairs = N * (N - 1) // 2
+    if n_pairs * G * G > cfg.guarded_pair_max_candidates:
+        return None, math.inf, 0
+    tables = costs.uav_information(problem, grid.T)  # (G, N, 10)
+    base_info = costs.uav_information(problem, base)  # (N, 10)
+    total = base_info.sum(axis=0)
+    best_val, best = math.inf, None
+    for i in range(N - 1):
+        for j in range(i + 1, N):
+            rest = total - base_info[i] - base_info[j]
+            info = rest + tables[:, i, None, :] + tables[None, :, j, :]  # (G, G, 10)
+            obj = costs.objective_from_information(problem, info.reshape(G * G, -1))
+            k = int(np.argmin(obj))
+            if obj[k] < best_val:
+                best_val = float(obj[k])
+                best = base.copy()
+                best[i], best[j] = grid[i, k // G], grid[j, k % G]
+    return best, best_val, n_pairs * G * G
+
+
+def guarded(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
+    """ML start refined, and a pair-grid start in another mode refined (module docstring)."""
+    turn = _max_turn(cfg)
+    ml_cmd, n_eval = _ml_headings(problem, team, cfg, team.prev_cmd_rad)
+    grid = _per_uav_grid(team, cfg, cfg.guarded_grid_deg)  # (N, G)
+    # Refinement only ever lowers the objective, so the refined command is never
+    # worse than the ML command it starts from.
+    refined, refined_obj, n = _refine(problem, team, cfg, ml_cmd, grid)
+    n_eval += n
     prev = _clamp_to_arc(team.prev_cmd_rad, team.heading_rad, turn)
-    options = np.stack([cur, ml_cmd, prev])
-    objs = costs.objective(problem, options)
-    n_eval += 3
-    k = int(np.argmin(objs))
+    options = [(refined_obj, refined), (float(costs.objective(problem, prev[None, :])[0]), prev)]
+    n_eval += 1
+    pair, _, n = _pair_start(problem, team, cfg, refined)
+    n_eval += n
+    if pair is not None and np.max(np.abs(wrap_pi(pair - refined))) > math.radians(
+        cfg.guarded_pair_grid_deg
+    ):
+        # Another mode: refined, it may beat the first (two aircraft swapping sides).
+        pair_refined, pair_obj, n = _refine(problem, team, cfg, pair, grid)
+        options.append((pair_obj, pair_refined))
+        n_eval += n
+    best_obj, best_cmd = min(options, key=lambda o: o[0])  # first of equals
     return PlanResult(
-        cmd_rad=options[k], cost=costs.SENSE[problem.cost] * float(objs[k]), evaluations=n_eval
+        cmd_rad=best_cmd, cost=costs.SENSE[problem.cost] * best_obj, evaluations=n_eval
     )
 
 

@@ -160,3 +160,46 @@ def test_team_too_small_for_the_cost_holds_previous_commands(paper, paper_tracke
     assert math.isfinite(planners.plan(planner, "trace", paper_tracker.estimate, one, paper).cost)
     empty = _random_team(0, 5)
     assert planners.plan(planner, "trace", paper_tracker.estimate, empty, paper).cmd_rad.size == 0
+
+
+# A decision of Monte Carlo run 37 (seed 0), trace cost, on guarded's path without
+# the pair start: the two aircraft should swap sides of the target, a mode that no
+# single-aircraft change from the ML command reaches (each change alone is worse).
+_SWAP_X = np.array([130.5923547907768, 264.2770704731765, -25.201531102161542,
+                    7.3233494440478335])  # fmt: skip
+_SWAP_P = np.array([
+    [555.771405564085, 883.312386011642, 104.83874884435818, 125.00323632362759],
+    [883.312386011642, 1548.5379182478405, 163.5635502000249, 220.5914961121482],
+    [104.83874884435818, 163.5635502000249, 39.68416657339615, 29.717338138653698],
+    [125.00323632362759, 220.5914961121482, 29.717338138653698, 61.35133245266382],
+])  # fmt: skip
+_SWAP_TEAM = planners.Team(
+    (1, 2),
+    np.array([[249.09951241103317, 447.731109885232], [603.3671050575931, 823.0045550424722]]),
+    np.array([-2.4558788881389564, -0.7510101849382318]),
+    np.array([10.0, 10.0]),
+    np.array([2.770710187540999, -0.7054445452271225]),
+)
+
+
+def test_guarded_pair_start_finds_the_two_aircraft_swap(paper):
+    from muav_core.types import TargetEstimate
+
+    est = TargetEstimate(16.0, _SWAP_X, _SWAP_P)
+    no_pair = dataclasses.replace(
+        paper, planner=dataclasses.replace(paper.planner, guarded_pair_max_candidates=0)
+    )
+    best = planners.plan("brute", "trace", est, _SWAP_TEAM, paper)
+    with_pair = planners.plan("guarded", "trace", est, _SWAP_TEAM, paper)
+    without = planners.plan("guarded", "trace", est, _SWAP_TEAM, no_pair)
+
+    def gap_deg(a: np.ndarray, b: np.ndarray) -> float:
+        return float(np.degrees(np.max(np.abs(wrap_pi(a - b)))))
+
+    # Brute force: (-46, 138) deg. Coordinate refinement alone stays in the other
+    # mode (142, -40), 0.25% worse; with the pair start guarded finds brute's mode.
+    assert gap_deg(without.cmd_rad, best.cmd_rad) > 90.0
+    assert without.cost > best.cost * 1.002
+    assert gap_deg(with_pair.cmd_rad, best.cmd_rad) < 2.0
+    assert with_pair.cost < best.cost * 1.0001
+    assert with_pair.evaluations > without.evaluations
