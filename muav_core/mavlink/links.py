@@ -56,7 +56,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from muav_core.mavlink import dialect
+from muav_core.mavlink import dialect, encode
 from muav_core.mavlink.signing import (
     MSG_ID_HEARTBEAT,
     MSG_ID_RADIO_STATUS,
@@ -157,6 +157,7 @@ class FrameParser:
         self._mod = dialect.load()
         self._mav = self._mod.MAVLink(None)
         self._mav.robust_parsing = True
+        self._fast = encode.Decoder(self._mod)
         self.stats = stats
         self._pending = bytearray()
         self.verifier: Verifier | None = None  # set by Link.setup_signing
@@ -211,7 +212,8 @@ class FrameParser:
                 i += 1
                 continue
             try:
-                m = self._mav.decode(frame)
+                # pymavlink's decoder for what the fast one declines (and every fault).
+                m = self._fast.decode(frame) or self._mav.decode(frame)
             except self._mod.MAVError as exc:
                 if i >= quiet_until:
                     self._count_error(str(exc))
@@ -392,6 +394,7 @@ class Link(abc.ABC):
         # Fault injection and other adapters: when set, raw datagrams go through these
         # instead of straight to the socket / the parser (see :meth:`deliver`).
         self.tx_interceptor: Callable[[bytes, int], None] | None = None
+        self._corked: dict[int, bytearray] | None = None  # see cork()
         self.rx_interceptor: Callable[[bytes, Any], None] | None = None
 
     # -- identity
@@ -505,10 +508,15 @@ class Link(abc.ABC):
     def pack(self, msg: Message) -> bytes:
         """Serialise with this link's system/component id and sequence number (signed
         when :meth:`setup_signing` was called)."""
+        mav = self._packer
         if self._signer is not None:
-            self._packer.signing.timestamp = self._signer.next_timestamp()
-        buf = bytes(msg.pack(self._packer))
-        self._packer.seq = (self._packer.seq + 1) % 256
+            mav.signing.timestamp = self._signer.next_timestamp()
+            buf = bytes(msg.pack(mav))
+        else:  # the same bytes as pymavlink's, several times faster (encode.py)
+            buf = encode.frame(msg, mav.seq, mav.srcSystem, mav.srcComponent) or bytes(
+                msg.pack(mav)
+            )
+        mav.seq = (mav.seq + 1) % 256
         return buf
 
     def send(self, msg: Message) -> None:
@@ -550,7 +558,36 @@ class Link(abc.ABC):
         """Messages with equal keys go to the same destinations (0 = broadcast)."""
         return 0
 
+    def cork(self) -> None:
+        """Hold what is sent from now on until :meth:`uncork` (like ``TCP_CORK``).
+
+        Frames are packed and logged as they are sent, but their datagrams are
+        concatenated per destination, up to :data:`MAX_DATAGRAM_BYTES` each, and
+        go out together: a burst costs the receiver one wake-up, not one per
+        message. The order of frames on the wire is unchanged.
+        """
+        if self._corked is None:
+            self._corked = {}
+
+    def uncork(self) -> None:
+        """Send what :meth:`cork` held; a no-op when not corked."""
+        held, self._corked = self._corked, None
+        for target, data in (held or {}).items():
+            if data:
+                self._transmit(bytes(data), target)
+
     def _transmit(self, data: bytes, target_system: int) -> None:
+        held = self._corked
+        if held is not None:
+            cur = held.get(target_system)
+            if cur is None:
+                held[target_system] = bytearray(data)
+                return
+            if len(cur) + len(data) <= MAX_DATAGRAM_BYTES:
+                cur.extend(data)
+                return
+            held[target_system] = bytearray(data)
+            data = bytes(cur)  # the full one goes now, the new one waits
         if self.tx_interceptor is not None:
             self.tx_interceptor(data, target_system)
         else:

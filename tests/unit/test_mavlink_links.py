@@ -201,3 +201,24 @@ def test_tlog_writer_reader_and_pymavlink(tmp_path: Path) -> None:
     finally:
         mavutil.set_dialect("ardupilotmega")
     assert types == [("HEARTBEAT", 1), ("HEARTBEAT", 255)]
+
+
+def test_cork_holds_a_burst_in_few_datagrams_in_order() -> None:
+    url = _bus()
+    with links.open_link(url, 255, 190) as gcs, links.open_link(url, 1, 1) as ac:
+        ac.cork()
+        for k in range(60):  # 40 bytes each: more than one datagram's worth
+            ac.send(MAV.MAVLink_attitude_message(k, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5))
+        per = links.MAX_DATAGRAM_BYTES // 40
+        assert ac.stats.tx_datagrams == 60 // per  # only full datagrams left while corked
+        early = drain(gcs, per)
+        assert gcs.recv() == []  # the rest is held
+        ac.uncork()
+        ac.uncork()  # idempotent
+        got = early + drain(gcs, 60 - per)
+        assert [m.time_boot_ms for m in got] == list(range(60))
+        assert [m.get_seq() for m in got] == list(range(60))
+        assert ac.stats.tx_packets == 60
+        assert ac.stats.tx_datagrams == -(-60 // per)
+        ac.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))  # uncorked: at once
+        assert drain(gcs, 1)[0].get_type() == "HEARTBEAT"
