@@ -29,23 +29,35 @@ _NAMES = {1: "SYS_STATUS", 24: "GPS_RAW_INT", 30: "ATTITUDE", 33: "GLOBAL_POSITI
 
 
 class RawFrame:
-    """An undecoded frame: enough of the message interface for routing and logging."""
+    """Undecoded frames: enough of the message interface for routing and logging.
 
-    __slots__ = ("_buf", "_msgid", "_sysid")
+    Consecutive skippable frames of one system in one datagram travel as one
+    RawFrame (``frames`` of them, ``get_msgbuf`` their bytes in order): the
+    ground station's per-message work is then per datagram. Each frame is still
+    checked (signing) and logged to the tlog on its own.
+    """
+
+    __slots__ = ("_buf", "_msgid", "_sysid", "frames")
 
     def __init__(self, buf: bytes, sysid: int, msgid: int) -> None:
         self._buf = buf
         self._sysid = sysid
         self._msgid = msgid
+        self.frames = 1
+
+    def append(self, buf: bytes) -> None:
+        self._buf += buf
+        self.frames += 1
 
     def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's interface
         return self._sysid
 
     def get_msgId(self) -> int:  # noqa: N802
+        """The id of the first frame."""
         return self._msgid
 
     def get_type(self) -> str:
-        """``RAW:<NAME>``: never mistaken for a decoded message by a type check."""
+        """``RAW:<NAME>`` of the first frame: never mistaken for a decoded message."""
         return "RAW:" + _NAMES.get(self._msgid, str(self._msgid))
 
     def get_msgbuf(self) -> bytes:
@@ -68,11 +80,13 @@ class SelectiveUdpLink(UdpLink):
 
     def _ingest(self, data: bytes, addr: Any) -> None:
         # A datagram may hold several frames (the fleet sends an instant's messages
-        # together): walk the headers, pass skippable frames on undecoded and parse the
-        # others one by one, in order. Anything that does not frame cleanly goes, from
-        # there on, to the full parser.
+        # together): walk the headers, pass skippable frames on undecoded (a run of
+        # them from one system as one RawFrame) and parse the others one by one, in
+        # order. Anything that does not frame cleanly goes, from there on, to the
+        # full parser.
         n = len(data)
         i = 0
+        run: RawFrame | None = None
         while i < n:
             if n - i < 12 or data[i] != _MAGIC_V2:
                 break
@@ -92,8 +106,13 @@ class SelectiveUdpLink(UdpLink):
                 self.skipped += 1
                 if self._tlog is not None:
                     self._log(frame, sent=False)
-                self._queue.append(RawFrame(frame, sysid, msgid))
+                if run is not None and run.get_srcSystem() == sysid:
+                    run.append(frame)
+                else:
+                    run = RawFrame(frame, sysid, msgid)
+                    self._queue.append(run)
             else:
+                run = None
                 super()._ingest(frame, addr)
         if i < n:
             super()._ingest(data[i:], addr)

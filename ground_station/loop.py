@@ -193,16 +193,28 @@ class GroundStation:
         sysid = int(msg.get_srcSystem())
         if sysid == self.config.gcs_sysid or sysid in self.not_aircraft:
             return []
+        raw = getattr(msg, "frames", 0)
+        if raw:
+            ac = self.team.aircraft.get(sysid)
+            if ac is not None and ac.live and self.ready(sysid):
+                # Undecoded telemetry (fastlink.RawFrame) from a flying team member: only
+                # evidence that it is alive. It moves no clock, so the silence check and
+                # the epochs have nothing new to see (the same result as the full path,
+                # once per datagram instead of once per frame).
+                self.counters.received += raw
+                self.team.heard(sysid, route, -math.inf if host_s is None else host_s, raw)
+                ticked = self._tick_ready(host_s) if self._open else []
+                return ticked + self._heartbeat_due(host_s)
         if msg.get_type() == "HEARTBEAT" and tr.parse_heartbeat(msg).is_gcs:
             # Another ground station (or MAVProxy) on the link: never a team member.
             self.not_aircraft.add(sysid)
             self.team.aircraft.pop(sysid, None)
             return []
         out: list[Outbound] = []
-        self.counters.received += 1
+        self.counters.received += raw or 1
         known = sysid in self.team.aircraft
         was_live = known and self.team.aircraft[sysid].live
-        ac = self.team.heard(sysid, route, -math.inf if host_s is None else host_s)
+        ac = self.team.heard(sysid, route, -math.inf if host_s is None else host_s, raw or 1)
         if not known:
             # Greet a new aircraft at once: a lockstep world starts on our first HEARTBEAT.
             out.append(Outbound(sysid, tr.gcs_heartbeat_msg()))

@@ -14,6 +14,7 @@ so a lockstep run that took 3 s of wall time logs its 900 s of flight, and
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -105,6 +106,12 @@ class StationRunner:
     coalesce_s : float
         Pause after a read that completed no epoch, so the rest of a burst is
         read in one go [s]; bounds the added latency.
+    full_gc_period_s : float
+        While :meth:`run` runs, Python's automatic full (generation 2) garbage
+        collection is off and one runs when the loop is idle, at most this often
+        [host s]. A full collection walks every live object, the run's history
+        included (~50 ms with a 64-aircraft team): left automatic it lands at
+        random, often between an epoch's last measurement and its commands.
     """
 
     def __init__(
@@ -116,6 +123,7 @@ class StationRunner:
         status: TextIO | None = None,
         status_period_s: float = 0.5,
         coalesce_s: float = 0.0003,
+        full_gc_period_s: float = 10.0,
     ) -> None:
         self.station = station
         self.links = links
@@ -124,6 +132,8 @@ class StationRunner:
         self.status = status
         self.status_period_s = status_period_s
         self.coalesce_s = coalesce_s
+        self.full_gc_period_s = full_gc_period_s
+        self.full_collections = 0
         self.tick_latency_ms: list[float] = []
         self._epoch_us = int(time.time() * 1e6)  # tlog epoch only; never loop time
         self._last_status_host_s = -math.inf
@@ -245,6 +255,10 @@ class StationRunner:
         last_rx = t0
         heard = False
         reason = "done"
+        thresholds = gc.get_threshold()
+        # Generations 0 and 1 stay automatic (young objects: well under a millisecond).
+        gc.set_threshold(thresholds[0], thresholds[1], 1 << 30)
+        last_full_gc = t0
         try:
             while True:
                 host_s = time.monotonic()
@@ -262,6 +276,10 @@ class StationRunner:
                     reason = "no traffic"
                     break
                 if n == 0:
+                    if host_s - last_full_gc >= self.full_gc_period_s:
+                        gc.collect()  # idle: nothing read, nothing due (see the docstring)
+                        self.full_collections += 1
+                        last_full_gc = host_s = time.monotonic()
                     wait = min(self.station.next_deadline(host_s), host_s + 0.05) - host_s
                     wait_readable(self.links, max(0.0, wait))
                 elif (
@@ -275,6 +293,8 @@ class StationRunner:
                     time.sleep(self.coalesce_s)
         except KeyboardInterrupt:
             reason = "interrupted"
+        finally:
+            gc.set_threshold(*thresholds)
         self.print_status(final=True)
         return RunResult(reason=reason, wall_s=time.monotonic() - t0)
 

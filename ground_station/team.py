@@ -154,8 +154,8 @@ class TeamRegistry:
         self.events: list[LinkEvent] = []
 
     # ------------------------------------------------------------------ ingest
-    def heard(self, sysid: int, route: object, host_s: float) -> Aircraft:
-        """Register any packet from ``sysid``; readmit it if it was silent."""
+    def heard(self, sysid: int, route: object, host_s: float, packets: int = 1) -> Aircraft:
+        """Register ``packets`` packets from ``sysid``; readmit it if it was silent."""
         ac = self.aircraft.get(sysid)
         if ac is None:
             ac = Aircraft(sysid=sysid, route=route)
@@ -166,7 +166,7 @@ class TeamRegistry:
             ac.rejoins += 1
             self.events.append(LinkEvent(sysid, LinkState.LIVE, self.vehicle_s, "rejoined"))
         ac.route = route
-        ac.packets += 1
+        ac.packets += packets
         # Hearing anything means alive at the team's present vehicle time.
         ac.last_vehicle_s = max(ac.last_vehicle_s, self.vehicle_s)
         ac.last_host_s = host_s

@@ -124,7 +124,8 @@ def test_fastlink_ingest_random_and_mixed(data: list[bytes], signed: bool) -> No
             assert link.stats.unsigned >= len(data)  # at least each datagram's first frame
         else:
             # Undecoded while the datagram frames cleanly, decoded by the full parser after junk.
-            n_att = sum(1 for m in got if m.get_type() in ("RAW:ATTITUDE", "ATTITUDE"))
+            n_att = sum(getattr(m, "frames", 1) for m in got
+                        if m.get_type() in ("RAW:ATTITUDE", "ATTITUDE"))  # fmt: skip
             # Junk may swallow the trailing frame (counted); the leading one always passes.
             assert n_att >= len(data)
             if n_att < 2 * len(data):
