@@ -18,7 +18,10 @@ Vehicle time starts at 0. At epoch ``t_k = k dt``:
    (its own position and ground velocity at ``t_k``, doubles);
 4. lockstep only: the world waits for the handshake below;
 5. telemetry between ``t_k`` and ``t_{k+1}`` is computed from ``S_k`` and the
-   held command and sent; it never alters the chain.
+   held command and sent; it never alters the chain. In lockstep it is computed
+   in one burst and sent as few datagrams per aircraft as fit (each frame still
+   carries its own time), unless faults are injected: then one datagram per
+   aircraft per instant, as in real time.
 
 Lockstep handshake
 ------------------
@@ -325,14 +328,16 @@ class Fleet:
         """Failsafe checks, guidance ticks and periodic messages due at ``t_s``."""
         self._t_s = t_s
         for i, ac in enumerate(self.aircraft):  # each aircraft's output: one datagram
-            if not ac.alive:
-                continue
-            out = ac.check_failsafe(t_s)
-            if ac.next_control_s() <= t_s + _EPS_S:
-                ac.control(t_s)
-            if ac.next_stream_s() <= t_s + _EPS_S:
-                out += ac.due_streams(t_s)
-            self._send(i, out)
+            if ac.alive:
+                self._aircraft_events_at(i, ac, t_s)
+
+    def _aircraft_events_at(self, i: int, ac: Aircraft, t_s: float) -> None:
+        out = ac.check_failsafe(t_s)
+        if ac.next_control_s() <= t_s + _EPS_S:
+            ac.control(t_s)
+        if ac.next_stream_s() <= t_s + _EPS_S:
+            out += ac.due_streams(t_s)
+        self._send(i, out)
 
     def _next_event_s(self) -> float:
         return min(
@@ -358,17 +363,23 @@ class Fleet:
             if k > self._k_start:
                 ac.begin_epoch(k)
         self._t_s = t_k
-        # The epoch's telemetry and radar go out as one datagram per aircraft.
-        self._collect()
-        # Events within tolerance of t_k belong to the epoch (after the chain advanced).
-        while self._next_event_s() <= t_k + _EPS_S:
-            self._events_at(t_k)
+        # Each aircraft's epoch telemetry and radar go out as one datagram, as soon as
+        # that aircraft's are ready: the ground station reads aircraft 1's while
+        # aircraft 2's are computed, instead of all N at the end (aircraft are
+        # independent here, so the content is the same either way).
         for i, ac in enumerate(self.aircraft):
-            if not ac.alive or not ac.carries_radar:  # arduplane profile: no radar (SITL)
+            if not ac.alive:
                 continue
-            meas = self.radar.measure(t_k, ac.sysid, ac.state)
-            self._send(i, [self.radar.message(meas, ac.alt_m, self.lockstep)])
-        self._flush_out()
+            self._collect()
+            # Events within tolerance of t_k belong to the epoch (after the chain
+            # advanced); the failsafe is checked at every epoch.
+            self._aircraft_events_at(i, ac, t_k)
+            while ac.alive and min(ac.next_stream_s(), ac.next_control_s()) <= t_k + _EPS_S:
+                self._aircraft_events_at(i, ac, t_k)
+            if ac.alive and ac.carries_radar:  # arduplane profile: no radar (SITL)
+                meas = self.radar.measure(t_k, ac.sysid, ac.state)
+                self._send(i, [self.radar.message(meas, ac.alt_m, self.lockstep)])
+            self._flush_out()
         self.report.steps = k + 1
         self.report.t_end_s = t_k
 
@@ -452,7 +463,18 @@ class Fleet:
             self._epoch(k)
             self._record()
             self._await_release(tr.t_to_usec(k * dt))
+            # Step 5's telemetry is computed in one burst: held and sent as few
+            # datagrams per aircraft (see the module docstring), not one per instant.
+            # With injected faults each instant stays its own datagram, the unit a
+            # radio loses.
+            cork = self.faults is None
+            if cork:
+                for link in self.links:
+                    link.cork()
             self._events_before((k + 1) * dt)
+            if cork:
+                for link in self.links:
+                    link.uncork()
             self._flush_logs()
 
     def _await_release(self, time_usec: int) -> None:
