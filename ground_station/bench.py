@@ -2,7 +2,10 @@
 
 ``python -m ground_station.bench lockstep``
     The paper's 900 s closed loop in lockstep: wall time of the ground station
-    loop and of the fleet, and the ground station's CPU time.
+    (``gcs_wall_s``, from its start, so the fleet process's start-up included),
+    of the closed loop itself (``loop_wall_s``, first step planned to last) and
+    of the fleet, and the CPU time of both. Both processes share one CPU, as
+    under ``muav demo`` in lockstep (``--no-pin``: free).
 ``python -m ground_station.bench team --n 64 --duration 30``
     N aircraft in real time (10 Hz telemetry, 1 Hz radar): radar received
     against sent, stale measurements, command latency (from reading an epoch's
@@ -28,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.cli import fleet_command
+from ground_station.cli import fleet_command, share_one_cpu
 from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.runner import StationRunner
@@ -53,8 +56,11 @@ def team_scenario_toml(n: int, radius_m: float = 3000.0) -> str:
     return "".join(parts)
 
 
-def _run(scenario_spec: str, clock: str, duration_s: float, speedup: float) -> dict[str, Any]:
+def _run(
+    scenario_spec: str, clock: str, duration_s: float, speedup: float, pin: bool = False
+) -> dict[str, Any]:
     scenario = load_scenario(scenario_spec)
+    cpu = share_one_cpu() if pin else None  # as muav demo does in lockstep
     steps = int(round(duration_s / scenario.dt_s))
     link = open_gcs_link("udpin:127.0.0.1:0")
     port = link.local_address[1]
@@ -63,10 +69,17 @@ def _run(scenario_spec: str, clock: str, duration_s: float, speedup: float) -> d
     fleet = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     st = GroundStation(scenario, StationConfig())
     runner = StationRunner(st, [link])
+    first_step_s: list[float] = []
+
+    def done(s: GroundStation) -> bool:
+        if s.counters.steps and not first_step_s:
+            first_step_s.append(time.monotonic())
+        return s.counters.steps >= steps
+
     try:
         c0 = time.process_time()
-        res = runner.run(lambda s: s.counters.steps >= steps, max_wall_s=duration_s / speedup
-                         * 3 + 60, idle_timeout_s=10.0)
+        res = runner.run(done, max_wall_s=duration_s / speedup * 3 + 60, idle_timeout_s=10.0)
+        end_s = time.monotonic()
         gcs_cpu = time.process_time() - c0
         out, _ = fleet.communicate(timeout=60)
     finally:
@@ -85,7 +98,11 @@ def _run(scenario_spec: str, clock: str, duration_s: float, speedup: float) -> d
         "clock": clock,
         "n_vehicles": scenario.n_vehicles,
         "steps_planned": len(st.records),
+        "one_cpu": cpu,
         "gcs_wall_s": round(res.wall_s, 3),
+        # The closed loop itself: from the first step's commands to the last step's,
+        # without the fleet process's start-up (which gcs_wall_s includes).
+        "loop_wall_s": round(end_s - first_step_s[0], 3) if first_step_s else None,
         "fleet_wall_s": rep.get("wall_s"),
         "gcs_cpu_s": round(gcs_cpu, 3),
         "gcs_cpu_share": round(gcs_cpu / res.wall_s, 3) if res.wall_s > 0 else None,
@@ -111,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="which", required=True)
     ls = sub.add_parser("lockstep", help="the paper's 900 s closed loop in lockstep")
     ls.add_argument("--duration", type=float, default=900.0)
+    ls.add_argument("--no-pin", dest="pin", action="store_false",
+                    help="leave the two processes free to run on any CPU (muav demo --no-pin)")
     tm = sub.add_parser("team", help="N aircraft in real time")
     tm.add_argument("--n", type=int, default=64)
     tm.add_argument("--duration", type=float, default=30.0)
@@ -118,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     machine = f"{os.cpu_count()} CPUs, {os.uname().machine}, Python {sys.version.split()[0]}"
     if args.which == "lockstep":
-        row = _run("paper", "lockstep", args.duration, 1.0)
+        row = _run("paper", "lockstep", args.duration, 1.0, pin=args.pin)
     else:
         with tempfile.TemporaryDirectory() as d:
             path = Path(d) / f"ring{args.n}.toml"

@@ -47,6 +47,8 @@ def register(sub: Any) -> None:
     _common(d)
     d.add_argument("--speedup", type=float, default=10.0,
                    help="fleet speed-up with --clock realtime (default 10)")
+    d.add_argument("--no-pin", dest="pin", action="store_false",
+                   help="in lockstep, do not run the fleet and the ground station on one CPU")
     d.set_defaults(func=run_demo, out=None)
 
     r = sub.add_parser("replay", help="re-check a tlog's decisions, or re-send its traffic")
@@ -234,6 +236,25 @@ def fleet_command(
     ]  # fmt: skip
 
 
+def share_one_cpu() -> int | None:
+    """Pin this process, and so the children it starts next, to one CPU; which, or None.
+
+    A lockstep world and its ground station strictly take turns (one computes
+    while the other waits for it), so a second CPU gains nothing and costs a
+    cross-CPU wake-up per turn, with caches warmed on the other side: on this
+    project's 2-CPU VM the 900 s paper loop takes ~0.3-0.5 s less on one CPU
+    (README, "Ground station performance"). Not for real time, where the two
+    run at once. Linux only; elsewhere, or when already on one CPU, None.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return None
+    os.sched_setaffinity(0, {cpus[-1]})
+    return cpus[-1]
+
+
 def run_demo(args: argparse.Namespace) -> int:
     """``muav demo``: ``muav vehicles`` in a subprocess and the ground station, on loopback."""
     scenario = load_scenario(args.scenario)
@@ -249,6 +270,8 @@ def run_demo(args: argparse.Namespace) -> int:
         cmd += ["--signing-key", str(Path(args.signing_key).resolve())]
     if args.duration is not None:
         cmd += ["--duration", str(args.duration)]
+    if clock == "lockstep" and args.pin:
+        share_one_cpu()  # before the fleet starts, which inherits it
     t0 = time.perf_counter()
     fleet = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=dict(os.environ))
     try:

@@ -105,7 +105,8 @@ class StationRunner:
         Host seconds between status lines.
     coalesce_s : float
         Pause after a read that completed no epoch, so the rest of a burst is
-        read in one go [s]; bounds the added latency.
+        read in one go [s]; bounds the added latency. Real time only: set to 0
+        once the team is seen to run in lockstep.
     full_gc_period_s : float
         While :meth:`run` runs, Python's automatic full (generation 2) garbage
         collection is off and one runs when the loop is idle, at most this often
@@ -204,6 +205,9 @@ class StationRunner:
             self._send(st.poll(host_s))
         if not self._lockstep_tuned and st.clock is not None and st.clock.name == "lockstep":
             self._lockstep_tuned = True
+            # A lockstep world sends each step's telemetry corked (few datagrams), and
+            # waits for our answer: pausing to coalesce would only delay it.
+            self.coalesce_s = 0.0
             for lk in self.links:
                 if isinstance(lk, SelectiveUdpLink):
                     lk.skip_ids = SKIPPED_IDS | {GLOBAL_POSITION_INT_ID}

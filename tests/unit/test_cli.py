@@ -43,3 +43,27 @@ def test_vehicles_does_not_import_the_estimator():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == "False", out.stderr
+
+
+def test_share_one_cpu_pins_the_process_and_its_children() -> None:
+    # In a child interpreter, so the test runner itself stays free.
+    import subprocess
+    import sys
+
+    code = (
+        "import os, subprocess, sys\n"
+        "from ground_station.cli import share_one_cpu\n"
+        "before = len(os.sched_getaffinity(0))\n"
+        "cpu = share_one_cpu()\n"
+        "child = subprocess.run([sys.executable, '-c', "
+        "'import os; print(sorted(os.sched_getaffinity(0)))'], capture_output=True, text=True)\n"
+        "print(before, cpu, sorted(os.sched_getaffinity(0)), child.stdout.strip())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, check=True).stdout.split(maxsplit=2)  # fmt: skip
+    before, cpu, rest = int(out[0]), out[1], out[2]
+    if before < 2:
+        assert cpu == "None"  # already on one CPU: nothing to do
+        return
+    mine, child = rest.split("] ")
+    assert mine + "]" == f"[{cpu}]" and child.strip() == f"[{cpu}]"
