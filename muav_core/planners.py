@@ -389,21 +389,18 @@ def _pair_start(
     n_pairs = N * (N - 1) // 2
     if n_pairs * G * G > cfg.guarded_pair_max_candidates:
         return None, math.inf, 0
-    tables = costs.uav_information(problem, grid.T)  # (G, N, 10)
+    tables = costs.uav_information(problem, grid.T).transpose(1, 0, 2)  # (N, G, 10)
     base_info = costs.uav_information(problem, base)  # (N, 10)
     total = base_info.sum(axis=0)
-    best_val, best = math.inf, None
-    for i in range(N - 1):
-        for j in range(i + 1, N):
-            rest = total - base_info[i] - base_info[j]
-            info = rest + tables[:, i, None, :] + tables[None, :, j, :]  # (G, G, 10)
-            obj = costs.objective_from_information(problem, info.reshape(G * G, -1))
-            k = int(np.argmin(obj))
-            if obj[k] < best_val:
-                best_val = float(obj[k])
-                best = base.copy()
-                best[i], best[j] = grid[i, k // G], grid[j, k % G]
-    return best, best_val, n_pairs * G * G
+    pi, pj = np.triu_indices(N, 1)  # pairs in order (0, 1), (0, 2), ..., (N - 2, N - 1)
+    rest = total - base_info[pi] - base_info[pj]  # (P, 10)
+    info = rest[:, None, None, :] + tables[pi][:, :, None, :] + tables[pj][:, None, :, :]
+    obj = costs.objective_from_information(problem, info.reshape(n_pairs * G * G, -1))
+    k = int(np.argmin(obj))  # the first of equals, in pair order
+    p, a, b = k // (G * G), (k // G) % G, k % G
+    best = base.copy()
+    best[pi[p]], best[pj[p]] = grid[pi[p], a], grid[pj[p], b]
+    return best, float(obj[k]), n_pairs * G * G
 
 
 def guarded(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:

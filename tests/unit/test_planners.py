@@ -203,3 +203,29 @@ def test_guarded_pair_start_finds_the_two_aircraft_swap(paper):
     assert gap_deg(with_pair.cmd_rad, best.cmd_rad) < 2.0
     assert with_pair.cost < best.cost * 1.0001
     assert with_pair.evaluations > without.evaluations
+
+
+@pytest.mark.parametrize("cost", ["trace", "info", "entropy"])
+@pytest.mark.parametrize("n", [2, 4])
+def test_pair_start_is_the_best_two_aircraft_change(paper, paper_tracker, cost, n):
+    # Reference: every pair, every grid heading for both, the rest held, one at a time.
+    team = _random_team(n, 11)
+    problem = costs.make_problem(paper_tracker.estimate, team.pos_m, team.airspeed_mps, paper,
+                                 cost)  # fmt: skip
+    base = team.prev_cmd_rad.copy()
+    cand, value, evaluations = planners._pair_start(problem, team, paper.planner, base)
+    grid = np.radians(np.arange(0.0, 360.0, paper.planner.guarded_pair_grid_deg))
+    best = math.inf
+    for i in range(n - 1):
+        for j in range(i + 1, n):
+            for a in grid:
+                for b in grid:
+                    h = base.copy()
+                    h[i], h[j] = a, b
+                    best = min(best, float(costs.objective(problem, h[None, :])[0]))
+    assert value == pytest.approx(best, rel=1e-12)
+    assert float(costs.objective(problem, cand[None, :])[0]) == pytest.approx(value, rel=1e-12)
+    assert int(np.sum(np.abs(wrap_pi(cand - base)) > 1e-12)) <= 2  # at most two aircraft moved
+    assert evaluations == n * (n - 1) // 2 * len(grid) ** 2
+    over = paper.planner.__class__(guarded_pair_max_candidates=evaluations - 1)
+    assert planners._pair_start(problem, team, over, base)[0] is None  # over budget: skipped
