@@ -529,7 +529,9 @@ class Aircraft:
 
     def next_stream_s(self) -> float:
         """Vehicle time of the next periodic message."""
-        return min(s.next_due_s() for s in self.streams.values())
+        # Asked several times per aircraft per telemetry instant: inlined Stream.next_due_s.
+        return min([math.inf if s.interval_s is None else s.n * s.interval_s
+                    for s in self.streams.values()])  # fmt: skip
 
     def due_streams(self, t_s: float) -> list[Message]:
         """Periodic messages due at or before ``t_s`` (each stream at most once)."""

@@ -286,9 +286,16 @@ def count_frames(data: bytes | bytearray) -> int:
     return frames if frames else (1 if n else 0)
 
 
+_HAS_TARGET: dict[type, bool] = {}
+
+
 def _target_of(msg: Message) -> int:
     """``target_system`` of a message (0 = broadcast, or a message without one)."""
-    return int(getattr(msg, "target_system", 0)) if "target_system" in msg.get_fieldnames() else 0
+    cls = type(msg)
+    has = _HAS_TARGET.get(cls)
+    if has is None:  # per message class, once
+        has = _HAS_TARGET[cls] = "target_system" in msg.get_fieldnames()
+    return int(getattr(msg, "target_system", 0)) if has else 0
 
 
 class TlogWriter:
