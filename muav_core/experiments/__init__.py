@@ -40,6 +40,14 @@ def register(sub: Any) -> None:
         default=1.0,
         help="grid step of the brute-force reference (default 1; the report states it)",
     )
+    m.add_argument(
+        "--check-grid-deg",
+        type=float,
+        default=None,
+        metavar="G",
+        help="also fly brute force on a G degree grid, judged like ml and guarded: how much "
+        "of a failure rate the criterion's own sensitivity makes",
+    )
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
     m.add_argument(
         "--diagnose",

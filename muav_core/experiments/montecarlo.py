@@ -60,6 +60,21 @@ class Task:
     target_speed_mps: float = 20.0
     n_uav: int = 2
     brute_grid_deg: float = 1.0  # planner.grid_step_deg of the brute-force reference
+    # Also fly brute force on this grid and judge it like ml and guarded (check_name):
+    # a planner that is brute force too, to within a grid step, measures the criterion.
+    check_grid_deg: float | None = None
+
+
+def check_name(grid_deg: float) -> str:
+    """Planner label of the ``--check-grid-deg`` brute force, e.g. ``brute2``."""
+    return f"brute{grid_deg:g}"
+
+
+def tested_planners(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The planners judged against brute force in ``rows``: ml, guarded and any check."""
+    found = dict.fromkeys(k.split("_")[1] for k in (rows[0] if rows else {}) if
+                          k.endswith("_excess"))  # fmt: skip
+    return [*TESTED, *(p for p in found if p not in TESTED)]
 
 
 def random_scenario(task: Task, base: Scenario | None = None) -> tuple[Scenario, dict[str, Any]]:
@@ -149,8 +164,22 @@ def run_task(task: Task) -> dict[str, Any]:
                 figs[planner] = dict.fromkeys(metrics.FIGURES, math.nan)
             for key, value in figs[planner].items():
                 row[f"{cost}_{planner}_{key}"] = value
+        judged = list(TESTED)
+        if task.check_grid_deg is not None:
+            name = check_name(task.check_grid_deg)
+            judged.append(name)
+            check = scenario.replace(
+                planner=dataclasses.replace(scenario.planner, grid_step_deg=task.check_grid_deg)
+            )
+            try:
+                figs[name] = metrics.run_figures(check, cost, simulate.run(check, "brute", cost))
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+                errors.append(f"{cost}/{name}: {exc}")
+                figs[name] = dict.fromkeys(metrics.FIGURES, math.nan)
+            for key, value in figs[name].items():
+                row[f"{cost}_{name}_{key}"] = value
         ref = figs["brute"]["criterion_mean"]
-        for planner in TESTED:
+        for planner in judged:
             row[f"{cost}_{planner}_excess"] = float(
                 stats.relative_excess(figs[planner]["criterion_mean"], ref, costs.SENSE[cost])
             )
@@ -348,7 +377,7 @@ def failure_table(
     out = []
     n = len(rows)
     for cost in COSTS:
-        for planner in TESTED:
+        for planner in tested_planners(rows):
             excess = np.array([float(r[f"{cost}_{planner}_excess"]) for r in rows])
             flags = stats.classify(excess, thresholds)
             for j, thr in enumerate(thresholds):
@@ -468,6 +497,16 @@ def report_markdown(
             if meta.get("brute_grid_deg", 1.0) == 1.0
             else ": **coarser than the 1 degree reference of `muav paper`**."
         ),
+        *(
+            [
+                f"- check: `{check_name(meta['check_grid_deg'])}` is brute force itself on a "
+                f"{meta['check_grid_deg']:g} degree grid, judged like ml and guarded: its "
+                "failures are the criterion's sensitivity to a change of grid, not planning "
+                "errors."
+            ]
+            if meta.get("check_grid_deg") is not None
+            else []
+        ),
         "- failure: a planner's time-averaged criterion (trace P_{k+1|k+1}; det J_{k+1,k}; "
         "H(x|y) in nats) worse than brute force's on the same scenario by more than "
         "10% / 25% / 50% of brute force's value. Each planner flies its own closed loop.",
@@ -477,8 +516,9 @@ def report_markdown(
         "| cost | planner | > 10% | > 25% | > 50% |",
         "|---|---|---|---|---|",
     ]
+    tested = tested_planners(rows)
     for cost in COSTS:
-        for planner in TESTED:
+        for planner in tested:
             cells = []
             for thr in stats.FAIL_THRESHOLDS:
                 e = next(
@@ -492,7 +532,7 @@ def report_markdown(
                 )
             lines.append(f"| {cost} | {planner} | " + " | ".join(cells) + " |")
     lines += ["", "Runs failing for at least one of the three costs:", ""]
-    for planner in TESTED:
+    for planner in tested:
         parts = []
         for thr in stats.FAIL_THRESHOLDS:
             k = any_cost_failures(rows, planner, thr)
@@ -505,7 +545,7 @@ def report_markdown(
     lines += ["| cost | planner | median | 90th pct | 99th pct | max | runs better than brute |"]
     lines += ["|---|---|---|---|---|---|---|"]
     for cost in COSTS:
-        for planner in TESTED:
+        for planner in tested:
             ex = np.array([float(r[f"{cost}_{planner}_excess"]) for r in rows])
             q = np.nanpercentile(ex, [50, 90, 99])
             lines.append(
@@ -627,8 +667,14 @@ def run_montecarlo_cli(args: Any) -> int:
         print("muav montecarlo: --runs must be at least 1")
         return 2
     grid = float(args.brute_grid_deg)
+    check_arg = getattr(args, "check_grid_deg", None)
+    check = None if check_arg is None else float(check_arg)
+    if check is not None and check == grid:
+        print("muav montecarlo: --check-grid-deg must differ from --brute-grid-deg")
+        return 2
     tasks = [
-        Task(args.seed, i, float(args.duration), brute_grid_deg=grid) for i in range(args.runs)
+        Task(args.seed, i, float(args.duration), brute_grid_deg=grid, check_grid_deg=check)
+        for i in range(args.runs)
     ]
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     engine = f"dask at {args.dask}" if args.dask else f"local process pool, {workers} worker(s)"
@@ -641,6 +687,7 @@ def run_montecarlo_cli(args: Any) -> int:
         "seed": args.seed,
         "engine": engine,
         "brute_grid_deg": grid,
+        "check_grid_deg": check,
         "wall_s": wall,
         "machine": machine_description(),
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),

@@ -96,3 +96,19 @@ def test_failure_table_counts_and_intervals():
     assert (t["ci_low"], t["ci_high"]) == stats.wilson_interval(2, 4)
     assert mc.any_cost_failures(rows, "ml", 0.10) == 2
     assert mc.any_cost_failures(rows, "guarded", 0.10) == 0
+
+
+def test_check_planner_is_judged_and_equals_brute_on_brute_s_own_grid():
+    # The --check-grid-deg brute force on the reference's own grid *is* the reference:
+    # its excess is exactly 0 for every cost; on another grid it is a planner like ml.
+    same = mc.run_task(mc.Task(0, 3, 8.0, brute_grid_deg=5.0, check_grid_deg=5.0))
+    other = mc.run_task(mc.Task(0, 3, 8.0, brute_grid_deg=5.0, check_grid_deg=10.0))
+    for cost in ("trace", "info", "entropy"):
+        assert same[f"{cost}_brute5_excess"] == 0.0
+        assert np.isfinite(other[f"{cost}_brute10_excess"])  # flown and judged
+        assert other[f"{cost}_brute_criterion_mean"] == same[f"{cost}_brute_criterion_mean"]
+    assert mc.tested_planners([other]) == ["ml", "guarded", "brute10"]
+    assert mc.tested_planners([mc.run_task(mc.Task(0, 3, 3.0, brute_grid_deg=5.0))]) == [
+        "ml", "guarded"]  # fmt: skip
+    planners = {t["planner"] for t in mc.failure_table([other])}
+    assert planners == {"ml", "guarded", "brute10"}
