@@ -137,6 +137,24 @@ def random_scenario(task: Task, base: Scenario | None = None) -> tuple[Scenario,
     return scenario, geometry
 
 
+def _fly(
+    scenario: Scenario, planner: str, cost: str, label: str, row: dict[str, Any],
+    errors: list[str],
+) -> dict[str, float]:
+    """One closed loop's figures, also written to ``row`` as ``{cost}_{label}_{figure}``.
+
+    A loop that raises gives NaN figures and an entry in ``errors``.
+    """
+    try:
+        figs = metrics.run_figures(scenario, cost, simulate.run(scenario, planner, cost))
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        errors.append(f"{cost}/{label}: {exc}")
+        figs = dict.fromkeys(metrics.FIGURES, math.nan)
+    for key, value in figs.items():
+        row[f"{cost}_{label}_{key}"] = value
+    return figs
+
+
 def run_task(task: Task) -> dict[str, Any]:
     """Run one random scenario under every cost and planner; one CSV row.
 
@@ -154,16 +172,7 @@ def run_task(task: Task) -> dict[str, Any]:
     row.update(geometry)
     errors: list[str] = []
     for cost in COSTS:
-        figs = {}
-        for planner in MC_PLANNERS:
-            try:
-                records = simulate.run(scenario, planner, cost)
-                figs[planner] = metrics.run_figures(scenario, cost, records)
-            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-                errors.append(f"{cost}/{planner}: {exc}")
-                figs[planner] = dict.fromkeys(metrics.FIGURES, math.nan)
-            for key, value in figs[planner].items():
-                row[f"{cost}_{planner}_{key}"] = value
+        figs = {p: _fly(scenario, p, cost, p, row, errors) for p in MC_PLANNERS}
         judged = list(TESTED)
         if task.check_grid_deg is not None:
             name = check_name(task.check_grid_deg)
@@ -171,13 +180,7 @@ def run_task(task: Task) -> dict[str, Any]:
             check = scenario.replace(
                 planner=dataclasses.replace(scenario.planner, grid_step_deg=task.check_grid_deg)
             )
-            try:
-                figs[name] = metrics.run_figures(check, cost, simulate.run(check, "brute", cost))
-            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-                errors.append(f"{cost}/{name}: {exc}")
-                figs[name] = dict.fromkeys(metrics.FIGURES, math.nan)
-            for key, value in figs[name].items():
-                row[f"{cost}_{name}_{key}"] = value
+            figs[name] = _fly(check, "brute", cost, name, row, errors)
         ref = figs["brute"]["criterion_mean"]
         for planner in judged:
             row[f"{cost}_{planner}_excess"] = float(
