@@ -134,7 +134,6 @@ class StationRunner:
         self.status_period_s = status_period_s
         self.coalesce_s = coalesce_s
         self.full_gc_period_s = full_gc_period_s
-        self.full_collections = 0
         self.tick_latency_ms: list[float] = []
         self._epoch_us = int(time.time() * 1e6)  # tlog epoch only; never loop time
         self._last_status_host_s = -math.inf
@@ -282,7 +281,6 @@ class StationRunner:
                 if n == 0:
                     if host_s - last_full_gc >= self.full_gc_period_s:
                         gc.collect()  # idle: nothing read, nothing due (see the docstring)
-                        self.full_collections += 1
                         last_full_gc = host_s = time.monotonic()
                     wait = min(self.station.next_deadline(host_s), host_s + 0.05) - host_s
                     wait_readable(self.links, max(0.0, wait))

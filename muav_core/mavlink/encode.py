@@ -73,9 +73,9 @@ def _layout(cls: type) -> _Layout | None:
     return lay
 
 
-def supported(msg: Any) -> bool:
-    """Can :func:`frame` encode this message (scalar fields only)?"""
-    return _layout(type(msg)) is not None
+def supported(cls: type) -> bool:
+    """Can :func:`frame` encode messages of this generated class (scalar fields only)?"""
+    return _layout(cls) is not None
 
 
 def frame(msg: Any, seq: int, src_system: int, src_component: int) -> bytes | None:

@@ -12,7 +12,7 @@ from muav_core.mavlink import dialect, encode, links
 
 MAV = dialect.load()
 SCALAR = sorted(
-    (c for c in MAV.mavlink_map.values() if encode.supported(c.__new__(c))), key=lambda c: c.id
+    (c for c in MAV.mavlink_map.values() if encode.supported(c)), key=lambda c: c.id
 )
 WITH_ARRAYS = [c for c in MAV.mavlink_map.values() if any(c.array_lengths)]
 
