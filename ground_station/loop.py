@@ -302,8 +302,14 @@ class GroundStation:
         if self.clock is None:
             self.clock = LockstepClock() if flags & tr.RADAR_FLAG_LOCKSTEP else RealtimeClock()
         self.team.timed(ac, m.t_s)
-        if not self.ready(ac.sysid):
-            self.counters.not_ready += 1  # still on its way up: not planned on
+        payload_first = (
+            self.scenario.gcs.bringup and msg.get_srcComponent() != 1 and ac.custom_mode is None
+        )
+        if payload_first or not self.ready(ac.sysid):
+            # Still on its way up, or a radar payload heard before its autopilot: only the
+            # autopilot's HEARTBEAT says whether the aircraft needs a bring-up first, and a
+            # set-point sent to an aircraft on the ground would race that bring-up.
+            self.counters.not_ready += 1
             return []
         usec = int(msg.time_usec)
         if usec <= self._last_usec:

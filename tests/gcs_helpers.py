@@ -165,12 +165,13 @@ class Wire:
 
         self.stats = LinkStats()
         self._parser = FrameParser(self.stats)
-        self._packers: dict[int, object] = {}
+        self._packers: dict[tuple[int, int], object] = {}
 
-    def from_(self, sysid: int, msg: object) -> object:
-        p = self._packers.get(sysid)
+    def from_(self, sysid: int, msg: object, compid: int = 1) -> object:
+        p = self._packers.get((sysid, compid))
         if p is None:
-            p = self._packers[sysid] = tr.mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
+            p = self._packers[(sysid, compid)] = tr.mav.MAVLink(None, srcSystem=sysid,
+                                                                srcComponent=compid)  # fmt: skip
         (out,) = self._parser.feed(bytes(msg.pack(p)), datagram=True)  # type: ignore[attr-defined]
         return out
 

@@ -216,3 +216,25 @@ def test_track_loss_is_recovered_by_initiation(paper: Scenario, wire: Wire) -> N
     err = np.hypot(*(st.tracker.estimate.x[:2] - jumped.at(st.tracker.t_s)[:2]))
     assert err < 30.0  # re-acquired: within a few sigma of the new truth
     assert st.counters.steps == 4 + after + 4
+
+
+def test_payload_radar_before_its_autopilot_is_heard_is_not_planned(paper: Scenario) -> None:
+    # A radar payload (its own component) may speak before the autopilot's first
+    # HEARTBEAT; until that says whether the aircraft needs a bring-up, nothing is
+    # planned or commanded (a set-point to an aircraft on the ground races its bring-up).
+    wire = Wire()
+    st = GroundStation(paper, StationConfig(), truth=None)
+    payload = tr.COMP_ID_PERIPHERAL
+    for sysid, (n, e) in ((1, (1500.0, 50.0)), (2, (-2000.0, -2000.0))):
+        out = st.receive(wire.from_(sysid, radar_msg(paper, sysid, 0, n, e, 10.0, 0.0), payload),
+                         None, 0.0)  # fmt: skip
+        assert not any(o.msg.get_type() == "COMMAND_LONG" for o in out)
+    assert st.counters.not_ready == 2 and st.counters.steps == 0
+    for sysid in (1, 2):  # now the autopilots: airborne in GUIDED, no bring-up needed
+        st.receive(wire.from_(sysid, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)), None, 0.1)
+    out: list[Outbound] = []
+    for sysid, (n, e) in ((1, (1510.0, 50.0)), (2, (-1990.0, -2000.0))):
+        out += st.receive(wire.from_(sysid, radar_msg(paper, sysid, 1, n, e, 10.0, 0.0), payload),
+                          None, 1.0)  # fmt: skip
+    assert st.counters.steps == 1 and st.counters.not_ready == 2
+    assert {o.sysid for o in out if o.msg.get_type() == "COMMAND_LONG"} == {1, 2}
