@@ -78,6 +78,9 @@ class FilterConfig:
 
     initial_std: tuple[float, float, float, float] = (100.0, 100.0, 10.0, 10.0)
     gate_probability: float = 0.9999  # per-receiver chi-square gate, 2 dof; 1.0 disables
+    # Measurement-update linearisations: 1 is the paper's EKF; more is the iterated EKF
+    # (Gauss-Newton on the update). Opt-in: it keeps some tracks the EKF loses, loses others.
+    iterations: int = 1
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,7 @@ class PlannerConfig:
     """Planner options shared by every planner."""
 
     grid_step_deg: float = 1.0  # brute-force joint grid
+    grid_offset_deg: float = 0.0  # heading of its first point, without a turn limit
     max_candidates: int = 50_000_000  # brute refuses a larger joint grid
     chunk_candidates: int = 16_384  # brute evaluates the grid in chunks of this size
     ml_samples: int = 4  # m in eq. (17)
@@ -366,6 +370,7 @@ def _validate(s: Scenario) -> None:
     _require(s.process_noise.q >= 0, "process_noise.q", "must be non-negative")
     _require(all(v > 0 for v in s.filter.initial_std), "filter.initial_std", "must all be positive")
     _require(0 < s.filter.gate_probability <= 1, "filter.gate_probability", "must be in (0, 1]")
+    _require(1 <= s.filter.iterations <= 50, "filter.iterations", "must be in [1, 50]")
     for i, v in enumerate(s.vehicles):
         k = f"vehicle[{i}]"
         _require(_finite(v.north_m, v.east_m, v.heading_deg), k, "values must be finite")
@@ -374,6 +379,7 @@ def _validate(s: Scenario) -> None:
     _require(len(s.vehicles) <= 250, "vehicle", "at most 250 aircraft (MAVLink system ids)")
     p = s.planner
     _require(0 < p.grid_step_deg <= 90, "planner.grid_step_deg", "must be in (0, 90]")
+    _require(math.isfinite(p.grid_offset_deg), "planner.grid_offset_deg", "must be finite")
     _require(p.max_candidates > 0, "planner.max_candidates", "must be positive")
     _require(p.chunk_candidates > 0, "planner.chunk_candidates", "must be positive")
     _require(p.ml_samples >= 3, "planner.ml_samples", "must be at least 3")

@@ -5,6 +5,21 @@ builds :math:`A(\Delta_t)` and :math:`Q(\Delta_t)` for the actual interval, and
 ``update`` applies any subset of receivers' measurements taken at one epoch,
 each linearised at its own receiver position and velocity.
 
+With ``iterations = 1`` (the paper's filter) the update is filterpy's EKF
+update. With ``iterations = n > 1`` it is the iterated EKF (Bell and Cathey,
+1993): Gauss-Newton on the update's MAP problem, relinearising at the iterate,
+
+.. math::
+
+    x^{(i+1)} = \hat x + K_i \left(z - h(x^{(i)}) - H_i (\hat x - x^{(i)})\right),
+    \quad K_i = P H_i^T (H_i P H_i^T + R)^{-1},
+
+from :math:`x^{(0)} = \hat x = x_{k+1|k}`, at most ``n`` times, stopping
+early once a step moves less than 1 mm or 1 mm/s. The covariance is the Joseph
+form at the last linearisation. The bistatic range and Doppler are strongly
+nonlinear in the target position when the prior is hundreds of metres off, and
+there the single linearisation of the EKF can lose the track.
+
 Rejection, never silent: before the joint update every measurement is checked
 and, if bad, counted by reason in :attr:`Tracker.rejected` and reported:
 
@@ -72,6 +87,36 @@ def _is_finite(m: RadarMeasurement) -> bool:
     )
 
 
+_IEKF_STEP_TOL = 1e-3  # m and m/s: an iterate moving less than this has converged
+
+
+def _iterated_update(
+    x_pred: FloatArray,
+    P: FloatArray,
+    z: FloatArray,
+    R: FloatArray,
+    rx_pos: FloatArray,
+    rx_vel: FloatArray,
+    iterations: int,
+) -> tuple[FloatArray, FloatArray]:
+    """Iterated-EKF measurement update (module docstring); returns ``(x, P)``."""
+    xi = x_pred
+    for _ in range(iterations):
+        H = measurement.jacobian(xi, rx_pos, rx_vel)
+        PHt = P @ H.T
+        K = np.linalg.solve(H @ PHt + R, PHt.T).T  # S is symmetric
+        nxt = x_pred + K @ (z - measurement.measure(xi, rx_pos, rx_vel) - H @ (x_pred - xi))
+        step = float(np.max(np.abs(nxt - xi)))
+        xi = nxt
+        if step < _IEKF_STEP_TOL:
+            break
+    H = measurement.jacobian(xi, rx_pos, rx_vel)
+    PHt = P @ H.T
+    K = np.linalg.solve(H @ PHt + R, PHt.T).T
+    I_KH = np.eye(P.shape[0]) - K @ H
+    return xi, I_KH @ P @ I_KH.T + K @ R @ K.T
+
+
 class Tracker:
     """EKF tracker of one constant-velocity target from bistatic range / range rate.
 
@@ -87,6 +132,9 @@ class Tracker:
         Model used to build ``Q(dt)`` on every prediction.
     gate_probability : float
         Per-receiver chi-square gate probability (2 dof); 1.0 disables gating.
+    iterations : int
+        Linearisations per measurement update: 1 is the EKF, more the iterated
+        EKF (module docstring).
     """
 
     def __init__(
@@ -96,6 +144,7 @@ class Tracker:
         t0_s: float,
         process_noise: ProcessNoise,
         gate_probability: float = 0.9999,
+        iterations: int = 1,
     ) -> None:
         x = np.asarray(x0, dtype=np.float64).reshape(4)
         P = np.asarray(P0, dtype=np.float64).reshape(4, 4)
@@ -107,6 +156,9 @@ class Tracker:
         self._t_s = float(t0_s)
         self._process_noise = process_noise
         self._gate = chi2_gate_2dof(gate_probability)
+        if iterations < 1:
+            raise ValueError("iterations must be at least 1")
+        self._iterations = int(iterations)
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         self.applied = 0
         self.reinitialized = 0
@@ -115,7 +167,8 @@ class Tracker:
     def from_scenario(cls, scenario: Scenario, seed: int, t0_s: float = 0.0) -> Tracker:
         """Tracker with the scenario's seeded prior (:func:`muav_core.world.initial_prior`)."""
         x0, P0 = world.initial_prior(scenario, seed)
-        return cls(x0, P0, t0_s, scenario.process_noise, scenario.filter.gate_probability)
+        f = scenario.filter
+        return cls(x0, P0, t0_s, scenario.process_noise, f.gate_probability, f.iterations)
 
     @property
     def t_s(self) -> float:
@@ -256,14 +309,17 @@ class Tracker:
                 ]
             )
         )
-        self._ekf.update(
-            z,
-            HJacobian=measurement.jacobian,
-            Hx=measurement.measure,
-            R=R,
-            args=(pos, vel),
-            hx_args=(pos, vel),
-        )
+        if self._iterations == 1:
+            self._ekf.update(
+                z,
+                HJacobian=measurement.jacobian,
+                Hx=measurement.measure,
+                R=R,
+                args=(pos, vel),
+                hx_args=(pos, vel),
+            )
+        else:
+            self._ekf.x, self._ekf.P = _iterated_update(x, P, z, R, pos, vel, self._iterations)
         self._ekf.P = 0.5 * (self._ekf.P + self._ekf.P.T)
         self.applied += len(accepted)
         return UpdateReport(

@@ -46,6 +46,16 @@ def test_bad_key_is_named(tmp_path, extra, key):
         config.from_toml(_write(tmp_path, extra))
 
 
+@pytest.mark.parametrize("value", ["0", "51", "2.5"])
+def test_filter_iterations_validated(tmp_path, value):
+    text = (REPO / "scenarios" / "paper.toml").read_text()
+    text = text.replace("[filter]\n", f"[filter]\niterations = {value}\n", 1)
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    with pytest.raises(config.ConfigError, match=r"filter\.iterations"):
+        config.from_toml(p)
+
+
 def test_arduplane_profiles_load(tmp_path):
     for profile in ("arduplane", "arduplane-notakeoff"):
         sc = config.from_toml(_write(tmp_path, f"\n[fleet]\nprofile = '{profile}'\n"))

@@ -50,6 +50,61 @@ def test_update_equals_plain_filterpy_ekf(paper):
     assert tr.t_s == 8.0
 
 
+def _far_prior_update(paper, iterations):
+    """One update from a prior 400 m off in a nonlinear geometry; (tracker, meas, prior)."""
+    truth = world.make_truth(paper, 0)
+    x0 = np.array(paper.target.state) + np.array([400.0, -300.0, 5.0, -5.0])
+    P0 = np.diag(np.square(paper.filter.initial_std) * 16.0)
+    tr = Tracker(x0, P0, 0.0, paper.process_noise, 1.0, iterations)
+    ms = [
+        world.synthesize(paper, 0, truth, 0.0, 1, 1200.0, -600.0, 0.0, 10.0),
+        world.synthesize(paper, 0, truth, 0.0, 2, 600.0, -1400.0, 10.0, 0.0),
+    ]
+    tr.update(ms)
+    return tr, ms, x0, P0
+
+
+def _map_gradient(x, x0, P0, ms):
+    """Gradient of the update's MAP cost (x-x0)' P0^-1 (x-x0) + |z - h(x)|^2_R^-1, halved."""
+    pos = np.array([[m.rx_north_m, m.rx_east_m] for m in ms])
+    vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in ms])
+    z = np.concatenate([[m.range_m for m in ms], [m.range_rate_mps for m in ms]])
+    R = np.diag([m.range_std_m**2 for m in ms] + [m.range_rate_std_mps**2 for m in ms])
+    H = measurement.jacobian(x, pos, vel)
+    resid = z - measurement.measure(x, pos, vel)
+    prior_term = np.linalg.solve(P0, x - x0)
+    return prior_term - H.T @ np.linalg.solve(R, resid), np.abs(prior_term).max()
+
+
+def test_iterated_update_reaches_the_map_stationary_point(paper):
+    # The iterated EKF is Gauss-Newton on the update's MAP cost: at its fixed point the
+    # gradient vanishes. The single EKF linearisation, from a far prior, does not get there.
+    ekf, ms, x0, P0 = _far_prior_update(paper, 1)
+    iekf, _, _, _ = _far_prior_update(paper, 50)
+    g_ekf, scale = _map_gradient(ekf.estimate.x, x0, P0, ms)
+    g_iekf, _ = _map_gradient(iekf.estimate.x, x0, P0, ms)
+    assert np.abs(g_iekf).max() < 1e-6 * scale
+    assert np.abs(g_ekf).max() > 1e-2 * scale
+    P = iekf.estimate.P
+    np.testing.assert_array_equal(P, P.T)
+    assert np.linalg.eigvalsh(P).min() > 0
+
+
+def test_iterated_ekf_keeps_a_track_the_ekf_loses():
+    # Monte Carlo run 20 of seed 0, aircraft flying straight: from its prior the EKF
+    # converges on a wrong target, the iterated EKF on the right one.
+    from muav_core import simulate
+    from muav_core.experiments import montecarlo as mc
+
+    err = {}
+    for iterations in (1, 10):
+        sc, _ = mc.random_scenario(mc.Task(0, 20, 60.0, filter_iterations=iterations))
+        last = simulate.run(sc, "straight", "trace")[-1]
+        err[iterations] = float(np.linalg.norm(last.x[:2] - last.truth[:2]))
+    assert err[1] > 1000.0
+    assert err[10] < 30.0
+
+
 def test_subset_of_receivers(paper):
     tr = Tracker.from_scenario(paper, 0)
     rep = tr.update(_meas(paper, 0.0)[1:])
