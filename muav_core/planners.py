@@ -144,13 +144,17 @@ def _max_turn(cfg: PlannerConfig) -> float | None:
     return None if cfg.max_turn_deg is None else math.radians(cfg.max_turn_deg)
 
 
-def _per_uav_grid(team: Team, cfg: PlannerConfig, step_deg: float) -> F64:
-    """Candidate headings per aircraft, shape (N, G)."""
+def _per_uav_grid(team: Team, cfg: PlannerConfig, step_deg: float, offset_deg: float = 0.0) -> F64:
+    """Candidate headings per aircraft, shape (N, G).
+
+    Without a turn limit the grid is absolute, ``offset_deg + j step_deg``;
+    with one it is centred on each aircraft's heading and ``offset_deg`` is unused.
+    """
     step = math.radians(step_deg)
     turn = _max_turn(cfg)
     if turn is None or turn >= math.pi:
         G = max(1, int(round(360.0 / step_deg)))
-        grid = np.arange(G) * (TWO_PI / G)
+        grid = math.radians(offset_deg) + np.arange(G) * (TWO_PI / G)
         return np.asarray(wrap_pi(np.broadcast_to(grid, (team.n, G))), dtype=np.float64)
     k = int(math.floor(turn / step + 1e-9))
     offsets = np.arange(-k, k + 1) * step
@@ -161,7 +165,7 @@ def _per_uav_grid(team: Team, cfg: PlannerConfig, step_deg: float) -> F64:
 
 def brute(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
     """Exhaustive joint grid search (the reference planner)."""
-    grid = _per_uav_grid(team, cfg, cfg.grid_step_deg)  # (N, G)
+    grid = _per_uav_grid(team, cfg, cfg.grid_step_deg, cfg.grid_offset_deg)  # (N, G)
     N, G = grid.shape
     total = G**N
     if total > cfg.max_candidates:

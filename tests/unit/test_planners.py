@@ -62,6 +62,23 @@ def test_brute_is_grid_optimum(paper, paper_tracker, paper_team, cost):
     assert res.evaluations == 36**2
 
 
+@pytest.mark.parametrize("cost", ["trace", "info"])
+def test_brute_grid_offset_shifts_every_candidate(paper, paper_tracker, paper_team, cost):
+    # A grid starting at 5 degrees is a different set of headings at the same resolution:
+    # the commands are on it and optimal over it.
+    scen = paper.replace(planner=PlannerConfig(grid_step_deg=10.0, grid_offset_deg=5.0))
+    res = planners.plan("brute", cost, paper_tracker.estimate, paper_team, scen)
+    deg = np.degrees(res.cmd_rad) % 10.0
+    np.testing.assert_allclose(deg, 5.0, atol=1e-9)
+    problem = costs.make_problem(
+        paper_tracker.estimate, paper_team.pos_m, paper_team.airspeed_mps, scen, cost
+    )
+    g = np.radians(5.0 + np.arange(36) * 10.0)
+    a, b = np.meshgrid(g, g, indexing="ij")
+    obj = costs.objective(problem, np.stack([a.ravel(), b.ravel()], axis=1))
+    assert costs.SENSE[cost] * res.cost == pytest.approx(obj.min(), rel=1e-12)
+
+
 def test_brute_refuses_large_grid(paper, paper_tracker, paper_team):
     scen = paper.replace(planner=PlannerConfig(max_candidates=1000))
     with pytest.raises(planners.PlannerError, match="max_candidates"):
