@@ -48,6 +48,22 @@ def register(sub: Any) -> None:
         help="also fly brute force on a G degree grid, judged like ml and guarded: how much "
         "of a failure rate the criterion's own sensitivity makes",
     )
+    m.add_argument(
+        "--check-offset-deg",
+        type=float,
+        default=0.0,
+        metavar="O",
+        help="start the check grid at heading O (default 0): with G = 1 and O = 0.5, brute "
+        "force of the reference's own resolution",
+    )
+    m.add_argument(
+        "--filter-iterations",
+        type=int,
+        default=1,
+        metavar="K",
+        help="measurement-update linearisations of the tracker: 1 (default) is the paper's "
+        "EKF, more the iterated EKF",
+    )
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
     m.add_argument(
         "--diagnose",

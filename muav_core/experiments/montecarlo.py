@@ -63,11 +63,13 @@ class Task:
     # Also fly brute force on this grid and judge it like ml and guarded (check_name):
     # a planner that is brute force too, to within a grid step, measures the criterion.
     check_grid_deg: float | None = None
+    check_offset_deg: float = 0.0  # heading of that grid's first point
+    filter_iterations: int = 1  # filter.iterations: 1 is the paper's EKF, more the iterated EKF
 
 
-def check_name(grid_deg: float) -> str:
-    """Planner label of the ``--check-grid-deg`` brute force, e.g. ``brute2``."""
-    return f"brute{grid_deg:g}"
+def check_name(grid_deg: float, offset_deg: float = 0.0) -> str:
+    """Planner label of the ``--check-grid-deg`` brute force: ``brute2``, ``brute1+0.5``."""
+    return f"brute{grid_deg:g}" + (f"+{offset_deg:g}" if offset_deg else "")
 
 
 def tested_planners(rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -114,7 +116,9 @@ def random_scenario(task: Task, base: Scenario | None = None) -> tuple[Scenario,
         ve_mps=v * math.sin(course),
     )
     scenario = b.replace(
-        filter=dataclasses.replace(b.filter, gate_probability=1.0),
+        filter=dataclasses.replace(
+            b.filter, gate_probability=1.0, iterations=task.filter_iterations
+        ),
         planner=dataclasses.replace(b.planner, grid_step_deg=task.brute_grid_deg),
         name=f"mc-{task.master_seed}-{task.index}",
         duration_s=task.duration_s,
@@ -175,10 +179,14 @@ def run_task(task: Task) -> dict[str, Any]:
         figs = {p: _fly(scenario, p, cost, p, row, errors) for p in MC_PLANNERS}
         judged = list(TESTED)
         if task.check_grid_deg is not None:
-            name = check_name(task.check_grid_deg)
+            name = check_name(task.check_grid_deg, task.check_offset_deg)
             judged.append(name)
             check = scenario.replace(
-                planner=dataclasses.replace(scenario.planner, grid_step_deg=task.check_grid_deg)
+                planner=dataclasses.replace(
+                    scenario.planner,
+                    grid_step_deg=task.check_grid_deg,
+                    grid_offset_deg=task.check_offset_deg,
+                )
             )
             figs[name] = _fly(check, "brute", cost, name, row, errors)
         ref = figs["brute"]["criterion_mean"]
@@ -233,6 +241,7 @@ def diagnose(
     duration_s: float,
     threshold: float = 0.10,
     grid_deg: float = 1.0,
+    filter_iterations: int = 1,
 ) -> list[dict[str, Any]]:
     """One-step regret of every failing (run, cost, planner) at ``threshold``.
 
@@ -242,7 +251,13 @@ def diagnose(
     """
     out = []
     for r in rows:
-        task = Task(int(r["master_seed"]), int(r["run"]), duration_s, brute_grid_deg=grid_deg)
+        task = Task(
+            int(r["master_seed"]),
+            int(r["run"]),
+            duration_s,
+            brute_grid_deg=grid_deg,
+            filter_iterations=filter_iterations,
+        )
         for cost in COSTS:
             for planner in TESTED:
                 excess = float(r[f"{cost}_{planner}_excess"])
@@ -484,6 +499,9 @@ def report_markdown(
 ) -> str:
     """The Monte Carlo report (markdown): set-up, failure table, where we differ."""
     n = len(rows)
+    iters = meta.get("filter_iterations", 1)
+    filter_note = "" if iters == 1 else f"**iterated EKF, {iters} linearisations per update**; "
+    offset = meta.get("check_offset_deg", 0.0)
     lines = [
         "# muav Monte Carlo: ML-phase and guarded planners against brute force",
         "",
@@ -493,7 +511,8 @@ def report_markdown(
         "- scenario: target and 2 UAVs uniform in [0, 1000] x [0, 1000] m (north, east), "
         "base (transmitter) at the origin = the square's south-west corner; uniform headings; "
         "target 20 m/s, UAVs 10 m/s; paper preset Q = R = 10 I; innovation gate off; "
-        f"brute force on the {meta.get('brute_grid_deg', 1.0):g} degree joint grid "
+        + filter_note
+        + f"brute force on the {meta.get('brute_grid_deg', 1.0):g} degree joint grid "
         f"({round(360 / meta.get('brute_grid_deg', 1.0))}^2 candidates per decision)"
         + (
             "."
@@ -502,8 +521,9 @@ def report_markdown(
         ),
         *(
             [
-                f"- check: `{check_name(meta['check_grid_deg'])}` is brute force itself on a "
-                f"{meta['check_grid_deg']:g} degree grid, judged like ml and guarded: its "
+                f"- check: `{check_name(meta['check_grid_deg'], offset)}` is brute force itself"
+                f" on a {meta['check_grid_deg']:g} degree grid starting at {offset:g} degrees,"
+                " judged like ml and guarded: its "
                 "failures are the criterion's sensitivity to a change of grid, not planning "
                 "errors."
             ]
@@ -672,11 +692,24 @@ def run_montecarlo_cli(args: Any) -> int:
     grid = float(args.brute_grid_deg)
     check_arg = getattr(args, "check_grid_deg", None)
     check = None if check_arg is None else float(check_arg)
-    if check is not None and check == grid:
-        print("muav montecarlo: --check-grid-deg must differ from --brute-grid-deg")
+    iters = int(getattr(args, "filter_iterations", 1))
+    if not 1 <= iters <= 50:
+        print("muav montecarlo: --filter-iterations must be in [1, 50]")
+        return 2
+    offset = float(getattr(args, "check_offset_deg", 0.0))
+    if check is not None and check == grid and math.remainder(offset, grid) == 0.0:
+        print("muav montecarlo: the check grid is the reference's (change its step or offset)")
         return 2
     tasks = [
-        Task(args.seed, i, float(args.duration), brute_grid_deg=grid, check_grid_deg=check)
+        Task(
+            args.seed,
+            i,
+            float(args.duration),
+            brute_grid_deg=grid,
+            check_grid_deg=check,
+            check_offset_deg=offset,
+            filter_iterations=iters,
+        )
         for i in range(args.runs)
     ]
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
@@ -691,12 +724,14 @@ def run_montecarlo_cli(args: Any) -> int:
         "engine": engine,
         "brute_grid_deg": grid,
         "check_grid_deg": check,
+        "check_offset_deg": offset,
+        "filter_iterations": iters,
         "wall_s": wall,
         "machine": machine_description(),
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
     }
     if args.diagnose:
-        diag = diagnose(rows, float(args.duration), grid_deg=grid)
+        diag = diagnose(rows, float(args.duration), grid_deg=grid, filter_iterations=iters)
         meta["diagnosis"] = diag
     table = write_outputs(Path(args.out), rows, meta)
     for t in table:

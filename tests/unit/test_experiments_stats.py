@@ -112,3 +112,18 @@ def test_check_planner_is_judged_and_equals_brute_on_brute_s_own_grid():
         "ml", "guarded"]  # fmt: skip
     planners = {t["planner"] for t in mc.failure_table([other])}
     assert planners == {"ml", "guarded", "brute10"}
+    # Same step, grid shifted by half of it: another brute force of the same resolution.
+    shifted = mc.run_task(
+        mc.Task(0, 3, 8.0, brute_grid_deg=5.0, check_grid_deg=5.0, check_offset_deg=2.5)
+    )
+    assert mc.tested_planners([shifted]) == ["ml", "guarded", "brute5+2.5"]
+    assert any(shifted[f"{c}_brute5+2.5_excess"] != 0.0 for c in ("trace", "info", "entropy"))
+
+
+def test_montecarlo_cli_refuses_a_check_on_the_reference_grid(tmp_path, capsys):
+    from muav_core.cli import main
+
+    argv = ["montecarlo", "--runs", "1", "--duration", "2", "--out", str(tmp_path / "o")]
+    assert main([*argv, "--check-grid-deg", "1", "--check-offset-deg", "2"]) == 2
+    assert "reference" in capsys.readouterr().out
+    assert not (tmp_path / "o").exists()
