@@ -586,6 +586,8 @@ def report_markdown(
         "",
     ]
     lines += _geometry_lines(rows)
+    lines += ["", "## Runs in which the tracker lost the target", ""]
+    lines += _track_loss_lines(rows)
     if meta.get("diagnosis") is not None:
         lines += [
             "",
@@ -617,6 +619,30 @@ def report_markdown(
         "",
     ]
     return "\n".join(lines)
+
+
+TRACK_LOST_NEES = 50.0
+"""A run's mean NEES above this (its expectation is 4) counts as a lost track in the report."""
+
+
+def _track_loss_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Per cost and planner: runs whose mean NEES exceeds :data:`TRACK_LOST_NEES`."""
+    planners = [*MC_PLANNERS, *(p for p in tested_planners(rows) if p not in MC_PLANNERS)]
+    out = [
+        f"Mean NEES over the run above {TRACK_LOST_NEES:g} (4 for a consistent filter; a run "
+        "with no figures counts too). A planner's criterion is then computed at a wrong "
+        "estimate, so such a run says more about the tracker than about the planner.",
+        "",
+        "| cost | " + " | ".join(planners) + " |",
+        "|---" * (len(planners) + 1) + "|",
+    ]
+    for cost in COSTS:
+        cells = []
+        for p in planners:
+            nees = np.array([float(r[f"{cost}_{p}_nees_mean"]) for r in rows])
+            cells.append(f"{int((~(nees <= TRACK_LOST_NEES)).sum())}/{len(rows)}")
+        out.append(f"| {cost} | " + " | ".join(cells) + " |")
+    return out
 
 
 def _geometry_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:

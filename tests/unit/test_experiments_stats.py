@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -127,3 +129,20 @@ def test_montecarlo_cli_refuses_a_check_on_the_reference_grid(tmp_path, capsys):
     assert main([*argv, "--check-grid-deg", "1", "--check-offset-deg", "2"]) == 2
     assert "reference" in capsys.readouterr().out
     assert not (tmp_path / "o").exists()
+
+
+def test_report_counts_runs_whose_tracker_lost_the_target():
+    row = mc.run_task(mc.Task(0, 3, 3.0, brute_grid_deg=5.0))
+    lost = dict(row, run=1, trace_ml_nees_mean=500.0, info_guarded_nees_mean=math.nan)
+    lines = mc._track_loss_lines([row, lost])
+    table = {ln.split(" | ")[0].strip("| "): ln for ln in lines if ln.startswith("| ")}
+    assert table["cost"] == "| cost | brute | ml | guarded |"
+    ok = [
+        float(row[f"{c}_{p}_nees_mean"]) <= mc.TRACK_LOST_NEES
+        for c in ("trace", "info", "entropy")
+        for p in mc.MC_PLANNERS
+    ]
+    assert all(ok)  # a 3 s run from the seeded prior is consistent
+    assert table["trace"] == "| trace | 0/2 | 1/2 | 0/2 |"
+    assert table["info"] == "| info | 0/2 | 0/2 | 1/2 |"  # no figures counts as lost
+    assert table["entropy"] == "| entropy | 0/2 | 0/2 | 0/2 |"
