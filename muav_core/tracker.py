@@ -273,20 +273,20 @@ class Tracker:
         # 2x2 innovation covariance S_i = H_i P H_i^T + R_i of receiver i alone.
         pos = np.array([[m.rx_north_m, m.rx_east_m] for m in unique])
         vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in unique])
-        g, h = measurement.jacobian_rows(x, pos, vel)
-        r_hat, rdot_hat = measurement.predict(x, pos, vel)
-        y_r = np.array([m.range_m for m in unique]) - r_hat
-        y_d = np.array([m.range_rate_mps for m in unique]) - rdot_hat
-        gP, hP = g @ P, h @ P
-        s_rr = np.einsum("ij,ij->i", gP, g) + np.array(
-            [m.range_std_m * m.range_std_m for m in unique]
-        )
-        s_rd = np.einsum("ij,ij->i", gP, h)
-        s_dd = np.einsum("ij,ij->i", hP, h) + np.array(
-            [m.range_rate_std_mps * m.range_rate_std_mps for m in unique]
-        )
         # Extreme (finite) values may overflow to inf or NaN here: the gate rejects both.
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            g, h = measurement.jacobian_rows(x, pos, vel)
+            r_hat, rdot_hat = measurement.predict(x, pos, vel)
+            y_r = np.array([m.range_m for m in unique]) - r_hat
+            y_d = np.array([m.range_rate_mps for m in unique]) - rdot_hat
+            gP, hP = g @ P, h @ P
+            s_rr = np.einsum("ij,ij->i", gP, g) + np.array(
+                [m.range_std_m * m.range_std_m for m in unique]
+            )
+            s_rd = np.einsum("ij,ij->i", gP, h)
+            s_dd = np.einsum("ij,ij->i", hP, h) + np.array(
+                [m.range_rate_std_mps * m.range_rate_std_mps for m in unique]
+            )
             det = s_rr * s_dd - s_rd * s_rd
             d2 = (s_dd * y_r * y_r - 2.0 * s_rd * y_r * y_d + s_rr * y_d * y_d) / det
         accepted: list[RadarMeasurement] = []
