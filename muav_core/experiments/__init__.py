@@ -64,6 +64,12 @@ def register(sub: Any) -> None:
         help="measurement-update linearisations of the tracker: 1 (default) is the paper's "
         "EKF, more the iterated EKF",
     )
+    m.add_argument(
+        "--regret",
+        action="store_true",
+        help="also plan brute force at every decision of ml and guarded (and the check) and "
+        "report each run's one-step regret: what a planner controls (about 2x the time)",
+    )
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
     m.add_argument(
         "--diagnose",

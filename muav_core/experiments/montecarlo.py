@@ -40,10 +40,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from muav_core import costs, simulate
 from muav_core.config import COSTS, Scenario, Target, VehicleInit, paper_scenario
 from muav_core.experiments import metrics, stats
+from muav_core.report import StepRecord
+
+F64 = NDArray[np.float64]
 
 MC_PLANNERS = ("brute", "ml", "guarded")
 TESTED = ("ml", "guarded")
@@ -65,6 +69,7 @@ class Task:
     check_grid_deg: float | None = None
     check_offset_deg: float = 0.0  # heading of that grid's first point
     filter_iterations: int = 1  # filter.iterations: 1 is the paper's EKF, more the iterated EKF
+    regret: bool = False  # also record each judged planner's one-step regret at every decision
 
 
 def check_name(grid_deg: float, offset_deg: float = 0.0) -> str:
@@ -141,21 +146,55 @@ def random_scenario(task: Task, base: Scenario | None = None) -> tuple[Scenario,
     return scenario, geometry
 
 
+REGRET_THRESHOLD = 0.01
+"""``--regret``: a run fails per decision when a command is this much worse than brute force's."""
+
+
+def regret_series(reference: Scenario, cost: str, records: Sequence[StepRecord]) -> F64:
+    """One-step regret at every decision of a flown loop.
+
+    At each record's state (estimate, team, previous commands) brute force plans
+    on ``reference``'s grid; the regret is :func:`stats.relative_excess` of the
+    criterion at the loop's command over brute force's optimum: 0 for brute
+    force's own command, negative where a planner beats the grid.
+    """
+    from muav_core import planners
+    from muav_core.types import TargetEstimate
+
+    reg = np.empty(len(records))
+    for k, r in enumerate(records):
+        team = planners.Team(
+            r.receiver_ids, r.uav_pos_m, r.uav_heading_rad, r.uav_airspeed_mps, r.prev_cmd_rad
+        )
+        best = planners.plan("brute", cost, TargetEstimate(r.t_s, r.x, r.P), team, reference)
+        reg[k] = float(stats.relative_excess(r.cost, best.cost, costs.SENSE[cost]))
+    return reg
+
+
 def _fly(
     scenario: Scenario, planner: str, cost: str, label: str, row: dict[str, Any],
-    errors: list[str],
+    errors: list[str], regret_reference: Scenario | None = None,
 ) -> dict[str, float]:
     """One closed loop's figures, also written to ``row`` as ``{cost}_{label}_{figure}``.
 
+    With ``regret_reference`` also ``{cost}_{label}_max_regret`` and
+    ``_mean_regret`` (:func:`regret_series` against that scenario's brute force).
     A loop that raises gives NaN figures and an entry in ``errors``.
     """
+    regret = (math.nan, math.nan)
     try:
-        figs = metrics.run_figures(scenario, cost, simulate.run(scenario, planner, cost))
+        records = simulate.run(scenario, planner, cost)
+        figs = metrics.run_figures(scenario, cost, records)
+        if regret_reference is not None:
+            reg = regret_series(regret_reference, cost, records)
+            regret = (float(reg.max()), float(reg.mean()))
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         errors.append(f"{cost}/{label}: {exc}")
         figs = dict.fromkeys(metrics.FIGURES, math.nan)
     for key, value in figs.items():
         row[f"{cost}_{label}_{key}"] = value
+    if regret_reference is not None:
+        row[f"{cost}_{label}_max_regret"], row[f"{cost}_{label}_mean_regret"] = regret
     return figs
 
 
@@ -176,7 +215,11 @@ def run_task(task: Task) -> dict[str, Any]:
     row.update(geometry)
     errors: list[str] = []
     for cost in COSTS:
-        figs = {p: _fly(scenario, p, cost, p, row, errors) for p in MC_PLANNERS}
+        ref = scenario if task.regret else None
+        figs = {
+            p: _fly(scenario, p, cost, p, row, errors, ref if p in TESTED else None)
+            for p in MC_PLANNERS
+        }
         judged = list(TESTED)
         if task.check_grid_deg is not None:
             name = check_name(task.check_grid_deg, task.check_offset_deg)
@@ -188,11 +231,13 @@ def run_task(task: Task) -> dict[str, Any]:
                     grid_offset_deg=task.check_offset_deg,
                 )
             )
-            figs[name] = _fly(check, "brute", cost, name, row, errors)
-        ref = figs["brute"]["criterion_mean"]
+            figs[name] = _fly(check, "brute", cost, name, row, errors, ref)
+        brute_mean = figs["brute"]["criterion_mean"]
         for planner in judged:
             row[f"{cost}_{planner}_excess"] = float(
-                stats.relative_excess(figs[planner]["criterion_mean"], ref, costs.SENSE[cost])
+                stats.relative_excess(
+                    figs[planner]["criterion_mean"], brute_mean, costs.SENSE[cost]
+                )
             )
     row["errors"] = "; ".join(errors)
     row["cpu_ms_run"] = (time.process_time() - cpu0) * 1e3
@@ -217,17 +262,8 @@ def one_step_regret(scenario: Scenario, cost: str, planner: str) -> dict[str, An
         criterion at its command over brute force's at the same state) and
         ``steps_regret_over_1pct``.
     """
-    from muav_core import planners
-    from muav_core.types import TargetEstimate
-
     records = simulate.run(scenario, planner, cost)
-    reg = np.empty(len(records))
-    for k, r in enumerate(records):
-        team = planners.Team(
-            r.receiver_ids, r.uav_pos_m, r.uav_heading_rad, r.uav_airspeed_mps, r.prev_cmd_rad
-        )
-        best = planners.plan("brute", cost, TargetEstimate(r.t_s, r.x, r.P), team, scenario)
-        reg[k] = float(stats.relative_excess(r.cost, best.cost, costs.SENSE[cost]))
+    reg = regret_series(scenario, cost, records)
     return {
         "criterion_mean": metrics.time_averaged(cost, records),
         "max_regret": float(reg.max()),
@@ -564,6 +600,7 @@ def report_markdown(
         lines.append(f"- {planner}: " + "; ".join(parts))
     errs = [r for r in rows if r.get("errors")]
     lines += ["", f"Runs with a planner error (counted as failures): {len(errs)}."]
+    lines += _regret_lines(rows)
     lines += ["", "## Excess over brute force", ""]
     lines += ["| cost | planner | median | 90th pct | 99th pct | max | runs better than brute |"]
     lines += ["|---|---|---|---|---|---|---|"]
@@ -619,6 +656,39 @@ def report_markdown(
         "",
     ]
     return "\n".join(lines)
+
+
+def _regret_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """``--regret`` table: per cost and planner, runs with a decision worse than brute's."""
+    judged = [p for p in tested_planners(rows) if rows and f"trace_{p}_max_regret" in rows[0]]
+    if not judged:
+        return []
+    out = [
+        "",
+        "## Per-decision regret (`--regret`)",
+        "",
+        "At every decision of a planner's own loop brute force plans from the same state; "
+        "the one-step regret is how much worse the planner's command is than brute force's "
+        "optimum there (negative: better than the grid). A run fails here when some decision "
+        f"has a regret above {REGRET_THRESHOLD:.0%}: what the planner controls, free of the "
+        "closed loop's divergence.",
+        "",
+        f"| cost | planner | runs with a regret > {REGRET_THRESHOLD:.0%} | median max regret | "
+        "99th pct max regret | largest regret |",
+        "|---|---|---|---|---|---|",
+    ]
+    n = len(rows)
+    for cost in COSTS:
+        for p in judged:
+            mx = np.array([float(r[f"{cost}_{p}_max_regret"]) for r in rows])
+            k = int(stats.classify(mx, (REGRET_THRESHOLD,))[:, 0].sum())
+            lo, hi = stats.wilson_interval(k, n)
+            out.append(
+                f"| {cost} | {p} | {k}/{n} = {_fmt_pct(k / n)} [{_fmt_pct(lo)}, {_fmt_pct(hi)}]"
+                f" | {100 * np.nanmedian(mx):.4f}% | {100 * np.nanpercentile(mx, 99):.4f}% | "
+                f"{100 * np.nanmax(mx):.4f}% |"
+            )
+    return out
 
 
 TRACK_LOST_NEES = 50.0
@@ -735,6 +805,7 @@ def run_montecarlo_cli(args: Any) -> int:
             check_grid_deg=check,
             check_offset_deg=offset,
             filter_iterations=iters,
+            regret=bool(getattr(args, "regret", False)),
         )
         for i in range(args.runs)
     ]
@@ -752,6 +823,7 @@ def run_montecarlo_cli(args: Any) -> int:
         "check_grid_deg": check,
         "check_offset_deg": offset,
         "filter_iterations": iters,
+        "regret": bool(getattr(args, "regret", False)),
         "wall_s": wall,
         "machine": machine_description(),
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),

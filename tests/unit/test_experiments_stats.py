@@ -146,3 +146,28 @@ def test_report_counts_runs_whose_tracker_lost_the_target():
     assert table["trace"] == "| trace | 0/2 | 1/2 | 0/2 |"
     assert table["info"] == "| info | 0/2 | 0/2 | 1/2 |"  # no figures counts as lost
     assert table["entropy"] == "| entropy | 0/2 | 0/2 | 0/2 |"
+
+
+def test_regret_columns_are_zero_for_brute_force_on_its_own_grid_and_reported():
+    row = mc.run_task(
+        mc.Task(0, 3, 8.0, brute_grid_deg=5.0, check_grid_deg=5.0, regret=True)
+    )
+    for cost in ("trace", "info", "entropy"):
+        # The check is the reference: at every state of its loop it plans the same command.
+        assert row[f"{cost}_brute5_max_regret"] == 0.0
+        assert row[f"{cost}_brute5_mean_regret"] == 0.0
+        for p in ("ml", "guarded"):
+            mx, mean = row[f"{cost}_{p}_max_regret"], row[f"{cost}_{p}_mean_regret"]
+            # Continuous headings beat the 5 degree grid by at most its discretisation.
+            assert -0.01 < mean <= mx
+        assert f"{cost}_brute_max_regret" not in row
+    text = "\n".join(mc._regret_lines([row]))
+    assert "| info | guarded | 0/1 = 0.0%" in text and "| trace | brute5 | 0/1 = 0.0%" in text
+    assert mc._regret_lines([mc.run_task(mc.Task(0, 3, 3.0, brute_grid_deg=5.0))]) == []
+
+
+def test_regret_fails_a_run_with_one_bad_decision():
+    row = mc.run_task(mc.Task(0, 3, 3.0, brute_grid_deg=10.0, regret=True))
+    bad = dict(row, trace_ml_max_regret=0.02)
+    text = "\n".join(mc._regret_lines([row, bad]))
+    assert "| trace | ml | 1/2 = 50.0%" in text
