@@ -74,7 +74,7 @@ class Task:
 
 def check_name(grid_deg: float, offset_deg: float = 0.0) -> str:
     """Planner label of the ``--check-grid-deg`` brute force: ``brute2``, ``brute1+0.5``."""
-    return f"brute{grid_deg:g}" + (f"+{offset_deg:g}" if offset_deg else "")
+    return f"brute{grid_deg:g}" + (f"{offset_deg:+g}" if offset_deg else "")
 
 
 def tested_planners(rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -206,8 +206,10 @@ def run_task(task: Task) -> dict[str, Any]:
     :func:`muav_core.experiments.metrics.run_figures`, and
     ``{cost}_{planner}_excess`` (relative excess of the time-averaged criterion
     over brute force's, :func:`muav_core.experiments.stats.relative_excess`)
-    for ``ml`` and ``guarded``. A run that raises is not dropped: its figures
-    are NaN (a NaN excess counts as a failure) and ``errors`` says why.
+    for ``ml`` and ``guarded``; with ``task.regret`` also their
+    ``{cost}_{planner}_max_regret`` and ``_mean_regret`` (:func:`regret_series`).
+    A run that raises is not dropped: its figures are NaN (a NaN excess counts
+    as a failure) and ``errors`` says why.
     """
     cpu0 = time.process_time()  # measurement for the report only (column cpu_ms_run)
     scenario, geometry = random_scenario(task)
