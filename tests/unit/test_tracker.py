@@ -91,8 +91,8 @@ def test_iterated_update_reaches_the_map_stationary_point(paper):
 
 
 def test_iterated_ekf_keeps_a_track_the_ekf_loses():
-    # Monte Carlo run 20 of seed 0, aircraft flying straight: from its prior the EKF
-    # converges on a wrong target, the iterated EKF on the right one.
+    # Monte Carlo run 20 of seed 0, aircraft flying straight for 60 s: the EKF
+    # ends more than 1 km off, the iterated EKF within 30 m.
     from muav_core import simulate
     from muav_core.experiments import montecarlo as mc
 
