@@ -19,7 +19,14 @@ from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.replay import check, read_sidecar, resend, write_sidecar
 from ground_station.runner import TARGET_SYSID, Mirror, StationRunner, stderr_if_tty
-from muav_core.config import COSTS, PLANNERS, Scenario, load_scenario
+from muav_core.config import (
+    COSTS,
+    PLANNERS,
+    SCENARIO_HELP,
+    Scenario,
+    is_named_scenario,
+    load_scenario,
+)
 from muav_core.mavlink.links import Link, LinkError, TlogWriter, open_link
 from muav_core.report import write_run
 from muav_core.world import make_truth
@@ -66,7 +73,7 @@ def register(sub: Any) -> None:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="paper", help="'paper' or a scenario TOML file")
+    p.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
     p.add_argument("--planner", choices=PLANNERS, default="ml")
     p.add_argument("--cost", choices=COSTS, default="trace")
     p.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
@@ -96,8 +103,8 @@ def _clock(name: str) -> Clock | None:
 
 
 def _spec(spec: str) -> str:
-    """Scenario spec as stored in the sidecar: 'paper' or an absolute path."""
-    return spec if spec == "paper" else str(Path(spec).resolve())
+    """Scenario spec as stored in the sidecar: a built-in name or an absolute path."""
+    return spec if is_named_scenario(spec) else str(Path(spec).resolve())
 
 
 def _open_or_explain(

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from muav_core.config import COSTS, PLANNERS, load_scenario
+from muav_core.config import COSTS, PLANNERS, SCENARIO_HELP, load_scenario
 
 # The engine (filterpy, scipy, matplotlib) is imported inside the commands, not here: every
 # `muav` invocation builds the whole parser, and `muav vehicles` must start in well under 3 s.
@@ -17,7 +17,7 @@ from muav_core.config import COSTS, PLANNERS, load_scenario
 
 def register(sub: Any) -> None:
     p = sub.add_parser("simulate", help="run the closed loop in process (no MAVLink)")
-    p.add_argument("--scenario", default="paper", help="'paper' or a scenario TOML file")
+    p.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
     p.add_argument("--planner", choices=PLANNERS, default="ml")
     p.add_argument("--cost", choices=COSTS, default="trace")
     p.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")

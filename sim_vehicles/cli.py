@@ -8,7 +8,7 @@ import logging
 import sys
 from typing import Any
 
-from muav_core.config import load_scenario
+from muav_core.config import SCENARIO_HELP, load_scenario
 from sim_vehicles.process import stop_event
 
 
@@ -23,7 +23,7 @@ def register(subparsers: Any) -> None:
             "for the lockstep handshake."
         ),
     )
-    p.add_argument("--scenario", default="paper", help="'paper' or a scenario TOML file")
+    p.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
     p.add_argument(
         "--gcs",
         required=True,

@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from muav_core import world
-from muav_core.config import Scenario, load_scenario
+from muav_core.config import SCENARIO_HELP, Scenario, load_scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, open_link, wait_readable
 from muav_core.mavlink.signing import Signer, SigningKeyError, load_key
@@ -340,7 +340,7 @@ def register(sub: Any) -> None:
     p.add_argument("--vehicle", action="append", required=True, metavar="URL",
                    help="a link to the aircraft (repeat): e.g. tcp:127.0.0.1:5762 (SITL "
                    "SERIAL1) or udpin:127.0.0.1:14560 (an emulated fleet's --payload)")
-    p.add_argument("--scenario", default="paper", help="'paper' or a scenario TOML file")
+    p.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
     p.add_argument("--out-link", required=True, metavar="URL",
                    help="the ground station's link, e.g. udpout:127.0.0.1:14551")
     p.add_argument("--seed", type=int, default=None, help="truth/noise seed (scenario's)")

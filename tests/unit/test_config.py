@@ -103,3 +103,19 @@ def test_cli_reports_bad_file_and_runs_nothing(tmp_path):
     assert "planner.ml_samples" in res.stderr
     assert res.stderr.count("\n") == 1  # one clear line, no traceback
     assert not out.exists()
+
+
+def test_a_monte_carlo_run_loads_by_name():
+    from muav_core.experiments import montecarlo as mc
+
+    sc = config.load_scenario("mc:0:87")
+    assert sc == mc.random_scenario(mc.Task(0, 87, 300.0))[0]
+    assert sc != config.load_scenario("mc:0:88") and sc.duration_s == 300.0
+    assert config.is_named_scenario("mc:0:87") and config.is_named_scenario("paper")
+    assert not config.is_named_scenario("scenarios/paper.toml")
+
+
+@pytest.mark.parametrize("spec", ["mc:0", "mc:a:1", "mc:-1:2", "mc:0:1:2", "mc::"])
+def test_a_bad_monte_carlo_name_is_refused(spec):
+    with pytest.raises(config.ConfigError, match="mc:SEED:RUN"):
+        config.load_scenario(spec)
