@@ -68,7 +68,7 @@ def register(sub: Any) -> None:
         "--regret",
         action="store_true",
         help="also plan brute force at every decision of ml and guarded (and the check) and "
-        "report each run's one-step regret: what a planner controls (about 2x the time)",
+        "report each run's one-step regret: what a planner controls (about 1.7x the time)",
     )
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
     m.add_argument(
