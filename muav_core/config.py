@@ -356,7 +356,7 @@ def load_scenario(spec: str) -> Scenario:
         return paper_scenario()
     if spec.startswith(MC_SPEC_PREFIX):
         parts = spec[len(MC_SPEC_PREFIX) :].split(":")
-        if len(parts) != 2 or not all(p.isdigit() for p in parts):
+        if len(parts) != 2 or not all(p.isascii() and p.isdigit() for p in parts):
             raise ConfigError(f"scenario {spec!r}: expected mc:SEED:RUN, non-negative integers")
         from muav_core.experiments import montecarlo  # the study owns its scenario generator
 

@@ -115,7 +115,7 @@ def test_a_monte_carlo_run_loads_by_name():
     assert not config.is_named_scenario("scenarios/paper.toml")
 
 
-@pytest.mark.parametrize("spec", ["mc:0", "mc:a:1", "mc:-1:2", "mc:0:1:2", "mc::"])
+@pytest.mark.parametrize("spec", ["mc:0", "mc:a:1", "mc:-1:2", "mc:0:1:2", "mc::", "mc:0:\u00b2"])
 def test_a_bad_monte_carlo_name_is_refused(spec):
     with pytest.raises(config.ConfigError, match="mc:SEED:RUN"):
         config.load_scenario(spec)
