@@ -200,7 +200,9 @@ def radar_to_msg(
         rx_vd=rx_vd_mps,
         lat=int(round(lat_deg * 1e7)),
         lon=int(round(lon_deg * 1e7)),
-        alt=int(round(alt_m * 1000.0)),
+        # mm in int32 spans +-2147 km: a receiver interpolated across a jump of the
+        # position fix can lie farther off the ellipsoid; rx_down carries it exactly.
+        alt=_clamp_i32(alt_m * 1000.0),
         flags=flags,
         target_id=meas.target_id,
     )
@@ -767,6 +769,10 @@ def _cdeg(angle_rad: float) -> int:
 
 def _clamp_i16(v: float) -> int:
     return max(-32768, min(32767, int(round(v))))
+
+
+def _clamp_i32(v: float) -> int:
+    return max(-(2**31), min(2**31 - 1, int(round(v))))
 
 
 @dataclass(frozen=True)

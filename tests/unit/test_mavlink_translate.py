@@ -78,6 +78,18 @@ def test_radar_physical_units_on_wire() -> None:
     assert msg.alt == round(alt * 1000)  # ellipsoidal: includes the earth's curvature
 
 
+def test_radar_from_a_receiver_far_off_the_ellipsoid_still_packs() -> None:
+    # 12 000 km east in the base's tangent plane is ~7200 km up: beyond int32 mm. The
+    # payload interpolates such points across a jump of the position fix (fuzz-found).
+    import dataclasses
+
+    m = dataclasses.replace(_meas(3000.0, 1.0), rx_east_m=1.2e7)
+    msg = tr.radar_to_msg(m, 1e9, ORIGIN)
+    assert msg.alt == 2**31 - 1
+    got = tr.radar_from_msg(_wire(msg))
+    assert got.rx_east_m == 1.2e7  # the local position travels exactly
+
+
 def test_radar_rejects_non_finite() -> None:
     msg = tr.radar_to_msg(_meas(3000.0, 1.0), 1e9, ORIGIN)
     msg.delay = math.nan
