@@ -39,6 +39,12 @@ def _vehicles(port: int, start_unix: float, only: str | None, duration_s: float,
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
+def _gcs_cmd(port: int) -> list[str]:
+    """A ground station listening on ``port``, bounded in wall time and idle time."""
+    return [sys.executable, "-m", "muav_core.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
+            "--no-figures", "--quiet", "--max-wall", "25", "--idle-timeout", "5"]
+
+
 def _stop(*procs: subprocess.Popen[str] | None) -> None:
     for p in procs:
         if p is not None and p.poll() is None:
@@ -92,9 +98,7 @@ def test_ground_station_sigkill_failsafe_readable_tlog_and_restart(tmp_path: Pat
     port = free_udp_port()
     start = time.time() + 1.0
     fleet = gcs1 = gcs2 = None
-    gcs_cmd = [sys.executable, "-m", "muav_core.cli", "gcs", "--listen",
-               f"udpin:127.0.0.1:{port}", "--no-figures", "--quiet", "--max-wall", "25",
-               "--idle-timeout", "5"]
+    gcs_cmd = _gcs_cmd(port)
     try:
         gcs1 = subprocess.Popen([*gcs_cmd, "--out", str(tmp_path / "a")],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -144,9 +148,7 @@ def test_ground_station_restarted_without_resume_initiates_a_track(tmp_path: Pat
     port = free_udp_port()
     start = time.time() + 1.0
     fleet = gcs1 = None
-    gcs_cmd = [sys.executable, "-m", "muav_core.cli", "gcs", "--listen",
-               f"udpin:127.0.0.1:{port}", "--no-figures", "--quiet", "--max-wall", "25",
-               "--idle-timeout", "5"]
+    gcs_cmd = _gcs_cmd(port)
     try:
         gcs1 = subprocess.Popen([*gcs_cmd, "--out", str(tmp_path / "a")],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import math
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -19,17 +18,10 @@ from muav_core.mavlink import dialect, links
 from muav_core.mavlink import translate as tr
 from sim_vehicles.fleet import Fleet, FleetOptions
 from tests.fleet_helpers import FleetThread, pump
+from tests.gcs_helpers import free_udp_port, stop_process
 
 TYPES = {"HEARTBEAT", "SYS_STATUS", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "SYSTEM_TIME",
          "MUAV_RADAR_MEASUREMENT"}  # fmt: skip
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
 
 
 def _fleet(port: int, **opts: object) -> Fleet:
@@ -67,7 +59,7 @@ def test_plain_pymavlink_client_decodes_everything() -> None:
 def test_mavproxy_detects_both_and_routes_radar(tmp_path: Path) -> None:
     mavproxy = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
     out = links.open_link("udpin:127.0.0.1:0")
-    master_port = _free_udp_port()
+    master_port = free_udp_port()
     proc = subprocess.Popen(
         [sys.executable, mavproxy, f"--master=udpin:127.0.0.1:{master_port}",
          f"--out=udpout:127.0.0.1:{out.local_address[1]}", "--non-interactive",
@@ -87,12 +79,7 @@ def test_mavproxy_detects_both_and_routes_radar(tmp_path: Path) -> None:
                                        and counts.get((s, "GLOBAL_POSITION_INT"), 0) >= 10
                                        for s in (1, 2)), 10.0, on)  # fmt: skip
     finally:
-        proc.terminate()
-        try:
-            text, _ = proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            text, _ = proc.communicate()
+        text = stop_process(proc)
         out.close()
     assert ok, counts
     assert "Detected vehicle 1:1" in text and "Detected vehicle 2:1" in text
@@ -113,7 +100,7 @@ def test_mavsdk_reports_position_and_heading() -> None:
     from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    port = _free_udp_port()
+    port = free_udp_port()
     sc = paper_scenario()
 
     async def client() -> tuple[list[int], object, object, str]:
