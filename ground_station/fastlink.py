@@ -37,16 +37,16 @@ class RawFrame:
     checked (signing) and logged to the tlog on its own.
     """
 
-    __slots__ = ("_buf", "_msgid", "_sysid", "frames")
+    __slots__ = ("_msgid", "_sysid", "frame_list", "frames")
 
     def __init__(self, buf: bytes, sysid: int, msgid: int) -> None:
-        self._buf = buf
+        self.frame_list = [buf]
         self._sysid = sysid
         self._msgid = msgid
         self.frames = 1
 
     def append(self, buf: bytes) -> None:
-        self._buf += buf
+        self.frame_list.append(buf)
         self.frames += 1
 
     def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's interface
@@ -61,7 +61,7 @@ class RawFrame:
         return "RAW:" + _NAMES.get(self._msgid, str(self._msgid))
 
     def get_msgbuf(self) -> bytes:
-        return self._buf
+        return b"".join(self.frame_list) if self.frames > 1 else self.frame_list[0]
 
 
 class SelectiveUdpLink(UdpLink):

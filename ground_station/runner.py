@@ -138,9 +138,14 @@ class StationRunner:
         self._epoch_us = int(time.time() * 1e6)  # tlog epoch only; never loop time
         self._last_status_host_s = -math.inf
         self._published = 0
-        if tlog is not None:
-            for lk in links:
-                lk.log_to(tlog, self._tlog_us)
+        # With one link per aircraft (SITL's SERIAL0s) plus the payload's link, a system is
+        # heard on several links; what is addressed to it goes only where its autopilot
+        # (component 1) last spoke, so each set-point leaves (and is logged) once.
+        self._autopilot_link: dict[int, Link] = {}
+        # The runner, not the links, writes the tlog: a received frame is logged when it is
+        # handed to the station, so the log's order is the order the station saw, and a
+        # replay ticks each epoch on exactly the measurements the run had (a link parses
+        # a whole read at once, before the station acts on the first of it).
 
     def _tlog_us(self) -> int:
         v = self.station.team.vehicle_s
@@ -152,13 +157,31 @@ class StationRunner:
         if len(self.links) == 1 and isinstance(self.links[0], UdpLink) and self.links[0].listen:
             self._send_coalesced(self.links[0], items)
             return
+        if len(self.links) == 1:
+            for o in items:
+                self._send_on(self.links[0], o.msg)
+            return
         for o in items:
-            if len(self.links) == 1:
-                self.links[0].send(o.msg)
+            home = self._autopilot_link.get(o.sysid) if o.sysid is not None else None
+            if home is not None:
+                self._send_on(home, o.msg)  # once, where that system's autopilot speaks
                 continue
             for lk in self.links:
                 if o.sysid is None or o.sysid in lk.peers:
-                    lk.send(o.msg)
+                    self._send_on(lk, o.msg)
+
+    def _send_on(self, lk: Link, msg: Any) -> None:
+        buf = lk.pack(msg)
+        if self.tlog is not None:
+            self.tlog.write(self._tlog_us(), buf, sent=True)
+        target = int(msg.target_system) if "target_system" in msg.get_fieldnames() else 0
+        lk.send_bytes(buf, target)
+
+    def _log_received(self, m: Any) -> None:
+        assert self.tlog is not None
+        t_us = self._tlog_us()
+        for frame in getattr(m, "frame_list", None) or (m.get_msgbuf(),):
+            self.tlog.write(t_us, bytes(frame), sent=False)
 
     def _send_coalesced(self, lk: UdpLink, items: list[Outbound]) -> None:
         """One datagram per aircraft for everything due to it now.
@@ -185,11 +208,16 @@ class StationRunner:
         """Drain every link once, feed the core, send its answers; returns messages read."""
         n = 0
         st = self.station
+        multi = len(self.links) > 1
         for lk in self.links:
             t_read = time.monotonic()  # latency instrumentation only
             msgs = lk.recv()
             n += len(msgs)
             for m in msgs:
+                if self.tlog is not None:
+                    self._log_received(m)
+                if multi and not getattr(m, "frames", 0) and m.get_srcComponent() == 1:
+                    self._autopilot_link[m.get_srcSystem()] = lk
                 if self.mirror is not None and m.get_srcSystem() != st.config.gcs_sysid:
                     self.mirror.forward(m)
                 steps_before = st.counters.steps
