@@ -15,7 +15,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from muav_core.config import ConfigError
@@ -60,12 +62,28 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _stop_signals_interrupt() -> None:
+    """SIGTERM and SIGHUP end a command exactly as Ctrl-C does (outputs written).
+
+    ``kill``, ``timeout``, ``docker stop`` and a closed terminal send these; Python's
+    default for them is to die at once, leaving only what was already flushed.
+    Commands with a stop event of their own (the fleet, the payload) replace these.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            signal.signal(sig, signal.default_int_handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     # One BLAS thread unless the user says otherwise: muav's matrices are 4x4 to 2N x 2N, and
     # a BLAS thread pool only contends with the planner, the fleet and the other workers
     # (2-3x slower brute force measured on 2 cores). Effective because numpy loads later.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _stop_signals_interrupt()
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)

@@ -8,7 +8,7 @@ from types import FrameType
 
 
 def stop_event() -> threading.Event:
-    """An event set by SIGTERM or SIGINT, so a run loop can stop cleanly and flush its logs.
+    """An event set by SIGTERM, SIGINT or SIGHUP, so a run loop stops cleanly and flushes.
 
     Signal handlers can only be installed from the main thread; elsewhere (a test
     running the command in a thread) the event is only set by the caller.
@@ -19,6 +19,6 @@ def stop_event() -> threading.Event:
         stop.set()
 
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, on_signal)
     return stop
