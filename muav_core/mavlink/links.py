@@ -47,9 +47,15 @@ from __future__ import annotations
 
 import abc
 import collections
+import contextlib
 import errno
+import logging
+import math
+import os
+import select
 import socket
 import struct
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
@@ -66,6 +72,7 @@ from muav_core.mavlink.signing import (
 )
 
 Message = Any
+log = logging.getLogger(__name__)
 
 _MAGIC_V1 = 0xFE
 _MAGIC_V2 = 0xFD
@@ -107,7 +114,13 @@ class LinkStats:
     bad_other : int
         Any other decode failure.
     tx_dropped : int
-        Sends that could not be delivered (no route yet, buffer full, refused).
+        Sends that could not be delivered (no route yet, not connected, buffer
+        full, refused).
+    tx_datagrams : int
+        Datagrams (or stream writes) sent.
+    connects, disconnects : int
+        Stream links: connections made (a TCP connect, an accepted client, a
+        serial device reopened) and lost (peer closed, reset, device gone).
     """
 
     rx_packets: int = 0
@@ -125,6 +138,8 @@ class LinkStats:
     bad_other: int = 0
     tx_dropped: int = 0
     tx_datagrams: int = 0
+    connects: int = 0
+    disconnects: int = 0
 
     @property
     def rejected(self) -> int:
@@ -381,6 +396,12 @@ class Link(abc.ABC):
         Counters (see :class:`LinkStats`).
     peers : dict[int, object]
         System id -> the address it was last heard from.
+    on_event : callable or None
+        Called with one line of text at each change of a stream link's state
+        (``"tcp:127.0.0.1:5762: connected"``); by default :func:`print_event`
+        (stderr). Set it to None to keep quiet, or to your own callable.
+    events : list[str]
+        The last 100 such lines, oldest first (also kept when ``on_event`` is None).
     """
 
     datagram = True
@@ -403,6 +424,8 @@ class Link(abc.ABC):
         self.tx_interceptor: Callable[[bytes, int], None] | None = None
         self._corked: dict[int, bytearray] | None = None  # see cork()
         self.rx_interceptor: Callable[[bytes, Any], None] | None = None
+        self.on_event: Callable[[str], None] | None = print_event
+        self.events: list[str] = []
 
     # -- identity
     @property
@@ -479,7 +502,11 @@ class Link(abc.ABC):
         self._ingest(data, addr)
 
     def _ingest(self, data: bytes, addr: Any) -> None:
-        for m in self._parser.feed(data, self.datagram):
+        self._accept(self._parser.feed(data, self.datagram), addr)
+
+    def _accept(self, msgs: list[Message], addr: Any) -> None:
+        """Route, log and queue messages just parsed from ``addr``."""
+        for m in msgs:
             sysid = int(m.get_srcSystem())
             # A system is reached where its autopilot (component 1) speaks from: once it
             # has been heard, another component of that system (a radar payload on its
@@ -496,6 +523,19 @@ class Link(abc.ABC):
     @abc.abstractmethod
     def _pump(self) -> None:
         """Read whatever the transport has, without blocking."""
+
+    @property
+    def pending(self) -> bool:
+        """Whether :meth:`recv` has input already read off the transport."""
+        return bool(self._queue)
+
+    def service(self) -> None:
+        """Housekeeping that is due (a stream link reconnects here); never blocks."""
+        return None
+
+    def next_service_s(self) -> float:
+        """``time.monotonic()`` at which :meth:`service` next has work (inf: none)."""
+        return math.inf
 
     def recv(self, max_messages: int | None = None) -> list[Message]:
         """Every message available now (at most ``max_messages``); never blocks."""
@@ -695,10 +735,481 @@ class UdpLink(Link):
         super().close()
 
 
-class TcpLink(Link):
-    """``tcp:HOST:PORT`` client."""
+# ----------------------------------------------------------------------------- streams
+
+BACKOFF_FIRST_S = 0.5  # first retry after a refusal or a lost connection
+BACKOFF_MAX_S = 2.0  # retries back off to this period and stay there
+_STABLE_S = 2.0  # a connection that lived this long resets the backoff
+
+
+def print_event(line: str) -> None:
+    """The default :attr:`Link.on_event`: the line on stderr, so every command shows it."""
+    print(line, file=sys.stderr, flush=True)
+
+
+class _Conn:
+    """One open descriptor of a stream hub (a TCP socket or a serial device)."""
+
+    __slots__ = ("cid", "fd", "obj", "out", "label", "opened_s", "watch_out")
+
+    def __init__(self, cid: int, fd: int, obj: Any, label: str) -> None:
+        self.cid = cid
+        self.fd = fd
+        self.obj = obj  # the socket object, or None for a raw descriptor
+        self.out = bytearray()
+        self.label = label
+        self.opened_s = time.monotonic()
+        self.watch_out = False
+
+
+class StreamHub(abc.ABC):
+    """The operating-system side of a stream link: descriptors, reconnection, events.
+
+    A hub is shared by every :class:`StreamLink` this process opened on the
+    same endpoint (a serial device, a listening TCP port): each link (a *view*)
+    has its own MAVLink identity, parsers and queue and gets every byte the hub
+    reads, as endpoints of a ``mem`` bus get every packet. Each view has its own
+    epoll descriptor (:meth:`StreamLink.fileno`), stable for the view's life,
+    in which the hub registers whatever descriptors it has open now, so a
+    caller's ``select`` keeps working across reconnections.
+
+    Parameters
+    ----------
+    url : str
+        The link URL, the first word of every event line.
+    max_out_bytes : int
+        Largest send backlog per connection; beyond it a send is dropped and
+        counted in ``tx_dropped``.
+    """
+
+    key: tuple[Any, ...] | None = None  # set when registered for sharing
+
+    def __init__(self, url: str, max_out_bytes: int) -> None:
+        self.url = url
+        self.max_out_bytes = max_out_bytes
+        self.views: list[StreamLink] = []
+        self.conns: dict[int, _Conn] = {}
+        self._watched: dict[int, int] = {}
+        self._next_cid = 1
+        self.closed = False
+
+    # -- views
+    def attach(self, view: StreamLink) -> None:
+        self.views.append(view)
+        for fd, mask in self._watched.items():
+            view._epoll.register(fd, mask)
+
+    def detach(self, view: StreamLink) -> None:
+        if view in self.views:
+            self.views.remove(view)
+        if not self.views:
+            self.shutdown()
+
+    def shutdown(self) -> None:
+        """Close every descriptor (the last view closed)."""
+        if self.closed:
+            return
+        self.closed = True
+        for c in list(self.conns.values()):
+            self._drop_conn(c, None)
+        self._close_extra()
+        if self.key is not None and _HUBS.get(self.key) is self:
+            del _HUBS[self.key]
+
+    def _close_extra(self) -> None:
+        """Close descriptors other than connections (a listening socket)."""
+        return None
+
+    # -- epoll registrations, mirrored into every view
+    def _watch(self, fd: int, mask: int) -> None:
+        old = self._watched.get(fd)
+        if old == mask:
+            return
+        self._watched[fd] = mask
+        for v in self.views:
+            if old is None:
+                v._epoll.register(fd, mask)
+            else:
+                v._epoll.modify(fd, mask)
+
+    def _unwatch(self, fd: int) -> None:
+        if self._watched.pop(fd, None) is None:
+            return
+        for v in self.views:
+            with contextlib.suppress(OSError):  # already gone with its descriptor
+                v._epoll.unregister(fd)
+
+    # -- events
+    def emit(self, line: str) -> None:
+        """Report one state change: recorded on every view, each distinct hook called once."""
+        hooks: dict[Callable[[str], None], None] = {}
+        for v in self.views:
+            v.events.append(line)
+            del v.events[:-_MAX_EVENTS]
+            if v.on_event is not None:
+                hooks[v.on_event] = None
+        for hook in hooks:
+            hook(line)
+
+    # -- connections
+    def _add_conn(self, fd: int, obj: Any, label: str) -> _Conn:
+        c = _Conn(self._next_cid, fd, obj, label)
+        self._next_cid += 1
+        self.conns[c.cid] = c
+        self._watch(fd, select.EPOLLIN)
+        for v in self.views:
+            v.stats.connects += 1
+        return c
+
+    def _drop_conn(self, c: _Conn, reason: str | None) -> None:
+        """Close one connection; views count a frame cut short by it as truncated."""
+        self.conns.pop(c.cid, None)
+        self._unwatch(c.fd)
+        try:
+            if c.obj is not None:
+                c.obj.close()
+            else:
+                os.close(c.fd)
+        except OSError:
+            pass
+        for v in self.views:
+            v._inbox.append((c.cid, None))
+            if reason is not None:
+                v.stats.disconnects += 1
+        if reason is not None:
+            self.lost(c, reason)
+
+    @abc.abstractmethod
+    def lost(self, c: _Conn, reason: str) -> None:
+        """A connection ended (``reason`` in words): report it, plan the retry."""
+
+    def service(self) -> None:
+        """Connect, accept or reopen when due (never blocks)."""
+        return None
+
+    def next_service_s(self) -> float:
+        """Monotonic time of the next :meth:`service` that has something to do."""
+        return math.inf
+
+    # -- data
+    def pump(self) -> None:
+        """Read every connection once and hand the bytes to every view."""
+        self.service()
+        for c in list(self.conns.values()):
+            if c.out:
+                self._flush(c)
+            if c.cid not in self.conns:
+                continue
+            for _ in range(_RECV_BATCH):
+                try:
+                    data = os.read(c.fd, 65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError as exc:
+                    self._drop_conn(c, _why(exc))
+                    break
+                if not data:
+                    reason = self.end_of_input(c)
+                    if reason is not None:
+                        self._drop_conn(c, reason)
+                    break
+                for v in self.views:
+                    v._inbox.append((c.cid, data))
+
+    def end_of_input(self, c: _Conn) -> str | None:
+        """Why a read of ``c`` returned nothing (None: it did not end, just no data)."""
+        return "peer closed the connection"  # a socket's end of file
+
+    def write(self, data: bytes, cid: int | None, stats: LinkStats) -> None:
+        """Queue ``data`` for connection ``cid`` (None or unknown: every connection)."""
+        c = self.conns.get(cid) if cid is not None else None
+        dests = [c] if c is not None else list(self.conns.values())
+        if not dests:
+            stats.tx_dropped += 1
+            return
+        for c in dests:
+            if len(c.out) + len(data) > self.max_out_bytes:
+                stats.tx_dropped += 1  # peer (or radio) not keeping up: drop, don't grow
+                continue
+            c.out += data
+            stats.tx_datagrams += 1
+            stats.tx_packets += count_frames(data)
+            stats.tx_bytes += len(data)
+            self._flush(c)
+
+    def _flush(self, c: _Conn) -> None:
+        while c.out:
+            try:
+                n = os.write(c.fd, c.out)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                c.out.clear()
+                self._drop_conn(c, _why(exc))
+                return
+            del c.out[:n]
+        want_out = bool(c.out)
+        if want_out != c.watch_out:  # wake the caller when the backlog can move
+            c.watch_out = want_out
+            self._watch(c.fd, select.EPOLLIN | (select.EPOLLOUT if want_out else 0))
+
+
+_MAX_EVENTS = 100
+_HUBS: dict[tuple[Any, ...], StreamHub] = {}
+
+
+def _why(exc: BaseException) -> str:
+    """An OS error in a few words (``connection refused``)."""
+    if isinstance(exc, OSError) and exc.errno is not None:
+        return os.strerror(exc.errno).lower()
+    return str(exc) or type(exc).__name__
+
+
+class StreamLink(Link):
+    """A link over a byte stream (TCP, serial): one view of a :class:`StreamHub`.
+
+    Frames may span reads; each connection has its own parser, and a frame cut
+    short when its connection ends is counted as truncated and dropped. While
+    nothing is connected :meth:`recv` returns ``[]`` and :meth:`send` counts
+    ``tx_dropped``; the hub reconnects by itself (driven by :meth:`recv`,
+    :meth:`send` and :func:`wait_readable`).
+    """
 
     datagram = False
+
+    def __init__(
+        self, url: str, hub: StreamHub, source_system: int, source_component: int
+    ) -> None:
+        super().__init__(url, source_system, source_component)
+        self._hub = hub
+        self._epoll = select.epoll()
+        self._inbox: collections.deque[tuple[int, bytes | None]] = collections.deque()
+        self._parsers: dict[int, FrameParser] = {}
+        hub.attach(self)
+
+    @property
+    def connected(self) -> bool:
+        """Whether a peer (a device, a client) is connected now."""
+        return bool(self._hub.conns)
+
+    @property
+    def pending(self) -> bool:
+        return bool(self._queue or self._inbox)
+
+    def service(self) -> None:
+        if not self.closed:
+            self._hub.service()
+
+    def next_service_s(self) -> float:
+        return self._hub.next_service_s()
+
+    def _pump(self) -> None:
+        self._hub.pump()
+        inbox = self._inbox
+        while inbox:
+            cid, data = inbox.popleft()
+            p = self._parsers.get(cid)
+            if data is None:  # that connection ended: a partial frame in it is lost
+                if p is not None:
+                    del self._parsers[cid]
+                    if p._pending:
+                        self.stats.truncated += 1
+                continue
+            if p is None:
+                p = self._parsers[cid] = FrameParser(self.stats)
+                p.verifier = self._parser.verifier
+            self._receive(data, cid)
+
+    def _ingest(self, data: bytes, addr: Any) -> None:
+        p = self._parsers.get(addr)
+        if p is None:  # deliver() from an interceptor after its connection ended
+            p = self._parsers[addr] = FrameParser(self.stats)
+            p.verifier = self._parser.verifier
+        self._accept(p.feed(data, False), addr)
+
+    def send_bytes(self, data: bytes, target_system: int = 0) -> None:
+        self._hub.service()
+        cid = self.peers.get(target_system) if target_system else None
+        self._hub.write(data, cid, self.stats)
+
+    def fileno(self) -> int:
+        return self._epoll.fileno()
+
+    def close(self) -> None:
+        if not self.closed:
+            self._hub.detach(self)
+            self._epoll.close()
+        super().close()
+
+
+class _TcpClientHub(StreamHub):
+    """``tcp:`` client: connects without blocking, reconnects with backoff."""
+
+    def __init__(self, url: str, host: str, port: int, timeout_s: float) -> None:
+        super().__init__(url, 1 << 22)
+        self.addr = (host, port)
+        self.timeout_s = timeout_s
+        self._sock: socket.socket | None = None  # connecting or connected
+        self._connecting_since_s = 0.0
+        self._retry_at_s = 0.0
+        self._backoff_s = BACKOFF_FIRST_S
+        self._state = "new"  # new, waiting, connected, lost
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        if self._sock is None or not self.conns:
+            return None
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
+    def next_service_s(self) -> float:
+        if self.closed or self.conns:
+            return math.inf
+        if self._sock is not None:
+            return self._connecting_since_s + self.timeout_s
+        return self._retry_at_s
+
+    def service(self) -> None:
+        if self.closed or self.conns:
+            return
+        now = time.monotonic()
+        if self._sock is None:
+            if now >= self._retry_at_s:
+                self._start(now)
+            return
+        err = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+        if err:
+            self._failed(os.strerror(err).lower())
+            return
+        try:
+            self._sock.getpeername()
+        except OSError:
+            if now - self._connecting_since_s > self.timeout_s:
+                self._failed("timed out")
+            return
+        self._connected()
+
+    def _start(self, now: float) -> None:
+        try:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        except OSError as exc:
+            self._failed(_why(exc))
+            return
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._sock = sock
+        self._connecting_since_s = now
+        try:
+            err = sock.connect_ex(self.addr)
+        except OSError as exc:  # a name that does not resolve (yet): retry like a refusal
+            self._failed(f"cannot resolve {self.addr[0]}" if isinstance(exc, socket.gaierror)
+                         else _why(exc))  # fmt: skip
+            return
+        if err == 0:
+            self._connected()
+        elif err in (errno.EINPROGRESS, errno.EALREADY, errno.EWOULDBLOCK):
+            self._watch(sock.fileno(), select.EPOLLIN | select.EPOLLOUT)  # wakes on the outcome
+        else:
+            self._failed(os.strerror(err).lower())
+
+    def _failed(self, reason: str) -> None:
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            self._unwatch(sock.fileno())
+            sock.close()
+        self._retry_at_s = time.monotonic() + self._backoff_s
+        self._backoff_s = min(self._backoff_s * 2, BACKOFF_MAX_S)
+        if self._state == "new":  # after a loss, "reconnecting" already said it
+            self._state = "waiting"
+            self.emit(f"{self.url}: waiting for the peer ({reason}); retrying")
+
+    def _connected(self) -> None:
+        sock = self._sock
+        assert sock is not None
+        self._unwatch(sock.fileno())
+        self._add_conn(sock.fileno(), sock, f"{self.addr[0]}:{self.addr[1]}")
+        self._state = "connected"
+        self.emit(f"{self.url}: connected")
+
+    def lost(self, c: _Conn, reason: str) -> None:
+        self._sock = None
+        now = time.monotonic()
+        if now - c.opened_s >= _STABLE_S:
+            self._backoff_s = BACKOFF_FIRST_S
+        self._retry_at_s = now + self._backoff_s
+        self._backoff_s = min(self._backoff_s * 2, BACKOFF_MAX_S)
+        self._state = "lost"
+        self.emit(f"{self.url}: {reason}; reconnecting")
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        if self._sock is not None:  # still connecting
+            self._unwatch(self._sock.fileno())
+            self._sock.close()
+            self._sock = None
+
+
+class _TcpServerHub(StreamHub):
+    """``tcpin:`` listener: any number of clients at once, each its own connection."""
+
+    def __init__(self, url: str, host: str, port: int) -> None:
+        super().__init__(url, 1 << 22)
+        self._lsock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            self._lsock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self._lsock.bind((host, port))  # an address in use raises (the CLI explains)
+            self._lsock.listen(8)
+        except OSError:
+            self._lsock.close()
+            raise
+        self._lsock.setblocking(False)
+        self._watch(self._lsock.fileno(), select.EPOLLIN)
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        host, port = self._lsock.getsockname()[:2]
+        return str(host), int(port)
+
+    def service(self) -> None:
+        if self.closed:
+            return
+        for _ in range(16):
+            try:
+                sock, addr = self._lsock.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # e.g. too many open files: try again later
+                log.warning("%s: accept failed: %s", self.url, exc)
+                return
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            label = f"{addr[0]}:{addr[1]}"
+            self._add_conn(sock.fileno(), sock, label)
+            self.emit(f"{self.url}: client {label} connected")
+
+    def lost(self, c: _Conn, reason: str) -> None:
+        self.emit(f"{self.url}: client {c.label} disconnected ({reason})")
+
+    def _close_extra(self) -> None:
+        self._unwatch(self._lsock.fileno())
+        self._lsock.close()
+
+
+def shared_hub(key: tuple[Any, ...] | None, make: Callable[[], StreamHub]) -> StreamHub:
+    """The hub already open on ``key`` in this process, else a new one (shared from now)."""
+    if key is not None:
+        hub = _HUBS.get(key)
+        if hub is not None and not hub.closed:
+            return hub
+    hub = make()
+    if key is not None:
+        hub.key = key
+        _HUBS[key] = hub
+    return hub
+
+
+class TcpLink(StreamLink):
+    """``tcp:HOST:PORT`` client: waits for its peer and reconnects (module docstring)."""
 
     def __init__(
         self,
@@ -709,65 +1220,32 @@ class TcpLink(Link):
         source_component: int,
         timeout_s: float = 5.0,
     ) -> None:
-        super().__init__(url, source_system, source_component)
-        try:
-            self._sock = socket.create_connection((host, port), timeout=timeout_s)
-        except OSError as exc:
-            raise LinkError(f"{url}: {exc}") from exc
-        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self._sock.setblocking(False)
-        self._out = bytearray()
-        self._addr = (host, port)
+        super().__init__(
+            url, _TcpClientHub(url, host, port, timeout_s), source_system, source_component
+        )
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        hub = self._hub
+        assert isinstance(hub, _TcpClientHub)
+        return hub.local_address
+
+
+class TcpServerLink(StreamLink):
+    """``tcpin:HOST:PORT``: listens; every client that connects is a route (module docstring)."""
+
+    def __init__(
+        self, url: str, host: str, port: int, source_system: int, source_component: int
+    ) -> None:
+        key = ("tcpin", host, port) if port else None
+        hub = shared_hub(key, lambda: _TcpServerHub(url, host, port))
+        super().__init__(url, hub, source_system, source_component)
 
     @property
     def local_address(self) -> tuple[str, int]:
-        host, port = self._sock.getsockname()[:2]
-        return str(host), int(port)
-
-    def _pump(self) -> None:
-        self._flush()
-        for _ in range(_RECV_BATCH):
-            try:
-                data = self._sock.recv(65536)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self.close()
-                return
-            if not data:
-                if self._parser._pending:
-                    self.stats.truncated += 1
-                self.close()
-                return
-            self._receive(data, self._addr)
-
-    def _flush(self) -> None:
-        while self._out:
-            try:
-                n = self._sock.send(self._out)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self.stats.tx_dropped += 1
-                self._out.clear()
-                return
-            del self._out[:n]
-
-    def send_bytes(self, data: bytes, target_system: int = 0) -> None:
-        if len(self._out) > (1 << 22):  # peer not reading: drop rather than grow without bound
-            self.stats.tx_dropped += 1
-            return
-        self._out += data
-        self._count_tx(data)
-        self._flush()
-
-    def fileno(self) -> int:
-        return self._sock.fileno()
-
-    def close(self) -> None:
-        if not self.closed:
-            self._sock.close()
-        super().close()
+        hub = self._hub
+        assert isinstance(hub, _TcpServerHub)
+        return hub.local_address
 
 
 class _MemBus:
@@ -926,16 +1404,27 @@ def open_link(
     Parameters
     ----------
     url : str
-        ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tlog:PATH``
-        or ``mem:NAME``. ``udp:`` is an alias of ``udpin:`` (pymavlink's meaning).
+        ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
+        ``tcpin:HOST:PORT``, ``serial:DEVICE:BAUD``, ``tlog:PATH`` or
+        ``mem:NAME``. ``udp:`` is an alias of ``udpin:`` (pymavlink's meaning).
     source_system, source_component : int
         Our MAVLink identity on this link (a ground station: 255, 190).
     timeout_s : float
-        TCP connect timeout.
+        TCP connect timeout (one attempt; the link keeps retrying).
+
+    Raises
+    ------
+    LinkError
+        A malformed URL, an unknown scheme, a serial device that cannot be
+        opened, a tlog that cannot be read.
+    OSError
+        A listening address in use (``udpin``, ``tcpin``).
     """
     scheme, sep, rest = url.partition(":")
     if not sep:
-        raise LinkError(f"{url}: expected SCHEME:..., one of udpin udpout tcp tlog mem")
+        raise LinkError(
+            f"{url}: expected SCHEME:..., one of udpin udpout tcp tcpin serial tlog mem"
+        )
     if scheme in ("udpin", "udp"):
         host, port = _host_port(url, rest)
         return UdpLink(url, host, port, True, source_system, source_component)
@@ -945,6 +1434,14 @@ def open_link(
     if scheme == "tcp":
         host, port = _host_port(url, rest)
         return TcpLink(url, host, port, source_system, source_component, timeout_s)
+    if scheme == "tcpin":
+        host, port = _host_port(url, rest)
+        return TcpServerLink(url, host, port, source_system, source_component)
+    if scheme == "serial":
+        from muav_core.mavlink.serial_link import SerialLink, parse_serial_url
+
+        device, baud = parse_serial_url(url, rest)
+        return SerialLink(url, device, baud, source_system, source_component)
     if scheme == "tlog":
         return TlogLink(url, rest)
     if scheme == "mem":
@@ -955,9 +1452,13 @@ def open_link(
 
 
 def wait_readable(links: list[Link], timeout_s: float) -> list[Link]:
-    """Block up to ``timeout_s`` until some link has data (``select``); returns those."""
-    import select
+    """Block up to ``timeout_s`` until some link has data (``select``); returns those.
 
+    Links with input already read (:attr:`Link.pending`) count as readable at
+    once. Each link's :meth:`Link.service` runs first and the wait ends by the
+    time the next one is due, so a stream link waiting to reconnect retries on
+    time even though its descriptor has nothing to report meanwhile.
+    """
     if timeout_s < 0:
         timeout_s = 0.0
     live = [lk for lk in links if not lk.closed]
@@ -965,13 +1466,25 @@ def wait_readable(links: list[Link], timeout_s: float) -> list[Link]:
         if timeout_s:
             time.sleep(timeout_s)
         return []
+    now = time.monotonic()
+    due = math.inf
+    early: list[Link] = []
+    for lk in live:
+        lk.service()
+        if lk.pending:
+            early.append(lk)
+        due = min(due, lk.next_service_s())
+    if early:
+        timeout_s = 0.0
+    elif due < math.inf:
+        timeout_s = min(timeout_s, max(0.0, due - now))
     try:
         ready, _, _ = select.select(live, [], [], timeout_s)
     except OSError as exc:  # pragma: no cover - a link closed under us
         if exc.errno == errno.EBADF:
-            return []
+            return early
         raise
-    return list(ready)
+    return list(dict.fromkeys([*early, *ready]))
 
 
 __all__ = [
@@ -980,11 +1493,15 @@ __all__ = [
     "LinkError",
     "LinkStats",
     "MemLink",
+    "StreamHub",
+    "StreamLink",
     "TcpLink",
+    "TcpServerLink",
     "TlogLink",
     "TlogWriter",
     "UdpLink",
     "open_link",
+    "print_event",
     "read_tlog",
     "wait_readable",
 ]
