@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -56,6 +57,19 @@ def register(sub: Any) -> None:
                    help="fleet speed-up with --clock realtime (default 10)")
     d.add_argument("--no-pin", dest="pin", action="store_false",
                    help="in lockstep, do not run the fleet and the ground station on one CPU")
+    d.add_argument("--sitl", action="store_true",
+                   help="fly ArduPlane SITL instead of the emulated fleet: muav sitl, muav "
+                   "radar and the ground station, started and stopped in order (realtime)")
+    d.add_argument("--netns", choices=("auto", "on", "off"), default="auto",
+                   help="--sitl: run the whole loop in a loopback-only network namespace "
+                   "(unshare -rn), since SITL listens on every interface; auto: when unshare "
+                   "works and there is no --mirror (default auto)")
+    d.add_argument("--binary", default=None, metavar="PATH",
+                   help="--sitl: ArduPlane SITL binary (default: $MUAV_SITL_BINARY, else "
+                   "arduplane on PATH)")
+    d.add_argument("--defaults", default=None, metavar="FILE",
+                   help="--sitl: SITL parameter defaults (default: $MUAV_SITL_DEFAULTS, else "
+                   "plane.parm beside the binary)")
     d.set_defaults(func=run_demo, out=None)
 
     r = sub.add_parser("replay", help="re-check a tlog's decisions, or re-send its traffic")
@@ -264,6 +278,8 @@ def share_one_cpu() -> int | None:
 
 def run_demo(args: argparse.Namespace) -> int:
     """``muav demo``: ``muav vehicles`` in a subprocess and the ground station, on loopback."""
+    if args.sitl:
+        return run_sitl_demo(args)
     scenario = load_scenario(args.scenario)
     seed = scenario.seed if args.seed is None else args.seed
     args.out = args.out or Path("out/demo")
@@ -293,11 +309,115 @@ def run_demo(args: argparse.Namespace) -> int:
             fleet.kill()
             fleet.wait()
     if summary:
-        keys = ("scenario", "planner", "cost", "seed", "steps", "n_vehicles", "mean_trace_P",
-                "final_trace_P", "pos_rmse_m", "vel_rmse_mps", "planner_ms_mean", "wall_s",
-                "clock", "tlog")
-        print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+        _print_demo_summary(summary)
         print(f"demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/")
+    return code
+
+
+def _print_demo_summary(summary: dict[str, Any]) -> None:
+    keys = ("scenario", "planner", "cost", "seed", "steps", "n_vehicles", "mean_trace_P",
+            "final_trace_P", "pos_rmse_m", "vel_rmse_mps", "planner_ms_mean", "wall_s",
+            "clock", "tlog")
+    print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+
+
+NETNS_ENV = "MUAV_IN_NETNS"
+
+
+def _unshare_works() -> bool:
+    try:
+        return subprocess.run(["unshare", "-rn", "true"], capture_output=True,
+                              timeout=10).returncode == 0  # fmt: skip
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+def _in_netns(argv: list[str]) -> int:
+    """Run ``muav ARGV`` again inside a new loopback-only network namespace; its status."""
+    script = 'ip link set lo up && exec "$@"'
+    cmd = ["unshare", "-rn", "sh", "-c", script, "sh", sys.executable, "-m", "muav_core.cli",
+           *argv]  # fmt: skip
+    child = subprocess.Popen(cmd, env={**os.environ, NETNS_ENV: "1"})
+    try:
+        return child.wait()
+    except KeyboardInterrupt:  # Ctrl-C, SIGTERM or SIGHUP: the child ends the same way
+        child.send_signal(signal.SIGTERM)
+        return child.wait()
+
+
+def run_sitl_demo(args: argparse.Namespace) -> int:
+    """``muav demo --sitl``: SITL instances, the radar payload and the ground station.
+
+    Order: ``muav sitl`` starts one instance per aircraft (each waits for its
+    SERIAL0 client); the ground station connects to every SERIAL0, which starts
+    their clocks together; ``muav radar`` connects to the SERIAL1s (bound a moment
+    later: its links wait). Stopped in reverse order, outputs written.
+    """
+    mirror = bool(args.mirror)
+    want_ns = args.netns == "on" or (args.netns == "auto" and not mirror)
+    if want_ns and os.environ.get(NETNS_ENV) != "1":
+        if _unshare_works():
+            return _in_netns(list(args.argv))
+        if args.netns == "on":
+            raise SystemExit("muav demo: error: --netns on: unshare -rn is not permitted here")
+        print("muav demo: unshare -rn is not permitted here; SITL listens on every interface",
+              file=sys.stderr)  # fmt: skip
+    scenario = load_scenario(args.scenario)
+    spec = _spec(args.scenario)
+    args.out = args.out or Path("out/sitl-demo")
+    args.out.mkdir(parents=True, exist_ok=True)
+    args.vehicle = True  # one link per aircraft: announce ourselves before they are heard
+    if args.clock == "lockstep":
+        raise SystemExit("muav demo: error: --sitl runs in realtime (SITL has no lockstep)")
+    args.clock = "realtime"
+    sitl_cmd = [sys.executable, "-m", "muav_core.cli", "sitl", "--json", "--scenario", spec,
+                "--speedup", f"{args.speedup:g}", "--workdir", str(args.out / "sitl")]  # fmt: skip
+    for opt in ("binary", "defaults"):
+        if getattr(args, opt):
+            sitl_cmd += [f"--{opt}", str(Path(getattr(args, opt)).resolve())]
+    t0 = time.perf_counter()
+    sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, text=True)
+    radar: subprocess.Popen[str] | None = None
+    links: list[Link] = []
+    code, summary = 1, dict[str, Any]()
+    try:
+        assert sitl.stdout is not None
+        first = sitl.stdout.readline()
+        if not first:
+            sitl.wait()
+            return sitl.returncode or 1  # it said why on stderr
+        instances = json.loads(first)["instances"]
+        links = [_open_or_explain(i["gcs"], "demo", gcs=True) for i in instances]
+        radar_link = _open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
+        links.append(radar_link)
+        bound = radar_link.local_address
+        assert bound is not None
+        radar_cmd = [sys.executable, "-m", "muav_core.cli", "radar", "--scenario", spec,
+                     "--out-link", f"udpout:127.0.0.1:{bound[1]}", "--quiet"]  # fmt: skip
+        for i in instances:
+            radar_cmd += ["--vehicle", i["payload"]]
+        if args.seed is not None:
+            radar_cmd += ["--seed", str(args.seed)]
+        if args.signing_key:
+            radar_cmd += ["--signing-key", str(Path(args.signing_key).resolve())]
+        radar = subprocess.Popen(radar_cmd, stdout=subprocess.DEVNULL, text=True)
+        code, summary = run_station(scenario, args.scenario, args, links, "demo",
+                                    idle_timeout_s=10.0)
+    finally:
+        for lk in links:
+            lk.close()
+        for proc in (radar, sitl):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+    if summary:
+        _print_demo_summary(summary)
+        print(f"SITL demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/ "
+              f"(SITL working directories and dataflash logs in {args.out}/sitl/)")  # fmt: skip
     return code
 
 

@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "muav_core.commands",
     "muav_core.experiments",
     "sim_vehicles.cli",
+    "sim_vehicles.sitl",
     "ground_station.cli",
 )
 
@@ -37,6 +38,7 @@ COMMAND_OWNERS = {
     "montecarlo": "muav_core.experiments",
     "vehicles": "sim_vehicles.cli",
     "radar": "sim_vehicles.cli",
+    "sitl": "sim_vehicles.sitl",
     "gcs": "ground_station.cli",
     "demo": "ground_station.cli",
     "replay": "ground_station.cli",
@@ -87,6 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
+    args.argv = argv  # a command that re-runs itself (in a network namespace) needs them
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
