@@ -2,8 +2,12 @@ r"""Heading planners: ``brute`` (reference), ``ml`` (the paper's), ``straight``,
 
 All planners are pure functions of one decision: the posterior, the team's
 state and the scenario. Each returns commanded headings for the next step and
-the criterion value of that command. All honour ``planner.max_turn_deg``, a
-maximum change of heading per step relative to each aircraft's current heading.
+the criterion value of that command. All plan within each aircraft's one-step
+reach: a maximum change of heading per step relative to its current heading,
+``Team.max_turn_rad`` (per aircraft, from its speed and turn limits: see
+:class:`TurnLimit`) and ``planner.max_turn_deg`` (one for all), whichever is
+smaller; without either the reach is the whole circle (the paper's set-up).
+docs/planner-reach.md describes the reach model.
 
 ``brute``
     Exhaustive joint grid over all N headings (``grid_step_deg``, default 1 deg),
@@ -18,14 +22,17 @@ maximum change of heading per step relative to each aircraft's current heading.
 
     .. math:: \hat\theta = \operatorname{atan2}\Big(-\sum_j J_j \sin t_j,\ \sum_j J_j \cos t_j\Big)
 
-    and command the minimiser :math:`\psi_i = \pi - \hat\theta` (the objective
+    and command the minimiser :math:`\psi_i = \pi - \hat\theta` (eq. 16-17; the objective
     is always minimised, so ``info`` -- maximised -- uses its negation, which is
     the paper's maximiser :math:`-\hat\theta`; for ``info`` the fitted samples
     are the paper's :math:`\det\mathcal{J}` itself, eq. 13). Samples are referred to their
-    mean first (the cost varies by well under 1% over a turn). With a turn limit
-    the minimiser is clamped to the nearer end of the feasible arc, which is the
-    constrained minimiser of the fitted sinusoid. A flat fit keeps the previous
-    command.
+    mean first (the cost varies by well under 1% over a turn). Within a reach
+    :math:`|\psi_i - \psi_i^{now}| \le r_i` the constrained minimiser of the
+    fitted sinusoid is still closed-form: the unconstrained minimiser if it lies on
+    the arc, otherwise the end of the arc nearer to it (the fitted sinusoid grows
+    monotonically with the angular distance from its minimiser), i.e. the clip of
+    ``wrap(psi - psi_now)`` to ``[-r_i, r_i]``. A flat fit keeps the previous
+    command (clipped the same way).
 ``straight``
     Hold the current heading: the no-control baseline.
 ``guarded``
@@ -56,7 +63,7 @@ maximum change of heading per step relative to each aircraft's current heading.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,6 +75,8 @@ from muav_core.geometry import TWO_PI, wrap_pi
 from muav_core.types import RadarMeasurement, TargetEstimate
 
 F64 = NDArray[np.float64]
+
+G_MPS2 = 9.80665
 
 
 class PlannerError(ValueError):
@@ -88,6 +97,10 @@ class Team:
     airspeed_mps : ndarray, shape (N,)
     prev_cmd_rad : ndarray, shape (N,)
         Previous commanded headings (initial headings at the first step).
+    max_turn_rad : ndarray, shape (N,), or None
+        Each aircraft's one-step reach: the largest heading change it can make
+        before the next decision [rad]; NaN, inf or >= pi is unlimited. None:
+        every aircraft unlimited (``planner.max_turn_deg`` still applies).
     """
 
     receiver_ids: tuple[int, ...]
@@ -95,6 +108,7 @@ class Team:
     heading_rad: F64
     airspeed_mps: F64
     prev_cmd_rad: F64
+    max_turn_rad: F64 | None = None
 
     @classmethod
     def from_measurements(
@@ -103,25 +117,81 @@ class Team:
         prev_cmd_rad: ArrayLike,
         wind_n_mps: float,
         wind_e_mps: float,
+        turn_limits: Sequence[TurnLimit | None] | None = None,
+        dt_s: float = 1.0,
     ) -> Team:
         """The team as its measurements describe it (receiver state at the epoch).
 
         Heading and airspeed come from the receiver's ground velocity less the
-        wind: ``V [cos psi, sin psi] = u - w``.
+        wind: ``V [cos psi, sin psi] = u - w``. ``turn_limits`` (one per
+        measurement, None = unlimited) give each aircraft's reach over ``dt_s``
+        at that airspeed (:meth:`TurnLimit.max_turn_rad`).
         """
         air_n = np.array([m.rx_vn_mps - wind_n_mps for m in measurements])
         air_e = np.array([m.rx_ve_mps - wind_e_mps for m in measurements])
+        speed = np.hypot(air_n, air_e)
+        reach = None
+        if turn_limits is not None and any(t is not None for t in turn_limits):
+            reach = np.array(
+                [
+                    math.inf if t is None else t.max_turn_rad(float(v), dt_s)
+                    for t, v in zip(turn_limits, speed, strict=True)
+                ],
+                dtype=np.float64,
+            )
         return cls(
             receiver_ids=tuple(m.receiver_id for m in measurements),
             pos_m=np.array([[m.rx_north_m, m.rx_east_m] for m in measurements]).reshape(-1, 2),
             heading_rad=np.arctan2(air_e, air_n),
-            airspeed_mps=np.hypot(air_n, air_e),
+            airspeed_mps=speed,
             prev_cmd_rad=np.asarray(prev_cmd_rad, dtype=np.float64).reshape(-1),
+            max_turn_rad=reach,
         )
 
     @property
     def n(self) -> int:
         return len(self.receiver_ids)
+
+
+def _max_turn_rate_rad_s(speed_mps: float, accel_mps2: float, roll_limit_deg: float) -> float:
+    """Coordinated bank-limited turn rate ``min(a_lat, g tan(roll_limit)) / V`` [rad/s].
+
+    ``inf`` for a speed that is not positive (no turn limit the planner could use).
+    """
+    if not speed_mps > 0.0:
+        return math.inf
+    roll_rad = math.radians(min(max(roll_limit_deg, 0.0), 89.999))
+    return max(min(accel_mps2, G_MPS2 * math.tan(roll_rad)), 0.0) / speed_mps
+
+
+@dataclass(frozen=True)
+class TurnLimit:
+    """What bounds one aircraft's turn (a bank-limited fixed wing).
+
+    Attributes
+    ----------
+    lateral_accel_mps2 : float
+        Lateral acceleration it is allowed (the heading command's p3) [m/s^2].
+    roll_limit_deg : float
+        Its bank limit (ArduPlane ``ROLL_LIMIT_DEG``) [deg].
+    min_speed_mps : float
+        The turn rate is computed at no less than this speed (e.g. the cruise
+        airspeed), so a slow speed sample never promises a tighter turn [m/s].
+    """
+
+    lateral_accel_mps2: float
+    roll_limit_deg: float
+    min_speed_mps: float = 0.0
+
+    def rate_rad_s(self, speed_mps: float) -> float:
+        """Largest turn rate at ``speed_mps`` (or ``min_speed_mps`` if larger) [rad/s]."""
+        return _max_turn_rate_rad_s(
+            max(speed_mps, self.min_speed_mps), self.lateral_accel_mps2, self.roll_limit_deg
+        )
+
+    def max_turn_rad(self, speed_mps: float, dt_s: float) -> float:
+        """One-step reach: ``rate * dt``, bounded by pi [rad]."""
+        return min(math.pi, self.rate_rad_s(speed_mps) * dt_s)
 
 
 @dataclass(frozen=True)
@@ -133,34 +203,67 @@ class PlanResult:
     evaluations: int
 
 
-def _clamp_to_arc(psi: F64, center: F64, half_width: float | None) -> F64:
+def _clamp_to_arc(psi: F64, center: F64, half_width: F64 | None) -> F64:
+    """``psi`` moved onto the arc ``center +- half_width`` (the nearer end when off it).
+
+    ``half_width`` broadcasts against ``psi``; where it is >= pi (or None) the
+    heading is only wrapped.
+    """
     if half_width is None:
         return np.asarray(wrap_pi(psi), dtype=np.float64)
     d = wrap_pi(psi - center)
-    return np.asarray(wrap_pi(center + np.clip(d, -half_width, half_width)), dtype=np.float64)
+    clamped = wrap_pi(center + np.clip(d, -half_width, half_width))
+    return np.asarray(np.where(half_width >= math.pi, wrap_pi(psi), clamped), dtype=np.float64)
 
 
-def _max_turn(cfg: PlannerConfig) -> float | None:
-    return None if cfg.max_turn_deg is None else math.radians(cfg.max_turn_deg)
+def reach_rad(team: Team, cfg: PlannerConfig) -> F64 | None:
+    """Each aircraft's one-step reach [rad], shape (N,); None when none is limited.
+
+    The smaller of ``team.max_turn_rad`` (NaN = unlimited) and
+    ``planner.max_turn_deg``; inf where unlimited.
+    """
+    lim = np.full(team.n, math.inf)
+    if team.max_turn_rad is not None:
+        t = np.asarray(team.max_turn_rad, dtype=np.float64).reshape(-1)
+        lim = np.where(np.isnan(t), math.inf, t)
+    if cfg.max_turn_deg is not None:
+        lim = np.minimum(lim, math.radians(cfg.max_turn_deg))
+    if not np.any(lim < math.pi):
+        return None
+    return np.asarray(lim, dtype=np.float64)
 
 
 def _per_uav_grid(team: Team, cfg: PlannerConfig, step_deg: float, offset_deg: float = 0.0) -> F64:
     """Candidate headings per aircraft, shape (N, G).
 
-    Without a turn limit the grid is absolute, ``offset_deg + j step_deg``;
-    with one it is centred on each aircraft's heading and ``offset_deg`` is unused.
+    Without a turn limit the grid is absolute, ``offset_deg + j step_deg``; an
+    aircraft with a reach r < pi gets the grid ``heading + j step`` for
+    ``|j step| <= r`` plus the arc's two ends (``offset_deg`` unused). Rows of
+    different lengths are padded by repeating their last heading: a repeated
+    candidate is never the first of equals, so it changes no result.
     """
     step = math.radians(step_deg)
-    turn = _max_turn(cfg)
-    if turn is None or turn >= math.pi:
-        G = max(1, int(round(360.0 / step_deg)))
-        grid = math.radians(offset_deg) + np.arange(G) * (TWO_PI / G)
-        return np.asarray(wrap_pi(np.broadcast_to(grid, (team.n, G))), dtype=np.float64)
-    k = int(math.floor(turn / step + 1e-9))
-    offsets = np.arange(-k, k + 1) * step
-    if turn - k * step > 1e-12:  # include the exact limits
-        offsets = np.concatenate([[-turn], offsets, [turn]])
-    return np.asarray(wrap_pi(team.heading_rad[:, None] + offsets[None, :]), dtype=np.float64)
+    reach = reach_rad(team, cfg)
+    G = max(1, int(round(360.0 / step_deg)))
+    absolute = math.radians(offset_deg) + np.arange(G) * (TWO_PI / G)
+    if reach is None:
+        return np.asarray(wrap_pi(np.broadcast_to(absolute, (team.n, G))), dtype=np.float64)
+    rows = []
+    for i in range(team.n):
+        turn = float(reach[i])
+        if turn >= math.pi:
+            rows.append(absolute)
+            continue
+        k = int(math.floor(turn / step + 1e-9))
+        offsets = np.arange(-k, k + 1) * step
+        if turn - k * step > 1e-12:  # include the exact limits
+            offsets = np.concatenate([[-turn], offsets, [turn]])
+        rows.append(team.heading_rad[i] + offsets)
+    width = max((len(r) for r in rows), default=1)
+    grid = np.stack([np.pad(r, (0, width - len(r)), mode="edge") for r in rows]).reshape(
+        team.n, width
+    )
+    return np.asarray(wrap_pi(grid), dtype=np.float64)
 
 
 def brute(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
@@ -308,7 +411,8 @@ def _ml_headings(
         # Scaling by the best sample leaves the phase unchanged and avoids overflow.
         J = -np.exp(-(J - J.min(axis=0, keepdims=True)))
     psi = ml_minimiser(J, base_cmd)
-    return _clamp_to_arc(psi, team.heading_rad, _max_turn(cfg)), m * N
+    # Constrained minimiser of the fitted sinusoid over each reachable arc (module docstring).
+    return _clamp_to_arc(psi, team.heading_rad, reach_rad(team, cfg)), m * N
 
 
 def ml(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
@@ -333,7 +437,8 @@ def _refine(
 
     Returns the refined command, its objective and the evaluations spent.
     """
-    turn = _max_turn(cfg)
+    reach = reach_rad(team, cfg)
+    turn = None if reach is None else reach[:, None]
     fine = math.radians(cfg.guarded_grid_deg) * np.array([-1.0, -0.25, 0.25, 1.0])
     N = team.n
     rows = np.arange(N)
@@ -409,7 +514,7 @@ def _pair_start(
 
 def guarded(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
     """ML start refined, and a pair-grid start in another mode refined (module docstring)."""
-    turn = _max_turn(cfg)
+    turn = reach_rad(team, cfg)
     ml_cmd, n_eval = _ml_headings(problem, team, cfg, team.prev_cmd_rad)
     grid = _per_uav_grid(team, cfg, cfg.guarded_grid_deg)  # (N, G)
     # Refinement only ever lowers the objective, so the refined command is never

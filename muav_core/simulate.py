@@ -7,7 +7,9 @@ step sequence at epoch ``t_k = k dt``:
 1. every aircraft measures the target from its own state ``S_k``;
 2. the tracker predicts to ``t_k`` and applies those measurements;
 3. the planner decides from ``x_{k|k}, P_{k|k}`` and the team as the
-   measurements describe it (:meth:`Team.from_measurements`);
+   measurements describe it (:meth:`Team.from_measurements`), each aircraft
+   within its one-step reach (:func:`scenario_turn_limits`: bank-limited
+   vehicles have one, first-order ones none);
 4. each aircraft flies the command as it arrives on the wire
    (:func:`muav_core.vehicle.command_on_wire`) for ``dt``:
    ``S_{k+1} = advance(S_k, cmd_k, dt)``.
@@ -25,7 +27,7 @@ import numpy as np
 from muav_core import vehicle, world
 from muav_core.config import Scenario
 from muav_core.geometry import wrap_pi_scalar
-from muav_core.planners import PlanResult, Team, plan
+from muav_core.planners import PlanResult, Team, TurnLimit, plan
 from muav_core.report import StepRecord
 from muav_core.tracker import Tracker, UpdateReport
 from muav_core.types import RadarMeasurement, TargetEstimate, VehicleState
@@ -62,6 +64,26 @@ def initial_commands(scenario: Scenario) -> dict[int, float]:
     }
 
 
+BANK_LIMITED = "bank-limited"
+"""``[[vehicle]] turn_model`` of an aircraft that turns at a bank-limited rate."""
+DEFAULT_ROLL_LIMIT_DEG = 65.0  # ArduPlane's ROLL_LIMIT_DEG default
+
+
+def scenario_turn_limits(scenario: Scenario) -> dict[int, TurnLimit]:
+    """Turn limits of the scenario's bank-limited vehicles, by receiver id (sysid i + 1).
+
+    A bank-limited vehicle turns at ``min(fleet.heading_accel_mps2, g
+    tan(roll_limit_deg)) / V`` at most (the heading command's p3 is that lateral
+    acceleration); a first-order one (paper eq. 3) has no turn limit and is absent.
+    """
+    out: dict[int, TurnLimit] = {}
+    for i, v in enumerate(scenario.vehicles):
+        if getattr(v, "turn_model", "first-order") == BANK_LIMITED:
+            roll = float(getattr(v, "roll_limit_deg", DEFAULT_ROLL_LIMIT_DEG))
+            out[i + 1] = TurnLimit(scenario.fleet.heading_accel_mps2, roll)
+    return out
+
+
 def decide(
     tracker: Tracker,
     measurements: Sequence[RadarMeasurement],
@@ -69,23 +91,28 @@ def decide(
     planner: str,
     cost: str,
     scenario: Scenario,
+    turn_limits: Mapping[int, TurnLimit] | None = None,
 ) -> Decision:
     """Apply one epoch's measurements and plan the next commands.
 
     Only receivers whose measurement was applied take part in the plan; the
     team is ordered by receiver id so the decision does not depend on arrival
-    order.
+    order. ``turn_limits`` (by receiver id; absent = unlimited) bound each
+    aircraft's one-step reach at the speed its measurement reports.
     """
     report = tracker.update(measurements)
     applied = set(report.applied)
     used = sorted(
         (m for m in measurements if m.receiver_id in applied), key=lambda m: m.receiver_id
     )
+    limits = turn_limits or {}
     team = Team.from_measurements(
         used,
         [prev_cmd_by_id[m.receiver_id] for m in used],
         scenario.wind.vn_mps,
         scenario.wind.ve_mps,
+        [limits.get(m.receiver_id) for m in used] if limits else None,
+        scenario.dt_s,
     )
     estimate = tracker.estimate
     t0 = time.perf_counter()  # instrumentation only: model time is never read from a clock
@@ -131,6 +158,7 @@ def run(
     tracker = Tracker.from_scenario(scenario, seed)
     states = initial_states(scenario)
     prev = initial_commands(scenario)
+    limits = scenario_turn_limits(scenario)
     wn, we = scenario.wind.vn_mps, scenario.wind.ve_mps
     records: list[StepRecord] = []
     for k in range(steps):
@@ -148,7 +176,7 @@ def run(
             )
             for i, st in enumerate(states)
         ]
-        d = decide(tracker, meas, prev, planner, cost, scenario)
+        d = decide(tracker, meas, prev, planner, cost, scenario, limits)
         used = [
             m
             for m in sorted(meas, key=lambda m: m.receiver_id)

@@ -655,6 +655,29 @@ def param_value_msg(name: str, value: float, index: int = 65535, count: int = 0)
     )  # fmt: skip
 
 
+def param_request_read_msg(target_system: int, name: str, target_component: int = 1) -> Message:
+    """PARAM_REQUEST_READ of one parameter by name (``param_index = -1``)."""
+    return mav.MAVLink_param_request_read_message(
+        target_system=target_system, target_component=target_component,
+        param_id=name.encode("ascii")[:16], param_index=-1,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ParamValue:
+    """A decoded PARAM_VALUE: the parameter's name and its value as a float."""
+
+    sysid: int
+    name: str
+    value: float
+
+
+def parse_param_value(msg: Message) -> ParamValue:
+    """PARAM_VALUE to :class:`ParamValue` (ArduPilot sends every type as a float value)."""
+    return ParamValue(sysid=int(msg.get_srcSystem()), name=param_name(msg),
+                      value=float(msg.param_value))  # fmt: skip
+
+
 def param_name(msg: Message) -> str:
     """The ``param_id`` of a PARAM_SET / PARAM_VALUE / PARAM_REQUEST_READ as text."""
     pid = msg.param_id

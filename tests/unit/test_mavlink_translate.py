@@ -202,3 +202,13 @@ def test_time_and_step_helpers() -> None:
     ival = _wire(tr.set_message_interval_command(1, 33, 0.5))
     assert (ival.param1, ival.param2) == (33.0, 500000.0)
     assert _wire(tr.set_message_interval_command(1, 33, None)).param2 == -1.0
+
+
+def test_param_request_read_and_value_round_trip():
+    req = _wire(tr.param_request_read_msg(3, "ROLL_LIMIT_DEG"), sysid=255)
+    assert req.get_type() == "PARAM_REQUEST_READ"
+    assert (req.target_system, req.target_component, req.param_index) == (3, 1, -1)
+    assert tr.param_name(req) == "ROLL_LIMIT_DEG"
+    # A 16-character name fills param_id without a terminator, and still reads back whole.
+    pv = tr.parse_param_value(_wire(tr.param_value_msg("AIRSPEED_CRUISE_", 22.5), sysid=3))
+    assert (pv.sysid, pv.name, pv.value) == (3, "AIRSPEED_CRUISE_", 22.5)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -246,3 +247,137 @@ def test_pair_start_is_the_best_two_aircraft_change(paper, paper_tracker, cost, 
     assert evaluations == n * (n - 1) // 2 * len(grid) ** 2
     over = paper.planner.__class__(guarded_pair_max_candidates=evaluations - 1)
     assert planners._pair_start(problem, team, over, base)[0] is None  # over budget: skipped
+
+
+# ----------------------------------------------------------------------------- one-step reach
+
+
+@functools.cache
+def _paper_decision():
+    """The paper scenario and its posterior after the first update (as ``paper_tracker``)."""
+    from muav_core import world
+    from muav_core.config import paper_scenario
+    from muav_core.tracker import Tracker
+
+    paper = paper_scenario()
+    tracker = Tracker.from_scenario(paper, 0)
+    truth = world.make_truth(paper, 0)
+    tracker.update([world.synthesize(paper, 0, truth, 0.0, 1, 1500.0, 50.0, 10.0, 0.0),
+                    world.synthesize(paper, 0, truth, 0.0, 2, -2000.0, -2000.0, 10.0, 0.0)])
+    return paper, tracker.estimate
+
+
+def _with_reach(team, reach_rad):
+    return dataclasses.replace(team, max_turn_rad=np.asarray(reach_rad, dtype=np.float64))
+
+
+@pytest.mark.parametrize("planner", ["brute", "ml", "guarded", "straight"])
+@pytest.mark.parametrize("cost", ["trace", "info"])
+def test_per_aircraft_reach_is_honoured(paper, paper_tracker, planner, cost):
+    scen = paper.replace(planner=PlannerConfig(grid_step_deg=2.0))
+    n = 2 if planner == "brute" else 3
+    team = _with_reach(_random_team(n, 3), [math.radians(12.0), math.radians(40.0), math.inf][:n])
+    res = planners.plan(planner, cost, paper_tracker.estimate, team, scen)
+    turn = np.abs(wrap_pi(res.cmd_rad - team.heading_rad))
+    assert np.all(turn <= team.max_turn_rad + 1e-12)
+
+
+def test_unlimited_reach_changes_nothing(paper, paper_tracker):
+    # NaN, inf and pi all mean "anywhere": the paper's plan, bit for bit.
+    team = _random_team(4, 9)
+    for reach in ([math.nan] * 4, [math.inf] * 4, [math.pi, math.inf, math.nan, 4.0]):
+        for planner in ("ml", "guarded", "straight"):
+            a = planners.plan(planner, "trace", paper_tracker.estimate, team, paper)
+            b = planners.plan(planner, "trace", paper_tracker.estimate, _with_reach(team, reach),
+                              paper)  # fmt: skip
+            np.testing.assert_array_equal(a.cmd_rad, b.cmd_rad)
+            assert a.cost == b.cost
+
+
+def test_brute_searches_each_aircraft_arc_only(paper, paper_tracker):
+    # Aircraft 1 reaches 25 deg (grid -25, -20..20, 25: 7 points), aircraft 2 anywhere
+    # (36 points); the joint optimum over that product is brute force's answer.
+    scen = paper.replace(planner=PlannerConfig(grid_step_deg=10.0))
+    team = _with_reach(_random_team(2, 4), [math.radians(25.0), math.inf])
+    res = planners.plan("brute", "trace", paper_tracker.estimate, team, scen)
+    problem = costs.make_problem(paper_tracker.estimate, team.pos_m, team.airspeed_mps, scen,
+                                 "trace")  # fmt: skip
+    arc = team.heading_rad[0] + np.radians([-25.0, -20.0, -10.0, 0.0, 10.0, 20.0, 25.0])
+    anywhere = np.radians(np.arange(36) * 10.0)
+    a, b = np.meshgrid(arc, anywhere, indexing="ij")
+    obj = costs.objective(problem, np.stack([a.ravel(), b.ravel()], axis=1))
+    assert res.cost == pytest.approx(obj.min(), rel=1e-12)
+    k = int(np.argmin(obj))
+    np.testing.assert_allclose(wrap_pi(res.cmd_rad - [a.ravel()[k], b.ravel()[k]]), 0.0,
+                               atol=1e-12)  # fmt: skip
+    assert res.evaluations == 36**2  # rows padded to the widest (repeats never win)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    alpha=st.floats(1e-3, 1e3),
+    theta=st.floats(-math.pi, math.pi),
+    center=st.floats(-math.pi, math.pi),
+    half_deg=st.floats(0.5, 179.0),
+)
+def test_constrained_ml_minimiser_is_the_arc_minimum(alpha, theta, center, half_deg):
+    # Eq. 17's closed form clipped to the arc is the minimum of the sinusoid over the arc.
+    half = math.radians(half_deg)
+    t = np.arange(4) * math.pi / 2
+    J = alpha * np.cos(t + theta)
+    psi = planners.ml_minimiser(J[:, None], np.zeros(1))
+    got = float(planners._clamp_to_arc(psi, np.array([center]), np.array([half]))[0])
+    dense = center + np.linspace(-half, half, 200_001)
+    best = float(np.min(alpha * np.cos(dense + theta)))
+    assert abs(float(wrap_pi(got - center))) <= half + 1e-12
+    assert alpha * math.cos(got + theta) <= best + 1e-9 * alpha
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    heading=st.lists(st.floats(-math.pi, math.pi), min_size=2, max_size=2),
+    reach_deg=st.lists(st.floats(3.0, 60.0), min_size=2, max_size=2),
+    cost=st.sampled_from(["trace", "entropy", "info"]),
+)
+def test_constrained_ml_and_guarded_match_constrained_brute(heading, reach_deg, cost):
+    # The paper's geometry (receivers 1.5-3 km from the target, 10 m per step): the cost is
+    # close to a separable sinusoid, where the ML method is valid. Within a reach, ml and
+    # guarded come within 1e-4 of brute force's 0.5 degree grid on the same arcs.
+    team = planners.Team(
+        receiver_ids=(1, 2),
+        pos_m=np.array([[1500.0, 50.0], [-2000.0, -2000.0]]),
+        heading_rad=np.array(heading),
+        airspeed_mps=np.full(2, 10.0),
+        prev_cmd_rad=np.array(heading),
+        max_turn_rad=np.radians(reach_deg),
+    )
+    paper, est = _paper_decision()
+    scen = paper.replace(planner=PlannerConfig(grid_step_deg=0.5))
+    b = planners.plan("brute", cost, est, team, scen)
+    sense = costs.SENSE[cost]
+    for name in ("ml", "guarded"):
+        r = planners.plan(name, cost, est, team, scen)
+        assert np.all(np.abs(wrap_pi(r.cmd_rad - team.heading_rad)) <= team.max_turn_rad + 1e-12)
+        assert sense * r.cost <= sense * b.cost + 1e-4 * abs(b.cost)
+
+
+def test_team_reach_from_the_turn_limit(paper):
+    from muav_core.types import RadarMeasurement
+
+    def meas(rid, speed):
+        return RadarMeasurement(0.0, rid, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, speed, 0.0)
+
+    lim = planners.TurnLimit(lateral_accel_mps2=10.0, roll_limit_deg=65.0)
+    low_roll = planners.TurnLimit(lateral_accel_mps2=10.0, roll_limit_deg=30.0, min_speed_mps=22.0)
+    team = planners.Team.from_measurements(
+        [meas(1, 25.0), meas(2, 20.0), meas(3, 10.0), meas(4, 0.5)],
+        [0.0] * 4, 0.0, 0.0, [lim, low_roll, None, lim], dt_s=2.0,
+    )  # fmt: skip
+    g = planners.G_MPS2
+    # p3 binds below the roll limit (g tan 65 = 21 m/s^2); tan 30 binds it at 5.7 m/s^2,
+    # at the cruise speed 22 m/s rather than the slower 20 m/s measured.
+    assert team.max_turn_rad[0] == pytest.approx(10.0 / 25.0 * 2.0)
+    assert team.max_turn_rad[1] == pytest.approx(g * math.tan(math.radians(30.0)) / 22.0 * 2.0)
+    assert math.isinf(team.max_turn_rad[2])
+    assert team.max_turn_rad[3] == pytest.approx(math.pi)  # 40 rad per step: bounded by pi
+    assert planners.Team.from_measurements([meas(1, 25.0)], [0.0], 0.0, 0.0).max_turn_rad is None
