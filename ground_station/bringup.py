@@ -66,6 +66,15 @@ Phases (NOTES.md, "ArduPlane SITL facts")
     restates them after every later mode change).
 
 An aircraft first heard armed never gets a bring-up: it is ready at once.
+
+Parameters the planner needs
+----------------------------
+:class:`ParamReader` asks every autopilot the ground station hears, with a
+bring-up or without, for ``AIRSPEED_CRUISE`` and ``ROLL_LIMIT_DEG`` with
+PARAM_REQUEST_READ (the planner's turn limit, ``ground_station.team.Reach``).
+It never holds up a bring-up phase: unanswered names are asked again every
+``gcs.retry_s`` up to :data:`PARAM_TRIES` times, then given up (the planner
+keeps the aircraft's telemetry speed and the scenario's limits).
 """
 
 from __future__ import annotations
@@ -87,6 +96,10 @@ MISSION_TRIES = 3
 """Mission uploads (MISSION_COUNT sends) before the bring-up gives up."""
 TAKEOFF_PITCH_DEG = 15.0
 """p1 of the mission's NAV_TAKEOFF: minimum climb-out pitch [deg]."""
+REACH_PARAMS = ("AIRSPEED_CRUISE", "ROLL_LIMIT_DEG")
+"""Parameters of the aircraft's turn limit: cruise airspeed [m/s] and bank limit [deg]."""
+PARAM_TRIES = 3
+"""PARAM_REQUEST_READ sends per name before :class:`ParamReader` gives up."""
 
 
 class Phase(Enum):
@@ -385,3 +398,77 @@ class Bringup:
         if p is Phase.CLIMB and height_m >= self.takeoff_alt_m - self.config.alt_reached_m:
             return self._enter(Phase.GUIDED, now)
         return []
+
+
+@dataclass
+class ParamReader:
+    """Reads named parameters of one aircraft with PARAM_REQUEST_READ (sans-I/O).
+
+    Parameters
+    ----------
+    sysid : int
+        The aircraft.
+    retry_s : float
+        Host seconds between re-sends of the names still unanswered.
+    names : tuple of str
+        Parameters to read.
+    tries : int
+        Sends per name before giving up.
+
+    Attributes
+    ----------
+    values : dict of str to float
+        Every answered parameter (PARAM_VALUE from the autopilot, component 1).
+    sent : int
+        Request rounds sent so far.
+    gave_up : bool
+        ``tries`` rounds went unanswered for some name (no further requests).
+    """
+
+    sysid: int
+    retry_s: float = 1.0
+    names: tuple[str, ...] = REACH_PARAMS
+    tries: int = PARAM_TRIES
+    values: dict[str, float] = field(default_factory=dict)
+    sent: int = 0
+    gave_up: bool = False
+    _last_sent: float = -math.inf
+
+    @property
+    def done(self) -> bool:
+        """Every name has been answered."""
+        return all(n in self.values for n in self.names)
+
+    def start(self, now: float | None) -> list[Message]:
+        """The first requests."""
+        return self._request(now)
+
+    def poll(self, now: float | None) -> list[Message]:
+        """Re-send requests unanswered for ``retry_s`` (host s); give up after ``tries``."""
+        if self.done or self.gave_up or now is None or self.sent == 0:
+            return []
+        if now - self._last_sent < self.retry_s:
+            return []
+        if self.sent >= self.tries:
+            self.gave_up = True
+            return []
+        return self._request(now)
+
+    def on_message(self, msg: Message) -> bool:
+        """Take a PARAM_VALUE of one of ``names``; True when it brought a new value."""
+        if msg.get_type() != "PARAM_VALUE" or int(msg.get_srcComponent()) != tr.COMP_ID_AUTOPILOT:
+            return False
+        pv = tr.parse_param_value(msg)
+        if pv.name not in self.names or not math.isfinite(pv.value):
+            return False
+        new = self.values.get(pv.name) != pv.value
+        self.values[pv.name] = pv.value
+        return new
+
+    def _request(self, now: float | None) -> list[Message]:
+        missing = [n for n in self.names if n not in self.values]
+        if not missing:
+            return []
+        self.sent += 1
+        self._last_sent = -math.inf if now is None else now
+        return [tr.param_request_read_msg(self.sysid, n) for n in missing]

@@ -37,7 +37,7 @@ import numpy as np
 
 from ground_station.bringup import Bringup
 from ground_station.clock import Clock, EpochView, LockstepClock, RealtimeClock, next_deadline
-from ground_station.team import Aircraft, TeamRegistry
+from ground_station.team import Aircraft, Reach, TeamRegistry
 from muav_core.config import Scenario
 from muav_core.initiation import initiate
 from muav_core.mavlink import translate as tr
@@ -179,6 +179,7 @@ class GroundStation:
         self._hb_pending = True
         self.last_planner_ms = math.nan
         self.bringups: dict[int, Bringup] = {}  # aircraft first heard disarmed (bringup.py)
+        self.reach = Reach(scenario, scenario.gcs.retry_s)  # each aircraft's turn limit
         self._expected_key: tuple[int, int, int] | None = None
         self._expected_ids: frozenset[int] = frozenset()
         self._last_heading_t_s: dict[int, float] = {}
@@ -222,6 +223,7 @@ class GroundStation:
             out += self._heading(ac, ac.last_cmd_rad, host_s)  # rejoined: restate its set-point
         mtype = msg.get_type()
         out += self._bringup(ac, msg, host_s)
+        out += [Outbound(sysid, m) for m in self.reach.on_message(msg, host_s)]
         if mtype == "MUAV_RADAR_MEASUREMENT":
             out += self._radar(ac, msg, host_s)
         elif mtype == "HEARTBEAT":
@@ -360,6 +362,7 @@ class GroundStation:
                 )
         for sysid, bu in self.bringups.items():
             out += [Outbound(sysid, m) for m in bu.poll(host_s)]
+        out += [Outbound(sysid, m) for sysid, m in self.reach.poll(host_s)]
         self.team.check_silence(host_s)
         out += self._tick_ready(host_s)
         out += self._heartbeat_due(host_s)
@@ -556,7 +559,8 @@ class GroundStation:
 
     def _decide(self, meas: list[RadarMeasurement], prev: dict[int, float]) -> Decision:
         cfg = self.config
-        return decide(self.tracker, meas, prev, cfg.planner, cfg.cost, self.scenario)
+        return decide(self.tracker, meas, prev, cfg.planner, cfg.cost, self.scenario,
+                      self.reach.turn_limits())  # fmt: skip
 
     def _heading(self, ac: Aircraft, cmd_rad: float, host_s: float | None) -> list[Outbound]:
         accel = self.scenario.fleet.heading_accel_mps2

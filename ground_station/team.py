@@ -14,8 +14,19 @@ purpose:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from ground_station.bringup import ParamReader
+from muav_core.config import Scenario
+from muav_core.mavlink import translate as tr
+from muav_core.planners import TurnLimit
+from muav_core.report import StepRecord
+from muav_core.simulate import DEFAULT_ROLL_LIMIT_DEG, scenario_turn_limits
 
 # ArduPlane custom modes (HEARTBEAT.custom_mode), as NOTES.md records them.
 PLANE_MODE_MANUAL = 0
@@ -274,3 +285,103 @@ class TeamRegistry:
             tag = a.mode_name if a.live else "silent"
             parts.append(f"{s}:{tag}{'!' if a.degraded else ''}")
         return " ".join(parts)
+
+
+class Reach:
+    """Each aircraft's turn limit for the planner, from its own parameters where it has them.
+
+    Every autopilot heard (first HEARTBEAT of component 1) is asked for
+    ``AIRSPEED_CRUISE`` and ``ROLL_LIMIT_DEG`` (:class:`~ground_station.bringup.ParamReader`).
+    Once it answered, it turns at most ``min(p3, g tan(ROLL_LIMIT_DEG)) / V`` with
+    p3 = ``fleet.heading_accel_mps2`` (the lateral acceleration its heading
+    commands carry) and V its measured speed, never less than ``AIRSPEED_CRUISE``
+    (source ``"params"``). Until then, or if it never answers, the scenario's
+    vehicle of that sysid decides: bank-limited at its ``roll_limit_deg``, or
+    first-order with no limit (source ``"telemetry"``: the speed is still the
+    aircraft's own, from its measurements). ``planner.max_turn_deg`` applies on top.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    retry_s : float
+        Host seconds between parameter requests.
+    """
+
+    def __init__(self, scenario: Scenario, retry_s: float = 1.0) -> None:
+        self.scenario = scenario
+        self.retry_s = retry_s
+        self.readers: dict[int, ParamReader] = {}
+        self._configured = scenario_turn_limits(scenario)
+
+    def on_message(self, msg: Any, host_s: float | None) -> list[Any]:
+        """Start reading an autopilot's parameters, or take its PARAM_VALUE; returns requests."""
+        sysid = int(msg.get_srcSystem())
+        rd = self.readers.get(sysid)
+        typ = msg.get_type()
+        if rd is None:
+            if typ == "HEARTBEAT" and tr.parse_heartbeat(msg).is_autopilot:
+                rd = self.readers[sysid] = ParamReader(sysid, self.retry_s)
+                return rd.start(host_s)
+            return []
+        if typ == "PARAM_VALUE":
+            rd.on_message(msg)
+        return []
+
+    def poll(self, host_s: float | None) -> list[tuple[int, Any]]:
+        """Re-sends due, as (sysid, message)."""
+        return [(s, m) for s, rd in self.readers.items() for m in rd.poll(host_s)]
+
+    def source(self, sysid: int) -> str:
+        """``"params"`` once the aircraft answered a parameter, else ``"telemetry"``."""
+        rd = self.readers.get(sysid)
+        return "params" if rd is not None and rd.values else "telemetry"
+
+    def turn_limits(self) -> dict[int, TurnLimit]:
+        """Turn limit by sysid for :func:`muav_core.simulate.decide` (absent = unlimited)."""
+        out = dict(self._configured)
+        accel = self.scenario.fleet.heading_accel_mps2
+        for sysid, rd in self.readers.items():
+            if not rd.values:
+                continue
+            conf = self._configured.get(sysid)
+            roll = rd.values.get(
+                "ROLL_LIMIT_DEG", DEFAULT_ROLL_LIMIT_DEG if conf is None else conf.roll_limit_deg
+            )
+            cruise = max(rd.values.get("AIRSPEED_CRUISE", 0.0), 0.0)
+            out[sysid] = TurnLimit(accel, roll, cruise)
+        return out
+
+    def summary(self, records: Sequence[StepRecord]) -> dict[str, dict[str, Any]]:
+        """What the planner used per aircraft: speed, turn rate, where they came from.
+
+        ``speed_mps`` is the median speed the aircraft's measurements gave the
+        planner, ``max_turn_rate_dps`` the turn limit at that speed (None:
+        unlimited), ``params`` what it answered and ``note`` says when it did not.
+        """
+        limits = self.turn_limits()
+        speeds: dict[int, list[float]] = {}
+        for r in records:
+            for rid, v in zip(r.receiver_ids, r.uav_airspeed_mps, strict=True):
+                speeds.setdefault(rid, []).append(float(v))
+        out: dict[str, dict[str, Any]] = {}
+        for sysid in sorted(set(speeds) | set(self.readers)):
+            v = float(np.median(speeds[sysid])) if sysid in speeds else None
+            lim = limits.get(sysid)
+            rate = None
+            if lim is not None and v is not None and math.isfinite(lim.rate_rad_s(v)):
+                rate = math.degrees(lim.rate_rad_s(v))
+            rd = self.readers.get(sysid)
+            entry: dict[str, Any] = {
+                "speed_mps": v,
+                "max_turn_rate_dps": rate,
+                "source": self.source(sysid),
+                "params": dict(rd.values) if rd is not None else {},
+            }
+            if rd is not None and not rd.done:
+                missing = ", ".join(n for n in rd.names if n not in rd.values)
+                entry["note"] = (
+                    f"no PARAM_VALUE for {missing} after {rd.sent} request(s): speed from "
+                    "telemetry, turn limit from the scenario"
+                )
+            out[str(sysid)] = entry
+        return out

@@ -418,3 +418,43 @@ def test_bringup_mission_upload_is_bounded() -> None:
     bu.on_message(_ack(176, tr.RESULT_FAILED), 1.0)
     sent = [_types(bu.poll(t)) for t in (2.0, 3.0, 4.0, 5.0)]
     assert sent[:2] == [["MISSION_COUNT"]] * 2 and sent[2] == [] and bu.phase is Phase.FAILED
+
+
+# ----------------------------------------------------------------------------- ParamReader
+
+
+def _names(msgs: list[Any]) -> list[str]:
+    assert all(m.get_type() == "PARAM_REQUEST_READ" for m in msgs)
+    return [tr.param_name(m) for m in msgs]
+
+
+def test_param_reader_asks_again_for_the_unanswered_then_gives_up() -> None:
+    from ground_station.bringup import REACH_PARAMS, ParamReader
+
+    rd = ParamReader(7, retry_s=1.0)
+    assert _names(rd.start(0.0)) == list(REACH_PARAMS)
+    assert rd.poll(0.5) == []  # not yet due
+    # An answer from another component (a payload) is not the autopilot's parameter.
+    assert not rd.on_message(wire(tr.param_value_msg("ROLL_LIMIT_DEG", 45.0), 7, 158))
+    assert rd.on_message(wire(tr.param_value_msg("ROLL_LIMIT_DEG", 65.0), 7, 1))
+    assert not rd.on_message(wire(tr.param_value_msg("TKOFF_ALT", 100.0), 7, 1))  # not asked
+    assert _names(rd.poll(1.0)) == ["AIRSPEED_CRUISE"]
+    assert _names(rd.poll(2.0)) == ["AIRSPEED_CRUISE"]
+    assert rd.poll(3.0) == [] and rd.gave_up and not rd.done  # three rounds unanswered
+    assert rd.values == {"ROLL_LIMIT_DEG": 65.0} and rd.sent == 3
+    assert rd.poll(None) == []  # replay never re-sends
+
+
+def test_param_reader_reads_the_arduplane_profile_or_nothing() -> None:
+    # Whatever the emulated aircraft answers ends up in values; the unanswered stay missing.
+    from ground_station.bringup import ParamReader
+
+    world = World(_plane())
+    rd = ParamReader(1, retry_s=1.0)
+    for m in rd.start(0.0):
+        for reply in world.send(m):
+            rd.on_message(wire(reply, 1, 1))
+    have = set(world.ac.params)
+    assert set(rd.values) == have & set(rd.names)
+    assert all(rd.values[n] == world.ac.params[n] for n in rd.values)
+    assert rd.done == (set(rd.names) <= have)

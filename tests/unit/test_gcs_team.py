@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from ground_station.team import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_IN_PROGRESS,
@@ -76,3 +78,46 @@ def test_give_up_registers_a_never_heard_aircraft_as_silent() -> None:
     reg.heard(3, None, 0.0)
     assert reg.live_ids() == [3] and reg.aircraft[3].rejoins == 1
     assert "3:" in reg.status()
+
+
+def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
+    import dataclasses
+
+    from ground_station.team import Reach
+    from muav_core.config import paper_scenario
+    from muav_core.mavlink import translate as tr
+    from tests.fleet_helpers import wire
+
+    sc = paper_scenario()
+    # Vehicle 2 is configured bank-limited at 30 degrees when the emulation supports it.
+    v2 = sc.vehicles[1]
+    bank_limited = "turn_model" in {f.name for f in dataclasses.fields(v2)}
+    if bank_limited:
+        v2 = dataclasses.replace(v2, turn_model="bank-limited", roll_limit_deg=30.0)
+    sc = sc.replace(vehicles=(sc.vehicles[0], v2))
+    reach = Reach(sc, retry_s=1.0)
+    hb = tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)
+    assert [tr.param_name(m) for m in reach.on_message(wire(hb, 1, 1), 0.0)] == [
+        "AIRSPEED_CRUISE", "ROLL_LIMIT_DEG"]  # fmt: skip
+    assert reach.on_message(wire(hb, 1, 1), 0.1) == []  # asked once per aircraft
+    reach.on_message(wire(hb, 2, 1), 0.0)
+    assert 1 not in reach.turn_limits()  # first-order, unanswered: no limit
+    assert reach.source(1) == "telemetry"
+    reach.on_message(wire(tr.param_value_msg("ROLL_LIMIT_DEG", 65.0), 1, 1), 0.2)
+    reach.on_message(wire(tr.param_value_msg("AIRSPEED_CRUISE", 22.0), 1, 1), 0.2)
+    lim = reach.turn_limits()[1]
+    assert reach.source(1) == "params"
+    # p3 = 10 m/s^2 binds (g tan 65 = 21); never computed below the cruise airspeed.
+    assert lim.rate_rad_s(25.0) == pytest.approx(10.0 / 25.0)
+    assert lim.rate_rad_s(15.0) == pytest.approx(10.0 / 22.0)
+    # Aircraft 2 never answers: after the retries the scenario's limit stays, and says so.
+    for t in (1.0, 2.0, 3.0, 4.0):
+        reach.poll(t)
+    assert reach.readers[2].gave_up
+    summary = reach.summary([])
+    assert summary["1"]["source"] == "params" and "note" not in summary["1"]
+    assert summary["2"]["source"] == "telemetry" and "AIRSPEED_CRUISE" in summary["2"]["note"]
+    if bank_limited:
+        assert reach.turn_limits()[2].roll_limit_deg == 30.0
+    else:
+        assert 2 not in reach.turn_limits()
