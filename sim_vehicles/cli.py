@@ -41,7 +41,15 @@ def register(subparsers: Any) -> None:
         "--start-timeout",
         type=float,
         default=None,
-        help="lockstep: wall s to wait for the first GCS heartbeat (default: forever)",
+        help="wall s to wait for the first GCS heartbeat before the clock starts "
+        "(default: forever); without one the run ends with status 1",
+    )
+    p.add_argument(
+        "--no-wait-gcs",
+        dest="wait_gcs",
+        action="store_false",
+        help="realtime: start the clock at once instead of when the ground station's first "
+        "HEARTBEAT arrives (the default, as ArduPlane SITL waits for its first client)",
     )
     p.add_argument("--tlog", default=None, help="write the aircraft's traffic to this tlog")
     p.add_argument(
@@ -139,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep_timeout_s=args.lockstep_timeout,
         start_timeout_s=args.start_timeout,
         tlog_path=args.tlog,
+        wait_for_gcs=args.wait_gcs,
     )
     stop = stop_event()
     try:
@@ -162,4 +171,8 @@ def run(args: argparse.Namespace) -> int:
         "wall_s": round(report.wall_s, 3), "lockstep_timeouts": report.lockstep_timeouts,
         "sent": report.sent, "aircraft": report.aircraft,
     }, sort_keys=True))  # fmt: skip
+    if not report.started and not stop.is_set():
+        print(f"muav vehicles: error: no ground-station HEARTBEAT on {args.gcs} within "
+              f"--start-timeout {args.start_timeout:g} s", file=sys.stderr)
+        return 1
     return 0

@@ -48,7 +48,14 @@ can learn the peers first; ``start_timeout_s`` bounds that wait.
 Realtime
 --------
 No handshake: vehicle time is (wall time - start) x speedup, events are sent
-when due and commands apply from the moment they are read.
+when due and commands apply from the moment they are read. Like ArduPlane
+SITL, which does not start until a client connects to its SERIAL0, the world
+first waits as lockstep does (HEARTBEATs once a wall second, so a ground
+station on ``udpin`` learns the aircraft) and starts its clock (t = 0) when
+every aircraft has heard a ground-station HEARTBEAT: whichever process starts
+first, the ground station sees every epoch. ``wait_for_gcs = False`` starts the
+clock at once. On a shared clock (``start_unix_s``) the wait does not move t = 0:
+the process joins at the epoch current when it hears its ground station.
 """
 
 from __future__ import annotations
@@ -96,7 +103,8 @@ class FleetOptions:
         Wall seconds to wait for ``MUAV_STEP`` before advancing anyway.
     start_timeout_s : float, optional
         Lockstep: wall seconds to wait for the first ground-station heartbeat
-        (None: forever, as SITL waits for its first client).
+        (None: forever, as SITL waits for its first client); realtime too unless
+        ``wait_for_gcs`` is False.
     tlog_path : str, optional
         Write every packet the aircraft send and receive to this tlog, stamped
         with vehicle time (+ the UNIX time of t = 0 in realtime).
@@ -115,6 +123,9 @@ class FleetOptions:
         Realtime: the UNIX time of vehicle t = 0, so separately started (or
         restarted) processes share one vehicle clock; a process started later
         begins at the current epoch, its aircraft at their initial state.
+    wait_for_gcs : bool
+        Realtime: start the clock only once every aircraft has heard a
+        ground-station HEARTBEAT (default, as SITL); False starts it at once.
     """
 
     clock: str = "realtime"
@@ -131,6 +142,7 @@ class FleetOptions:
     faults_down: FaultSpec | None = None
     only: tuple[int, ...] | None = None
     start_unix_s: float | None = None
+    wait_for_gcs: bool = True
 
 
 @dataclass
@@ -143,6 +155,7 @@ class FleetReport:
     wall_s: float = 0.0
     lockstep_timeouts: int = 0
     sent: int = 0
+    started: bool = False
     aircraft: dict[int, dict[str, Any]] = field(default_factory=dict)
 
 
@@ -191,6 +204,7 @@ class Fleet:
         link_factory: Callable[[str, int], Link] | None = None,
     ) -> None:
         self.scenario = scenario
+        self.gcs_url = gcs_url
         self.options = options or FleetOptions()
         if self.options.clock not in ("realtime", "lockstep"):
             raise ValueError(f"clock must be realtime or lockstep, not {self.options.clock!r}")
@@ -210,6 +224,7 @@ class Fleet:
         self.links: list[Link] = []
         self._t_s = 0.0
         self._outbox: dict[int, list[Message]] | None = None
+        self._fault_offset_s = 0.0
         self._k_start = 0  # first epoch of this process (> 0: joined a shared clock late)
         self.history: list[EpochRecord] = []
         self.report = FleetReport(clock=self.options.clock)
@@ -245,13 +260,17 @@ class Fleet:
             self.faults = FaultInjector(
                 self.links, [ac.sysid for ac in self.aircraft], up or FaultSpec(),
                 down or FaultSpec(), self.seed,
-                time.monotonic if self.lockstep else self.clock.now_s,
+                time.monotonic if self.lockstep else self._fault_now_s,
             )  # fmt: skip
         self._by_fd = {lk.fileno(): i for i, lk in enumerate(self.links)}
         self._last_err: list[tuple[int, ...]] = [ac.error_counts() for ac in self.aircraft]
         self._next_err_log_s = _BAD_INPUT_LOG_INTERVAL_S
 
     # ------------------------------------------------------------------ plumbing
+
+    def _fault_now_s(self) -> float:
+        """Realtime fault-delay clock: vehicle time, continuous across the clock's start."""
+        return self.clock.now_s() + self._fault_offset_s
 
     def _tlog_usec(self) -> int:
         """Tlog stamp: vehicle time (+ the UNIX time of t = 0 in realtime)."""
@@ -415,25 +434,42 @@ class Fleet:
             self._flush_logs()
         return self.report
 
-    def _wait_for_gcs(self) -> bool:
+    def _wait_for_gcs(self, t_cap_s: float | None = 0.0) -> bool:
+        """Before t = 0: HEARTBEAT once a wall second until every aircraft heard its station.
+
+        What arrives meanwhile is handled at vehicle time ``min(now, t_cap_s)``
+        (0: the clock has not started). Returns False on stop or start timeout.
+        """
         deadline = (
             None
             if self.options.start_timeout_s is None
             else time.monotonic() + self.options.start_timeout_s
         )
         next_hb = 0.0
+        announced = False
         while not self.stop.is_set():
             if all(ac.gcs_seen for ac in self.aircraft if ac.alive):
+                if announced:
+                    log.info("ground station heard: the clock starts")
                 return True
             now = time.monotonic()
             if deadline is not None and now >= deadline:
-                log.warning("lockstep: no ground-station heartbeat within the start timeout")
+                log.warning(
+                    "%s: no ground-station heartbeat within the start timeout (%g s)",
+                    self.options.clock, self.options.start_timeout_s,
+                )  # fmt: skip
                 return False
             if now >= next_hb:
                 next_hb = now + 1.0
                 for i, ac in enumerate(self.aircraft):
                     self._send(i, [ac.message(0, 0.0)])
-            self._service(self._wait(min(0.2, max(0.0, next_hb - now))))
+                self._flush_logs()
+            if not announced:
+                announced = True
+                # SITL prints "Waiting for connection" likewise: say why nothing moves.
+                log.info("waiting for the ground station on %s (its first HEARTBEAT) before "
+                         "starting the clock", self.gcs_url)  # fmt: skip
+            self._service(self._wait(min(0.2, max(0.0, next_hb - now))), t_cap_s=t_cap_s)
         return False
 
     def _wait(self, timeout_s: float) -> list[Link]:
@@ -456,6 +492,7 @@ class Fleet:
     def _run_lockstep(self) -> None:
         if not self._wait_for_gcs():
             return
+        self.report.started = True
         dt = self.scenario.dt_s
         for k in range(self.steps):
             if self.stop.is_set():
@@ -494,7 +531,25 @@ class Fleet:
                 return
             self._service(self._wait(min(remaining, 0.5)))
 
+    def _start_realtime_clock(self) -> bool:
+        """Wait for the ground station unless told not to, then start the clock at t = 0."""
+        shared = self.options.start_unix_s is not None
+        if self.options.wait_for_gcs:
+            # On a shared clock time runs already: what arrives is handled at its time.
+            if not self._wait_for_gcs(t_cap_s=None if shared else 0.0):
+                return False
+            if not shared:
+                held_s = self.clock.now_s()
+                self.clock = RealtimeClock(self.options.speedup)  # t = 0 is now
+                self._fault_offset_s = held_s  # datagrams held by faults keep their due time
+                for ac in self.aircraft:
+                    ac.unix_epoch_usec = self.clock.unix_epoch_usec
+        self.report.started = True
+        return True
+
     def _run_realtime(self) -> None:
+        if not self._start_realtime_clock():
+            return
         dt = self.scenario.dt_s
         # On a shared clock (start_unix_s) a process started late joins at the current
         # epoch, its aircraft at their initial state (as a rebooted SITL at home).

@@ -55,6 +55,8 @@ def test_cli_realtime_done_when() -> None:
             typ = m.get_type()  # type: ignore[attr-defined]
             sid = m.get_srcSystem()  # type: ignore[attr-defined]
             if typ == "HEARTBEAT":
+                if sid not in hb:  # the fleet starts its clock once it hears us
+                    gcs.send(tr.gcs_heartbeat_msg())
                 hb.add(sid)
             elif typ == "GLOBAL_POSITION_INT":
                 gpi[sid].append(time.monotonic())
@@ -122,6 +124,8 @@ def test_radar_agrees_with_telemetry_within_noise() -> None:
 
     def on(m: object) -> None:
         typ = m.get_type()  # type: ignore[attr-defined]
+        if typ == "HEARTBEAT" and not radar:
+            gcs.send(tr.gcs_heartbeat_msg())  # the fleet starts its clock once it hears us
         if typ == "MUAV_RADAR_MEASUREMENT":
             radar.append((m.get_srcSystem(), m))  # type: ignore[attr-defined]
         elif typ == "GLOBAL_POSITION_INT":
@@ -251,6 +255,8 @@ def test_bad_input_is_counted_and_visible(caplog: pytest.LogCaptureFixture) -> N
 
     def on(m: object) -> None:
         typ = m.get_type()  # type: ignore[attr-defined]
+        if typ == "HEARTBEAT":  # a live ground station: the clock starts, no failsafe
+            gcs.send(tr.gcs_heartbeat_msg())
         if m.get_srcSystem() != 1:  # type: ignore[attr-defined]
             return
         if typ == "SYS_STATUS":
@@ -262,7 +268,7 @@ def test_bad_input_is_counted_and_visible(caplog: pytest.LogCaptureFixture) -> N
 
     caplog.set_level(logging.WARNING, logger="muav.vehicles")
     with FleetThread(fleet):
-        assert pump(gcs, lambda: 1 in gcs.peers, 3.0)
+        assert pump(gcs, lambda: bool(status), 3.0, on)
         for junk in (b"\x00" * 50, bytes(bad_crc), bytes(unknown), good[:-5],
                      os.urandom(300), b"\xfd\xff" + b"\x00" * 20):
             gcs.send_bytes(junk, 1)
@@ -354,3 +360,105 @@ def test_udpin_fleet_listens_one_port_per_aircraft() -> None:
         finally:
             for out in outs:
                 out.close()
+
+
+# ------------------------------------------------------------------ the start race
+
+_RACE_S = 30  # vehicle seconds: 1.5 s of wall time at 20x
+
+
+def _fleet_cli(port: int, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", "paper", "--gcs",
+         f"udpout:127.0.0.1:{port}", "--clock", "realtime", "--speedup", "20",
+         "--duration", str(_RACE_S), *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
+def _gcs_cli(port: int, out: str, duration_s: float) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "muav_core.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
+         "--scenario", "paper", "--duration", f"{duration_s:g}", "--out", out, "--no-figures",
+         "--quiet", "--idle-timeout", "5", "--max-wall", "60"],
+        capture_output=True, text=True, timeout=90,
+    )  # fmt: skip
+
+
+def _finish(proc: subprocess.Popen[str]) -> tuple[int, str, str]:
+    try:
+        out, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+    return proc.returncode, out, err
+
+
+def _summary(out: str) -> dict:
+    with open(os.path.join(out, "summary.json")) as f:
+        return dict(json.load(f))
+
+
+def test_fleet_started_first_waits_for_its_ground_station(tmp_path) -> None:
+    """Fleet first, station 3 s later (60 s of vehicle time at 20x): every step planned."""
+    from tests.gcs_helpers import free_udp_port
+
+    port = free_udp_port()
+    fleet = _fleet_cli(port)
+    try:
+        time.sleep(3.0)  # without the wait the fleet would have flown its whole run by now
+        assert fleet.poll() is None
+        gcs = _gcs_cli(port, str(tmp_path / "gcs"), _RACE_S)
+    finally:
+        code, out, err = _finish(fleet)
+    assert gcs.returncode == 0, gcs.stderr[-2000:]
+    summary = _summary(str(tmp_path / "gcs"))
+    assert summary["steps"] == _RACE_S and summary["ended"] == "done"
+    assert code == 0, err
+    assert f"waiting for the ground station on udpout:127.0.0.1:{port}" in err
+    assert err.count("waiting for the ground station") == 1  # one line, not one a second
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report["steps"] == _RACE_S + 1 and report["t_end_s"] == _RACE_S  # epochs 0..30
+
+
+def test_station_started_first_plans_up_to_the_fleets_last_epoch(tmp_path) -> None:
+    """Station first: it plans the fleet's last epoch (t = duration) too, then ends 'done'."""
+    from tests.gcs_helpers import free_udp_port
+
+    port = free_udp_port()
+    gcs_proc = subprocess.Popen(
+        [sys.executable, "-m", "muav_core.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
+         "--scenario", "paper", "--duration", str(_RACE_S + 1), "--out", str(tmp_path / "gcs"),
+         "--no-figures", "--quiet", "--idle-timeout", "5", "--max-wall", "60"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    fleet = None
+    try:
+        time.sleep(1.0)  # it binds its port
+        fleet = _fleet_cli(port)
+        gcs_code, _, gcs_err = _finish(gcs_proc)
+    finally:
+        if gcs_proc.poll() is None:
+            gcs_proc.kill()
+        code, _, err = _finish(fleet) if fleet is not None else (0, "", "")
+    assert gcs_code == 0, gcs_err[-2000:]
+    summary = _summary(str(tmp_path / "gcs"))
+    # Epochs 0..30 of a 30 s fleet: exactly the 31 steps asked for, not "no traffic".
+    assert summary["steps"] == _RACE_S + 1 and summary["ended"] == "done"
+    assert code == 0, err
+
+
+def test_no_wait_gcs_starts_at_once_and_start_timeout_fails_clearly() -> None:
+    from tests.gcs_helpers import free_udp_port
+
+    port = free_udp_port()  # nobody listens there
+    code, out, err = _finish(_fleet_cli(port, "--no-wait-gcs", "--quiet"))
+    assert code == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["steps"] == _RACE_S + 1  # flew alone
+    code, out, err = _finish(_fleet_cli(port, "--start-timeout", "1", "--quiet"))
+    assert code == 1
+    assert err.strip().splitlines()[-1] == (
+        f"muav vehicles: error: no ground-station HEARTBEAT on udpout:127.0.0.1:{port} "
+        "within --start-timeout 1 s"
+    )
+    assert json.loads(out.strip().splitlines()[-1])["steps"] == 0
