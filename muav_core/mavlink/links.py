@@ -796,6 +796,7 @@ class StreamHub(abc.ABC):
     # -- views
     def attach(self, view: StreamLink) -> None:
         self.views.append(view)
+        view.stats.connects += len(self.conns)  # a device opened (or clients accepted) already
         for fd, mask in self._watched.items():
             view._epoll.register(fd, mask)
 
