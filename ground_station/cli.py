@@ -218,10 +218,53 @@ def run_station(
         "not_ready_radar": st.counters.not_ready,
         "rate_limited": st.counters.rate_limited,
         "track_initiations": st.counters.track_initiations,
+        "reach": st.reach.summary(st.records),  # speed and turn limit the planner used
+        "gate_lost_epochs": st.counters.gate_lost_epochs,
+        "stale_fraction": round(stale_fraction(st), 4),
+        "clock_health": st.clock_health.summary(),
     }
     summary = write_run(out_dir, scenario, meta, st.records, figures=not args.no_figures)
-    code = 0 if st.counters.steps >= steps else 1
-    return code, summary
+    failure = run_failure(st, summary, steps)
+    summary["failure"] = failure
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if failure is not None:
+        print(f"muav {cmd}: run failed: {failure}", file=sys.stderr)
+    return (0 if failure is None else 1), summary
+
+
+TRACK_LOST_NEES = 50.0
+"""Mean NEES above this (4 for a consistent filter) with a known truth: the track was lost."""
+
+TRACK_LOST_GATED_FRACTION = 0.1
+"""Without a truth: the gate rejected every measurement in more than this share of epochs."""
+
+
+def stale_fraction(st: GroundStation) -> float:
+    """Share of the planned-on aircraft's radar that arrived after its epoch was planned."""
+    c = st.counters
+    usable = c.radar - c.not_ready - c.bad_radar
+    return c.stale / usable if usable > 0 else 0.0
+
+
+def run_failure(st: GroundStation, summary: dict[str, Any], steps: int) -> str | None:
+    """Why a run that planned did not do what was asked, or None when it did."""
+    c = st.counters
+    if c.steps < steps:
+        return f"{c.steps} of {steps} steps planned ({summary.get('ended')})"
+    nees = summary.get("nees_mean")
+    if nees is not None and not nees <= TRACK_LOST_NEES:
+        return (f"track lost: mean NEES {nees:.3g} > {TRACK_LOST_NEES:g} (position RMSE "
+                f"{summary.get('pos_rmse_m', float('nan')):.1f} m)")  # fmt: skip
+    if c.gate_lost_epochs > TRACK_LOST_GATED_FRACTION * max(c.steps, 1):
+        return (f"track lost: the gate rejected every measurement in {c.gate_lost_epochs} of "
+                f"{c.steps} epochs")  # fmt: skip
+    frac = stale_fraction(st)
+    limit = st.scenario.gcs.max_stale_fraction
+    if frac > limit:
+        return (f"planned on stale data: {100 * frac:.1f}% of the radar arrived after its "
+                f"epoch was planned (limit {100 * limit:g}%; aircraft clocks up to "
+                f"{st.clock_health.max_drift_s:.2f} s apart: lower the speed-up)")  # fmt: skip
+    return None
 
 
 def run_gcs(args: argparse.Namespace) -> int:

@@ -37,6 +37,7 @@ import numpy as np
 
 from ground_station.bringup import Bringup
 from ground_station.clock import Clock, EpochView, LockstepClock, RealtimeClock, next_deadline
+from ground_station.clockhealth import ClockHealth
 from ground_station.team import Aircraft, Reach, TeamRegistry
 from muav_core.config import Scenario
 from muav_core.initiation import initiate
@@ -124,6 +125,7 @@ class Counters:
     not_ready: int = 0  # radar from aircraft still in their bring-up (not planned on)
     rate_limited: int = 0  # heading decisions not sent (gcs.heading_min_interval_s)
     track_initiations: int = 0  # tracks initiated from one epoch (stale prior, track loss)
+    gate_lost_epochs: int = 0  # planned epochs in which the gate rejected every measurement
 
 
 class GroundStation:
@@ -180,6 +182,8 @@ class GroundStation:
         self.last_planner_ms = math.nan
         self.bringups: dict[int, Bringup] = {}  # aircraft first heard disarmed (bringup.py)
         self.reach = Reach(scenario, scenario.gcs.retry_s)  # each aircraft's turn limit
+        self.clock_health = ClockHealth(drift_warn_s=scenario.gcs.drift_warn_s,
+                                        stale_warn_fraction=scenario.gcs.max_stale_fraction)
         self._expected_key: tuple[int, int, int] | None = None
         self._expected_ids: frozenset[int] = frozenset()
         self._last_heading_t_s: dict[int, float] = {}
@@ -243,7 +247,10 @@ class GroundStation:
             boot_s, _unix = tr.parse_system_time(msg)
             self.team.timed(ac, boot_s)
         elif mtype == "GLOBAL_POSITION_INT":
-            self.team.timed(ac, msg.time_boot_ms / 1000.0)
+            boot_s = msg.time_boot_ms / 1000.0
+            self.team.timed(ac, boot_s)
+            if host_s is not None and msg.get_srcComponent() == 1:
+                self.clock_health.observe(sysid, boot_s, host_s)
         # Silence on the vehicle clock is judged as the vehicle clock advances (every
         # 0.1 s of it), so a replay of the same inbound traffic drops and readmits
         # aircraft at the same points.
@@ -363,6 +370,9 @@ class GroundStation:
         for sysid, bu in self.bringups.items():
             out += [Outbound(sysid, m) for m in bu.poll(host_s)]
         out += [Outbound(sysid, m) for sysid, m in self.reach.poll(host_s)]
+        if host_s is not None and self.clock_health.due(host_s):
+            c = self.counters
+            self.clock_health.sample(host_s, c.stale, c.radar - c.not_ready - c.bad_radar)
         self.team.check_silence(host_s)
         out += self._tick_ready(host_s)
         out += self._heartbeat_due(host_s)
@@ -490,6 +500,7 @@ class GroundStation:
                 self._gate_lost = 0
             elif rep.rejected and all(why == "gate" for _rid, why in rep.rejected):
                 self._gate_lost += 1
+                self.counters.gate_lost_epochs += 1
         if d is None or d.team.n == 0:
             self.counters.unplanned_steps += 1
         else:

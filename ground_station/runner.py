@@ -253,6 +253,8 @@ class StationRunner:
             self.mirror.publish(est.t_s, est.x)
         if self.tlog is not None:
             self.tlog.poll()
+        for line in st.clock_health.new_warnings():
+            self._warn(line)
         if self.status is not None and host_s - self._last_status_host_s >= self.status_period_s:
             self._last_status_host_s = host_s
             self.print_status()
@@ -261,6 +263,12 @@ class StationRunner:
     _last_poll_host_s = -math.inf
     _lockstep_tuned = False
     _decoding_status = False
+
+    def _warn(self, line: str) -> None:
+        # Its own line, whatever the status display does: warnings must not scroll away.
+        tty = self.status is not None and getattr(self.status, "isatty", lambda: False)()
+        sys.stderr.write(("\r\x1b[K" if tty else "") + f"warning: {line}\n")
+        sys.stderr.flush()
 
     def print_status(self, final: bool = False) -> None:
         """Write the one-line status (refreshed in place on a TTY)."""

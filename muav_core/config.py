@@ -164,6 +164,11 @@ class GcsConfig:
     reinitiate_after_epochs : int
         Track loss: after this many consecutive epochs in which the gate rejected every
         measurement, the track is initiated again from the next epoch (0 = never).
+    drift_warn_s : float
+        Real time: warn while the aircraft's clocks are more than this apart [vehicle s].
+    max_stale_fraction : float
+        A run in which more than this fraction of the radar arrived after its epoch was
+        planned (stale) failed: it planned on partial data. Also the live warning's level.
     """
 
     bringup: bool = True
@@ -177,6 +182,8 @@ class GcsConfig:
     heading_min_interval_s: float = 0.0
     initiate_pos_std_m: float = 500.0
     reinitiate_after_epochs: int = 3
+    drift_warn_s: float = 0.5
+    max_stale_fraction: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -451,3 +458,5 @@ def _validate(s: Scenario) -> None:
              "gcs.initiate_pos_std_m", "must be a positive number")  # fmt: skip
     _require(0 <= g.reinitiate_after_epochs <= 10_000, "gcs.reinitiate_after_epochs",
              "must be in [0, 10000]")  # fmt: skip
+    _require(0 < g.drift_warn_s <= 3600, "gcs.drift_warn_s", "must be in (0, 3600]")
+    _require(0 <= g.max_stale_fraction <= 1, "gcs.max_stale_fraction", "must be in [0, 1]")

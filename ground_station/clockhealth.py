@@ -1,0 +1,165 @@
+"""How far apart the aircraft's clocks run, and how much radar arrives too late.
+
+In real time the ground station plans epoch ``t_k`` once every aircraft has
+reported it, or once the team's clock has passed ``t_k + grace`` (see
+:class:`~ground_station.clock.RealtimeClock`). Aircraft whose simulations run
+at different speeds (SITL instances that cannot keep the asked speed-up on a
+busy machine) drift apart; once one is more than the grace behind, its radar
+reaches the station after its epoch was planned and is rejected as stale, and
+the track degrades for want of measurements.
+
+:class:`ClockHealth` is sans-I/O like the rest of the loop: it is given each
+aircraft's reported boot time with the host time it arrived (``observe``) and
+asked, from time to time, to take a sample (``sample``). Each aircraft's clock
+is projected to the sample's host time at the team's achieved rate (vehicle
+seconds per host second: the speed-up actually reached), and the drift is the
+spread of those projections across the aircraft heard in the last window. The
+stale fraction is judged over the same window. Crossing a threshold yields one
+warning line (and one when it clears), never one per sample.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class _Clock:
+    first: tuple[float, float]  # (host_s, vehicle_s) of the first report
+    last: tuple[float, float]
+    history: collections.deque[tuple[float, float]] = field(
+        default_factory=lambda: collections.deque(maxlen=64)
+    )
+
+
+class ClockHealth:
+    """Clock drift between aircraft and the stale-radar fraction (module docstring).
+
+    Parameters
+    ----------
+    drift_warn_s : float
+        Warn when the aircraft's clocks are more than this apart [vehicle s]
+        (the realtime clock's grace: beyond it their radar goes stale).
+    stale_warn_fraction : float
+        Warn when more than this fraction of the window's radar was stale.
+    window_s : float
+        Host seconds over which rates and the stale fraction are judged.
+    period_s : float
+        Host seconds between samples.
+    """
+
+    def __init__(
+        self,
+        drift_warn_s: float = 0.5,
+        stale_warn_fraction: float = 0.05,
+        window_s: float = 5.0,
+        period_s: float = 0.5,
+    ) -> None:
+        self.drift_warn_s = drift_warn_s
+        self.stale_warn_fraction = stale_warn_fraction
+        self.window_s = window_s
+        self.period_s = period_s
+        self._clocks: dict[int, _Clock] = {}
+        self._next_sample_s = -math.inf
+        self._samples: collections.deque[tuple[float, int, int]] = collections.deque()
+        self.drifts_s: list[float] = []
+        self.max_drift_s = 0.0
+        self._drifting = False
+        self._staling = False
+        self.warnings: list[str] = []  # every warning so far, in order
+        self._unread = 0
+
+    def observe(self, sysid: int, vehicle_s: float, host_s: float) -> None:
+        """Aircraft ``sysid`` reported boot time ``vehicle_s``, received at ``host_s``."""
+        if not (math.isfinite(vehicle_s) and math.isfinite(host_s)):
+            return
+        c = self._clocks.get(sysid)
+        if c is None or vehicle_s < c.last[1] - 1.0:  # new, or rebooted: start again
+            c = self._clocks[sysid] = _Clock(first=(host_s, vehicle_s), last=(host_s, vehicle_s))
+        elif vehicle_s <= c.last[1]:
+            return  # an older or repeated time says nothing new
+        c.last = (host_s, vehicle_s)
+        h = c.history
+        if not h or host_s - h[-1][0] >= 0.1:
+            h.append((host_s, vehicle_s))
+
+    def rate(self, sysid: int) -> float:
+        """Aircraft ``sysid``'s clock rate over its recent history [vehicle s / host s]."""
+        c = self._clocks.get(sysid)
+        if c is None or len(c.history) < 2:
+            return math.nan
+        (h0, v0), (h1, v1) = c.history[0], c.history[-1]
+        return (v1 - v0) / (h1 - h0) if h1 > h0 else math.nan
+
+    def drift_s(self, host_s: float) -> float:
+        """Spread of the aircraft's clocks projected to ``host_s`` [vehicle s]."""
+        live = [c for c in self._clocks.values() if host_s - c.last[0] <= self.window_s]
+        if len(live) < 2:
+            return 0.0
+        rates = [r for s in self._clocks if math.isfinite(r := self.rate(s)) and r > 0]
+        rate = float(np.median(rates)) if rates else 1.0
+        now = [c.last[1] + rate * (host_s - c.last[0]) for c in live]
+        return max(now) - min(now)
+
+    def due(self, host_s: float) -> bool:
+        """Is a sample due at ``host_s``?"""
+        return host_s >= self._next_sample_s
+
+    def sample(self, host_s: float, stale: int, radar: int) -> None:
+        """Take a sample: ``stale`` and ``radar`` are the run's totals so far."""
+        self._next_sample_s = host_s + self.period_s
+        d = self.drift_s(host_s)
+        self.drifts_s.append(d)
+        self.max_drift_s = max(self.max_drift_s, d)
+        self._samples.append((host_s, stale, radar))
+        while self._samples and host_s - self._samples[0][0] > self.window_s:
+            self._samples.popleft()
+        if d > self.drift_warn_s and not self._drifting:
+            self._drifting = True
+            self._warn(f"aircraft clocks {d:.2f} s apart (more than {self.drift_warn_s:g} s: "
+                       "their radar arrives after its epoch; lower the speed-up)")  # fmt: skip
+        elif d <= self.drift_warn_s / 2 and self._drifting:
+            self._drifting = False
+            self._warn(f"aircraft clocks back within {d:.2f} s of each other")
+        _h0, s0, r0 = self._samples[0]
+        n_stale, n_radar = stale - s0, radar - r0
+        frac = n_stale / n_radar if n_radar >= 10 else 0.0
+        if frac > self.stale_warn_fraction and not self._staling:
+            self._staling = True
+            self._warn(f"{n_stale} of {n_radar} radar measurements in the last "
+                       f"{self.window_s:g} s arrived after their epoch was planned (stale)")
+        elif frac <= self.stale_warn_fraction / 2 and self._staling:
+            self._staling = False
+            self._warn("stale radar cleared")
+
+    def _warn(self, line: str) -> None:
+        self.warnings.append(line)
+        self._unread += 1
+
+    def new_warnings(self) -> list[str]:
+        """Warnings not yet returned by this method (for the live display)."""
+        out = self.warnings[len(self.warnings) - self._unread:] if self._unread else []
+        self._unread = 0
+        return out
+
+    def summary(self) -> dict[str, object]:
+        """For summary.json: drift figures, achieved rates, warnings."""
+        d = np.asarray(self.drifts_s)
+        return {
+            "max_drift_s": round(self.max_drift_s, 3),
+            "drift_p95_s": round(float(np.percentile(d, 95)), 3) if d.size else None,
+            "speedup_achieved": {
+                str(s): round(r, 2) for s, c in sorted(self._clocks.items())
+                if math.isfinite(r := _overall_rate(c))
+            },
+            "warnings": self.warnings[:50],
+        }
+
+
+def _overall_rate(c: _Clock) -> float:
+    (h0, v0), (h1, v1) = c.first, c.last
+    return (v1 - v0) / (h1 - h0) if h1 - h0 > 1.0 else math.nan
