@@ -19,14 +19,12 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
-import numpy as np
-
-from ground_station.bringup import ParamReader
+from ground_station.bringup import REACH_PARAMS, ParamReader
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.planners import TurnLimit
 from muav_core.report import StepRecord
-from muav_core.simulate import DEFAULT_ROLL_LIMIT_DEG, scenario_turn_limits
+from muav_core.simulate import DEFAULT_ROLL_LIMIT_DEG, reach_summary, scenario_turn_limits
 
 # ArduPlane custom modes (HEARTBEAT.custom_mode), as NOTES.md records them.
 PLANE_MODE_MANUAL = 0
@@ -352,36 +350,24 @@ class Reach:
         return out
 
     def summary(self, records: Sequence[StepRecord]) -> dict[str, dict[str, Any]]:
-        """What the planner used per aircraft: speed, turn rate, where they came from.
+        """What the planner used per aircraft (:func:`muav_core.simulate.reach_summary`).
 
-        ``speed_mps`` is the median speed the aircraft's measurements gave the
-        planner, ``max_turn_rate_dps`` the turn limit at that speed (None:
-        unlimited), ``params`` what it answered and ``note`` says when it did not.
+        Adds ``params`` (what the aircraft answered) and, when some parameter went
+        unanswered, a ``note`` saying what the planner used instead.
         """
-        limits = self.turn_limits()
-        speeds: dict[int, list[float]] = {}
+        sources = {s: self.source(s) for s in self.readers}
         for r in records:
-            for rid, v in zip(r.receiver_ids, r.uav_airspeed_mps, strict=True):
-                speeds.setdefault(rid, []).append(float(v))
-        out: dict[str, dict[str, Any]] = {}
-        for sysid in sorted(set(speeds) | set(self.readers)):
-            v = float(np.median(speeds[sysid])) if sysid in speeds else None
-            lim = limits.get(sysid)
-            rate = None
-            if lim is not None and v is not None and math.isfinite(lim.rate_rad_s(v)):
-                rate = math.degrees(lim.rate_rad_s(v))
-            rd = self.readers.get(sysid)
-            entry: dict[str, Any] = {
-                "speed_mps": v,
-                "max_turn_rate_dps": rate,
-                "source": self.source(sysid),
-                "params": dict(rd.values) if rd is not None else {},
-            }
-            if rd is not None and not rd.done:
-                missing = ", ".join(n for n in rd.names if n not in rd.values)
+            for rid in r.receiver_ids:
+                sources.setdefault(rid, self.source(rid))
+        out = reach_summary(self.scenario, self.turn_limits(), records, sources)
+        for sysid, entry in out.items():
+            rd = self.readers.get(int(sysid))
+            entry["params"] = dict(rd.values) if rd is not None else {}
+            if rd is None or not rd.done:
+                missing = ", ".join(n for n in REACH_PARAMS if rd is None or n not in rd.values)
+                tries = 0 if rd is None else rd.sent
                 entry["note"] = (
-                    f"no PARAM_VALUE for {missing} after {rd.sent} request(s): speed from "
+                    f"no PARAM_VALUE for {missing} after {tries} request(s): speed from "
                     "telemetry, turn limit from the scenario"
                 )
-            out[str(sysid)] = entry
         return out

@@ -46,7 +46,10 @@ def run_simulate(args: argparse.Namespace) -> int:
         print(f"muav simulate: {exc}", file=sys.stderr)
         return 2
     wall = time.perf_counter() - t0
-    meta = {"planner": args.planner, "cost": args.cost, "seed": seed, "wall_s": wall}
+    meta: dict[str, Any] = {"planner": args.planner, "cost": args.cost, "seed": seed,
+                            "wall_s": wall}  # fmt: skip
+    limits = simulate.scenario_turn_limits(scenario)
+    meta["reach"] = simulate.reach_summary(scenario, limits, records, {})
     summary = write_run(args.out, scenario, meta, records, figures=not args.no_figures)
     print(json.dumps(summary, indent=2))
     print(f"outputs in {args.out}/ (summary.json, steps.csv, trajectories.png, criterion.png)")

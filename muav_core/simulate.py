@@ -21,6 +21,7 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -81,6 +82,39 @@ def scenario_turn_limits(scenario: Scenario) -> dict[int, TurnLimit]:
         if getattr(v, "turn_model", "first-order") == BANK_LIMITED:
             roll = float(getattr(v, "roll_limit_deg", DEFAULT_ROLL_LIMIT_DEG))
             out[i + 1] = TurnLimit(scenario.fleet.heading_accel_mps2, roll)
+    return out
+
+
+def reach_summary(
+    scenario: Scenario,
+    limits: Mapping[int, TurnLimit],
+    records: Sequence[StepRecord],
+    source: Mapping[int, str],
+) -> dict[str, dict[str, Any]]:
+    """What the planner used per aircraft, for summary.json (by sysid).
+
+    ``speed_mps``: the median speed the aircraft's measurements gave the planner;
+    ``max_turn_rate_dps``: its turn limit at that speed, with ``planner.max_turn_deg``
+    (per ``dt_s``) on top, None when unlimited; ``source``: where they came from
+    (``"scenario"``, ``"params"``, ``"telemetry"``).
+    """
+    speeds: dict[int, list[float]] = {}
+    for r in records:
+        for rid, v in zip(r.receiver_ids, r.uav_airspeed_mps, strict=True):
+            speeds.setdefault(rid, []).append(float(v))
+    cap = scenario.planner.max_turn_deg
+    out: dict[str, dict[str, Any]] = {}
+    for sysid in sorted(set(speeds) | set(source)):
+        v = float(np.median(speeds[sysid])) if sysid in speeds else None
+        rate = math.inf if cap is None else cap / scenario.dt_s
+        lim = limits.get(sysid)
+        if lim is not None and v is not None:
+            rate = min(rate, math.degrees(lim.rate_rad_s(v)))
+        out[str(sysid)] = {
+            "speed_mps": v,
+            "max_turn_rate_dps": rate if math.isfinite(rate) else None,
+            "source": source.get(sysid, "scenario"),
+        }
     return out
 
 
