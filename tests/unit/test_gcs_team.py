@@ -121,3 +121,50 @@ def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
         assert reach.turn_limits()[2].roll_limit_deg == 30.0
     else:
         assert 2 not in reach.turn_limits()
+
+
+def test_station_plans_an_armed_aircraft_within_the_reach_its_parameters_give() -> None:
+    import math
+
+    from gcs_helpers import Wire, radar_msg
+
+    from ground_station.loop import GroundStation, StationConfig
+    from muav_core import world
+    from muav_core.config import paper_scenario
+    from muav_core.geometry import wrap_pi_scalar
+    from muav_core.mavlink import translate as tr
+
+    sc = paper_scenario()
+    wire = Wire()
+    st = GroundStation(sc, StationConfig())
+    hb = tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)
+    asked: dict[int, list[str]] = {}
+    for sysid in (1, 2):  # first heard armed: no bring-up, but its parameters are asked for
+        out = st.receive(wire.from_(sysid, hb), None, 0.0)
+        reads = [o for o in out if o.msg.get_type() == "PARAM_REQUEST_READ" and o.sysid == sysid]
+        asked[sysid] = [tr.param_name(o.msg) for o in reads]
+    assert asked == {1: ["AIRSPEED_CRUISE", "ROLL_LIMIT_DEG"],
+                     2: ["AIRSPEED_CRUISE", "ROLL_LIMIT_DEG"]}  # fmt: skip
+    for name, value in (("AIRSPEED_CRUISE", 22.0), ("ROLL_LIMIT_DEG", 65.0)):
+        st.receive(wire.from_(1, tr.param_value_msg(name, value)), None, 0.1)
+    # Both fly 25 m/s, away from where the paper's first plan turns them.
+    truth = world.make_truth(sc, 0)
+    heading = {1: math.pi, 2: 0.0}
+    pos = {1: (1500.0, 50.0), 2: (-2000.0, -2000.0)}
+    out = []
+    for sysid in (1, 2):
+        vn, ve = 25.0 * math.cos(heading[sysid]), 25.0 * math.sin(heading[sysid])
+        out += st.receive(wire.from_(sysid, radar_msg(sc, sysid, 0, *pos[sysid], vn, ve,
+                                                      truth=truth)), None, 0.2)  # fmt: skip
+    cmds = {o.sysid: tr.decode_heading_rad(float(o.msg.param2)) for o in out
+            if o.msg.get_type() == "COMMAND_LONG"
+            and o.msg.command == tr.CMD_GUIDED_CHANGE_HEADING}  # fmt: skip
+    assert set(cmds) == {1, 2}
+    reach_1 = 10.0 / 25.0  # p3 / V per 1 s step (g tan 65 deg = 21 m/s^2 does not bind)
+    assert abs(wrap_pi_scalar(cmds[1] - heading[1])) <= reach_1 + 1e-6
+    # Aircraft 2 never answered: a first-order scenario aircraft, planned without a limit.
+    assert abs(wrap_pi_scalar(cmds[2] - heading[2])) > reach_1
+    summary = st.reach.summary(st.records)
+    assert summary["1"]["source"] == "params"
+    assert summary["1"]["max_turn_rate_dps"] == pytest.approx(math.degrees(reach_1))
+    assert summary["2"]["source"] == "telemetry" and summary["2"]["max_turn_rate_dps"] is None
