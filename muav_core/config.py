@@ -16,6 +16,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from muav_core import vehicle as _vehicle
+
 SPEED_OF_LIGHT_MPS = 299_792_458.0
 
 PROCESS_NOISE_MODELS = ("paper", "wna")
@@ -91,7 +93,14 @@ class Wind:
 
 @dataclass(frozen=True)
 class VehicleInit:
-    """Initial state of one aircraft and its autopilot constant (eq. 3)."""
+    """Initial state of one aircraft and how it turns (``muav_core.vehicle``).
+
+    ``turn_model = "first-order"`` is the paper's eq. 3 (``alpha_psi``);
+    ``"bank-limited"`` is ArduPlane's GUIDED heading hold: turn rate
+    ``clamp(k err, +-eta min(p3, g tan(roll_limit)) / V)`` reached through a
+    first-order roll-in of ``roll_tau_s`` (p3 = ``fleet.heading_accel_mps2``). Its
+    defaults are fitted to ArduPlane SITL.
+    """
 
     north_m: float
     east_m: float
@@ -99,6 +108,11 @@ class VehicleInit:
     speed_mps: float = 10.0
     alpha_psi: float = 1.0
     alt_m: float = 100.0  # height above the base, held by the autopilot
+    turn_model: str = "first-order"
+    roll_limit_deg: float = 65.0  # ArduPlane ROLL_LIMIT_DEG (SITL's plane.parm)
+    roll_tau_s: float = _vehicle.BANK_ROLL_TAU_S
+    heading_gain_per_s: float = _vehicle.BANK_HEADING_GAIN_PER_S
+    turn_efficiency: float = _vehicle.BANK_TURN_EFFICIENCY
 
 
 @dataclass(frozen=True)
@@ -409,6 +423,13 @@ def _validate(s: Scenario) -> None:
         _require(_finite(v.north_m, v.east_m, v.heading_deg), k, "values must be finite")
         _require(v.speed_mps > 0, f"{k}.speed_mps", "must be positive")
         _require(v.alpha_psi > 0, f"{k}.alpha_psi", "must be positive")
+        _require(v.turn_model in _vehicle.TURN_MODELS, f"{k}.turn_model",
+                 f"must be one of {', '.join(_vehicle.TURN_MODELS)}")  # fmt: skip
+        _require(0 < v.roll_limit_deg < 90, f"{k}.roll_limit_deg", "must be in (0, 90)")
+        _require(0 <= v.roll_tau_s <= 10, f"{k}.roll_tau_s", "must be in [0, 10]")
+        _require(0 < v.heading_gain_per_s <= 100, f"{k}.heading_gain_per_s",
+                 "must be in (0, 100]")  # fmt: skip
+        _require(0 < v.turn_efficiency <= 1, f"{k}.turn_efficiency", "must be in (0, 1]")
     _require(len(s.vehicles) <= 250, "vehicle", "at most 250 aircraft (MAVLink system ids)")
     p = s.planner
     _require(0 < p.grid_step_deg <= 90, "planner.grid_step_deg", "must be in (0, 90]")

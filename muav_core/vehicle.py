@@ -1,4 +1,4 @@
-r"""The first-order heading autopilot of paper eq. (3), with wind.
+r"""The aircraft's heading response: paper eq. (3), and ArduPlane's bank-limited turn.
 
 .. math::
 
@@ -16,18 +16,58 @@ measurement noise).
 Both hosts of an aircraft (the in-process simulation and the emulated MAVLink
 vehicle) call :func:`advance`, so the two agree bit for bit for the same calls,
 whatever that integration error.
+
+Bank-limited turn (``turn_model = "bank-limited"``)
+----------------------------------------------------
+ArduPlane holds a GUIDED heading by banking: the bank demand grows with the
+heading error up to ``atan(a / g)``, ``a = min(p3, g tan(ROLL_LIMIT_DEG))`` (p3
+of MAV_CMD_GUIDED_CHANGE_HEADING), and the roll controller takes a moment to
+reach it. Written as turn rate ``r``:
+
+.. math::
+
+    r_c = \mathrm{clamp}(k\, \mathrm{wrap}(\psi^c - \psi), \pm r_{max}), \qquad
+    \dot r = (r_c - r) / \tau, \qquad \dot\psi = r, \qquad
+    r_{max} = \eta\, a / V
+
+so a large heading change is a turn at the constant rate ``r_max`` once the bank
+is established (a reversal takes ``pi / r_max``, about 12 s), not an exponential
+approach. ``eta`` is the fraction of the coordinated-turn rate ``a / V`` the
+aircraft achieves: ArduPlane SITL turns at about 0.7 of ``g tan(bank) / V``
+(``docs/emulation.md``). The defaults of :class:`TurnModel` are fitted to a
+recorded SITL flight; :func:`advance_model` integrates it with classical RK4 on
+sub-steps of at most :data:`BANK_MAX_STEP_S` and carries ``r`` in
+:class:`TurnState`. The model is autonomous (no clock), so equal calls give
+equal results on every host.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as _np
 
 from muav_core.geometry import wrap_pi_scalar
 from muav_core.types import VehicleState
 
+if TYPE_CHECKING:  # config imports this module's constants
+    from muav_core.config import VehicleInit
+
 DEFAULT_MAX_STEP_S = 0.1
+GRAVITY_MPS2 = 9.80665
+TURN_MODELS = ("first-order", "bank-limited")
+BANK_MAX_STEP_S = 0.05
+"""Largest RK4 sub-step of the bank-limited model [s] (ArduPlane's control loop: 50 Hz)."""
+
+# Fitted to ArduPlane SITL heading steps at 1500 m AMSL (python -m sim_vehicles.calibrate fit).
+BANK_HEADING_GAIN_PER_S = 0.27
+"""k: commanded turn rate per radian of heading error [1/s]."""
+BANK_ROLL_TAU_S = 0.45
+"""tau: time constant of the roll-in (turn rate toward its command) [s]."""
+BANK_TURN_EFFICIENCY = 0.75
+"""eta: achieved fraction of the coordinated-turn rate a / V."""
 
 
 def heading_after(heading_rad: float, cmd_rad: float, alpha_psi: float, t_s: float) -> float:
@@ -113,3 +153,206 @@ def command_on_wire(cmd_rad: float) -> float:
     if deg32 >= 360.0:  # float32 rounding can land on 360 exactly
         deg32 = 0.0
     return wrap_pi_scalar(math.radians(deg32))
+
+
+# ----------------------------------------------------------------------------- bank-limited turn
+
+
+def max_turn_rate_rad_s(
+    speed_mps: float,
+    lateral_accel_mps2: float,
+    roll_limit_deg: float,
+    efficiency: float = BANK_TURN_EFFICIENCY,
+) -> float:
+    """Steady turn rate of a bank-limited turn [rad/s], ``eta min(a, g tan(roll_limit)) / V``.
+
+    Parameters
+    ----------
+    speed_mps : float
+        True airspeed V [m/s] (the ground speed in still air), > 0.
+    lateral_accel_mps2 : float
+        Lateral acceleration limit a [m/s^2], param3 of MAV_CMD_GUIDED_CHANGE_HEADING.
+    roll_limit_deg : float
+        The autopilot's bank limit (ArduPlane ROLL_LIMIT_DEG) [deg], in (0, 90).
+    efficiency : float
+        Fraction eta of the coordinated-turn rate the aircraft achieves; the default
+        is the one measured on ArduPlane SITL (1.0: an ideal coordinated turn).
+    """
+    accel = min(lateral_accel_mps2, GRAVITY_MPS2 * math.tan(math.radians(roll_limit_deg)))
+    return efficiency * accel / speed_mps
+
+
+@dataclass(frozen=True)
+class TurnState(VehicleState):
+    """A :class:`VehicleState` that also carries the turn rate of the bank-limited model.
+
+    Attributes
+    ----------
+    turn_rate_rad_s : float
+        Heading rate r [rad/s] (positive turning right); a plain VehicleState has 0.
+    """
+
+    turn_rate_rad_s: float = 0.0
+
+
+def turn_rate_of(state: VehicleState) -> float:
+    """The turn rate a state carries [rad/s] (0 for a plain :class:`VehicleState`)."""
+    return state.turn_rate_rad_s if isinstance(state, TurnState) else 0.0
+
+
+@dataclass(frozen=True)
+class TurnModel:
+    """How an aircraft turns toward its heading command.
+
+    Attributes
+    ----------
+    kind : str
+        ``"first-order"`` (eq. 3, ``alpha_psi``) or ``"bank-limited"`` (module docstring).
+    alpha_psi : float
+        Eq. 3's constant [1/s] (first-order only).
+    lateral_accel_mps2 : float
+        a: the lateral acceleration limit of the heading hold (param3) [m/s^2].
+    roll_limit_deg : float
+        The bank limit [deg]; the turn's acceleration is at most g tan of it.
+    heading_gain_per_s : float
+        k [1/s].
+    roll_tau_s : float
+        tau [s], >= 0 (0: the turn rate follows its command at once).
+    turn_efficiency : float
+        eta, in (0, 1].
+    """
+
+    kind: str = "first-order"
+    alpha_psi: float = 1.0
+    lateral_accel_mps2: float = 10.0
+    roll_limit_deg: float = 65.0
+    heading_gain_per_s: float = BANK_HEADING_GAIN_PER_S
+    roll_tau_s: float = BANK_ROLL_TAU_S
+    turn_efficiency: float = BANK_TURN_EFFICIENCY
+
+    def max_rate_rad_s(self, speed_mps: float) -> float:
+        """r_max at true airspeed ``speed_mps`` [rad/s]."""
+        return max_turn_rate_rad_s(speed_mps, self.lateral_accel_mps2, self.roll_limit_deg,
+                                   self.turn_efficiency)  # fmt: skip
+
+    def bank_rad(self, state: VehicleState) -> float:
+        """Bank angle of the turn ``state`` is in [rad] (``tan(bank) = V r / (eta g)``)."""
+        if self.kind != "bank-limited":
+            return 0.0
+        lateral = state.airspeed_mps * turn_rate_of(state) / self.turn_efficiency
+        return math.atan(lateral / GRAVITY_MPS2)
+
+
+def turn_model_for(init: VehicleInit, lateral_accel_mps2: float) -> TurnModel:
+    """The :class:`TurnModel` of a ``[[vehicle]]`` commanded with p3 = ``lateral_accel_mps2``."""
+    return TurnModel(
+        kind=init.turn_model,
+        alpha_psi=init.alpha_psi,
+        lateral_accel_mps2=lateral_accel_mps2,
+        roll_limit_deg=init.roll_limit_deg,
+        heading_gain_per_s=init.heading_gain_per_s,
+        roll_tau_s=init.roll_tau_s,
+        turn_efficiency=init.turn_efficiency,
+    )
+
+
+def advance_bank_limited(
+    state: VehicleState,
+    cmd_rad: float,
+    model: TurnModel,
+    duration_s: float,
+    wind_n_mps: float = 0.0,
+    wind_e_mps: float = 0.0,
+    max_step_s: float = BANK_MAX_STEP_S,
+) -> TurnState:
+    """Advance one aircraft by ``duration_s`` with the command held (bank-limited turn).
+
+    Parameters are those of :func:`advance` with ``model`` in place of ``alpha_psi``;
+    the result carries the turn rate at the end.
+    """
+    r = turn_rate_of(state)
+    if duration_s <= 0.0:
+        return TurnState(state.north_m, state.east_m, state.heading_rad, state.airspeed_mps, r)
+    V = state.airspeed_mps
+    k = model.heading_gain_per_s
+    tau = model.roll_tau_s
+    r_max = model.max_rate_rad_s(V) if V > 0.0 else 0.0
+    n_sub = max(1, math.ceil(duration_s / max_step_s - 1e-9))
+    h = duration_s / n_sub
+
+    def rate_cmd(psi: float) -> float:
+        return min(max(k * wrap_pi_scalar(cmd_rad - psi), -r_max), r_max)
+
+    n, e, psi = state.north_m, state.east_m, state.heading_rad
+    cos, sin = math.cos, math.sin
+    if tau <= 0.0:  # no roll-in: the rate is its command (psi' = clamp(k err))
+        for _ in range(n_sub):
+            k1 = rate_cmd(psi)
+            k2 = rate_cmd(psi + 0.5 * h * k1)
+            k3 = rate_cmd(psi + 0.5 * h * k2)
+            k4 = rate_cmd(psi + h * k3)
+            p2, p3, p4 = psi + 0.5 * h * k1, psi + 0.5 * h * k2, psi + h * k3
+            n += h / 6.0 * V * (cos(psi) + 2 * cos(p2) + 2 * cos(p3) + cos(p4))
+            e += h / 6.0 * V * (sin(psi) + 2 * sin(p2) + 2 * sin(p3) + sin(p4))
+            psi += h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        r = rate_cmd(psi)
+    else:
+        inv_tau = 1.0 / tau
+        for _ in range(n_sub):
+            # y = (psi, r): psi' = r, r' = (r_c(psi) - r) / tau; n' = V cos psi, e' = V sin psi.
+            a1 = r
+            b1 = (rate_cmd(psi) - r) * inv_tau
+            p2, r2 = psi + 0.5 * h * a1, r + 0.5 * h * b1
+            b2 = (rate_cmd(p2) - r2) * inv_tau
+            p3, r3 = psi + 0.5 * h * r2, r + 0.5 * h * b2
+            b3 = (rate_cmd(p3) - r3) * inv_tau
+            p4, r4 = psi + h * r3, r + h * b3
+            b4 = (rate_cmd(p4) - r4) * inv_tau
+            n += h / 6.0 * V * (cos(psi) + 2 * cos(p2) + 2 * cos(p3) + cos(p4))
+            e += h / 6.0 * V * (sin(psi) + 2 * sin(p2) + 2 * sin(p3) + sin(p4))
+            psi += h / 6.0 * (a1 + 2 * r2 + 2 * r3 + r4)
+            r += h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
+    return TurnState(
+        north_m=n + wind_n_mps * duration_s,
+        east_m=e + wind_e_mps * duration_s,
+        heading_rad=wrap_pi_scalar(psi),
+        airspeed_mps=V,
+        turn_rate_rad_s=r,
+    )
+
+
+def advance_model(
+    state: VehicleState,
+    cmd_rad: float,
+    model: TurnModel,
+    duration_s: float,
+    wind_n_mps: float = 0.0,
+    wind_e_mps: float = 0.0,
+) -> VehicleState:
+    """Advance with ``model``: :func:`advance` (eq. 3, bit for bit) or the bank-limited turn."""
+    if model.kind == "bank-limited":
+        return advance_bank_limited(state, cmd_rad, model, duration_s, wind_n_mps, wind_e_mps)
+    return advance(state, cmd_rad, model.alpha_psi, duration_s, wind_n_mps, wind_e_mps)
+
+
+def turn_rate_now(state: VehicleState, cmd_rad: float, model: TurnModel) -> float:
+    """Heading rate at ``state`` under ``cmd_rad`` [rad/s] (what ATTITUDE reports)."""
+    if model.kind == "bank-limited":
+        return turn_rate_of(state)
+    return model.alpha_psi * wrap_pi_scalar(cmd_rad - state.heading_rad)
+
+
+def isa_density_ratio(alt_amsl_m: float) -> float:
+    """ISA troposphere density over sea-level density at ``alt_amsl_m`` (sigma)."""
+    t_ratio = 1.0 - 0.0065 * alt_amsl_m / 288.15
+    return float(t_ratio**4.255876)
+
+
+def sitl_ground_speed_mps(airspeed_cruise_mps: float, alt_amsl_m: float) -> float:
+    """Still-air ground speed of ArduPlane SITL flying ``AIRSPEED_CRUISE`` at ``alt_amsl_m``.
+
+    AIRSPEED_CRUISE is an equivalent airspeed (EAS): a real aircraft flies the true
+    airspeed ``EAS / sqrt(sigma)`` (23.7 m/s for 22 m/s at 1500 m). SITL flies
+    ``EAS / sigma`` (25.5 m/s): measured, docs/emulation.md.
+    """
+    return airspeed_cruise_mps / isa_density_ratio(alt_amsl_m)
