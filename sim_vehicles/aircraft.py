@@ -7,7 +7,8 @@ Dynamics (fixed design, shared with ``muav simulate``)
 ------------------------------------------------------
 At the radar epoch ``t_k = k dt`` the state is ``S_k``. The command in force
 over ``[t_k, t_k + dt]`` is held as a list of *segments* ``(offset_s, cmd_rad)``
-from ``t_k``; ``S_{k+1}`` is :func:`muav_core.vehicle.advance` through them. In
+from ``t_k``; ``S_{k+1}`` is :func:`muav_core.vehicle.advance_model` through them
+(eq. 3's :func:`~muav_core.vehicle.advance`, or the bank-limited turn). In
 GUIDED with a heading hold and lockstep there is exactly one segment, so
 ``S_{k+1} = advance(S_k, cmd_k, alpha, dt, wind)``: one call of length ``dt``,
 bit for bit what the in-process simulation computes. Telemetry between epochs is
@@ -29,8 +30,10 @@ ArduPlane semantics (NOTES.md)
 * ``MAV_CMD_GUIDED_CHANGE_HEADING`` (COMMAND_LONG or COMMAND_INT): FAILED outside
   GUIDED; DENIED for param2 outside [0, 360) or non-finite, or param1 not 0/1/2;
   ACCEPTED otherwise. param1 = 0 (course over ground) is turned into a heading
-  through the wind triangle; 2 cancels the hold (the plane circles). param3 is
-  validated and recorded; the turn itself follows eq. 3 (``alpha_psi``).
+  through the wind triangle; 2 cancels the hold (the plane circles). The turn
+  follows the vehicle's ``turn_model``: eq. 3 (``alpha_psi``), or the bank-limited
+  turn whose lateral acceleration limit is param3
+  (:func:`muav_core.vehicle.advance_model`).
 * Mode changes (SET_MODE, MAV_CMD_DO_SET_MODE): MANUAL, CIRCLE, RTL, LOITER,
   GUIDED accepted; TAKEOFF FAILED (airborne profile); any other FAILED. Any
   mode change drops the heading hold; entering GUIDED circles where it entered.
@@ -58,7 +61,7 @@ ArduPlane semantics (NOTES.md)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from muav_core import vehicle
@@ -166,6 +169,7 @@ class Aircraft:
         self.sysid = sysid
         self.init = init
         self.alpha_psi = init.alpha_psi
+        self.turn_model = vehicle.turn_model_for(init, scenario.fleet.heading_accel_mps2)
         self.alt_m = init.alt_m
         self.dt_s = scenario.dt_s
         self.wind_n_mps = scenario.wind.vn_mps
@@ -256,14 +260,14 @@ class Aircraft:
         wn, we = self.wind_n_mps, self.wind_e_mps
         if len(segs) == 1:
             dur = self.dt_s if full_step else offset_s
-            return vehicle.advance(S, segs[0][1], self.alpha_psi, dur, wn, we)
+            return vehicle.advance_model(S, segs[0][1], self.turn_model, dur, wn, we)
         end_all = self.dt_s if full_step else offset_s
         for i, (start, cmd) in enumerate(segs):
             if start >= end_all:
                 break
             end = segs[i + 1][0] if i + 1 < len(segs) else end_all
             end = min(end, end_all)
-            S = vehicle.advance(S, cmd, self.alpha_psi, end - start, wn, we)
+            S = vehicle.advance_model(S, cmd, self.turn_model, end - start, wn, we)
         return S
 
     def _command_at(self, offset_s: float) -> float:
@@ -488,6 +492,11 @@ class Aircraft:
             self.log.append(f"heading command denied: {req.reason}")
             return req.result
         self.heading_accel_mps2 = req.accel_mps2
+        if req.accel_mps2 != self.turn_model.lateral_accel_mps2:
+            # The whole current step is flown with the new limit (the ground station
+            # sends one p3 throughout, so this happens at most once).
+            self.turn_model = replace(self.turn_model, lateral_accel_mps2=req.accel_mps2)
+            self._memo_t_s = math.nan
         if req.heading_type == tr.HEADING_TYPE_DEFAULT:
             st = self.state_at(t_s)
             self.guided_heading_rad = None
@@ -586,9 +595,12 @@ class Aircraft:
             return tr.global_position_msg(t_s, st.north_m, st.east_m, -self.alt_m, vn, ve, 0.0,
                                           self.origin)  # fmt: skip
         cmd = self._command_at(t_s - self.epoch_t_s)
-        yaw_rate = self.alpha_psi * wrap_pi_scalar(cmd - st.heading_rad)
+        yaw_rate = vehicle.turn_rate_now(st, cmd, self.turn_model)
         if msg_id == MSG_ATTITUDE:
-            roll = math.atan(st.airspeed_mps * yaw_rate / GRAVITY_MPS2)
+            if self.turn_model.kind == "bank-limited":
+                roll = self.turn_model.bank_rad(st)
+            else:
+                roll = math.atan(st.airspeed_mps * yaw_rate / GRAVITY_MPS2)
             return tr.attitude_msg(t_s, roll, 0.0, st.heading_rad, yaw_rate)
         if msg_id == MSG_VFR_HUD:
             vn, ve = vehicle.ground_velocity(st, self.wind_n_mps, self.wind_e_mps)

@@ -52,7 +52,7 @@ Commands
   is) at its altitude for ever; past the last item, or with no items beyond home,
   "Mission complete, changing mode to RTL".
 * TAKEOFF, armed: at the next radar epoch the aircraft starts its take-off run at
-  its scenario airspeed along its heading and climbs at
+  AIRSPEED_CRUISE (see Flight) along its heading and climbs at
   :data:`TAKEOFF_CLIMB_MPS` (40 m in 7 s, as measured) to ``TKOFF_ALT``
   (parameter, default 50 m); then "Takeoff complete" and it circles there,
   still in TAKEOFF.
@@ -61,9 +61,25 @@ Commands
   DENIED for bad p1/p2). ``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (43001, z = height
   above home, p3 = climb rate, 0 = default): FAILED outside GUIDED, DENIED for
   z = 0 or -1 or non-finite.
-* PARAM_SET / PARAM_REQUEST_READ for ``TKOFF_ALT``, ``FS_GCS_ENABL``,
-  ``FS_LONG_TIMEOUT``, ``FS_LONG_ACTN``, ``MAV_GCS_SYSID`` answer PARAM_VALUE;
-  unknown names get no answer.
+* Parameters (:data:`PARAM_TYPES`): PARAM_REQUEST_READ by name answers
+  PARAM_VALUE with ``param_index`` 65535, by index with that index (the names in
+  sorted order); PARAM_REQUEST_LIST sends them all; PARAM_SET changes one and
+  echoes it. ``param_count`` is the number emulated. Integer parameters
+  (ArduPlane's INT8/INT16) keep the integer part of what is set, as SITL did
+  (TKOFF_ALT 100.6 reads back 100). Unknown names and indices get no answer.
+
+Flight (calibrated against ArduPlane SITL, ``docs/emulation.md``)
+-----------------------------------------------------------------
+* Whatever the scenario's ``turn_model`` says, it turns with the bank-limited
+  model (:func:`muav_core.vehicle.advance_bank_limited`) at the calibrated
+  constants, lateral acceleration p3 of the heading command and bank limit
+  ``ROLL_LIMIT_DEG`` (65).
+* It flies ``AIRSPEED_CRUISE`` (22, kept within AIRSPEED_MIN..MAX) as SITL does:
+  ArduPlane holds it as an equivalent airspeed and SITL flies it at
+  ``EAS / sigma`` over the ground in still air (ISA density ratio sigma at its
+  altitude: 25.5 m/s at 1500 m AMSL), not at the scenario's ``speed_mps``.
+  VFR_HUD reports the 22 m/s airspeed and the ground speed, as SITL does. A
+  changed AIRSPEED_CRUISE, and the altitude, take effect at the next radar epoch.
 
 GCS failsafe (FS_* semantics)
 -----------------------------
@@ -111,6 +127,22 @@ MISSION_RESEND_S = 1.0
 """An upload's item request is re-sent after this long without the item (vehicle s)."""
 MISSION_UPLOAD_TIMEOUT_S = 8.0
 """An upload without an item for this long is cancelled (MAV_MISSION_OPERATION_CANCELLED)."""
+AIRSPEED_CRUISE_MPS = 22.0
+"""ArduPlane SITL's AIRSPEED_CRUISE (plane.parm), an equivalent airspeed."""
+ROLL_LIMIT_DEG = 65.0
+"""ArduPlane SITL's ROLL_LIMIT_DEG (plane.parm)."""
+PARAM_TYPES: dict[str, int] = {
+    "AIRSPEED_CRUISE": tr.PARAM_TYPE_REAL32,
+    "AIRSPEED_MAX": tr.PARAM_TYPE_INT16,
+    "AIRSPEED_MIN": tr.PARAM_TYPE_INT16,
+    "FS_GCS_ENABL": tr.PARAM_TYPE_INT8,
+    "FS_LONG_ACTN": tr.PARAM_TYPE_INT8,
+    "FS_LONG_TIMEOUT": tr.PARAM_TYPE_REAL32,
+    "MAV_GCS_SYSID": tr.PARAM_TYPE_INT16,
+    "ROLL_LIMIT_DEG": tr.PARAM_TYPE_REAL32,
+    "TKOFF_ALT": tr.PARAM_TYPE_INT16,
+}
+"""The emulated parameters and their MAV_PARAM_TYPE, as ArduPlane SITL reports them."""
 
 _MODES = (
     tr.PlaneMode.MANUAL,
@@ -163,7 +195,12 @@ class ArduPlaneAircraft(base.Aircraft):
                 "carries no radar, so no lockstep step would ever be released"
             )
         super().__init__(sysid, init, scenario, lockstep, unix_epoch_usec)
-        self.cruise_speed_mps = init.speed_mps
+        # Like SITL, it flies its own airframe whatever the scenario says (module docstring).
+        self.turn_model = vehicle.TurnModel(
+            kind="bank-limited",
+            lateral_accel_mps2=scenario.fleet.heading_accel_mps2,
+            roll_limit_deg=ROLL_LIMIT_DEG,
+        )
         h0 = self._S.heading_rad
         self._S = VehicleState(init.north_m, init.east_m, h0, 0.0)
         self._segments = [(0.0, h0)]
@@ -180,12 +217,17 @@ class ArduPlaneAircraft(base.Aircraft):
         self._revert_at_s: float | None = None
         self._outbox: list[Message] = []
         self.params: dict[str, float] = {
+            "AIRSPEED_CRUISE": AIRSPEED_CRUISE_MPS,
+            "AIRSPEED_MAX": 30.0,
+            "AIRSPEED_MIN": 10.0,
+            "ROLL_LIMIT_DEG": ROLL_LIMIT_DEG,
             "TKOFF_ALT": TKOFF_ALT_DEFAULT_M,
             "FS_GCS_ENABL": 0.0,
             "FS_LONG_TIMEOUT": scenario.fleet.gcs_timeout_s,
             "FS_LONG_ACTN": 0.0,
             "MAV_GCS_SYSID": float(tr.GCS_SYSID),
         }
+        self._param_names = sorted(self.params)  # index order
         for s in self.streams.values():
             s.default_interval_s = DEFAULT_STREAM_INTERVAL_S
             s.interval_s = DEFAULT_STREAM_INTERVAL_S
@@ -202,6 +244,13 @@ class ArduPlaneAircraft(base.Aircraft):
     def _invalidate(self) -> None:
         """Forget any cached ``state_at`` (the chain or the ground/air state changed)."""
         self._memo_t_s = math.nan
+
+    @property
+    def cruise_speed_mps(self) -> float:
+        """Still-air ground speed of AIRSPEED_CRUISE at the current altitude (SITL's)."""
+        p = self.params
+        eas = min(max(p["AIRSPEED_CRUISE"], p["AIRSPEED_MIN"]), p["AIRSPEED_MAX"])
+        return vehicle.sitl_ground_speed_mps(eas, self.origin[2] + self.alt_m)
 
     # ------------------------------------------------------------------ height
 
@@ -228,6 +277,9 @@ class ArduPlaneAircraft(base.Aircraft):
         super().begin_epoch(k)
         t = self.epoch_t_s
         self.alt_m = self.height_at(t)
+        if self.airborne and self._S.airspeed_mps != self.cruise_speed_mps:
+            self._S = replace(self._S, airspeed_mps=self.cruise_speed_mps)
+            self._invalidate()
         target_m = self._takeoff_target_m()
         if not self.airborne and self.armed and target_m is not None:
             self.airborne = True
@@ -389,22 +441,11 @@ class ArduPlaneAircraft(base.Aircraft):
             if int(msg.get_srcSystem()) == int(self.params["MAV_GCS_SYSID"]):
                 return self._gcs_alive(t_s)
             return []
-        if typ in ("PARAM_SET", "PARAM_REQUEST_READ"):
+        if typ in ("PARAM_SET", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST"):
             if msg.target_system != self.sysid:
                 self.counters["other_target"] += 1
                 return []
-            name = tr.param_name(msg)
-            if name not in self.params:
-                return []  # ArduPilot stays silent about parameters it does not have
-            if typ == "PARAM_SET":
-                value = float(msg.param_value)
-                if not math.isfinite(value):
-                    self.counters["non_finite"] += 1
-                    return []
-                self.params[name] = value
-                self.log.append(f"param {name} = {value:g}")
-            index = sorted(self.params).index(name)
-            return [tr.param_value_msg(name, self.params[name], index, len(self.params))]
+            return self._param(msg, typ)
         if typ in ("MISSION_COUNT", "MISSION_ITEM_INT"):
             if msg.target_system != self.sysid:
                 self.counters["other_target"] += 1
@@ -414,6 +455,37 @@ class ArduPlaneAircraft(base.Aircraft):
                 return self._mission_count(sender, int(msg.count), int(msg.mission_type), t_s)
             return self._mission_item(sender, tr.parse_mission_item_int(msg), t_s)
         return super().handle(msg, t_s)
+
+    # ------------------------------------------------------------------ parameters
+
+    def _param_value(self, name: str, index: int) -> Message:
+        return tr.param_value_msg(name, self.params[name], index, len(self.params),
+                                  PARAM_TYPES[name])  # fmt: skip
+
+    def _param(self, msg: Message, typ: str) -> list[Message]:
+        """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET, answered as ArduPlane SITL does."""
+        names = self._param_names
+        if typ == "PARAM_REQUEST_LIST":
+            return [self._param_value(n, i) for i, n in enumerate(names)]
+        if typ == "PARAM_REQUEST_READ" and msg.param_index >= 0:
+            i = int(msg.param_index)
+            return [self._param_value(names[i], i)] if i < len(names) else []
+        name = tr.param_name(msg)
+        if name not in self.params:
+            return []  # ArduPilot stays silent about parameters it does not have
+        if typ == "PARAM_SET":
+            value = float(msg.param_value)
+            if not math.isfinite(value):
+                self.counters["non_finite"] += 1
+                return []
+            if PARAM_TYPES[name] != tr.PARAM_TYPE_REAL32:
+                value = float(math.trunc(value))  # integer parameters keep the integer part
+            self.params[name] = value
+            self.log.append(f"param {name} = {value:g}")
+            if name == "ROLL_LIMIT_DEG" and 0.0 < value < 90.0:
+                self.turn_model = replace(self.turn_model, roll_limit_deg=value)
+                self._invalidate()
+        return [self._param_value(name, 65535)]  # by name: index -1, as ArduPilot answers
 
     # ------------------------------------------------------------------ mission upload
 
@@ -561,9 +633,11 @@ class ArduPlaneAircraft(base.Aircraft):
         if msg_id == base.MSG_VFR_HUD:
             st = self.state_at(t_s)
             gs = math.hypot(*vehicle.ground_velocity(st, self.wind_n_mps, self.wind_e_mps))
-            return tr.vfr_hud_msg(st.airspeed_mps, gs if self.airborne else 0.0,
-                                  wrap_pi_scalar(st.heading_rad),
-                                  self.origin[2] + self.height_at(t_s))  # fmt: skip
+            alt_amsl_m = self.origin[2] + self.height_at(t_s)
+            # ArduPlane reports its equivalent airspeed; SITL flies EAS / sigma (see above).
+            eas = st.airspeed_mps * vehicle.isa_density_ratio(alt_amsl_m)
+            return tr.vfr_hud_msg(eas, gs if self.airborne else 0.0,
+                                  wrap_pi_scalar(st.heading_rad), alt_amsl_m)  # fmt: skip
         return super().message(msg_id, t_s)
 
 

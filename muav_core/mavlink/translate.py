@@ -647,11 +647,17 @@ def param_set_msg(
     )  # fmt: skip
 
 
-def param_value_msg(name: str, value: float, index: int = 65535, count: int = 0) -> Message:
-    """PARAM_VALUE (REAL32)."""
+PARAM_TYPE_INT8 = int(mav.MAV_PARAM_TYPE_INT8)  # 2
+PARAM_TYPE_INT16 = int(mav.MAV_PARAM_TYPE_INT16)  # 4
+PARAM_TYPE_REAL32 = int(mav.MAV_PARAM_TYPE_REAL32)  # 9
+
+
+def param_value_msg(name: str, value: float, index: int = 65535, count: int = 0,
+                    param_type: int = PARAM_TYPE_REAL32) -> Message:  # fmt: skip
+    """PARAM_VALUE; the value travels as a float whatever ``param_type`` (as ArduPilot sends it)."""
     return mav.MAVLink_param_value_message(
         param_id=name.encode("ascii")[:16], param_value=float(value),
-        param_type=int(mav.MAV_PARAM_TYPE_REAL32), param_count=count, param_index=index,
+        param_type=int(param_type), param_count=count, param_index=index,
     )  # fmt: skip
 
 

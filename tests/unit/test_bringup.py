@@ -138,7 +138,7 @@ def test_takeoff_climbs_40_m_in_about_7_s_then_guided_holds_heading_until_mode_c
     assert acks(w.send(tr.change_altitude_command_int(1, 100.0))) == [
         (tr.CMD_GUIDED_CHANGE_ALTITUDE, tr.RESULT_ACCEPTED)]  # fmt: skip
     assert acks(w.send(tr.heading_command_long(1, math.pi / 2, 10.0))) == [(H, 0)]
-    w.run_to(w.t_s + 20.0)
+    w.run_to(w.t_s + 40.0)  # a bank-limited turn, then within 1e-3 rad (~0.27/s decay)
     assert w.ac.state.heading_rad == pytest.approx(math.pi / 2, abs=1e-3)
     assert w.ac.height_at(w.t_s) == pytest.approx(100.0)
     w.send(tr.do_set_mode_command(1, tr.PlaneMode.LOITER))
