@@ -16,9 +16,14 @@ The ground station never takes its loop time from the host. Radar epochs
     time (the world cannot advance without us, so vehicle time stands still)
     is dropped; it rejoins when it is heard again.
 :class:`RealtimeClock`
-    Complete as above, or once the vehicles' clock has passed ``t_k +
-    grace_s`` (later measurements of ``k`` are stale), or after ``wait_host_s``
-    of host time as a last resort. Missing aircraft are not dropped at a tick:
+    Complete as above, or once the clock of every aircraft still missing from
+    the epoch has passed ``t_k + grace_s`` (later measurements of ``k`` are
+    stale), or once the team's clock is ``max_lag_s`` beyond that, or after
+    ``wait_host_s`` of host time as a last resort. Each aircraft is judged on
+    its own clock because aircraft clocks differ: SITL instances start when the
+    ground station connects to each (milliseconds apart, times the speed-up) and
+    drift under load; on the fastest aircraft's clock a lagging aircraft's
+    radar would be stale before it was late. Missing aircraft are not dropped at a tick:
     a lost datagram is not a lost aircraft (silence decides that, see
     :class:`~ground_station.team.TeamRegistry`).
 :class:`ReplayClock`
@@ -49,6 +54,9 @@ class EpochView:
         The team's vehicle clock (latest time heard) [s].
     opened_host_s : float or None
         Host time the epoch's first measurement arrived (None in replay) [s].
+    missing_vehicle_s : float
+        The earliest own clock (latest time heard from it) among the expected
+        aircraft that have not reported; inf when none is missing [s].
     """
 
     t_s: float
@@ -56,6 +64,7 @@ class EpochView:
     expected: frozenset[int]
     vehicle_s: float
     opened_host_s: float | None
+    missing_vehicle_s: float = math.inf
 
     @property
     def complete(self) -> bool:
@@ -89,18 +98,26 @@ def _waited(ep: EpochView, host_s: float | None, wait_host_s: float) -> bool:
 
 
 class RealtimeClock:
-    """Tick when complete, when vehicle time passed ``t_k + grace_s``, or on a host timeout."""
+    """Tick when complete, when the missing aircraft's own clocks passed ``t_k + grace_s``
+    (the team's by ``max_lag_s`` at most), or on a host timeout."""
 
     name = "realtime"
     drops_missing = False
 
-    def __init__(self, grace_s: float = 0.5, wait_host_s: float = 1.0) -> None:
+    def __init__(
+        self, grace_s: float = 0.5, wait_host_s: float = 1.0, max_lag_s: float = 2.0
+    ) -> None:
         self.grace_s = grace_s
         self.wait_host_s = wait_host_s
+        self.max_lag_s = max_lag_s
 
     def ready(self, ep: EpochView, host_s: float | None) -> bool:
         """Should the oldest open epoch ``ep`` be planned now?"""
-        if ep.complete or ep.vehicle_s >= ep.t_s + self.grace_s:
+        due = ep.t_s + self.grace_s
+        if ep.complete or (
+            ep.vehicle_s >= due
+            and (ep.missing_vehicle_s >= due or ep.vehicle_s >= due + self.max_lag_s)
+        ):
             return True
         return _waited(ep, host_s, self.wait_host_s)
 

@@ -424,12 +424,22 @@ class GroundStation:
             self.team.give_up(sysid, f"no measurement at t={ep.t_s:g} s")
 
     def _view(self, ep: _Epoch) -> EpochView:
+        expected = self._expected()
+        team = self.team.aircraft
+        # Each missing aircraft's own clock (one that never reported a time: the team's).
+        missing = [
+            c if (c := team[s].own_clock_s if s in team else -math.inf) > -math.inf
+            else self.team.vehicle_s
+            for s in expected
+            if s not in ep.meas
+        ]  # fmt: skip
         return EpochView(
             t_s=ep.t_s,
             reported=frozenset(ep.meas),
-            expected=self._expected(),
+            expected=expected,
             vehicle_s=self.team.vehicle_s,
             opened_host_s=ep.opened_host_s,
+            missing_vehicle_s=min(missing) if missing else math.inf,
         )
 
     def _tick_ready(self, host_s: float | None) -> list[Outbound]:

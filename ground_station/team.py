@@ -92,6 +92,7 @@ class Aircraft:
     custom_mode: int | None = None
     armed: bool = False
     last_vehicle_s: float = -math.inf
+    own_clock_s: float = -math.inf  # latest time of validity it reported itself
     last_host_s: float = -math.inf
     packets: int = 0
     radar: int = 0
@@ -189,6 +190,7 @@ class TeamRegistry:
                 for other in self.aircraft.values():
                     other.last_vehicle_s = max(other.last_vehicle_s, vehicle_s)
             ac.last_vehicle_s = max(ac.last_vehicle_s, vehicle_s)
+            ac.own_clock_s = max(ac.own_clock_s, vehicle_s)
             self.vehicle_s = max(self.vehicle_s, vehicle_s)
 
     def heartbeat(self, ac: Aircraft, custom_mode: int, armed: bool) -> bool:

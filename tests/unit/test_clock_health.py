@@ -1,0 +1,59 @@
+"""Realtime ticks judged on each aircraft's own clock; drift and stale radar measured."""
+
+from __future__ import annotations
+
+import math
+
+from ground_station.clock import EpochView, RealtimeClock
+from ground_station.clockhealth import ClockHealth
+
+
+def _view(team_s: float, missing_s: float) -> EpochView:
+    return EpochView(t_s=10.0, reported=frozenset({1}), expected=frozenset({1, 2}),
+                     vehicle_s=team_s, opened_host_s=0.0, missing_vehicle_s=missing_s)  # fmt: skip
+
+
+def test_a_lagging_aircraft_is_waited_for_on_its_own_clock() -> None:
+    clock = RealtimeClock(grace_s=0.5, wait_host_s=1.0, max_lag_s=2.0)
+    # The team's clock (aircraft 1) is past t_k + grace, aircraft 2's is 0.3 s behind it:
+    # its measurement of t_k may still be on its way.
+    assert not clock.ready(_view(10.6, 10.3), host_s=0.05)
+    assert clock.ready(_view(10.8, 10.5), host_s=0.06)  # its own clock passed t_k + grace
+    assert clock.ready(_view(12.5, 9.0), host_s=0.07)  # too far behind: plan without it
+    assert clock.ready(_view(10.6, 10.3), host_s=1.0)  # host timeout, the last resort
+    done = EpochView(t_s=10.0, reported=frozenset({1, 2}), expected=frozenset({1, 2}),
+                     vehicle_s=10.0, opened_host_s=0.0)  # fmt: skip
+    assert clock.ready(done, host_s=0.0)
+
+
+def test_drift_between_aircraft_clocks_is_measured_and_warned_once() -> None:
+    h = ClockHealth(drift_warn_s=0.5, period_s=0.5)
+    # Two aircraft at 10x; aircraft 2 runs 0.8 s behind aircraft 1.
+    for i in range(60):
+        host = i * 0.05
+        h.observe(1, 10 * host, host)
+        h.observe(2, 10 * host - 0.8, host)
+        if h.due(host):
+            h.sample(host, stale=0, radar=0)
+    assert math.isclose(h.max_drift_s, 0.8, abs_tol=0.05)
+    assert math.isclose(h.rate(1), 10.0, rel_tol=1e-6)
+    warned = h.new_warnings()
+    assert len(warned) == 1 and "0.80 s apart" in warned[0]
+    assert h.new_warnings() == []
+    s = h.summary()
+    assert s["speedup_achieved"] == {"1": 10.0, "2": 10.0}
+
+
+def test_stale_fraction_over_the_window_warns_and_clears() -> None:
+    h = ClockHealth(stale_warn_fraction=0.05, window_s=5.0, period_s=0.5)
+    stale = radar = 0
+    lines = []
+    for i in range(40):
+        host = i * 0.5
+        radar += 20
+        stale += 4 if 5 <= i < 12 else 0  # 20% stale for a while, then none
+        h.sample(host, stale, radar)
+        lines += h.new_warnings()
+    assert len(lines) == 2
+    assert "arrived after their epoch was planned" in lines[0]
+    assert lines[1] == "stale radar cleared"
