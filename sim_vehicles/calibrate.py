@@ -64,7 +64,7 @@ PARAMS = ("AIRSPEED_CRUISE", "ROLL_LIMIT_DEG", "AIRSPEED_MIN", "AIRSPEED_MAX", "
           "GUIDED_P", "GUIDED_I", "GUIDED_D", "SIM_WIND_SPD")  # fmt: skip
 """Parameters read (PARAM_REQUEST_READ by name) before the sequence and kept in the tlog."""
 KEEP = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "COMMAND_INT",
-                  "COMMAND_ACK", "PARAM_VALUE", "PARAM_REQUEST_READ",
+                  "COMMAND_ACK", "PARAM_VALUE", "PARAM_REQUEST_READ", "PARAM_SET",
                   "SCALED_PRESSURE"})  # fmt: skip
 """Message types kept in the trimmed tlog (from the first PARAM request on)."""
 
@@ -204,14 +204,8 @@ def _fly(s: _Sitl, log: Any) -> None:
                   tr.CMD_SET_MESSAGE_INTERVAL, f"SET_MESSAGE_INTERVAL {msg_id}")  # fmt: skip
     s.wait(lambda: s.prearm, "pre-arm checks", 120.0)
     log(f"pre-arm passed at t_boot={s.t_boot_s:.1f}s")
-    # An integer parameter set to a fraction: what does the echo carry?
-    for value in (TAKEOFF_ALT_M + 0.6, TAKEOFF_ALT_M):
-        s.params.pop("TKOFF_ALT", None)
-        s.link.send(tr.param_set_msg(1, "TKOFF_ALT", value))
-        s.wait(lambda: "TKOFF_ALT" in s.params, "TKOFF_ALT echo", 10.0)
-        echo = s.params["TKOFF_ALT"]
-        log(f"PARAM_SET TKOFF_ALT {value:g}: echo {echo.param_value:g} type={echo.param_type} "
-            f"index={echo.param_index}")  # fmt: skip
+    s.link.send(tr.param_set_msg(1, "TKOFF_ALT", TAKEOFF_ALT_M))
+    s.wait(lambda: "TKOFF_ALT" in s.params, "TKOFF_ALT echo", 10.0)
     s.command(tr.arm_command(1, True), tr.CMD_ARM_DISARM, "arm", 60.0)
     s.command(tr.do_set_mode_command(1, tr.PlaneMode.TAKEOFF), tr.CMD_DO_SET_MODE, "TAKEOFF")
     s.wait(lambda: s.rel_alt_m >= TAKEOFF_ALT_M - 5.0, "take-off altitude", 120.0)
@@ -232,6 +226,14 @@ def _fly(s: _Sitl, log: Any) -> None:
     for name, m in s.params.items():
         log(f"  index 0: {name} = {m.param_value:g} type={m.param_type} index={m.param_index}")
     log(f"  NO_SUCH_PARAM: {'answered' if s.read_param('NO_SUCH_PARAM', 1.0) else 'no answer'}")
+    # An integer parameter set to a fraction: what does the echo carry? (TKOFF_ALT is unused now.)
+    for value in (TAKEOFF_ALT_M + 0.6, TAKEOFF_ALT_M):
+        s.params.pop("TKOFF_ALT", None)
+        s.link.send(tr.param_set_msg(1, "TKOFF_ALT", value))
+        s.wait(lambda: "TKOFF_ALT" in s.params, "TKOFF_ALT echo", 10.0)
+        echo = s.params["TKOFF_ALT"]
+        log(f"  PARAM_SET TKOFF_ALT {value:g}: echo {echo.param_value:g} "
+            f"type={echo.param_type} index={echo.param_index}")  # fmt: skip
     for hdg_deg, hold_s in SEQUENCE:
         t0 = s.t_boot_s
         s.command(tr.heading_command_int(1, math.radians(hdg_deg), ACCEL_MPS2),
@@ -240,17 +242,29 @@ def _fly(s: _Sitl, log: Any) -> None:
         log(f"  heading {hdg_deg:5.1f} from t_boot={t0:.1f}s")
 
 
-def trim(raw: Path, out: Path) -> int:
-    """Copy the records of :data:`KEEP` types from the first PARAM_REQUEST_READ on."""
+def trim(raw: Path, out: Path, hud_every: int = 10) -> int:
+    """Copy the records of :data:`KEEP` types from the first PARAM_REQUEST_READ on.
+
+    Our own HEARTBEATs are left out and only every ``hud_every``-th VFR_HUD is kept
+    (its airspeed is all the comparison reads), so the file stays small.
+    """
     n = 0
+    n_hud = 0
     started = False
     with TlogWriter(out) as w:
         for t_us, sent, m in read_tlog(raw):
             typ = m.get_type()
             started = started or typ == "PARAM_REQUEST_READ"
-            if started and typ in KEEP and (sent or m.get_srcComponent() == 1):
-                w.write(t_us, bytes(m.get_msgbuf()), sent)
-                n += 1
+            if not started or typ not in KEEP or (sent and typ == "HEARTBEAT"):
+                continue
+            if not sent and m.get_srcComponent() != 1:
+                continue
+            if typ == "VFR_HUD":
+                n_hud += 1
+                if (n_hud - 1) % hud_every:
+                    continue
+            w.write(t_us, bytes(m.get_msgbuf()), sent)
+            n += 1
     return n
 
 
