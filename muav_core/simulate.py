@@ -220,7 +220,8 @@ def run(
         for rid, c in zip(d.team.receiver_ids, d.result.cmd_rad, strict=True):
             prev[rid] = float(c)
         for i, v in enumerate(scenario.vehicles):
-            states[i] = vehicle.advance(
-                states[i], vehicle.command_on_wire(prev[i + 1]), v.alpha_psi, scenario.dt_s, wn, we
-            )
+            states[i] = vehicle.advance_model(
+                states[i], vehicle.command_on_wire(prev[i + 1]),
+                vehicle.turn_model_for(v, scenario.fleet.heading_accel_mps2), scenario.dt_s, wn, we,
+            )  # fmt: skip
     return records

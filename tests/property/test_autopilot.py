@@ -1,16 +1,19 @@
-"""The emulated aircraft's heading follows eq. 3: exponential convergence, the short way round."""
+"""The emulated aircraft's heading: eq. 3 (exponential convergence, the short way round) and
+the bank-limited turn (never faster than its rate limit, the short way round, settling)."""
 
 from __future__ import annotations
 
 import math
 
-from hypothesis import given, settings
+import pytest
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from muav_core import vehicle
 from muav_core.config import VehicleInit, paper_scenario
 from muav_core.geometry import wrap_pi_scalar
 from muav_core.mavlink import translate as tr
+from muav_core.types import VehicleState
 from sim_vehicles.aircraft import Aircraft
 from tests.fleet_helpers import wire
 
@@ -101,3 +104,48 @@ def test_hud_reaches_command_within_eq3_time(h0: float, c: float) -> None:
         ac.begin_epoch(i)
     hud = tr.parse_vfr_hud(wire(ac.message(74, float(k)), 1))
     assert abs(wrap_pi_scalar(hud.heading_rad - math.radians(c))) <= math.radians(2.0)
+
+
+@settings(max_examples=150, deadline=None)
+@given(h0=deg, c=deg, speed=st.floats(8.0, 40.0), accel=st.floats(0.5, 30.0),
+       roll=st.floats(10.0, 80.0))  # fmt: skip
+def test_bank_limited_turn_is_rate_limited_short_way_and_settles(
+    h0: float, c: float, speed: float, accel: float, roll: float
+) -> None:
+    model = vehicle.TurnModel(kind="bank-limited", lateral_accel_mps2=accel, roll_limit_deg=roll)
+    S: VehicleState = VehicleState(0.0, 0.0, wrap_pi_scalar(math.radians(h0)), speed)
+    cmd = wrap_pi_scalar(math.radians(c))
+    e0 = wrap_pi_scalar(cmd - S.heading_rad)
+    assume(abs(e0) < math.radians(179.0))  # an exact reversal may go either way
+    r_max = vehicle.max_turn_rate_rad_s(speed, accel, roll)
+    assert r_max == pytest.approx(
+        0.75 * min(accel, 9.80665 * math.tan(math.radians(roll))) / speed)  # fmt: skip
+    prev = abs(e0)
+    dt = 0.5
+    n = math.ceil((abs(e0) / r_max + 40.0) / dt)
+    for i in range(1, n + 1):
+        S = vehicle.advance_bank_limited(S, cmd, model, dt)
+        assert abs(vehicle.turn_rate_of(S)) <= r_max * (1 + 1e-12)
+        e = wrap_pi_scalar(cmd - S.heading_rad)
+        # Never faster than r_max (a turn, not a jump), the short way, without overshoot.
+        assert abs(e) >= abs(e0) - r_max * i * dt - 1e-9
+        assert abs(e) <= prev + 1e-12 and (e * e0 >= 0 or abs(e) < 1e-9)
+        prev = abs(e)
+    assert prev < 1e-3
+
+
+@settings(max_examples=50, deadline=None)
+@given(h0=deg, c=deg, alpha=st.floats(0.1, 3.0), t=st.floats(0.0, 2.0))
+def test_first_order_model_is_eq3_bit_for_bit(h0: float, c: float, alpha: float, t: float) -> None:
+    S = VehicleState(1.0, -2.0, wrap_pi_scalar(math.radians(h0)), 10.0)
+    cmd = wrap_pi_scalar(math.radians(c))
+    model = vehicle.TurnModel(kind="first-order", alpha_psi=alpha)
+    assert vehicle.advance_model(S, cmd, model, t, 0.5, -1.0) == vehicle.advance(
+        S, cmd, alpha, t, 0.5, -1.0)  # fmt: skip
+
+
+def test_roll_limit_caps_the_lateral_acceleration() -> None:
+    # p3 = 30 m/s^2 asks for 72 deg of bank; ROLL_LIMIT_DEG 65 caps it at g tan(65) = 21 m/s^2.
+    capped = vehicle.max_turn_rate_rad_s(25.0, 30.0, 65.0, efficiency=1.0)
+    assert capped == pytest.approx(9.80665 * math.tan(math.radians(65.0)) / 25.0)
+    assert vehicle.max_turn_rate_rad_s(25.0, 10.0, 65.0, efficiency=1.0) == pytest.approx(0.4)

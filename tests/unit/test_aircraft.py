@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -216,3 +217,136 @@ def test_arduplane_profile_builds_its_aircraft_and_refuses_lockstep() -> None:
     assert isinstance(ac, ArduPlaneAircraft) and not ac.armed and ac.mode == tr.PlaneMode.MANUAL
     with pytest.raises(ValueError, match="realtime"):
         Aircraft(1, sc.vehicles[0], sc, lockstep=True)
+
+
+# ----------------------------------------------------------------------------- bank-limited turn
+
+
+def _bank_scenario():
+    sc = paper_scenario()
+    v0 = replace(sc.vehicles[0], turn_model="bank-limited", speed_mps=25.0)
+    return sc.replace(vehicles=(v0, sc.vehicles[1])), v0
+
+
+def test_guided_aircraft_flies_the_scenarios_bank_limited_model_step_for_step() -> None:
+    # The emulated aircraft's chain is the in-process simulation's: advance_model, bit for bit.
+    sc, v0 = _bank_scenario()
+    ac = Aircraft(1, v0, sc, lockstep=False)
+    ac.handle(wire(tr.heading_command_long(1, math.radians(175.0), 10.0)), 0.0)
+    model = vehicle.turn_model_for(v0, sc.fleet.heading_accel_mps2)
+    S = ac.state
+    r_max = vehicle.max_turn_rate_rad_s(25.0, 10.0, v0.roll_limit_deg)
+    for k in range(1, 16):
+        S = vehicle.advance_model(S, ac.command_rad, model, sc.dt_s)
+        ac.begin_epoch(k)
+        assert ac.state == S
+        # A reversal is a turn at no more than r_max, not an exponential approach ...
+        assert abs(S.heading_rad) <= r_max * k + 1e-9
+        if k == 5:  # ... and at about r_max once banked (roll-in: tau = 0.45 s)
+            assert abs(S.heading_rad) > r_max * (k - 2 * v0.roll_tau_s)
+            att = ac.message(30, ac.epoch_t_s + 0.5)
+            assert att.yawspeed == pytest.approx(r_max, rel=1e-3)
+            # ATTITUDE banks as SITL does for that rate: atan(V r / (eta g)) = atan(p3 / g).
+            assert att.roll == pytest.approx(math.atan(10.0 / 9.80665), rel=1e-3)
+
+
+def test_simulation_flies_bank_limited_vehicles() -> None:
+    # `muav simulate` of a scenario with turn_model = "bank-limited": every step's heading
+    # change stays within the turn rate limit; eq. 3 vehicles are unaffected.
+    from muav_core import simulate
+
+    sc, v0 = _bank_scenario()
+    recs = simulate.run(sc, "ml", "trace", duration_s=40.0)
+    r_max = vehicle.max_turn_rate_rad_s(25.0, sc.fleet.heading_accel_mps2, v0.roll_limit_deg)
+    h = [r.uav_heading_rad[0] for r in recs]
+    steps = [abs(math.remainder(b - a, 2 * math.pi)) for a, b in zip(h, h[1:], strict=False)]
+    assert max(steps) <= r_max * sc.dt_s + 1e-9
+    # The first step flew the bank-limited model (eq. 3 would reach another point) ...
+    S0 = simulate.initial_states(sc)[0]
+    cmd0 = vehicle.command_on_wire(recs[0].cmd_heading_rad[0])
+    want = vehicle.advance_model(S0, cmd0, vehicle.turn_model_for(v0, 10.0), sc.dt_s)
+    assert tuple(recs[1].uav_pos_m[0]) == (want.north_m, want.east_m)
+    eq3 = vehicle.advance(S0, cmd0, v0.alpha_psi, sc.dt_s)
+    assert cmd0 != S0.heading_rad and (eq3.north_m, eq3.east_m) != (want.north_m, want.east_m)
+    # ... and the paper's aircraft still fly eq. 3, bit for bit.
+    paper = paper_scenario()
+    ref = simulate.run(paper, "ml", "trace", duration_s=3.0)
+    p0 = simulate.initial_states(paper)[0]
+    eq3 = vehicle.advance(p0, vehicle.command_on_wire(ref[0].cmd_heading_rad[0]), 1.0, 1.0)
+    assert tuple(ref[1].uav_pos_m[0]) == (eq3.north_m, eq3.east_m)
+
+
+def _arduplane(**fleet) -> Aircraft:
+    sc = paper_scenario().replace(fleet=FleetConfig(profile="arduplane", **fleet))
+    return Aircraft(1, sc.vehicles[0], sc, lockstep=False)
+
+
+def _param_read(ac: Aircraft, name: str = "", index: int = -1) -> list:
+    msg = tr.mav.MAVLink_param_request_read_message(1, 1, name.encode(), index)
+    return ac.handle(wire(msg), 1.0)
+
+
+def test_arduplane_parameters_by_name_index_and_list() -> None:
+    ac = _arduplane()
+    (r,) = _param_read(ac, "AIRSPEED_CRUISE")
+    assert (tr.param_name(r), r.param_value, r.param_type, r.param_index) == (
+        "AIRSPEED_CRUISE", 22.0, tr.PARAM_TYPE_REAL32, 65535)  # fmt: skip
+    (r,) = _param_read(ac, "ROLL_LIMIT_DEG")
+    assert (r.param_value, r.param_type) == (65.0, tr.PARAM_TYPE_REAL32)
+    for name in ("AIRSPEED_MIN", "AIRSPEED_MAX", "TKOFF_ALT"):
+        assert _param_read(ac, name)[0].param_type == tr.PARAM_TYPE_INT16
+    listed = ac.handle(wire(tr.mav.MAVLink_param_request_list_message(1, 1)), 1.0)
+    names = [tr.param_name(m) for m in listed]
+    assert names == sorted(names) and {"AIRSPEED_CRUISE", "ROLL_LIMIT_DEG"} <= set(names)
+    assert [m.param_index for m in listed] == list(range(len(listed)))
+    assert all(m.param_count == len(listed) for m in listed)
+    (r,) = _param_read(ac, index=names.index("ROLL_LIMIT_DEG"))
+    assert tr.param_name(r) == "ROLL_LIMIT_DEG" and r.param_index == names.index("ROLL_LIMIT_DEG")
+    assert _param_read(ac, index=len(listed)) == [] and _param_read(ac, "NOPE") == []
+    other = tr.mav.MAVLink_param_request_read_message(9, 1, b"AIRSPEED_CRUISE", -1)
+    assert ac.handle(wire(other), 1.0) == []
+
+
+def _fly_guided(ac: Aircraft) -> float:
+    """Arm, TAKEOFF to 100 m, GUIDED; returns the vehicle time it is in GUIDED."""
+    ac.handle(wire(tr.param_set_msg(1, "TKOFF_ALT", 100.0)), 0.0)
+    k = 0
+    while k * ac.dt_s < 24.0:
+        k += 1
+        ac.begin_epoch(k)
+    ac.handle(wire(tr.arm_command(1, True)), k * ac.dt_s)
+    ac.handle(wire(tr.do_set_mode_command(1, tr.PlaneMode.TAKEOFF)), k * ac.dt_s)
+    while ac.height_at(k * ac.dt_s) < 100.0:
+        k += 1
+        ac.begin_epoch(k)
+    ac.handle(wire(tr.do_set_mode_command(1, tr.PlaneMode.GUIDED)), k * ac.dt_s)
+    return k * ac.dt_s
+
+
+def test_arduplane_flies_airspeed_cruise_and_the_bank_limited_turn_whatever_the_scenario() -> None:
+    ac = _arduplane()  # the paper scenario: first-order, 10 m/s
+    t = _fly_guided(ac)
+    k = round(t / ac.dt_s)
+    ac.begin_epoch(k + 1)
+    # 22 m/s EAS at 1500 m: SITL's 25.47 m/s over the ground; VFR_HUD shows both.
+    assert ac.state.airspeed_mps == pytest.approx(25.47, abs=0.01)
+    hud = ac.message(74, ac.epoch_t_s)
+    assert (hud.airspeed, hud.groundspeed) == pytest.approx((22.0, 25.47), abs=0.01)
+    h0 = ac.state.heading_rad
+    ac.handle(wire(tr.heading_command_int(1, h0 + math.radians(170.0), 10.0)), ac.epoch_t_s)
+    model = ac.turn_model
+    assert model.kind == "bank-limited" and model.lateral_accel_mps2 == 10.0
+    t = ac.epoch_t_s + 0.7
+    want = vehicle.advance_bank_limited(ac.state, ac.command_rad, model, t - ac.epoch_t_s)
+    assert ac.state_at(t) == want
+    # PARAM_SET takes effect: a lower AIRSPEED_CRUISE at the next epoch, a lower roll limit
+    # caps the turn (g tan(20 deg) = 3.6 m/s^2 < p3 = 10).
+    ac.handle(wire(tr.param_set_msg(1, "AIRSPEED_CRUISE", 18.0)), ac.epoch_t_s)
+    ac.handle(wire(tr.param_set_msg(1, "ROLL_LIMIT_DEG", 20.0)), ac.epoch_t_s)
+    ac.begin_epoch(ac.epoch_k + 1)
+    assert ac.state.airspeed_mps == pytest.approx(18.0 / vehicle.isa_density_ratio(1500.0))
+    assert ac.turn_model.max_rate_rad_s(ac.state.airspeed_mps) == pytest.approx(
+        vehicle.max_turn_rate_rad_s(ac.state.airspeed_mps, 10.0, 20.0))  # fmt: skip
+    ac.handle(wire(tr.param_set_msg(1, "AIRSPEED_CRUISE", 50.0)), ac.epoch_t_s)
+    ac.begin_epoch(ac.epoch_k + 1)  # held within AIRSPEED_MAX (30)
+    assert ac.state.airspeed_mps == pytest.approx(30.0 / vehicle.isa_density_ratio(1500.0))
