@@ -20,11 +20,12 @@ from enum import Enum
 from typing import Any
 
 from ground_station.bringup import REACH_PARAMS, ParamReader
+from muav_core import vehicle
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.planners import TurnLimit
 from muav_core.report import StepRecord
-from muav_core.simulate import DEFAULT_ROLL_LIMIT_DEG, reach_summary, scenario_turn_limits
+from muav_core.simulate import reach_summary, scenario_turn_limits
 
 # ArduPlane custom modes (HEARTBEAT.custom_mode), as NOTES.md records them.
 PLANE_MODE_MANUAL = 0
@@ -287,6 +288,10 @@ class TeamRegistry:
         return " ".join(parts)
 
 
+DEFAULT_ROLL_LIMIT_DEG = 65.0
+"""ArduPlane's ROLL_LIMIT_DEG default [deg], for an aircraft the scenario does not describe."""
+
+
 class Reach:
     """Each aircraft's turn limit for the planner, from its own parameters where it has them.
 
@@ -340,15 +345,18 @@ class Reach:
         """Turn limit by sysid for :func:`muav_core.simulate.decide` (absent = unlimited)."""
         out = dict(self._configured)
         accel = self.scenario.fleet.heading_accel_mps2
+        vehicles = self.scenario.vehicles
         for sysid, rd in self.readers.items():
             if not rd.values:
                 continue
-            conf = self._configured.get(sysid)
+            # What the parameters do not say comes from the scenario's vehicle (or its defaults).
+            init = vehicles[sysid - 1] if 0 < sysid <= len(vehicles) else None
             roll = rd.values.get(
-                "ROLL_LIMIT_DEG", DEFAULT_ROLL_LIMIT_DEG if conf is None else conf.roll_limit_deg
+                "ROLL_LIMIT_DEG", DEFAULT_ROLL_LIMIT_DEG if init is None else init.roll_limit_deg
             )
+            eff = vehicle.BANK_TURN_EFFICIENCY if init is None else init.turn_efficiency
             cruise = max(rd.values.get("AIRSPEED_CRUISE", 0.0), 0.0)
-            out[sysid] = TurnLimit(accel, roll, cruise)
+            out[sysid] = TurnLimit(accel, roll, cruise, eff)
         return out
 
     def summary(self, records: Sequence[StepRecord]) -> dict[str, dict[str, Any]]:

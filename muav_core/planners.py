@@ -69,14 +69,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from muav_core import costs
+from muav_core import costs, vehicle
 from muav_core.config import PLANNERS, PlannerConfig, Scenario
 from muav_core.geometry import TWO_PI, wrap_pi
 from muav_core.types import RadarMeasurement, TargetEstimate
 
 F64 = NDArray[np.float64]
-
-G_MPS2 = 9.80665
 
 
 class PlannerError(ValueError):
@@ -153,41 +151,43 @@ class Team:
         return len(self.receiver_ids)
 
 
-def _max_turn_rate_rad_s(speed_mps: float, accel_mps2: float, roll_limit_deg: float) -> float:
-    """Coordinated bank-limited turn rate ``min(a_lat, g tan(roll_limit)) / V`` [rad/s].
-
-    ``inf`` for a speed that is not positive (no turn limit the planner could use).
-    """
-    if not speed_mps > 0.0:
-        return math.inf
-    roll_rad = math.radians(min(max(roll_limit_deg, 0.0), 89.999))
-    return max(min(accel_mps2, G_MPS2 * math.tan(roll_rad)), 0.0) / speed_mps
-
-
 @dataclass(frozen=True)
 class TurnLimit:
     """What bounds one aircraft's turn (a bank-limited fixed wing).
+
+    Its steady turn rate is :func:`muav_core.vehicle.max_turn_rate_rad_s`,
+    ``efficiency min(a, g tan(roll_limit)) / V``.
 
     Attributes
     ----------
     lateral_accel_mps2 : float
         Lateral acceleration it is allowed (the heading command's p3) [m/s^2].
     roll_limit_deg : float
-        Its bank limit (ArduPlane ``ROLL_LIMIT_DEG``) [deg].
+        Its bank limit (ArduPlane ``ROLL_LIMIT_DEG``) [deg], in (0, 90).
     min_speed_mps : float
         The turn rate is computed at no less than this speed (e.g. the cruise
         airspeed), so a slow speed sample never promises a tighter turn [m/s].
+    efficiency : float
+        Fraction of the coordinated-turn rate the aircraft achieves (1: ideal).
     """
 
     lateral_accel_mps2: float
     roll_limit_deg: float
     min_speed_mps: float = 0.0
+    efficiency: float = 1.0
 
     def rate_rad_s(self, speed_mps: float) -> float:
-        """Largest turn rate at ``speed_mps`` (or ``min_speed_mps`` if larger) [rad/s]."""
-        return _max_turn_rate_rad_s(
-            max(speed_mps, self.min_speed_mps), self.lateral_accel_mps2, self.roll_limit_deg
+        """Largest turn rate at ``speed_mps`` (or ``min_speed_mps`` if larger) [rad/s].
+
+        ``inf`` for a speed that is not positive: no limit the planner could use.
+        """
+        v = max(speed_mps, self.min_speed_mps)
+        if not v > 0.0:
+            return math.inf
+        rate = vehicle.max_turn_rate_rad_s(
+            v, self.lateral_accel_mps2, self.roll_limit_deg, self.efficiency
         )
+        return max(rate, 0.0)
 
     def max_turn_rad(self, speed_mps: float, dt_s: float) -> float:
         """One-step reach: ``rate * dt``, bounded by pi [rad]."""

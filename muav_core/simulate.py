@@ -11,8 +11,8 @@ step sequence at epoch ``t_k = k dt``:
    within its one-step reach (:func:`scenario_turn_limits`: bank-limited
    vehicles have one, first-order ones none);
 4. each aircraft flies the command as it arrives on the wire
-   (:func:`muav_core.vehicle.command_on_wire`) for ``dt``:
-   ``S_{k+1} = advance(S_k, cmd_k, dt)``.
+   (:func:`muav_core.vehicle.command_on_wire`) for ``dt`` with its vehicle's
+   turn model: ``S_{k+1} = advance_model(S_k, cmd_k, dt)``.
 """
 
 from __future__ import annotations
@@ -67,22 +67,24 @@ def initial_commands(scenario: Scenario) -> dict[int, float]:
 
 BANK_LIMITED = "bank-limited"
 """``[[vehicle]] turn_model`` of an aircraft that turns at a bank-limited rate."""
-DEFAULT_ROLL_LIMIT_DEG = 65.0  # ArduPlane's ROLL_LIMIT_DEG default
 
 
 def scenario_turn_limits(scenario: Scenario) -> dict[int, TurnLimit]:
     """Turn limits of the scenario's bank-limited vehicles, by receiver id (sysid i + 1).
 
-    A bank-limited vehicle turns at ``min(fleet.heading_accel_mps2, g
-    tan(roll_limit_deg)) / V`` at most (the heading command's p3 is that lateral
-    acceleration); a first-order one (paper eq. 3) has no turn limit and is absent.
+    A bank-limited vehicle turns at most at
+    ``turn_efficiency min(fleet.heading_accel_mps2, g tan(roll_limit_deg)) / V``
+    (:func:`muav_core.vehicle.max_turn_rate_rad_s`; the heading command's p3 is
+    that lateral acceleration); a first-order one (paper eq. 3) has no turn
+    limit and is absent.
     """
-    out: dict[int, TurnLimit] = {}
-    for i, v in enumerate(scenario.vehicles):
-        if getattr(v, "turn_model", "first-order") == BANK_LIMITED:
-            roll = float(getattr(v, "roll_limit_deg", DEFAULT_ROLL_LIMIT_DEG))
-            out[i + 1] = TurnLimit(scenario.fleet.heading_accel_mps2, roll)
-    return out
+    return {
+        i + 1: TurnLimit(
+            scenario.fleet.heading_accel_mps2, v.roll_limit_deg, efficiency=v.turn_efficiency
+        )
+        for i, v in enumerate(scenario.vehicles)
+        if v.turn_model == BANK_LIMITED
+    }
 
 
 def reach_summary(

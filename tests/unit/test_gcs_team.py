@@ -82,6 +82,7 @@ def test_give_up_registers_a_never_heard_aircraft_as_silent() -> None:
 
 def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
     import dataclasses
+    import math
 
     from ground_station.team import Reach
     from muav_core.config import paper_scenario
@@ -89,11 +90,9 @@ def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
     from tests.fleet_helpers import wire
 
     sc = paper_scenario()
-    # Vehicle 2 is configured bank-limited at 30 degrees when the emulation supports it.
-    v2 = sc.vehicles[1]
-    bank_limited = "turn_model" in {f.name for f in dataclasses.fields(v2)}
-    if bank_limited:
-        v2 = dataclasses.replace(v2, turn_model="bank-limited", roll_limit_deg=30.0)
+    # Vehicle 2 is configured bank-limited at 30 degrees (it turns at 0.75 of a coordinated turn).
+    v2 = dataclasses.replace(sc.vehicles[1], turn_model="bank-limited", roll_limit_deg=30.0,
+                             turn_efficiency=0.75)  # fmt: skip
     sc = sc.replace(vehicles=(sc.vehicles[0], v2))
     reach = Reach(sc, retry_s=1.0)
     hb = tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)
@@ -107,9 +106,11 @@ def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
     reach.on_message(wire(tr.param_value_msg("AIRSPEED_CRUISE", 22.0), 1, 1), 0.2)
     lim = reach.turn_limits()[1]
     assert reach.source(1) == "params"
-    # p3 = 10 m/s^2 binds (g tan 65 = 21); never computed below the cruise airspeed.
-    assert lim.rate_rad_s(25.0) == pytest.approx(10.0 / 25.0)
-    assert lim.rate_rad_s(15.0) == pytest.approx(10.0 / 22.0)
+    # p3 = 10 m/s^2 binds (g tan 65 = 21); never computed below the cruise airspeed; the
+    # fraction of a coordinated turn it achieves is the scenario vehicle's (paper: the default).
+    eta = sc.vehicles[0].turn_efficiency
+    assert lim.rate_rad_s(25.0) == pytest.approx(eta * 10.0 / 25.0)
+    assert lim.rate_rad_s(15.0) == pytest.approx(eta * 10.0 / 22.0)
     # Aircraft 2 never answers: after the retries the scenario's limit stays, and says so.
     for t in (1.0, 2.0, 3.0, 4.0):
         reach.poll(t)
@@ -117,10 +118,8 @@ def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
     summary = reach.summary([])
     assert summary["1"]["source"] == "params" and "note" not in summary["1"]
     assert summary["2"]["source"] == "telemetry" and "AIRSPEED_CRUISE" in summary["2"]["note"]
-    if bank_limited:
-        assert reach.turn_limits()[2].roll_limit_deg == 30.0
-    else:
-        assert 2 not in reach.turn_limits()
+    lim2 = reach.turn_limits()[2]
+    assert lim2.rate_rad_s(20.0) == pytest.approx(0.75 * 9.80665 * math.tan(math.radians(30)) / 20)
 
 
 def test_station_plans_an_armed_aircraft_within_the_reach_its_parameters_give() -> None:
@@ -160,7 +159,8 @@ def test_station_plans_an_armed_aircraft_within_the_reach_its_parameters_give() 
             if o.msg.get_type() == "COMMAND_LONG"
             and o.msg.command == tr.CMD_GUIDED_CHANGE_HEADING}  # fmt: skip
     assert set(cmds) == {1, 2}
-    reach_1 = 10.0 / 25.0  # p3 / V per 1 s step (g tan 65 deg = 21 m/s^2 does not bind)
+    # eta p3 / V per 1 s step (g tan 65 deg = 21 m/s^2 does not bind)
+    reach_1 = sc.vehicles[0].turn_efficiency * 10.0 / 25.0
     assert abs(wrap_pi_scalar(cmds[1] - heading[1])) <= reach_1 + 1e-6
     # Aircraft 2 never answered: a first-order scenario aircraft, planned without a limit.
     assert abs(wrap_pi_scalar(cmds[2] - heading[2])) > reach_1

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from muav_core import costs, planners
+from muav_core import costs, planners, vehicle
 from muav_core.config import PlannerConfig
 from muav_core.geometry import wrap_pi
 
@@ -373,7 +373,7 @@ def test_team_reach_from_the_turn_limit(paper):
         [meas(1, 25.0), meas(2, 20.0), meas(3, 10.0), meas(4, 0.5)],
         [0.0] * 4, 0.0, 0.0, [lim, low_roll, None, lim], dt_s=2.0,
     )  # fmt: skip
-    g = planners.G_MPS2
+    g = vehicle.GRAVITY_MPS2
     # p3 binds below the roll limit (g tan 65 = 21 m/s^2); tan 30 binds it at 5.7 m/s^2,
     # at the cruise speed 22 m/s rather than the slower 20 m/s measured.
     assert team.max_turn_rad[0] == pytest.approx(10.0 / 25.0 * 2.0)
@@ -381,3 +381,24 @@ def test_team_reach_from_the_turn_limit(paper):
     assert math.isinf(team.max_turn_rad[2])
     assert team.max_turn_rad[3] == pytest.approx(math.pi)  # 40 rad per step: bounded by pi
     assert planners.Team.from_measurements([meas(1, 25.0)], [0.0], 0.0, 0.0).max_turn_rad is None
+
+
+def test_simulate_plans_bank_limited_vehicles_within_their_reach(paper):
+    from muav_core import simulate
+
+    bank = tuple(dataclasses.replace(v, turn_model="bank-limited", speed_mps=25.0,
+                                     roll_limit_deg=20.0) for v in paper.vehicles)  # fmt: skip
+    scen = paper.replace(vehicles=bank)
+    records = simulate.run(scen, "ml", "trace", duration_s=30.0)
+    v = bank[0]
+    # g tan 20 deg = 3.6 m/s^2 binds below p3 = 10: eta 3.6 / 25 rad per 1 s step.
+    rate = vehicle.max_turn_rate_rad_s(25.0, 10.0, 20.0, v.turn_efficiency)
+    turns = np.array([np.abs(wrap_pi(r.cmd_heading_rad - r.uav_heading_rad)) for r in records])
+    assert turns.max() <= rate * scen.dt_s + 1e-9
+    assert np.isclose(turns, rate * scen.dt_s, atol=1e-9).any()  # it binds: ML clipped to the arc
+    summary = simulate.reach_summary(scen, simulate.scenario_turn_limits(scen), records, {})
+    assert summary["1"]["source"] == "scenario"
+    assert summary["1"]["max_turn_rate_dps"] == pytest.approx(math.degrees(rate))
+    # First-order vehicles (the paper's) plan without a limit.
+    first = simulate.reach_summary(paper, simulate.scenario_turn_limits(paper), records, {})
+    assert first["2"]["max_turn_rate_dps"] is None
