@@ -12,7 +12,25 @@
     A UDP socket sending to one address (bound to an ephemeral local port) and
     receiving whatever comes back, like one ArduPlane SITL serial port.
 ``tcp:HOST:PORT``
-    A TCP client (a stream: frames may span reads).
+    A TCP client (a stream: frames may span reads). Opening it never fails
+    for want of a peer: it connects without blocking, and while the peer is
+    not listening (refused, unreachable, a name that does not resolve yet) or
+    after the peer closed or reset the connection, it retries after 0.5 s,
+    backing off to every 2 s. Meanwhile :meth:`Link.recv` returns ``[]`` and
+    :meth:`Link.send` counts ``tx_dropped``. A frame cut short by a lost
+    connection is counted as truncated, never glued to the next connection's
+    bytes.
+``tcpin:HOST:PORT``
+    A listening TCP socket (a companion computer or a radio bridge that
+    connects out). Any number of clients at once, each a stream with its own
+    parser; like ``udpin``, a message with a non-zero ``target_system`` goes to
+    the client that system was last heard on, anything else to every client.
+    Port 0 binds an ephemeral port.
+``serial:DEVICE:BAUD``
+    A serial port (a telemetry radio), raw 8N1 at BAUD via ``termios``
+    (:mod:`muav_core.mavlink.serial_link`); a stream link. A device that
+    cannot be opened raises at once; one that disappears later is reopened by
+    path with the same backoff.
 ``tlog:PATH``
     A reader of a ``.tlog``; :meth:`Link.recv` yields the logged packets in
     order, each with ``_timestamp`` (s) and ``_tlog_usec`` / ``_tlog_sent``.
@@ -23,6 +41,26 @@
     endpoint sends (routing by ``target_system`` is the receiver's business,
     as on a shared radio). Backed by Unix datagram socket pairs so that
     :meth:`Link.fileno` works with ``select``/asyncio.
+
+Stream links (``tcp``, ``tcpin``, ``serial``) report each change of state
+once, as one line passed to :attr:`Link.on_event` (default
+:func:`print_event`: stderr) and kept in :attr:`Link.events`::
+
+    tcp:127.0.0.1:5762: waiting for the peer (connection refused); retrying
+    tcp:127.0.0.1:5762: connected
+    tcp:127.0.0.1:5762: peer closed the connection; reconnecting
+    tcpin:0.0.0.0:5770: client 127.0.0.1:40412 connected
+    tcpin:0.0.0.0:5770: client 127.0.0.1:40412 disconnected (peer closed the connection)
+    serial:/dev/ttyUSB0:57600: device lost (hang-up); reopening
+    serial:/dev/ttyUSB0:57600: device reopened
+
+and count them in :class:`LinkStats` (``connects``, ``disconnects``). Their
+:meth:`Link.fileno` is an epoll descriptor that stays the same across
+reconnections (the socket or device behind it changes); :func:`wait_readable`
+also drives their reconnection and bounds its wait by the next retry. The same
+``tcpin`` port or serial device opened again in one process is shared: each
+link gets every byte read, as on a ``mem`` bus (the emulated fleet opens one
+link per aircraft on the same URL).
 
 Every link has non-blocking ``recv()``/``send(msg)`` and ``fileno()``. The
 parser frames bytes itself and decodes each frame with pymavlink's

@@ -32,7 +32,8 @@ def _frame(msg, sysid: int = 1) -> bytes:
 
 def test_bad_urls() -> None:
     for url in ("nothing", "udpin:127.0.0.1", "udpin:127.0.0.1:x", "foo:1:2", "mem:",
-                "tlog:/nonexistent/x.tlog"):
+                "tlog:/nonexistent/x.tlog", "tcp:127.0.0.1", "tcpin:127.0.0.1:x",
+                "serial:/dev/null", "serial:/nonexistent:57600", "serial:/dev/null:57600"):
         with pytest.raises(links.LinkError):
             links.open_link(url)
 
@@ -222,3 +223,26 @@ def test_cork_holds_a_burst_in_few_datagrams_in_order() -> None:
         assert ac.stats.tx_datagrams == -(-60 // per)
         ac.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))  # uncorked: at once
         assert drain(gcs, 1)[0].get_type() == "HEARTBEAT"
+
+
+def test_link_budget_counts_wire_bytes_per_aircraft_second(tmp_path: Path) -> None:
+    from muav_core.mavlink import budget
+
+    path = tmp_path / "b.tlog"
+    hb = [_frame(tr.heartbeat_msg(15, True), s) for s in (1, 2)]
+    cmd = bytes(tr.heading_command_long(1, 1.0, 10.0).pack(MAV.MAVLink(None, 255, 190)))
+    with links.TlogWriter(path) as log:
+        for k in range(11):  # 10 s: one HEARTBEAT a second from each aircraft
+            for f in hb:
+                log.write(k * 1_000_000, f, sent=False)
+            log.write(k * 1_000_000 + 10, cmd, sent=True)
+            log.write(k * 1_000_000 + 20, cmd, sent=True)  # the same frame again: counted once
+    b = budget.measure(path)
+    assert b.span_s == pytest.approx(10.0, abs=1e-4) and b.aircraft == [1, 2]
+    assert b.down["HEARTBEAT"] == (22, 22 * len(hb[0]))
+    assert b.up["COMMAND_LONG"] == (11, 11 * len(cmd))
+    down, up = b.per_aircraft_bytes_per_s()
+    assert down == pytest.approx(11 * len(hb[0]) / 10.0, rel=1e-6)
+    assert up == pytest.approx(11 * len(cmd) / 10.0 / 2, rel=1e-6)
+    text = budget.report(b, 57600, [2, 4])
+    assert "of 5760 B/s at 57600 baud" in text and "4 aircraft" in text
