@@ -480,14 +480,18 @@ def default_binary() -> Path:
     return Path(env) if env else REPO.parent / "shared" / "sitl" / "arduplane"
 
 
-def profile_model() -> tuple[vehicle.TurnModel, float]:
-    """The ``arduplane`` profile's turn model and still-air speed at 100 m over a 1400 m base."""
+def profile_model(alt_amsl_m: float = HOME[2] + TAKEOFF_ALT_M) -> tuple[vehicle.TurnModel, float]:
+    """The ``arduplane`` profile's turn model and still-air speed flying at ``alt_amsl_m``.
+
+    Taken from a profile aircraft (the paper scenario, base ``TAKEOFF_ALT_M`` below), so
+    what is scored is what the profile flies.
+    """
     from muav_core import config
     from sim_vehicles.profiles import ArduPlaneAircraft
 
     sc = config.paper_scenario()
     sc = sc.replace(fleet=replace(sc.fleet, profile="arduplane"),
-                    base=replace(sc.base, alt_m=HOME[2]))  # fmt: skip
+                    base=replace(sc.base, alt_m=alt_amsl_m - TAKEOFF_ALT_M))  # fmt: skip
     ac = ArduPlaneAircraft(1, sc.vehicles[0], sc, lockstep=False)
     ac.alt_m = TAKEOFF_ALT_M
     return ac.turn_model, ac.cruise_speed_mps
@@ -527,7 +531,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"calibrate {args.cmd}: error: {exc}", file=sys.stderr)
         return 2
-    model, speed = profile_model()
+    model, speed = profile_model(rec.alt_amsl_m)
     if args.cmd == "fit":
         print(f"fitting at the profile's speed {speed:.2f} m/s ...")
         model = fit(rec, speed)
