@@ -5,8 +5,10 @@
 :class:`~ground_station.clock.ReplayClock`, and compares every heading set-point
 it decides with the ones the logged run sent (first transmissions only:
 retransmissions carry ``confirmation > 0``). The replay ticks where the logged
-run ticked: at the first logged outbound set-point or ``MUAV_STEP`` after an
-epoch's measurements. Nothing else is taken from the outbound side.
+run ticked: at the first logged outbound set-point or ``MUAV_STEP`` that the
+replay has not just produced itself (the rest of a tick's set-points, or a
+set-point restated on a mode change, belong to what came before). Nothing else
+is taken from the outbound side.
 
 :func:`resend` re-sends the logged aircraft traffic (inbound packets) to a link
 with its original timing, scaled by ``speed``, so a stock ground station can
@@ -18,6 +20,7 @@ scenario, planner, cost and seed; the command line can override each.
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import time
@@ -86,6 +89,15 @@ def _is_first_heading(msg: Any) -> bool:
     )
 
 
+def _marker(msg: Any) -> tuple[str, int] | None:
+    """A tick's outbound trace: a first heading set-point or a MUAV_STEP, and to whom."""
+    if _is_first_heading(msg):
+        return ("heading", int(msg.target_system))
+    if msg.get_type() == "MUAV_STEP":
+        return ("step", int(msg.target_system))
+    return None
+
+
 def check(
     tlog: str | Path,
     scenario: Scenario,
@@ -100,19 +112,33 @@ def check(
     st = GroundStation(scenario, config, clock=ReplayClock(), truth=truth)
     res = ReplayResult(station=st)
     step_of_tick = -1
+    # The markers (first set-points, MUAV_STEPs) the replay itself just produced, in order:
+    # the logged run's markers that match them belong to the same tick (or restatement) and
+    # must not tick the next epoch early. The log holds frames in the order the station
+    # handled them, so a tick's markers follow the message that caused it, together.
+    expected: collections.deque[tuple[str, int]] = collections.deque()
 
     def collect(out: list[Outbound]) -> None:
+        expected.clear()
         for o in out:
+            key = _marker(o.msg)
+            if key is not None:
+                expected.append(key)
             if _is_first_heading(o.msg):
                 res.recomputed.append(SetPoint(step_of_tick, int(o.msg.target_system),
                                                float(o.msg.param2)))
 
     for _t_us, sent, msg in read_tlog(tlog):
         if sent:
-            marker = _is_first_heading(msg) or msg.get_type() == "MUAV_STEP"
-            if marker and st.open_epochs:
-                step_of_tick = st.oldest_open_k
-                collect(st.force_tick(None))
+            key = _marker(msg)
+            if key is not None:
+                if expected and expected[0] == key:
+                    expected.popleft()
+                elif st.open_epochs:
+                    step_of_tick = st.oldest_open_k
+                    collect(st.force_tick(None))
+                    if expected and expected[0] == key:
+                        expected.popleft()
             if _is_first_heading(msg):
                 res.logged.append(SetPoint(-1, int(msg.target_system), float(msg.param2)))
             continue
