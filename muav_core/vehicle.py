@@ -31,11 +31,11 @@ reach it. Written as turn rate ``r``:
     r_{max} = \eta\, a / V
 
 so a large heading change is a turn at the constant rate ``r_max`` once the bank
-is established (a reversal takes ``pi / r_max``, about 12 s), not an exponential
-approach. ``eta`` is the fraction of the coordinated-turn rate ``a / V`` the
-aircraft achieves: ArduPlane SITL turns at about 0.7 of ``g tan(bank) / V``
-(``docs/emulation.md``). The defaults of :class:`TurnModel` are fitted to a
-recorded SITL flight; :func:`advance_model` integrates it with classical RK4 on
+is established (16.9 deg/s at 25.5 m/s and p3 = 10; a 175 degree reversal is
+within 5 degrees in about 15 s), not an exponential approach. ``eta`` is the
+fraction of the coordinated-turn rate ``a / V`` the aircraft achieves: ArduPlane
+SITL turns at about 0.75 of ``g tan(bank) / V`` (``docs/emulation.md``). The
+defaults of :class:`TurnModel` are fitted to a recorded SITL flight; :func:`advance_model` integrates it with classical RK4 on
 sub-steps of at most :data:`BANK_MAX_STEP_S` and carries ``r`` in
 :class:`TurnState`. The model is autonomous (no clock), so equal calls give
 equal results on every host.
