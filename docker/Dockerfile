@@ -14,6 +14,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     MPLBACKEND=Agg \
+    MPLCONFIGDIR=/tmp/matplotlib \
     XDG_CACHE_HOME=/var/cache/muav \
     PATH=/opt/venv/bin:$PATH
 
@@ -41,6 +42,8 @@ RUN --mount=type=secret,id=cacert \
     chmod -R a+rX /var/cache/muav && \
     useradd --system --create-home muav && mkdir -p /out && chown muav /out
 
+# Runs as muav (uid 999) by default; any other uid works too (`--user UID:GID`, compose's
+# MUAV_USER), so outputs on a bind mount belong to the host directory's owner.
 USER muav
 WORKDIR /home/muav
 EXPOSE 14550/udp

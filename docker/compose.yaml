@@ -1,10 +1,22 @@
-# muav in containers. From the repository root:
+# muav in containers (docs/containers.md). From the repository root, with `out/` created first:
 #
-#   docker compose -f docker/compose.yaml up --build              # emulated team + ground station
-#   docker compose -f docker/compose.yaml --profile sitl up       # ArduPlane SITL team (see README)
+#   mkdir -p out && export MUAV_USER="$(id -u):$(id -g)"          # outputs belong to you
+#   docker-compose -f docker/compose.yaml up --build --exit-code-from gcs   # emulated team
+#   podman-compose -f docker/compose.yaml up --build --exit-code-from gcs   # the same, podman
 #
-# MUAV_BASE_IMAGE overrides the base image (a local one where no registry is reachable).
-# Outputs (tlog, summary.json, steps.csv, figures) land in ./out on the host.
+#   # ArduPlane SITL team, with a local SITL binary (no build from source):
+#   MUAV_SITL_DIR=/path/to/sitl podman-compose -f docker/compose.yaml \
+#       -f docker/compose.sitl-local.yaml --profile sitl up --build --exit-code-from gcs-sitl \
+#       sitl1 sitl2 radar gcs-sitl
+#
+# Variables: MUAV_BASE_IMAGE (the base image; a local one where no registry is reachable),
+# MUAV_USER (uid:gid the muav services run as; default the image's user muav, uid 999),
+# MUAV_DURATION and MUAV_SPEEDUP (the emulated run: 900 s planned at 10x; the fleet flies
+# MUAV_FLEET_DURATION, 1000 s), MUAV_SITL_DURATION and MUAV_SITL_SPEEDUP (the SITL run: 300
+# planned steps at 10x), MUAV_SITL_BASE_IMAGE, ARDUPILOT_REF. Outputs (tlog, summary.json,
+# steps.csv, figures) land in ./out on the host. The network is internal: nothing is published
+# on the host and the containers reach nothing outside it (SITL's TCP ports bind all
+# interfaces, so they stay inside it).
 version: "3.9"  # the Compose Specification; the version key lets docker-compose 1.28+ read profiles
 
 x-muav: &muav
@@ -14,6 +26,7 @@ x-muav: &muav
     dockerfile: docker/Dockerfile
     args:
       BASE_IMAGE: ${MUAV_BASE_IMAGE:-python:3.11-slim-bookworm}
+  user: ${MUAV_USER:-muav}
   networks: [muav]
 
 x-sitl: &sitl
@@ -25,6 +38,7 @@ x-sitl: &sitl
       BASE_IMAGE: ${MUAV_SITL_BASE_IMAGE:-debian:bookworm-slim}
       ARDUPILOT_REF: ${ARDUPILOT_REF:-master}
   profiles: [sitl]
+  init: true  # SITL as PID 1 would ignore the SIGTERM of `down` / --exit-code-from
   networks: [muav]
 
 services:
@@ -40,6 +54,8 @@ services:
       - ml
       - --cost
       - trace
+      - --duration
+      - ${MUAV_DURATION:-900}
       - --out
       - /out/gcs
     volumes:
@@ -48,6 +64,9 @@ services:
   vehicles:
     <<: *muav
     depends_on: [gcs]
+    # Its clock starts when it hears the ground station, whichever container starts first.
+    # It flies longer than the station plans (MUAV_FLEET_DURATION > MUAV_DURATION): compose's
+    # --exit-code-from stops everything when the first container ends, and that must be gcs.
     command:
       - vehicles
       - --scenario
@@ -57,28 +76,31 @@ services:
       - --clock
       - realtime
       - --speedup
-      - "10"
+      - ${MUAV_SPEEDUP:-10}
+      - --duration
+      - ${MUAV_FLEET_DURATION:-1000}
 
   # --- profile sitl: two ArduPlane SITL instances, the radar payload and a ground station ---
-  # docker compose -f docker/compose.yaml --profile sitl up --build sitl1 sitl2 radar gcs-sitl
   # Home = the paper scenario's base (40.2469, -111.6493, 1400 m). Each instance: its own
   # container (working directory /home/sitl), -I0 / -I1 (SERIAL0/1/2 on TCP 5760/5762/5763 and
-  # 5770/5772/5773), sysid 1 / 2. SERIAL0 -> muav gcs, SERIAL1 -> muav radar.
+  # 5770/5772/5773), sysid 1 / 2. SERIAL0 -> muav gcs, SERIAL1 -> muav radar. The muav TCP links
+  # wait for SITL's ports (SERIAL1 opens only after SERIAL0 has a client), in any start order.
   sitl1:
     <<: *sitl
-    command: [--model, plane, --speedup, "1", --defaults, /opt/ardupilot/plane.parm, -I0,
+    command: [--model, plane, --speedup, "${MUAV_SITL_SPEEDUP:-10}",
+              --defaults, /opt/ardupilot/plane.parm, -I0,
               --sysid, "1", --home, "40.2469,-111.6493,1400,0", -w]
 
   sitl2:
     <<: *sitl
-    command: [--model, plane, --speedup, "1", --defaults, /opt/ardupilot/plane.parm, -I1,
+    command: [--model, plane, --speedup, "${MUAV_SITL_SPEEDUP:-10}",
+              --defaults, /opt/ardupilot/plane.parm, -I1,
               --sysid, "2", --home, "40.2469,-111.6493,1400,0", -w]
 
   radar:
     <<: *muav
     profiles: [sitl]
     depends_on: [sitl1, sitl2, gcs-sitl]
-    restart: on-failure  # until the SITL instances accept TCP connections
     command:
       - radar
       - --vehicle
@@ -94,7 +116,6 @@ services:
     <<: *muav
     profiles: [sitl]
     depends_on: [sitl1, sitl2]
-    restart: on-failure
     command:
       - gcs
       - --vehicle
@@ -107,6 +128,8 @@ services:
       - paper
       - --clock
       - realtime
+      - --duration
+      - ${MUAV_SITL_DURATION:-300}
       - --out
       - /out/gcs-sitl
       - --idle-timeout
@@ -115,4 +138,5 @@ services:
       - ../out:/out
 
 networks:
-  muav: {}
+  muav:
+    internal: true
