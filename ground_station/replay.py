@@ -134,9 +134,13 @@ def check(
             if key is not None:
                 if expected and expected[0] == key:
                     expected.popleft()
-                elif st.open_epochs:
-                    step_of_tick = st.oldest_open_k
-                    collect(st.force_tick(None))
+                else:
+                    # An epoch planned on nothing (every measurement gated) sends nothing
+                    # and leaves no trace in the log: the live run ticked it before the one
+                    # that made this marker, so tick on until one does.
+                    while st.open_epochs and not expected:
+                        step_of_tick = st.oldest_open_k
+                        collect(st.force_tick(None))
                     if expected and expected[0] == key:
                         expected.popleft()
             if _is_first_heading(msg):
