@@ -953,7 +953,10 @@ class StreamHub(abc.ABC):
                         self._drop_conn(c, reason)
                     break
                 for v in self.views:
-                    v._inbox.append((c.cid, data))
+                    if len(v._inbox) < _MAX_INBOX:
+                        v._inbox.append((c.cid, data))
+                    else:  # a view nobody reads (shared device): bounded, counted
+                        v.stats.junk_bytes += len(data)
 
     def end_of_input(self, c: _Conn) -> str | None:
         """Why a read of ``c`` returned nothing (None: it did not end, just no data)."""
@@ -994,6 +997,7 @@ class StreamHub(abc.ABC):
 
 
 _MAX_EVENTS = 100
+_MAX_INBOX = 4096  # chunks read for a view of a shared hub and not yet parsed by it
 _HUBS: dict[tuple[Any, ...], StreamHub] = {}
 
 
