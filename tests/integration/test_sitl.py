@@ -1,0 +1,157 @@
+"""The ground station and the radar payload against real ArduPlane SITL.
+
+Two SITL instances of ``scenarios/sitl-pair.toml`` (each taking off from its own
+``[[vehicle]]`` position) at 10x, in a loopback-only network namespace:
+
+* the README's "Fly it on ArduPlane SITL" commands, run as written: ``muav sitl``,
+  then ``muav radar`` (before any ground station: its SERIAL1 links are refused
+  until SERIAL0 has a client, and wait), then ``muav gcs``;
+* ``muav demo --sitl`` (ground station first, then the payload).
+
+Each must take both aircraft through the bring-up with every acknowledgement
+checked, plan all 300 steps, have its heading commands ACCEPTED, exit 0, and
+replay with every set-point matching. The demo's run is also compared with the
+same scenario flown by the emulated ArduPlane (``fleet.profile = "arduplane"``):
+position RMSE after the first 100 steps within 1.5x, and fewer than 5 heading
+command reversals (> 150 degrees between consecutive commands) per aircraft.
+
+Skipped, with the reason, where there is no SITL binary (a fresh clone).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import read_tlog
+from muav_core.metrics import position_rmse_after, reversals_per_aircraft
+from muav_core.report import read_steps
+from tests.gcs_helpers import free_udp_port, muav_cmd, stop_process
+from tests.sitl_helpers import REPO, require_sitl, run_in_netns, sitl_env
+
+SCENARIO = "scenarios/sitl-pair.toml"
+STEPS = 300
+
+pytestmark = pytest.mark.slow
+
+
+def readme_block(marker: str) -> str:
+    """The shell block that follows ``<!-- MARKER -->`` in the README."""
+    text = (REPO / "README.md").read_text()
+    m = re.search(rf"<!-- {re.escape(marker)} -->\s*```sh\n(.*?)```", text, re.S)
+    assert m, f"README has no block marked {marker}"
+    return m.group(1)
+
+
+def check_run(out: Path, env: dict[str, str]) -> dict[str, object]:
+    """What every SITL run must show; returns its summary."""
+    summary: dict[str, object] = json.loads((out / "summary.json").read_text())
+    assert summary["failure"] is None, summary["failure"]
+    assert summary["steps"] == STEPS  # every epoch planned
+    assert summary["clock"] == "realtime"
+    bringups = summary["bringup"]
+    assert isinstance(bringups, dict)
+    for s in ("1", "2"):
+        bu = bringups[s]
+        assert bu["phase"] == "ready", bu
+        assert bu["takeoff_method"] == "mode"
+        # Every bring-up request was answered, and ACCEPTED but for the arm attempts
+        # refused (FAILED, "Arm: ...") until the pre-arm checks passed.
+        results = {tuple(a) for a in bu["acks"]}
+        assert (tr.CMD_ARM_DISARM, tr.RESULT_ACCEPTED) in results
+        assert all(r == tr.RESULT_ACCEPTED or c == tr.CMD_ARM_DISARM
+                   for c, r in results), results  # fmt: skip
+    sent = received = 0
+    for _t, was_sent, msg in read_tlog(out / "gcs.tlog"):
+        if was_sent and msg.get_type() == "COMMAND_LONG" and int(msg.command) == (
+            tr.CMD_GUIDED_CHANGE_HEADING
+        ):
+            sent += 1
+        if not was_sent and msg.get_type() == "COMMAND_ACK" and int(msg.command) == (
+            tr.CMD_GUIDED_CHANGE_HEADING
+        ):
+            assert int(msg.result) == tr.RESULT_ACCEPTED
+            received += 1
+    # One set-point per aircraft per step (an epoch missing one aircraft's radar plans
+    # without it), each answered ACCEPTED.
+    assert sent >= 0.95 * 2 * STEPS and received >= 0.99 * sent, (sent, received)
+    replay = subprocess.run(muav_cmd("replay", str(out / "gcs.tlog")), capture_output=True,
+                            text=True, env=env, timeout=120)  # fmt: skip
+    assert replay.returncode == 0, replay.stderr
+    assert re.search(rf"replay ok: {sent} set-points", replay.stdout), replay.stdout
+    rows = read_steps(out / "steps.csv")
+    reversals = reversals_per_aircraft(rows, 2)
+    assert all(n < 5 for n in reversals.values()), reversals
+    return summary
+
+
+def test_readme_sitl_commands_as_written(tmp_path: Path) -> None:
+    binary = require_sitl()
+    env = sitl_env(binary)
+    env.setdefault("MUAV_SITL_DEFAULTS", str(binary.parent / "plane.parm"))
+    block = readme_block("sitl-commands")
+    lines = block.splitlines()
+    assert lines[0].startswith("unshare -rn bash"), "the block starts the namespace"
+    (tmp_path / "scenarios").mkdir()
+    (tmp_path / SCENARIO).write_text((REPO / SCENARIO).read_text())
+    r = run_in_netns("set -e\n" + "\n".join(lines[1:]), tmp_path, env, timeout_s=300)
+    assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:])
+    assert "replay ok" in r.stdout
+    assert "waiting for the peer" in r.stderr  # the payload started before SERIAL1 was bound
+    check_run(tmp_path / "run" / "sitl", env)
+
+
+def _emulated(tmp: Path) -> Path:
+    """The same scenario on the emulated ArduPlane, with the same three processes."""
+    out = tmp / "emulated"
+    sc = str(REPO / SCENARIO)
+    gcs_port, payload_port = free_udp_port(), free_udp_port()
+    gcs = subprocess.Popen(
+        muav_cmd("gcs", "--listen", f"udpin:127.0.0.1:{gcs_port}", "--scenario", sc,
+                 "--out", str(out), "--quiet", "--no-figures", "--max-wall", "200"),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    radar = subprocess.Popen(
+        muav_cmd("radar", "--vehicle", f"udpin:127.0.0.1:{payload_port}", "--out-link",
+                 f"udpout:127.0.0.1:{gcs_port}", "--scenario", sc, "--quiet"),
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    fleet = subprocess.Popen(
+        muav_cmd("vehicles", "--scenario", sc, "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+                 "--payload", f"udpout:127.0.0.1:{payload_port}", "--clock", "realtime",
+                 "--speedup", "10", "--duration", "420", "--quiet"),
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        gcs_out, _ = gcs.communicate(timeout=240)
+    finally:
+        stop_process(gcs)
+        stop_process(radar)
+        stop_process(fleet)
+    # Every step planned; its exit status may also judge the stale fraction, which says
+    # more about this machine's load than about the emulation's flight.
+    assert json.loads((out / "summary.json").read_text())["steps"] == STEPS, gcs_out[-2000:]
+    return out
+
+
+def test_sitl_demo_tracks_like_the_calibrated_emulation(tmp_path: Path) -> None:
+    binary = require_sitl()
+    env = sitl_env(binary)
+    env.setdefault("MUAV_SITL_DEFAULTS", str(binary.parent / "plane.parm"))
+    out = tmp_path / "sitl-demo"
+    r = subprocess.run(
+        muav_cmd("demo", "--sitl", "--scenario", str(REPO / SCENARIO), "--speedup", "10",
+                 "--out", str(out), "--quiet", "--no-figures"),
+        capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
+    check_run(out, env)
+    sitl_rmse = position_rmse_after(read_steps(out / "steps.csv"), 100)
+    emu_rmse = position_rmse_after(read_steps(_emulated(tmp_path) / "steps.csv"), 100)
+    print(f"position RMSE after step 100: SITL {sitl_rmse:.2f} m, emulation {emu_rmse:.2f} m")
+    assert sitl_rmse <= 1.5 * emu_rmse, (sitl_rmse, emu_rmse)
