@@ -127,7 +127,7 @@ class ClockHealth:
             self._warn(f"aircraft clocks back within {d:.2f} s of each other")
         _h0, s0, r0 = self._samples[0]
         n_stale, n_radar = stale - s0, radar - r0
-        frac = n_stale / n_radar if n_radar >= 10 else 0.0
+        frac = n_stale / n_radar if n_radar >= 20 else 0.0
         if frac > self.stale_warn_fraction and not self._staling:
             self._staling = True
             self._warn(f"{n_stale} of {n_radar} radar measurements in the last "
