@@ -37,8 +37,8 @@ fraction of the coordinated-turn rate ``a / V`` the aircraft achieves: ArduPlane
 SITL turns at about 0.75 of ``g tan(bank) / V`` (``docs/emulation.md``). The
 defaults of :class:`TurnModel` are fitted to a recorded SITL flight;
 :func:`advance_model` integrates it with classical RK4 on sub-steps of at most
-:data:`BANK_MAX_STEP_S` and carries ``r`` in :class:`TurnState`. The model is autonomous (no clock), so equal calls give
-equal results on every host.
+:data:`BANK_MAX_STEP_S` and carries ``r`` in :class:`TurnState`. The model is
+autonomous (no clock), so equal calls give equal results on every host.
 """
 
 from __future__ import annotations
