@@ -35,6 +35,7 @@ The ground station never takes its loop time from the host. Radar epochs
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 
@@ -54,9 +55,10 @@ class EpochView:
         The team's vehicle clock (latest time heard) [s].
     opened_host_s : float or None
         Host time the epoch's first measurement arrived (None in replay) [s].
-    missing_vehicle_s : float
-        The earliest own clock (latest time heard from it) among the expected
-        aircraft that have not reported; inf when none is missing [s].
+    missing_clock : callable or None
+        Returns the earliest own clock (latest time heard from it) among the
+        expected aircraft that have not reported [s]; asked only when needed
+        (it walks the team). None: nobody is missing.
     """
 
     t_s: float
@@ -64,7 +66,12 @@ class EpochView:
     expected: frozenset[int]
     vehicle_s: float
     opened_host_s: float | None
-    missing_vehicle_s: float = math.inf
+    missing_clock: Callable[[], float] | None = None
+
+    @property
+    def missing_vehicle_s(self) -> float:
+        """See ``missing_clock``; inf when nobody is missing [s]."""
+        return math.inf if self.missing_clock is None else self.missing_clock()
 
     @property
     def complete(self) -> bool:

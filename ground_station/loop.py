@@ -425,21 +425,25 @@ class GroundStation:
 
     def _view(self, ep: _Epoch) -> EpochView:
         expected = self._expected()
-        team = self.team.aircraft
-        # Each missing aircraft's own clock (one that never reported a time: the team's).
-        missing = [
-            c if (c := team[s].own_clock_s if s in team else -math.inf) > -math.inf
-            else self.team.vehicle_s
-            for s in expected
-            if s not in ep.meas
-        ]  # fmt: skip
+
+        def missing_clock() -> float:
+            # Each missing aircraft's own clock (one that never reported a time: the team's).
+            team, team_s = self.team.aircraft, self.team.vehicle_s
+            own = [
+                c if (c := team[s].own_clock_s if s in team else -math.inf) > -math.inf
+                else team_s
+                for s in expected
+                if s not in ep.meas
+            ]  # fmt: skip
+            return min(own) if own else math.inf
+
         return EpochView(
             t_s=ep.t_s,
             reported=frozenset(ep.meas),
             expected=expected,
             vehicle_s=self.team.vehicle_s,
             opened_host_s=ep.opened_host_s,
-            missing_vehicle_s=min(missing) if missing else math.inf,
+            missing_clock=missing_clock,
         )
 
     def _tick_ready(self, host_s: float | None) -> list[Outbound]:

@@ -10,7 +10,8 @@ from ground_station.clockhealth import ClockHealth
 
 def _view(team_s: float, missing_s: float) -> EpochView:
     return EpochView(t_s=10.0, reported=frozenset({1}), expected=frozenset({1, 2}),
-                     vehicle_s=team_s, opened_host_s=0.0, missing_vehicle_s=missing_s)  # fmt: skip
+                     vehicle_s=team_s, opened_host_s=0.0,
+                     missing_clock=lambda: missing_s)  # fmt: skip
 
 
 def test_a_lagging_aircraft_is_waited_for_on_its_own_clock() -> None:
