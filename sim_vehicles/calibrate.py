@@ -171,19 +171,21 @@ def record(binary: Path, defaults: Path, out: Path, speedup: float, home_alt_m: 
            "-w"]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=work, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        link = None
-        for _ in range(50):
-            try:
-                link = open_link("tcp:127.0.0.1:5760", 255, 190, timeout_s=1.0)
-                break
-            except LinkError:
-                time.sleep(0.1)
-        if link is None:
-            raise RuntimeError("SITL did not open tcp:127.0.0.1:5760")
+        # The TCP link waits for SITL to listen; SITL must still be running once it is up.
+        link = open_link("tcp:127.0.0.1:5760", 255, 190, timeout_s=1.0)
+        deadline = time.monotonic() + 20.0
+        while not getattr(link, "connected", True):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                link.close()
+                raise RuntimeError(f"SITL ({binary}) did not open tcp:127.0.0.1:5760"
+                                   f" (exit code {proc.poll()})")  # fmt: skip
+            link.recv()
+            time.sleep(0.05)
         with TlogWriter(raw) as tlog:
             link.log_to(tlog, lambda: int(time.time() * 1e6))
             _fly(_Sitl(link, tlog), log)
             link.close()
+        n = trim(raw, out)
     finally:
         proc.terminate()
         try:
@@ -191,9 +193,8 @@ def record(binary: Path, defaults: Path, out: Path, speedup: float, home_alt_m: 
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-    n = trim(raw, out)
+        shutil.rmtree(work, ignore_errors=True)
     log(f"wrote {out} ({n} records, {out.stat().st_size} bytes)")
-    shutil.rmtree(work, ignore_errors=True)
 
 
 def _fly(s: _Sitl, log: Any) -> None:
@@ -564,7 +565,11 @@ def _record_cmd(args: argparse.Namespace) -> int:
         script = "ip link set lo up && exec " + " ".join(f"'{a}'" for a in inner)
         return subprocess.call(["unshare", "-rn", "sh", "-c", script], cwd=REPO)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    record(binary, defaults, args.out, args.speedup, args.home_alt)
+    try:
+        record(binary, defaults, args.out, args.speedup, args.home_alt)
+    except (RuntimeError, OSError) as exc:  # LinkError is an OSError
+        print(f"calibrate record: error: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 
