@@ -11,12 +11,12 @@
 #
 # Variables: MUAV_BASE_IMAGE (the base image; a local one where no registry is reachable),
 # MUAV_USER (uid:gid the muav services run as; default the image's user muav, uid 999),
-# MUAV_DURATION and MUAV_SPEEDUP (the emulated run: 900 s planned at 10x; the fleet flies
-# MUAV_FLEET_DURATION, 1000 s), MUAV_SITL_DURATION and MUAV_SITL_SPEEDUP (the SITL run: 300
-# planned steps at 10x), MUAV_SITL_BASE_IMAGE, ARDUPILOT_REF. Outputs (tlog, summary.json,
-# steps.csv, figures) land in ./out on the host. The network is internal: nothing is published
-# on the host and the containers reach nothing outside it (SITL's TCP ports bind all
-# interfaces, so they stay inside it).
+# MUAV_OUT (the host directory for the outputs: tlog, summary.json, steps.csv, figures;
+# default ./out), MUAV_DURATION and MUAV_SPEEDUP (the emulated run: 900 s planned at 10x; the
+# fleet flies MUAV_FLEET_DURATION, 1000 s), MUAV_SITL_DURATION and MUAV_SITL_SPEEDUP (the SITL
+# run: 300 planned steps at 10x), MUAV_SITL_BASE_IMAGE, ARDUPILOT_REF. The network is internal:
+# nothing is published on the host and the containers reach nothing outside it (SITL's TCP
+# ports bind all interfaces, so they stay inside it).
 version: "3.9"  # the Compose Specification; the version key lets docker-compose 1.28+ read profiles
 
 x-muav: &muav
@@ -59,7 +59,7 @@ services:
       - --out
       - /out/gcs
     volumes:
-      - ../out:/out
+      - ${MUAV_OUT:-../out}:/out
 
   vehicles:
     <<: *muav
@@ -135,7 +135,7 @@ services:
       - --idle-timeout
       - "60"
     volumes:
-      - ../out:/out
+      - ${MUAV_OUT:-../out}:/out
 
 networks:
   muav:

@@ -16,18 +16,24 @@ REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker" / "compose.yaml"
 
 
-def _config(*profiles: str) -> dict:
+def _run_config(
+    profiles: tuple[str, ...], files: tuple[str, ...] = ()
+) -> subprocess.CompletedProcess[str]:
     exe = shutil.which("docker-compose")
     if exe is None:
         if os.environ.get("CI"):
             pytest.fail("docker-compose is missing in CI: .ci/run installs it (apt docker-compose)")
         pytest.skip("docker-compose not installed (apt-get install docker-compose)")
     args = [exe, "-f", str(COMPOSE)]
-    for p in profiles:
+    for f in files:
+        args += ["-f", str(COMPOSE.parent / f)]
+    for p in profiles:  # compose 1.29: global options such as --profile precede the command
         args += ["--profile", p]
-    res = subprocess.run(
-        [*args, "config"], capture_output=True, text=True, timeout=60, cwd=REPO
-    )
+    return subprocess.run([*args, "config"], capture_output=True, text=True, timeout=60, cwd=REPO)
+
+
+def _config(*profiles: str, files: tuple[str, ...] = ()) -> dict:
+    res = _run_config(profiles, files)
     assert res.returncode == 0, res.stderr
     return dict(yaml.safe_load(res.stdout))
 
@@ -98,3 +104,55 @@ def test_sitl_profile_is_consistent():
     assert inlet.startswith("udpin:")
     assert _arg(radar, "--out-link") == [f"udpout:gcs-sitl:{inlet.rsplit(':', 1)[1]}"]
     assert _arg(gcs, "--scenario") == _arg(radar, "--scenario")
+
+
+def test_fleet_outlives_the_station_and_nothing_is_published():
+    services = _config("sitl")["services"]
+    gcs = services["gcs"]["command"]
+    veh = services["vehicles"]["command"]
+    # `up --exit-code-from gcs` stops everything when the first container ends: that must be
+    # the ground station (its steps all planned), not the fleet.
+    assert float(_arg(veh, "--duration")[0]) > float(_arg(gcs, "--duration")[0])
+    for name, svc in services.items():
+        assert "ports" not in svc, name  # SITL's ports bind all interfaces: none on the host
+        assert list(svc["networks"]) == ["muav"], name
+    cfg = _config("sitl")
+    assert cfg["networks"]["muav"].get("internal") is True
+
+
+def test_local_sitl_override_mounts_a_binary_at_the_image_entry_point(monkeypatch, tmp_path):
+    monkeypatch.setenv("MUAV_SITL_DIR", str(tmp_path))
+    services = _config("sitl", files=("compose.sitl-local.yaml",))["services"]
+    dockerfile = (REPO / "docker" / "Dockerfile.sitl").read_text()
+    stages = [ln.split() for ln in dockerfile.splitlines() if ln.startswith("FROM ")]
+    # `local` is the first stage, so building that target builds nothing from source.
+    assert stages[0][-2:] == ["AS", "local"]
+    local = dockerfile.split("FROM ", 2)[1]
+    assert 'ENTRYPOINT ["/opt/ardupilot/arduplane"]' in local
+    for name in ("sitl1", "sitl2"):
+        svc = services[name]
+        assert svc["build"]["target"] == "local"
+        assert svc["volumes"] == [f"{tmp_path}:/opt/ardupilot:ro"]
+        assert _arg(svc["command"], "--defaults") == ["/opt/ardupilot/plane.parm"]
+        assert svc.get("init") is True  # SITL as PID 1 ignores SIGTERM
+
+
+def test_local_sitl_override_needs_its_directory(monkeypatch):
+    monkeypatch.delenv("MUAV_SITL_DIR", raising=False)
+    res = _run_config(("sitl",), ("compose.sitl-local.yaml",))
+    assert res.returncode != 0 and "MUAV_SITL_DIR" in res.stderr
+
+
+def test_ca_override_passes_the_secret_the_dockerfile_reads():
+    # docker-compose 1.29 rejects build secrets, so this file is read, not `config`-ed.
+    ca = yaml.safe_load((REPO / "docker" / "compose.ca.yaml").read_text())
+    base = _config("sitl")["services"]
+    dockerfile = (REPO / "docker" / "Dockerfile").read_text()
+    ids = set(ca["secrets"])
+    assert ids == {"cacert"} and "--mount=type=secret,id=cacert" in dockerfile
+    assert "${MUAV_CA_FILE" in ca["secrets"]["cacert"]["file"]
+    muav = {n for n, s in base.items() if s["build"].get("dockerfile") == "docker/Dockerfile"}
+    assert set(ca["services"]) == muav  # every service that builds the muav image
+    for svc in ca["services"].values():
+        assert svc["build"]["dockerfile"] == "docker/Dockerfile"
+        assert svc["build"]["secrets"] == ["cacert"]
