@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import re
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -143,15 +144,28 @@ def test_sitl_demo_tracks_like_the_calibrated_emulation(tmp_path: Path) -> None:
     binary = require_sitl()
     env = sitl_env(binary)
     env.setdefault("MUAV_SITL_DEFAULTS", str(binary.parent / "plane.parm"))
-    out = tmp_path / "sitl-demo"
-    r = subprocess.run(
-        muav_cmd("demo", "--sitl", "--scenario", str(REPO / SCENARIO), "--speedup", "10",
-                 "--out", str(out), "--quiet", "--no-figures"),
-        capture_output=True, text=True, env=env, timeout=300,
-    )  # fmt: skip
+    (tmp_path / "scenarios").mkdir()
+    (tmp_path / SCENARIO).write_text((REPO / SCENARIO).read_text())
+    # The README's block as written (muav demo --sitl makes its own namespace).
+    r = subprocess.run(["bash", "-c", "set -e\n" + readme_block("sitl-demo")], cwd=tmp_path,
+                       capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
     assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
+    assert "replay ok" in r.stdout
+    out = tmp_path / "out" / "sitl-demo"
     check_run(out, env)
     sitl_rmse = position_rmse_after(read_steps(out / "steps.csv"), 100)
     emu_rmse = position_rmse_after(read_steps(_emulated(tmp_path) / "steps.csv"), 100)
     print(f"position RMSE after step 100: SITL {sitl_rmse:.2f} m, emulation {emu_rmse:.2f} m")
     assert sitl_rmse <= 1.5 * emu_rmse, (sitl_rmse, emu_rmse)
+
+
+def test_without_a_binary_the_sitl_tests_skip_and_say_why(tmp_path: Path) -> None:
+    env = {k: v for k, v in sitl_env(Path("/nonexistent")).items() if k != "MUAV_REQUIRE_SITL"}
+    env["MUAV_SITL_BINARY"] = str(tmp_path / "no-such-arduplane")
+    r = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider",
+         f"{__file__}::test_readme_sitl_commands_as_written"],
+        cwd=REPO, capture_output=True, text=True, env=env, timeout=120,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-2000:]
+    assert "1 skipped" in r.stdout and "no ArduPlane SITL binary at" in r.stdout, r.stdout
