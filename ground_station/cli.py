@@ -221,7 +221,7 @@ def run_station(
         "reach": st.reach.summary(st.records),  # speed and turn limit the planner used
         "gate_lost_epochs": st.counters.gate_lost_epochs,
         "stale_fraction": round(stale_fraction(st), 4),
-        "clock_health": st.clock_health.summary(),
+        "clock_health": st.health.summary(),
     }
     summary = write_run(out_dir, scenario, meta, st.records, figures=not args.no_figures)
     failure = run_failure(st, summary, steps)
@@ -263,7 +263,7 @@ def run_failure(st: GroundStation, summary: dict[str, Any], steps: int) -> str |
     if frac > limit:
         return (f"planned on stale data: {100 * frac:.1f}% of the radar arrived after its "
                 f"epoch was planned (limit {100 * limit:g}%; aircraft clocks up to "
-                f"{st.clock_health.max_drift_s:.2f} s apart: lower the speed-up)")  # fmt: skip
+                f"{st.health.max_drift_s:.2f} s apart: lower the speed-up)")  # fmt: skip
     return None
 
 

@@ -1,4 +1,4 @@
-"""How far apart the aircraft's clocks run, and how much radar arrives too late.
+"""A run's health while it happens: aircraft clocks apart, radar too late or missing.
 
 In real time the ground station plans epoch ``t_k`` once every aircraft has
 reported it, or once the team's clock has passed ``t_k + grace`` (see
@@ -8,14 +8,16 @@ busy machine) drift apart; once one is more than the grace behind, its radar
 reaches the station after its epoch was planned and is rejected as stale, and
 the track degrades for want of measurements.
 
-:class:`ClockHealth` is sans-I/O like the rest of the loop: it is given each
+:class:`RunHealth` is sans-I/O like the rest of the loop: it is given each
 aircraft's reported boot time with the host time it arrived (``observe``) and
 asked, from time to time, to take a sample (``sample``). Each aircraft's clock
 is projected to the sample's host time at the team's achieved rate (vehicle
 seconds per host second: the speed-up actually reached), and the drift is the
 spread of those projections across the aircraft heard in the last window. The
-stale fraction is judged over the same window. Crossing a threshold yields one
-warning line (and one when it clears), never one per sample.
+stale fraction is judged over the same window. An aircraft that flies (it is
+planned on) but sends no radar for ``radar_silence_warn_s`` of its own clock
+is reported too: its payload is not running, or sends elsewhere. Crossing a
+threshold yields one warning line (and one when it clears), never one per sample.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ class _Clock:
     )
 
 
-class ClockHealth:
+class RunHealth:
     """Clock drift between aircraft and the stale-radar fraction (module docstring).
 
     Parameters
@@ -50,6 +52,8 @@ class ClockHealth:
         Host seconds over which rates and the stale fraction are judged.
     period_s : float
         Host seconds between samples.
+    radar_silence_warn_s : float
+        Warn when a flying aircraft has sent no radar for this long [vehicle s].
     """
 
     def __init__(
@@ -58,7 +62,11 @@ class ClockHealth:
         stale_warn_fraction: float = 0.05,
         window_s: float = 5.0,
         period_s: float = 0.5,
+        radar_silence_warn_s: float = 10.0,
     ) -> None:
+        self.radar_silence_warn_s = radar_silence_warn_s
+        self._radar_s: dict[int, float] = {}  # sysid -> its clock at its last radar
+        self._radar_silent: set[int] = set()
         self.drift_warn_s = drift_warn_s
         self.stale_warn_fraction = stale_warn_fraction
         self.window_s = window_s
@@ -86,6 +94,24 @@ class ClockHealth:
         h = c.history
         if not h or host_s - h[-1][0] >= 0.1:
             h.append((host_s, vehicle_s))
+
+    def radar(self, sysid: int, t_s: float) -> None:
+        """A radar measurement of aircraft ``sysid`` valid at ``t_s`` arrived."""
+        self._radar_s[sysid] = t_s
+        if sysid in self._radar_silent:
+            self._radar_silent.discard(sysid)
+            self._warn(f"radar from aircraft {sysid} again")
+
+    def flying(self, sysid: int, clock_s: float) -> None:
+        """Aircraft ``sysid`` is planned on and its own clock reads ``clock_s``."""
+        if not math.isfinite(clock_s):
+            return
+        since = self._radar_s.setdefault(sysid, clock_s)
+        quiet = clock_s - since
+        if quiet > self.radar_silence_warn_s and sysid not in self._radar_silent:
+            self._radar_silent.add(sysid)
+            self._warn(f"aircraft {sysid} is flying but sent no radar for {quiet:.0f} s (is its "
+                       "payload, muav radar, running and sending to this ground station?)")
 
     def rate(self, sysid: int) -> float:
         """Aircraft ``sysid``'s clock rate over its recent history [vehicle s / host s]."""

@@ -37,7 +37,7 @@ import numpy as np
 
 from ground_station.bringup import Bringup
 from ground_station.clock import Clock, EpochView, LockstepClock, RealtimeClock, next_deadline
-from ground_station.clockhealth import ClockHealth
+from ground_station.health import RunHealth
 from ground_station.team import Aircraft, Reach, TeamRegistry
 from muav_core.config import Scenario
 from muav_core.initiation import initiate
@@ -182,7 +182,7 @@ class GroundStation:
         self.last_planner_ms = math.nan
         self.bringups: dict[int, Bringup] = {}  # aircraft first heard disarmed (bringup.py)
         self.reach = Reach(scenario, scenario.gcs.retry_s)  # each aircraft's turn limit
-        self.clock_health = ClockHealth(drift_warn_s=scenario.gcs.drift_warn_s,
+        self.health = RunHealth(drift_warn_s=scenario.gcs.drift_warn_s,
                                         stale_warn_fraction=scenario.gcs.max_stale_fraction)
         self._expected_key: tuple[int, int, int] | None = None
         self._expected_ids: frozenset[int] = frozenset()
@@ -250,7 +250,7 @@ class GroundStation:
             boot_s = msg.time_boot_ms / 1000.0
             self.team.timed(ac, boot_s)
             if host_s is not None and msg.get_srcComponent() == 1:
-                self.clock_health.observe(sysid, boot_s, host_s)
+                self.health.observe(sysid, boot_s, host_s)
         # Silence on the vehicle clock is judged as the vehicle clock advances (every
         # 0.1 s of it), so a replay of the same inbound traffic drops and readmits
         # aircraft at the same points.
@@ -305,6 +305,7 @@ class GroundStation:
         except tr.WireError:
             self.counters.bad_radar += 1
             return []
+        self.health.radar(ac.sysid, m.t_s)
         flags = int(msg.flags)
         if not flags & tr.RADAR_FLAG_SIMULATED:
             self.simulated = False
@@ -370,9 +371,12 @@ class GroundStation:
         for sysid, bu in self.bringups.items():
             out += [Outbound(sysid, m) for m in bu.poll(host_s)]
         out += [Outbound(sysid, m) for sysid, m in self.reach.poll(host_s)]
-        if host_s is not None and self.clock_health.due(host_s):
+        if host_s is not None and self.health.due(host_s):
             c = self.counters
-            self.clock_health.sample(host_s, c.stale, c.radar - c.not_ready - c.bad_radar)
+            self.health.sample(host_s, c.stale, c.radar - c.not_ready - c.bad_radar)
+            for sysid, ac in self.team.aircraft.items():
+                if ac.live and ac.custom_mode is not None and self.ready(sysid):
+                    self.health.flying(sysid, ac.own_clock_s)
         self.team.check_silence(host_s)
         out += self._tick_ready(host_s)
         out += self._heartbeat_due(host_s)

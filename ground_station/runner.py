@@ -253,7 +253,7 @@ class StationRunner:
             self.mirror.publish(est.t_s, est.x)
         if self.tlog is not None:
             self.tlog.poll()
-        for line in st.clock_health.new_warnings():
+        for line in st.health.new_warnings():
             self._warn(line)
         if self.status is not None and host_s - self._last_status_host_s >= self.status_period_s:
             self._last_status_host_s = host_s

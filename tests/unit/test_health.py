@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from ground_station.clock import EpochView, RealtimeClock
-from ground_station.clockhealth import ClockHealth
+from ground_station.health import RunHealth
 
 
 def _view(team_s: float, missing_s: float) -> EpochView:
@@ -28,7 +28,7 @@ def test_a_lagging_aircraft_is_waited_for_on_its_own_clock() -> None:
 
 
 def test_drift_between_aircraft_clocks_is_measured_and_warned_once() -> None:
-    h = ClockHealth(drift_warn_s=0.5, period_s=0.5)
+    h = RunHealth(drift_warn_s=0.5, period_s=0.5)
     # Two aircraft at 10x; aircraft 2 runs 0.8 s behind aircraft 1.
     for i in range(60):
         host = i * 0.05
@@ -46,7 +46,7 @@ def test_drift_between_aircraft_clocks_is_measured_and_warned_once() -> None:
 
 
 def test_stale_fraction_over_the_window_warns_and_clears() -> None:
-    h = ClockHealth(stale_warn_fraction=0.05, window_s=5.0, period_s=0.5)
+    h = RunHealth(stale_warn_fraction=0.05, window_s=5.0, period_s=0.5)
     stale = radar = 0
     lines = []
     for i in range(40):
@@ -58,3 +58,15 @@ def test_stale_fraction_over_the_window_warns_and_clears() -> None:
     assert len(lines) == 2
     assert "arrived after their epoch was planned" in lines[0]
     assert lines[1] == "stale radar cleared"
+
+
+def test_an_aircraft_flying_without_radar_is_reported_once_and_when_it_resumes() -> None:
+    h = RunHealth(radar_silence_warn_s=10.0)
+    for t in range(0, 30):
+        h.flying(1, float(t))  # no radar at all: its payload is not running
+    h.radar(1, 30.0)
+    h.flying(1, 31.0)
+    lines = h.new_warnings()
+    assert len(lines) == 2
+    assert lines[0].startswith("aircraft 1 is flying but sent no radar for 11 s")
+    assert lines[1] == "radar from aircraft 1 again"
