@@ -235,6 +235,14 @@ def test_tracked_run_over_an_emulated_57600_radio(tmp_path: Path) -> None:
     stats = summary["links"][ground]
     bad = sum(stats[k] for k in ("bad_crc", "truncated", "unknown_id", "oversized", "bad_other"))
     assert bad == 0 and stats["junk_bytes"] == 0, stats
+    # The aircraft's side of the radio: commands arrived whole and were accepted. The
+    # ground station may already be sending when the aircraft open their end, which then
+    # starts mid-frame, as a radio joining a link does: at most one frame's worth of junk.
+    fleet_report = json.loads(f_out.strip().splitlines()[-1])
+    for sysid, ac in fleet_report["aircraft"].items():
+        assert ac["accepted"] >= steps - 2 and ac["denied"] == ac["failed"] == 0, (sysid, ac)
+        assert ac["link_bad_crc"] + ac["link_truncated"] <= 1, (sysid, ac)
+        assert ac["link_junk_bytes"] <= 280, (sysid, ac)
     # The same run in lockstep (what a UDP run reproduces exactly): the radio costs no accuracy.
     ls = write_run(tmp_path / "ls", scenario, {},
                    simulate.run(scenario, "ml", "trace", scenario.seed, _DURATION_S),
