@@ -230,14 +230,14 @@ def test_tracked_run_over_an_emulated_57600_radio(tmp_path: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == steps and summary["unplanned_steps"] == 0, summary
     assert summary["ended"] == "done"
-    # The radio kept up: nothing dropped, so not one frame may be rejected.
+    # The radio kept up: nothing dropped, so no frame may be rejected, but for one cut
+    # where a side opened its end while the other was already sending (joined mid-frame).
     assert report["a_to_b_bytes_dropped"] == 0 and report["b_to_a_bytes_dropped"] == 0, report
     stats = summary["links"][ground]
     bad = sum(stats[k] for k in ("bad_crc", "truncated", "unknown_id", "oversized", "bad_other"))
-    assert bad == 0 and stats["junk_bytes"] == 0, stats
-    # The aircraft's side of the radio: commands arrived whole and were accepted. The
-    # ground station may already be sending when the aircraft open their end, which then
-    # starts mid-frame, as a radio joining a link does: at most one frame's worth of junk.
+    assert bad <= 1 and stats["junk_bytes"] <= 280, stats
+    # The aircraft's side of the radio: commands arrived whole and were accepted (the
+    # same allowance for joining mid-frame).
     fleet_report = json.loads(f_out.strip().splitlines()[-1])
     for sysid, ac in fleet_report["aircraft"].items():
         assert ac["accepted"] >= steps - 2 and ac["denied"] == ac["failed"] == 0, (sysid, ac)
