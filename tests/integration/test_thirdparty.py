@@ -41,6 +41,9 @@ def test_plain_pymavlink_client_decodes_everything() -> None:
                 m = conn.recv_match(blocking=True, timeout=0.2)
                 if m is None or m.get_type() == "BAD_DATA":
                     continue
+                if m.get_type() == "HEARTBEAT":  # a ground station's answer starts the clock
+                    conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS,
+                                            mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
                 seen.setdefault(m.get_srcSystem(), set()).add(m.get_type())
                 if m.get_type() == "MUAV_RADAR_MEASUREMENT":
                     meas = tr.radar_from_msg(m)
