@@ -98,9 +98,10 @@ def test_duplicates_applied_once_reordered_in_time_order_late_ones_rejected(
         assert a.receiver_ids == b.receiver_ids
         np.testing.assert_array_equal(a.x, b.x)  # exactly as if nothing had happened
         np.testing.assert_array_equal(a.P, b.P)
-    # Later than its epoch's tick (vehicle time moved 0.5 s past it): rejected, counted,
-    # and the track is what it would be had that measurement been lost.
-    late = [(k, s) for k in range(3) for s in (1, 2)] + [(3, 1), (4, 1), (3, 2), (4, 2), (5, 1)]
+    # Later than its epoch's tick (its own aircraft's clock moved 0.5 s past it, the next
+    # epoch's measurement overtaking it): rejected, counted, and the track is what it would
+    # be had that measurement been lost.
+    late = [(k, s) for k in range(3) for s in (1, 2)] + [(3, 1), (4, 1), (4, 2), (3, 2), (5, 1)]
     lost = [(k, s) for k in range(3) for s in (1, 2)] + [(3, 1), (4, 1), (4, 2), (5, 1)]
     a_, b_ = _feed(paper, late), _feed(paper, lost)
     assert a_.counters.stale == 1 and a_.rejected()["stale"] == 1
