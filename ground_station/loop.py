@@ -187,7 +187,7 @@ class GroundStation:
         self._expected_key: tuple[int, int, int] | None = None
         self._expected_ids: frozenset[int] = frozenset()
         self._last_heading_t_s: dict[int, float] = {}
-        self._planned_any = False  # has an epoch with measurements been ticked yet
+        self._planned_any = False  # has the first planned epoch settled whether the prior is stale
         self._gate_lost = 0  # consecutive epochs whose every measurement the gate rejected
 
     # ------------------------------------------------------------------ ingest
@@ -565,9 +565,9 @@ class GroundStation:
         """
         g = self.scenario.gcs
         first = not self._planned_any
-        self._planned_any = True
         lost = 0 < g.reinitiate_after_epochs <= self._gate_lost
         if not (first or lost) or t_s < self.tracker.t_s:
+            self._planned_any = True
             return
         pred = self.tracker.predicted(t_s)
         prior_P = pred.P
@@ -578,10 +578,14 @@ class GroundStation:
         else:
             pos_std = math.sqrt(max(float(np.max(np.linalg.eigvalsh(pred.P[:2, :2]))), 0.0))
             if pos_std <= g.initiate_pos_std_m:
+                self._planned_any = True
                 return
         out = initiate(meas, pred.x, prior_P)
         if out is None:
-            return  # too few receivers or singular: try again at the next epoch
+            # Too few receivers (the first aircraft up plans alone until the next is) or
+            # singular: the prior is still stale, so try again at the next epoch.
+            return
+        self._planned_any = True
         self.tracker.reinitialize(out[0], prior_P, t_s)
         self.counters.track_initiations += 1
         self._gate_lost = 0

@@ -238,3 +238,19 @@ def test_payload_radar_before_its_autopilot_is_heard_is_not_planned(paper: Scena
                           None, 1.0)  # fmt: skip
     assert st.counters.steps == 1 and st.counters.not_ready == 2
     assert {o.sysid for o in out if o.msg.get_type() == "COMMAND_LONG"} == {1, 2}
+
+
+def test_a_stale_prior_is_initiated_once_two_aircraft_report(paper: Scenario, wire: Wire) -> None:
+    # The first aircraft up plans alone: one receiver cannot initiate a track, so the
+    # stale-prior check waits for the first epoch that can, instead of giving up.
+    from dataclasses import replace
+
+    sc = replace(paper, gcs=replace(paper.gcs, initiate_pos_std_m=50.0))  # 100 m prior: stale
+    truth = world.make_truth(sc, 0)
+    st = GroundStation(sc, StationConfig(expect_scenario_team=False), clock=LockstepClock(),
+                       truth=truth)  # fmt: skip
+    st.receive(wire.from_(1, radar_msg(sc, 1, 0, *P1, truth=truth)), None, 0.0)
+    assert st.counters.steps == 1 and st.counters.track_initiations == 0
+    st.receive(wire.from_(2, radar_msg(sc, 2, 1, *P2, truth=truth)), None, 1.0)  # joins
+    st.receive(wire.from_(1, radar_msg(sc, 1, 1, *P1, truth=truth)), None, 1.0)
+    assert st.counters.steps == 2 and st.counters.track_initiations == 1
