@@ -167,8 +167,12 @@ class SitlTeam:
 
     def start(self) -> None:
         for inst in self.instances:
-            inst.workdir.mkdir(parents=True, exist_ok=True)
-            out = open(inst.workdir / "sitl.log", "wb")  # noqa: SIM115 - the child owns it
+            try:
+                inst.workdir.mkdir(parents=True, exist_ok=True)
+                out = open(inst.workdir / "sitl.log", "wb")  # noqa: SIM115 - the child owns it
+            except OSError as exc:
+                self.stop()
+                raise SitlError(f"{inst.workdir}: {exc.strerror}") from exc
             try:
                 proc = subprocess.Popen(
                     self.command(inst), cwd=inst.workdir, stdout=out, stderr=subprocess.STDOUT,
@@ -323,8 +327,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"muav sitl: error: {exc}", file=sys.stderr)
         code = 2
     finally:
+        started = bool(team.procs)
         team.stop()
         if tmp is not None:
             tmp.cleanup()
-    print("SITL instances stopped", flush=True)
+    if started:
+        print("SITL instances stopped", flush=True)
     return code
