@@ -4,8 +4,9 @@
 
 - ``summary.json``: scenario, planner, cost, seed, dt_s, steps, n_vehicles,
   mean_trace_P, final_trace_P, mean_cost, pos_rmse_m, vel_rmse_mps, nees_mean,
-  sqrt_pcrlb_pos_m, planner_ms_mean, planner_ms_p99, wall_s (plus what the
-  caller adds to ``meta``). Error figures are ``null`` where the truth is unknown.
+  sqrt_pcrlb_pos_m, heading_reversals (per aircraft), planner_ms_mean, planner_ms_p99,
+  wall_s (plus what the caller adds to ``meta``). Error figures are ``null`` where the
+  truth is unknown.
 - ``steps.csv``: one row per planning step (columns in :func:`csv_header`),
   floats written with 17 significant digits so every row can be re-planned
   exactly from its own columns.
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from muav_core import motion, pcrlb
+from muav_core import metrics, motion, pcrlb
 from muav_core.config import Scenario
 
 F64 = NDArray[np.float64]
@@ -105,6 +106,17 @@ def read_steps(path: str | Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
 
 
+def heading_reversals(records: Sequence[StepRecord]) -> dict[str, int]:
+    """Per aircraft: consecutive commands more than 150 degrees apart
+    (:func:`muav_core.metrics.count_reversals`; a step without it breaks the sequence)."""
+    ids = sorted({rid for r in records for rid in r.receiver_ids})
+    cmds = {rid: np.full(len(records), np.nan) for rid in ids}
+    for k, r in enumerate(records):
+        for rid, c in zip(r.receiver_ids, r.cmd_heading_rad, strict=True):
+            cmds[rid][k] = c
+    return {str(rid): metrics.count_reversals(cmds[rid]) for rid in ids}
+
+
 def summarize(scenario: Scenario, records: Sequence[StepRecord]) -> dict[str, Any]:
     """The summary figures of a run (see the module docstring)."""
     x = np.array([r.x for r in records])
@@ -125,6 +137,7 @@ def summarize(scenario: Scenario, records: Sequence[StepRecord]) -> dict[str, An
         "vel_rmse_mps": None,
         "nees_mean": None,
         "sqrt_pcrlb_pos_m": None,
+        "heading_reversals": heading_reversals(records),
     }
     known = np.all(np.isfinite(truth), axis=1)
     if known.all():

@@ -88,6 +88,7 @@ def check_run(out: Path, env: dict[str, str]) -> dict[str, object]:
     rows = read_steps(out / "steps.csv")
     reversals = reversals_per_aircraft(rows, 2)
     assert all(n < 5 for n in reversals.values()), reversals
+    assert summary["heading_reversals"] == {str(i): n for i, n in reversals.items()}
     return summary
 
 
