@@ -260,7 +260,11 @@ class Bringup:
         p = self.phase
         if p is Phase.STREAMS:
             self._streams_accepted = 0
-            return [
+            # On a radio, first stop every stream the autopilot sends by default (about
+            # 1 KB/s on ArduPlane): the two asked for next are all the station reads.
+            quiet = ([tr.request_data_stream_msg(s, tr.DATA_STREAM_ALL, 0, start=False)]
+                     if self.config.quiet_streams else [])  # fmt: skip
+            return quiet + [
                 tr.set_message_interval_command(
                     s, MSG_GLOBAL_POSITION_INT, 1.0 / self.config.position_hz),
                 tr.set_message_interval_command(s, MSG_SYS_STATUS, 1.0 / self.config.status_hz),

@@ -166,6 +166,10 @@ class GcsConfig:
         param3 (climb rate) of GUIDED_CHANGE_ALTITUDE; 0 = the autopilot's default.
     position_hz, status_hz : float
         Requested rates of GLOBAL_POSITION_INT and of SYS_STATUS.
+    quiet_streams : bool
+        Before asking for those two, stop every stream the autopilot sends by default on
+        the station's link (REQUEST_DATA_STREAM, all groups, stop): for telemetry radios,
+        whose byte rate the default streams would mostly fill.
     retry_s : float
         Host seconds between re-sends of an unanswered (or refused) bring-up request.
     heading_min_interval_s : float
@@ -192,6 +196,7 @@ class GcsConfig:
     climb_rate_mps: float = 0.0
     position_hz: float = 10.0
     status_hz: float = 2.0
+    quiet_streams: bool = False
     retry_s: float = 1.0
     heading_min_interval_s: float = 0.0
     initiate_pos_std_m: float = 500.0

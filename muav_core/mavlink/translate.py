@@ -490,15 +490,22 @@ def request_message_command(target_system: int, msg_id: int, target_component: i
 
 
 def request_data_stream_msg(
-    target_system: int, stream_id: int, rate_hz: int, target_component: int = 1
+    target_system: int, stream_id: int, rate_hz: int, target_component: int = 1,
+    start: bool = True,
 ) -> Message:
-    """REQUEST_DATA_STREAM (deprecated, the fallback for autopilots without message intervals)."""
+    """REQUEST_DATA_STREAM (deprecated, the fallback for autopilots without message intervals).
+
+    ``start=False`` stops the stream group (:data:`DATA_STREAM_ALL`: every group) on the
+    link it arrives on; ArduPilot then sends only HEARTBEAT and what was asked for by
+    SET_MESSAGE_INTERVAL on that link.
+    """
     return mav.MAVLink_request_data_stream_message(
         target_system=target_system, target_component=target_component,
-        req_stream_id=stream_id, req_message_rate=int(rate_hz), start_stop=1,
+        req_stream_id=stream_id, req_message_rate=int(rate_hz), start_stop=int(start),
     )  # fmt: skip
 
 
+DATA_STREAM_ALL = int(mav.MAV_DATA_STREAM_ALL)  # every stream group
 DATA_STREAM_EXTENDED_STATUS = int(mav.MAV_DATA_STREAM_EXTENDED_STATUS)  # SYS_STATUS, GPS_RAW_INT
 DATA_STREAM_POSITION = int(mav.MAV_DATA_STREAM_POSITION)  # GLOBAL_POSITION_INT
 

@@ -223,6 +223,18 @@ def test_bringup_falls_back_to_request_data_stream_and_retries_refusals() -> Non
     assert bu.phase is Phase.MISSION and not bu.ready and _types(out) == ["MISSION_COUNT"]
 
 
+def test_quiet_streams_stops_the_default_streams_before_asking_for_its_two() -> None:
+    # For a telemetry radio: every stream group stopped on this link, then only what the
+    # ground station reads (measured on ArduPlane SITL: 365 B/s per aircraft in all).
+    bu = Bringup(1, GcsConfig(quiet_streams=True, position_hz=2.0, status_hz=1.0), 40.0, 100.0)
+    first = bu.start(0.0)
+    assert _types(first) == ["REQUEST_DATA_STREAM", "COMMAND_LONG", "COMMAND_LONG"]
+    stop = first[0]
+    assert (stop.req_stream_id, stop.start_stop, stop.target_system) == (0, 0, 1)
+    assert [(m.command, m.param2) for m in first[1:]] == [(511, 500_000.0), (511, 1_000_000.0)]
+    assert _types(Bringup(1, GcsConfig(), 40.0, 100.0).start(0.0)) == ["COMMAND_LONG"] * 2
+
+
 def test_bringup_without_an_answer_to_set_message_interval_falls_back() -> None:
     bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0)
     bu.start(0.0)
