@@ -235,7 +235,7 @@ def report_markdown(
         "",
         f"Paper scenario, {steps} steps of {scenario.dt_s:g} s, seed {meta['seed']}; "
         f"brute force on the {scenario.planner.grid_step_deg:g} degree joint grid; "
-        f"wall time {meta['wall_s']:.1f} s. Conventions: NOTES.md.",
+        f"wall time {meta['wall_s']:.1f} s. Conventions: docs/conventions.md.",
         "",
         "The criterion column is the time average of the planner's own criterion at its "
         "commands (trace P_{k+1|k+1}; det J_{k+1,k}; H(x|y) in nats); the ratio is that "
@@ -285,13 +285,14 @@ def report_markdown(
         "shape (sinusoidal in each heading) without a legible scale, so we compare the shape "
         "only: ours is sinusoidal in psi1 on the slice, as the ML-phase model assumes. Over "
         "one step (n = 1, Fig. 6 row below) the variation is far smaller, because one 1 s step "
-        "at 10 m/s barely moves the aircraft relative to ranges of kilometres (NOTES.md): "
+        "at 10 m/s barely moves the aircraft relative to ranges of kilometres: "
         "every cost evaluation must be float64 without cancellation.",
         f"- Fig. 6: one-step relative span of trace {100 * surf['span_trace']:.4f}%, "
         f"log det J {100 * surf['span_info']:.4f}% and H(x|y) {100 * surf['span_entropy']:.5f}%"
         " over the grid.",
         "- The paper does not give dt, the target's course, the initial headings or the prior;"
-        " we use NOTES.md's choices (dt = 1 s, due east, north, 100 m / 10 m/s prior). Its "
+        " we choose dt = 1 s, the target due east, both aircraft heading north and a"
+        " 100 m / 10 m/s prior (docs/conventions.md, 'The paper scenario'). Its "
         "eq. (13) writes argmin of the information; we maximise it (its text).",
         "- The Monte Carlo comparison (the paper's 12% failure rate) is `muav montecarlo`;"
         " the README's experiments section reports the measured run.",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +28,9 @@ def test_report_and_all_figures(paper_out):
     for name in paper.FIGURE_FILES:
         assert f"]({name})" in text
     assert "Where we differ from the paper" in text
+    # The report cites the repository's own conventions document, which must exist.
+    assert "Conventions: docs/conventions.md." in text
+    assert (Path(__file__).resolve().parents[2] / "docs" / "conventions.md").is_file()
     # 3 costs x 4 planners in the table.
     rows = [ln for ln in text.splitlines() if ln.startswith("| trace |") or
             ln.startswith("| info |") or ln.startswith("| entropy |")]
