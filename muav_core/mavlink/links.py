@@ -136,7 +136,8 @@ class LinkStats:
     bad_crc : int
         Frames whose CRC (or CRC_EXTRA) did not match.
     unknown_id : int
-        Frames with a message id outside our dialect (untrusted, NOTES.md).
+        Frames with a message id outside our dialect (untrusted: see
+        :mod:`muav_core.mavlink.signing`).
     truncated : int
         Frames cut short (a datagram ended mid-frame, or the stream closed).
     oversized : int

@@ -3,7 +3,8 @@
   muav: the MAVLink dialect of cooperative bistatic-radar tracking by a team of fixed-wing MUAVs.
 
   It includes ardupilotmega.xml (ArduPlane's custom modes, MAV_CMD_GUIDED_CHANGE_HEADING from
-  common.xml) and adds two private messages in the free id range 61000+ (NOTES.md):
+  common.xml) and adds two private messages in the unallocated id range 61000+
+  (docs/conventions.md, "MAVLink"):
 
   * MUAV_RADAR_MEASUREMENT (61000), aircraft -> ground station, once per radar epoch.
   * MUAV_STEP (61001), ground station -> aircraft, the lockstep handshake.

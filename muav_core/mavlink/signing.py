@@ -6,8 +6,8 @@ units of 10 us since 2015-01-01 00:00:00 UTC, and the first 6 bytes of
 ``SHA-256(key + frame[:-6])`` (everything from the start marker to the
 timestamp). This module checks that on the raw frame, before and independent
 of decoding, so a message id our dialect does not know can never bypass it
-(the caveat NOTES.md recorded about pymavlink, which returns ``UNKNOWN_<id>``
-before its own signature check).
+(pymavlink returns ``UNKNOWN_<id>`` before its own signature check, so on
+its own an unsigned frame with an unknown id would get through).
 
 Replay protection follows the MAVLink signing specification: a *stream* is
 ``(link_id, sysid, compid)``; each stream's timestamp must strictly increase

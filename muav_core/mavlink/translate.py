@@ -24,7 +24,7 @@ Conventions
 * Geodetic: GLOBAL_POSITION_INT ``alt`` is taken as height above the WGS-84
   ellipsoid (we have no geoid model) and ``relative_alt`` as height above the
   base; ``hdg`` is course over ground, VFR_HUD ``heading`` and ATTITUDE ``yaw``
-  the vehicle heading (as ArduPlane reports them, NOTES.md).
+  the vehicle heading (as ArduPlane reports them, docs/conventions.md).
 """
 
 from __future__ import annotations
@@ -294,7 +294,7 @@ class HeadingRequest:
 
 
 def decode_heading_request(p1: float, p2: float, p3: float) -> HeadingRequest:
-    """Validate and decode GUIDED_CHANGE_HEADING params as ArduPlane does (NOTES.md).
+    """Validate and decode GUIDED_CHANGE_HEADING params as ArduPlane does.
 
     ArduPlane checks param2 in [0, 360) first (for every heading type), then the
     heading type. It lets a NaN param2 through its range test; we deny NaN and

@@ -182,7 +182,7 @@ def _unknown_id_frame(msgid: int, signed_with: bytes | None) -> bytes:
 
 
 def test_unknown_message_id_never_bypasses_the_signature_check() -> None:
-    """The NOTES.md caveat, closed: checked on the raw frame before decoding."""
+    """pymavlink's unknown-id gap, closed: checked on the raw frame before decoding."""
     url = _bus()
     with links.open_link(url, 1, 1) as ac, links.open_link(url, 255, 190) as raw:
         raw.send_bytes(_unknown_id_frame(60500, None))
