@@ -9,7 +9,7 @@ ACK, a PARAM_VALUE, a HEARTBEAT, telemetry), so the same inbound traffic walks
 it through the same phases; ``now`` only paces re-sends of requests the
 aircraft has not answered or refused (every ``gcs.retry_s``).
 
-Phases (NOTES.md, "ArduPlane SITL facts")
+Phases (docs/conventions.md, "ArduPlane")
 -----------------------------------------
 ``STREAMS``
     ``SET_MESSAGE_INTERVAL`` for GLOBAL_POSITION_INT (``gcs.position_hz``) and

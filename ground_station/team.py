@@ -27,7 +27,7 @@ from muav_core.planners import TurnLimit
 from muav_core.report import StepRecord
 from muav_core.simulate import reach_summary, scenario_turn_limits
 
-# ArduPlane custom modes (HEARTBEAT.custom_mode), as NOTES.md records them.
+# ArduPlane custom modes (HEARTBEAT.custom_mode), docs/conventions.md "ArduPlane".
 PLANE_MODE_MANUAL = 0
 PLANE_MODE_RTL = 11
 PLANE_MODE_LOITER = 12

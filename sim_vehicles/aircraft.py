@@ -23,8 +23,8 @@ its initial heading.
 * realtime: a command applies from the moment it arrives (a new segment), as on
   a real aircraft.
 
-ArduPlane semantics (NOTES.md)
-------------------------------
+ArduPlane semantics (docs/conventions.md)
+-----------------------------------------
 * Starts airborne, armed, in GUIDED holding its initial heading (``profile =
   "guided"``).
 * ``MAV_CMD_GUIDED_CHANGE_HEADING`` (COMMAND_LONG or COMMAND_INT): FAILED outside
@@ -342,7 +342,7 @@ class Aircraft:
     def _set_mode(self, mode: int, t_s: float) -> None:
         st = self.state_at(t_s)
         self.mode = tr.PlaneMode(mode)
-        self.guided_heading_rad = None  # every mode change drops the hold (NOTES.md)
+        self.guided_heading_rad = None  # every mode change drops the hold (ArduPlane)
         self._deferred_cmd = None
         if self.mode == tr.PlaneMode.RTL:
             self.loiter_center = (0.0, 0.0)

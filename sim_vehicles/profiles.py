@@ -3,7 +3,7 @@
 ``fleet.profile = "arduplane"`` makes :class:`sim_vehicles.aircraft.Aircraft`
 build an :class:`ArduPlaneAircraft` instead; ``"arduplane-notakeoff"`` builds the
 same aircraft without TAKEOFF mode (an ArduPlane build or vehicle that lacks it),
-which must take off with a NAV_TAKEOFF mission in AUTO. It reproduces what NOTES.md records
+which must take off with a NAV_TAKEOFF mission in AUTO. It reproduces what was observed
 of ArduPlane master under SITL for every step a ground station takes to get it
 flying, refusals included. The model never reads a clock: every time is the
 vehicle-clock ``t_s`` the world passes in (``t = 0`` is boot).
@@ -111,7 +111,7 @@ from sim_vehicles import aircraft as base
 Message = Any
 
 PREARM_S = 23.0
-"""Vehicle time at which ArduPlane SITL's pre-arm checks passed (NOTES.md)."""
+"""Vehicle time at which ArduPlane SITL's pre-arm checks passed (docs/conventions.md)."""
 FIX_S = 3.0
 """Vehicle time from which GLOBAL_POSITION_INT carries a position."""
 RC_OVERRIDE_S = 0.5
