@@ -2,7 +2,8 @@
 
 Every table and key is validated on load; a bad file raises one
 :class:`ConfigError` naming the key, before anything runs. ``paper_scenario()``
-is the paper's section V set-up with the choices recorded in NOTES.md.
+is the paper's section V set-up with the choices the paper leaves open
+(docs/conventions.md, "The paper scenario").
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ class Base:
 
 @dataclass(frozen=True)
 class Radar:
-    """Carrier and measurement noise R, in range units (NOTES.md)."""
+    """Carrier and measurement noise R, in range units (docs/conventions.md)."""
 
     carrier_hz: float = 1.0e9
     range_var_m2: float = 10.0

@@ -39,7 +39,8 @@ def test_ml_tracks_brute_and_beats_straight(paper_runs, cost):
 
 
 def test_trace_cost_matches_independent_check(paper_runs):
-    # NOTES.md: mean trace P about 21.6 (trace cost) against about 102 flying straight.
+    # docs/conventions.md, "The paper scenario": mean trace P about 21.6 (trace cost) against
+    # about 102 flying straight.
     assert paper_runs[("trace", "brute")] == pytest.approx(21.6, rel=0.02)
     assert paper_runs[("trace", "straight")] == pytest.approx(102.0, rel=0.03)
 
