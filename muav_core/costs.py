@@ -3,7 +3,7 @@ r"""The three planning criteria of paper section III, batched over candidate hea
 Every function is pure and vectorised: candidates are arrays of heading vectors
 with shape (K, N) (or any leading shape), and no Python loop runs over them.
 
-Set-up, shared by all costs (issue 2 item 4, paper eq. 16 plus wind). From the
+Set-up, shared by all costs (paper eq. 16 plus wind). From the
 posterior :math:`x_{k|k}, P_{k|k}` and candidate headings :math:`\psi`:
 
 .. math::

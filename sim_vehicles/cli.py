@@ -68,7 +68,7 @@ def register(subparsers: Any) -> None:
 
 
 def add_link_security_and_fault_args(p: argparse.ArgumentParser) -> None:
-    """``--signing-key``, the fault flags, ``--only`` and ``--start-unix`` (issue 6)."""
+    """``--signing-key``, the fault flags, ``--only`` and ``--start-unix`` ."""
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help="MAVLink 2 signing: 32 raw bytes, or a passphrase (SHA-256, as "
                    "MAVProxy); unsigned and wrongly signed input is rejected and counted")

@@ -2,7 +2,7 @@
 
 All functions are pure. A planner *fails* a run for one cost when its
 time-averaged criterion is worse than brute force's by more than a relative
-threshold (issue 7: 10%, also 25% and 50%). "Worse" follows the criterion's
+threshold (10%, also 25% and 50%). "Worse" follows the criterion's
 sense: higher for the minimised trace and entropy, lower for the maximised
 received information.
 """
@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FAIL_THRESHOLDS = (0.10, 0.25, 0.50)
-"""Relative excesses over brute force that count as a failure (issue 7)."""
+"""Relative excesses over brute force that count as a failure."""
 
 Z_95 = 1.959963984540054
 """Two-sided 95% standard-normal quantile."""

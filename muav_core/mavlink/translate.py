@@ -298,7 +298,7 @@ def decode_heading_request(p1: float, p2: float, p3: float) -> HeadingRequest:
 
     ArduPlane checks param2 in [0, 360) first (for every heading type), then the
     heading type. It lets a NaN param2 through its range test; we deny NaN and
-    infinities (the issue requires a non-finite heading to be refused).
+    infinities (a non-finite heading is never a heading).
     """
     if not (math.isfinite(p2) and 0.0 <= p2 < 360.0):
         return HeadingRequest(-1, math.nan, math.nan, RESULT_DENIED, f"bad heading {p2!r}")
