@@ -345,16 +345,22 @@ def run_demo(args: argparse.Namespace) -> int:
                                     idle_timeout_s=5.0)
     finally:
         link.close()
-        fleet.terminate()
-        try:
-            fleet.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            fleet.kill()
-            fleet.wait()
+        _stop_child(fleet, 5.0)
     if summary:
         _print_demo_summary(summary)
         print(f"demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/")
     return code
+
+
+def _stop_child(proc: subprocess.Popen[Any], timeout_s: float) -> None:
+    """SIGTERM (the child writes its report and stops), SIGKILL if it lingers."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def _print_demo_summary(summary: dict[str, Any]) -> None:
@@ -450,13 +456,8 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
         for lk in links:
             lk.close()
         for proc in (radar, sitl):
-            if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+            if proc is not None:
+                _stop_child(proc, 10.0)
     if summary:
         _print_demo_summary(summary)
         print(f"SITL demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/ "

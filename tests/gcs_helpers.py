@@ -240,3 +240,41 @@ def stop_process(proc: subprocess.Popen[str]) -> str:
         proc.kill()
         out, _ = proc.communicate()
     return out or ""
+
+
+def fly_emulated_arduplanes(
+    scenario: str, out: str, speedup: float, fleet_duration_s: float, timeout_s: float
+) -> tuple[subprocess.Popen[str], str, str, str]:
+    """``muav gcs`` + ``muav radar`` + ``muav vehicles --payload`` on 127.0.0.1, as with SITL.
+
+    The fleet (the scenario's ``fleet.profile``, realtime at ``speedup``) gives every
+    aircraft a second port for the payload, which sends its radar into the ground
+    station's socket. Returns the ground station's process and the three outputs; all
+    three are stopped on return.
+    """
+    gcs_port, payload_port = free_udp_port(), free_udp_port()
+    wall = str(timeout_s)
+    gcs = subprocess.Popen(
+        muav_cmd("gcs", "--listen", f"udpin:127.0.0.1:{gcs_port}", "--scenario", scenario,
+                 "--out", out, "--quiet", "--no-figures", "--max-wall", wall),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    radar = subprocess.Popen(
+        muav_cmd("radar", "--vehicle", f"udpin:127.0.0.1:{payload_port}", "--out-link",
+                 f"udpout:127.0.0.1:{gcs_port}", "--scenario", scenario, "--max-wall", wall,
+                 "--quiet"),
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    fleet = subprocess.Popen(
+        muav_cmd("vehicles", "--scenario", scenario, "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+                 "--payload", f"udpout:127.0.0.1:{payload_port}", "--clock", "realtime",
+                 "--speedup", f"{speedup:g}", "--duration", f"{fleet_duration_s:g}", "--quiet"),
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        gcs_out, _ = gcs.communicate(timeout=timeout_s + 30)
+    finally:
+        stop_process(gcs)
+        radar_out = stop_process(radar)
+        fleet_out = stop_process(fleet)
+    return gcs, gcs_out or "", radar_out, fleet_out

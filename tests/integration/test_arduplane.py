@@ -15,7 +15,7 @@ from pathlib import Path
 
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
-from tests.gcs_helpers import free_udp_port, muav_cmd, stop_process
+from tests.gcs_helpers import fly_emulated_arduplanes
 
 REPO = Path(__file__).resolve().parents[2]
 STEPS = 30
@@ -33,32 +33,8 @@ def arduplane_scenario(tmp: Path, duration_s: float = STEPS, profile: str = "ard
 
 
 def _run_three(sc: Path, out: Path) -> tuple[subprocess.Popen[str], str, str, str]:
-    """``muav gcs`` + ``muav radar`` + ``muav vehicles`` on 127.0.0.1; all stopped on return."""
-    gcs_port, payload_port = free_udp_port(), free_udp_port()
-    gcs = subprocess.Popen(
-        muav_cmd("gcs", "--listen", f"udpin:127.0.0.1:{gcs_port}", "--scenario", str(sc),
-              "--out", str(out), "--quiet", "--no-figures", "--max-wall", "60"),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    radar = subprocess.Popen(
-        muav_cmd("radar", "--vehicle", f"udpin:127.0.0.1:{payload_port}", "--out-link",
-              f"udpout:127.0.0.1:{gcs_port}", "--scenario", str(sc), "--max-wall", "60",
-              "--quiet"),
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-    )  # fmt: skip
-    fleet = subprocess.Popen(
-        muav_cmd("vehicles", "--scenario", str(sc), "--gcs", f"udpout:127.0.0.1:{gcs_port}",
-              "--payload", f"udpout:127.0.0.1:{payload_port}", "--clock", "realtime",
-              "--speedup", "20", "--duration", "150", "--quiet"),
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-    )  # fmt: skip
-    try:
-        gcs_out, _ = gcs.communicate(timeout=90)
-    finally:
-        stop_process(gcs)
-        radar_out = stop_process(radar)
-        fleet_out = stop_process(fleet)
-    return gcs, gcs_out or "", radar_out, fleet_out
+    """The three processes at 20x, the fleet flying 150 s."""
+    return fly_emulated_arduplanes(str(sc), str(out), 20, 150, timeout_s=60)
 
 
 def test_gcs_flies_two_arduplanes_from_the_ground(tmp_path: Path) -> None:

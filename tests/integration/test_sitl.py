@@ -32,7 +32,7 @@ from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
 from muav_core.metrics import position_rmse_after, reversals_per_aircraft
 from muav_core.report import read_steps
-from tests.gcs_helpers import free_udp_port, muav_cmd, stop_process
+from tests.gcs_helpers import fly_emulated_arduplanes, muav_cmd
 from tests.sitl_helpers import REPO, require_sitl, run_in_netns, sitl_env
 
 SCENARIO = "scenarios/sitl-pair.toml"
@@ -111,30 +111,9 @@ def test_readme_sitl_commands_as_written(tmp_path: Path) -> None:
 def _emulated(tmp: Path) -> Path:
     """The same scenario on the emulated ArduPlane, with the same three processes."""
     out = tmp / "emulated"
-    sc = str(REPO / SCENARIO)
-    gcs_port, payload_port = free_udp_port(), free_udp_port()
-    gcs = subprocess.Popen(
-        muav_cmd("gcs", "--listen", f"udpin:127.0.0.1:{gcs_port}", "--scenario", sc,
-                 "--out", str(out), "--quiet", "--no-figures", "--max-wall", "200"),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    radar = subprocess.Popen(
-        muav_cmd("radar", "--vehicle", f"udpin:127.0.0.1:{payload_port}", "--out-link",
-                 f"udpout:127.0.0.1:{gcs_port}", "--scenario", sc, "--quiet"),
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True,
-    )  # fmt: skip
-    fleet = subprocess.Popen(
-        muav_cmd("vehicles", "--scenario", sc, "--gcs", f"udpout:127.0.0.1:{gcs_port}",
-                 "--payload", f"udpout:127.0.0.1:{payload_port}", "--clock", "realtime",
-                 "--speedup", "10", "--duration", "420", "--quiet"),
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True,
-    )  # fmt: skip
-    try:
-        gcs_out, _ = gcs.communicate(timeout=240)
-    finally:
-        stop_process(gcs)
-        stop_process(radar)
-        stop_process(fleet)
+    _gcs, gcs_out, _radar, _fleet = fly_emulated_arduplanes(
+        str(REPO / SCENARIO), str(out), 10, 420, timeout_s=200
+    )
     # Every step planned; its exit status may also judge the stale fraction, which says
     # more about this machine's load than about the emulation's flight.
     assert json.loads((out / "summary.json").read_text())["steps"] == STEPS, gcs_out[-2000:]
