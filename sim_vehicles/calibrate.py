@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import shutil
 import subprocess
 import sys
@@ -475,12 +474,6 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_TLOG = REPO / "tests" / "data" / "sitl_heading_steps.tlog"
 
 
-def default_binary() -> Path:
-    """``$MUAV_SITL_BINARY``, else ``../shared/sitl/arduplane`` beside the repository."""
-    env = os.environ.get("MUAV_SITL_BINARY")
-    return Path(env) if env else REPO.parent / "shared" / "sitl" / "arduplane"
-
-
 def profile_model(alt_amsl_m: float = HOME[2] + TAKEOFF_ALT_M) -> tuple[vehicle.TurnModel, float]:
     """The ``arduplane`` profile's turn model and still-air speed flying at ``alt_amsl_m``.
 
@@ -551,11 +544,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _record_cmd(args: argparse.Namespace) -> int:
-    binary = args.binary or default_binary()
-    if not binary.exists():
-        print(f"calibrate record: error: no SITL binary at {binary}", file=sys.stderr)
+    from sim_vehicles.sitl import SitlError, find_binary, find_defaults
+
+    try:  # where ``muav sitl`` looks: --binary, $MUAV_SITL_BINARY, arduplane on PATH
+        binary = find_binary(None if args.binary is None else str(args.binary))
+        defaults = find_defaults(None if args.defaults is None else str(args.defaults), binary)
+    except SitlError as exc:
+        print(f"calibrate record: error: {exc}", file=sys.stderr)
         return 2
-    defaults = args.defaults or binary.parent / "plane.parm"
     if not args.no_netns:
         # SITL binds every interface: run it, and this recorder, in a loopback-only namespace.
         inner = [sys.executable, "-m", "sim_vehicles.calibrate", "record", "--no-netns",

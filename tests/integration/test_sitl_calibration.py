@@ -5,12 +5,11 @@ namespace of its own, flies the bring-up and the heading sequence at 10x (about 
 minute of wall time) and writes the tlog; the calibrated ``arduplane`` profile must
 then fly it within the same 2 deg RMS as the shipped recording
 (``tests/unit/test_calibration.py``). Skipped where the SITL binary or ``unshare``
-is absent (a fresh clone).
+is absent (a fresh clone), with the reason.
 """
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,21 +17,16 @@ from pathlib import Path
 import pytest
 
 from sim_vehicles import calibrate
+from tests.sitl_helpers import require_sitl
 
-BINARY = calibrate.default_binary()
-
-pytestmark = [
-    pytest.mark.slow,
-    pytest.mark.skipif(not BINARY.exists(), reason=f"no ArduPlane SITL binary at {BINARY} "
-                       "(set MUAV_SITL_BINARY)"),  # fmt: skip
-    pytest.mark.skipif(shutil.which("unshare") is None, reason="no unshare (network namespace)"),
-]
+pytestmark = pytest.mark.slow
 
 
 def test_recorded_sitl_flight_matches_the_calibrated_profile(tmp_path: Path) -> None:
+    binary = require_sitl()  # skips, saying why, where there is none (fails in CI)
     out = tmp_path / "steps.tlog"
     proc = subprocess.run(
-        [sys.executable, "-m", "sim_vehicles.calibrate", "record", "--binary", str(BINARY),
+        [sys.executable, "-m", "sim_vehicles.calibrate", "record", "--binary", str(binary),
          "--out", str(out), "--speedup", "10"],
         capture_output=True, text=True, timeout=400, cwd=calibrate.REPO,
     )  # fmt: skip
