@@ -169,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps({
         "clock": report.clock, "steps": report.steps, "t_end_s": report.t_end_s,
         "wall_s": round(report.wall_s, 3), "lockstep_timeouts": report.lockstep_timeouts,
+        "lockstep_resends": report.lockstep_resends,
         "sent": report.sent, "aircraft": report.aircraft,
     }, sort_keys=True))  # fmt: skip
     if not report.started and not stop.is_set():

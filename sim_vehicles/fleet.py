@@ -29,9 +29,14 @@ After step 3 the world reads its links (at vehicle time ``t_k``) until every
 live aircraft has received ``MUAV_STEP`` (id 61001) with ``time_usec >=
 round(t_k * 1e6)``, or until ``lockstep_timeout_s`` of wall time has passed
 (default 5 s; then it advances holding each late aircraft's last command and
-counts a timeout per late aircraft). A ground station therefore, for each
-step: receives the radar messages with ``time_usec = T``, sends each aircraft
-its ``MAV_CMD_GUIDED_CHANGE_HEADING`` (COMMAND_LONG or COMMAND_INT), then
+counts a timeout per late aircraft). An aircraft still waiting sends its
+epoch's radar again every fifth of that (at most every second): a lost first
+datagram (a router such as MAVProxy that started the world with its own
+HEARTBEAT before it forwarded anything to the ground station) then costs
+seconds, not the step.
+A ground station therefore, for each step: receives the radar messages with
+``time_usec = T``, sends each aircraft its ``MAV_CMD_GUIDED_CHANGE_HEADING``
+(COMMAND_LONG or COMMAND_INT), then
 ``MUAV_STEP(target_system = sysid, time_usec = T)`` on the same link. The
 command received before the aircraft's ``MUAV_STEP`` flies over ``[T, T + dt]``;
 a command received after it flies from the next step. Nothing else is read
@@ -154,6 +159,7 @@ class FleetReport:
     t_end_s: float = 0.0
     wall_s: float = 0.0
     lockstep_timeouts: int = 0
+    lockstep_resends: int = 0
     sent: int = 0
     started: bool = False
     aircraft: dict[int, dict[str, Any]] = field(default_factory=dict)
@@ -226,6 +232,7 @@ class Fleet:
         self._outbox: dict[int, list[Message]] | None = None
         self._fault_offset_s = 0.0
         self._k_start = 0  # first epoch of this process (> 0: joined a shared clock late)
+        self._epoch_radar: dict[int, Any] = {}  # aircraft index -> its latest epoch radar
         self.history: list[EpochRecord] = []
         self.report = FleetReport(clock=self.options.clock)
         self._tlog: TlogWriter | None = None
@@ -397,7 +404,9 @@ class Fleet:
                 self._aircraft_events_at(i, ac, t_k)
             if ac.alive and ac.carries_radar:  # arduplane profile: no radar (SITL)
                 meas = self.radar.measure(t_k, ac.sysid, ac.state)
-                self._send(i, [self.radar.message(meas, ac.alt_m, self.lockstep)])
+                radar = self.radar.message(meas, ac.alt_m, self.lockstep)
+                self._epoch_radar[i] = radar
+                self._send(i, [radar])
             self._flush_out()
         self.report.steps = k + 1
         self.report.t_end_s = t_k
@@ -515,13 +524,24 @@ class Fleet:
             self._flush_logs()
 
     def _await_release(self, time_usec: int) -> None:
-        deadline = time.monotonic() + self.options.lockstep_timeout_s
+        timeout_s = self.options.lockstep_timeout_s
+        t0 = time.monotonic()
+        every_s = min(1.0, timeout_s / 5)
+        deadline, resend_at = t0 + timeout_s, t0 + every_s
         while not self.stop.is_set():
             waiting = [ac for ac in self.aircraft if ac.alive and not ac.released_for(time_usec)]
             if not waiting:
                 return
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            if time.monotonic() >= resend_at:
+                resend_at += every_s  # (module docstring)
+                for i, ac in enumerate(self.aircraft):
+                    radar = self._epoch_radar.get(i)
+                    if ac in waiting and radar is not None and radar.time_usec == time_usec:
+                        self._send(i, [radar])
+                        self.report.lockstep_resends += 1
+                self._flush_out()
+            now = time.monotonic()
+            if deadline - now <= 0:
                 self.report.lockstep_timeouts += len(waiting)
                 log.warning(
                     "lockstep: no MUAV_STEP for t=%.3fs from sysid %s; holding last command",
@@ -529,7 +549,7 @@ class Fleet:
                     ",".join(str(ac.sysid) for ac in waiting),
                 )
                 return
-            self._service(self._wait(min(remaining, 0.5)))
+            self._service(self._wait(max(0.0, min(deadline, resend_at, now + 0.5) - now)))
 
     def _start_realtime_clock(self) -> bool:
         """Wait for the ground station unless told not to, then start the clock at t = 0."""

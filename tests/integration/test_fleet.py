@@ -220,13 +220,13 @@ def test_lockstep_timeout_holds_last_command() -> None:
     fleet = Fleet(sc, f"udpout:127.0.0.1:{gcs.local_address[1]}",
                   FleetOptions(clock="lockstep", duration_s=4.0, lockstep_timeout_s=0.2,
                                start_timeout_s=10.0, record_states=True))  # fmt: skip
-    seen: list[int] = []
+    seen: set[tuple[int, int]] = set()  # (sysid, epoch): sysid 2's radar comes twice
 
     def on(m: object) -> None:
         if m.get_type() == "HEARTBEAT":  # type: ignore[attr-defined]
             gcs.send(tr.gcs_heartbeat_msg())
         if m.get_type() == "MUAV_RADAR_MEASUREMENT":  # type: ignore[attr-defined]
-            seen.append(m.get_srcSystem())  # type: ignore[attr-defined]
+            seen.add((m.get_srcSystem(), m.time_usec))  # type: ignore[attr-defined]
             if m.get_srcSystem() == 1:  # type: ignore[attr-defined]
                 gcs.send(tr.step_msg(1, m.time_usec))  # type: ignore[attr-defined]
 
@@ -237,6 +237,35 @@ def test_lockstep_timeout_holds_last_command() -> None:
     assert fleet.report.lockstep_timeouts == 4  # sysid 2, every step
     h0 = sc.vehicles[1].heading_deg
     assert all(r.segments == ((0.0, math.radians(h0)),) for r in fleet.history if r.sysid == 2)
+
+
+def test_lockstep_resends_an_epochs_radar_that_got_no_step() -> None:
+    # The first datagram lost (a router that started the world before it forwarded
+    # anything): the radar comes again every fifth of the timeout, and the step goes on.
+    sc = paper_scenario()
+    gcs = _gcs()
+    fleet = Fleet(sc, f"udpout:127.0.0.1:{gcs.local_address[1]}",
+                  FleetOptions(clock="lockstep", duration_s=3.0, lockstep_timeout_s=1.0,
+                               start_timeout_s=10.0))  # fmt: skip
+    got: list[tuple[int, int]] = []
+
+    def on(m: object) -> None:
+        if m.get_type() == "HEARTBEAT":  # type: ignore[attr-defined]
+            gcs.send(tr.gcs_heartbeat_msg())
+        if m.get_type() == "MUAV_RADAR_MEASUREMENT":  # type: ignore[attr-defined]
+            sysid, usec = m.get_srcSystem(), m.time_usec  # type: ignore[attr-defined]
+            got.append((sysid, usec))
+            if got.count((sysid, usec)) == 2 or usec > 0:  # epoch 0: only its second copy
+                gcs.send(tr.step_msg(sysid, usec))
+
+    with FleetThread(fleet) as ft:
+        pump(gcs, lambda: len(set(got)) >= 6, 10.0, on)
+        ft.join(5.0)
+    gcs.close()
+    assert fleet.report.lockstep_timeouts == 0
+    assert fleet.report.lockstep_resends == 2  # each aircraft's epoch 0, until answered
+    assert sorted(got) == sorted([(1, 0), (2, 0)] * 2 + [(s, k * 1_000_000) for k in (1, 2)
+                                                          for s in (1, 2)])  # fmt: skip
 
 
 def test_bad_input_is_counted_and_visible(caplog: pytest.LogCaptureFixture) -> None:

@@ -84,7 +84,8 @@ def test_routed_through_mavproxy_gives_the_same_headings(tmp_path: Path) -> None
         stop_process(gcs)
         fleet_out = stop_process(fleet)
         proxy_out = stop_process(proxy)
-    assert gcs.returncode == 0, (gcs_out[-1500:], proxy_out[-1500:])
+    why = [ln for ln in gcs_out.splitlines() if "run failed" in ln or "no planning" in ln]
+    assert gcs.returncode == 0, (why, gcs_out[-800:], proxy_out[-800:])
     assert "Detected vehicle 1:1" in proxy_out and "Detected vehicle 2:1" in proxy_out
     assert '"lockstep_timeouts": 0' in fleet_out, fleet_out[-500:]
     a, b = _cmds(direct), _cmds(routed)
