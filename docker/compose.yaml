@@ -81,21 +81,22 @@ services:
       - ${MUAV_FLEET_DURATION:-1000}
 
   # --- profile sitl: two ArduPlane SITL instances, the radar payload and a ground station ---
-  # Home = the paper scenario's base (40.2469, -111.6493, 1400 m). Each instance: its own
-  # container (working directory /home/sitl), -I0 / -I1 (SERIAL0/1/2 on TCP 5760/5762/5763 and
+  # Homes = the paper scenario's [[vehicle]] positions and headings on the ground at the
+  # base's altitude, as `muav sitl --scenario paper` sets them (the compose test checks).
+  # Each instance: its own container (working directory /home/sitl), -I0 / -I1 (SERIAL0/1/2 on TCP 5760/5762/5763 and
   # 5770/5772/5773), sysid 1 / 2. SERIAL0 -> muav gcs, SERIAL1 -> muav radar. The muav TCP links
   # wait for SITL's ports (SERIAL1 opens only after SERIAL0 has a client), in any start order.
   sitl1:
     <<: *sitl
     command: [--model, plane, --speedup, "${MUAV_SITL_SPEEDUP:-10}",
               --defaults, /opt/ardupilot/plane.parm, -I0,
-              --sysid, "1", --home, "40.2469,-111.6493,1400,0", -w]
+              --sysid, "1", --home, "40.2604057,-111.6487124,1400.00,0.0", -w]
 
   sitl2:
     <<: *sitl
     command: [--model, plane, --speedup, "${MUAV_SITL_SPEEDUP:-10}",
               --defaults, /opt/ardupilot/plane.parm, -I1,
-              --sysid, "2", --home, "40.2469,-111.6493,1400,0", -w]
+              --sysid, "2", --home, "40.2288899,-111.6727944,1400.00,0.0", -w]
 
   radar:
     <<: *muav

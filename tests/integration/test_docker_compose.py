@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from muav_core.cli import build_parser
+from sim_vehicles.sitl import plan_instances
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker" / "compose.yaml"
@@ -81,7 +82,7 @@ def test_sitl_profile_is_consistent():
     for name in ("radar", "gcs-sitl"):  # every muav service parses with muav's own parser
         ns = parser.parse_args(services[name]["command"])
         assert ns.command == name.split("-")[0]
-    base = paper_scenario().base
+    homes = plan_instances(paper_scenario(), Path("/unused"))
     serial: dict[int, list[int]] = {}
     for i, name in enumerate(("sitl1", "sitl2")):
         svc = services[name]
@@ -91,8 +92,8 @@ def test_sitl_profile_is_consistent():
         inst = int(next(a for a in cmd if a.startswith("-I"))[2:])
         assert inst == i
         assert _arg(cmd, "--sysid") == [str(i + 1)]
-        lat, lon, alt, _hdg = (float(v) for v in _arg(cmd, "--home")[0].split(","))
-        assert (lat, lon, alt) == base.origin  # home at the scenario's base origin
+        # Each instance takes off from its aircraft's own position, as `muav sitl` starts it.
+        assert _arg(cmd, "--home") == [homes[i].home_arg]
         serial[i + 1] = [5760 + 10 * inst, 5762 + 10 * inst]  # SERIAL0, SERIAL1
     gcs = services["gcs-sitl"]["command"]
     radar = services["radar"]["command"]
