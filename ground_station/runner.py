@@ -142,10 +142,6 @@ class StationRunner:
         # heard on several links; what is addressed to it goes only where its autopilot
         # (component 1) last spoke, so each set-point leaves (and is logged) once.
         self._autopilot_link: dict[int, Link] = {}
-        # The runner, not the links, writes the tlog: a received frame is logged when it is
-        # handed to the station, so the log's order is the order the station saw, and a
-        # replay ticks each epoch on exactly the measurements the run had (a link parses
-        # a whole read at once, before the station acts on the first of it).
 
     def _tlog_us(self) -> int:
         v = self.station.team.vehicle_s
@@ -170,6 +166,10 @@ class StationRunner:
                 if o.sysid is None or o.sysid in lk.peers:
                     self._send_on(lk, o.msg)
 
+    # The runner, not the links, writes the tlog: a received frame is logged when it is
+    # handed to the station, so the log's order is the order the station saw, and a replay
+    # ticks each epoch on exactly the measurements the run had (a link parses a whole read
+    # at once, before the station acts on the first of it).
     def _send_on(self, lk: Link, msg: Any) -> None:
         buf = lk.pack(msg)
         if self.tlog is not None:
