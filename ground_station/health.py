@@ -1,8 +1,8 @@
 """A run's health while it happens: aircraft clocks apart, radar too late or missing.
 
 In real time the ground station plans epoch ``t_k`` once every aircraft has
-reported it, or once the team's clock has passed ``t_k + grace`` (see
-:class:`~ground_station.clock.RealtimeClock`). Aircraft whose simulations run
+reported it, or once each missing aircraft's own clock has passed ``t_k + grace``
+(see :class:`~ground_station.clock.RealtimeClock`). Aircraft whose simulations run
 at different speeds (SITL instances that cannot keep the asked speed-up on a
 busy machine) drift apart; once one is more than the grace behind, its radar
 reaches the station after its epoch was planned and is rejected as stale, and
@@ -39,7 +39,7 @@ class _Clock:
 
 
 class RunHealth:
-    """Clock drift between aircraft and the stale-radar fraction (module docstring).
+    """Clock drift, stale radar and aircraft without radar (module docstring).
 
     Parameters
     ----------
@@ -79,7 +79,7 @@ class RunHealth:
         self._drifting = False
         self._staling = False
         self.warnings: list[str] = []  # every warning so far, in order
-        self._unread = 0
+        self._read = 0  # warnings already handed out by new_warnings()
 
     def observe(self, sysid: int, vehicle_s: float, host_s: float) -> None:
         """Aircraft ``sysid`` reported boot time ``vehicle_s``, received at ``host_s``."""
@@ -164,12 +164,11 @@ class RunHealth:
 
     def _warn(self, line: str) -> None:
         self.warnings.append(line)
-        self._unread += 1
 
     def new_warnings(self) -> list[str]:
         """Warnings not yet returned by this method (for the live display)."""
-        out = self.warnings[len(self.warnings) - self._unread:] if self._unread else []
-        self._unread = 0
+        out = self.warnings[self._read:]
+        self._read = len(self.warnings)
         return out
 
     def summary(self) -> dict[str, object]:
