@@ -35,7 +35,7 @@ from ground_station.cli import fleet_command, share_one_cpu
 from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.runner import StationRunner
-from muav_core.config import load_scenario
+from muav_core.sources import load_scenario
 
 
 def team_scenario_toml(n: int, radius_m: float = 3000.0) -> str:

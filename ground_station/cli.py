@@ -20,16 +20,10 @@ from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.replay import check, read_sidecar, resend, write_sidecar
 from ground_station.runner import TARGET_SYSID, Mirror, StationRunner, stderr_if_tty
-from muav_core.config import (
-    COSTS,
-    PLANNERS,
-    SCENARIO_HELP,
-    Scenario,
-    is_named_scenario,
-    load_scenario,
-)
+from muav_core.config import COSTS, PLANNERS, Scenario
 from muav_core.mavlink.links import Link, LinkError, TlogWriter, open_link
 from muav_core.report import write_run
+from muav_core.sources import SCENARIO_HELP, is_named_scenario, load_scenario
 from muav_core.world import make_truth
 
 

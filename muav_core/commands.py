@@ -9,7 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from muav_core.config import COSTS, PLANNERS, SCENARIO_HELP, load_scenario
+from muav_core.config import COSTS, PLANNERS
+from muav_core.sources import SCENARIO_HELP, load_scenario
 
 # The engine (filterpy, scipy, matplotlib) is imported inside the commands, not here: every
 # `muav` invocation builds the whole parser, and `muav vehicles` must start in well under 3 s.

@@ -361,37 +361,6 @@ def paper_scenario() -> Scenario:
     return from_mapping(tomllib.loads(text))
 
 
-SCENARIO_HELP = "'paper', 'mc:SEED:RUN' (a Monte Carlo run) or a scenario TOML file"
-"""``--scenario`` help of every command: what :func:`load_scenario` accepts."""
-MC_SPEC_PREFIX = "mc:"
-MC_SPEC_DURATION_S = 300.0  # the default run length of ``muav montecarlo``
-
-
-def is_named_scenario(spec: str) -> bool:
-    """Whether ``spec`` names a built-in scenario (not a file path)."""
-    return spec == "paper" or spec.startswith(MC_SPEC_PREFIX)
-
-
-def load_scenario(spec: str) -> Scenario:
-    """``"paper"``, ``"mc:SEED:RUN"`` or a path to a TOML file.
-
-    ``mc:SEED:RUN`` is run ``RUN`` of ``muav montecarlo --seed SEED``, 300 s long
-    (:func:`muav_core.experiments.montecarlo.random_scenario`), so any run of a
-    sweep can be flown and inspected alone.
-    """
-    if spec == "paper":
-        return paper_scenario()
-    if spec.startswith(MC_SPEC_PREFIX):
-        parts = spec[len(MC_SPEC_PREFIX) :].split(":")
-        if len(parts) != 2 or not all(p.isascii() and p.isdigit() for p in parts):
-            raise ConfigError(f"scenario {spec!r}: expected mc:SEED:RUN, non-negative integers")
-        from muav_core.experiments import montecarlo  # the study owns its scenario generator
-
-        task = montecarlo.Task(int(parts[0]), int(parts[1]), MC_SPEC_DURATION_S)
-        return montecarlo.random_scenario(task)[0]
-    return from_toml(spec)
-
-
 def _require(cond: bool, key: str, msg: str) -> None:
     if not cond:
         raise ConfigError(f"{key}: {msg}")

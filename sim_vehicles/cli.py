@@ -8,7 +8,7 @@ import logging
 import sys
 from typing import Any
 
-from muav_core.config import SCENARIO_HELP, load_scenario
+from muav_core.sources import SCENARIO_HELP, load_scenario
 from sim_vehicles.process import stop_event
 
 

@@ -25,8 +25,9 @@ from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.runner import StationRunner
 from muav_core import simulate, world
-from muav_core.config import Scenario, load_scenario
+from muav_core.config import Scenario
 from muav_core.report import summarize
+from muav_core.sources import load_scenario
 
 
 def run_cell(

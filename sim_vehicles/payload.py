@@ -51,10 +51,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from muav_core import world
-from muav_core.config import SCENARIO_HELP, Scenario, load_scenario
+from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, open_link, wait_readable
 from muav_core.mavlink.signing import Signer, SigningKeyError, load_key
+from muav_core.sources import SCENARIO_HELP, load_scenario
 from muav_core.types import RadarMeasurement
 from sim_vehicles.process import stop_event
 

@@ -42,8 +42,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from muav_core.config import SCENARIO_HELP, ConfigError, Scenario, load_scenario
+from muav_core.config import ConfigError, Scenario
 from muav_core.geometry import ned_to_geodetic
+from muav_core.sources import SCENARIO_HELP, load_scenario
 
 SERIAL0_BASE_PORT = 5760
 SERIAL1_BASE_PORT = 5762

@@ -42,8 +42,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from muav_core import costs, simulate
-from muav_core.config import COSTS, Scenario, Target, VehicleInit, paper_scenario
+from muav_core import costs, simulate, sources
+from muav_core.config import COSTS, Scenario
 from muav_core.experiments import metrics, stats
 from muav_core.report import StepRecord
 
@@ -60,9 +60,9 @@ class Task:
     master_seed: int
     index: int
     duration_s: float
-    area_m: float = 1000.0
-    target_speed_mps: float = 20.0
-    n_uav: int = 2
+    area_m: float = sources.MC_AREA_M
+    target_speed_mps: float = sources.MC_TARGET_SPEED_MPS
+    n_uav: int = sources.MC_N_UAV
     brute_grid_deg: float = 1.0  # planner.grid_step_deg of the brute-force reference
     # Also fly brute force on this grid and judge it like ml and guarded (check_name):
     # a planner that is brute force too, to within a grid step, measures the criterion.
@@ -87,6 +87,9 @@ def tested_planners(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 def random_scenario(task: Task, base: Scenario | None = None) -> tuple[Scenario, dict[str, Any]]:
     """The random scenario of ``task`` and its initial geometry (module docstring).
 
+    :func:`muav_core.sources.random_scenario` with the task's settings: the same
+    scenario ``--scenario mc:SEED:RUN`` flies.
+
     Returns
     -------
     scenario : Scenario
@@ -94,56 +97,17 @@ def random_scenario(task: Task, base: Scenario | None = None) -> tuple[Scenario,
         ``sim_seed``, target position and course, aircraft positions and
         headings, and the initial smallest aircraft separation.
     """
-    b = paper_scenario() if base is None else base
-    rng = np.random.default_rng([task.master_seed, task.index])
-    tgt = rng.uniform(0.0, task.area_m, 2)
-    course = rng.uniform(0.0, 2.0 * math.pi)
-    uav = rng.uniform(0.0, task.area_m, (task.n_uav, 2))
-    hdg = rng.uniform(0.0, 360.0, task.n_uav)
-    sim_seed = int(rng.integers(0, 2**31 - 1))
-    template = b.vehicles[0]
-    vehicles = tuple(
-        VehicleInit(
-            north_m=float(uav[i, 0]),
-            east_m=float(uav[i, 1]),
-            heading_deg=float(hdg[i]),
-            speed_mps=template.speed_mps,
-            alpha_psi=template.alpha_psi,
-            alt_m=template.alt_m,
-        )
-        for i in range(task.n_uav)
+    return sources.random_scenario(
+        task.master_seed,
+        task.index,
+        task.duration_s,
+        area_m=task.area_m,
+        target_speed_mps=task.target_speed_mps,
+        n_uav=task.n_uav,
+        brute_grid_deg=task.brute_grid_deg,
+        filter_iterations=task.filter_iterations,
+        base=base,
     )
-    v = task.target_speed_mps
-    target = Target(
-        north_m=float(tgt[0]),
-        east_m=float(tgt[1]),
-        vn_mps=v * math.cos(course),
-        ve_mps=v * math.sin(course),
-    )
-    scenario = b.replace(
-        filter=dataclasses.replace(
-            b.filter, gate_probability=1.0, iterations=task.filter_iterations
-        ),
-        planner=dataclasses.replace(b.planner, grid_step_deg=task.brute_grid_deg),
-        name=f"mc-{task.master_seed}-{task.index}",
-        duration_s=task.duration_s,
-        seed=sim_seed,
-        target=target,
-        vehicles=vehicles,
-    )
-    d = np.sqrt(((uav[:, None, :] - uav[None, :, :]) ** 2).sum(axis=-1))
-    geometry: dict[str, Any] = {
-        "sim_seed": sim_seed,
-        "target_north_m": float(tgt[0]),
-        "target_east_m": float(tgt[1]),
-        "target_course_deg": math.degrees(course),
-    }
-    for i in range(task.n_uav):
-        geometry[f"uav{i + 1}_north_m"] = float(uav[i, 0])
-        geometry[f"uav{i + 1}_east_m"] = float(uav[i, 1])
-        geometry[f"uav{i + 1}_heading_deg"] = float(hdg[i])
-    geometry["init_sep_m"] = float(d[np.triu_indices(task.n_uav, 1)].min())
-    return scenario, geometry
 
 
 REGRET_THRESHOLD = 0.01

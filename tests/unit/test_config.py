@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from muav_core import config
+from muav_core import config, sources
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -108,14 +108,49 @@ def test_cli_reports_bad_file_and_runs_nothing(tmp_path):
 def test_a_monte_carlo_run_loads_by_name():
     from muav_core.experiments import montecarlo as mc
 
-    sc = config.load_scenario("mc:0:87")
+    sc = sources.load_scenario("mc:0:87")
     assert sc == mc.random_scenario(mc.Task(0, 87, 300.0))[0]
-    assert sc != config.load_scenario("mc:0:88") and sc.duration_s == 300.0
-    assert config.is_named_scenario("mc:0:87") and config.is_named_scenario("paper")
-    assert not config.is_named_scenario("scenarios/paper.toml")
+    assert sc != sources.load_scenario("mc:0:88") and sc.duration_s == 300.0
+    assert sources.is_named_scenario("mc:0:87") and sources.is_named_scenario("paper")
+    assert not sources.is_named_scenario("scenarios/paper.toml")
+
+
+@pytest.mark.parametrize(
+    "spec, seed, target, uavs",
+    [  # as muav montecarlo drew them before the generator moved to muav_core.sources
+        ("mc:0:87", 1128579340, (573.2898316193434, 260.66508329459856, 16.214188111147237,
+         11.708975356380746), [(815.5393674618011, 885.7264062244259, 64.87413827936263),
+         (809.8002452460628, 645.2975365963481, 333.552714830762)]),
+        ("mc:3:5", 1897219178, (136.6734157837819, 883.7501111106607, 16.077047701546483,
+         -11.896576700975743), [(577.6754569496079, 690.5604566758126, 344.1912510031563),
+         (102.24720932990184, 282.19522913770567, 49.44744853653311)]),
+    ],
+)  # fmt: skip
+def test_a_monte_carlo_run_is_the_same_run_as_before(spec, seed, target, uavs):
+    sc = sources.load_scenario(spec)
+    assert sc.seed == seed and sc.target.state == target
+    assert [(v.north_m, v.east_m, v.heading_deg) for v in sc.vehicles] == uavs
+    assert sc.filter.gate_probability == 1.0 and sc.duration_s == 300.0
+
+
+def test_loading_a_scenario_imports_no_experiment():
+    """config and the scenario sources sit below the study: no import cycle through it."""
+    code = (
+        "import sys\n"
+        "import muav_core.config\n"
+        "loaded = [m for m in sys.modules if m.startswith('muav_core.experiments')]\n"
+        "assert not loaded, loaded\n"
+        "from muav_core import sources\n"
+        "sources.load_scenario('mc:0:87')\n"
+        "loaded = [m for m in sys.modules if m.startswith(('muav_core.experiments',\n"
+        "          'muav_core.simulate'))]\n"
+        "assert not loaded, loaded\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
 
 
 @pytest.mark.parametrize("spec", ["mc:0", "mc:a:1", "mc:-1:2", "mc:0:1:2", "mc::", "mc:0:\u00b2"])
 def test_a_bad_monte_carlo_name_is_refused(spec):
     with pytest.raises(config.ConfigError, match="mc:SEED:RUN"):
-        config.load_scenario(spec)
+        sources.load_scenario(spec)
