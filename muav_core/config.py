@@ -1,7 +1,9 @@
 """Scenario configuration: loaded once from TOML into frozen dataclasses.
 
-Every table and key is validated on load; a bad file raises one
-:class:`ConfigError` naming the key, before anything runs. ``paper_scenario()``
+Every key is checked on load against its rule (``_RULES``: type, finite, range,
+choices); a bad file raises one :class:`ConfigError` line naming the file and the key,
+``scenarios/x.toml: [wind] vn_mps = nan: must be a finite number``, before anything
+runs. Unknown keys are refused with the closest known one. ``paper_scenario()``
 is the paper's section V set-up with the choices the paper leaves open
 (docs/conventions.md, "The paper scenario").
 """
@@ -9,9 +11,10 @@ is the paper's section V set-up with the choices the paper leaves open
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -240,7 +243,158 @@ class Scenario:
         return new
 
 
-# ----------------------------------------------------------------------------- loading
+# ----------------------------------------------------------------------------- rules
+
+MAX_STEPS = 1_000_000
+"""At most this many planning epochs (``duration_s / dt_s``) in a run: each is planned,
+and the truth and the step records of the whole run are kept in memory."""
+MAX_VEHICLES = 250  # MAVLink system ids 1..250 (the ground station is 255)
+
+
+@dataclass(frozen=True)
+class _Num:
+    """A number in ``[lo, hi]`` (an end is excluded when ``lo_open`` / ``hi_open``)."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    hi_open: bool = False
+    unit: str = ""
+    why: str = ""
+
+    def holds(self, v: float) -> bool:
+        above = v > self.lo if self.lo_open else v >= self.lo
+        below = v < self.hi if self.hi_open else v <= self.hi
+        return above and below
+
+    def describe(self) -> str:
+        lo, hi = ("(" if self.lo_open else "["), (")" if self.hi_open else "]")
+        text = f"must be in {lo}{_num(self.lo)}, {_num(self.hi)}{hi}"
+        if math.isinf(self.hi):
+            text = f"must be {'>' if self.lo_open else '>='} {_num(self.lo)}"
+        text += f" {self.unit}" if self.unit else ""
+        return text + (f" ({self.why})" if self.why else "")
+
+
+@dataclass(frozen=True)
+class _Choice:
+    options: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class _Vec:
+    """A list of numbers, each within ``each``; ``some_positive``: not all zero."""
+
+    each: _Num
+    some_positive: bool = False
+
+
+@dataclass(frozen=True)
+class _Text:
+    max_chars: int
+
+
+@dataclass(frozen=True)
+class _Flag:
+    pass
+
+
+_Rule = _Num | _Choice | _Vec | _Text | _Flag
+
+_FLAG = _Flag()
+_HZ = _Num(0.0, 100.0, lo_open=True, unit="Hz")
+_NED_M = _Num(-1e6, 1e6, unit="m", why="the local flat NED frame: within 1000 km of the base")
+_FRACTION = _Num(0.0, 1.0)
+_DT_WHY = "the planning epoch; under 10 ms it outpaces the aircraft's telemetry and control loops"
+
+# One rule for every key of every table; tests check that no key lacks one.
+_RULES: dict[str, dict[str, _Rule]] = {
+    "": {
+        "name": _Text(80),
+        "duration_s": _Num(0.0, math.inf, lo_open=True, hi_open=True, unit="s"),
+        "dt_s": _Num(0.01, 600.0, unit="s", why=_DT_WHY),
+        "seed": _Num(0, 2**63 - 1),
+    },
+    "base": {
+        "lat_deg": _Num(-90.0, 90.0, unit="deg"),
+        "lon_deg": _Num(-180.0, 180.0, unit="deg"),
+        "alt_m": _Num(-1000.0, 10_000.0, unit="m above mean sea level"),
+    },
+    "radar": {
+        "carrier_hz": _Num(1e6, 3e11, unit="Hz", why="1 MHz to 300 GHz"),
+        "range_var_m2": _Num(0.0, 1e12, lo_open=True, unit="m^2"),
+        "range_rate_var_m2ps2": _Num(0.0, 1e12, lo_open=True, unit="m^2/s^2"),
+    },
+    "target": {
+        "north_m": _NED_M,
+        "east_m": _NED_M,
+        "vn_mps": _Num(-1000.0, 1000.0, unit="m/s"),
+        "ve_mps": _Num(-1000.0, 1000.0, unit="m/s"),
+    },
+    "process_noise": {
+        "model": _Choice(PROCESS_NOISE_MODELS),
+        "q": _Num(0.0, 1e6, unit="(m^2/s^3)"),
+        "in_truth": _FLAG,
+    },
+    "filter": {
+        "initial_std": _Vec(_Num(0.0, 1e6, lo_open=True, unit="(m, m, m/s, m/s)")),
+        "gate_probability": _Num(0.0, 1.0, lo_open=True, why="1 disables the gate"),
+        "iterations": _Num(1, 50),
+    },
+    "wind": {
+        "vn_mps": _Num(-100.0, 100.0, unit="m/s"),
+        "ve_mps": _Num(-100.0, 100.0, unit="m/s"),
+    },
+    "vehicle": {
+        "north_m": _NED_M,
+        "east_m": _NED_M,
+        "heading_deg": _Num(-360.0, 360.0, unit="deg"),
+        "speed_mps": _Num(0.0, 300.0, lo_open=True, unit="m/s"),
+        "alpha_psi": _Num(0.0, 100.0, lo_open=True, unit="1/s"),
+        "alt_m": _Num(0.0, 10_000.0, lo_open=True, unit="m above the base"),
+        "turn_model": _Choice(_vehicle.TURN_MODELS),
+        "roll_limit_deg": _Num(0.0, 90.0, lo_open=True, hi_open=True, unit="deg"),
+        "roll_tau_s": _Num(0.0, 10.0, unit="s"),
+        "heading_gain_per_s": _Num(0.0, 100.0, lo_open=True, unit="1/s"),
+        "turn_efficiency": _Num(0.0, 1.0, lo_open=True),
+    },
+    "planner": {
+        "grid_step_deg": _Num(0.0, 90.0, lo_open=True, unit="deg"),
+        "grid_offset_deg": _Num(-360.0, 360.0, unit="deg"),
+        "max_candidates": _Num(1, 10**12),
+        "chunk_candidates": _Num(1, 10**8),
+        "ml_samples": _Num(3, 10_000),
+        "max_turn_deg": _Num(0.0, 180.0, lo_open=True, unit="deg"),
+        "info_horizon": _Num(1, 1000, unit="steps"),
+        "trace_weights": _Vec(_Num(0.0, 1e6), some_positive=True),
+        "guarded_grid_deg": _Num(0.0, 90.0, lo_open=True, unit="deg"),
+        "guarded_rounds": _Num(0, 1000),
+        "guarded_pair_grid_deg": _Num(0.0, 90.0, lo_open=True, unit="deg"),
+        "guarded_pair_max_candidates": _Num(0, 10**9),
+    },
+    "fleet": {
+        "telemetry_hz": _HZ,
+        "gcs_timeout_s": _Num(0.0, 3600.0, lo_open=True, unit="s"),
+        "profile": _Choice(("guided", "arduplane", "arduplane-notakeoff")),
+        "heading_accel_mps2": _Num(0.0, 100.0, lo_open=True, unit="m/s^2"),
+    },
+    "gcs": {
+        "bringup": _FLAG,
+        "takeoff_alt_m": _Num(0.0, 10_000.0, lo_open=True, unit="m above home"),
+        "hold_alt": _FLAG,
+        "alt_reached_m": _Num(0.0, 1000.0, lo_open=True, unit="m"),
+        "climb_rate_mps": _Num(0.0, 100.0, unit="m/s", why="0: the autopilot's default"),
+        "position_hz": _HZ,
+        "status_hz": _HZ,
+        "quiet_streams": _FLAG,
+        "retry_s": _Num(0.0, 60.0, lo_open=True, unit="s"),
+        "heading_min_interval_s": _Num(0.0, 3600.0, unit="s", why="0: no limit"),
+        "initiate_pos_std_m": _Num(0.0, 1e6, lo_open=True, unit="m"),
+        "reinitiate_after_epochs": _Num(0, 10_000, why="0: never"),
+        "drift_warn_s": _Num(0.0, 3600.0, lo_open=True, unit="s"),
+        "max_stale_fraction": _FRACTION,
+    },
+}
 
 _TABLES: dict[str, type] = {
     "base": Base,
@@ -253,32 +407,87 @@ _TABLES: dict[str, type] = {
     "fleet": FleetConfig,
     "gcs": GcsConfig,
 }
-_TOP_SCALARS = {"name": str, "duration_s": float, "dt_s": float, "seed": int}
+_TOP_SCALARS = {"name": "str", "duration_s": "float", "dt_s": "float", "seed": "int"}
+_TOP_KEYS = (*_TOP_SCALARS, *_TABLES, "vehicle")
 
 
-def _coerce(key: str, value: Any, annotation: str) -> Any:
+# ----------------------------------------------------------------------------- messages
+
+
+def _num(x: float) -> str:
+    if isinstance(x, int):
+        return str(x)
+    if math.isfinite(x) and x.is_integer() and abs(x) < 1e7:
+        return str(int(x))
+    return f"{x:g}"
+
+
+def _show(value: Any) -> str:
+    """A value as it would be written in TOML, cut short."""
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, float):
+        text = repr(value)  # nan, inf, 1e-09, 0.1: as TOML writes them
+    elif isinstance(value, str):
+        text = '"' + value.encode("unicode_escape").decode("ascii").replace('"', '\\"') + '"'
+    elif isinstance(value, list | tuple):
+        text = "[" + ", ".join(_show(v) for v in value) + "]"
+    elif isinstance(value, Mapping):
+        text = "{" + ", ".join(f"{k} = {_show(v)}" for k, v in value.items()) + "}"
+    else:
+        text = str(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _loc(table: str, key: str | None = None, index: int | None = None) -> str:
+    """``dt_s``, ``[wind] vn_mps``, ``[[vehicle]] #2 speed_mps`` (the second table)."""
+    head = f"[[{table}]] #{index + 1}" if index is not None else f"[{table}]" if table else ""
+    return " ".join(p for p in (head, key) if p)
+
+
+def _bad(table: str, key: str, value: Any, msg: str, index: int | None = None) -> ConfigError:
+    return ConfigError(f"{_loc(table, key, index)} = {_show(value)}: {msg}")
+
+
+def _close(word: str, options: Sequence[str] | Mapping[str, str]) -> str:
+    """``; did you mean 'x'?`` for the option closest to a misspelt ``word``, or ``""``.
+
+    A mapping gives each option the text the hint shows for it.
+    """
+    shown = options if isinstance(options, Mapping) else {o: repr(o) for o in options}
+    match = difflib.get_close_matches(word, list(shown), n=1, cutoff=0.6)
+    return f"; did you mean {shown[match[0]]}?" if match else ""
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def _coerce(table: str, key: str, value: Any, annotation: str, index: int | None) -> Any:
     """Convert a TOML value to the dataclass field's declared type, or raise."""
     ann = annotation.replace(" ", "")
-    optional = ann.endswith("|None")
-    if optional:
+    if ann.endswith("|None"):  # no TOML spelling of None: leaving the key out gives it
         ann = ann[: -len("|None")]
-        if value is None:
-            return None
+    rule = _RULES[table][key]
+
+    def bad(msg: str) -> ConfigError:
+        return _bad(table, key, value, msg, index)
+
     if ann == "float":
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
+            raise bad("expected a number")
         return float(value)
     if ann == "int":
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+            raise bad("expected an integer")
         return value
     if ann == "bool":
         if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+            raise bad("expected true or false")
         return value
     if ann == "str":
         if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
+            choices = rule.options if isinstance(rule, _Choice) else ()
+            raise bad("expected a string" + (f": one of {', '.join(choices)}" if choices else ""))
         return value
     if ann.startswith("tuple[float"):
         n = ann.count("float")
@@ -287,66 +496,101 @@ def _coerce(key: str, value: Any, annotation: str) -> Any:
             or len(value) != n
             or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
         ):
-            raise ConfigError(f"{key}: expected a list of {n} numbers, got {value!r}")
+            raise bad(f"expected a list of {n} numbers")
         return tuple(float(v) for v in value)
-    raise ConfigError(f"{key}: unsupported type {annotation}")  # pragma: no cover
+    raise AssertionError(f"unsupported field type {annotation}")  # pragma: no cover
 
 
-def _build(cls: type, table: Any, where: str) -> Any:
+def _build(cls: type, table_name: str, table: Any, index: int | None = None) -> Any:
+    where = _loc(table_name, None, index)
     if not isinstance(table, Mapping):
-        raise ConfigError(f"{where}: expected a table")
+        raise ConfigError(f"{where} = {_show(table)}: expected a table")
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(table) - set(fields))
-    if unknown:
-        raise ConfigError(f"{where}.{unknown[0]}: unknown key (known: {', '.join(fields)})")
-    kwargs = {}
-    for name, value in table.items():
-        kwargs[name] = _coerce(f"{where}.{name}", value, str(fields[name].type))
-    try:
-        return cls(**kwargs)
-    except TypeError as exc:  # a required key is missing
-        missing = [
-            f.name
-            for f in fields.values()
-            if f.default is dataclasses.MISSING
-            and f.default_factory is dataclasses.MISSING
-            and f.name not in kwargs
-        ]
-        raise ConfigError(
-            f"{where}.{missing[0] if missing else '?'}: required key missing"
-        ) from exc
+    for key in table:
+        if key not in fields:
+            hint = _close(key, list(fields))
+            if not hint and key in _TOP_SCALARS:
+                hint = f"; {key} is a top-level key: put it before the first [table]"
+            raise ConfigError(f"{where} {key}: unknown key{hint} (known: {', '.join(fields)})")
+    kwargs = {
+        key: _coerce(table_name, key, value, str(fields[key].type), index)
+        for key, value in table.items()
+    }
+    missing = [
+        f.name
+        for f in fields.values()
+        if f.default is dataclasses.MISSING
+        and f.default_factory is dataclasses.MISSING
+        and f.name not in kwargs
+    ]
+    if missing:
+        raise ConfigError(f"{where} {missing[0]}: required key missing")
+    return cls(**kwargs)
 
 
 def from_mapping(data: Mapping[str, Any]) -> Scenario:
-    """Build and validate a :class:`Scenario` from a parsed TOML mapping."""
+    """Build and validate a :class:`Scenario` from a parsed TOML mapping.
+
+    Raises
+    ------
+    ConfigError
+        The first bad key, as ``[table] key = value: what is wrong``.
+    """
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         if key in _TOP_SCALARS:
-            kwargs[key] = _coerce(key, value, _TOP_SCALARS[key].__name__)
+            kwargs[key] = _coerce("", key, value, _TOP_SCALARS[key], None)
         elif key in _TABLES:
-            kwargs[key] = _build(_TABLES[key], value, key)
+            kwargs[key] = _build(_TABLES[key], key, value)
         elif key == "vehicle":
             if not isinstance(value, list) or not value:
-                raise ConfigError("vehicle: expected one or more [[vehicle]] tables")
+                raise ConfigError(
+                    f"vehicle = {_show(value)}: expected one or more [[vehicle]] tables "
+                    "(double brackets)"
+                )
             kwargs["vehicles"] = tuple(
-                _build(VehicleInit, v, f"vehicle[{i}]") for i, v in enumerate(value)
+                _build(VehicleInit, "vehicle", v, i) for i, v in enumerate(value)
             )
         else:
-            raise ConfigError(f"{key}: unknown key")
+            if isinstance(value, Mapping | list):
+                tables = {t: f"[{t}]" for t in _TABLES} | {"vehicle": "[[vehicle]]"}
+                raise ConfigError(f"[{key}]: unknown table{_close(key, tables)}")
+            raise ConfigError(f"{key}: unknown key{_close(key, {k: repr(k) for k in _TOP_KEYS})}")
     if "vehicles" not in kwargs:
-        raise ConfigError("vehicle: at least one [[vehicle]] table is required")
+        raise ConfigError("[[vehicle]]: at least one [[vehicle]] table is required")
     scenario = Scenario(**kwargs)
     _validate(scenario)
     return scenario
 
 
-def from_toml(path: str | Path) -> Scenario:
-    """Load a scenario file; raises :class:`ConfigError` naming the bad key."""
-    p = Path(path)
+def _read_text(p: Path) -> str:
+    """The UTF-8 text of ``p``; every way of failing is one :class:`ConfigError` line."""
     try:
-        data = tomllib.loads(p.read_text())
+        raw = p.read_bytes()
     except FileNotFoundError as exc:
         raise ConfigError(f"{p}: no such scenario file") from exc
+    except IsADirectoryError as exc:
+        raise ConfigError(f"{p}: is a directory, not a scenario file") from exc
+    except PermissionError as exc:
+        raise ConfigError(f"{p}: cannot be read: permission denied") from exc
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot be read: {exc.strerror or exc}") from exc
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(
+            f"{p}: not UTF-8 text (byte 0x{raw[exc.start]:02x} on line {line}); "
+            "a TOML file must be UTF-8"
+        ) from exc
+
+
+def from_toml(path: str | Path) -> Scenario:
+    """Load a scenario file; raises :class:`ConfigError` naming the file and the bad key."""
+    p = Path(path)
+    text = _read_text(p)
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
     try:
@@ -357,102 +601,63 @@ def from_toml(path: str | Path) -> Scenario:
 
 def paper_scenario() -> Scenario:
     """The paper's section V scenario (shipped as ``scenarios/paper.toml``)."""
-    text = resources.files("muav_core").joinpath("scenarios/paper.toml").read_text()
+    text = resources.files("muav_core").joinpath("scenarios/paper.toml").read_text("utf-8")
     return from_mapping(tomllib.loads(text))
 
 
-def _require(cond: bool, key: str, msg: str) -> None:
-    if not cond:
-        raise ConfigError(f"{key}: {msg}")
+# ----------------------------------------------------------------------------- validation
 
 
-def _finite(*vals: float) -> bool:
-    return all(math.isfinite(v) for v in vals)
+def _check(table: str, key: str, value: Any, rule: _Rule, index: int | None = None) -> None:
+    """Raise :class:`ConfigError` unless ``value`` satisfies ``rule``."""
+    if value is None or isinstance(rule, _Flag):  # None: an optional key left out
+        return
+    if isinstance(rule, _Num):
+        if not math.isfinite(value):
+            raise _bad(table, key, value, "must be a finite number", index)
+        if not rule.holds(value):
+            raise _bad(table, key, value, rule.describe(), index)
+    elif isinstance(rule, _Vec):
+        for i, v in enumerate(value):
+            if not math.isfinite(v):
+                raise _bad(table, key, value, f"item {i + 1} must be a finite number", index)
+            if not rule.each.holds(v):
+                raise _bad(table, key, value, f"item {i + 1} {rule.each.describe()}", index)
+        if rule.some_positive and not any(v > 0 for v in value):
+            raise _bad(table, key, value, "at least one item must be positive", index)
+    elif isinstance(rule, _Choice):
+        if value not in rule.options:
+            msg = f"must be one of {', '.join(rule.options)}{_close(value, rule.options)}"
+            raise _bad(table, key, value, msg, index)
+    elif isinstance(rule, _Text) and not (0 < len(value) <= rule.max_chars and value.isprintable()):
+        raise _bad(table, key, value, f"must be 1 to {rule.max_chars} printable characters", index)
+
+
+def _check_table(table: str, obj: Any, index: int | None = None) -> None:
+    for f in dataclasses.fields(obj):
+        _check(table, f.name, getattr(obj, f.name), _RULES[table][f.name], index)
 
 
 def _validate(s: Scenario) -> None:
-    _require(s.dt_s > 0 and math.isfinite(s.dt_s), "dt_s", "must be a positive number")
-    _require(
-        s.duration_s >= s.dt_s and math.isfinite(s.duration_s),
-        "duration_s",
-        "must be at least dt_s",
-    )
-    _require(s.seed >= 0, "seed", "must be non-negative")
-    _require(-90 <= s.base.lat_deg <= 90, "base.lat_deg", "must be in [-90, 90]")
-    _require(-180 <= s.base.lon_deg <= 180, "base.lon_deg", "must be in [-180, 180]")
-    _require(s.radar.carrier_hz > 0, "radar.carrier_hz", "must be positive")
-    _require(s.radar.range_var_m2 > 0, "radar.range_var_m2", "must be positive")
-    _require(s.radar.range_rate_var_m2ps2 > 0, "radar.range_rate_var_m2ps2", "must be positive")
-    _require(_finite(*s.target.state), "target", "all values must be finite")
-    _require(
-        s.process_noise.model in PROCESS_NOISE_MODELS,
-        "process_noise.model",
-        f"must be one of {PROCESS_NOISE_MODELS}",
-    )
-    _require(s.process_noise.q >= 0, "process_noise.q", "must be non-negative")
-    _require(all(v > 0 for v in s.filter.initial_std), "filter.initial_std", "must all be positive")
-    _require(0 < s.filter.gate_probability <= 1, "filter.gate_probability", "must be in (0, 1]")
-    _require(1 <= s.filter.iterations <= 50, "filter.iterations", "must be in [1, 50]")
+    """Every value of ``s`` within its rule (``_RULES``), and the keys that depend on another."""
+    for key in _TOP_SCALARS:
+        _check("", key, getattr(s, key), _RULES[""][key])
+    for table in _TABLES:
+        _check_table(table, getattr(s, table))
+    if not s.vehicles:
+        raise ConfigError("[[vehicle]]: at least one [[vehicle]] table is required")
+    if len(s.vehicles) > MAX_VEHICLES:
+        raise ConfigError(
+            f"[[vehicle]]: {len(s.vehicles)} tables; at most {MAX_VEHICLES} aircraft "
+            "(MAVLink system ids)"
+        )
     for i, v in enumerate(s.vehicles):
-        k = f"vehicle[{i}]"
-        _require(_finite(v.north_m, v.east_m, v.heading_deg), k, "values must be finite")
-        _require(v.speed_mps > 0, f"{k}.speed_mps", "must be positive")
-        _require(v.alpha_psi > 0, f"{k}.alpha_psi", "must be positive")
-        _require(v.turn_model in _vehicle.TURN_MODELS, f"{k}.turn_model",
-                 f"must be one of {', '.join(_vehicle.TURN_MODELS)}")  # fmt: skip
-        _require(0 < v.roll_limit_deg < 90, f"{k}.roll_limit_deg", "must be in (0, 90)")
-        _require(0 <= v.roll_tau_s <= 10, f"{k}.roll_tau_s", "must be in [0, 10]")
-        _require(0 < v.heading_gain_per_s <= 100, f"{k}.heading_gain_per_s",
-                 "must be in (0, 100]")  # fmt: skip
-        _require(0 < v.turn_efficiency <= 1, f"{k}.turn_efficiency", "must be in (0, 1]")
-    _require(len(s.vehicles) <= 250, "vehicle", "at most 250 aircraft (MAVLink system ids)")
-    p = s.planner
-    _require(0 < p.grid_step_deg <= 90, "planner.grid_step_deg", "must be in (0, 90]")
-    _require(math.isfinite(p.grid_offset_deg), "planner.grid_offset_deg", "must be finite")
-    _require(p.max_candidates > 0, "planner.max_candidates", "must be positive")
-    _require(p.chunk_candidates > 0, "planner.chunk_candidates", "must be positive")
-    _require(p.ml_samples >= 3, "planner.ml_samples", "must be at least 3")
-    _require(
-        p.max_turn_deg is None or 0 < p.max_turn_deg <= 180,
-        "planner.max_turn_deg",
-        "must be in (0, 180]",
-    )
-    _require(p.info_horizon >= 1, "planner.info_horizon", "must be at least 1")
-    _require(all(w >= 0 for w in p.trace_weights), "planner.trace_weights", "must be >= 0")
-    _require(0 < p.guarded_grid_deg <= 90, "planner.guarded_grid_deg", "must be in (0, 90]")
-    _require(p.guarded_rounds >= 0, "planner.guarded_rounds", "must be >= 0")
-    _require(
-        0 < p.guarded_pair_grid_deg <= 90,
-        "planner.guarded_pair_grid_deg",
-        "must be in (0, 90]",
-    )
-    _require(p.guarded_pair_max_candidates >= 0, "planner.guarded_pair_max_candidates",
-             "must be >= 0")  # fmt: skip
-    f = s.fleet
-    _require(0 < f.telemetry_hz <= 100, "fleet.telemetry_hz", "must be in (0, 100]")
-    _require(f.gcs_timeout_s > 0, "fleet.gcs_timeout_s", "must be positive")
-    _require(f.profile in ("guided", "arduplane", "arduplane-notakeoff"), "fleet.profile",
-             "guided, arduplane or arduplane-notakeoff")  # fmt: skip
-    _require(f.heading_accel_mps2 > 0, "fleet.heading_accel_mps2", "must be positive")
-    g = s.gcs
-    _require(
-        g.takeoff_alt_m is None or 0 < g.takeoff_alt_m <= 10_000,
-        "gcs.takeoff_alt_m",
-        "must be in (0, 10000]",
-    )
-    _require(0 < g.alt_reached_m <= 1_000, "gcs.alt_reached_m", "must be in (0, 1000]")
-    _require(0 <= g.climb_rate_mps <= 100, "gcs.climb_rate_mps", "must be in [0, 100]")
-    _require(0 < g.position_hz <= 100, "gcs.position_hz", "must be in (0, 100]")
-    _require(0 < g.status_hz <= 100, "gcs.status_hz", "must be in (0, 100]")
-    _require(0 < g.retry_s <= 60, "gcs.retry_s", "must be in (0, 60]")
-    _require(
-        0 <= g.heading_min_interval_s <= 3600,
-        "gcs.heading_min_interval_s",
-        "must be in [0, 3600]",
-    )
-    _require(g.initiate_pos_std_m > 0 and math.isfinite(g.initiate_pos_std_m),
-             "gcs.initiate_pos_std_m", "must be a positive number")  # fmt: skip
-    _require(0 <= g.reinitiate_after_epochs <= 10_000, "gcs.reinitiate_after_epochs",
-             "must be in [0, 10000]")  # fmt: skip
-    _require(0 < g.drift_warn_s <= 3600, "gcs.drift_warn_s", "must be in (0, 3600]")
-    _require(0 <= g.max_stale_fraction <= 1, "gcs.max_stale_fraction", "must be in [0, 1]")
+        _check_table("vehicle", v, i)
+    if s.duration_s < s.dt_s:
+        raise _bad("", "duration_s", s.duration_s, f"must be at least dt_s = {_show(s.dt_s)}")
+    if s.steps > MAX_STEPS:
+        raise _bad(
+            "", "duration_s", s.duration_s,
+            f"{s.steps} epochs of dt_s = {_show(s.dt_s)} s; at most {MAX_STEPS} per run "
+            "(each is planned, and the whole run is kept in memory)",
+        )  # fmt: skip

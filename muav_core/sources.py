@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -153,4 +154,6 @@ def load_scenario(spec: str) -> Scenario:
         if len(parts) != 2 or not all(p.isascii() and p.isdigit() for p in parts):
             raise ConfigError(f"scenario {spec!r}: expected mc:SEED:RUN, non-negative integers")
         return random_scenario(int(parts[0]), int(parts[1]), MC_SPEC_DURATION_S)[0]
+    if not Path(spec).exists():  # a misspelt name as much as a missing file
+        raise ConfigError(f"{spec}: no such scenario file (--scenario takes {SCENARIO_HELP})")
     return from_toml(spec)

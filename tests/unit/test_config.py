@@ -35,15 +35,16 @@ def _write(tmp_path: Path, text: str) -> Path:
 @pytest.mark.parametrize(
     "extra, key",
     [
-        ("\n[planner]\nml_samples = 2\n", "planner.ml_samples"),
-        ("\n[fleet]\nbogus = 1\n", "fleet.bogus"),
-        ("\n[planner]\ngrid_step_deg = 'one'\n", "planner.grid_step_deg"),
-        ("\n[fleet]\nprofile = 'arduplane-nosuch'\n", "fleet.profile"),
+        ("\n[planner]\nml_samples = 2\n", "[planner] ml_samples = 2"),
+        ("\n[fleet]\nbogus = 1\n", "[fleet] bogus: unknown key"),
+        ("\n[planner]\ngrid_step_deg = 'one'\n", '[planner] grid_step_deg = "one"'),
+        ("\n[fleet]\nprofile = 'arduplane-nosuch'\n", '[fleet] profile = "arduplane-nosuch"'),
     ],
 )
 def test_bad_key_is_named(tmp_path, extra, key):
-    with pytest.raises(config.ConfigError, match=key.replace(".", r"\.")):
+    with pytest.raises(config.ConfigError) as err:
         config.from_toml(_write(tmp_path, extra))
+    assert key in str(err.value)
 
 
 @pytest.mark.parametrize("value", ["0", "51", "2.5"])
@@ -52,7 +53,7 @@ def test_filter_iterations_validated(tmp_path, value):
     text = text.replace("[filter]\n", f"[filter]\niterations = {value}\n", 1)
     p = tmp_path / "s.toml"
     p.write_text(text)
-    with pytest.raises(config.ConfigError, match=r"filter\.iterations"):
+    with pytest.raises(config.ConfigError, match=rf"\[filter\] iterations = {value}: "):
         config.from_toml(p)
 
 
@@ -70,14 +71,14 @@ def test_bad_value_in_existing_table(tmp_path):
     )
     p = tmp_path / "s.toml"
     p.write_text(text)
-    with pytest.raises(config.ConfigError, match=r"radar\.range_var_m2"):
+    with pytest.raises(config.ConfigError, match=r"\[radar\] range_var_m2 = -1\.0: must be in"):
         config.from_toml(p)
 
 
 def test_missing_vehicle_key(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text("name = 'x'\n[[vehicle]]\neast_m = 0.0\n")
-    with pytest.raises(config.ConfigError, match=r"vehicle\[0\]\.north_m"):
+    with pytest.raises(config.ConfigError, match=r"\[\[vehicle\]\] #1 north_m: required key"):
         config.from_toml(p)
 
 
@@ -100,7 +101,7 @@ def test_cli_reports_bad_file_and_runs_nothing(tmp_path):
         timeout=120,
     )
     assert res.returncode == 2
-    assert "planner.ml_samples" in res.stderr
+    assert "[planner] ml_samples = 2: must be in [3, 10000]" in res.stderr
     assert res.stderr.count("\n") == 1  # one clear line, no traceback
     assert not out.exists()
 
