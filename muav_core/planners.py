@@ -407,7 +407,7 @@ def _ml_headings(
     J = costs.objective_from_information(problem, info)  # (m, N)
     if problem.cost == "info":
         # Fit the paper's own criterion, det J (eq. 13), not its log: the sinusoid
-        # model is of det J, and fitting it tracks brute force closer (README).
+        # model is of det J, and fitting it tracks brute force closer (docs/tracking.md).
         # Scaling by the best sample leaves the phase unchanged and avoids overflow.
         J = -np.exp(-(J - J.min(axis=0, keepdims=True)))
     psi = ml_minimiser(J, base_cmd)

@@ -3,10 +3,10 @@
 Two SITL instances of ``scenarios/sitl-pair.toml`` (each taking off from its own
 ``[[vehicle]]`` position) at 10x, in a loopback-only network namespace:
 
-* the README's "Fly it on ArduPlane SITL" commands, run as written: ``muav sitl``,
+* the by-hand commands of ``docs/sitl.md``, run as written: ``muav sitl``,
   then ``muav radar`` (before any ground station: its SERIAL1 links are refused
   until SERIAL0 has a client, and wait), then ``muav gcs``;
-* ``muav demo --sitl`` (ground station first, then the payload).
+* the README's ``muav demo --sitl`` block (ground station first, then the payload).
 
 Each must take both aircraft through the bring-up with every acknowledgement
 checked, plan all 300 steps, have its heading commands ACCEPTED, exit 0, and
@@ -32,6 +32,7 @@ from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
 from muav_core.metrics import position_rmse_after, reversals_per_aircraft
 from muav_core.report import read_steps
+from tests.docblocks import command_blocks
 from tests.gcs_helpers import fly_emulated_arduplanes, muav_cmd
 from tests.sitl_helpers import REPO, require_sitl, run_in_netns, sitl_env
 
@@ -42,11 +43,10 @@ pytestmark = pytest.mark.slow
 
 
 def readme_block(marker: str) -> str:
-    """The shell block that follows ``<!-- MARKER -->`` in the README."""
-    text = (REPO / "README.md").read_text()
-    m = re.search(rf"<!-- {re.escape(marker)} -->\s*```sh\n(.*?)```", text, re.S)
-    assert m, f"README has no block marked {marker}"
-    return m.group(1)
+    """The shell block that follows ``<!-- MARKER -->`` in the README or ``docs/``."""
+    found = [b for b in command_blocks() if b.mark == marker]
+    assert len(found) == 1, f"{len(found)} blocks marked {marker} in the README and docs/"
+    return found[0].text
 
 
 def check_run(out: Path, env: dict[str, str]) -> dict[str, object]:
