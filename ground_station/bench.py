@@ -35,6 +35,7 @@ from ground_station.cli import fleet_command, share_one_cpu
 from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.runner import StationRunner
+from muav_core.progress import Progress
 from muav_core.sources import load_scenario
 
 
@@ -70,10 +71,13 @@ def _run(
     st = GroundStation(scenario, StationConfig())
     runner = StationRunner(st, [link])
     first_step_s: list[float] = []
+    bar = Progress("python -m ground_station.bench", steps, "steps")
 
     def done(s: GroundStation) -> bool:
         if s.counters.steps and not first_step_s:
             first_step_s.append(time.monotonic())
+        if s.counters.steps > bar.done:  # a line every few seconds on stderr
+            bar.step(s.counters.steps - bar.done)
         return s.counters.steps >= steps
 
     try:

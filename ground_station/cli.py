@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.replay import check, read_sidecar, resend, write_sidecar
 from ground_station.runner import TARGET_SYSID, Mirror, StationRunner, stderr_if_tty
+from muav_core import cliargs as ca
 from muav_core.config import COSTS, PLANNERS, Scenario
 from muav_core.mavlink.links import Link, LinkError, TlogWriter, open_link
 from muav_core.report import write_run
@@ -29,77 +31,124 @@ from muav_core.world import make_truth
 
 def register(sub: Any) -> None:
     """Add ``gcs``, ``demo`` and ``replay`` to the ``muav`` subparsers."""
-    g = sub.add_parser("gcs", help="ground station: track and command the team over MAVLink")
-    _common(g)
+    g = sub.add_parser(
+        "gcs",
+        help="ground station: track and command the team over MAVLink",
+        description="Track the target from the aircraft's radar and command their headings "
+        "over MAVLink until the scenario's steps are planned; write summary.json, steps.csv, "
+        "the figures and a tlog to --out, and print the summary as JSON on stdout.",
+    )
+    _common(g, out_required=True)
     src = g.add_mutually_exclusive_group()
-    src.add_argument("--listen", default=None, metavar="URL",
-                     help="one socket for the whole team (default udpin:0.0.0.0:14550)")
+    src.add_argument("--listen", default=None, metavar="URL", type=ca.link_url,
+                     help="one socket for the whole team (default: udpin:0.0.0.0:14550)")
     src.add_argument("--vehicle", action="append", default=None, metavar="URL",
-                     help="one link per aircraft (repeat), e.g. udpout:127.0.0.1:14551")
-    g.add_argument("--tlog", type=Path, default=None, help="tlog file (default OUT/gcs.tlog)")
-    g.add_argument("--resume", type=Path, default=None, metavar="TLOG",
-                   help="after a crash: replay a previous run's tlog and continue its track")
-    g.add_argument("--max-wall", type=float, default=math.inf, metavar="S",
-                   help="stop after S seconds of wall time")
-    g.add_argument("--idle-timeout", type=float, default=10.0, metavar="S",
-                   help="stop when no packet arrived for S wall seconds (after the first)")
+                     type=ca.link_url,
+                     help="one link per aircraft (repeat), e.g. udpout:127.0.0.1:14551 "
+                     "(default: --listen)")
+    g.add_argument("--tlog", type=ca.output_file, default=None, metavar="FILE",
+                   help="tlog file, its folder created if missing (default: OUT/gcs.tlog)")
+    g.add_argument("--resume", type=ca.input_file, default=None, metavar="TLOG",
+                   help="after a crash: replay a previous run's tlog and continue its track "
+                   "(default: a fresh track)")
+    g.add_argument("--max-wall", type=ca.positive_or_inf, default=math.inf, metavar="S",
+                   help=ca.default_help("stop after S seconds of wall time"))
+    g.add_argument("--idle-timeout", type=ca.positive_float, default=10.0, metavar="S",
+                   help=ca.default_help("stop when no packet arrived for S wall seconds "
+                                        "(after the first)"))
     g.set_defaults(func=run_gcs)
 
-    d = sub.add_parser("demo", help="emulated fleet + ground station on loopback")
-    _common(d)
-    d.add_argument("--speedup", type=float, default=10.0,
-                   help="fleet speed-up with --clock realtime (default 10)")
+    d = sub.add_parser(
+        "demo",
+        help="emulated fleet + ground station on loopback",
+        description="Start muav vehicles (or, with --sitl, ArduPlane SITL and muav radar) as "
+        "child processes and fly the scenario with the ground station on 127.0.0.1; outputs "
+        "as muav gcs, a short summary as JSON on stdout.",
+    )
+    _common(d, out_default=Path("out/demo"))
+    d.add_argument("--speedup", type=ca.positive_float, default=10.0,
+                   help=ca.default_help("fleet speed-up with --clock realtime"))
     d.add_argument("--no-pin", dest="pin", action="store_false",
                    help="in lockstep, do not run the fleet and the ground station on one CPU")
     d.add_argument("--sitl", action="store_true",
                    help="fly ArduPlane SITL instead of the emulated fleet: muav sitl, muav "
-                   "radar and the ground station, started and stopped in order (realtime)")
+                   "radar and the ground station, started and stopped in order (realtime; "
+                   "--out default out/sitl-demo)")
     d.add_argument("--netns", choices=("auto", "on", "off"), default="auto",
                    help="--sitl: run the whole loop in a loopback-only network namespace "
                    "(unshare -rn), since SITL listens on every interface; auto: when unshare "
-                   "works and there is no --mirror (default auto)")
+                   "works and there is no --mirror (default: %(default)s)")
     d.add_argument("--binary", default=None, metavar="PATH",
                    help="--sitl: ArduPlane SITL binary (default: $MUAV_SITL_BINARY, else "
                    "arduplane on PATH)")
     d.add_argument("--defaults", default=None, metavar="FILE",
                    help="--sitl: SITL parameter defaults (default: $MUAV_SITL_DEFAULTS, else "
                    "plane.parm beside the binary)")
-    d.set_defaults(func=run_demo, out=None)
+    d.set_defaults(func=run_demo)
 
-    r = sub.add_parser("replay", help="re-check a tlog's decisions, or re-send its traffic")
-    r.add_argument("tlog", type=Path)
-    r.add_argument("--out", type=Path, default=None, help="write the recomputed run here")
-    r.add_argument("--to", default=None, metavar="URL",
-                   help="re-send the aircraft traffic to URL (e.g. udpout:127.0.0.1:14550)")
-    r.add_argument("--speed", type=float, default=1.0, help="time scale for --to (default 1)")
-    r.add_argument("--scenario", default=None, help="override the sidecar's scenario")
-    r.add_argument("--planner", choices=PLANNERS, default=None)
-    r.add_argument("--cost", choices=COSTS, default=None)
-    r.add_argument("--seed", type=int, default=None)
-    r.add_argument("--no-figures", action="store_true")
+    r = sub.add_parser(
+        "replay",
+        help="re-check a tlog's decisions, or re-send its traffic",
+        description="Feed a ground-station tlog's inbound traffic to a fresh ground station "
+        "and check that it decides every logged heading set-point again (exit 1 on the first "
+        "mismatch), or with --to re-send the aircraft traffic with its original timing.",
+    )
+    r.add_argument("tlog", type=ca.input_file,
+                   help="a tlog written by muav gcs or muav demo (its sidecar TLOG.json names "
+                   "the scenario, planner, cost and seed)")
+    r.add_argument("--out", type=ca.output_dir, default=None, metavar="DIR",
+                   help="write the recomputed run here, created if missing (default: nowhere)")
+    r.add_argument("--to", default=None, metavar="URL", type=ca.link_url,
+                   help="re-send the aircraft traffic to URL, e.g. udpout:127.0.0.1:14550 "
+                   "(default: check the decisions instead); progress on stderr")
+    r.add_argument("--speed", type=ca.positive_float, default=1.0,
+                   help=ca.default_help("time scale for --to"))
+    r.add_argument("--scenario", default=None, type=ca.scenario_spec,
+                   help=f"override the sidecar's scenario: {SCENARIO_HELP} (default: the "
+                   "sidecar's, else paper)")
+    r.add_argument("--planner", choices=PLANNERS, default=None,
+                   help="override the sidecar's planner (default: the sidecar's)")
+    r.add_argument("--cost", choices=COSTS, default=None,
+                   help="override the sidecar's cost (default: the sidecar's)")
+    r.add_argument("--seed", type=ca.non_negative_int, default=None,
+                   help="override the sidecar's seed (default: the sidecar's)")
+    r.add_argument("--no-figures", action="store_true", help="with --out: skip the PNG figures")
     r.set_defaults(func=run_replay)
 
 
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
-    p.add_argument("--planner", choices=PLANNERS, default="ml")
-    p.add_argument("--cost", choices=COSTS, default="trace")
-    p.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="vehicle seconds to plan (default: the scenario's duration)")
+def _common(
+    p: argparse.ArgumentParser, out_required: bool = False, out_default: Path | None = None
+) -> None:
+    p.add_argument("--scenario", default="paper", type=ca.scenario_spec,
+                   help=ca.default_help(SCENARIO_HELP))
+    p.add_argument("--planner", choices=PLANNERS, default="ml",
+                   help=ca.default_help("heading planner"))
+    p.add_argument("--cost", choices=COSTS, default="trace",
+                   help=ca.default_help("planning criterion"))
+    p.add_argument("--seed", type=ca.non_negative_int, default=None,
+                   help="truth and noise seed (default: the scenario's)")
+    p.add_argument("--duration", type=ca.positive_float, default=None, metavar="S",
+                   help="vehicle seconds to plan, at least one step (default: the scenario's "
+                   "duration)")
     p.add_argument("--clock", choices=("auto", "lockstep", "realtime"), default="auto",
-                   help="auto follows the aircraft's LOCKSTEP flag")
-    p.add_argument("--out", type=Path, help="output directory")
-    p.add_argument("--mirror", default=None, metavar="URL",
-                   help=f"forward traffic and the target estimate (sysid {TARGET_SYSID})")
+                   help=ca.default_help("auto follows the aircraft's LOCKSTEP flag"))
+    if out_required:
+        p.add_argument("--out", type=ca.output_dir, required=True, metavar="DIR",
+                       help="output directory, created if missing (required)")
+    else:
+        p.add_argument("--out", type=ca.output_dir, default=None, metavar="DIR",
+                       help=f"output directory, created if missing (default: {out_default})")
+    p.add_argument("--mirror", default=None, metavar="URL", type=ca.link_url,
+                   help=f"forward traffic and the target estimate (sysid {TARGET_SYSID}) to "
+                   "URL (default: none)")
     p.add_argument("--no-truth", action="store_true",
                    help="never report error figures against the scenario's truth")
-    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no live status line")
-    p.add_argument("--signing-key", default=None, metavar="FILE",
+    p.add_argument("--signing-key", default=None, metavar="FILE", type=ca.signing_key_file,
                    help="MAVLink 2 signing on the team links: 32 raw bytes, or a passphrase "
                    "(SHA-256, as MAVProxy); unsigned / wrongly signed / replayed input is "
-                   "rejected and counted")
+                   "rejected and counted (default: unsigned)")
 
 
 def _clock(name: str) -> Clock | None:
@@ -116,17 +165,24 @@ def _spec(spec: str) -> str:
 
 
 def _open_or_explain(
-    url: str, cmd: str, source_system: int = 255, gcs: bool = False, component: int = 190
+    url: str,
+    cmd: str,
+    source_system: int = 255,
+    gcs: bool = False,
+    component: int = 190,
+    arg: str = "",
 ) -> Link:
+    """Open a link; one that cannot be opened is the argument ``arg``'s error (status 2)."""
+    given = f"argument {arg}: " if arg else ""
     try:
         if gcs:
             return open_gcs_link(url, source_system)  # type: ignore[no-any-return]
         return open_link(url, source_system=source_system, source_component=component)
     except LinkError as exc:
-        raise SystemExit(f"muav {cmd}: {exc}") from exc
+        raise ca.ArgError(f"{given}{exc}") from exc
     except OSError as exc:
         hint = " (is another ground station using that port?)" if exc.errno == 98 else ""
-        raise SystemExit(f"muav {cmd}: cannot open {url}: {exc.strerror}{hint}") from exc
+        raise ca.ArgError(f"{given}{url}: cannot open: {exc.strerror}{hint}") from exc
 
 
 def run_station(
@@ -165,8 +221,8 @@ def run_station(
     tlog_path: Path = getattr(args, "tlog", None) or out_dir / "gcs.tlog"
     mirror = None
     if args.mirror:
-        mirror = Mirror(_open_or_explain(args.mirror, cmd, TARGET_SYSID, component=1),
-                        scenario.base.origin)
+        mirror = Mirror(_open_or_explain(args.mirror, cmd, TARGET_SYSID, component=1,
+                                         arg="--mirror"), scenario.base.origin)
     meta_run = {"scenario": _spec(scenario_spec), "planner": args.planner, "cost": args.cost,
                 "seed": seed, "truth": truth is not None, "gcs_sysid": config.gcs_sysid}
     write_sidecar(tlog_path, meta_run)
@@ -261,13 +317,27 @@ def run_failure(st: GroundStation, summary: dict[str, Any], steps: int) -> str |
     return None
 
 
+DEFAULT_LISTEN = "udpin:0.0.0.0:14550"
+"""``muav gcs`` without ``--listen`` or ``--vehicle``: one socket for the team."""
+
+
 def run_gcs(args: argparse.Namespace) -> int:
     """``muav gcs``: run the ground station on the given links until the steps are planned."""
     scenario = load_scenario(args.scenario)
-    if args.out is None:
-        raise SystemExit("muav gcs: --out DIR is required")
-    urls = args.vehicle or [args.listen or "udpin:0.0.0.0:14550"]
-    links = [_open_or_explain(u, "gcs", gcs=True) for u in urls]
+    ca.check_duration(args.duration, scenario.dt_s)
+    ca.make_dir(args.out, "--out")
+    if args.tlog is not None:
+        ca.make_parent(args.tlog, "--tlog")
+    urls = args.vehicle or [args.listen or DEFAULT_LISTEN]
+    arg = "--vehicle" if args.vehicle else "--listen"
+    links = []
+    try:
+        for u in urls:
+            links.append(_open_or_explain(u, "gcs", gcs=True, arg=arg))
+    except ca.ArgError:
+        for lk in links:
+            lk.close()
+        raise
     try:
         code, summary = run_station(scenario, args.scenario, args, links, "gcs",
                                     max_wall_s=args.max_wall, idle_timeout_s=args.idle_timeout)
@@ -318,8 +388,9 @@ def run_demo(args: argparse.Namespace) -> int:
     if args.sitl:
         return run_sitl_demo(args)
     scenario = load_scenario(args.scenario)
+    ca.check_duration(args.duration, scenario.dt_s)
     seed = scenario.seed if args.seed is None else args.seed
-    args.out = args.out or Path("out/demo")
+    args.out = ca.make_dir(args.out or Path("out/demo"), "--out")
     clock = "lockstep" if args.clock in ("auto", "lockstep") else "realtime"
     link = _open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
     bound = link.local_address
@@ -396,22 +467,22 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     their clocks together; ``muav radar`` connects to the SERIAL1s (bound a moment
     later: its links wait). Stopped in reverse order, outputs written.
     """
+    if args.clock == "lockstep":
+        raise ca.ArgError("argument --clock: --sitl runs in realtime (SITL has no lockstep)")
     mirror = bool(args.mirror)
     want_ns = args.netns == "on" or (args.netns == "auto" and not mirror)
     if want_ns and os.environ.get(NETNS_ENV) != "1":
         if _unshare_works():
             return _in_netns(list(args.argv))
         if args.netns == "on":
-            raise SystemExit("muav demo: error: --netns on: unshare -rn is not permitted here")
+            raise ca.ArgError("argument --netns: on, but unshare -rn is not permitted here")
         print("muav demo: unshare -rn is not permitted here; SITL listens on every interface",
               file=sys.stderr)  # fmt: skip
     scenario = load_scenario(args.scenario)
+    ca.check_duration(args.duration, scenario.dt_s)
     spec = _spec(args.scenario)
-    args.out = args.out or Path("out/sitl-demo")
-    args.out.mkdir(parents=True, exist_ok=True)
+    args.out = ca.make_dir(args.out or Path("out/sitl-demo"), "--out")
     args.vehicle = True  # one link per aircraft: announce ourselves before they are heard
-    if args.clock == "lockstep":
-        raise SystemExit("muav demo: error: --sitl runs in realtime (SITL has no lockstep)")
     args.clock = "realtime"
     sitl_cmd = [sys.executable, "-m", "muav_core.cli", "sitl", "--json", "--scenario", spec,
                 "--speedup", f"{args.speedup:g}", "--workdir", str(args.out / "sitl")]  # fmt: skip
@@ -459,15 +530,30 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     return code
 
 
+def _resend_progress(speed: float, every_s: float = 5.0) -> Callable[[int, float], None]:
+    """A ``resend`` progress callback: a stderr line every ``every_s`` wall seconds."""
+    from muav_core.progress import format_duration
+
+    t0 = time.monotonic()
+    last = [t0]
+
+    def report(sent: int, log_s: float) -> None:
+        now = time.monotonic()
+        if now - last[0] >= every_s:
+            last[0] = now
+            print(f"muav replay: {sent} packets re-sent, {format_duration(log_s)} of the log "
+                  f"at x{speed:g}, {format_duration(now - t0)} elapsed", file=sys.stderr,
+                  flush=True)  # fmt: skip
+
+    return report
+
+
 def run_replay(args: argparse.Namespace) -> int:
     """``muav replay``: re-check a tlog's decisions (exit 1 on mismatch) or re-send it."""
-    if not args.tlog.exists():
-        print(f"muav replay: {args.tlog}: no such file", file=sys.stderr)
-        return 2
     if args.to:
-        link = _open_or_explain(args.to, "replay")
+        link = _open_or_explain(args.to, "replay", arg="--to")
         try:
-            n = resend(args.tlog, link, speed=args.speed)
+            n = resend(args.tlog, link, speed=args.speed, progress=_resend_progress(args.speed))
         finally:
             link.close()
         print(f"re-sent {n} packets to {args.to}")

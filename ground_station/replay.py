@@ -174,11 +174,14 @@ def resend(
     sleep: Callable[[float], None] = time.sleep,
     monotonic: Callable[[], float] = time.monotonic,
     max_packets: int | None = None,
+    progress: Callable[[int, float], None] | None = None,
 ) -> int:
     """Re-send the logged aircraft packets with their original timing / ``speed``.
 
     Returns the number of packets sent. Our own logged packets are not re-sent:
     the watcher is shown the aircraft, not an old ground station's commands.
+    ``progress(sent, log_s)`` is called after each packet with the count so far
+    and its time into the log [s].
     """
     if not speed > 0 or not math.isfinite(speed):
         raise ValueError("speed must be a positive number")
@@ -196,6 +199,8 @@ def resend(
             sleep(wait)
         link.send_bytes(bytes(msg.get_msgbuf()))
         n += 1
+        if progress is not None:
+            progress(n, (t_us - t0_us) / 1e6)
         if max_packets is not None and n >= max_packets:
             break
     return n

@@ -20,6 +20,7 @@ import sys
 import threading
 from collections.abc import Sequence
 
+from muav_core.cliargs import ArgError, Parser
 from muav_core.config import ConfigError
 
 COMMAND_MODULES = (
@@ -48,10 +49,13 @@ COMMAND_OWNERS = {
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The ``muav`` parser; with ``command``, only the module that owns it is imported."""
-    parser = argparse.ArgumentParser(
-        prog="muav", description="Cooperative bistatic tracking by a team of MUAVs."
+    parser = Parser(
+        prog="muav",
+        description="Cooperative bistatic tracking by a team of MUAVs. Run 'muav COMMAND "
+        "--help' for a command's options; a bad argument ends the command with one "
+        "'muav COMMAND: error: ...' line and status 2 before it does any work.",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     owner = COMMAND_OWNERS.get(command) if command else None
     for name in (owner,) if owner else COMMAND_MODULES:
         try:
@@ -95,8 +99,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         code: int = args.func(args)
-    except ConfigError as exc:
-        print(f"muav {args.command}: {exc}", file=sys.stderr)
+    except (ConfigError, ArgError) as exc:
+        print(f"muav {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

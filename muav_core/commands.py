@@ -6,10 +6,20 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
+from muav_core.cliargs import (
+    check_duration,
+    default_help,
+    make_dir,
+    non_negative_int,
+    output_dir,
+    positive_float,
+    positive_int,
+    scenario_spec,
+)
 from muav_core.config import COSTS, PLANNERS
+from muav_core.progress import Progress
 from muav_core.sources import SCENARIO_HELP, load_scenario
 
 # The engine (filterpy, scipy, matplotlib) is imported inside the commands, not here: every
@@ -17,21 +27,41 @@ from muav_core.sources import SCENARIO_HELP, load_scenario
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("simulate", help="run the closed loop in process (no MAVLink)")
-    p.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
-    p.add_argument("--planner", choices=PLANNERS, default="ml")
-    p.add_argument("--cost", choices=COSTS, default="trace")
-    p.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
-    p.add_argument("--duration", type=float, default=None, help="seconds (default: scenario)")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p = sub.add_parser(
+        "simulate",
+        help="run the closed loop in process (no MAVLink)",
+        description="Fly the scenario's closed loop (truth, radar, EKF, planner) in this "
+        "process with no MAVLink, and write summary.json, steps.csv and the figures to --out.",
+    )
+    p.add_argument("--scenario", default="paper", type=scenario_spec,
+                   help=default_help(SCENARIO_HELP))
+    p.add_argument("--planner", choices=PLANNERS, default="ml",
+                   help=default_help("heading planner"))
+    p.add_argument("--cost", choices=COSTS, default="trace",
+                   help=default_help("planning criterion"))
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="truth and noise seed (default: the scenario's)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="seconds to fly, at least one step (default: the scenario's)")
+    p.add_argument("--out", required=True, type=output_dir, metavar="DIR",
+                   help="output directory, created if missing (required)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=run_simulate)
 
-    b = sub.add_parser("bench", help="measure planner decision times")
-    b.add_argument("--json", action="store_true", help="print a JSON list of rows")
-    b.add_argument("--repeats", type=int, default=50)
-    b.add_argument("--scenario", default="paper")
-    b.set_defaults(func=run_bench)
+    b = sub.add_parser(
+        "bench",
+        help="measure planner decision times",
+        description="Time one decision of every planner and cost for team sizes 2 to 64 "
+        "(brute force: 2 and 3) and print the median and 90th percentile per row; progress "
+        "goes to stderr.",
+    )
+    b.add_argument("--json", action="store_true", help="print a JSON list of rows on stdout")
+    b.add_argument("--repeats", type=positive_int, default=50,
+                   help=default_help("timed decisions per row (brute force with 3: 2)"))
+    b.add_argument("--scenario", default="paper", type=scenario_spec,
+                   help=default_help(SCENARIO_HELP + " (its prior and planner options)"))
+    b.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    b.set_defaults(func=run_bench)  # fmt: skip
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -39,6 +69,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     from muav_core.report import write_run
 
     scenario = load_scenario(args.scenario)
+    check_duration(args.duration, scenario.dt_s)
+    make_dir(args.out, "--out")
     seed = scenario.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
     try:
@@ -73,8 +105,13 @@ def _team(n: int, rng: Any) -> Any:
     )
 
 
-def bench_rows(scenario_spec: str, repeats: int) -> list[dict[str, Any]]:
-    """Median and p90 decision time per planner, cost and team size."""
+def bench_rows(
+    scenario_spec: str, repeats: int, progress: Progress | None = None
+) -> list[dict[str, Any]]:
+    """Median and p90 decision time per planner, cost and team size.
+
+    ``progress`` (its ``total`` set here) is stepped once per row.
+    """
     import numpy as np
 
     from muav_core import planners
@@ -83,6 +120,8 @@ def bench_rows(scenario_spec: str, repeats: int) -> list[dict[str, Any]]:
     scenario = load_scenario(scenario_spec)
     estimate = Tracker.from_scenario(scenario, scenario.seed).estimate
     sizes = {"brute": (2, 3), "ml": (2, 4, 8, 16, 32, 64), "guarded": (2, 4, 8, 16, 32, 64)}
+    if progress is not None:
+        progress.total = len(COSTS) * sum(len(ns) for ns in sizes.values())
     rows = []
     for cost in COSTS:
         for name, ns in sizes.items():
@@ -104,11 +143,14 @@ def bench_rows(scenario_spec: str, repeats: int) -> list[dict[str, Any]]:
                         "p90_ms": round(float(np.percentile(times, 90)), 4),
                     }
                 )
+                if progress is not None:
+                    progress.step(label=f"{name} {cost} n={n}")
     return rows
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    rows = bench_rows(args.scenario, args.repeats)
+    progress = Progress("muav bench", 0, "rows", stream=None if args.no_progress else sys.stderr)
+    rows = bench_rows(args.scenario, args.repeats, progress)
     if args.json:
         print(json.dumps(rows))
         return 0

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
+from muav_core.progress import Progress
 
 
 def ring_scenario_toml(n: int, radius_m: float = 3000.0) -> str:
@@ -92,7 +93,12 @@ def run_bench(n: int, seconds: float, warmup_s: float = 3.0, hz: float = 10.0) -
             cpu0 = wall0 = 0.0
             own0 = 0.0
             next_hb = 0.0
+            bar = Progress("python -m sim_vehicles.bench", int(math.ceil(seconds)), "s measured")
+            print(f"python -m sim_vehicles.bench: {n} aircraft, {warmup_s:g} s warm-up",
+                  file=sys.stderr, flush=True)  # fmt: skip
             while (now := time.monotonic()) < t_end:
+                if measuring and int(now - wall0) > bar.done:  # stderr, every few seconds
+                    bar.step(min(int(now - wall0), bar.total) - bar.done)
                 if not measuring and now >= t_meas:
                     measuring = True
                     cpu0, wall0, own0 = _cpu_s(proc.pid), now, time.process_time()

@@ -8,6 +8,21 @@ import logging
 import sys
 from typing import Any
 
+from muav_core.cliargs import (
+    ArgError,
+    check_listen_ports,
+    default_help,
+    fault_value,
+    finite_float,
+    link_url,
+    make_parent,
+    non_negative_int,
+    output_file,
+    positive_float,
+    scenario_spec,
+    signing_key_file,
+    sysid_list,
+)
 from muav_core.sources import SCENARIO_HELP, load_scenario
 from sim_vehicles.process import stop_event
 
@@ -20,27 +35,35 @@ def register(subparsers: Any) -> None:
         description=(
             "One process emulating the scenario's N fixed-wing aircraft (MAVLink sysid 1..N, "
             "component 1, one socket each) and the truth target. See sim_vehicles/fleet.py "
-            "for the lockstep handshake."
+            "for the lockstep handshake. Prints a JSON report on stdout at the end."
         ),
     )
-    p.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
+    p.add_argument("--scenario", default="paper", type=scenario_spec,
+                   help=default_help(SCENARIO_HELP))
     p.add_argument(
         "--gcs",
         required=True,
+        type=link_url,
+        metavar="URL",
         help="ground station URL: udpout:HOST:PORT (usual), udpin:HOST:PORT (aircraft i "
-        "listens on PORT+i-1), tcp:HOST:PORT or mem:NAME",
+        "listens on PORT+i-1), tcp:HOST:PORT or mem:NAME (required)",
     )
-    p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
-    p.add_argument("--speedup", type=float, default=1.0, help="realtime: vehicle s per wall s")
-    p.add_argument("--seed", type=int, default=None, help="truth/noise seed (scenario's)")
-    p.add_argument("--duration", type=float, default=None, help="vehicle seconds to run")
-    p.add_argument(
-        "--lockstep-timeout", type=float, default=5.0, help="wall s to wait for MUAV_STEP"
-    )
+    p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
+                   help=default_help("realtime: vehicle time follows the wall clock; "
+                                     "lockstep: one step per ground-station MUAV_STEP"))
+    p.add_argument("--speedup", type=positive_float, default=1.0,
+                   help=default_help("realtime: vehicle s per wall s"))
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="truth and noise seed (default: the scenario's)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="vehicle seconds to run (default: until stopped)")
+    p.add_argument("--lockstep-timeout", type=positive_float, default=5.0, metavar="S",
+                   help=default_help("wall s to wait for MUAV_STEP"))
     p.add_argument(
         "--start-timeout",
-        type=float,
+        type=positive_float,
         default=None,
+        metavar="S",
         help="wall s to wait for the first GCS heartbeat before the clock starts "
         "(default: forever); without one the run ends with status 1",
     )
@@ -51,13 +74,16 @@ def register(subparsers: Any) -> None:
         help="realtime: start the clock at once instead of when the ground station's first "
         "HEARTBEAT arrives (the default, as ArduPlane SITL waits for its first client)",
     )
-    p.add_argument("--tlog", default=None, help="write the aircraft's traffic to this tlog")
+    p.add_argument("--tlog", type=output_file, default=None, metavar="FILE",
+                   help="write the aircraft's traffic to this tlog, its folder created if "
+                   "missing (default: none)")
     p.add_argument(
         "--payload",
         default=None,
+        type=link_url,
         metavar="URL",
         help="udpout:HOST:PORT: every aircraft also talks to a radar payload there (its "
-        "SERIAL1, for muav radar; fleet.profile = 'arduplane' carries no radar)",
+        "SERIAL1, for muav radar; fleet.profile = 'arduplane' carries no radar; default: none)",
     )
     p.add_argument("--quiet", action="store_true", help="only warnings on stderr")
     add_link_security_and_fault_args(p)
@@ -69,9 +95,10 @@ def register(subparsers: Any) -> None:
 
 def add_link_security_and_fault_args(p: argparse.ArgumentParser) -> None:
     """``--signing-key``, the fault flags, ``--only`` and ``--start-unix`` ."""
-    p.add_argument("--signing-key", default=None, metavar="FILE",
+    p.add_argument("--signing-key", default=None, metavar="FILE", type=signing_key_file,
                    help="MAVLink 2 signing: 32 raw bytes, or a passphrase (SHA-256, as "
-                   "MAVProxy); unsigned and wrongly signed input is rejected and counted")
+                   "MAVProxy); unsigned and wrongly signed input is rejected and counted "
+                   "(default: unsigned)")
     p.add_argument("--allow-unsigned-heartbeat", action="store_true",
                    help="with --signing-key: accept unsigned HEARTBEAT (RADIO_STATUS always)")
     f = p.add_argument_group(
@@ -80,18 +107,26 @@ def add_link_security_and_fault_args(p: argparse.ArgumentParser) -> None:
         "ground station->aircraft and aircraft->ground station separately; delays are "
         "vehicle-clock ms in realtime, wall ms in lockstep (sim_vehicles/faultlink.py)",
     )
-    f.add_argument("--loss", default="0", metavar="P", help="loss probability")
-    f.add_argument("--delay-ms", default="0", metavar="D", help="fixed delay [ms]")
-    f.add_argument("--jitter-ms", default="0", metavar="J", help="extra U(0, J) delay [ms]")
-    f.add_argument("--duplicate", default="0", metavar="P", help="duplication probability")
-    f.add_argument("--reorder", default="0", metavar="P",
-                   help="probability that a datagram leaves the FIFO and is overtaken")
-    f.add_argument("--corrupt", default="0", metavar="P", help="one bit flipped, probability")
-    p.add_argument("--only", default=None, metavar="SYSID[,SYSID...]",
-                   help="emulate only these aircraft of the scenario (one per process)")
-    p.add_argument("--start-unix", type=float, default=None, metavar="T",
+    prob, ms = fault_value(probability=True), fault_value(probability=False)
+    f.add_argument("--loss", default="0", metavar="P", type=prob,
+                   help=default_help("loss probability"))
+    f.add_argument("--delay-ms", default="0", metavar="D", type=ms,
+                   help=default_help("fixed delay [ms]"))
+    f.add_argument("--jitter-ms", default="0", metavar="J", type=ms,
+                   help=default_help("extra U(0, J) delay [ms]"))
+    f.add_argument("--duplicate", default="0", metavar="P", type=prob,
+                   help=default_help("duplication probability"))
+    f.add_argument("--reorder", default="0", metavar="P", type=prob,
+                   help=default_help("probability that a datagram leaves the FIFO and is "
+                                     "overtaken"))
+    f.add_argument("--corrupt", default="0", metavar="P", type=prob,
+                   help=default_help("one bit flipped, probability"))
+    p.add_argument("--only", default=None, metavar="SYSID[,SYSID...]", type=sysid_list,
+                   help="emulate only these aircraft of the scenario (one per process; "
+                   "default: all)")
+    p.add_argument("--start-unix", type=finite_float, default=None, metavar="T",
                    help="realtime: UNIX time of vehicle t = 0, shared by separately started "
-                   "or restarted fleet processes")
+                   "or restarted fleet processes (default: when the clock starts)")
 
 
 def link_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -130,14 +165,19 @@ def run(args: argparse.Namespace) -> int:
         stream=sys.stderr,
     )
     if args.speedup <= 0:
-        print("muav vehicles: --speedup must be positive", file=sys.stderr)
-        return 2
+        raise ArgError(f"argument --speedup: must be positive, got {args.speedup:g}")
     scenario = load_scenario(args.scenario)
     try:
         extra = link_options(args)
     except ValueError as exc:
-        print(f"muav vehicles: {exc}", file=sys.stderr)
-        return 2
+        raise ArgError(str(exc)) from None
+    sysids = extra["only"] or range(1, scenario.n_vehicles + 1)
+    if missing := sorted(set(sysids) - set(range(1, scenario.n_vehicles + 1))):
+        raise ArgError(f"argument --only: no aircraft {missing[0]} in the scenario (sysids 1.."
+                       f"{scenario.n_vehicles})")  # fmt: skip
+    check_listen_ports(args.gcs, list(sysids), "--gcs")
+    if args.tlog is not None:
+        make_parent(args.tlog, "--tlog")
     options = FleetOptions(
         **extra,
         clock=args.clock,
@@ -146,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         lockstep_timeout_s=args.lockstep_timeout,
         start_timeout_s=args.start_timeout,
-        tlog_path=args.tlog,
+        tlog_path=None if args.tlog is None else str(args.tlog),
         wait_for_gcs=args.wait_gcs,
     )
     stop = stop_event()
@@ -158,8 +198,9 @@ def run(args: argparse.Namespace) -> int:
             factory = second_port_factory(args.payload)
         fleet = Fleet(scenario, args.gcs, options, stop=stop, link_factory=factory)
     except ValueError as exc:
-        print(f"muav vehicles: {exc}", file=sys.stderr)
-        return 2
+        raise ArgError(str(exc)) from None
+    except OSError as exc:  # a link that passed its checks and still cannot open
+        raise ArgError(f"argument --gcs: {args.gcs}: cannot open: {exc.strerror or exc}") from None
     logging.getLogger("muav.vehicles").info(
         "%d aircraft (sysid 1..%d) -> %s, clock %s x%g, seed %d",
         len(fleet.aircraft), len(fleet.aircraft), args.gcs, args.clock, args.speedup, fleet.seed,

@@ -331,31 +331,38 @@ def run(
 
 def register(sub: Any) -> None:
     """Add ``muav radar``."""
+    from muav_core import cliargs as ca
+
     p = sub.add_parser(
         "radar",
         help="radar payload for aircraft without one (ArduPlane SITL)",
         description="Synthesise each aircraft's bistatic radar measurement of the scenario's "
         "truth target from its GLOBAL_POSITION_INT and send it into the ground station's link "
-        "(see sim_vehicles/payload.py for the timing).",
+        "(see sim_vehicles/payload.py for the timing). Prints a JSON report on stdout at the "
+        "end.",
     )
-    p.add_argument("--vehicle", action="append", required=True, metavar="URL",
+    p.add_argument("--vehicle", action="append", required=True, metavar="URL", type=ca.link_url,
                    help="a link to the aircraft (repeat): e.g. tcp:127.0.0.1:5762 (SITL "
-                   "SERIAL1) or udpin:127.0.0.1:14560 (an emulated fleet's --payload)")
-    p.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
-    p.add_argument("--out-link", required=True, metavar="URL",
-                   help="the ground station's link, e.g. udpout:127.0.0.1:14551")
-    p.add_argument("--seed", type=int, default=None, help="truth/noise seed (scenario's)")
-    p.add_argument("--position-hz", type=float, default=10.0,
-                   help="GLOBAL_POSITION_INT rate to request (default 10)")
-    p.add_argument("--max-gap", type=float, default=None, metavar="S",
-                   help="longest sample gap to interpolate across (default 2 dt)")
-    p.add_argument("--duration", type=float, default=math.inf, metavar="S",
-                   help="stop once an aircraft's boot clock passes S")
-    p.add_argument("--max-wall", type=float, default=math.inf, metavar="S",
-                   help="stop after S wall seconds")
+                   "SERIAL1) or udpin:127.0.0.1:14560 (an emulated fleet's --payload) "
+                   "(required)")
+    p.add_argument("--scenario", default="paper", type=ca.scenario_spec,
+                   help=ca.default_help(SCENARIO_HELP))
+    p.add_argument("--out-link", required=True, metavar="URL", type=ca.link_url,
+                   help="the ground station's link, e.g. udpout:127.0.0.1:14551 (required)")
+    p.add_argument("--seed", type=ca.non_negative_int, default=None,
+                   help="truth and noise seed (default: the scenario's)")
+    p.add_argument("--position-hz", type=ca.positive_float, default=10.0,
+                   help=ca.default_help("GLOBAL_POSITION_INT rate to request [Hz]"))
+    p.add_argument("--max-gap", type=ca.positive_float, default=None, metavar="S",
+                   help="longest sample gap to interpolate across (default: 2 dt)")
+    p.add_argument("--duration", type=ca.positive_or_inf, default=math.inf, metavar="S",
+                   help=ca.default_help("stop once an aircraft's boot clock passes S"))
+    p.add_argument("--max-wall", type=ca.positive_or_inf, default=math.inf, metavar="S",
+                   help=ca.default_help("stop after S wall seconds"))
     p.add_argument("--quiet", action="store_true", help="only warnings on stderr")
-    p.add_argument("--signing-key", default=None, metavar="FILE",
-                   help="MAVLink 2 signing on every link: 32 raw bytes or a passphrase")
+    p.add_argument("--signing-key", default=None, metavar="FILE", type=ca.signing_key_file,
+                   help="MAVLink 2 signing on every link: 32 raw bytes or a passphrase "
+                   "(default: unsigned)")
     p.set_defaults(func=_main)  # fmt: skip
 
 

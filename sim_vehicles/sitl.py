@@ -113,7 +113,9 @@ def find_binary(explicit: str | None) -> Path:
         )
     path = Path(cand).expanduser()
     if not (path.is_file() and os.access(path, os.X_OK)):
-        raise SitlError(f"{path}: not an executable file")
+        given = "--binary" if explicit else (f"${BINARY_ENV}" if os.environ.get(BINARY_ENV)
+                                             else "PATH's arduplane")  # fmt: skip
+        raise SitlError(f"{given} {path}: not an executable file")
     return path.resolve()
 
 
@@ -122,8 +124,9 @@ def find_defaults(explicit: str | None, binary: Path) -> Path:
     cand = explicit or os.environ.get(DEFAULTS_ENV)
     path = Path(cand).expanduser() if cand else binary.parent / "plane.parm"
     if not path.is_file():
+        given = "--defaults " if explicit else (f"${DEFAULTS_ENV} " if cand else "")
         raise SitlError(
-            f"{path}: no such defaults file (pass --defaults: ArduPilot's "
+            f"{given}{path}: no such defaults file (pass --defaults: ArduPilot's "
             "Tools/autotest/models/plane.parm)"
         )
     return path.resolve()
@@ -251,6 +254,8 @@ def add_sitl_args(p: argparse.ArgumentParser) -> None:
 
 def register(subparsers: Any) -> None:
     """Add the ``sitl`` subcommand."""
+    from muav_core import cliargs as ca
+
     p = subparsers.add_parser(
         "sitl",
         help="start one ArduPlane SITL instance per scenario aircraft and print their links",
@@ -261,18 +266,19 @@ def register(subparsers: Any) -> None:
             "run until Ctrl-C, SIGTERM or SIGHUP, then stop every instance."
         ),
     )
-    p.add_argument("--scenario", default="paper", help=SCENARIO_HELP)
-    p.add_argument("--count", type=int, default=None,
+    p.add_argument("--scenario", default="paper", type=ca.scenario_spec,
+                   help=ca.default_help(SCENARIO_HELP))
+    p.add_argument("--count", type=ca.positive_int, default=None,
                    help="instances (default: one per [[vehicle]])")  # fmt: skip
-    p.add_argument("--speedup", type=float, default=1.0,
-                   help="SITL's simulation speed-up (default 1)")  # fmt: skip
-    p.add_argument("--workdir", type=Path, default=None,
-                   help="instance working directories go here as i0, i1, ... (default: a "
-                   "temporary directory, removed at the end)")  # fmt: skip
+    p.add_argument("--speedup", type=ca.positive_float, default=1.0,
+                   help=ca.default_help("SITL's simulation speed-up"))  # fmt: skip
+    p.add_argument("--workdir", type=ca.output_dir, default=None, metavar="DIR",
+                   help="instance working directories go here as i0, i1, ..., created if "
+                   "missing (default: a temporary directory, removed at the end)")  # fmt: skip
     p.add_argument("--json", action="store_true",
                    help="print the instances as one JSON line (for programs) instead of text")
-    p.add_argument("--radar-port", type=int, default=14551,
-                   help="UDP port of the printed commands' radar link (default 14551)")
+    p.add_argument("--radar-port", type=ca.port, default=14551,
+                   help=ca.default_help("UDP port of the printed commands' radar link"))
     add_sitl_args(p)
     p.set_defaults(func=run)
 
@@ -283,6 +289,7 @@ def run(args: argparse.Namespace) -> int:
         print("muav sitl: error: --speedup must be a positive number", file=sys.stderr)
         return 2
     scenario = load_scenario(args.scenario)
+    plan_instances(scenario, Path("."), args.count)  # --count checked before the binary
     try:
         binary = find_binary(args.binary)
         defaults = find_defaults(args.defaults, binary)
@@ -294,7 +301,9 @@ def run(args: argparse.Namespace) -> int:
         tmp = tempfile.TemporaryDirectory(prefix="muav-sitl-")
         workdir = Path(tmp.name)
     else:
-        workdir = args.workdir
+        from muav_core.cliargs import make_dir
+
+        workdir = make_dir(args.workdir, "--workdir")
     instances = plan_instances(scenario, workdir, args.count)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):

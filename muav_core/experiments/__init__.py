@@ -8,61 +8,85 @@ Registered with the CLI dispatcher through :func:`register`. The heavy modules
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
+
+from muav_core.cliargs import (
+    default_help,
+    finite_float,
+    float_in,
+    int_in,
+    non_negative_int,
+    output_dir,
+    positive_float,
+    positive_int,
+)
 
 
 def register(sub: Any) -> None:
     """Add the ``paper`` and ``montecarlo`` subcommands."""
-    p = sub.add_parser("paper", help="reproduce the paper's figures 2-6 and its table")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
-    p.add_argument(
-        "--duration", type=float, default=None, help="seconds per run (default: the paper's 900)"
+    p = sub.add_parser(
+        "paper",
+        help="reproduce the paper's figures 2-6 and its table",
+        description="Fly the paper's section V scenario under every cost and planner (9 "
+        "runs), then write report.md, the figures fig2-fig6 and each run's outputs to --out. "
+        "Progress (one line per run and per figure) goes to stderr.",
     )
-    p.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
+    p.add_argument("--out", required=True, type=output_dir, metavar="DIR",
+                   help="output directory, created if missing (required)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="seconds per run, at least one step (default: the paper's 900)")
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="truth and noise seed (default: the scenario's)")
     p.set_defaults(func=_run_paper)
 
     m = sub.add_parser(
-        "montecarlo", help="random scenarios: ML and guarded against brute force, failure rates"
+        "montecarlo",
+        help="random scenarios: ML and guarded against brute force, failure rates",
+        description="Fly --runs random two-aircraft scenarios (mc:SEED:RUN) with every planner "
+        "and cost, judge ml and guarded against brute force, and write report.md, runs.csv, "
+        "failure_rates.csv and the figures to --out. Progress goes to stderr every few "
+        "seconds.",
     )
-    m.add_argument("--runs", type=int, default=200)
-    m.add_argument("--duration", type=float, default=300.0, help="seconds per run")
-    m.add_argument("--seed", type=int, default=0, help="master seed: results depend on it only")
+    m.add_argument("--runs", type=positive_int, default=200,
+                   help=default_help("random scenarios"))
+    m.add_argument("--duration", type=positive_float, default=300.0, metavar="S",
+                   help=default_help("seconds per run, at least one step"))
+    m.add_argument("--seed", type=non_negative_int, default=0,
+                   help=default_help("master seed: results depend on it only"))
     eng = m.add_mutually_exclusive_group()
-    eng.add_argument(
-        "--workers", type=int, default=None, help="local processes (default: CPU count)"
-    )
-    eng.add_argument("--dask", metavar="ADDRESS", default=None, help="Dask scheduler address")
-    m.add_argument("--out", required=True, type=Path, help="output directory")
-    m.add_argument(
-        "--brute-grid-deg",
-        type=float,
-        default=1.0,
-        help="grid step of the brute-force reference (default 1; the report states it)",
-    )
+    eng.add_argument("--workers", type=positive_int, default=None,
+                     help="local processes (default: the CPU count)")
+    eng.add_argument("--dask", metavar="ADDRESS", default=None,
+                     help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (default: none, "
+                     "local processes)")
+    m.add_argument("--out", required=True, type=output_dir, metavar="DIR",
+                   help="output directory, created if missing (required)")
+    m.add_argument("--brute-grid-deg", type=float_in(0.0, 90.0), default=1.0, metavar="G",
+                   help=default_help("grid step of the brute-force reference in degrees, in "
+                                     "(0, 90]; the report states it"))
     m.add_argument(
         "--check-grid-deg",
-        type=float,
+        type=float_in(0.0, 90.0),
         default=None,
         metavar="G",
         help="also fly brute force on a G degree grid, judged like ml and guarded: how much "
-        "of a failure rate the criterion's own sensitivity makes",
+        "of a failure rate the criterion's own sensitivity makes (default: none)",
     )
     m.add_argument(
         "--check-offset-deg",
-        type=float,
+        type=finite_float,
         default=0.0,
         metavar="O",
-        help="start the check grid at heading O (default 0): with G = 1 and O = 0.5, brute "
-        "force of the reference's own resolution",
+        help="start the check grid at heading O: with G = 1 and O = 0.5, brute force of the "
+        "reference's own resolution (default: %(default)s)",
     )
     m.add_argument(
         "--filter-iterations",
-        type=int,
+        type=int_in(1, 50),
         default=1,
         metavar="K",
-        help="measurement-update linearisations of the tracker: 1 (default) is the paper's "
-        "EKF, more the iterated EKF",
+        help="measurement-update linearisations of the tracker, 1 to 50: 1 is the paper's "
+        "EKF, more the iterated EKF (default: %(default)s)",
     )
     m.add_argument(
         "--regret",
@@ -70,7 +94,7 @@ def register(sub: Any) -> None:
         help="also plan brute force at every decision of ml and guarded (and the check) and "
         "report each run's one-step regret: what a planner controls (about 1.7x the time)",
     )
-    m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    m.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     m.add_argument(
         "--diagnose",
         action="store_true",

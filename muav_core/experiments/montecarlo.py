@@ -365,20 +365,23 @@ def run_all(
     dask_address: str | None = None,
     show_progress: bool = False,
 ) -> list[dict[str, Any]]:
-    """Run every task on the chosen engine, with a tqdm progress bar if asked.
+    """Run every task on the chosen engine; progress lines on stderr if asked.
 
     Returns the rows in task order whatever the engine.
     """
-    from tqdm import tqdm
+    import sys
 
-    with tqdm(total=len(tasks), unit="run", disable=not show_progress) as bar:
+    from muav_core.progress import Progress
 
-        def progress(n: int) -> None:
-            bar.update(n)
+    bar = Progress("muav montecarlo", len(tasks), "runs",
+                   stream=sys.stderr if show_progress else None)  # fmt: skip
 
-        if dask_address is not None:
-            return run_dask(tasks, dask_address, progress)
-        return run_local(tasks, workers, progress)
+    def progress(n: int) -> None:
+        bar.step(n)
+
+    if dask_address is not None:
+        return run_dask(tasks, dask_address, progress)
+    return run_local(tasks, workers, progress)
 
 
 def deterministic_columns(row: Mapping[str, Any]) -> dict[str, Any]:
@@ -748,20 +751,23 @@ def run_montecarlo_cli(args: Any) -> int:
     """``muav montecarlo``: run, then write the outputs; prints the failure table."""
     import datetime
 
+    from muav_core.cliargs import ArgError, check_duration, make_dir
+    from muav_core.config import paper_scenario
+
     if args.runs < 1:
-        print("muav montecarlo: --runs must be at least 1")
-        return 2
+        raise ArgError(f"argument --runs: must be at least 1, got {args.runs}")
     grid = float(args.brute_grid_deg)
     check_arg = getattr(args, "check_grid_deg", None)
     check = None if check_arg is None else float(check_arg)
     iters = int(getattr(args, "filter_iterations", 1))
     if not 1 <= iters <= 50:
-        print("muav montecarlo: --filter-iterations must be in [1, 50]")
-        return 2
+        raise ArgError(f"argument --filter-iterations: must be in [1, 50], got {iters}")
     offset = float(getattr(args, "check_offset_deg", 0.0))
     if check is not None and check == grid and math.remainder(offset, grid) == 0.0:
-        print("muav montecarlo: the check grid is the reference's (change its step or offset)")
-        return 2
+        raise ArgError("argument --check-grid-deg: the check grid is the reference's (change "
+                       "its step or --check-offset-deg)")  # fmt: skip
+    check_duration(float(args.duration), paper_scenario().dt_s)  # the runs' base scenario
+    make_dir(Path(args.out), "--out")  # before the sweep: a path it cannot write fails now
     tasks = [
         Task(
             args.seed,

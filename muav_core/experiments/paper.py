@@ -26,7 +26,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -302,14 +302,28 @@ def report_markdown(
 
 
 def reproduce(
-    out: Path, seed: int | None = None, duration_s: float | None = None
+    out: Path,
+    seed: int | None = None,
+    duration_s: float | None = None,
+    progress: TextIO | None = None,
 ) -> dict[str, Any]:
-    """Run everything and write ``report.md``, the figures and the per-run outputs."""
+    """Run everything and write ``report.md``, the figures and the per-run outputs.
+
+    ``progress`` gets one line per run and per figure (``muav paper`` passes stderr).
+    """
+    from muav_core.progress import Progress
+
     scenario = paper_scenario()
     seed = scenario.seed if seed is None else seed
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()  # wall time for the report only
-    runs = run_all(scenario, seed, duration_s)
+    steps = Progress("muav paper", len(COSTS) * len(PLANNERS) + len(FIGURE_FILES), "steps",
+                     every_s=0.0, stream=progress)  # fmt: skip
+    runs = {}
+    for c in COSTS:  # run_all's loop, a line after each run
+        for p in PLANNERS:
+            runs[(c, p)] = simulate.run(scenario, p, c, seed, duration_s)
+            steps.step(label=f"run {c} {p}")
     wall = time.perf_counter() - t0
     for (cost, planner), recs in runs.items():
         meta = {"planner": planner, "cost": cost, "seed": seed}
@@ -320,9 +334,12 @@ def reproduce(
     psi, info10 = surface(sc10, "info", first)
     surfaces = {c: surface(scenario, c, first)[1] for c in COSTS}
     plot_fig2(out / "fig2_info_surface.png", psi, info10)
+    steps.step(label="figure fig2_info_surface.png")
     plot_fig6(out / "fig6_surfaces.png", psi, surfaces)
+    steps.step(label="figure fig6_surfaces.png")
     for cost in COSTS:
         plot_cost_figure(out / _FIG_OF_COST[cost], cost, runs)
+        steps.step(label=f"figure {_FIG_OF_COST[cost]}")
     slice_det = np.exp(info10[:, 0] - info10[:, 0].max())
     surf = {
         "det_ratio_info10": float(np.exp(info10.max() - info10.min())),
@@ -338,7 +355,13 @@ def reproduce(
 
 def run_paper_cli(args: argparse.Namespace) -> int:
     """``muav paper``."""
-    res = reproduce(Path(args.out), args.seed, args.duration)
+    import sys
+
+    from muav_core.cliargs import check_duration, make_dir
+
+    check_duration(args.duration, paper_scenario().dt_s)
+    make_dir(Path(args.out), "--out")
+    res = reproduce(Path(args.out), args.seed, args.duration, progress=sys.stderr)
     for r in res["rows"]:
         print(
             f"{r['cost']:8} {r['planner']:8} criterion {r['criterion_mean']:.6g} "

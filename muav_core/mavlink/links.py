@@ -1433,8 +1433,51 @@ def _host_port(url: str, rest: str) -> tuple[str, int]:
     except ValueError as exc:
         raise LinkError(f"{url}: bad port {port!r}") from exc
     if not 0 <= p <= 65535:
-        raise LinkError(f"{url}: port out of range")
+        raise LinkError(f"{url}: port {p} out of range 0-65535")
     return host, p
+
+
+SCHEMES = ("udpin", "udpout", "tcp", "tcpin", "serial", "tlog", "mem")
+"""The URL schemes of :func:`open_link` (``udp`` is an alias of ``udpin``)."""
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """Check a link URL as :func:`open_link` reads it, without opening anything.
+
+    Returns
+    -------
+    scheme : str
+        One of :data:`SCHEMES` (``udp`` given as ``udpin``).
+    where : str
+        The host (``udpin``, ``udpout``, ``tcp``, ``tcpin``), the device
+        (``serial``), the file (``tlog``) or the bus name (``mem``).
+    number : int
+        The port, or the baud rate of a ``serial`` URL; 0 for ``tlog``/``mem``.
+
+    Raises
+    ------
+    LinkError
+        No scheme, an unknown scheme, a malformed HOST:PORT, a port out of
+        range, a bad baud rate, an empty path or name.
+    """
+    scheme, sep, rest = url.partition(":")
+    if not sep:
+        raise LinkError(f"{url}: expected SCHEME:..., one of {' '.join(SCHEMES)}")
+    if scheme == "udp":
+        scheme = "udpin"
+    if scheme in ("udpin", "udpout", "tcp", "tcpin"):
+        host, port = _host_port(url, rest)
+        return scheme, host, port
+    if scheme == "serial":
+        from muav_core.mavlink.serial_link import parse_serial_url
+
+        device, baud = parse_serial_url(url, rest)
+        return scheme, device, baud
+    if scheme in ("tlog", "mem"):
+        if not rest:
+            raise LinkError(f"{url}: expected {'tlog:PATH' if scheme == 'tlog' else 'mem:NAME'}")
+        return scheme, rest, 0
+    raise LinkError(f"{url}: unknown scheme {scheme!r}, one of {' '.join(SCHEMES)}")
 
 
 def open_link(
@@ -1464,35 +1507,22 @@ def open_link(
     OSError
         A listening address in use (``udpin``, ``tcpin``).
     """
-    scheme, sep, rest = url.partition(":")
-    if not sep:
-        raise LinkError(
-            f"{url}: expected SCHEME:..., one of udpin udpout tcp tcpin serial tlog mem"
-        )
-    if scheme in ("udpin", "udp"):
-        host, port = _host_port(url, rest)
-        return UdpLink(url, host, port, True, source_system, source_component)
+    scheme, where, number = parse_url(url)
+    if scheme == "udpin":
+        return UdpLink(url, where, number, True, source_system, source_component)
     if scheme == "udpout":
-        host, port = _host_port(url, rest)
-        return UdpLink(url, host, port, False, source_system, source_component)
+        return UdpLink(url, where, number, False, source_system, source_component)
     if scheme == "tcp":
-        host, port = _host_port(url, rest)
-        return TcpLink(url, host, port, source_system, source_component, timeout_s)
+        return TcpLink(url, where, number, source_system, source_component, timeout_s)
     if scheme == "tcpin":
-        host, port = _host_port(url, rest)
-        return TcpServerLink(url, host, port, source_system, source_component)
+        return TcpServerLink(url, where, number, source_system, source_component)
     if scheme == "serial":
-        from muav_core.mavlink.serial_link import SerialLink, parse_serial_url
+        from muav_core.mavlink.serial_link import SerialLink
 
-        device, baud = parse_serial_url(url, rest)
-        return SerialLink(url, device, baud, source_system, source_component)
+        return SerialLink(url, where, number, source_system, source_component)
     if scheme == "tlog":
-        return TlogLink(url, rest)
-    if scheme == "mem":
-        if not rest:
-            raise LinkError(f"{url}: expected mem:NAME")
-        return MemLink(url, rest, source_system, source_component)
-    raise LinkError(f"{url}: unknown scheme {scheme!r}")
+        return TlogLink(url, where)
+    return MemLink(url, where, source_system, source_component)
 
 
 def wait_readable(links: list[Link], timeout_s: float) -> list[Link]:
@@ -1545,6 +1575,7 @@ __all__ = [
     "TlogWriter",
     "UdpLink",
     "open_link",
+    "parse_url",
     "print_event",
     "read_tlog",
     "wait_readable",

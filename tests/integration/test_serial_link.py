@@ -92,10 +92,10 @@ def test_bad_serial_device_fails_in_one_clear_line(tmp_path: Path) -> None:
          "serial:/nonexistent/ttyUSB9:57600", "--out", str(tmp_path / "o"), "--quiet"],
         capture_output=True, text=True, timeout=60, cwd=REPO,
     )  # fmt: skip
-    assert r.returncode != 0
+    assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [
-        "muav gcs: serial:/nonexistent/ttyUSB9:57600: cannot open /nonexistent/ttyUSB9: "
-        "no such file or directory"
+        "muav gcs: error: argument --vehicle: serial:/nonexistent/ttyUSB9:57600: cannot open "
+        "/nonexistent/ttyUSB9: no such file or directory"
     ]
 
 

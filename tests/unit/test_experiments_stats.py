@@ -127,7 +127,7 @@ def test_montecarlo_cli_refuses_a_check_on_the_reference_grid(tmp_path, capsys):
 
     argv = ["montecarlo", "--runs", "1", "--duration", "2", "--out", str(tmp_path / "o")]
     assert main([*argv, "--check-grid-deg", "1", "--check-offset-deg", "2"]) == 2
-    assert "reference" in capsys.readouterr().out
+    assert "reference" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 
