@@ -2,7 +2,7 @@
 
 Each key of every table gets its non-finite, out-of-range and wrong-type values; the files
 themselves (missing, a directory, unreadable, not UTF-8, not TOML) get one line naming the
-file. Three bad files go through ``muav simulate`` itself. About 2 s.
+file. Three bad files go through ``muav simulate`` itself. About 5 s (500 cases).
 """
 
 from __future__ import annotations
