@@ -6,11 +6,16 @@
   mean_trace_P, final_trace_P, mean_cost, pos_rmse_m, vel_rmse_mps, nees_mean,
   sqrt_pcrlb_pos_m, heading_reversals (per aircraft), planner_ms_mean, planner_ms_p99,
   wall_s (plus what the caller adds to ``meta``). Error figures are ``null`` where the
-  truth is unknown.
+  truth is unknown. Three keys say what two of those numbers are
+  (:func:`explanations`): ``criterion_definition`` and ``criterion_better``
+  (``"lower"`` or ``"higher"``) for ``mean_cost`` and the step ``cost`` column,
+  and ``sqrt_pcrlb_pos_definition`` (the bound's assumptions, which put it below
+  ``pos_rmse_m`` by design).
 - ``steps.csv``: one row per planning step (columns in :func:`csv_header`),
   floats written with 17 significant digits so every row can be re-planned
   exactly from its own columns.
-- ``trajectories.png`` and ``criterion.png``.
+- ``trajectories.png`` (aircraft, target truth and estimate, north up) and
+  ``criterion.png`` (:func:`run_figures`).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from muav_core import metrics, motion, pcrlb
-from muav_core.config import Scenario
+from muav_core.config import COSTS, Scenario
 
 F64 = NDArray[np.float64]
 
@@ -145,19 +150,125 @@ def summarize(scenario: Scenario, records: Sequence[StepRecord]) -> dict[str, An
         out["pos_rmse_m"] = float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, axis=1))))
         out["vel_rmse_mps"] = float(np.sqrt(np.mean(np.sum(e[:, 2:] ** 2, axis=1))))
         out["nees_mean"] = float(np.mean(np.einsum("ki,kij,kj->k", e, np.linalg.inv(P), e)))
-        pn = scenario.process_noise
-        Q = motion.process_noise(pn, scenario.dt_s) if pn.in_truth else np.zeros((4, 4))
-        bound = pcrlb.pcrlb_sequence(
-            np.diag(np.asarray(scenario.filter.initial_std) ** 2),
-            motion.transition(scenario.dt_s),
-            Q,
-            truth,
-            [r.uav_pos_m for r in records],
-            [r.uav_vel_mps for r in records],
-            scenario.radar.range_var_m2,
-            scenario.radar.range_rate_var_m2ps2,
-        )
+        bound = pcrlb_bound(scenario, records)
         out["sqrt_pcrlb_pos_m"] = float(np.sqrt(np.mean(bound[:, 0, 0] + bound[:, 1, 1])))
+    return out
+
+
+def pcrlb_bound(scenario: Scenario, records: Sequence[StepRecord]) -> F64:
+    """PCRLB ``J_k^{-1}`` (K, 4, 4) along the records' truth and the aircraft's paths.
+
+    The truth's own process noise: none unless ``process_noise.in_truth``
+    (:func:`muav_core.pcrlb.pcrlb_sequence`). The truth must be known at every step.
+    """
+    truth = np.array([r.truth for r in records])
+    pn = scenario.process_noise
+    Q = motion.process_noise(pn, scenario.dt_s) if pn.in_truth else np.zeros((4, 4))
+    return pcrlb.pcrlb_sequence(
+        np.diag(np.asarray(scenario.filter.initial_std) ** 2),
+        motion.transition(scenario.dt_s),
+        Q,
+        truth,
+        [r.uav_pos_m for r in records],
+        [r.uav_vel_mps for r in records],
+        scenario.radar.range_var_m2,
+        scenario.radar.range_rate_var_m2ps2,
+    )
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """What a cost's recorded value (``cost`` column, ``mean_cost``) is.
+
+    ``symbol`` (matplotlib mathtext) and ``unit`` label plots; ``better`` is
+    ``"lower"`` or ``"higher"``.
+    """
+
+    symbol: str
+    unit: str
+    better: str
+    definition: str
+
+
+def criterion(cost: str, scenario: Scenario) -> Criterion:
+    """The natural value of ``cost`` a planner records at its command (paper section III).
+
+    ``trace`` and ``entropy`` are minimised, ``info`` (a log-determinant) maximised:
+    the planners minimise :data:`muav_core.costs.SENSE` times this value.
+    """
+    if cost == "trace":
+        w = ", ".join(f"{x:g}" for x in scenario.planner.trace_weights)
+        return Criterion(
+            symbol="tr $P_{k+1|k+1}$",
+            unit="m² + (m/s)²",
+            better="lower",
+            definition=(
+                "trace: tr(W P_{k+1|k+1}), the covariance the planner predicts after the next "
+                "measurement from its commanded headings (paper eqs. 10-12), "
+                f"W = diag(planner.trace_weights) = diag({w}); position variances in m^2 plus "
+                "velocity variances in (m/s)^2. Minimised: lower is better."
+            ),
+        )
+    if cost == "info":
+        n = scenario.planner.info_horizon
+        return Criterion(
+            symbol=f"ln det $J_{{k+{n},k}}$",
+            unit="ln(s⁴/m⁸)",
+            better="higher",
+            definition=(
+                f"info: ln det J_{{k+{n},k}} (natural log), the information the commanded "
+                f"headings receive over the next n = {n} step(s) (paper eq. 13, "
+                "n = planner.info_horizon), J in the state's SI units (north, east in m; "
+                "vn, ve in m/s), so det J is in s^4/m^8 and its log is usually negative. "
+                "Maximised: higher is better (muav paper plots det J itself)."
+            ),
+        )
+    if cost == "entropy":
+        return Criterion(
+            symbol="H(x|y)",
+            unit="nats",
+            better="lower",
+            definition=(
+                "entropy: H(x|y) = 0.5 ln((2 pi e)^4 det P_{k+1|k+1}) in nats (paper eq. 14), "
+                "the differential entropy of the covariance the planner predicts after the "
+                "next measurement from its commanded headings, P in the state's SI units. "
+                "Minimised: lower is better."
+            ),
+        )
+    raise ValueError(f"unknown cost {cost!r}")
+
+
+def pcrlb_definition(scenario: Scenario) -> str:
+    """What ``sqrt_pcrlb_pos_m`` is, and why it lies below ``pos_rmse_m``."""
+    head = (
+        "sqrt_pcrlb_pos_m: square root of the time average of the position part "
+        "(P_nn + P_ee, m^2) of the posterior Cramer-Rao lower bound, evaluated along the true "
+        "target trajectory and the aircraft's realised paths (Tichavsky recursion, prior "
+        "filter.initial_std). "
+    )
+    if scenario.process_noise.in_truth:
+        return head + (
+            "It uses the truth's own process noise (process_noise.in_truth = true), the Q "
+            "the filter assumes: pos_rmse_m above it is what the EKF loses."
+        )
+    return head + (
+        "It assumes a noiseless truth trajectory, as this scenario's truth is "
+        "(process_noise.in_truth = false), while the filter assumes process noise Q and keeps "
+        "discounting old measurements: the bound keeps falling, so it lies below pos_rmse_m "
+        "by design and is not a level the EKF can reach."
+    )
+
+
+def explanations(scenario: Scenario, cost: str | None) -> dict[str, str]:
+    """The summary keys that define ``mean_cost`` and ``sqrt_pcrlb_pos_m`` (module docstring)."""
+    out: dict[str, str] = {}
+    if cost is not None:
+        c = criterion(cost, scenario)
+        out["criterion_definition"] = (
+            c.definition + " mean_cost is its average over the plannable steps."
+        )
+        out["criterion_better"] = c.better
+    out["sqrt_pcrlb_pos_definition"] = pcrlb_definition(scenario)
     return out
 
 
@@ -181,6 +292,8 @@ def write_run(
     }
     summary.update(meta)
     summary.update(summarize(scenario, records))
+    cost = meta.get("cost")
+    summary.update(explanations(scenario, cost if cost in COSTS else None))
     n = scenario.n_vehicles
     with open(out / "steps.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -196,14 +309,46 @@ def write_run(
 def plot_run(
     out: Path, scenario: Scenario, records: Sequence[StepRecord], summary: Mapping[str, Any]
 ) -> None:
-    """trajectories.png (base, aircraft, truth, estimate) and criterion.png."""
+    """Write trajectories.png and criterion.png (:func:`run_figures`)."""
+    import matplotlib.pyplot as plt
+
+    for name, fig in run_figures(scenario, records, summary).items():
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+
+
+def run_figures(
+    scenario: Scenario, records: Sequence[StepRecord], summary: Mapping[str, Any]
+) -> dict[str, Any]:
+    """The run's figures by file name, unsaved.
+
+    ``trajectories.png``: base, aircraft (circle at the start), target truth
+    (diamond at the start) and estimate, in metres north and east.
+
+    ``criterion.png``, over time: (1) the criterion at each command
+    (:func:`criterion`, its sense in the title); (2) the filter's ``P_{k|k}``
+    split into its position (m^2) and velocity ((m/s)^2) variances, so the trace
+    cost's panel (1) is not repeated; (3) where the truth is known, the position
+    error beside the filter's own ``sqrt(P_nn + P_ee)`` and the PCRLB
+    (:func:`pcrlb_definition`). Axes follow :mod:`muav_core.plotting`: log where
+    values span decades, spikes clipped and counted.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    title = f"{scenario.name}: {summary.get('planner')} / {summary.get('cost')}"
-    fig, ax = plt.subplots(figsize=(7, 6))
+    from muav_core import plotting
+
+    cost = summary.get("cost")
+    crit = criterion(cost, scenario) if cost in COSTS else None
+    where = f"{scenario.name}: planner {summary.get('planner')}, cost {cost}"
+    truth = np.array([r.truth for r in records])
+    est = np.array([r.x for r in records])
+    known = bool(np.isfinite(truth).all())
+    rmse = summary.get("pos_rmse_m")
+
+    fig, ax = plt.subplots(figsize=(7, 6.4))
     ax.plot(0, 0, "ko", ms=9, label="base (transmitter)")
     ids = sorted({rid for r in records for rid in r.receiver_ids})
     for rid in ids:
@@ -212,29 +357,87 @@ def plot_run(
         )
         (line,) = ax.plot(pts[:, 1], pts[:, 0], "-", lw=1.2, label=f"UAV {rid}")
         ax.plot(pts[0, 1], pts[0, 0], "o", ms=10, mfc="none", color=line.get_color())
-    truth = np.array([r.truth for r in records])
-    est = np.array([r.x for r in records])
-    if np.isfinite(truth).all():
+    ax.plot([], [], "o", ms=10, mfc="none", color="0.4", label="start of each UAV")
+    if known:
         ax.plot(truth[:, 1], truth[:, 0], "k--", lw=1, label="target truth")
-        ax.plot(truth[0, 1], truth[0, 0], "kD", ms=9)
+        ax.plot(truth[0, 1], truth[0, 0], "kD", ms=9, label="target start")
     ax.plot(est[:, 1], est[:, 0], "r:", lw=1.2, label="target estimate")
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(title)
+    sub = (
+        f"estimate (red) should lie on the truth (black): position RMSE {rmse:.3g} m, "
+        "lower is better"
+        if known and rmse is not None
+        else "truth unknown: estimate only"
+    )
+    ax.set_title(f"{where}\n{sub}", fontsize=10)
     ax.legend(loc="best", fontsize=8)
+    ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "trajectories.png", dpi=110)
-    plt.close(fig)
+    figures: dict[str, Any] = {"trajectories.png": fig}
 
     t = np.array([r.t_s for r in records])
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    a1.plot(t, [r.cost for r in records])
-    a1.set_ylabel(f"criterion ({summary.get('cost')})")
-    a1.set_title(title)
-    a2.plot(t, [float(np.trace(r.P)) for r in records])
-    a2.set_ylabel("trace P_k|k")
-    a2.set_xlabel("t [s]")
+    c = np.array([r.cost for r in records], dtype=np.float64)
+    P = np.array([r.P for r in records])
+    var_pos = P[:, 0, 0] + P[:, 1, 1]
+    var_vel = P[:, 2, 2] + P[:, 3, 3]
+    n_panels = 3 if known else 2
+    fig, axes = plt.subplots(n_panels, 1, figsize=(8, 3.0 * n_panels + 0.6), sharex=True)
+    a1, a2 = axes[0], axes[1]
+    a1.plot(t, c, color="C0")
+    r1 = plotting.axis_range(c)
+    plotting.draw_range(a1, r1, [(t, c, "C0")])
+    if crit is None:
+        a1.set_ylabel("criterion")
+        a1.set_title("criterion at each command")
+    else:
+        a1.set_ylabel(f"{crit.symbol} [{crit.unit}]")
+        a1.set_title(
+            f"criterion at each command: {crit.symbol}, {crit.better} is better", fontsize=10
+        )
+    n_nan = int(np.count_nonzero(np.isnan(c)))
+    if n_nan:
+        note = f"{n_nan} unplannable step(s): no value"
+        a1.text(0.01, 0.03, note, transform=a1.transAxes, fontsize=8)
+    a2.plot(t, var_pos, color="C1", label="position: $P_{nn} + P_{ee}$ [m²]")
+    a2.plot(t, var_vel, color="C2", label="velocity: $P_{vn,vn} + P_{ve,ve}$ [(m/s)²]")
+    r2 = plotting.axis_range([var_pos, var_vel])
+    plotting.draw_range(a2, r2, [(t, var_pos, "C1"), (t, var_vel, "C2")])
+    a2.set_ylabel("variance [m², (m/s)²]")
+    a2.set_title("filter covariance $P_{k|k}$ after each update, lower is better", fontsize=10)
+    a2.legend(fontsize=8, loc="upper left")
+    if known:
+        a3 = axes[2]
+        err = np.hypot(*(est[:, :2] - truth[:, :2]).T)
+        sd = np.sqrt(var_pos)
+        bound = pcrlb_bound(scenario, records)
+        sb = np.sqrt(bound[:, 0, 0] + bound[:, 1, 1])
+        a3.plot(t, err, color="C3", lw=0.8, alpha=0.7, label=f"position error (RMSE {rmse:.3g} m)")
+        a3.plot(t, sd, color="C1", ls="--", label="filter's $\\sqrt{P_{nn} + P_{ee}}$")
+        a3.plot(
+            t,
+            sb,
+            color="k",
+            ls=":",
+            label=f"sqrt PCRLB, noiseless truth (RMS {summary.get('sqrt_pcrlb_pos_m'):.3g} m)"
+            if not scenario.process_noise.in_truth
+            else f"sqrt PCRLB (RMS {summary.get('sqrt_pcrlb_pos_m'):.3g} m)",
+        )
+        r3 = plotting.axis_range([err, sd, sb])
+        plotting.draw_range(a3, r3, [(t, err, "C3"), (t, sd, "C1"), (t, sb, "k")])
+        a3.set_ylabel("position [m]")
+        bound_note = (
+            "the bound assumes a noiseless truth trajectory: below the error by design"
+            if not scenario.process_noise.in_truth
+            else "the bound uses the truth's own process noise"
+        )
+        a3.set_title(f"position error, lower is better\n({bound_note})", fontsize=10)
+        a3.legend(fontsize=8, loc="best", framealpha=0.85)
+    for a in axes:
+        a.grid(True, which="both", alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(where, fontsize=11)
     fig.tight_layout()
-    fig.savefig(out / "criterion.png", dpi=110)
-    plt.close(fig)
+    figures["criterion.png"] = fig
+    return figures

@@ -7,7 +7,10 @@ are built unsaved from a few 5 s closed loops and inspected (about 5 s in all).
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import matplotlib
@@ -17,7 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from muav_core import plotting  # noqa: E402
+from muav_core import plotting, report, simulate  # noqa: E402
+from muav_core.config import COSTS, PLANNERS, paper_scenario  # noqa: E402
 
 # --------------------------------------------------------------------------- axis decisions
 
@@ -121,3 +125,79 @@ def test_draw_range_marks_the_clipped_point_at_the_edge() -> None:
     assert list(marks[0].get_xdata()) == [40.0] and list(marks[0].get_ydata()) == [r.lo]
     assert "1 point clipped" in _texts(fig)
     plt.close(fig)
+
+
+# --------------------------------------------------------------------------- run figures
+
+
+@pytest.fixture(scope="module")
+def runs() -> Iterator[dict[tuple[str, str], list[report.StepRecord]]]:
+    sc = paper_scenario()
+    yield {(c, p): simulate.run(sc, p, c, 0, 5.0) for c in COSTS for p in PLANNERS}
+    plt.close("all")
+
+
+def _summary(cost: str, recs: list[report.StepRecord]) -> dict[str, Any]:
+    sc = paper_scenario()
+    s: dict[str, Any] = {"planner": "ml", "cost": cost}
+    s.update(report.summarize(sc, recs))
+    return s
+
+
+@pytest.mark.parametrize("cost", COSTS)
+def test_run_figures_carry_units_and_sense(cost: str, runs: Any) -> None:
+    recs = runs[(cost, "ml")]
+    figs = report.run_figures(paper_scenario(), recs, _summary(cost, recs))
+    traj = figs["trajectories.png"].axes[0]
+    assert (traj.get_xlabel(), traj.get_ylabel()) == ("east [m]", "north [m]")
+    assert "lower is better" in traj.get_title() and " m" in traj.get_title()
+    crit = figs["criterion.png"]
+    a1, a2, a3 = crit.axes
+    better = "higher" if cost == "info" else "lower"
+    assert f"{better} is better" in a1.get_title()
+    unit = {"trace": "m² + (m/s)²", "info": "ln(s⁴/m⁸)", "entropy": "nats"}[cost]
+    assert f"[{unit}]" in a1.get_ylabel()
+    assert "[m², (m/s)²]" in a2.get_ylabel() and "lower is better" in a2.get_title()
+    assert a3.get_ylabel() == "position [m]" and "noiseless truth" in a3.get_title()
+    assert a3.get_xlabel() == "t [s]"
+    for fig in figs.values():
+        plt.close(fig)
+
+
+def test_the_trace_cost_does_not_draw_its_curve_twice(runs: Any) -> None:
+    recs = runs[("trace", "ml")]
+    crit = report.run_figures(paper_scenario(), recs, _summary("trace", recs))["criterion.png"]
+    curves = [np.asarray(ln.get_ydata(), float) for ax in crit.axes for ln in ax.lines]
+    curves = [c for c in curves if c.size == len(recs)]
+    assert len(curves) >= 5
+    for i, a in enumerate(curves):
+        for b in curves[i + 1 :]:
+            assert not np.allclose(a, b, rtol=1e-3), "two panels show the same curve"
+    plt.close(crit)
+
+
+def test_unknown_truth_drops_the_error_panel(runs: Any) -> None:
+    nan = np.full(4, np.nan)
+    recs = [dataclasses.replace(r, truth=nan) for r in runs[("entropy", "ml")]]
+    figs = report.run_figures(paper_scenario(), recs, _summary("entropy", recs))
+    assert len(figs["criterion.png"].axes) == 2
+    assert "truth unknown" in figs["trajectories.png"].axes[0].get_title()
+    for fig in figs.values():
+        plt.close(fig)
+
+
+def test_summary_defines_the_criterion_and_the_bound(tmp_path: Any, runs: Any) -> None:
+    sc = paper_scenario()
+    for cost, better in (("trace", "lower"), ("info", "higher"), ("entropy", "lower")):
+        s = report.write_run(tmp_path / cost, sc, {"cost": cost}, runs[(cost, "ml")], False)
+        on_disk = json.loads((tmp_path / cost / "summary.json").read_text())
+        assert on_disk["criterion_better"] == better
+        assert f"{better} is better" in on_disk["criterion_definition"]
+        assert on_disk["criterion_definition"].startswith(cost)
+        assert "noiseless truth" in on_disk["sqrt_pcrlb_pos_definition"]
+        assert s["sqrt_pcrlb_pos_m"] < s["pos_rmse_m"]
+    assert "maximised" in report.criterion("info", sc).definition.lower()
+    noisy = sc.replace(process_noise=dataclasses.replace(sc.process_noise, in_truth=True))
+    assert "noiseless" not in report.pcrlb_definition(noisy)
+    with pytest.raises(ValueError):
+        report.criterion("volume", sc)
