@@ -5,12 +5,18 @@ NEES, ratio to brute force, planner times) and the figures that correspond to
 the paper's:
 
 - ``fig2_info_surface.png``: the n = 10 received-information surface over
-  (psi1, psi2) and its psi2 = 0 slice (we plot ``log det J_{k+10,k}`` on the
-  surface, where ``det`` spans decades, and ``det J / max det J`` on the slice,
-  the paper's own quantity on a linear axis);
+  (psi1, psi2) and its psi2 = 0 slice (we plot ``ln det J_{k+10,k}`` on the
+  surface and ``det J / max det J`` on the slice, the paper's own quantity on a
+  linear axis), maxima marked;
 - ``fig3_trace.png``, ``fig4_info.png``, ``fig5_entropy.png``: trajectories
-  (left) and the criterion over time, ML against brute force (right);
-- ``fig6_surfaces.png``: the three one-step criteria over (psi1, psi2).
+  (left); right, each planner's criterion over time and its difference to brute
+  force in %, on the axes :mod:`muav_core.plotting` chooses (log where the
+  values span decades; a spike clipped, marked at the edge and counted);
+- ``fig6_surfaces.png``: the three one-step criteria over (psi1, psi2), each
+  with its best heading pair marked.
+
+Every panel names its quantity's unit and whether lower or higher is better
+(:func:`muav_core.report.criterion`).
 
 The surfaces are taken at the first decision of the paper scenario (t = 0,
 the posterior after the first measurement update, the aircraft at their
@@ -34,7 +40,7 @@ from numpy.typing import NDArray
 from muav_core import costs, simulate
 from muav_core.config import COSTS, PLANNERS, Scenario, paper_scenario
 from muav_core.experiments import metrics
-from muav_core.report import StepRecord, write_run
+from muav_core.report import StepRecord, pcrlb_definition, write_run
 from muav_core.types import TargetEstimate
 
 F64 = NDArray[np.float64]
@@ -118,16 +124,40 @@ def _plt() -> Any:
     return plt
 
 
+# The plotted comparison value of each cost (metrics.criterion_series) and its unit.
+_COMPARISON = {
+    "trace": ("tr $P_{k+1|k+1}$", "m² + (m/s)²"),
+    "info": ("det $J_{k+1,k}$", "s⁴/m⁸"),
+    "entropy": ("H(x|y)", "nats"),
+}
+_BETTER = {c: ("higher" if costs.SENSE[c] < 0 else "lower") for c in COSTS}
+_STYLES = {"brute": "-", "ml": "--", "guarded": ":"}
+
+
 def plot_cost_figure(
     path: Path, cost: str, runs: Mapping[tuple[str, str], Sequence[StepRecord]]
 ) -> None:
-    """Figs. 3-5: trajectories (left), criterion over time ML against brute force (right)."""
+    """Write Figs. 3-5 (:func:`cost_figure`)."""
     plt = _plt()
-    fig = plt.figure(figsize=(14, 6))
+    fig = cost_figure(cost, runs)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def cost_figure(cost: str, runs: Mapping[tuple[str, str], Sequence[StepRecord]]) -> Any:
+    """Figs. 3-5: trajectories (left), criterion over time ML against brute force (right).
+
+    The right-hand panels follow :mod:`muav_core.plotting`: a log axis where the
+    criterion spans decades, and the difference to brute force on a robust range
+    (a spike is clipped, drawn as a triangle at the edge and counted in the panel).
+    """
+    from muav_core import plotting
+
+    plt = _plt()
+    fig = plt.figure(figsize=(14, 6.4))
     ax = fig.add_subplot(1, 2, 1)
-    ax.plot(0, 0, "ko", ms=10, label="base")
-    styles = {"brute": "-", "ml": "--", "guarded": ":"}
-    for planner, ls in styles.items():
+    ax.plot(0, 0, "ko", ms=10, label="base (transmitter)")
+    for planner, ls in _STYLES.items():
         recs = runs[(cost, planner)]
         pos = np.array([r.uav_pos_m for r in recs])
         for i in range(pos.shape[1]):
@@ -142,74 +172,122 @@ def plot_cost_figure(
             ax.plot(pos[0, i, 1], pos[0, i, 0], "o", ms=12, mfc="none", color=f"C{i}")
     truth = np.array([r.truth for r in runs[(cost, "brute")]])
     ax.plot(truth[:, 1], truth[:, 0], "k-", lw=0.8, label="target")
-    ax.plot(truth[0, 1], truth[0, 0], "kD", ms=10)
+    ax.plot(truth[0, 1], truth[0, 0], "kD", ms=10, label="target start")
+    ax.plot([], [], "o", ms=12, mfc="none", color="0.4", label="UAV start")
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    ax.set_title(f"{cost}: trajectories")
+    ax.set_title(f"{cost}: trajectories (brute solid, ml dashed, guarded dotted)", fontsize=10)
     t = np.array([r.t_s for r in runs[(cost, "brute")]])
     a1 = fig.add_subplot(2, 2, 2)
     a2 = fig.add_subplot(2, 2, 4, sharex=a1)
     ref = metrics.criterion_series(cost, runs[(cost, "brute")])
-    for planner, ls in styles.items():
+    crit: list[tuple[F64, F64, str]] = []
+    diff: list[tuple[F64, F64, str]] = []
+    for j, (planner, ls) in enumerate(_STYLES.items()):
         y = metrics.criterion_series(cost, runs[(cost, planner)])
-        a1.plot(t[: y.size], y, ls, label=planner)
         n = min(y.size, ref.size)
-        a2.plot(t[:n], 100.0 * (y[:n] - ref[:n]) / np.abs(ref[:n]), ls, label=planner)
-    if cost != "entropy":
-        a1.set_yscale("log")
-    a1.set_ylabel(metrics.COMPARISON_LABEL[cost])
-    a1.legend(fontsize=8)
-    a1.set_title(f"{cost}: criterion of each planner's own command")
-    a2.set_ylabel("difference to brute [%]")
+        d = 100.0 * (y[:n] - ref[:n]) / np.abs(ref[:n])
+        a1.plot(t[: y.size], y, ls, color=f"C{j}", label=planner)
+        a2.plot(t[:n], d, ls, color=f"C{j}", label=planner)
+        crit.append((t[: y.size], y, f"C{j}"))
+        diff.append((t[:n], d, f"C{j}"))
+    symbol, unit = _COMPARISON[cost]
+    better = _BETTER[cost]
+    plotting.draw_range(a1, plotting.axis_range([y for _, y, _ in crit]), crit)
+    a1.set_ylabel(f"{symbol} [{unit}]")
+    a1.legend(fontsize=8, loc="lower right" if better == "higher" else "upper left")
+    a1.set_title(f"{cost}: {symbol} of each planner's own command, {better} is better", fontsize=10)
+    a1.grid(True, which="both", alpha=0.3)
+    r2 = plotting.axis_range([d for _, d, _ in diff], log=False, include=(0.0,))
+    plotting.draw_range(a2, r2, diff)
+    a2.axhline(0.0, color="0.3", lw=0.8)
+    a2.set_ylabel("difference to brute force [%]")
     a2.set_xlabel("t [s]")
+    side = "above" if better == "higher" else "below"
+    a2.set_title(f"100 (planner - brute) / |brute|: {side} 0 beats brute force", fontsize=10)
     a2.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return fig
+
+
+def _mark_best(ax: Any, psi: F64, values: F64, better: str) -> str:
+    """Mark the best (psi1, psi2) of a surface on a 3-D axes; its description."""
+    flat = np.argmax(values) if better == "higher" else np.argmin(values)
+    i, j = np.unravel_index(flat, values.shape)
+    ax.scatter([psi[i]], [psi[j]], [values[i, j]], color="red", s=50, depthshade=False, zorder=5)
+    word = "max" if better == "higher" else "min"
+    return f"{word} (red) at psi1 = {psi[i]:.0f}, psi2 = {psi[j]:.0f} deg"
 
 
 def plot_fig2(path: Path, psi: F64, logdet: F64) -> None:
-    """Fig. 2: n = 10 information surface (log det) and its psi2 = 0 slice (det / max)."""
+    """Write Fig. 2 (:func:`fig2_figure`)."""
     plt = _plt()
-    fig = plt.figure(figsize=(13, 5))
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    fig = fig2_figure(psi, logdet)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def fig2_figure(psi: F64, logdet: F64) -> Any:
+    """Fig. 2: n = 10 information surface (ln det) and its psi2 = 0 slice (det / max)."""
+    plt = _plt()
+    fig = plt.figure(figsize=(13, 5.4))
+    ax = fig.add_subplot(1, 2, 1, projection="3d", computed_zorder=False)
     s = max(1, int(round(3.0 / (psi[1] - psi[0]))))
     g1, g2 = np.meshgrid(psi[::s], psi[::s], indexing="ij")
-    ax.plot_surface(g1, g2, logdet[::s, ::s], cmap="viridis", linewidth=0)
+    ax.plot_surface(g1, g2, logdet[::s, ::s], cmap="viridis", linewidth=0, alpha=0.9)
+    best = _mark_best(ax, psi, logdet, "higher")
+    ax.ticklabel_format(axis="z", useOffset=False)
     ax.set_xlabel("psi1 [deg]")
     ax.set_ylabel("psi2 [deg]")
-    ax.set_zlabel("log det J_{k+10,k}")
-    ax.set_title("(a) received information, n = 10")
+    ax.set_zlabel("ln det $J_{k+10,k}$ [ln(s⁴/m⁸)]", labelpad=10)
+    ax.set_title(f"(a) received information, n = 10: higher is better\n{best}", fontsize=10)
     b = fig.add_subplot(1, 2, 2)
     sl = logdet[:, 0]
     b.plot(psi, np.exp(sl - sl.max()))
+    b.axvline(psi[int(np.argmax(sl))], color="red", ls=":", lw=1)
     b.set_xlabel("psi1 [deg]")
-    b.set_ylabel("det J_{k+10,k} / max (psi2 = 0)")
-    b.set_title("(b) slice psi2 = 0")
+    b.set_ylabel("det $J_{k+10,k}$ / its max on the slice [-]")
+    b.set_title("(b) slice psi2 = 0: higher is better (max dotted red)", fontsize=10)
     b.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return fig
 
 
 def plot_fig6(path: Path, psi: F64, surfaces: Mapping[str, F64]) -> None:
-    """Fig. 6: the three one-step criteria over (psi1, psi2)."""
+    """Write Fig. 6 (:func:`fig6_figure`)."""
     plt = _plt()
-    fig = plt.figure(figsize=(16, 5))
-    labels = {"trace": "trace P_{k+1|k+1}", "info": "log det J_{k+1,k}", "entropy": "H(x|y)"}
+    fig = fig6_figure(psi, surfaces)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def fig6_figure(psi: F64, surfaces: Mapping[str, F64]) -> Any:
+    """Fig. 6: the three one-step criteria over (psi1, psi2), each with its best heading pair."""
+    plt = _plt()
+    fig = plt.figure(figsize=(16, 5.6))
+    labels = {
+        "trace": ("tr $P_{k+1|k+1}$", "m² + (m/s)²"),
+        "info": ("ln det $J_{k+1,k}$", "ln(s⁴/m⁸)"),
+        "entropy": ("H(x|y)", "nats"),
+    }
     s = max(1, int(round(3.0 / (psi[1] - psi[0]))))
     g1, g2 = np.meshgrid(psi[::s], psi[::s], indexing="ij")
     for i, cost in enumerate(COSTS):
-        ax = fig.add_subplot(1, 3, i + 1, projection="3d")
-        ax.plot_surface(g1, g2, surfaces[cost][::s, ::s], cmap="viridis", linewidth=0)
+        ax = fig.add_subplot(1, 3, i + 1, projection="3d", computed_zorder=False)
+        v = surfaces[cost]
+        ax.plot_surface(g1, g2, v[::s, ::s], cmap="viridis", linewidth=0, alpha=0.9)
+        best = _mark_best(ax, psi, v, _BETTER[cost])
+        # The one-step span is tiny: plain tick values read better than an offset.
+        ax.ticklabel_format(axis="z", useOffset=False)
         ax.set_xlabel("psi1 [deg]")
         ax.set_ylabel("psi2 [deg]")
-        ax.set_title(labels[cost])
+        symbol, unit = labels[cost]
+        ax.set_title(f"{symbol} [{unit}], {_BETTER[cost]} is better\n{best}", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return fig
 
 
 def _relative_span(v: F64) -> float:
@@ -238,8 +316,20 @@ def report_markdown(
         f"wall time {meta['wall_s']:.1f} s. Conventions: docs/conventions.md.",
         "",
         "The criterion column is the time average of the planner's own criterion at its "
-        "commands (trace P_{k+1|k+1}; det J_{k+1,k}; H(x|y) in nats); the ratio is that "
-        "average over brute force's (info is maximised: a ratio below 1 is worse).",
+        "commands, the number Figs. 3-5 plot (state in SI units: north, east in m; vn, ve "
+        "in m/s):",
+        "",
+        "- trace: tr P_{k+1|k+1} in m^2 + (m/s)^2 (position plus velocity variances), "
+        "minimised: lower is better;",
+        "- info: det J_{k+1,k} in s^4/m^8, the received information, maximised: higher is "
+        "better (the planners record ln det J, so a run's `mean_cost` is the mean log);",
+        "- entropy: H(x|y) in nats, minimised: lower is better.",
+        "",
+        "The ratio is that average over brute force's: below 1 beats brute force for trace "
+        "and entropy, above 1 for info. Each run's summary.json states the same in "
+        "`criterion_definition` and `criterion_better`.",
+        "",
+        "sqrt PCRLB pos [m]: " + pcrlb_definition(scenario).split(": ", 1)[1],
         "",
         "| cost | planner | criterion | ratio to brute | mean tr P | final tr P | "
         "pos RMSE [m] | vel RMSE [m/s] | sqrt PCRLB pos [m] | NEES | planner ms mean | p99 |",
@@ -256,15 +346,30 @@ def report_markdown(
     lines += ["", "## Figures", ""]
     lines += [
         "Fig. 2 (n = 10 received information over (psi1, psi2), and the psi2 = 0 slice): "
-        "the surface is log det J_{k+10,k}; the slice is det J / max det J.",
+        "the surface is ln det J_{k+10,k}; the slice is det J / max det J on the slice. "
+        "Higher is better; the red marks are the maxima.",
         "",
         "![fig2](fig2_info_surface.png)",
         "",
     ]
     for cost, fig in _FIG_OF_COST.items():
-        lines += [f"Fig. {fig[3]} ({cost}): trajectories; criterion over time.", ""]
+        sense = _BETTER[cost]
+        side = "above" if sense == "higher" else "below"
+        lines += [
+            f"Fig. {fig[3]} ({cost}): trajectories (left); each planner's criterion over time "
+            f"({sense} is better; a log axis where it spans a decade or more) and its "
+            f"difference to brute force in % ({side} 0 beats brute force). The difference "
+            "axis is robust: a spike beyond it is drawn as a triangle at the edge, and the "
+            "panel says how many points were clipped.",
+            "",
+        ]
         lines += [f"![{fig}]({fig})", ""]
-    lines += ["Fig. 6 (the three one-step criteria at the same decision):", ""]
+    lines += [
+        "Fig. 6 (the three one-step criteria at the same decision; the red dot is each "
+        "criterion's best heading pair, the minimum of trace and entropy, the maximum of "
+        "ln det J):",
+        "",
+    ]
     lines += ["![fig6](fig6_surfaces.png)", ""]
     lines += ["## Where we differ from the paper", ""]
     for cost in COSTS:

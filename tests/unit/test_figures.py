@@ -22,6 +22,7 @@ import pytest  # noqa: E402
 
 from muav_core import plotting, report, simulate  # noqa: E402
 from muav_core.config import COSTS, PLANNERS, paper_scenario  # noqa: E402
+from muav_core.experiments import paper  # noqa: E402
 
 # --------------------------------------------------------------------------- axis decisions
 
@@ -201,3 +202,58 @@ def test_summary_defines_the_criterion_and_the_bound(tmp_path: Any, runs: Any) -
     assert "noiseless" not in report.pcrlb_definition(noisy)
     with pytest.raises(ValueError):
         report.criterion("volume", sc)
+
+
+# --------------------------------------------------------------------------- muav paper
+
+
+@pytest.mark.parametrize("cost", COSTS)
+def test_paper_cost_figure_titles_and_units(cost: str, runs: Any) -> None:
+    fig = paper.cost_figure(cost, runs)
+    _, a1, a2 = fig.axes
+    better = "higher" if cost == "info" else "lower"
+    assert f"{better} is better" in a1.get_title()
+    assert "[" in a1.get_ylabel() and a2.get_ylabel() == "difference to brute force [%]"
+    side = "above" if cost == "info" else "below"
+    assert f"{side} 0 beats brute force" in a2.get_title()
+    assert a2.get_xlabel() == "t [s]"
+    plt.close(fig)
+
+
+def test_paper_difference_panel_clips_a_spike(runs: Any) -> None:
+    r = dict(runs)
+    ml = list(r[("entropy", "ml")])
+    ml[2] = dataclasses.replace(ml[2], cost=ml[2].cost * 5.0)  # a 400% spike
+    r[("entropy", "ml")] = ml
+    fig = paper.cost_figure("entropy", r)
+    a2 = fig.axes[2]
+    assert a2.get_ylim()[1] < 100.0
+    assert "1 point clipped" in _texts(fig)
+    plt.close(fig)
+
+
+def test_paper_surfaces_say_which_way_is_better() -> None:
+    psi = np.arange(0.0, 360.0, 30.0)
+    g1, g2 = np.meshgrid(np.radians(psi), np.radians(psi), indexing="ij")
+    surf = 8.0 + 0.01 * np.cos(g1 - 1.0) + 0.005 * np.sin(g2)
+    fig = paper.fig2_figure(psi, surf)
+    text = _texts(fig)
+    assert "higher is better" in text and "ln(s⁴/m⁸)" in text and "max (red)" in text
+    plt.close(fig)
+    fig = paper.fig6_figure(psi, {"trace": surf + 5.0, "info": -surf, "entropy": surf})
+    titles = [ax.get_title() for ax in fig.axes]
+    assert "lower is better" in titles[0] and "m² + (m/s)²" in titles[0]
+    assert "higher is better" in titles[1] and "max (red)" in titles[1]
+    assert "[nats], lower is better" in titles[2]
+    plt.close(fig)
+
+
+def test_paper_report_explains_the_bound_and_the_senses(runs: Any) -> None:
+    sc = paper_scenario()
+    rows = paper.table_rows(sc, runs)
+    surf = dict.fromkeys(("det_ratio_info10", "span_info10", "span_trace", "span_info"), 0.1)
+    surf["span_entropy"] = 0.1
+    md = paper.report_markdown(sc, rows, runs, surf, {"seed": 0, "wall_s": 1.0})
+    assert "noiseless truth trajectory" in md and "below pos_rmse_m by design" in md
+    assert "higher is better" in md and "lower is better" in md
+    assert "clipped" in md
