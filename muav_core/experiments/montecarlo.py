@@ -441,33 +441,91 @@ def write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
 
 
 def plot_failures(path: Path, rows: Sequence[Mapping[str, Any]], threshold: float = 0.10) -> None:
-    """Failures of ``ml`` against its runs' smallest separation and worst H^T H conditioning."""
+    """Write failures.png (:func:`failures_figure`)."""
+    fig = failures_figure(rows, threshold)  # selects the Agg backend before pyplot is imported here
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def failures_figure(rows: Sequence[Mapping[str, Any]], threshold: float = 0.10) -> Any:
+    """Failures of ``ml`` against its runs' smallest separation and worst H^T H conditioning.
+
+    Every finite point is shown; a singular ``H^T H`` (infinite condition number) is
+    drawn as a triangle at the top edge and counted (:mod:`muav_core.plotting`).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(COSTS), figsize=(15, 4.6), sharey=True)
-    for ax, cost in zip(axes, COSTS, strict=True):
+    from muav_core import plotting
+
+    fig, axes = plt.subplots(1, len(COSTS), figsize=(15, 4.9), sharey=True)
+    conds = [np.array([float(r[f"{c}_ml_log10_worst_cond_HtH"]) for r in rows]) for c in COSTS]
+    y_rng = plotting.axis_range(conds, log=False, reach=math.inf)
+    for ax, cost, cond in zip(axes, COSTS, conds, strict=True):
         sep = np.array([float(r[f"{cost}_ml_min_sep_m"]) for r in rows])
-        cond = np.array([float(r[f"{cost}_ml_log10_worst_cond_HtH"]) for r in rows])
         ex = np.array([float(r[f"{cost}_ml_excess"]) for r in rows])
         fail = stats.classify(ex, (threshold,))[:, 0]
-        ax.scatter(sep[~fail], cond[~fail], s=14, c="tab:blue", alpha=0.6, label="ml ok")
-        ax.scatter(sep[fail], cond[fail], s=40, c="tab:red", marker="x", label="ml fails")
-        ax.set_xscale("log")
-        ax.set_xlabel("min UAV separation over the ML run [m]")
-        ax.set_title(f"{cost}: {int(fail.sum())}/{len(rows)} ml failures (>{threshold:.0%})")
+        ax.scatter(
+            sep[~fail],
+            cond[~fail],
+            s=14,
+            c="tab:blue",
+            alpha=0.6,
+            label=f"ml within {threshold:.0%} of brute force",
+        )
+        ax.scatter(
+            sep[fail],
+            cond[fail],
+            s=40,
+            c="tab:red",
+            marker="x",
+            label=f"ml fails (> {threshold:.0%} worse)",
+        )
+        x_rng = plotting.axis_range(sep, log=True, reach=math.inf)
+        plotting.draw_range(ax, x_rng, [(cond, sep, "0.3")], axis="x", what="runs")
+        marks = [(sep[~fail], cond[~fail], "tab:blue"), (sep[fail], cond[fail], "tab:red")]
+        plotting.draw_range(ax, y_rng.counted(cond), marks, what="runs")
+        ax.set_xlabel("smallest UAV separation over the ML run [m]")
+        ax.set_title(
+            f"{cost}: {int(fail.sum())}/{len(rows)} ml runs fail, fewer is better", fontsize=10
+        )
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("log10 worst cond(H^T H) over the ML run")
-    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_ylabel("log10 worst cond(H^T H) over the ML run [-]\n(higher: worse geometry)")
+    axes[0].legend(loc="upper left", fontsize=8)
+    fig.suptitle(
+        f"ml failures (time-averaged criterion more than {threshold:.0%} worse than brute "
+        "force's) against the geometry of the run",
+        fontsize=11,
+    )
     fig.tight_layout()
+    return fig
+
+
+EXCESS_FLOOR = 1e-6
+"""Excess (relative) drawn at the left edge of excess.png: as good as brute force, or better."""
+
+
+def plot_excess(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Write excess.png (:func:`excess_figure`)."""
+    fig = excess_figure(rows)  # selects the Agg backend before pyplot is imported here
+    import matplotlib.pyplot as plt
+
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def plot_excess(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
-    """Distribution of the relative excess over brute force, per cost and planner."""
+def excess_figure(rows: Sequence[Mapping[str, Any]]) -> Any:
+    """Distribution of the relative excess over brute force, per cost and planner.
+
+    A survival curve: the fraction of runs whose excess is at least x. Excess
+    at or below :data:`EXCESS_FLOOR` (as good as brute force, or better) sits at the
+    left edge and is counted; a NaN excess (no finite criterion) is not drawn, and
+    counted too (it is a failure at every threshold).
+    """
     import matplotlib
 
     matplotlib.use("Agg")

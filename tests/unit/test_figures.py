@@ -22,7 +22,7 @@ import pytest  # noqa: E402
 
 from muav_core import plotting, report, simulate  # noqa: E402
 from muav_core.config import COSTS, PLANNERS, paper_scenario  # noqa: E402
-from muav_core.experiments import paper  # noqa: E402
+from muav_core.experiments import montecarlo, paper  # noqa: E402
 
 # --------------------------------------------------------------------------- axis decisions
 
@@ -257,3 +257,35 @@ def test_paper_report_explains_the_bound_and_the_senses(runs: Any) -> None:
     assert "noiseless truth trajectory" in md and "below pos_rmse_m by design" in md
     assert "higher is better" in md and "lower is better" in md
     assert "clipped" in md
+
+
+# --------------------------------------------------------------------------- muav montecarlo
+
+
+def _mc_rows(n: int = 30) -> list[dict[str, Any]]:
+    rng = np.random.default_rng(4)
+    rows = []
+    for i in range(n):
+        row: dict[str, Any] = {}
+        for c in COSTS:
+            for p in montecarlo.TESTED:
+                row[f"{c}_{p}_excess"] = float(rng.choice([0.0, -1e-3, rng.uniform(0, 0.8)]))
+                row[f"{c}_{p}_min_sep_m"] = float(rng.uniform(50.0, 1500.0))
+                row[f"{c}_{p}_log10_worst_cond_HtH"] = math.inf if i == 0 else rng.uniform(1, 9)
+        rows.append(row)
+    return rows
+
+
+def test_montecarlo_figures_say_what_is_better() -> None:
+    rows = _mc_rows()
+    fig = montecarlo.failures_figure(rows)
+    text = _texts(fig)
+    assert "fewer is better" in text and "[m]" in fig.axes[0].get_xlabel()
+    assert "1 run clipped" in text  # the singular H^T H, drawn at the top edge
+    plt.close(fig)
+    fig = montecarlo.excess_figure(rows)
+    ax = fig.axes[0]
+    assert "better" in ax.get_title() and "[%]" in ax.get_xlabel()
+    n_edge = sum(float(r["trace_ml_excess"]) <= montecarlo.EXCESS_FLOOR for r in rows)
+    assert f"ml {n_edge}" in _texts(fig)
+    plt.close(fig)
