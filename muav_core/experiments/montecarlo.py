@@ -531,24 +531,42 @@ def excess_figure(rows: Sequence[Mapping[str, Any]]) -> Any:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(COSTS), figsize=(15, 4.2))
+    planners = tested_planners(rows)
+    colors = {"ml": "tab:orange", "guarded": "tab:green"}
+    fig, axes = plt.subplots(1, len(COSTS), figsize=(15, 4.8))
     for ax, cost in zip(axes, COSTS, strict=True):
-        for planner, color in (("ml", "tab:orange"), ("guarded", "tab:green")):
-            ex = np.sort([float(r[f"{cost}_{planner}_excess"]) for r in rows])
+        notes = []
+        for j, planner in enumerate(planners):
+            raw = np.array([float(r[f"{cost}_{planner}_excess"]) for r in rows])
+            ex = np.sort(raw)
             frac = 1.0 - np.arange(ex.size) / ex.size
-            ax.step(np.maximum(ex, 1e-6) * 100, frac, where="post", color=color, label=planner)
+            color = colors.get(planner, f"C{4 + j}")
+            x = np.maximum(ex, EXCESS_FLOOR) * 100
+            ax.step(x, frac, where="post", color=color, label=planner)
+            n_floor = int(np.count_nonzero(raw <= EXCESS_FLOOR))
+            n_nan = int(np.count_nonzero(np.isnan(raw)))
+            note = f"{planner} {n_floor}"
+            notes.append(note + (f" ({n_nan} NaN, not drawn)" if n_nan else ""))
         for thr in stats.FAIL_THRESHOLDS:
             ax.axvline(thr * 100, color="grey", ls=":", lw=1)
+            ax.text(thr * 100, 0.5, f"{thr:.0%} ", color="grey", fontsize=7, rotation=90,
+                    ha="right", va="center", transform=ax.get_xaxis_transform())  # fmt: skip
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("excess over brute force [%] (clipped at 1e-4 %)")
-        ax.set_ylabel("fraction of runs with at least this excess")
-        ax.set_title(cost)
-        ax.legend(fontsize=8)
+        ax.set_xlabel("x: excess of the time-averaged criterion over brute force [%]")
+        notes.insert(0, f"runs at the left edge (<= {100 * EXCESS_FLOOR:g} %:")
+        notes.insert(1, "as good as brute force or better):")
+        ax.set_ylabel("fraction of runs with excess >= x [-]")
+        ax.set_title(f"{cost}: lower and further left is better", fontsize=10)
+        ax.text(
+            0.02, 0.03, "\n".join(notes), transform=ax.transAxes, fontsize=8,
+            bbox={"boxstyle": "round", "fc": "white", "ec": "0.6", "alpha": 0.9},
+        )  # fmt: skip
+        ax.legend(fontsize=8, loc="upper right")
         ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle("excess over brute force per run (dotted: the failure thresholds)", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def _fmt_pct(x: float) -> str:
