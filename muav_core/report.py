@@ -310,9 +310,10 @@ def plot_run(
     out: Path, scenario: Scenario, records: Sequence[StepRecord], summary: Mapping[str, Any]
 ) -> None:
     """Write trajectories.png and criterion.png (:func:`run_figures`)."""
+    figures = run_figures(scenario, records, summary)  # selects the Agg backend
     import matplotlib.pyplot as plt
 
-    for name, fig in run_figures(scenario, records, summary).items():
+    for name, fig in figures.items():
         fig.savefig(out / name, dpi=110)
         plt.close(fig)
 
