@@ -1,0 +1,700 @@
+"""The live web page of a run (``--web HOST:PORT``): message adapter and server.
+
+Beside the runner, like the mirror: the ground station's state machine knows
+nothing of it. After each runner pass (and so after each planning step) the
+runner hands :meth:`WebFeed.update` the station it already has, with the host
+time it already read; the feed turns the station's state into JSON-ready
+messages (pure functions: :func:`hello_message`, :func:`state_message`,
+:func:`step_entry`, :func:`cost_curves`), at most ``rate_hz`` times a second
+however fast the run goes, and hands them to :class:`WebServer`, an aiohttp
+application on its own thread and event loop that serves the page in
+``ground_station/web/`` and pushes the messages over a WebSocket. A client that
+draws slowly skips snapshots, never steps: each message carries every step the
+client has not had yet, so a page opened late gets the whole run so far.
+
+The message stream (schema :data:`SCHEMA`, every field and unit) is described in
+``docs/web.md``. aiohttp is imported only when a server starts.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import errno
+import ipaddress
+import json
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from muav_core import costs
+from muav_core.config import Scenario
+from muav_core.geometry import TWO_PI
+from muav_core.report import StepRecord, criterion
+from muav_core.types import TargetEstimate
+
+if TYPE_CHECKING:
+    from ground_station.loop import GroundStation
+    from muav_core.mavlink.links import Link
+
+F64 = NDArray[np.float64]
+
+SCHEMA = "muav.web/1"
+"""Version of the message stream; every message carries it as ``schema``."""
+
+CHI2_95_2DOF = 5.991
+"""95% quantile of the chi-square distribution with 2 degrees of freedom."""
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_RATE_HZ = 4.0
+COST_GRID_N = 72
+"""Headings of each cost curve: 0, 5, ..., 355 degrees."""
+
+STATIC_DIR = Path(__file__).resolve().parent / "web"
+
+Json = dict[str, Any]
+
+
+# ---------------------------------------------------------------------------- parsing
+def parse_web_address(text: str) -> tuple[str, int]:
+    """``HOST:PORT``, ``:PORT`` or ``PORT`` (host 127.0.0.1); ``[v6]:PORT`` for IPv6.
+
+    Raises ``ValueError`` with a one-line reason. The host must be an IP address
+    or ``localhost``: the page is for a field laptop, and a name that resolves
+    to something else is better written as the address meant.
+    """
+    s = text.strip()
+    if s.startswith("["):
+        host, sep, port_s = s[1:].partition("]:")
+        if not sep:
+            raise ValueError(f"expected [IPV6]:PORT, got {text!r}")
+    elif ":" in s:
+        host, _, port_s = s.rpartition(":")
+    else:
+        host, port_s = "", s
+    host = host or DEFAULT_HOST
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise ValueError(f"expected HOST:PORT, got {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise ValueError(f"port must be in 0..65535, got {port}")
+    if host != "localhost":
+        try:
+            ipaddress.ip_address(host)
+        except ValueError:
+            raise ValueError(f"host must be an IP address or localhost, got {host!r}") from None
+    return host, port
+
+
+def web_address(text: str) -> tuple[str, int]:
+    """argparse type of ``--web``."""
+    import argparse
+
+    try:
+        return parse_web_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+# ---------------------------------------------------------------------------- pure messages
+def _f(x: float, nd: int | None = None) -> float | None:
+    """A JSON number (None for NaN/inf), rounded to ``nd`` decimals when given."""
+    v = float(x)
+    if not math.isfinite(v):
+        return None
+    return round(v, nd) if nd is not None else v
+
+
+def _fl(a: Any, nd: int | None = None) -> list[float | None]:
+    return [_f(v, nd) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
+
+
+def ellipse95(P: Any) -> Json:
+    """The 95% position ellipse of a covariance (its north-east block; chi-square 2 dof).
+
+    Returns ``semi_major_m``, ``semi_minor_m`` (``sqrt(5.991 lambda)`` of the
+    block's eigenvalues) and ``orientation_rad``, the major axis's direction
+    from north towards east, in [0, pi).
+    """
+    S = np.asarray(P, dtype=np.float64)[:2, :2]
+    S = 0.5 * (S + S.T)
+    if not np.all(np.isfinite(S)):
+        return {"semi_major_m": None, "semi_minor_m": None, "orientation_rad": None}
+    w, V = np.linalg.eigh(S)
+    w = np.maximum(w, 0.0)
+    major = V[:, 1]
+    ang = math.atan2(float(major[1]), float(major[0])) % math.pi
+    return {
+        "semi_major_m": _f(math.sqrt(CHI2_95_2DOF * w[1]), 3),
+        "semi_minor_m": _f(math.sqrt(CHI2_95_2DOF * w[0]), 3),
+        "orientation_rad": _f(ang, 6),
+    }
+
+
+def step_entry(k: int, rec: StepRecord) -> Json:
+    """One planning step as the page's history keeps it (trails, criterion series)."""
+    return {
+        "k": k,
+        "t_s": _f(rec.t_s, 6),
+        "criterion": _f(rec.cost),
+        "trace_P": _f(float(np.trace(rec.P))),
+        "est": _fl(rec.x, 3),
+        "truth": _fl(rec.truth, 3) if np.all(np.isfinite(rec.truth)) else None,
+        "uav": {
+            "sysid": [int(s) for s in rec.receiver_ids],
+            "north_m": _fl(rec.uav_pos_m[:, 0], 2),
+            "east_m": _fl(rec.uav_pos_m[:, 1], 2),
+            "heading_rad": _fl(rec.uav_heading_rad, 5),
+            "cmd_heading_rad": _fl(rec.cmd_heading_rad, 5),
+        },
+    }
+
+
+def cost_curves(
+    rec: StepRecord, scenario: Scenario, cost: str, planner: str, grid_n: int = COST_GRID_N
+) -> Json:
+    """Each aircraft's criterion over its own heading, the others held (eqs. 16-17).
+
+    At the step ``rec`` decided, aircraft ``i``'s curve is the criterion with
+    every other aircraft at its previous command (``rec.prev_cmd_rad``, what the
+    ML planner holds them at) and ``i`` at each of ``grid_n`` headings, from the
+    pure batched costs of :mod:`muav_core.costs` on the step's posterior. The ML
+    planner's ``m = planner.ml_samples`` samples at ``t_j = 2 pi j / m`` and the
+    sinusoid fitted to them (``alpha cos(psi + theta) + beta``, eq. 17; for
+    ``info``, which fits ``det J`` rather than its log, no fit is given) come
+    with it, and the heading the step commanded with its value, others held.
+    Values are the criterion's natural value (``criterion_better`` says whether
+    lower or higher is better).
+    """
+    n = len(rec.receiver_ids)
+    grid = np.arange(grid_n) * (TWO_PI / grid_n)
+    m = scenario.planner.ml_samples
+    t = np.arange(m) * (TWO_PI / m)
+    sense = costs.SENSE[cost]
+    out: Json = {
+        "t_s": _f(rec.t_s, 6),
+        "heading_grid_rad": _fl(grid, 6),
+        "aircraft": [],
+    }
+    if n == 0 or (cost == "info" and n < 2):
+        return out
+    est = TargetEstimate(t_s=rec.t_s, x=rec.x, P=rec.P)
+    problem = costs.make_problem(est, rec.uav_pos_m, rec.uav_airspeed_mps, scenario, cost)
+    base = np.asarray(rec.prev_cmd_rad, dtype=np.float64)
+    chosen = np.asarray(rec.cmd_heading_rad, dtype=np.float64)
+    # Rows: the held headings, the grid, the ML samples, each aircraft's chosen heading.
+    rows = np.empty((1 + grid_n + m + 1, n))
+    rows[0] = base
+    rows[1 : 1 + grid_n] = grid[:, None]
+    rows[1 + grid_n : 1 + grid_n + m] = t[:, None]
+    rows[-1] = chosen
+    info = costs.uav_information(problem, rows)  # (R, N, 10)
+    held = info[0]
+    total = held.sum(axis=0)
+    value = sense * costs.objective_from_information(
+        problem, total[None, None, :] - held[None, :, :] + info[1:]
+    )  # (R - 1, N): aircraft i at the row's heading, the others held
+    curve, samples, at_chosen = value[:grid_n], value[grid_n : grid_n + m], value[-1]
+    for i, sysid in enumerate(rec.receiver_ids):
+        fit: Json | None = None
+        if planner == "ml" and cost != "info" and np.all(np.isfinite(samples[:, i])):
+            J = samples[:, i]
+            s = -float(np.sum((J - J.mean()) * np.sin(t)))
+            c = float(np.sum((J - J.mean()) * np.cos(t)))
+            fit = {
+                "alpha": _f(2.0 / m * math.hypot(s, c)),
+                "theta_rad": _f(math.atan2(s, c), 6),
+                "beta": _f(float(J.mean())),
+            }
+        out["aircraft"].append({
+            "sysid": int(sysid),
+            "held_rad": _f(base[i], 6),
+            "value": _fl(curve[:, i]),
+            "samples": (
+                {"heading_rad": _fl(t, 6), "value": _fl(samples[:, i])} if planner == "ml" else None
+            ),
+            "fit": fit,
+            "chosen_rad": _f(chosen[i], 6),
+            "chosen_value": _f(at_chosen[i]),
+        })
+    return out
+
+
+def hello_message(
+    scenario: Scenario,
+    planner: str,
+    cost: str,
+    command: str,
+    truth: bool,
+    rate_hz: float,
+    speed: float | None = None,
+) -> Json:
+    """The first message to every client: what the run is."""
+    crit = criterion(cost, scenario)
+    lat, lon, alt = scenario.base.origin
+    return {
+        "schema": SCHEMA,
+        "type": "hello",
+        "command": command,
+        "scenario": scenario.name,
+        "dt_s": scenario.dt_s,
+        "n_vehicles": scenario.n_vehicles,
+        "base": {"north_m": 0.0, "east_m": 0.0, "lat_deg": lat, "lon_deg": lon, "alt_m": alt},
+        "planner": planner,
+        "cost": cost,
+        "criterion_symbol": crit.symbol,
+        "criterion_unit": crit.unit,
+        "criterion_better": crit.better,
+        "truth": truth,
+        "rate_hz": rate_hz,
+        "speed": speed,
+        "chi2_95": CHI2_95_2DOF,
+    }
+
+
+def _link_entry(lk: Link) -> Json:
+    st = lk.stats
+    return {
+        "url": lk.url,
+        "signing": bool(getattr(lk, "signing", False)),
+        "rx_packets": st.rx_packets,
+        "tx_packets": st.tx_packets,
+        "rejected": {
+            "bad_crc": st.bad_crc,
+            "unknown_id": st.unknown_id,
+            "truncated": st.truncated,
+            "oversized": st.oversized,
+            "bad_signature": st.bad_signature,
+            "unsigned": st.unsigned,
+            "replay": st.replay,
+            "bad_other": st.bad_other,
+        },
+    }
+
+
+def state_message(
+    station: GroundStation,
+    links: Sequence[Link],
+    rates_hz: Mapping[int, float],
+    last_seen: Mapping[int, tuple[int, StepRecord, int]],
+    with_costs: bool = True,
+) -> Json:
+    """The station's state now (without steps: :class:`WebFeed` adds those).
+
+    Parameters
+    ----------
+    station : GroundStation
+    links : sequence of Link
+        The team links (their counters and signing state).
+    rates_hz : mapping
+        Packets per host second, by sysid, over the feed's last interval.
+    last_seen : mapping
+        sysid -> (step index, record, index in the record) of its latest
+        planned position.
+    with_costs : bool
+        Include the cost curves of the latest step.
+    """
+    st = station
+    c = st.counters
+    link_index = {id(lk): i for i, lk in enumerate(links)}
+    aircraft = []
+    for sysid in sorted(st.team.aircraft):
+        a = st.team.aircraft[sysid]
+        bu = st.bringups.get(sysid)
+        seen = last_seen.get(sysid)
+        pos: Json = {"k": None, "t_s": None, "north_m": None, "east_m": None,
+                     "heading_rad": None, "cmd_heading_rad": None}  # fmt: skip
+        if seen is not None:
+            k, rec, j = seen
+            pos = {
+                "k": k,
+                "t_s": _f(rec.t_s, 6),
+                "north_m": _f(rec.uav_pos_m[j, 0], 2),
+                "east_m": _f(rec.uav_pos_m[j, 1], 2),
+                "heading_rad": _f(rec.uav_heading_rad[j], 5),
+                "cmd_heading_rad": _f(rec.cmd_heading_rad[j], 5),
+            }
+        aircraft.append({
+            "sysid": sysid,
+            **pos,
+            "live": a.live,
+            "mode": a.mode_name,
+            "armed": a.armed,
+            "phase": bu.phase.value if bu is not None else None,
+            "degraded": a.degraded,
+            "link": link_index.get(id(a.route), 0 if len(links) == 1 else None),
+            "packets": a.packets,
+            "rate_hz": _f(rates_hz.get(sysid, 0.0), 1),
+            "radar": a.radar,
+            "drops": a.drops,
+            "rejoins": a.rejoins,
+            "retries": a.retries,
+        })
+    estimate: Json | None = None
+    costs_msg: Json | None = None
+    if st.records:
+        rec = st.records[-1]
+        estimate = {
+            "k": len(st.records) - 1,
+            "t_s": _f(rec.t_s, 6),
+            "north_m": _f(rec.x[0], 3),
+            "east_m": _f(rec.x[1], 3),
+            "vn_mps": _f(rec.x[2], 4),
+            "ve_mps": _f(rec.x[3], 4),
+            "P": [_fl(row) for row in rec.P],
+            "trace_P": _f(float(np.trace(rec.P))),
+            "ellipse95": ellipse95(rec.P),
+            "truth": (
+                {"north_m": _f(rec.truth[0], 3), "east_m": _f(rec.truth[1], 3),
+                 "vn_mps": _f(rec.truth[2], 4), "ve_mps": _f(rec.truth[3], 4)}
+                if np.all(np.isfinite(rec.truth)) else None
+            ),  # fmt: skip
+        }
+        if with_costs:
+            cfg = st.config
+            costs_msg = {"k": len(st.records) - 1,
+                         **cost_curves(rec, st.scenario, cfg.cost, cfg.planner)}  # fmt: skip
+    v = st.team.vehicle_s
+    return {
+        "schema": SCHEMA,
+        "type": "state",
+        "vehicle_s": _f(v, 3),
+        "steps_planned": c.steps,
+        "records": len(st.records),
+        "clock": st.clock.name if st.clock is not None else None,
+        "planner_ms": _f(st.last_planner_ms, 3),
+        "estimate": estimate,
+        "aircraft": aircraft,
+        "cost_curves": costs_msg,
+        "links": [_link_entry(lk) for lk in links],
+        "counters": {
+            "received": c.received,
+            "radar": c.radar,
+            "stale": c.stale,
+            "duplicates": c.duplicates,
+            "bad_radar": c.bad_radar,
+            "not_ready": c.not_ready,
+            "commands": c.commands,
+            "retries": c.retries,
+            "unplanned_steps": c.unplanned_steps,
+            "gate_lost_epochs": c.gate_lost_epochs,
+        },
+        "rejected": st.rejected(),
+        "warnings": list(st.health.warnings[-5:]),
+    }
+
+
+def end_message(reason: str) -> Json:
+    """The last message: the run is over (the page keeps what it drew)."""
+    return {"schema": SCHEMA, "type": "end", "reason": reason}
+
+
+# ---------------------------------------------------------------------------- the feed
+class WebFeed:
+    """Turns the station's state into messages at most ``rate_hz`` times a host second.
+
+    Parameters
+    ----------
+    server : WebServer or None
+        Where messages go; None keeps them in :attr:`sent` (tests).
+    links : sequence of Link
+    rate_hz : float
+        Snapshots per host second, whatever the run's speed-up and team size.
+    """
+
+    def __init__(
+        self, server: WebServer | None, links: Sequence[Link], rate_hz: float = DEFAULT_RATE_HZ
+    ) -> None:
+        self.server = server
+        self.links = list(links)
+        self.period_s = 1.0 / rate_hz
+        self.sent: list[tuple[Json, list[Json]]] = []
+        self._last_s = -math.inf
+        self._n = 0
+        self._last_seen: dict[int, tuple[int, StepRecord, int]] = {}
+        self._packets: dict[int, int] = {}
+        self._packets_s = -math.inf
+
+    def update(self, station: GroundStation, host_s: float) -> None:
+        """Called by the runner after every pass; publishes when one is due (cheap otherwise)."""
+        if host_s - self._last_s >= self.period_s:
+            self.publish(station, host_s)
+
+    def publish(self, station: GroundStation, host_s: float) -> None:
+        """Build and hand over a snapshot with the steps not sent yet."""
+        self._last_s = host_s
+        recs = station.records
+        steps = []
+        for k in range(self._n, len(recs)):
+            rec = recs[k]
+            steps.append(step_entry(k, rec))
+            for j, sysid in enumerate(rec.receiver_ids):
+                self._last_seen[int(sysid)] = (k, rec, j)
+        self._n = len(recs)
+        rates = self._rates(station, host_s)
+        snap = state_message(station, self.links, rates, self._last_seen)
+        if self.server is not None:
+            self.server.publish(snap, steps)
+        else:
+            self.sent.append((snap, steps))
+
+    def _rates(self, station: GroundStation, host_s: float) -> dict[int, float]:
+        now = {s: a.packets for s, a in station.team.aircraft.items()}
+        dt = host_s - self._packets_s
+        rates = {}
+        if math.isfinite(dt) and dt > 0:
+            rates = {s: (n - self._packets.get(s, 0)) / dt for s, n in now.items()}
+        self._packets, self._packets_s = now, host_s
+        return rates
+
+    def finish(self, station: GroundStation, host_s: float, reason: str) -> None:
+        """The final snapshot and the end message; then the server stops."""
+        self.publish(station, host_s)
+        if self.server is not None:
+            self.server.finish(reason)
+            self.server.close()
+
+
+def replay_pacer(
+    feed: WebFeed,
+    speed: float,
+    sleep: Callable[[float], None] = time.sleep,
+    monotonic: Callable[[], float] = time.monotonic,
+) -> Callable[[int, GroundStation], None]:
+    """A ``check(..., before_record=...)`` hook: the tlog's timing / ``speed``, fed to the page.
+
+    Called before each logged record with its tlog time [us]: waits until the
+    record is due (its time into the log over ``speed`` after the first), then
+    lets the feed publish what the station has so far.
+    """
+    t0_us: list[int] = []
+    start = [0.0]
+
+    def before(t_us: int, station: GroundStation) -> None:
+        if not t0_us:
+            t0_us.append(t_us)
+            start[0] = monotonic()
+        due = start[0] + (t_us - t0_us[0]) / 1e6 / speed
+        wait = due - monotonic()
+        if wait > 0:
+            # Sleep in slices so the page keeps its rate across a long gap in the log.
+            while wait > 0:
+                sleep(min(wait, feed.period_s))
+                feed.update(station, monotonic())
+                wait = due - monotonic()
+        feed.update(station, monotonic())
+
+    return before
+
+
+# ---------------------------------------------------------------------------- the server
+class WebError(OSError):
+    """The web server could not start (bad address, port in use)."""
+
+
+class WebServer:
+    """aiohttp on its own thread: ``GET /`` the page, ``GET /ws`` the message stream.
+
+    Parameters
+    ----------
+    host, port : str, int
+        Where to listen (port 0: any free port; :attr:`port` says which).
+    hello : dict
+        The :func:`hello_message` every client gets first.
+    """
+
+    def __init__(self, host: str, port: int, hello: Json) -> None:
+        self.host = host
+        self.port = port
+        self.hello = hello
+        self._loop = asyncio.new_event_loop()
+        self._thread: threading.Thread | None = None
+        self._started = threading.Event()
+        self._error: BaseException | None = None
+        self._steps: list[Json] = []
+        self._snapshot: Json | None = None
+        self._seq = 0  # snapshots published so far
+        self._ended: str | None = None
+        self._wakeups: dict[Any, asyncio.Event] = {}
+        self._runner: Any = None
+        self._stop: asyncio.Event | None = None
+
+    @property
+    def url(self) -> str:
+        """The page's address."""
+        h = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{h}:{self.port}/"
+
+    def start(self, timeout_s: float = 10.0) -> None:
+        """Bind and serve; raises :class:`WebError` with one line when it cannot."""
+        self._thread = threading.Thread(target=self._serve, name="muav-web", daemon=True)
+        self._thread.start()
+        if not self._started.wait(timeout_s):
+            raise WebError(f"{self.host}:{self.port}: the web server did not start")
+        if self._error is not None:
+            err = self._error
+            code = err.errno if isinstance(err, OSError) else None
+            if code == errno.EADDRINUSE:
+                why = "port already in use"
+            elif code == errno.EADDRNOTAVAIL:
+                why = "not an address of this host"
+            elif code == errno.EACCES:
+                why = "permission denied (ports below 1024 need privileges)"
+            else:
+                why = " ".join(str(err).split()) or type(err).__name__
+            raise WebError(f"{self.host}:{self.port}: cannot listen: {why}")
+
+    def _serve(self) -> None:
+        asyncio.set_event_loop(self._loop)
+        try:
+            self._loop.run_until_complete(self._setup())
+        except BaseException as exc:  # reported to start(), in the caller's thread
+            self._error = exc
+            self._started.set()
+            return
+        self._started.set()
+        try:
+            assert self._stop is not None
+            self._loop.run_until_complete(self._stop.wait())
+            self._loop.run_until_complete(self._runner.cleanup())
+        finally:
+            self._loop.close()
+
+    async def _setup(self) -> None:
+        from aiohttp import web
+
+        app = web.Application()
+        app.router.add_get("/", self._index)
+        app.router.add_get("/ws", self._ws)
+        app.router.add_static("/static/", STATIC_DIR)
+        self._stop = asyncio.Event()
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        await self._runner.setup()
+        site = web.TCPSite(self._runner, self.host, self.port)
+        try:
+            await site.start()
+        except BaseException:
+            await self._runner.cleanup()
+            raise
+        server = getattr(site, "_server", None)
+        if self.port == 0 and server is not None and server.sockets:
+            self.port = int(server.sockets[0].getsockname()[1])
+
+    async def _index(self, request: Any) -> Any:
+        from aiohttp import web
+
+        return web.FileResponse(STATIC_DIR / "index.html",
+                                headers={"Cache-Control": "no-store"})  # fmt: skip
+
+    async def _ws(self, request: Any) -> Any:
+        from aiohttp import WSMsgType, web
+
+        ws = web.WebSocketResponse(heartbeat=None)
+        await ws.prepare(request)
+        wake = asyncio.Event()
+        self._wakeups[ws] = wake
+
+        async def drain() -> None:  # reads the client's close frame (and ignores the rest)
+            async for msg in ws:
+                if msg.type == WSMsgType.ERROR:
+                    break
+            wake.set()
+
+        reader = asyncio.ensure_future(drain())
+        sent = 0
+        seq = 0
+        try:
+            await ws.send_str(json.dumps(self.hello, allow_nan=False))
+            if self._snapshot is not None or self._ended is not None:
+                wake.set()
+            while not ws.closed:
+                await wake.wait()
+                wake.clear()
+                if ws.closed:
+                    break
+                if self._snapshot is not None and self._seq != seq:
+                    seq = self._seq
+                    msg = dict(self._snapshot)
+                    msg["first_k"] = sent
+                    msg["steps"] = self._steps[sent:]
+                    msg["sent_unix_ms"] = time.time() * 1e3
+                    sent = len(self._steps)
+                    await ws.send_str(json.dumps(msg, allow_nan=False, separators=(",", ":")))
+                if self._ended is not None:
+                    await ws.send_str(json.dumps(end_message(self._ended)))
+                    await ws.close()
+                    break
+        except (ConnectionError, RuntimeError):
+            pass  # the client went away mid-send
+        finally:
+            self._wakeups.pop(ws, None)
+            reader.cancel()
+        return ws
+
+    def _on_publish(self, snapshot: Json, steps: list[Json]) -> None:
+        self._steps.extend(steps)
+        self._snapshot = snapshot
+        self._seq += 1
+        for ev in self._wakeups.values():
+            ev.set()
+
+    def _on_finish(self, reason: str) -> None:
+        self._ended = reason
+        for ev in self._wakeups.values():
+            ev.set()
+
+    def publish(self, snapshot: Json, steps: list[Json]) -> None:
+        """Hand a snapshot and new steps to the server thread (thread-safe, no waiting)."""
+        if not self._loop.is_closed():
+            self._loop.call_soon_threadsafe(self._on_publish, snapshot, steps)
+
+    def finish(self, reason: str) -> None:
+        """Tell every client the run is over."""
+        if not self._loop.is_closed():
+            self._loop.call_soon_threadsafe(self._on_finish, reason)
+
+    @property
+    def clients(self) -> int:
+        """Pages connected now."""
+        return len(self._wakeups)
+
+    def close(self, linger_s: float = 1.0) -> None:
+        """Stop serving, after up to ``linger_s`` for the clients to get the end message."""
+        if self._thread is None or self._stop is None:
+            return
+        deadline = time.monotonic() + linger_s
+        while self._wakeups and time.monotonic() < deadline:
+            time.sleep(0.02)
+        stop = self._stop
+        if not self._loop.is_closed():
+            self._loop.call_soon_threadsafe(stop.set)
+        self._thread.join(5.0)
+
+
+def open_web(
+    address: tuple[str, int], hello: Json, cmd: str, announce: bool = True
+) -> WebServer:
+    """Start the page's server up front; a failure is ``--web``'s error (exit 2)."""
+    import sys
+
+    from muav_core.cliargs import ArgError
+
+    host, port = address
+    try:
+        import aiohttp  # noqa: F401
+    except ImportError:
+        raise ArgError("argument --web: needs the aiohttp package (pip install aiohttp)") from None
+    server = WebServer(host, port, hello)
+    try:
+        server.start()
+    except WebError as exc:
+        raise ArgError(f"argument --web: {exc}") from None
+    if announce:
+        print(f"muav {cmd}: live page at {server.url}", file=sys.stderr, flush=True)
+    return server

@@ -1,0 +1,425 @@
+// muav live page: draws the muav.web/1 message stream (docs/web.md). No build step, no
+// network beyond this page's own server. The local NED frame: north up, east right, metres.
+"use strict";
+
+(function () {
+  const SCHEMA = "muav.web/1";
+  const COLORS = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf",
+                  "#bcbd22", "#7f7f7f", "#393b79", "#ad494a", "#637939", "#7b4173"];
+  const color = (sysid) => COLORS[(sysid - 1) % COLORS.length];
+  const $ = (id) => document.getElementById(id);
+
+  // What the page holds and what it drew: read by tests and other tools.
+  const W = {
+    schema: SCHEMA, hello: null, state: null, messages: 0, ended: null, connected: false,
+    steps: [],            // {k, t_s, criterion, trace_P, est, truth}
+    trails: new Map(),    // sysid -> {n: [], e: []}
+    drawn: { aircraft: 0, ellipse: null, criterion: [], k: -1, steps: 0, cost_sysid: null },
+    stats: { latency_ms: [], draw_ms: [], frame_interval_ms: [], bytes: 0 },
+  };
+  window.muavWeb = W;
+
+  const view = { e: 0, n: 0, s: 0.05, auto: true };  // centre [m], scale [px/m]; auto: fit the run until the user pans or zooms
+  let dirty = true;
+  let pendingSent = null;  // sent_unix_ms of the latest message not drawn yet
+  let lastFrame = null;
+
+  // ------------------------------------------------------------------ stream
+  function push(arr, v, max) { arr.push(v); if (arr.length > max) arr.shift(); }
+
+  function onMessage(ev) {
+    W.stats.bytes += ev.data.length;
+    const m = JSON.parse(ev.data);
+    if (m.schema !== SCHEMA) { setStatus("lost", "unknown schema " + m.schema); return; }
+    W.messages += 1;
+    if (m.type === "hello") { onHello(m); }
+    else if (m.type === "state") { onState(m); }
+    else if (m.type === "end") { W.ended = m.reason; setStatus("ended", "run ended: " + m.reason); }
+    dirty = true;
+  }
+
+  function onHello(h) {
+    W.hello = h;
+    $("run").textContent = `muav ${h.command}: ${h.scenario}, ${h.n_vehicles} aircraft, ` +
+      `planner ${h.planner}, cost ${h.cost}` + (h.speed ? `, replay x${h.speed}` : "");
+    $("crit-note").textContent = `${h.criterion_symbol.replace(/\$|[{}]/g, "")} ` +
+      `[${h.criterion_unit}], ${h.criterion_better} is better`;
+  }
+
+  function onState(m) {
+    if (m.first_k === 0 && W.steps.length) { W.steps = []; W.trails = new Map(); }
+    for (const s of m.steps) {
+      W.steps.push({ k: s.k, t_s: s.t_s, criterion: s.criterion, trace_P: s.trace_P,
+                     est: s.est, truth: s.truth });
+      const u = s.uav;
+      for (let i = 0; i < u.sysid.length; i++) {
+        let t = W.trails.get(u.sysid[i]);
+        if (!t) { t = { n: [], e: [] }; W.trails.set(u.sysid[i], t); }
+        t.n.push(u.north_m[i]); t.e.push(u.east_m[i]);
+      }
+    }
+    W.state = m;
+    pendingSent = m.sent_unix_ms;
+    if (!W.ended) setStatus("live", "live");
+    updateSelect(m);
+    updateTables(m);
+  }
+
+  function setStatus(cls, text) {
+    const el = $("status");
+    el.className = "pill " + cls;
+    el.textContent = text;
+  }
+
+  function connect() {
+    const ws = new WebSocket(`ws://${location.host}/ws`);
+    ws.onopen = () => { W.connected = true; setStatus("live", "connected"); };
+    ws.onmessage = onMessage;
+    ws.onclose = () => {
+      W.connected = false;
+      if (W.ended) return;
+      setStatus("lost", "disconnected: retrying");
+      setTimeout(connect, 1000);
+    };
+  }
+
+  // ------------------------------------------------------------------ map
+  const map = $("map");
+  const toX = (e) => map.width / 2 + (e - view.e) * view.s;
+  const toY = (n) => map.height / 2 - (n - view.n) * view.s;
+
+  function fit() {
+    const pts = [[0, 0]];
+    for (const t of W.trails.values()) {
+      for (let i = 0; i < t.n.length; i += Math.max(1, t.n.length >> 6)) pts.push([t.n[i], t.e[i]]);
+      if (t.n.length) pts.push([t.n[t.n.length - 1], t.e[t.e.length - 1]]);
+    }
+    const est = W.state && W.state.estimate;
+    if (est && est.north_m !== null) pts.push([est.north_m, est.east_m]);
+    let n0 = Infinity, n1 = -Infinity, e0 = Infinity, e1 = -Infinity;
+    for (const [n, e] of pts) { n0 = Math.min(n0, n); n1 = Math.max(n1, n); e0 = Math.min(e0, e); e1 = Math.max(e1, e); }
+    const span = Math.max(n1 - n0, e1 - e0, 500) * 1.15;
+    view.n = (n0 + n1) / 2; view.e = (e0 + e1) / 2;
+    view.s = Math.min(map.width, map.height) / span;
+    dirty = true;
+  }
+
+  function niceLength(m) {
+    const p = Math.pow(10, Math.floor(Math.log10(m)));
+    for (const f of [5, 2, 1]) if (f * p <= m) return f * p;
+    return p;
+  }
+
+  function arrow(ctx, x, y, dx, dy, head) {
+    ctx.beginPath(); ctx.moveTo(x, y); ctx.lineTo(x + dx, y + dy); ctx.stroke();
+    const a = Math.atan2(dy, dx);
+    ctx.beginPath();
+    ctx.moveTo(x + dx, y + dy);
+    ctx.lineTo(x + dx - head * Math.cos(a - 0.4), y + dy - head * Math.sin(a - 0.4));
+    ctx.lineTo(x + dx - head * Math.cos(a + 0.4), y + dy - head * Math.sin(a + 0.4));
+    ctx.closePath(); ctx.fill();
+  }
+
+  function drawMap() {
+    const ctx = map.getContext("2d");
+    const Wd = map.width, H = map.height;
+    ctx.clearRect(0, 0, Wd, H);
+    const st = W.state;
+    const est = st && st.estimate;
+    if ($("follow").checked && est && est.north_m !== null) { view.n = est.north_m; view.e = est.east_m; }
+    // Grid: lines at the scale bar's spacing.
+    const bar = niceLength(120 / view.s);
+    ctx.strokeStyle = "#eee"; ctx.lineWidth = 1;
+    const e0 = view.e - Wd / 2 / view.s, e1 = view.e + Wd / 2 / view.s;
+    const n0 = view.n - H / 2 / view.s, n1 = view.n + H / 2 / view.s;
+    ctx.beginPath();
+    for (let e = Math.ceil(e0 / bar) * bar; e < e1; e += bar) { ctx.moveTo(toX(e), 0); ctx.lineTo(toX(e), H); }
+    for (let n = Math.ceil(n0 / bar) * bar; n < n1; n += bar) { ctx.moveTo(0, toY(n)); ctx.lineTo(Wd, toY(n)); }
+    ctx.stroke();
+    // Base.
+    ctx.fillStyle = "#000"; ctx.fillRect(toX(0) - 5, toY(0) - 5, 10, 10);
+    // Trails.
+    ctx.lineWidth = 1.2;
+    for (const [sysid, t] of W.trails) {
+      ctx.strokeStyle = color(sysid); ctx.globalAlpha = 0.6;
+      ctx.beginPath();
+      for (let i = 0; i < t.n.length; i++) {
+        const x = toX(t.e[i]), y = toY(t.n[i]);
+        if (i === 0) ctx.moveTo(x, y); else ctx.lineTo(x, y);
+      }
+      ctx.stroke();
+    }
+    ctx.globalAlpha = 1;
+    // Target: truth and estimate trails.
+    const trail = (key, col) => {
+      ctx.strokeStyle = col; ctx.lineWidth = 1.5; ctx.beginPath();
+      let first = true;
+      for (const s of W.steps) {
+        const v = s[key];
+        if (!v || v[0] === null) { first = true; continue; }
+        const x = toX(v[1]), y = toY(v[0]);
+        if (first) ctx.moveTo(x, y); else ctx.lineTo(x, y);
+        first = false;
+      }
+      ctx.stroke();
+    };
+    trail("truth", "#2e7d32");
+    trail("est", "rgba(211,47,47,0.55)");
+    let ellipse = null;
+    if (est && est.north_m !== null) {
+      const x = toX(est.east_m), y = toY(est.north_m);
+      const el = est.ellipse95;
+      if (el && el.semi_major_m !== null) {
+        // orientation_rad: major axis from north towards east; screen angle of that axis.
+        const rot = Math.atan2(-Math.cos(el.orientation_rad), Math.sin(el.orientation_rad));
+        ctx.strokeStyle = "#d32f2f"; ctx.fillStyle = "rgba(211,47,47,0.12)"; ctx.lineWidth = 1.5;
+        ctx.beginPath();
+        ctx.ellipse(x, y, Math.max(el.semi_major_m * view.s, 1), Math.max(el.semi_minor_m * view.s, 1), rot, 0, 2 * Math.PI);
+        ctx.fill(); ctx.stroke();
+        ellipse = { north_m: est.north_m, east_m: est.east_m, semi_major_m: el.semi_major_m,
+                    semi_minor_m: el.semi_minor_m, orientation_rad: el.orientation_rad, k: est.k };
+      }
+      ctx.fillStyle = "#d32f2f"; ctx.strokeStyle = "#d32f2f";
+      ctx.beginPath(); ctx.arc(x, y, 4, 0, 2 * Math.PI); ctx.fill();
+      arrow(ctx, x, y, est.ve_mps * 60 * view.s, -est.vn_mps * 60 * view.s, 7);
+      const tr = est.truth;
+      if (tr && tr.north_m !== null) {
+        const tx = toX(tr.east_m), ty = toY(tr.north_m);
+        ctx.strokeStyle = "#2e7d32"; ctx.lineWidth = 2;
+        ctx.beginPath(); ctx.moveTo(tx - 5, ty - 5); ctx.lineTo(tx + 5, ty + 5);
+        ctx.moveTo(tx + 5, ty - 5); ctx.lineTo(tx - 5, ty + 5); ctx.stroke();
+      }
+    }
+    W.drawn.ellipse = ellipse;
+    // Aircraft: body along its heading, dashed commanded heading, label.
+    let drawnAircraft = 0;
+    const many = st && st.aircraft.length > 16;
+    for (const a of (st ? st.aircraft : [])) {
+      if (a.north_m === null) continue;
+      const x = toX(a.east_m), y = toY(a.north_m);
+      const h = a.heading_rad, c = a.cmd_heading_rad;
+      ctx.strokeStyle = "#555"; ctx.lineWidth = 1; ctx.setLineDash([4, 3]);
+      if (c !== null) {
+        ctx.beginPath(); ctx.moveTo(x, y); ctx.lineTo(x + 30 * Math.sin(c), y - 30 * Math.cos(c)); ctx.stroke();
+      }
+      ctx.setLineDash([]);
+      ctx.save(); ctx.translate(x, y); ctx.rotate(h);
+      ctx.fillStyle = a.live ? color(a.sysid) : "#bbb";
+      ctx.beginPath(); ctx.moveTo(0, -9); ctx.lineTo(6, 7); ctx.lineTo(0, 3); ctx.lineTo(-6, 7); ctx.closePath();
+      ctx.fill();
+      ctx.restore();
+      ctx.fillStyle = "#222"; ctx.font = "11px system-ui";
+      let label = String(a.sysid);
+      if (!many) label += ` ${a.live ? a.mode : "silent"}` + (a.phase && a.phase !== "ready" ? ` (${a.phase})` : "");
+      ctx.fillText(label, x + 8, y - 6);
+      drawnAircraft += 1;
+    }
+    W.drawn.aircraft = drawnAircraft;
+    map.dataset.aircraftCount = String(drawnAircraft);
+    map.dataset.step = String(est ? est.k : -1);
+    // Scale bar and north arrow.
+    ctx.fillStyle = "#000"; ctx.strokeStyle = "#000"; ctx.lineWidth = 2;
+    const bx = 16, by = H - 18, bw = bar * view.s;
+    ctx.beginPath(); ctx.moveTo(bx, by); ctx.lineTo(bx + bw, by);
+    ctx.moveTo(bx, by - 5); ctx.lineTo(bx, by + 5); ctx.moveTo(bx + bw, by - 5); ctx.lineTo(bx + bw, by + 5); ctx.stroke();
+    ctx.font = "12px system-ui";
+    ctx.fillText(bar >= 1000 ? `${bar / 1000} km` : `${bar} m`, bx + 4, by - 7);
+    arrow(ctx, Wd - 24, 58, 0, -30, 8);
+    ctx.fillText("N", Wd - 28, 72);
+    if (st) {
+      ctx.fillText(`t = ${st.vehicle_s === null ? "-" : st.vehicle_s.toFixed(1)} s  step ${st.steps_planned}  clock ${st.clock || "-"}`, bx, by - 26);
+    }
+  }
+
+  // ------------------------------------------------------------------ plots
+  function axes(ctx, w, h, pad, x0, x1, y0, y1, xl, fmt) {
+    ctx.strokeStyle = "#999"; ctx.lineWidth = 1; ctx.fillStyle = "#444"; ctx.font = "10px system-ui";
+    ctx.strokeRect(pad.l, pad.t, w - pad.l - pad.r, h - pad.t - pad.b);
+    ctx.fillText(fmt(y1), 2, pad.t + 8); ctx.fillText(fmt(y0), 2, h - pad.b);
+    ctx.fillText(xl(x0), pad.l, h - 3);
+    const s = xl(x1); ctx.fillText(s, w - pad.r - ctx.measureText(s).width, h - 3);
+  }
+
+  function fmtNum(v) {
+    if (v === null || !isFinite(v)) return "-";
+    const a = Math.abs(v);
+    return a !== 0 && (a >= 1e5 || a < 1e-2) ? v.toExponential(3) : v.toPrecision(5);
+  }
+
+  function range(vals) {
+    let lo = Infinity, hi = -Infinity;
+    for (const v of vals) if (v !== null && isFinite(v)) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
+    if (!isFinite(lo)) return [0, 1];
+    if (hi - lo < 1e-12 * Math.max(1, Math.abs(hi))) { lo -= 0.5 * Math.abs(lo || 1) * 1e-3; hi += 0.5 * Math.abs(hi || 1) * 1e-3; }
+    return [lo, hi];
+  }
+
+  function sizeCanvas(c) {
+    const r = c.getBoundingClientRect();
+    const w = Math.max(50, Math.round(r.width)), h = Math.max(50, Math.round(r.height));
+    if (c.width !== w || c.height !== h) { c.width = w; c.height = h; return true; }
+    return false;
+  }
+
+  function drawCriterion() {
+    const c = $("crit"), ctx = c.getContext("2d");
+    ctx.clearRect(0, 0, c.width, c.height);
+    const pad = { l: 58, r: 6, t: 6, b: 16 };
+    const pts = W.steps.filter((s) => s.criterion !== null);
+    W.drawn.criterion = pts.map((s) => s.criterion);
+    if (!pts.length) return;
+    const t0 = pts[0].t_s, t1 = Math.max(pts[pts.length - 1].t_s, t0 + 1e-9);
+    const [y0, y1] = range(pts.map((s) => s.criterion));
+    axes(ctx, c.width, c.height, pad, t0, t1, y0, y1, (t) => `${t.toFixed(0)} s`, fmtNum);
+    const X = (t) => pad.l + (t - t0) / (t1 - t0) * (c.width - pad.l - pad.r);
+    const Y = (v) => c.height - pad.b - (v - y0) / (y1 - y0) * (c.height - pad.t - pad.b);
+    ctx.strokeStyle = "#1565c0"; ctx.lineWidth = 1.5; ctx.beginPath();
+    pts.forEach((s, i) => { if (i === 0) ctx.moveTo(X(s.t_s), Y(s.criterion)); else ctx.lineTo(X(s.t_s), Y(s.criterion)); });
+    ctx.stroke();
+  }
+
+  function drawCost() {
+    const c = $("cost"), ctx = c.getContext("2d");
+    ctx.clearRect(0, 0, c.width, c.height);
+    const cc = W.state && W.state.cost_curves;
+    const note = $("cost-note");
+    W.drawn.cost_sysid = null;
+    if (!cc || !cc.aircraft.length) { note.textContent = "no planned step yet"; return; }
+    const want = Number($("uav").value);
+    const a = cc.aircraft.find((x) => x.sysid === want) || cc.aircraft[0];
+    W.drawn.cost_sysid = a.sysid;
+    const grid = cc.heading_grid_rad;
+    const vals = a.value.slice();
+    if (a.samples) vals.push(...a.samples.value);
+    if (a.chosen_value !== null) vals.push(a.chosen_value);
+    const [y0, y1] = range(vals);
+    const pad = { l: 58, r: 6, t: 6, b: 16 };
+    const deg = (r) => `${(r * 180 / Math.PI).toFixed(0)}°`;
+    axes(ctx, c.width, c.height, pad, 0, 2 * Math.PI, y0, y1, deg, fmtNum);
+    const X = (r) => pad.l + (((r % (2 * Math.PI)) + 2 * Math.PI) % (2 * Math.PI)) / (2 * Math.PI) * (c.width - pad.l - pad.r);
+    const Y = (v) => c.height - pad.b - (v - y0) / (y1 - y0) * (c.height - pad.t - pad.b);
+    ctx.strokeStyle = "#333"; ctx.lineWidth = 1.5; ctx.beginPath();
+    let first = true;
+    for (let i = 0; i <= grid.length; i++) {
+      const j = i % grid.length, v = a.value[j];
+      if (v === null) { first = true; continue; }
+      const x = i === grid.length ? X(2 * Math.PI - 1e-9) : X(grid[j]);
+      if (first) ctx.moveTo(x, Y(v)); else ctx.lineTo(x, Y(v));
+      first = false;
+    }
+    ctx.stroke();
+    if (a.fit) {
+      ctx.strokeStyle = "#ef6c00"; ctx.setLineDash([4, 3]); ctx.beginPath();
+      for (let i = 0; i <= 120; i++) {
+        const r = i / 120 * 2 * Math.PI, v = a.fit.alpha * Math.cos(r + a.fit.theta_rad) + a.fit.beta;
+        const x = pad.l + i / 120 * (c.width - pad.l - pad.r);
+        if (i === 0) ctx.moveTo(x, Y(v)); else ctx.lineTo(x, Y(v));
+      }
+      ctx.stroke(); ctx.setLineDash([]);
+    }
+    if (a.samples) {
+      ctx.fillStyle = "#ef6c00";
+      a.samples.heading_rad.forEach((r, i) => {
+        const v = a.samples.value[i];
+        if (v !== null) { ctx.beginPath(); ctx.arc(X(r), Y(v), 3.5, 0, 2 * Math.PI); ctx.fill(); }
+      });
+    }
+    ctx.strokeStyle = "#999"; ctx.setLineDash([2, 2]);
+    ctx.beginPath(); ctx.moveTo(X(a.held_rad), pad.t); ctx.lineTo(X(a.held_rad), c.height - pad.b); ctx.stroke();
+    ctx.setLineDash([]);
+    if (a.chosen_rad !== null && a.chosen_value !== null) {
+      ctx.strokeStyle = "#c62828"; ctx.lineWidth = 1.5;
+      ctx.beginPath(); ctx.moveTo(X(a.chosen_rad), pad.t); ctx.lineTo(X(a.chosen_rad), c.height - pad.b); ctx.stroke();
+      ctx.fillStyle = "#c62828"; ctx.beginPath(); ctx.arc(X(a.chosen_rad), Y(a.chosen_value), 4.5, 0, 2 * Math.PI); ctx.fill();
+    }
+    note.textContent = `aircraft ${a.sysid} at step ${cc.k} (t = ${cc.t_s} s): curve (black), ` +
+      (a.samples ? "ML samples and fit (orange), " : "") +
+      `held heading (grey), commanded ${deg(a.chosen_rad)} (red)`;
+  }
+
+  // ------------------------------------------------------------------ tables
+  function updateSelect(m) {
+    const sel = $("uav");
+    const ids = (m.cost_curves ? m.cost_curves.aircraft : []).map((a) => a.sysid);
+    if (sel.options.length === ids.length && ids.every((s, i) => Number(sel.options[i].value) === s)) return;
+    const keep = sel.value;
+    sel.innerHTML = ids.map((s) => `<option value="${s}">aircraft ${s}</option>`).join("");
+    if (ids.map(String).includes(keep)) sel.value = keep;
+  }
+
+  function updateTables(m) {
+    const e = m.estimate;
+    $("est").textContent = e ? (
+      `step ${e.k}  t = ${e.t_s} s  trace P = ${fmtNum(e.trace_P)}\n` +
+      `N ${fmtNum(e.north_m)} m  E ${fmtNum(e.east_m)} m  vN ${fmtNum(e.vn_mps)} m/s  vE ${fmtNum(e.ve_mps)} m/s\n` +
+      `95% ellipse ${fmtNum(e.ellipse95.semi_major_m)} x ${fmtNum(e.ellipse95.semi_minor_m)} m at ` +
+      `${e.ellipse95.orientation_rad === null ? "-" : (e.ellipse95.orientation_rad * 180 / Math.PI).toFixed(1)}°` +
+      (e.truth ? `\nerror ${Math.hypot(e.north_m - e.truth.north_m, e.east_m - e.truth.east_m).toFixed(1)} m` : "")
+    ) : "no estimate yet";
+    const c = m.counters;
+    let s = m.links.map((l, i) => {
+      const rej = Object.entries(l.rejected).filter(([, v]) => v > 0).map(([k, v]) => `${k} ${v}`).join(", ");
+      return `link ${i} ${l.url}  ${l.signing ? "signed" : "unsigned"}  rx ${l.rx_packets} tx ${l.tx_packets}` +
+        (rej ? `  rejected: ${rej}` : "");
+    }).join("\n");
+    s += `\nradar ${c.radar}  stale ${c.stale}  duplicates ${c.duplicates}  bad ${c.bad_radar}  ` +
+      `not ready ${c.not_ready}  retries ${c.retries}  plan ${fmtNum(m.planner_ms)} ms`;
+    if (m.warnings.length) s += "\nwarning: " + m.warnings[m.warnings.length - 1];
+    $("links").textContent = s;
+    const rows = m.aircraft.map((a) =>
+      `<tr class="${a.live ? "" : "silent"} ${a.degraded ? "degraded" : ""}"><td>${a.sysid}</td>` +
+      `<td>${a.live ? a.mode : "silent"}</td><td>${a.phase || "-"}</td><td>${a.link === null ? "-" : a.link}</td>` +
+      `<td>${a.rate_hz === null ? "-" : a.rate_hz}</td><td>${a.packets}</td><td>${a.radar}</td>` +
+      `<td>${a.drops}</td><td>${a.rejoins}</td><td>${a.retries}</td></tr>`).join("");
+    $("team").innerHTML = "<tr><th>id</th><th>mode</th><th>bring-up</th><th>link</th><th>pkt/s</th>" +
+      "<th>pkts</th><th>radar</th><th>drops</th><th>rejoins</th><th>retries</th></tr>" + rows;
+  }
+
+  // ------------------------------------------------------------------ interaction
+  let drag = null;
+  map.addEventListener("mousedown", (ev) => { drag = { x: ev.clientX, y: ev.clientY }; $("follow").checked = false; view.auto = false; });
+  window.addEventListener("mouseup", () => { drag = null; });
+  window.addEventListener("mousemove", (ev) => {
+    if (!drag) return;
+    view.e -= (ev.clientX - drag.x) / view.s; view.n += (ev.clientY - drag.y) / view.s;
+    drag = { x: ev.clientX, y: ev.clientY }; dirty = true;
+  });
+  map.addEventListener("wheel", (ev) => {
+    ev.preventDefault();
+    view.auto = false;
+    const r = map.getBoundingClientRect();
+    const mx = ev.clientX - r.left, my = ev.clientY - r.top;
+    const e = view.e + (mx - map.width / 2) / view.s, n = view.n - (my - map.height / 2) / view.s;
+    view.s *= Math.exp(-ev.deltaY * 0.0015);
+    view.e = e - (mx - map.width / 2) / view.s; view.n = n + (my - map.height / 2) / view.s;
+    dirty = true;
+  }, { passive: false });
+  $("fit").addEventListener("click", () => { view.auto = true; $("follow").checked = false; fit(); });
+  $("follow").addEventListener("change", () => { dirty = true; });
+  $("uav").addEventListener("change", () => { dirty = true; });
+  window.addEventListener("resize", () => { dirty = true; });
+
+  // ------------------------------------------------------------------ frame loop
+  function frame(now) {
+    if (lastFrame !== null && W.connected && !W.ended) push(W.stats.frame_interval_ms, now - lastFrame, 600);
+    lastFrame = now;
+    let resized = false;
+    for (const c of [map, $("crit"), $("cost")]) resized = sizeCanvas(c) || resized;
+    if (dirty || resized) {
+      const t0 = performance.now();
+      if (view.auto && !$("follow").checked && W.trails.size) fit();
+      drawMap(); drawCriterion(); drawCost();
+      W.drawn.k = W.state && W.state.estimate ? W.state.estimate.k : -1;
+      W.drawn.steps = W.steps.length;
+      push(W.stats.draw_ms, performance.now() - t0, 600);
+      if (pendingSent !== null) {
+        push(W.stats.latency_ms, performance.timeOrigin + performance.now() - pendingSent, 600);
+        pendingSent = null;
+      }
+      dirty = false;
+    }
+    requestAnimationFrame(frame);
+  }
+  requestAnimationFrame(frame);
+  connect();
+})();
