@@ -197,13 +197,14 @@ def run_station(
     """Run a ground station on open links until the scenario's steps are planned."""
     if getattr(args, "signing_key", None):
         from muav_core.mavlink.signing import SigningKeyError, load_key
+        from muav_core.mavlink.signing_state import open_state
 
         try:
-            key = load_key(args.signing_key)
+            key, state = load_key(args.signing_key), open_state(args.signing_key, "gcs")
         except SigningKeyError as exc:
-            raise SystemExit(f"muav {cmd}: --signing-key {exc}") from exc
+            raise ca.ArgError(f"--signing-key {exc}") from exc
         for i, lk in enumerate(links):
-            lk.setup_signing(key, link_id=i % 256)
+            lk.setup_signing(key, link_id=i % 256, state=state)
     seed = scenario.seed if args.seed is None else args.seed
     steps = scenario.steps if args.duration is None else int(round(args.duration / scenario.dt_s))
     config = StationConfig(planner=args.planner, cost=args.cost, seed=seed,

@@ -147,6 +147,7 @@ def link_options(args: argparse.Namespace) -> dict[str, Any]:
         only = tuple(int(x) for x in args.only.split(","))
     return {
         "signing_key": load_key(args.signing_key) if args.signing_key else None,
+        "signing_key_path": str(args.signing_key) if args.signing_key else None,
         "allow_unsigned_heartbeat": args.allow_unsigned_heartbeat,
         "faults_up": up,
         "faults_down": down,

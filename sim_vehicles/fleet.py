@@ -77,6 +77,7 @@ from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.faults import FaultSpec
 from muav_core.mavlink.links import Link, TlogWriter, open_link, wait_readable
+from muav_core.mavlink.signing_state import SigningState
 from muav_core.types import VehicleState
 from sim_vehicles.aircraft import Aircraft
 from sim_vehicles.clock import LockstepClock, RealtimeClock
@@ -119,6 +120,9 @@ class FleetOptions:
         MAVLink 2 signing: every aircraft signs what it sends and accepts only
         correctly signed, fresh frames (RADIO_STATUS unsigned; HEARTBEAT too with
         ``allow_unsigned_heartbeat``). See :mod:`muav_core.mavlink.signing`.
+    signing_key_path : str, optional
+        The key's file: each aircraft's timestamps then survive a restart in
+        ``KEYFILE.aircraft<N>.state`` (:mod:`muav_core.mavlink.signing_state`).
     faults_up, faults_down : FaultSpec, optional
         Injected link faults, ground station -> aircraft and back
         (:mod:`sim_vehicles.faultlink`), seeded from the run seed.
@@ -142,6 +146,7 @@ class FleetOptions:
     tlog_path: str | None = None
     record_states: bool = False
     signing_key: bytes | None = None
+    signing_key_path: str | None = None
     allow_unsigned_heartbeat: bool = False
     faults_up: FaultSpec | None = None
     faults_down: FaultSpec | None = None
@@ -173,6 +178,11 @@ class EpochRecord:
     sysid: int
     state: VehicleState
     segments: tuple[tuple[float, float], ...]
+
+
+def _signing_state(key_path: str | None, sysid: int) -> SigningState | None:
+    """Aircraft ``sysid``'s persisted signing state beside the key file, if one is named."""
+    return None if key_path is None else SigningState.open(key_path, f"aircraft{sysid}")
 
 
 def aircraft_url(gcs_url: str, sysid: int) -> str:
@@ -249,6 +259,7 @@ class Fleet:
                     link.setup_signing(
                         self.options.signing_key,
                         allow_unsigned_heartbeat=self.options.allow_unsigned_heartbeat,
+                        state=_signing_state(self.options.signing_key_path, sysid),
                     )
                 ac.link_stats = link.stats
                 if self._tlog is not None:

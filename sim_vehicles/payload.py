@@ -55,6 +55,7 @@ from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, open_link, wait_readable
 from muav_core.mavlink.signing import Signer, SigningKeyError, load_key
+from muav_core.mavlink.signing_state import SigningState, open_state
 from muav_core.sources import SCENARIO_HELP, load_scenario
 from muav_core.types import RadarMeasurement
 from sim_vehicles.process import stop_event
@@ -241,10 +242,13 @@ class RadarPayload:
 class Sender:
     """Packs each message as (aircraft sysid, payload component) and sends it on ``link``."""
 
-    def __init__(self, link: Link, signing_key: bytes | None = None) -> None:
+    def __init__(self, link: Link, signing_key: bytes | None = None,
+                 state: SigningState | None = None) -> None:
         self.link = link
         self._packers: dict[int, Any] = {}
         self._signer = Signer(signing_key) if signing_key is not None else None
+        if state is not None and self._signer is not None:  # restart: continue above
+            state.attach(f"sender {link.url}", signer=self._signer)
 
     def send(self, sysid: int, msg: Message) -> None:
         p = self._packers.get(sysid)
@@ -270,10 +274,12 @@ def run(
     duration_s: float = math.inf,
     stop: threading.Event | None = None,
     signing_key: bytes | None = None,
+    signing_state: SigningState | None = None,
 ) -> dict[str, Any]:
     """Serve until ``stop``, ``max_wall_s`` wall seconds or ``duration_s`` of any boot clock.
 
-    With ``signing_key`` every link signs and verifies (MAVLink 2 signing).
+    With ``signing_key`` every link signs and verifies (MAVLink 2 signing), with
+    ``signing_state`` across restarts too (:mod:`muav_core.mavlink.signing_state`).
     """
     stop = stop or threading.Event()
     payload = RadarPayload(scenario, seed, max_gap_s)
@@ -287,8 +293,8 @@ def run(
         links.append(out)
         if signing_key is not None:
             for lk in links:
-                lk.setup_signing(signing_key)
-        sender = Sender(out, signing_key)
+                lk.setup_signing(signing_key, state=signing_state)
+        sender = Sender(out, signing_key, signing_state)
         t0 = time.monotonic()
         next_hb = t0
         latest_boot_s = 0.0
@@ -377,14 +383,15 @@ def _main(args: argparse.Namespace) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     stop = stop_event()
     log.info("radar payload for %s -> %s, seed %d", ", ".join(args.vehicle), args.out_link, seed)
-    key = None
+    key, state = None, None
     if args.signing_key:
         try:
-            key = load_key(args.signing_key)
+            key, state = load_key(args.signing_key), open_state(args.signing_key, "radar")
         except SigningKeyError as exc:
             print(f"muav radar: --signing-key {exc}", file=sys.stderr)
             return 2
     report = run(scenario, args.vehicle, args.out_link, seed, args.position_hz, args.max_gap,
-                 args.max_wall, args.duration, stop, signing_key=key)  # fmt: skip
+                 args.max_wall, args.duration, stop, signing_key=key,
+                 signing_state=state)  # fmt: skip
     print(json.dumps({"aircraft": report}, sort_keys=True))
     return 0

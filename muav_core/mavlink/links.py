@@ -108,6 +108,7 @@ from muav_core.mavlink.signing import (
     Verdict,
     Verifier,
 )
+from muav_core.mavlink.signing_state import SigningState, link_name
 
 Message = Any
 log = logging.getLogger(__name__)
@@ -458,6 +459,7 @@ class Link(abc.ABC):
         self._clock_us: Callable[[], int] | None = None
         self.closed = False
         self._signer: Signer | None = None
+        self._signing_state: SigningState | None = None
         # Fault injection and other adapters: when set, raw datagrams go through these
         # instead of straight to the socket / the parser (see :meth:`deliver`).
         self.tx_interceptor: Callable[[bytes, int], None] | None = None
@@ -492,19 +494,25 @@ class Link(abc.ABC):
         link_id: int = 0,
         allow_unsigned_heartbeat: bool = False,
         clock_s: Callable[[], float] = time.time,
+        state: SigningState | None = None,
     ) -> None:
         """Sign every frame sent and accept only correctly signed, fresh frames.
 
         Unsigned frames are accepted only for RADIO_STATUS (as ArduPilot does) and,
         with ``allow_unsigned_heartbeat``, HEARTBEAT. Rejections are counted in
         :attr:`stats` (``unsigned``, ``bad_signature``, ``replay``); see
-        :mod:`muav_core.mavlink.signing`.
+        :mod:`muav_core.mavlink.signing`. With ``state`` the timestamps survive a
+        restart (:mod:`muav_core.mavlink.signing_state`; written again on :meth:`close`).
         """
         allowed = {MSG_ID_RADIO_STATUS}
         if allow_unsigned_heartbeat:
             allowed.add(MSG_ID_HEARTBEAT)
         self._parser.verifier = Verifier(key, frozenset(allowed), clock_s)
         self._signer = Signer(key, link_id, clock_s)
+        if state is not None:
+            name = link_name(self.source_system, self.source_component, self.url)
+            state.attach(name, self._parser.verifier, self._signer)
+        self._signing_state = state
         sig = self._packer.signing
         sig.secret_key = key
         sig.link_id = link_id
@@ -693,6 +701,8 @@ class Link(abc.ABC):
         """A descriptor that becomes readable when input may be waiting (for select)."""
 
     def close(self) -> None:
+        if not self.closed and self._signing_state is not None:
+            self._signing_state.close()  # the exit write of the signing timestamps
         self.closed = True
 
     def __enter__(self) -> Link:

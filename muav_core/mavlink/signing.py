@@ -18,6 +18,13 @@ timestamp it has seen). Unlike pymavlink, a stream's timestamp is only
 advanced by a frame whose signature is valid, so a forged frame cannot poison
 it.
 
+Across a restart the spec's window would let a frame captured in the minute
+before the restart through again (a restarted receiver knows no stream yet).
+:mod:`muav_core.mavlink.signing_state` keeps what is needed next to the key
+file and, on start, sets each :class:`Verifier`'s ``floor_ticks`` (a stream
+not yet heard must be newer than it) and restored ``streams``, and each
+:class:`Signer`'s first timestamp (:meth:`Signer.advance_to`).
+
 Unsigned frames are rejected except for the message ids a :class:`Verifier`
 is told to accept unsigned (ArduPilot accepts RADIO_STATUS unsigned; HEARTBEAT
 only where configured).
@@ -119,6 +126,17 @@ class Verifier:
         Message ids accepted without a signature (default: RADIO_STATUS only).
     clock_s : callable
         UNIX time [s], for the new-stream window (injectable for tests).
+    streams : dict
+        ``(link_id, sysid, compid)`` -> the stream's last accepted timestamp.
+    newest_ticks : int
+        The newest valid timestamp seen on any stream.
+    floor_ticks : int
+        A stream not in ``streams`` is accepted only above this timestamp (set
+        on start from the persisted state; 0: the spec's rule alone).
+    heard_s : dict
+        Stream -> ``clock_s()`` when its last frame was accepted (this run).
+    on_accept : callable, optional
+        Called after each accepted signed frame (the persisted state's rate-bounded save).
     """
 
     key: bytes
@@ -126,6 +144,9 @@ class Verifier:
     clock_s: Callable[[], float] = time.time
     streams: dict[tuple[int, int, int], int] = field(default_factory=dict)
     newest_ticks: int = 0
+    floor_ticks: int = 0
+    heard_s: dict[tuple[int, int, int], float] = field(default_factory=dict)
+    on_accept: Callable[[], None] | None = None
 
     def __post_init__(self) -> None:
         if len(self.key) != KEY_BYTES:
@@ -156,11 +177,16 @@ class Verifier:
             if ts <= last:
                 return Verdict.REPLAY
         else:
+            if ts <= self.floor_ticks:  # sent before this receiver's restart: seen
+                return Verdict.REPLAY
             local = max(self.newest_ticks, unix_to_ticks(self.clock_s()))
             if ts + NEW_STREAM_WINDOW_TICKS < local:
                 return Verdict.STALE_STREAM
         self.streams[stream] = ts
         self.newest_ticks = max(self.newest_ticks, ts)
+        if self.on_accept is not None:
+            self.heard_s[stream] = self.clock_s()
+            self.on_accept()
         return Verdict.OK
 
 
@@ -187,12 +213,16 @@ class Signer:
         This link's id in the signature (0..255).
     clock_s : callable
         UNIX time [s].
+    on_sign : callable, optional
+        Called after each timestamp issued (the persisted state's rate-bounded save).
     """
 
     key: bytes
     link_id: int = 0
     clock_s: Callable[[], float] = time.time
+    on_sign: Callable[[], None] | None = None
     _last: int = -1
+    _issued: int = -1
 
     def __post_init__(self) -> None:
         if len(self.key) != KEY_BYTES:
@@ -203,8 +233,19 @@ class Signer:
     def next_timestamp(self) -> int:
         """The timestamp for the next frame (strictly greater than the previous one)."""
         ts = max(self._last + 1, unix_to_ticks(self.clock_s()))
-        self._last = ts
+        self._last = self._issued = ts
+        if self.on_sign is not None:
+            self.on_sign()
         return ts
+
+    @property
+    def issued_ticks(self) -> int | None:
+        """The last timestamp put on a frame (None: none yet)."""
+        return self._issued if self._issued >= 0 else None
+
+    def advance_to(self, ticks: int) -> None:
+        """Make every later timestamp greater than ``ticks`` (a restart's start point)."""
+        self._last = max(self._last, ticks)
 
 
 __all__ = [
