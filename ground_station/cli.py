@@ -102,7 +102,11 @@ def register(sub: Any) -> None:
                    help="re-send the aircraft traffic to URL, e.g. udpout:127.0.0.1:14550 "
                    "(default: check the decisions instead); progress on stderr")
     r.add_argument("--speed", type=ca.positive_float, default=1.0,
-                   help=ca.default_help("time scale for --to"))
+                   help=ca.default_help("time scale for --to and --web"))
+    r.add_argument("--web", default=None, metavar="HOST:PORT", type=_web_address,
+                   help="watch the replay live: re-run the tlog through a fresh ground station "
+                   "at its own timing / --speed and serve the page at http://HOST:PORT/ "
+                   "(not with --to; default: off)")
     r.add_argument("--scenario", default=None, type=ca.scenario_spec,
                    help=f"override the sidecar's scenario: {SCENARIO_HELP} (default: the "
                    "sidecar's, else paper)")
@@ -141,6 +145,8 @@ def _common(
     p.add_argument("--mirror", default=None, metavar="URL", type=ca.link_url,
                    help=f"forward traffic and the target estimate (sysid {TARGET_SYSID}) to "
                    "URL (default: none)")
+    p.add_argument("--web", default=None, metavar="HOST:PORT", type=_web_address,
+                   help=WEB_HELP)
     p.add_argument("--no-truth", action="store_true",
                    help="never report error figures against the scenario's truth")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -183,6 +189,29 @@ def _open_or_explain(
     except OSError as exc:
         hint = " (is another ground station using that port?)" if exc.errno == 98 else ""
         raise ca.ArgError(f"{given}{url}: cannot open: {exc.strerror}{hint}") from exc
+
+
+WEB_HELP = ("serve the live page of the run at http://HOST:PORT/ (docs/web.md); HOST "
+            "defaults to 127.0.0.1, anything else must be given, e.g. 0.0.0.0:8080 "
+            "(default: off)")
+
+
+def _web_address(text: str) -> tuple[str, int]:
+    from ground_station.web import web_address  # only when --web is given
+
+    return web_address(text)
+
+
+def _start_web(args: argparse.Namespace, scenario: Scenario, cmd: str, planner: str, cost: str,
+               truth: bool, speed: float | None = None) -> Any:
+    """``--web``: start the page's server before anything else (its errors exit 2)."""
+    if getattr(args, "web", None) is None:
+        return None
+    from ground_station.web import DEFAULT_RATE_HZ, hello_message, open_web
+
+    hello = hello_message(scenario, planner, cost, cmd, truth, DEFAULT_RATE_HZ, speed)
+    args.web_server = open_web(args.web, hello, cmd)
+    return args.web_server
 
 
 def run_station(
@@ -228,12 +257,20 @@ def run_station(
                 "seed": seed, "truth": truth is not None, "gcs_sysid": config.gcs_sysid}
     write_sidecar(tlog_path, meta_run)
     with TlogWriter(tlog_path) as tlog:
-        runner = StationRunner(st, links, tlog=tlog, mirror=mirror,
+        web_server = getattr(args, "web_server", None)
+        feed = None
+        if web_server is not None:
+            from ground_station.web import WebFeed
+
+            feed = WebFeed(web_server, links)
+        runner = StationRunner(st, links, tlog=tlog, mirror=mirror, web=feed,
                                status=None if args.quiet else (stderr_if_tty() or sys.stderr))
         res = runner.run(lambda s: s.counters.steps >= steps, max_wall_s=max_wall_s,
                          idle_timeout_s=idle_timeout_s)
         records_tlog = tlog.records
         lat = np.asarray(runner.tick_latency_ms)
+    if feed is not None:
+        feed.finish(st, time.monotonic(), res.reason)  # the end message; stops serving
     if mirror is not None:
         mirror.link.close()
     if not st.records:
@@ -329,6 +366,7 @@ def run_gcs(args: argparse.Namespace) -> int:
     ca.make_dir(args.out, "--out")
     if args.tlog is not None:
         ca.make_parent(args.tlog, "--tlog")
+    _start_web(args, scenario, "gcs", args.planner, args.cost, not args.no_truth)
     urls = args.vehicle or [args.listen or DEFAULT_LISTEN]
     arg = "--vehicle" if args.vehicle else "--listen"
     links = []
@@ -393,6 +431,7 @@ def run_demo(args: argparse.Namespace) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     args.out = ca.make_dir(args.out or Path("out/demo"), "--out")
     clock = "lockstep" if args.clock in ("auto", "lockstep") else "realtime"
+    _start_web(args, scenario, "demo", args.planner, args.cost, not args.no_truth)
     link = _open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
     bound = link.local_address
     assert bound is not None  # a UDP link always has one
@@ -470,7 +509,7 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     """
     if args.clock == "lockstep":
         raise ca.ArgError("argument --clock: --sitl runs in realtime (SITL has no lockstep)")
-    mirror = bool(args.mirror)
+    mirror = bool(args.mirror) or args.web is not None  # a namespace would hide the page too
     want_ns = args.netns == "on" or (args.netns == "auto" and not mirror)
     if want_ns and os.environ.get(NETNS_ENV) != "1":
         if _unshare_works():
@@ -483,6 +522,7 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     ca.check_duration(args.duration, scenario.dt_s)
     spec = _spec(args.scenario)
     args.out = ca.make_dir(args.out or Path("out/sitl-demo"), "--out")
+    _start_web(args, scenario, "demo", args.planner, args.cost, not args.no_truth)
     args.vehicle = True  # one link per aircraft: announce ourselves before they are heard
     args.clock = "realtime"
     sitl_cmd = [sys.executable, "-m", "muav_core.cli", "sitl", "--json", "--scenario", spec,
@@ -551,6 +591,9 @@ def _resend_progress(speed: float, every_s: float = 5.0) -> Callable[[int, float
 
 def run_replay(args: argparse.Namespace) -> int:
     """``muav replay``: re-check a tlog's decisions (exit 1 on mismatch) or re-send it."""
+    if args.to and args.web is not None:
+        raise ca.ArgError("argument --web: not with --to (the ground station that receives the "
+                          "traffic serves the page: muav gcs --web)")
     if args.to:
         link = _open_or_explain(args.to, "replay", arg="--to")
         try:
@@ -571,9 +614,19 @@ def run_replay(args: argparse.Namespace) -> int:
     )
     truth = make_truth(scenario, seed, extra_steps=max(2, scenario.steps)) if side.get(
         "truth", True) else None
+    web = _start_web(args, scenario, "replay", config.planner, config.cost, truth is not None,
+                     speed=args.speed)
+    pace = None
+    if web is not None:
+        from ground_station.web import WebFeed, replay_pacer
+
+        feed = WebFeed(web, [])
+        pace = replay_pacer(feed, args.speed)
     t0 = time.perf_counter()
-    res = check(args.tlog, scenario, config, truth)
+    res = check(args.tlog, scenario, config, truth, before_record=pace)
     wall = time.perf_counter() - t0
+    if web is not None:
+        feed.finish(res.station, time.monotonic(), "replayed")
     if args.out is not None and res.station.records:
         meta = {"planner": config.planner, "cost": config.cost, "seed": seed, "wall_s": wall,
                 "replay_of": str(args.tlog), "replay_ok": res.ok,

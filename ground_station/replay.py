@@ -103,11 +103,14 @@ def check(
     scenario: Scenario,
     config: StationConfig,
     truth: Truth | None = None,
+    before_record: Callable[[int, GroundStation], None] | None = None,
 ) -> ReplayResult:
     """Re-run estimator and planner on the logged inbound traffic; compare set-points.
 
     The comparison is exact on the float32 degrees that travelled in param2.
     ``mismatch`` names the first differing step, or says how the counts differ.
+    ``before_record(t_us, station)`` is called before each logged record with its
+    tlog time [us] (``muav replay --web`` paces the replay and feeds its page there).
     """
     st = GroundStation(scenario, config, clock=ReplayClock(), truth=truth)
     res = ReplayResult(station=st)
@@ -128,7 +131,9 @@ def check(
                 res.recomputed.append(SetPoint(step_of_tick, int(o.msg.target_system),
                                                float(o.msg.param2)))
 
-    for _t_us, sent, msg in read_tlog(tlog):
+    for t_us, sent, msg in read_tlog(tlog):
+        if before_record is not None:
+            before_record(t_us, st)
         if sent:
             key = _marker(msg)
             if key is not None:

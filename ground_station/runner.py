@@ -20,12 +20,15 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from ground_station.fastlink import GLOBAL_POSITION_INT_ID, SKIPPED_IDS, SelectiveUdpLink
 from ground_station.loop import GroundStation, Outbound
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, TlogWriter, UdpLink, wait_readable
+
+if TYPE_CHECKING:
+    from ground_station.web import WebFeed
 
 SYS_STATUS_ID = 1
 
@@ -99,6 +102,8 @@ class StationRunner:
     tlog : TlogWriter or None
         Every packet in and out, stamped on the vehicle clock.
     mirror : Mirror or None
+    web : WebFeed or None
+        The live page's feed (``--web``), handed the station after every pass.
     status : TextIO or None
         Where the live one-line status goes (``\\r``-refreshed on a TTY).
     status_period_s : float
@@ -125,8 +130,10 @@ class StationRunner:
         status_period_s: float = 0.5,
         coalesce_s: float = 0.0003,
         full_gc_period_s: float = 10.0,
+        web: WebFeed | None = None,
     ) -> None:
         self.station = station
+        self.web = web
         self.links = links
         self.tlog = tlog
         self.mirror = mirror
@@ -251,6 +258,8 @@ class StationRunner:
             self._published = len(st.records)
             est = st.records[-1]
             self.mirror.publish(est.t_s, est.x)
+        if self.web is not None:
+            self.web.update(st, host_s)  # the live page: coalesced to its own rate
         if self.tlog is not None:
             self.tlog.poll()
         for line in st.health.new_warnings():
