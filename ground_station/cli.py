@@ -12,21 +12,22 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from ground_station.clock import Clock, LockstepClock, RealtimeClock
 from ground_station.fastlink import open_gcs_link
-from ground_station.loop import GroundStation, StationConfig
-from ground_station.replay import check, read_sidecar, resend, write_sidecar
-from ground_station.runner import TARGET_SYSID, Mirror, StationRunner, stderr_if_tty
 from muav_core import cliargs as ca
 from muav_core.config import COSTS, PLANNERS, Scenario
 from muav_core.mavlink.links import Link, LinkError, TlogWriter, open_link
-from muav_core.report import write_run
 from muav_core.sources import SCENARIO_HELP, is_named_scenario, load_scenario
-from muav_core.world import make_truth
+
+# The ground station (its estimator: filterpy, scipy) is imported when a command runs, not
+# here: a bad argument is reported in a fraction of a second, --help too.
+if TYPE_CHECKING:
+    from ground_station.loop import GroundStation
+
+TARGET_SYSID_HELP = 251
+"""``ground_station.runner.TARGET_SYSID``, for ``--mirror``'s help (tests/unit/test_cli.py)."""
 
 
 def register(sub: Any) -> None:
@@ -143,7 +144,7 @@ def _common(
         p.add_argument("--out", type=ca.output_dir, default=None, metavar="DIR",
                        help=f"output directory, created if missing (default: {out_default})")
     p.add_argument("--mirror", default=None, metavar="URL", type=ca.link_url,
-                   help=f"forward traffic and the target estimate (sysid {TARGET_SYSID}) to "
+                   help=f"forward traffic and the target estimate (sysid {TARGET_SYSID_HELP}) to "
                    "URL (default: none)")
     p.add_argument("--web", default=None, metavar="HOST:PORT", type=_web_address,
                    help=WEB_HELP)
@@ -224,6 +225,14 @@ def run_station(
     idle_timeout_s: float = 10.0,
 ) -> tuple[int, dict[str, Any]]:
     """Run a ground station on open links until the scenario's steps are planned."""
+    import numpy as np
+
+    from ground_station.loop import GroundStation, StationConfig
+    from ground_station.replay import check, write_sidecar
+    from ground_station.runner import TARGET_SYSID, Mirror, StationRunner, stderr_if_tty
+    from muav_core.report import write_run
+    from muav_core.world import make_truth
+
     if getattr(args, "signing_key", None):
         from muav_core.mavlink.signing import SigningKeyError, load_key
         from muav_core.mavlink.signing_state import open_state
@@ -591,6 +600,11 @@ def _resend_progress(speed: float, every_s: float = 5.0) -> Callable[[int, float
 
 def run_replay(args: argparse.Namespace) -> int:
     """``muav replay``: re-check a tlog's decisions (exit 1 on mismatch) or re-send it."""
+    from ground_station.loop import StationConfig
+    from ground_station.replay import check, read_sidecar, resend
+    from muav_core.report import write_run
+    from muav_core.world import make_truth
+
     if args.to and args.web is not None:
         raise ca.ArgError("argument --web: not with --to (the ground station that receives the "
                           "traffic serves the page: muav gcs --web)")

@@ -65,12 +65,12 @@ def register(sub: Any) -> None:
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    from muav_core import planners, simulate
-    from muav_core.report import write_run
-
     scenario = load_scenario(args.scenario)
     check_duration(args.duration, scenario.dt_s)
     make_dir(args.out, "--out")
+    from muav_core import planners, simulate  # after the checks: they take a second
+    from muav_core.report import write_run
+
     seed = scenario.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
     try:

@@ -104,6 +104,10 @@ def register(sub: Any) -> None:
 
 
 def _run_paper(args: argparse.Namespace) -> int:
+    from muav_core.cliargs import check_duration
+    from muav_core.config import paper_scenario
+
+    check_duration(args.duration, paper_scenario().dt_s)  # before the engine's imports
     from muav_core.experiments import paper
 
     return paper.run_paper_cli(args)
