@@ -55,7 +55,9 @@ margin_s`` (1 s + 1 s) and ``now`` the start time:
 - this process signs from above ``max(tx, saved_unix_s) + slack``, so its
   first frames are never taken for a replay, even if our clock went back.
 
-Cost: a sender whose clock is ``D`` seconds behind ours is refused for ``D``
+Not covered: a stream first heard after the last write (so not in the file)
+whose sender's clock runs more than ``margin_s`` ahead of ours; keep clocks in
+step (NTP, GPS). Cost: a sender whose clock is ``D`` seconds behind ours is refused for ``D``
 seconds after our start, and frames in flight at a restart are dropped
 (counted as ``replay``); the spec already refuses senders more than a minute
 behind. A missing file (first start) starts from ``now``; an unusable one
