@@ -25,6 +25,7 @@ from muav_core.sources import SCENARIO_HELP, is_named_scenario, load_scenario
 # here: a bad argument is reported in a fraction of a second, --help too.
 if TYPE_CHECKING:
     from ground_station.loop import GroundStation
+    from ground_station.runner import RunResult
 
 TARGET_SYSID_HELP = 251
 """``ground_station.runner.TARGET_SYSID``, for ``--mirror``'s help (tests/unit/test_cli.py)."""
@@ -223,8 +224,14 @@ def run_station(
     cmd: str,
     max_wall_s: float = math.inf,
     idle_timeout_s: float = 10.0,
-) -> tuple[int, dict[str, Any]]:
-    """Run a ground station on open links until the scenario's steps are planned."""
+    peer_gone: Callable[[], str | None] | None = None,
+) -> tuple[int, dict[str, Any], str | None]:
+    """Run a ground station on open links until the scenario's steps are planned.
+
+    Returns the exit status (0: done, 1: failed), the summary ({} when no step
+    was planned) and why it failed, for the caller to print last, once its own
+    children are stopped.
+    """
     import numpy as np
 
     from ground_station.loop import GroundStation, StationConfig
@@ -249,6 +256,7 @@ def run_station(
                            announce=bool(getattr(args, "vehicle", None)))
     truth = None if args.no_truth else make_truth(scenario, seed, extra_steps=max(2, steps))
     st = GroundStation(scenario, config, clock=_clock(args.clock), truth=truth)
+    st.health.links.signing = bool(getattr(args, "signing_key", None))
     resume = getattr(args, "resume", None)
     if resume is not None:
         if not Path(resume).exists():
@@ -275,7 +283,7 @@ def run_station(
         runner = StationRunner(st, links, tlog=tlog, mirror=mirror, web=feed,
                                status=None if args.quiet else (stderr_if_tty() or sys.stderr))
         res = runner.run(lambda s: s.counters.steps >= steps, max_wall_s=max_wall_s,
-                         idle_timeout_s=idle_timeout_s)
+                         idle_timeout_s=idle_timeout_s, peer_gone=peer_gone)
         records_tlog = tlog.records
         lat = np.asarray(runner.tick_latency_ms)
     if feed is not None:
@@ -283,9 +291,14 @@ def run_station(
     if mirror is not None:
         mirror.link.close()
     if not st.records:
-        print(f"muav {cmd}: no planning step completed ({res.reason}); heard "
-              f"{len(st.team.aircraft)} aircraft", file=sys.stderr)
-        return 1, {}
+        why = st.health.links.failure()
+        reason = f"no planning step completed ({res.reason}): " + (
+            why or f"heard {len(st.team.aircraft)} aircraft")
+        brief = {"steps": 0, "ended": res.reason, "failure": reason, "wall_s": res.wall_s,
+                 "tlog": str(tlog_path), "links": {lk.url: lk.stats.as_dict() for lk in links},
+                 "link_health": st.health.links.summary(), "clock_health": st.health.summary()}
+        (out_dir / "summary.json").write_text(json.dumps(brief, indent=2) + "\n")
+        return 1, {}, reason
     meta: dict[str, Any] = {
         "planner": args.planner,
         "cost": args.cost,
@@ -319,21 +332,23 @@ def run_station(
         "gate_lost_epochs": st.counters.gate_lost_epochs,
         "stale_fraction": round(stale_fraction(st), 4),
         "clock_health": st.health.summary(),
+        "link_health": st.health.links.summary(),
+        "epochs_missing": missing_epochs(st, res),
     }
     summary = write_run(out_dir, scenario, meta, st.records, figures=not args.no_figures)
-    failure = run_failure(st, summary, steps)
+    failure = run_failure(st, summary, steps, res)
     summary["failure"] = failure
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if failure is not None:
-        print(f"muav {cmd}: run failed: {failure}", file=sys.stderr)
-    return (0 if failure is None else 1), summary
+    return (0 if failure is None else 1), summary, (
+        None if failure is None else f"run failed: {failure}")
 
-
-TRACK_LOST_NEES = 50.0
-"""Mean NEES above this (4 for a consistent filter) with a known truth: the track was lost."""
 
 TRACK_LOST_GATED_FRACTION = 0.1
 """Without a truth: the gate rejected every measurement in more than this share of epochs."""
+
+MISSING_EPOCHS_FRACTION = 0.1
+"""Fail when more than this share of the epochs between the first and the last planned
+were never planned (no aircraft's radar for them arrived: link loss)."""
 
 
 def stale_fraction(st: GroundStation) -> float:
@@ -343,15 +358,42 @@ def stale_fraction(st: GroundStation) -> float:
     return c.stale / usable if usable > 0 else 0.0
 
 
-def run_failure(st: GroundStation, summary: dict[str, Any], steps: int) -> str | None:
+def missing_epochs(st: GroundStation, res: RunResult) -> int:
+    """Epochs between the run's first and last planned that were never planned."""
+    if res.first_k < 0:
+        return 0
+    return max(0, res.last_k - res.first_k + 1 - st.counters.steps)
+
+
+def flight_over(st: GroundStation, res: RunResult, steps: int) -> bool:
+    """The peer stopped once the aircraft's clock had reached the last step asked for.
+
+    A fleet started with the same duration (or a resumed station's fleet, which
+    flew on while it was down) ends there: every step it flew was planned.
+    """
+    return res.peer_stopped and st.team.vehicle_s >= (steps - 1) * st.scenario.dt_s - 1e-6
+
+
+def run_failure(
+    st: GroundStation, summary: dict[str, Any], steps: int, res: RunResult
+) -> str | None:
     """Why a run that planned did not do what was asked, or None when it did."""
+    from muav_core.commands import track_lost
+    from muav_core.mavlink.linkwatch import describe
+
     c = st.counters
-    if c.steps < steps:
-        return f"{c.steps} of {steps} steps planned ({summary.get('ended')})"
-    nees = summary.get("nees_mean")
-    if nees is not None and not nees <= TRACK_LOST_NEES:
-        return (f"track lost: mean NEES {nees:.3g} > {TRACK_LOST_NEES:g} (position RMSE "
-                f"{summary.get('pos_rmse_m', float('nan')):.1f} m)")  # fmt: skip
+    if c.steps < steps and not flight_over(st, res, steps):
+        rejected = st.health.links.totals()
+        why = f"; {describe(rejected)}" if any(rejected.values()) else ""
+        return f"{c.steps} of {steps} steps planned ({summary.get('ended')}){why}"
+    missing = missing_epochs(st, res)
+    span = res.last_k - res.first_k + 1
+    if missing > MISSING_EPOCHS_FRACTION * span:
+        return (f"{missing} of the {span} epochs from step {res.first_k} to {res.last_k} "
+                "were never planned: no radar for them arrived (link loss?)")  # fmt: skip
+    lost = track_lost(summary)
+    if lost is not None:
+        return lost
     if c.gate_lost_epochs > TRACK_LOST_GATED_FRACTION * max(c.steps, 1):
         return (f"track lost: the gate rejected every measurement in {c.gate_lost_epochs} of "
                 f"{c.steps} epochs")  # fmt: skip
@@ -387,15 +429,24 @@ def run_gcs(args: argparse.Namespace) -> int:
             lk.close()
         raise
     try:
-        code, summary = run_station(scenario, args.scenario, args, links, "gcs",
-                                    max_wall_s=args.max_wall, idle_timeout_s=args.idle_timeout)
+        code, summary, why = run_station(scenario, args.scenario, args, links, "gcs",
+                                         max_wall_s=args.max_wall,
+                                         idle_timeout_s=args.idle_timeout)  # fmt: skip
     finally:
         for lk in links:
             lk.close()
     if summary:
         print(json.dumps(summary, indent=2))
         print(f"outputs in {args.out}/ (summary.json, steps.csv, figures, gcs.tlog)")
+    _say_why("gcs", why)
     return code
+
+
+def _say_why(cmd: str, why: str | None) -> None:
+    """A failed run's reason: the last line on stderr."""
+    if why is not None:
+        sys.stdout.flush()
+        print(f"muav {cmd}: {why}", file=sys.stderr, flush=True)
 
 
 def fleet_command(
@@ -455,15 +506,26 @@ def run_demo(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     fleet = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=dict(os.environ))
     try:
-        code, summary = run_station(scenario, args.scenario, args, [link], "demo",
-                                    idle_timeout_s=5.0)
+        code, summary, why = run_station(scenario, args.scenario, args, [link], "demo",
+                                         idle_timeout_s=5.0, peer_gone=_exited(fleet, "fleet"))
     finally:
         link.close()
-        _stop_child(fleet, 5.0)
+        _stop_child(fleet, 5.0)  # its last words come before the demo's verdict
     if summary:
         _print_demo_summary(summary)
         print(f"demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/")
+    _say_why("demo", why)
     return code
+
+
+def _exited(proc: subprocess.Popen[Any], name: str) -> Callable[[], str | None]:
+    """For ``StationRunner.run(peer_gone=...)``: has the child process ended, and how."""
+
+    def gone() -> str | None:
+        rc = proc.poll()
+        return None if rc is None else f"the {name} exited with status {rc}"
+
+    return gone
 
 
 def _stop_child(proc: subprocess.Popen[Any], timeout_s: float) -> None:
@@ -543,7 +605,7 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, text=True)
     radar: subprocess.Popen[str] | None = None
     links: list[Link] = []
-    code, summary = 1, dict[str, Any]()
+    code, summary, why = 1, dict[str, Any](), None
     try:
         assert sitl.stdout is not None
         first = sitl.stdout.readline()
@@ -565,8 +627,8 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
         if args.signing_key:
             radar_cmd += ["--signing-key", str(Path(args.signing_key).resolve())]
         radar = subprocess.Popen(radar_cmd, stdout=subprocess.DEVNULL, text=True)
-        code, summary = run_station(scenario, args.scenario, args, links, "demo",
-                                    idle_timeout_s=10.0)
+        code, summary, why = run_station(scenario, args.scenario, args, links, "demo",
+                                         idle_timeout_s=10.0, peer_gone=_exited(sitl, "SITL"))
     finally:
         for lk in links:
             lk.close()
@@ -577,6 +639,7 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
         _print_demo_summary(summary)
         print(f"SITL demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/ "
               f"(SITL working directories and dataflash logs in {args.out}/sitl/)")  # fmt: skip
+    _say_why("demo", why)
     return code
 
 
@@ -615,6 +678,9 @@ def run_replay(args: argparse.Namespace) -> int:
         finally:
             link.close()
         print(f"re-sent {n} packets to {args.to}")
+        if n == 0:
+            _say_why("replay", f"{args.tlog}: no aircraft traffic in the log to re-send")
+            return 1
         return 0
     side = read_sidecar(args.tlog)
     spec = args.scenario or side.get("scenario") or "paper"

@@ -18,15 +18,25 @@ stale fraction is judged over the same window. An aircraft that flies (it is
 planned on) but sends no radar for ``radar_silence_warn_s`` of its own clock
 is reported too: its payload is not running, or sends elsewhere. Crossing a
 threshold yields one warning line (and one when it clears), never one per sample.
+
+Rejected input is watched here too (:attr:`RunHealth.links`, a
+:class:`~muav_core.mavlink.linkwatch.LinkWatch` on the links' counters): frames
+dropped for a bad signature, unsigned on a signed link, corrupt or undecodable,
+and a link on which nothing at all arrived, each said as it happens, in the same
+list of warnings.
 """
 
 from __future__ import annotations
 
 import collections
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from muav_core.mavlink.links import LinkStats
+from muav_core.mavlink.linkwatch import LinkWatch
 
 
 @dataclass
@@ -80,6 +90,7 @@ class RunHealth:
         self._staling = False
         self.warnings: list[str] = []  # every warning so far, in order
         self._read = 0  # warnings already handed out by new_warnings()
+        self.links = LinkWatch("the aircraft")
 
     def observe(self, sysid: int, vehicle_s: float, host_s: float) -> None:
         """Aircraft ``sysid`` reported boot time ``vehicle_s``, received at ``host_s``."""
@@ -161,6 +172,12 @@ class RunHealth:
         elif frac <= self.stale_warn_fraction / 2 and self._staling:
             self._staling = False
             self._warn("stale radar cleared")
+
+    def sample_links(self, host_s: float, stats: Mapping[str, LinkStats]) -> None:
+        """Look at the links' counters (keyed by URL): rejected input, or nothing at all."""
+        if self.links.due(host_s):
+            for line in self.links.sample(host_s, stats):
+                self._warn(line)
 
     def _warn(self, line: str) -> None:
         self.warnings.append(line)

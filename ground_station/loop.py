@@ -485,6 +485,11 @@ class GroundStation:
         """Index of the oldest epoch awaiting its tick (-1 when none)."""
         return self._open[min(self._open)].k if self._open else -1
 
+    @property
+    def last_planned_k(self) -> int:
+        """Index of the latest epoch planned (-1 before the first)."""
+        return tr.usec_to_step(self._last_usec, self.scenario.dt_s) if self._last_usec >= 0 else -1
+
     def _prev_for(self, m: RadarMeasurement) -> float:
         prev = self.prev_cmd.get(m.receiver_id)
         if prev is None:

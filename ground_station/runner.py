@@ -85,10 +85,26 @@ class Mirror:
 
 @dataclass
 class RunResult:
-    """How a run ended."""
+    """How a run ended.
+
+    Attributes
+    ----------
+    reason : str
+        ``done``, ``no traffic``, ``wall-time limit``, ``interrupted``, or what
+        ``peer_gone`` said.
+    wall_s : float
+        Host seconds the run took.
+    first_k, last_k : int
+        Indices of the first and the latest epoch planned in this run (-1: none).
+    peer_stopped : bool
+        The peer went quiet (``no traffic``) or ``peer_gone`` said it had stopped.
+    """
 
     reason: str
     wall_s: float
+    first_k: int = -1
+    last_k: int = -1
+    peer_stopped: bool = False
 
 
 class StationRunner:
@@ -232,6 +248,8 @@ class StationRunner:
                 if out:
                     self._send(out)
                 if st.counters.steps != steps_before:
+                    if self.first_k < 0:
+                        self.first_k = st.last_planned_k
                     # From reading the epoch's last measurement to its commands sent.
                     self.tick_latency_ms.append((time.monotonic() - t_read) * 1e3)
         if host_s >= st.next_deadline(self._last_poll_host_s) or n == 0:
@@ -262,6 +280,8 @@ class StationRunner:
             self.web.update(st, host_s)  # the live page: coalesced to its own rate
         if self.tlog is not None:
             self.tlog.poll()
+        if st.health.links.due(host_s):
+            st.health.sample_links(host_s, {lk.url: lk.stats for lk in self.links})
         for line in st.health.new_warnings():
             self._warn(line)
         if self.status is not None and host_s - self._last_status_host_s >= self.status_period_s:
@@ -270,6 +290,7 @@ class StationRunner:
         return n
 
     _last_poll_host_s = -math.inf
+    first_k = -1  # the first epoch this runner saw planned
     _lockstep_tuned = False
     _decoding_status = False
 
@@ -284,6 +305,10 @@ class StationRunner:
         if self.status is None:
             return
         line = self.station.status_line()
+        rejected = self.station.health.links.totals()
+        if any(rejected.values()):
+            top = max(rejected, key=lambda k: rejected[k])
+            line += f" | rejected {sum(rejected.values())} ({top})"
         tty = getattr(self.status, "isatty", lambda: False)()
         if tty and not final:
             self.status.write("\r" + line[:200] + "\x1b[K")
@@ -296,10 +321,19 @@ class StationRunner:
         done: Callable[[GroundStation], bool],
         max_wall_s: float = math.inf,
         idle_timeout_s: float = math.inf,
+        peer_gone: Callable[[], str | None] | None = None,
     ) -> RunResult:
-        """Run until ``done(station)``, ``max_wall_s`` of wall time, or no traffic for
-        ``idle_timeout_s`` after the first packet (host seconds)."""
+        """Run until ``done(station)``, ``max_wall_s`` of wall time, no traffic for
+        ``idle_timeout_s`` after the first packet (host seconds), or ``peer_gone()``
+        returns why the peer stopped (asked about twice a second).
+
+        When the peer stopped, what it sent last is read and the epochs still open
+        (waiting for an aircraft that will not report them) are planned as they are,
+        as the realtime clock would once their grace ran out.
+        """
         t0 = time.monotonic()
+        next_peer_check = t0
+        stopped = False
         last_rx = t0
         heard = False
         reason = "done"
@@ -321,8 +355,14 @@ class StationRunner:
                     reason = "wall-time limit"
                     break
                 if heard and host_s - last_rx > idle_timeout_s:
-                    reason = "no traffic"
+                    reason, stopped = "no traffic", True
                     break
+                if peer_gone is not None and host_s >= next_peer_check:
+                    next_peer_check = host_s + 0.5
+                    gone = peer_gone()
+                    if gone is not None:
+                        reason, stopped = gone, True
+                        break
                 if n == 0:
                     if host_s - last_full_gc >= self.full_gc_period_s:
                         gc.collect()  # idle: nothing read, nothing due (see the docstring)
@@ -338,12 +378,27 @@ class StationRunner:
                     # many datagrams instead of one each. Once an epoch's radar has begun
                     # to arrive (radar ends a burst) we read at once, to answer quickly.
                     time.sleep(self.coalesce_s)
+            if stopped:
+                self._finish_open_epochs(done)
         except KeyboardInterrupt:
             reason = "interrupted"
         finally:
             gc.set_threshold(*thresholds)
         self.print_status(final=True)
-        return RunResult(reason=reason, wall_s=time.monotonic() - t0)
+        return RunResult(reason=reason, wall_s=time.monotonic() - t0, first_k=self.first_k,
+                         last_k=self.station.last_planned_k if self.first_k >= 0 else -1,
+                         peer_stopped=stopped)  # fmt: skip
+
+    def _finish_open_epochs(self, done: Callable[[GroundStation], bool]) -> None:
+        """The peer stopped: read what is left, then plan the open epochs as they are."""
+        st = self.station
+        while self.step(time.monotonic()) and not done(st):
+            pass
+        while st.open_epochs and not done(st):
+            steps_before = st.counters.steps
+            self._send(st.force_tick(time.monotonic()))
+            if self.first_k < 0 and st.counters.steps != steps_before:
+                self.first_k = st.last_planned_k
 
 
 def _targeted(msg: Any) -> bool:

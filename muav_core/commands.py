@@ -84,9 +84,38 @@ def run_simulate(args: argparse.Namespace) -> int:
     limits = simulate.scenario_turn_limits(scenario)
     meta["reach"] = simulate.reach_summary(scenario, limits, records, {})
     summary = write_run(args.out, scenario, meta, records, figures=not args.no_figures)
+    failure = track_lost(summary)
+    missing = [] if args.no_figures else missing_outputs(
+        args.out, ("trajectories.png", "criterion.png"))  # fmt: skip
+    if failure is None and missing:
+        failure = "not written: " + ", ".join(missing)
     print(json.dumps(summary, indent=2))
     print(f"outputs in {args.out}/ (summary.json, steps.csv, trajectories.png, criterion.png)")
+    if failure is not None:
+        print(f"muav simulate: run failed: {failure}", file=sys.stderr)
+        return 1
     return 0
+
+
+TRACK_LOST_NEES = 50.0
+"""Mean NEES above this (4 for a consistent filter) with a known truth: the track was lost."""
+
+
+def track_lost(summary: dict[str, Any]) -> str | None:
+    """``track lost: ...`` when a run's mean NEES says the filter lost the target, else None."""
+    nees = summary.get("nees_mean")
+    if nees is not None and not nees <= TRACK_LOST_NEES:
+        return (f"track lost: mean NEES {nees:.3g} > {TRACK_LOST_NEES:g} (position RMSE "
+                f"{summary.get('pos_rmse_m', float('nan')):.1f} m)")  # fmt: skip
+    return None
+
+
+def missing_outputs(out: Any, names: tuple[str, ...]) -> list[str]:
+    """The files of ``names`` not written (or empty) in folder ``out``."""
+    from pathlib import Path
+
+    paths = [(n, Path(out) / n) for n in names]
+    return [n for n, p in paths if not p.is_file() or p.stat().st_size == 0]
 
 
 def _team(n: int, rng: Any) -> Any:

@@ -8,6 +8,7 @@ Registered with the CLI dispatcher through :func:`register`. The heavy modules
 from __future__ import annotations
 
 import argparse
+import json
 from typing import Any
 
 from muav_core.cliargs import (
@@ -110,10 +111,50 @@ def _run_paper(args: argparse.Namespace) -> int:
     check_duration(args.duration, paper_scenario().dt_s)  # before the engine's imports
     from muav_core.experiments import paper
 
-    return paper.run_paper_cli(args)
+    code = paper.run_paper_cli(args)
+    if code != 0:
+        return code
+    from pathlib import Path
+
+    from muav_core.commands import missing_outputs, track_lost
+
+    out = Path(args.out)
+    for run in sorted((out / "runs").glob("*/summary.json")):
+        lost = track_lost(json.loads(run.read_text()))
+        if lost is not None:
+            return _failed("paper", f"run {run.parent.name}: {lost}")
+    missing = missing_outputs(out, ("report.md", *paper.FIGURE_FILES))
+    return _failed("paper", "not written: " + ", ".join(missing)) if missing else 0
 
 
 def _run_montecarlo(args: argparse.Namespace) -> int:
     from muav_core.experiments import montecarlo
 
-    return montecarlo.run_montecarlo_cli(args)
+    code = montecarlo.run_montecarlo_cli(args)
+    if code != 0:
+        return code
+    import csv
+    from pathlib import Path
+
+    from muav_core.commands import missing_outputs
+
+    out = Path(args.out)
+    missing = missing_outputs(out, ("report.md", "runs.csv", "failure_rates.csv",
+                                    "summary.json", "failures.png"))  # fmt: skip
+    if missing:
+        return _failed("montecarlo", "not written: " + ", ".join(missing))
+    with open(out / "runs.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    if rows and all(r.get("errors") for r in rows):
+        return _failed("montecarlo", f"every run raised a planner error (first: "
+                       f"{rows[0]['errors']})")  # fmt: skip
+    return 0
+
+
+def _failed(cmd: str, why: str) -> int:
+    """Print a run's failure as the last stderr line; the exit status 1."""
+    import sys
+
+    sys.stdout.flush()
+    print(f"muav {cmd}: run failed: {why}", file=sys.stderr, flush=True)
+    return 1
