@@ -213,9 +213,16 @@ def run(args: argparse.Namespace) -> int:
         "wall_s": round(report.wall_s, 3), "lockstep_timeouts": report.lockstep_timeouts,
         "lockstep_resends": report.lockstep_resends,
         "sent": report.sent, "aircraft": report.aircraft,
-    }, sort_keys=True))  # fmt: skip
+        "failure": report.failure, "link_health": report.link_health,
+    }, sort_keys=True), flush=True)  # fmt: skip
     if not report.started and not stop.is_set():
+        # A start timeout; what arrived meanwhile, if anything, was rejected.
+        rejected = report.link_health.get("rejected_total", 0)
+        why = f": {report.failure}" if rejected and report.failure else ""
         print(f"muav vehicles: error: no ground-station HEARTBEAT on {args.gcs} within "
-              f"--start-timeout {args.start_timeout:g} s", file=sys.stderr)
+              f"--start-timeout {args.start_timeout:g} s{why}", file=sys.stderr)
+        return 1
+    if report.failure is not None:
+        print(f"muav vehicles: {report.failure}", file=sys.stderr)
         return 1
     return 0

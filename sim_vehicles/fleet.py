@@ -77,6 +77,7 @@ from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.faults import FaultSpec
 from muav_core.mavlink.links import Link, TlogWriter, open_link, wait_readable
+from muav_core.mavlink.linkwatch import LinkWatch
 from muav_core.mavlink.signing_state import SigningState
 from muav_core.types import VehicleState
 from sim_vehicles.aircraft import Aircraft
@@ -168,6 +169,10 @@ class FleetReport:
     sent: int = 0
     started: bool = False
     aircraft: dict[int, dict[str, Any]] = field(default_factory=dict)
+    failure: str | None = None
+    """Why the run failed (some aircraft never heard the ground station), or None."""
+    link_health: dict[str, Any] = field(default_factory=dict)
+    """Input from the ground station rejected by kind, and the warnings (:mod:`linkwatch`)."""
 
 
 @dataclass(frozen=True)
@@ -281,6 +286,8 @@ class Fleet:
                 time.monotonic if self.lockstep else self._fault_now_s,
             )  # fmt: skip
         self._by_fd = {lk.fileno(): i for i, lk in enumerate(self.links)}
+        self.watch = LinkWatch("the ground station", signing=self.options.signing_key is not None,
+                               where=gcs_url)  # fmt: skip
         self._last_err: list[tuple[int, ...]] = [ac.error_counts() for ac in self.aircraft]
         self._next_err_log_s = _BAD_INPUT_LOG_INTERVAL_S
 
@@ -326,7 +333,28 @@ class Fleet:
         for i, msgs in (box or {}).items():
             self._send(i, msgs)
 
+    def _watch_links(self, final: bool = False) -> None:
+        """Say rejected input, or a silent ground station, as it happens (host clock)."""
+        now = time.monotonic()
+        if final or self.watch.due(now):
+            stats = {f"aircraft {ac.sysid}": lk.stats
+                     for ac, lk in zip(self.aircraft, self.links, strict=True)}  # fmt: skip
+            for line in self.watch.sample(now, stats):
+                log.warning(line)
+
+    def _failure(self) -> str | None:
+        """Why the run did not do what was asked: aircraft that never heard the station."""
+        deaf = [ac.sysid for ac in self.aircraft if not ac.gcs_seen]
+        if not deaf:
+            return None
+        why = self.watch.failure()
+        if why is not None:
+            return why
+        ids = ", ".join(str(s) for s in deaf)
+        return f"aircraft {ids} never heard a ground-station HEARTBEAT on {self.gcs_url}"
+
     def _flush_logs(self) -> None:
+        self._watch_links()
         for ac in self.aircraft:
             for line in ac.log:
                 log.info("sysid %d: %s", ac.sysid, line)
@@ -452,6 +480,9 @@ class Fleet:
                         {f"fault_{k}": v for k, v in self.faults.report(i).items()}
                     )
             self._flush_logs()
+            self._watch_links(final=True)
+            self.report.failure = self._failure()
+            self.report.link_health = self.watch.summary()
         return self.report
 
     def _wait_for_gcs(self, t_cap_s: float | None = 0.0) -> bool:

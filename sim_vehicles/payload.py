@@ -54,6 +54,7 @@ from muav_core import world
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, open_link, wait_readable
+from muav_core.mavlink.linkwatch import LinkWatch
 from muav_core.mavlink.signing import Signer, SigningKeyError, load_key
 from muav_core.mavlink.signing_state import SigningState, open_state
 from muav_core.sources import SCENARIO_HELP, load_scenario
@@ -275,6 +276,7 @@ def run(
     stop: threading.Event | None = None,
     signing_key: bytes | None = None,
     signing_state: SigningState | None = None,
+    watch: PayloadWatch | None = None,
 ) -> dict[str, Any]:
     """Serve until ``stop``, ``max_wall_s`` wall seconds or ``duration_s`` of any boot clock.
 
@@ -306,6 +308,8 @@ def run(
                 next_hb = now + 1.0
                 for s in payload.tracks:
                     sender.send(s, tr.payload_heartbeat_msg())
+            if watch is not None:
+                watch.sample(now, links[:-1], out)
             for lk in wait_readable(links, 0.05):
                 for m in lk.recv():
                     if lk is out:
@@ -330,9 +334,52 @@ def run(
                         lk.send(tr.set_message_interval_command(
                             sysid, MSG_GLOBAL_POSITION_INT, 1.0 / position_hz))  # fmt: skip
     finally:
+        if watch is not None and len(links) == len(vehicle_urls) + 1:
+            watch.sample(time.monotonic(), links[:-1], links[-1], final=True)
         for lk in links:
             lk.close()
     return payload.report()
+
+
+class PayloadWatch:
+    """Rejected or missing input on the payload's links, said as it happens (linkwatch).
+
+    The aircraft must be heard on every ``--vehicle`` link; the ground station
+    need not speak on ``--out-link``, but what it does send must be accepted
+    (a ground station with another signing key also rejects our radar).
+    """
+
+    def __init__(self, signing: bool) -> None:
+        self.aircraft = LinkWatch("the aircraft", signing=signing)
+        self.gcs = LinkWatch("the ground station", quiet_warn_s=None, signing=signing)
+
+    def sample(self, host_s: float, vehicles: list[Link], out: Link,
+               final: bool = False) -> None:  # fmt: skip
+        """Look at the links' counters; log the new warnings."""
+        if final or self.aircraft.due(host_s):
+            for line in self.aircraft.sample(host_s, {lk.url: lk.stats for lk in vehicles}):
+                log.warning(line)
+            for line in self.gcs.sample(host_s, {out.url: out.stats}):
+                log.warning(line)
+
+    def failure(self, report: dict[str, dict[str, Any]]) -> str | None:
+        """Why the payload did not do its job (no radar sent, input rejected), or None."""
+        why = self.aircraft.failure()
+        if why is not None:
+            return why
+        gcs = self.gcs.summary()
+        if gcs["rejected_total"] and not gcs["received_packets"]:
+            return self.gcs.failure()
+        if not any(a["emitted"] for a in report.values()):
+            fixes = sum(a["samples"] for a in report.values())
+            return ("no radar measurement sent: " + (
+                "the aircraft sent no GLOBAL_POSITION_INT with a position fix" if not fixes
+                else f"{fixes} positions, none bracketing an epoch"))  # fmt: skip
+        return None
+
+    def summary(self) -> dict[str, Any]:
+        """For the payload's JSON report."""
+        return {"aircraft": self.aircraft.summary(), "ground_station": self.gcs.summary()}
 
 
 def register(sub: Any) -> None:
@@ -390,8 +437,14 @@ def _main(args: argparse.Namespace) -> int:
         except SigningKeyError as exc:
             print(f"muav radar: --signing-key {exc}", file=sys.stderr)
             return 2
+    watch = PayloadWatch(signing=key is not None)
     report = run(scenario, args.vehicle, args.out_link, seed, args.position_hz, args.max_gap,
                  args.max_wall, args.duration, stop, signing_key=key,
-                 signing_state=state)  # fmt: skip
-    print(json.dumps({"aircraft": report}, sort_keys=True))
+                 signing_state=state, watch=watch)  # fmt: skip
+    failure = watch.failure(report)
+    print(json.dumps({"aircraft": report, "failure": failure, "link_health": watch.summary()},
+                     sort_keys=True), flush=True)  # fmt: skip
+    if failure is not None:
+        print(f"muav radar: {failure}", file=sys.stderr)
+        return 1
     return 0

@@ -482,8 +482,11 @@ def test_no_wait_gcs_starts_at_once_and_start_timeout_fails_clearly() -> None:
 
     port = free_udp_port()  # nobody listens there
     code, out, err = _finish(_fleet_cli(port, "--no-wait-gcs", "--quiet"))
-    assert code == 0, err
     assert json.loads(out.strip().splitlines()[-1])["steps"] == _RACE_S + 1  # flew alone
+    assert code == 1  # ... which is not what a fleet is for: it says so
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("muav vehicles: nothing received from the ground station in "), last
+    assert f" s on udpout:127.0.0.1:{port} (is it running and sending here?)" in last
     code, out, err = _finish(_fleet_cli(port, "--start-timeout", "1", "--quiet"))
     assert code == 1
     assert err.strip().splitlines()[-1] == (

@@ -70,3 +70,53 @@ def test_an_aircraft_flying_without_radar_is_reported_once_and_when_it_resumes()
     assert len(lines) == 2
     assert lines[0].startswith("aircraft 1 is flying but sent no radar for 11 s")
     assert lines[1] == "radar from aircraft 1 again"
+
+
+def test_rejected_frames_are_said_as_they_happen_once_per_interval() -> None:
+    from muav_core.mavlink.links import LinkStats
+
+    h = RunHealth()
+    s = LinkStats()
+    stats = {"udpin:127.0.0.1:14550": s}
+    h.sample_links(0.0, stats)
+    assert h.new_warnings() == []
+    s.bad_signature = 12
+    s.rx_bytes = 12 * 60
+    h.sample_links(1.0, stats)
+    assert h.new_warnings() == [
+        "12 frames from the aircraft rejected: bad signature (check --signing-key: both ends "
+        "need the same key); nothing accepted yet"
+    ]
+    s.bad_signature = 20
+    h.sample_links(2.0, stats)  # still growing, but said a second ago
+    assert h.new_warnings() == []
+    h.sample_links(11.5, stats)  # repeat_s later: said again with the new total
+    assert [w.split(" rejected")[0] for w in h.new_warnings()] == ["20 frames from the aircraft"]
+    assert h.links.failure() == (
+        "20 frames rejected: bad signature (check --signing-key: both ends need the same key); "
+        "nothing accepted from the aircraft"
+    )
+    assert h.links.summary()["rejected"] == {"bad_signature": 20}
+    s.rx_packets = 5  # a good frame at last: the link is not failed
+    h.sample_links(12.0, stats)
+    assert h.links.failure() is None
+
+
+def test_a_silent_link_is_said_once_with_what_to_check() -> None:
+    from muav_core.mavlink.links import LinkStats
+    from muav_core.mavlink.linkwatch import LinkWatch
+
+    s = LinkStats(tx_dropped=40)
+    w = LinkWatch("the ground station", quiet_warn_s=5.0, where="udp:127.0.0.1:14550")
+    assert w.sample(0.0, {"aircraft 1": s}) == []
+    assert w.sample(4.0, {"aircraft 1": s}) == []
+    (line,) = w.sample(5.0, {"aircraft 1": s})
+    assert line.startswith("nothing received from the ground station in 5 s on "
+                           "udp:127.0.0.1:14550; all 40 sends dropped: nobody to send to")
+    assert w.sample(9.0, {"aircraft 1": s}) == []  # once
+    assert w.failure() is not None and "nothing received" in str(w.failure())
+    unsigned = LinkStats(unsigned=3, rx_bytes=90)
+    w2 = LinkWatch("the aircraft")
+    w2.sample(0.0, {"a": unsigned, "b": LinkStats(rx_packets=9)})
+    assert w2.failure() == ("3 frames rejected: unsigned on a signed link (does the sender "
+                            "have --signing-key?); nothing accepted from the aircraft on a")
