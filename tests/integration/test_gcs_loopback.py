@@ -300,12 +300,8 @@ def test_muav_gcs_writes_its_tlog_as_it_goes(tmp_path: Path) -> None:
     )
     try:
         deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline:  # until it holds its port
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                try:
-                    s.bind(("127.0.0.1", port))
-                except OSError:
-                    break
+        # Until the station is up: its tlog exists (the argument check only probes the port).
+        while time.monotonic() < deadline and not (out / "gcs.tlog").exists():
             time.sleep(0.1)
         with fleet_process(port, "realtime", duration_s=6.0, speedup=1.0):
             sizes = []
