@@ -249,7 +249,7 @@ class Sender:
         self._packers: dict[int, Any] = {}
         self._signer = Signer(signing_key) if signing_key is not None else None
         if state is not None and self._signer is not None:  # restart: continue above
-            state.attach(f"sender {link.url}", signer=self._signer)
+            state.attach(f"sender {link.url}", signer=self._signer, released=False)
 
     def send(self, sysid: int, msg: Message) -> None:
         p = self._packers.get(sysid)

@@ -701,8 +701,9 @@ class Link(abc.ABC):
         """A descriptor that becomes readable when input may be waiting (for select)."""
 
     def close(self) -> None:
-        if not self.closed and self._signing_state is not None:
-            self._signing_state.close()  # the exit write of the signing timestamps
+        if not self.closed and self._signing_state is not None:  # the exit write
+            self._signing_state.release(
+                link_name(self.source_system, self.source_component, self.url))
         self.closed = True
 
     def __enter__(self) -> Link:

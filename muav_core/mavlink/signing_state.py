@@ -22,7 +22,7 @@ ROLE ``gcs`` for the ground station, ``aircraft<N>`` for emulated aircraft
 ``muav demo`` share one key file and write different state files. JSON::
 
     {"format": "muav-signing-state/1", "saved_unix_s": 1718000000.25,
-     "interval_s": 1.0,
+     "interval_s": 1.0, "clean_exit": false,
      "links": {"255/190 udpin:0.0.0.0:14550":
                {"tx": 299296000025000, "newest": 299296000024000,
                 "streams": {"0/1/1": 299296000024000}}}}
@@ -37,32 +37,38 @@ It is written atomically (a temporary file in the same directory, then
 ``os.replace``), at most once per ``interval_s`` (1 s): when a signed frame
 is accepted or a timestamp issued and a second has passed since the last
 write, so the frame that triggers a write is in it; and when a link closes
-(a normal exit, SIGINT, SIGTERM), then also ``fsync``-ed.
+(a normal exit, SIGINT, SIGTERM): the last one marks ``clean_exit`` and is
+``fsync``-ed.
 
 Start rule (crash between two writes)
 -------------------------------------
 After a SIGKILL the file lacks at most what was accepted in the ``interval_s``
 after its last write, whose timestamps are at most ``interval_s`` past what the
 file holds (plus network jitter). On load, with ``slack = interval_s +
-margin_s`` (1 s + 1 s) and ``now`` the start time:
+margin_s`` (1 s + 1 s; 0 after a clean exit, whose write holds everything
+accepted), everything up to the last write + slack counts as seen:
 
-- a stream not in the file must be newer than ``max(now, saved_unix_s + slack)``
-  (``Verifier.floor_ticks``): anything sent before this start, or in the
-  unwritten window, counts as seen;
+- a stream not in the file must be newer than ``saved_unix_s + slack``
+  (``Verifier.floor_ticks``, on our clock);
 - a stream in the file must be newer than the larger of that and its stored
-  timestamp + ``max(slack, now - saved_unix_s)`` (its own clock, so a sender
-  whose clock runs ahead of ours is covered too);
+  timestamp + slack (on its own clock, so a sender whose clock runs ahead of
+  ours is covered too);
 - this process signs from above ``max(tx, saved_unix_s) + slack``, so its
   first frames are never taken for a replay, even if our clock went back.
 
+A frame sent while this process was down was never accepted by it, so the
+spec's one-minute rule still applies to it (as to frames already queued on
+the socket when the process starts).
+
 Not covered: a stream first heard after the last write (so not in the file)
 whose sender's clock runs more than ``margin_s`` ahead of ours; keep clocks in
-step (NTP, GPS). Cost: a sender whose clock is ``D`` seconds behind ours is refused for ``D``
-seconds after our start, and frames in flight at a restart are dropped
-(counted as ``replay``); the spec already refuses senders more than a minute
-behind. A missing file (first start) starts from ``now``; an unusable one
-from ``max(now, its mtime + slack)``, each with one warning line; a file that
-cannot be read at all is a :class:`SigningStateError`.
+step (NTP, GPS). Cost: after a crash and a restart quicker than ``slack``,
+frames in flight are dropped (counted as ``replay``) until then, or ``D``
+seconds longer from a sender whose clock is ``D`` behind ours. A missing file
+(first start with this key) means the spec's rule alone; an unusable one is
+taken as written, without a clean exit, at its mtime; each says so in one
+warning line. A file that cannot be read at all is a
+:class:`SigningStateError`.
 """
 
 from __future__ import annotations
@@ -129,8 +135,8 @@ def _ticks(value: Any, what: str) -> int:
     return value
 
 
-def _parse(data: bytes) -> tuple[float, float, dict[str, dict[str, Any]]]:
-    """(saved_unix_s, interval_s, links) of a state file; ValueError if it is not one."""
+def _parse(data: bytes) -> tuple[float, float, bool, dict[str, dict[str, Any]]]:
+    """(saved_unix_s, interval_s, clean_exit, links) of a state file; ValueError if not one."""
     try:
         doc = json.loads(data.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -143,6 +149,8 @@ def _parse(data: bytes) -> tuple[float, float, dict[str, dict[str, Any]]]:
             raise ValueError(f"{name} is not a non-negative number")
     if not isinstance(links, dict):
         raise ValueError("links is not a table")
+    if not isinstance(doc.get("clean_exit", False), bool):
+        raise ValueError("clean_exit is not true or false")
     out: dict[str, dict[str, Any]] = {}
     for name, ent in links.items():
         if not isinstance(ent, dict) or not isinstance(ent.get("streams", {}), dict):
@@ -154,7 +162,7 @@ def _parse(data: bytes) -> tuple[float, float, dict[str, dict[str, Any]]]:
             "streams": {_parse_stream(k): _ticks(v, f"link {name!r} stream {k}")
                         for k, v in ent.get("streams", {}).items()},
         }  # fmt: skip
-    return float(saved), float(interval), out  # type: ignore[arg-type]
+    return float(saved), float(interval), bool(doc.get("clean_exit")), out  # type: ignore[arg-type]
 
 
 class SigningState:
@@ -192,6 +200,7 @@ class SigningState:
         self._start_s = clock_s()
         self._file: dict[str, dict[str, Any]] = {}  # per link, as loaded (carried over)
         self._links: dict[str, tuple[Verifier | None, Signer | None]] = {}
+        self._open: set[str] = set()  # attached links not yet released
         self._next_save_s = -math.inf  # the first accepted frame is written at once
         self._write_failed = False
 
@@ -217,33 +226,32 @@ class SigningState:
             data = self.path.read_bytes()
         except FileNotFoundError:
             log.warning("signing state %s not found (first start with this key?): starting "
-                        "fresh, refusing frames signed before now", self.path)  # fmt: skip
-            self._floor_ticks = unix_to_ticks(now)
+                        "fresh", self.path)  # fmt: skip
             return
         except OSError as exc:
             raise SigningStateError(
                 f"signing state file {self.path}: cannot read: {exc.strerror or exc}"
             ) from None
         try:
-            saved, interval, links = _parse(data)
+            saved, interval, clean, links = _parse(data)
         except ValueError as exc:
             try:
                 mtime = self.path.stat().st_mtime
             except OSError:
                 mtime = now
-            start = max(now, mtime + self._slack_s)
             log.warning("signing state %s unusable (%s): ignoring it, refusing frames signed "
-                        "before %.1f s from now", self.path, exc, start - now)  # fmt: skip
-            self._floor_ticks = unix_to_ticks(start)
+                        "before its last change + %g s", self.path, exc, self._slack_s)  # fmt: skip
+            self._floor_ticks = unix_to_ticks(mtime + self._slack_s)
             return
-        self._slack_s = max(interval, self.interval_s) + self.margin_s
+        # After a clean exit the file holds everything accepted: nothing to add.
+        self._slack_s = 0.0 if clean else max(interval, self.interval_s) + self.margin_s
         if saved > now + FUTURE_WARN_S:
             log.warning("signing state %s was saved %.0f s in the future (clock set back?): "
                         "frames signed before then are refused", self.path,
                         saved - now)  # fmt: skip
         self._saved_unix_s = saved
         self._file = links
-        self._floor_ticks = unix_to_ticks(max(now, saved + self._slack_s))
+        self._floor_ticks = unix_to_ticks(saved + self._slack_s)
 
     @property
     def floor_ticks(self) -> int:
@@ -251,13 +259,15 @@ class SigningState:
         return self._floor_ticks
 
     def attach(self, name: str, verifier: Verifier | None = None,
-               signer: Signer | None = None) -> None:
-        """Apply the loaded state of link ``name`` and keep it up to date from now on."""
+               signer: Signer | None = None, released: bool = True) -> None:
+        """Apply the loaded state of link ``name`` and keep it up to date from now on.
+
+        ``released``: the link calls :meth:`release` when it closes (the last one
+        released makes the exit write).
+        """
         ent = self._file.get(name, {})
         saved = self._saved_unix_s
-        carry_ticks = 0
-        if saved is not None:
-            carry_ticks = int(max(self._slack_s, self._start_s - saved) * TICKS_PER_S)
+        carry_ticks = int(self._slack_s * TICKS_PER_S)
         if verifier is not None:
             verifier.floor_ticks = max(verifier.floor_ticks, self._floor_ticks)
             verifier.newest_ticks = max(verifier.newest_ticks, ent.get("newest", 0))
@@ -274,6 +284,8 @@ class SigningState:
                 signer.advance_to(self._floor_ticks)
             signer.on_sign = self.tick
         self._links[name] = (verifier, signer)
+        if released:
+            self._open.add(name)
 
     # ------------------------------------------------------------------ saving
 
@@ -306,7 +318,7 @@ class SigningState:
             links[name] = {"tx": tx, "newest": newest,
                            "streams": {_stream_key(s): ts for s, ts in sorted(streams.items())}}
         return {"format": STATE_FORMAT, "saved_unix_s": now, "interval_s": self.interval_s,
-                "links": links}  # fmt: skip
+                "clean_exit": not self._open, "links": links}  # fmt: skip
 
     def _dump(self, tx: int | None, newest: int, streams: dict[Stream, int],
               now: float) -> dict[str, Any]:
@@ -343,8 +355,14 @@ class SigningState:
         self.saves += 1
         return True
 
+    def release(self, name: str) -> None:
+        """Link ``name`` closed: write now, marked a clean exit once every link is closed."""
+        self._open.discard(name)
+        self.save(sync=not self._open)
+
     def close(self) -> None:
-        """The exit write (synced to disk)."""
+        """The exit write (synced to disk, a clean exit) for every link still open."""
+        self._open.clear()
         self.save(sync=True)
 
 

@@ -103,10 +103,15 @@ def _stop(proc: subprocess.Popen[str]) -> dict:
     return json.loads(out.strip().splitlines()[-1])["aircraft"]["1"]
 
 
+def _start_point_s(state_file: Path) -> float:
+    """When a restart from ``state_file`` accepts fresh frames again (UNIX s)."""
+    doc = _state(state_file)
+    return float(doc["saved_unix_s"]) + (0.0 if doc.get("clean_exit") else SLACK_S + 0.2)
+
+
 def _accepted_after_start(gcs: Gcs, state_file: Path) -> None:
     """A fresh command is acknowledged once the restart's start point has passed."""
-    saved = _state(state_file)["saved_unix_s"]
-    gcs.pump(max(0.0, saved + SLACK_S + 0.2 - time.time()))
+    gcs.pump(max(0.0, _start_point_s(state_file) - time.time()))
     gcs.send(gcs.command())
     assert len(gcs.pump(3.0, want=1) + gcs.pump(0.2)) == 1
 
@@ -150,6 +155,7 @@ def test_replayed_command_is_refused_by_a_restarted_aircraft(tmp_path: Path) -> 
         assert report["link_bad_signature"] == 0
 
         # 2. A clean restart (SIGTERM: the exit write): both captured frames refused.
+        assert _state(state_file)["clean_exit"] is True
         procs.append(proc := _start(gcs.port, key_file))
         gcs.wait_for_aircraft(proc)
         gcs.send(f2)
@@ -195,7 +201,7 @@ def test_replayed_aircraft_frame_is_refused_by_a_restarted_ground_station(
         return got
 
     def after_start_point() -> None:
-        time.sleep(max(0.0, _state(state_file)["saved_unix_s"] + SLACK_S + 0.2 - time.time()))
+        time.sleep(max(0.0, _start_point_s(state_file) - time.time()))
 
     gcs = station()
     try:
@@ -217,6 +223,7 @@ def test_replayed_aircraft_frame_is_refused_by_a_restarted_ground_station(
         c2 = [aircraft.pack(hb), aircraft.pack(status)]
         assert heard(gcs, b"".join(c2)) == ["HEARTBEAT", "RAW:SYS_STATUS"]
         gcs.close()  # a clean exit
+        assert _state(state_file)["clean_exit"] is True
 
         gcs = station()
         for frame in c1 + c2:

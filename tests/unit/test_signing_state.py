@@ -135,8 +135,9 @@ def test_a_frame_accepted_after_the_last_write_is_refused_after_a_crash(tmp_path
     assert Verifier(KEY, clock_s=clock.wall).check(late[0]) is Verdict.OK
 
 
+@pytest.mark.parametrize("clean", [False, True])
 def test_own_signing_starts_above_the_stored_timestamp_even_if_the_clock_went_back(
-    tmp_path: Path,
+    tmp_path: Path, clean: bool
 ) -> None:
     clock = Clock()
     path = tmp_path / "k.gcs.state"
@@ -146,12 +147,36 @@ def test_own_signing_starts_above_the_stored_timestamp_even_if_the_clock_went_ba
     sent = [s.next_timestamp() for _ in range(3)]
     assert st.saves == 1  # the first timestamp issued is written
     clock.t = T0 + 0.5
-    sent.append(s.next_timestamp())
-    st.close()
+    sent.append(s.next_timestamp())  # not written unless the exit write follows
+    if clean:
+        st.release("255/190 udpin:x")
     clock.t = T0 - 3600.0  # restarted with the clock an hour behind
     s2 = Signer(KEY, clock_s=clock.wall)
     _open(path, clock).attach("255/190 udpin:x", signer=s2)
-    assert s2.next_timestamp() > max(sent) + int(SLACK_S * TICKS_PER_S) - TICKS_PER_S
+    first = s2.next_timestamp()
+    assert first > max(sent)
+    if not clean:  # a crash: above the last write + interval + margin
+        assert first > unix_to_ticks(T_START + SLACK_S)
+
+
+def test_after_a_clean_exit_fresh_frames_pass_at_once_and_captured_ones_do_not(
+    tmp_path: Path,
+) -> None:
+    clock = Clock()
+    path = tmp_path / "k.gcs.state"
+    st = _open(path, clock)
+    v = _receiver(st, clock)
+    clock.t = T0
+    captured = [_frame(unix_to_ticks(T0 + 0.1 * i)) for i in range(5)]
+    for i, f in enumerate(captured):
+        clock.t = T0 + 0.1 * i
+        assert v.check(f) is Verdict.OK
+    st.release("255/190 udpin:x")  # the link closed: the exit write
+    assert json.loads(path.read_text())["clean_exit"] is True
+    clock.t = T0 + 0.5  # restarted at once
+    v2 = _receiver(_open(path, clock), clock)
+    assert [v2.check(f) for f in captured] == [Verdict.REPLAY] * 5
+    assert v2.check(_frame(unix_to_ticks(clock.t))) is Verdict.OK
 
 
 def test_roles_do_not_clobber_each_other_and_other_links_are_kept(tmp_path: Path) -> None:
@@ -206,7 +231,7 @@ def test_corrupt_state_file_warns_in_one_line_and_starts_safely(
     assert json.loads(path.read_text())["format"] == STATE_FORMAT  # replaced by a good one
 
 
-def test_missing_state_file_warns_and_refuses_frames_signed_before_the_start(
+def test_missing_state_file_warns_and_starts_with_the_spec_rule(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     path = tmp_path / "k.gcs.state"
@@ -216,8 +241,11 @@ def test_missing_state_file_warns_and_refuses_frames_signed_before_the_start(
     [rec] = caplog.records
     assert str(path) in rec.getMessage() and "not found" in rec.getMessage()
     v = _receiver(st, clock)
-    assert v.check(_frame(unix_to_ticks(T_START - 5.0))) is Verdict.REPLAY  # within a minute
-    assert v.check(_frame(unix_to_ticks(T_START) + 1)) is Verdict.OK
+    # Nothing was ever accepted here: a frame queued before the start is no replay.
+    assert v.check(_frame(unix_to_ticks(T_START - 5.0))) is Verdict.OK
+    assert v.check(_frame(unix_to_ticks(T_START - 70.0), sysid=2)) is Verdict.STALE_STREAM
+    st.close()
+    assert path.exists()
 
 
 def test_unreadable_state_file_is_an_error_naming_it(tmp_path: Path) -> None:
