@@ -1,7 +1,8 @@
 """Bring-up of one aircraft from the ground to GUIDED, as ArduPlane expects (sans-I/O).
 
-:class:`Bringup` is fed every decoded message from its aircraft with
-:meth:`~Bringup.on_message` and asked for due re-sends with :meth:`~Bringup.poll`;
+:class:`Bringup` is fed every event from its aircraft (each received message,
+translated once by :func:`muav_core.mavlink.translate.event_from_msg`) with
+:meth:`~Bringup.on_event` and asked for due re-sends with :meth:`~Bringup.poll`;
 both take the host time ``now`` (seconds, or None in replay, which never
 re-sends) and return the messages to send to that aircraft. It reads no clock
 and owns no socket. Every transition is caused by what the aircraft says (an
@@ -197,48 +198,43 @@ class Bringup:
             return self._enter(Phase.FAILED, now)
         return self._request(now)
 
-    def on_message(self, msg: Message, now: float | None) -> list[Message]:
-        """React to one message from the aircraft's autopilot."""
-        typ = msg.get_type()
-        if typ == "HEARTBEAT":
-            hb = tr.parse_heartbeat(msg)
-            if not hb.is_autopilot:
+    def on_event(self, ev: tr.Event, now: float | None) -> list[Message]:
+        """React to one event from the aircraft."""
+        if isinstance(ev, tr.HeartbeatEvent):
+            if not ev.is_autopilot:
                 return []
-            self._mode, self._armed = hb.custom_mode, hb.armed
+            self._mode, self._armed = ev.custom_mode, ev.armed
             return self._on_heartbeat(now)
-        if typ == "COMMAND_ACK":
-            if int(getattr(msg, "target_system", 0)) not in (0, self.gcs_sysid):
+        if isinstance(ev, tr.CommandAckEvent):
+            if ev.target_system not in (0, self.gcs_sysid):
                 return []  # the answer to someone else's command (a payload's)
-            a = tr.parse_command_ack(msg)
-            return self._on_ack(a.command, a.result, now)
-        if typ == "GLOBAL_POSITION_INT":
-            return self._on_position(msg, now)
-        if typ in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
+            return self._on_ack(ev.command, ev.result, now)
+        if isinstance(ev, tr.PositionEvent):
+            return self._on_position(ev, now)
+        if isinstance(ev, tr.MissionRequestEvent | tr.MissionAckEvent):
             if self.phase is not Phase.MISSION or (
-                int(msg.target_system) not in (0, self.gcs_sysid)
-                or int(getattr(msg, "mission_type", 0)) != tr.MISSION_TYPE_MISSION
+                ev.target_system not in (0, self.gcs_sysid)
+                or ev.mission_type != tr.MISSION_TYPE_MISSION
             ):
                 return []
-            if typ == "MISSION_ACK":
-                return self._on_mission_ack(int(msg.type), now)
-            return self._on_item_request(int(msg.seq), now)
-        if (
-            typ == "SYS_STATUS"
-            and self.phase is Phase.PREARM
-            and tr.parse_sys_status(msg).prearm_ok
-        ):
+            if isinstance(ev, tr.MissionAckEvent):
+                return self._on_mission_ack(ev.result, now)
+            return self._on_item_request(ev.seq, now)
+        if isinstance(ev, tr.SysStatusEvent) and self.phase is Phase.PREARM and ev.prearm_ok:
             return self._enter(Phase.TKOFF_ALT, now)
         if (
-            typ == "PARAM_VALUE"
+            isinstance(ev, tr.ParamValueEvent)
             and self.phase is Phase.TKOFF_ALT
-            and tr.param_name(msg) == "TKOFF_ALT"
-            and abs(float(msg.param_value) - self.takeoff_alt_m) < 0.01
+            and ev.name == "TKOFF_ALT"
+            and abs(ev.value - self.takeoff_alt_m) < 0.01
         ):
             return self._enter(Phase.ARM, now)
-        if typ == "STATUSTEXT" and self.phase is not Phase.READY:
-            _sev, text = tr.parse_statustext(msg)
-            if text.startswith(("Arm", "PreArm", "No such mode", "Mission")):
-                self.events.append(f"aircraft: {text}")
+        if (
+            isinstance(ev, tr.StatusTextEvent)
+            and self.phase is not Phase.READY
+            and ev.text.startswith(("Arm", "PreArm", "No such mode", "Mission"))
+        ):
+            self.events.append(f"aircraft: {ev.text}")
         return []
 
     # ------------------------------------------------------------------ transitions
@@ -392,14 +388,14 @@ class Bringup:
             return self._after_guided(now)
         return []
 
-    def _on_position(self, msg: Message, now: float | None) -> list[Message]:
+    def _on_position(self, pos: tr.PositionEvent, now: float | None) -> list[Message]:
         p = self.phase
         if p not in (Phase.FIX, Phase.CLIMB):
             return []
-        has_fix, height_m = tr.fix_and_height(msg)
-        if p is Phase.FIX and has_fix:
+        if p is Phase.FIX and pos.has_fix:
             return self._enter(Phase.PREARM, now)
-        if p is Phase.CLIMB and height_m >= self.takeoff_alt_m - self.config.alt_reached_m:
+        reached_m = self.takeoff_alt_m - self.config.alt_reached_m
+        if p is Phase.CLIMB and pos.relative_alt_m >= reached_m:
             return self._enter(Phase.GUIDED, now)
         return []
 
@@ -458,15 +454,14 @@ class ParamReader:
             return []
         return self._request(now)
 
-    def on_message(self, msg: Message) -> bool:
+    def on_event(self, ev: tr.Event) -> bool:
         """Take a PARAM_VALUE of one of ``names``; True when it brought a new value."""
-        if msg.get_type() != "PARAM_VALUE" or int(msg.get_srcComponent()) != tr.COMP_ID_AUTOPILOT:
+        if not isinstance(ev, tr.ParamValueEvent) or ev.compid != tr.COMP_ID_AUTOPILOT:
             return False
-        pv = tr.parse_param_value(msg)
-        if pv.name not in self.names or not math.isfinite(pv.value):
+        if ev.name not in self.names or not math.isfinite(ev.value):
             return False
-        new = self.values.get(pv.name) != pv.value
-        self.values[pv.name] = pv.value
+        new = self.values.get(ev.name) != ev.value
+        self.values[ev.name] = ev.value
         return new
 
     def _request(self, now: float | None) -> list[Message]:

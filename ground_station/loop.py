@@ -3,7 +3,10 @@
 Sans-I/O in the manner of aioquic: :class:`GroundStation` is fed decoded MAVLink
 messages with :meth:`~GroundStation.receive` and asked for due work with
 :meth:`~GroundStation.poll`; both return the messages to send as
-:class:`Outbound` items. It never reads a clock. The vehicles' clock (radar
+:class:`Outbound` items. Each received message is translated once, on entry,
+into a domain event (:func:`muav_core.mavlink.translate.event_from_msg`): this
+module, the bring-up and the team registry read events, never the wire
+message. It never reads a clock. The vehicles' clock (radar
 times of validity, SYSTEM_TIME, telemetry boot times) is the loop time; the host
 time ``host_s`` that the real-time adapter passes in only paces retransmissions,
 heartbeats and the last-resort timeouts of :mod:`ground_station.clock`, and is
@@ -194,11 +197,21 @@ class GroundStation:
     def receive(self, msg: Message, route: object = None, host_s: float | None = None) -> list[
         Outbound
     ]:
-        """Ingest one decoded message from an aircraft; returns what to send now."""
-        sysid = int(msg.get_srcSystem())
+        """Ingest one decoded message from an aircraft; returns what to send now.
+
+        The message is translated once, here (:func:`~muav_core.mavlink.translate.event_from_msg`);
+        everything after reads the event.
+        """
+        return self.on_event(tr.event_from_msg(msg), route, host_s)
+
+    def on_event(self, ev: tr.Event, route: object = None, host_s: float | None = None) -> list[
+        Outbound
+    ]:
+        """Ingest one received event (see :meth:`receive`); returns what to send now."""
+        sysid = ev.sysid
         if sysid == self.config.gcs_sysid or sysid in self.not_aircraft:
             return []
-        raw = getattr(msg, "frames", 0)
+        raw = ev.frames if isinstance(ev, tr.UndecodedEvent) else 0
         if raw:
             ac = self.team.aircraft.get(sysid)
             if ac is not None and ac.live and self.ready(sysid):
@@ -210,7 +223,7 @@ class GroundStation:
                 self.team.heard(sysid, route, -math.inf if host_s is None else host_s, raw)
                 ticked = self._tick_ready(host_s) if self._open else []
                 return ticked + self._heartbeat_due(host_s)
-        if msg.get_type() == "HEARTBEAT" and tr.parse_heartbeat(msg).is_gcs:
+        if isinstance(ev, tr.HeartbeatEvent) and ev.is_gcs:
             # Another ground station (or MAVProxy) on the link: never a team member.
             self.not_aircraft.add(sysid)
             self.team.aircraft.pop(sysid, None)
@@ -225,32 +238,33 @@ class GroundStation:
             out.append(Outbound(sysid, tr.gcs_heartbeat_msg()))
         if not was_live and ac.rejoins and ac.last_cmd_rad is not None:
             out += self._heading(ac, ac.last_cmd_rad, host_s)  # rejoined: restate its set-point
-        mtype = msg.get_type()
-        out += self._bringup(ac, msg, host_s)
-        out += [Outbound(sysid, m) for m in self.reach.on_message(msg, host_s)]
-        if mtype == "MUAV_RADAR_MEASUREMENT":
-            out += self._radar(ac, msg, host_s)
-        elif mtype == "HEARTBEAT":
-            if tr.parse_heartbeat(msg).is_autopilot:  # not a payload's own HEARTBEAT
-                out += self._heartbeat(ac, msg, host_s)
-        elif mtype == "COMMAND_ACK":
-            a = tr.parse_command_ack(msg)
-            settled = self.team.ack(ac, a.command, a.result)
+        out += self._bringup(ac, ev, host_s)
+        out += [Outbound(sysid, m) for m in self.reach.on_event(ev, host_s)]
+        if isinstance(ev, tr.RadarEvent):
+            out += self._radar(ac, ev, host_s)
+        elif isinstance(ev, tr.MalformedEvent):
+            if ev.msg_type == "MUAV_RADAR_MEASUREMENT":
+                self.counters.radar += 1
+                ac.radar += 1
+                self.counters.bad_radar += 1
+        elif isinstance(ev, tr.HeartbeatEvent):
+            if ev.is_autopilot:  # not a payload's own HEARTBEAT
+                out += self._heartbeat(ac, ev, host_s)
+        elif isinstance(ev, tr.CommandAckEvent):
+            settled = self.team.ack(ac, ev.command, ev.result)
             if (
-                a.command == tr.CMD_GUIDED_CHANGE_HEADING
-                and a.result in (tr.RESULT_TEMPORARILY_REJECTED, tr.RESULT_FAILED)
+                ev.command == tr.CMD_GUIDED_CHANGE_HEADING
+                and ev.result in (tr.RESULT_TEMPORARILY_REJECTED, tr.RESULT_FAILED)
                 and settled is not None
             ):
                 # Not in GUIDED: ask for it; the set-point is restated on the mode change.
                 out.append(Outbound(sysid, tr.do_set_mode_command(sysid, tr.PlaneMode.GUIDED)))
-        elif mtype == "SYSTEM_TIME":
-            boot_s, _unix = tr.parse_system_time(msg)
-            self.team.timed(ac, boot_s)
-        elif mtype == "GLOBAL_POSITION_INT":
-            boot_s = msg.time_boot_ms / 1000.0
-            self.team.timed(ac, boot_s)
-            if host_s is not None and msg.get_srcComponent() == 1:
-                self.health.observe(sysid, boot_s, host_s)
+        elif isinstance(ev, tr.SystemTimeEvent):
+            self.team.timed(ac, ev.time_boot_s)
+        elif isinstance(ev, tr.PositionEvent):
+            self.team.timed(ac, ev.time_boot_s)
+            if host_s is not None and ev.compid == 1:
+                self.health.observe(sysid, ev.time_boot_s, host_s)
         # Silence on the vehicle clock is judged as the vehicle clock advances (every
         # 0.1 s of it), so a replay of the same inbound traffic drops and readmits
         # aircraft at the same points.
@@ -271,14 +285,13 @@ class GroundStation:
         bu = self.bringups.get(sysid)
         return bu is None or bu.ready
 
-    def _bringup(self, ac: Aircraft, msg: Message, host_s: float | None) -> list[Outbound]:
+    def _bringup(self, ac: Aircraft, ev: tr.Event, host_s: float | None) -> list[Outbound]:
         """Start (first HEARTBEAT disarmed) or drive an aircraft's bring-up."""
         bu = self.bringups.get(ac.sysid)
         if bu is None:
-            if not self.scenario.gcs.bringup or msg.get_type() != "HEARTBEAT":
+            if not self.scenario.gcs.bringup or not isinstance(ev, tr.HeartbeatEvent):
                 return []
-            hb = tr.parse_heartbeat(msg)
-            if not hb.is_autopilot or hb.armed or ac.custom_mode is not None:
+            if not ev.is_autopilot or ev.armed or ac.custom_mode is not None:
                 return []  # first heard armed: ready as it is (never re-launched later)
             g = self.scenario.gcs
             i = ac.sysid - 1
@@ -291,29 +304,25 @@ class GroundStation:
             return [Outbound(ac.sysid, m) for m in bu.start(host_s)]
         if bu.ready:
             return []
-        out = [Outbound(ac.sysid, m) for m in bu.on_message(msg, host_s)]
+        out = [Outbound(ac.sysid, m) for m in bu.on_event(ev, host_s)]
         if bu.ready:
             # It joins the plan flying its own course: "previous command" = its heading.
             self.prev_cmd.pop(ac.sysid, None)
         return out
 
-    def _radar(self, ac: Aircraft, msg: Message, host_s: float | None) -> list[Outbound]:
+    def _radar(self, ac: Aircraft, ev: tr.RadarEvent, host_s: float | None) -> list[Outbound]:
         self.counters.radar += 1
         ac.radar += 1
-        try:
-            m = tr.radar_from_msg(msg)
-        except tr.WireError:
-            self.counters.bad_radar += 1
-            return []
+        m = ev.meas
         self.health.radar(ac.sysid, m.t_s)
-        flags = int(msg.flags)
+        flags = ev.flags
         if not flags & tr.RADAR_FLAG_SIMULATED:
             self.simulated = False
         if self.clock is None:
             self.clock = LockstepClock() if flags & tr.RADAR_FLAG_LOCKSTEP else RealtimeClock()
         self.team.timed(ac, m.t_s)
         payload_first = (
-            self.scenario.gcs.bringup and msg.get_srcComponent() != 1 and ac.custom_mode is None
+            self.scenario.gcs.bringup and ev.compid != 1 and ac.custom_mode is None
         )
         if payload_first or not self.ready(ac.sysid):
             # Still on its way up, or a radar payload heard before its autopilot: only the
@@ -321,7 +330,7 @@ class GroundStation:
             # set-point sent to an aircraft on the ground would race that bring-up.
             self.counters.not_ready += 1
             return []
-        usec = int(msg.time_usec)
+        usec = ev.time_usec
         if usec <= self._last_usec:
             if ac.sysid in self._planned.get(usec, ()):
                 self.counters.duplicates += 1  # a copy of one already applied
@@ -339,8 +348,9 @@ class GroundStation:
         ep.lockstep = ep.lockstep or bool(flags & tr.RADAR_FLAG_LOCKSTEP)
         return []
 
-    def _heartbeat(self, ac: Aircraft, msg: Message, host_s: float | None) -> list[Outbound]:
-        hb = tr.parse_heartbeat(msg)
+    def _heartbeat(
+        self, ac: Aircraft, hb: tr.HeartbeatEvent, host_s: float | None
+    ) -> list[Outbound]:
         prev_mode = ac.custom_mode
         self.team.heartbeat(ac, hb.custom_mode, hb.armed)
         out: list[Outbound] = []

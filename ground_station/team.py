@@ -318,18 +318,16 @@ class Reach:
         self.readers: dict[int, ParamReader] = {}
         self._configured = scenario_turn_limits(scenario)
 
-    def on_message(self, msg: Any, host_s: float | None) -> list[Any]:
+    def on_event(self, ev: tr.Event, host_s: float | None) -> list[Any]:
         """Start reading an autopilot's parameters, or take its PARAM_VALUE; returns requests."""
-        sysid = int(msg.get_srcSystem())
-        rd = self.readers.get(sysid)
-        typ = msg.get_type()
+        rd = self.readers.get(ev.sysid)
         if rd is None:
-            if typ == "HEARTBEAT" and tr.parse_heartbeat(msg).is_autopilot:
-                rd = self.readers[sysid] = ParamReader(sysid, self.retry_s)
+            if isinstance(ev, tr.HeartbeatEvent) and ev.is_autopilot:
+                rd = self.readers[ev.sysid] = ParamReader(ev.sysid, self.retry_s)
                 return rd.start(host_s)
             return []
-        if typ == "PARAM_VALUE":
-            rd.on_message(msg)
+        if isinstance(ev, tr.ParamValueEvent):
+            rd.on_event(ev)
         return []
 
     def poll(self, host_s: float | None) -> list[tuple[int, Any]]:

@@ -18,6 +18,11 @@ SC = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
 H = tr.CMD_GUIDED_CHANGE_HEADING
 
 
+def _ev(msg: Any, sysid: int = 255, compid: int = 190) -> tr.Event:
+    """``msg`` as the ground station's edge hands it on after ``sysid``/``compid`` sent it."""
+    return tr.event_from_msg(wire(msg, sysid, compid))
+
+
 def _plane(sc: Any = SC) -> ArduPlaneAircraft:
     ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
     assert isinstance(ac, ArduPlaneAircraft)
@@ -177,12 +182,12 @@ def _drive(bu: Bringup, w: World, t_end_s: float, now0: float = 0.0) -> None:
     while w.t_s < t_end_s and not bu.ready:
         for m in out:
             for r in w.send(m):
-                bu_out = bu.on_message(wire(r, 1, 1), w.t_s)
+                bu_out = bu.on_event(_ev(r, 1, 1), w.t_s)
                 out_next = bu_out
                 out += out_next
         out = []
         for m in w.run_to(w.t_s + 0.1):
-            out += bu.on_message(wire(m, 1, 1), w.t_s)
+            out += bu.on_event(_ev(m, 1, 1), w.t_s)
         out += bu.poll(w.t_s)
 
 
@@ -199,27 +204,27 @@ def test_bringup_takes_the_emulated_arduplane_to_guided() -> None:
     assert [e for e in bu.events if "->" in e][-1] == "altitude -> ready"
 
 
-def _ack(command: int, result: int, target: int = 255) -> Any:
-    return wire(tr.command_ack_msg(command, result, target, 190), 1, 1)
+def _ack(command: int, result: int, target: int = 255) -> tr.Event:
+    return _ev(tr.command_ack_msg(command, result, target, 190), 1, 1)
 
 
 def test_bringup_falls_back_to_request_data_stream_and_retries_refusals() -> None:
     bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0)
     first = bu.start(0.0)
     assert [m.command for m in first] == [511, 511]
-    assert bu.on_message(_ack(511, tr.RESULT_ACCEPTED, target=254), 0.1) == []  # not ours
+    assert bu.on_event(_ack(511, tr.RESULT_ACCEPTED, target=254), 0.1) == []  # not ours
     assert bu.poll(0.5) == []
     assert [m.get_type() for m in bu.poll(1.0)] == ["COMMAND_LONG"] * 2
-    out = bu.on_message(_ack(511, tr.RESULT_UNSUPPORTED), 1.1)
+    out = bu.on_event(_ack(511, tr.RESULT_UNSUPPORTED), 1.1)
     assert [m.get_type() for m in out] == ["REQUEST_DATA_STREAM"] * 2
     assert bu.phase is Phase.FIX and bu.fallback_streams
     bu.phase = Phase.ARM
-    assert bu.on_message(_ack(400, tr.RESULT_FAILED), 2.0) == [] and bu.phase is Phase.ARM
+    assert bu.on_event(_ack(400, tr.RESULT_FAILED), 2.0) == [] and bu.phase is Phase.ARM
     assert [m.command for m in bu.poll(3.5)] == [400]  # re-sent after retry_s
     assert bu.poll(None) == []  # replay never re-sends
-    out = bu.on_message(_ack(400, tr.RESULT_ACCEPTED), 3.6)
+    out = bu.on_event(_ack(400, tr.RESULT_ACCEPTED), 3.6)
     assert bu.phase is Phase.TAKEOFF and [(m.command, m.param2) for m in out] == [(176, 13.0)]
-    out = bu.on_message(_ack(176, tr.RESULT_UNSUPPORTED), 3.7)  # no TAKEOFF mode: a mission
+    out = bu.on_event(_ack(176, tr.RESULT_UNSUPPORTED), 3.7)  # no TAKEOFF mode: a mission
     assert bu.phase is Phase.MISSION and not bu.ready and _types(out) == ["MISSION_COUNT"]
 
 
@@ -377,39 +382,39 @@ def test_bringup_takes_the_notakeoff_arduplane_up_with_a_mission() -> None:
     assert w.ac.height_at(w.t_s) >= 40.0 - GcsConfig().alt_reached_m
 
 
-def _mack(result: int) -> Any:
-    return wire(tr.mission_ack_msg(255, 190, result), 1, 1)
+def _mack(result: int) -> tr.Event:
+    return _ev(tr.mission_ack_msg(255, 190, result), 1, 1)
 
 
-def _mreq(seq: int) -> Any:
-    return wire(tr.mission_request_int_msg(255, 190, seq), 1, 1)
+def _mreq(seq: int) -> tr.Event:
+    return _ev(tr.mission_request_int_msg(255, 190, seq), 1, 1)
 
 
 def test_bringup_mission_states_sans_io() -> None:
     bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0, home=(40.0, -111.0, 1400.0))
     bu.start(0.0)
     bu.phase = Phase.TAKEOFF
-    out = bu.on_message(_ack(176, tr.RESULT_FAILED), 1.0)
+    out = bu.on_event(_ack(176, tr.RESULT_FAILED), 1.0)
     assert bu.phase is Phase.MISSION and _types(out) == ["MISSION_COUNT"] and out[0].count == 3
-    (item0,) = bu.on_message(_mreq(0), 1.1)
+    (item0,) = bu.on_event(_mreq(0), 1.1)
     assert item0.get_type() == "MISSION_ITEM_INT" and item0.seq == 0 and item0.x == 400000000
     assert bu.poll(1.5) == [] and bu.poll(2.15) != []  # silence for retry_s: MISSION_COUNT again
-    (it1,) = bu.on_message(_mreq(1), 2.2)
+    (it1,) = bu.on_event(_mreq(1), 2.2)
     assert (it1.command, it1.frame, it1.param1, it1.z) == (22, 6, 15.0, 40.0)
-    assert bu.on_message(_mreq(7), 2.3) == []  # not ours to give
-    assert bu.on_message(_mack(tr.MISSION_INVALID_SEQUENCE), 2.4) == []
-    assert bu.on_message(_mack(tr.MISSION_ACCEPTED), 2.5) == []  # not all items sent yet
-    (it2,) = bu.on_message(_mreq(2), 2.6)
+    assert bu.on_event(_mreq(7), 2.3) == []  # not ours to give
+    assert bu.on_event(_mack(tr.MISSION_INVALID_SEQUENCE), 2.4) == []
+    assert bu.on_event(_mack(tr.MISSION_ACCEPTED), 2.5) == []  # not all items sent yet
+    (it2,) = bu.on_event(_mreq(2), 2.6)
     assert it2.command == tr.CMD_NAV_LOITER_UNLIM and it2.x == 0 and it2.y == 0
-    assert bu.on_message(wire(tr.mission_ack_msg(254, 190, 0), 1, 1), 2.7) == []  # not ours
-    out = bu.on_message(_mack(tr.MISSION_ACCEPTED), 2.7)
+    assert bu.on_event(_ev(tr.mission_ack_msg(254, 190, 0), 1, 1), 2.7) == []  # not ours
+    out = bu.on_event(_mack(tr.MISSION_ACCEPTED), 2.7)
     assert bu.phase is Phase.AUTO and [(m.command, m.param2) for m in out] == [(176, 10.0)]
-    bu.on_message(_ack(176, tr.RESULT_ACCEPTED), 2.8)
+    bu.on_event(_ack(176, tr.RESULT_ACCEPTED), 2.8)
     assert bu.phase is Phase.CLIMB and bu.takeoff_method == "mission"
-    hb = wire(tr.heartbeat_msg(tr.PlaneMode.RTL, True), 1, 1)
-    out = bu.on_message(hb, 3.0)  # left AUTO while climbing: AUTO again
+    hb = _ev(tr.heartbeat_msg(tr.PlaneMode.RTL, True), 1, 1)
+    out = bu.on_event(hb, 3.0)  # left AUTO while climbing: AUTO again
     assert bu.phase is Phase.AUTO and [m.param2 for m in out] == [10.0]
-    bu.on_message(_ack(176, tr.RESULT_DENIED), 3.1)
+    bu.on_event(_ack(176, tr.RESULT_DENIED), 3.1)
     assert bu.phase is Phase.FAILED
 
 
@@ -418,16 +423,16 @@ def test_bringup_mission_upload_is_bounded() -> None:
     bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0)
     bu.start(0.0)
     bu.phase = Phase.TAKEOFF
-    bu.on_message(_ack(176, tr.RESULT_UNSUPPORTED), 1.0)
+    bu.on_event(_ack(176, tr.RESULT_UNSUPPORTED), 1.0)
     counts = 1
     for _ in range(5):
-        counts += _types(bu.on_message(_mack(tr.MISSION_DENIED), 1.1)).count("MISSION_COUNT")
+        counts += _types(bu.on_event(_mack(tr.MISSION_DENIED), 1.1)).count("MISSION_COUNT")
     assert counts == 3 and bu.phase is Phase.FAILED and len(bu.mission_acks) == 3
     # Never answered: re-sent every retry_s, then FAILED.
     bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0)
     bu.start(0.0)
     bu.phase = Phase.TAKEOFF
-    bu.on_message(_ack(176, tr.RESULT_FAILED), 1.0)
+    bu.on_event(_ack(176, tr.RESULT_FAILED), 1.0)
     sent = [_types(bu.poll(t)) for t in (2.0, 3.0, 4.0, 5.0)]
     assert sent[:2] == [["MISSION_COUNT"]] * 2 and sent[2] == [] and bu.phase is Phase.FAILED
 
@@ -447,9 +452,9 @@ def test_param_reader_asks_again_for_the_unanswered_then_gives_up() -> None:
     assert _names(rd.start(0.0)) == list(REACH_PARAMS)
     assert rd.poll(0.5) == []  # not yet due
     # An answer from another component (a payload) is not the autopilot's parameter.
-    assert not rd.on_message(wire(tr.param_value_msg("ROLL_LIMIT_DEG", 45.0), 7, 158))
-    assert rd.on_message(wire(tr.param_value_msg("ROLL_LIMIT_DEG", 65.0), 7, 1))
-    assert not rd.on_message(wire(tr.param_value_msg("TKOFF_ALT", 100.0), 7, 1))  # not asked
+    assert not rd.on_event(_ev(tr.param_value_msg("ROLL_LIMIT_DEG", 45.0), 7, 158))
+    assert rd.on_event(_ev(tr.param_value_msg("ROLL_LIMIT_DEG", 65.0), 7, 1))
+    assert not rd.on_event(_ev(tr.param_value_msg("TKOFF_ALT", 100.0), 7, 1))  # not asked
     assert _names(rd.poll(1.0)) == ["AIRSPEED_CRUISE"]
     assert _names(rd.poll(2.0)) == ["AIRSPEED_CRUISE"]
     assert rd.poll(3.0) == [] and rd.gave_up and not rd.done  # three rounds unanswered
@@ -465,7 +470,7 @@ def test_param_reader_reads_the_arduplane_profile_or_nothing() -> None:
     rd = ParamReader(1, retry_s=1.0)
     for m in rd.start(0.0):
         for reply in world.send(m):
-            rd.on_message(wire(reply, 1, 1))
+            rd.on_event(_ev(reply, 1, 1))
     have = set(world.ac.params)
     assert set(rd.values) == have & set(rd.names)
     assert all(rd.values[n] == world.ac.params[n] for n in rd.values)

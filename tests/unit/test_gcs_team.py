@@ -95,15 +95,19 @@ def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
                              turn_efficiency=0.75)  # fmt: skip
     sc = sc.replace(vehicles=(sc.vehicles[0], v2))
     reach = Reach(sc, retry_s=1.0)
+
+    def _ev(msg: object, sysid: int, compid: int) -> tr.Event:
+        return tr.event_from_msg(wire(msg, sysid, compid))
+
     hb = tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)
-    assert [tr.param_name(m) for m in reach.on_message(wire(hb, 1, 1), 0.0)] == [
+    assert [tr.param_name(m) for m in reach.on_event(_ev(hb, 1, 1), 0.0)] == [
         "AIRSPEED_CRUISE", "ROLL_LIMIT_DEG"]  # fmt: skip
-    assert reach.on_message(wire(hb, 1, 1), 0.1) == []  # asked once per aircraft
-    reach.on_message(wire(hb, 2, 1), 0.0)
+    assert reach.on_event(_ev(hb, 1, 1), 0.1) == []  # asked once per aircraft
+    reach.on_event(_ev(hb, 2, 1), 0.0)
     assert 1 not in reach.turn_limits()  # first-order, unanswered: no limit
     assert reach.source(1) == "telemetry"
-    reach.on_message(wire(tr.param_value_msg("ROLL_LIMIT_DEG", 65.0), 1, 1), 0.2)
-    reach.on_message(wire(tr.param_value_msg("AIRSPEED_CRUISE", 22.0), 1, 1), 0.2)
+    reach.on_event(_ev(tr.param_value_msg("ROLL_LIMIT_DEG", 65.0), 1, 1), 0.2)
+    reach.on_event(_ev(tr.param_value_msg("AIRSPEED_CRUISE", 22.0), 1, 1), 0.2)
     lim = reach.turn_limits()[1]
     assert reach.source(1) == "params"
     # p3 = 10 m/s^2 binds (g tan 65 = 21); never computed below the cruise airspeed; the
