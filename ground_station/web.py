@@ -54,6 +54,14 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_RATE_HZ = 4.0
 COST_GRID_N = 72
 """Headings of each cost curve: 0, 5, ..., 355 degrees."""
+CURVE_RESOLUTION = 1e-5
+"""Each cost curve's values are rounded to this fraction of the curve's own range."""
+POS_DECIMALS = 2
+"""Positions [m] to 0.01 m."""
+ANGLE_DECIMALS = 4
+"""Angles [rad] to 1e-4 rad (0.006 degree)."""
+SIG_DIGITS = 6
+"""Significant digits of covariances and traces."""
 
 STATIC_DIR = Path(__file__).resolve().parent / "web"
 
@@ -115,6 +123,31 @@ def _fl(a: Any, nd: int | None = None) -> list[float | None]:
     return [_f(v, nd) for v in np.asarray(a, dtype=np.float64).reshape(-1)]
 
 
+def _g(x: float, sig: int = SIG_DIGITS) -> float | None:
+    """A JSON number to ``sig`` significant digits (None for NaN/inf)."""
+    v = float(x)
+    return float(f"{v:.{sig}g}") if math.isfinite(v) else None
+
+
+def curve_values(values: Any, resolution: float = CURVE_RESOLUTION) -> list[float | None]:
+    """A curve's values rounded to ``resolution`` of its own range (what a plot can show).
+
+    A curve whose range is a small fraction of its level (one aircraft's share
+    of a 64-aircraft criterion) keeps the digits that make its shape; a flat
+    curve keeps ``SIG_DIGITS`` significant digits of its level.
+    """
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    fin = v[np.isfinite(v)]
+    if fin.size == 0:
+        return [None] * v.size
+    span = float(fin.max() - fin.min())
+    scale = span * resolution if span > 0 else float(np.abs(fin).max()) * 10.0**-SIG_DIGITS
+    if scale <= 0:
+        return [_f(x) for x in v]
+    nd = int(math.ceil(-math.log10(scale)))
+    return [_f(x, nd) for x in v]
+
+
 def ellipse95(P: Any) -> Json:
     """The 95% position ellipse of a covariance (its north-east block; chi-square 2 dof).
 
@@ -131,27 +164,37 @@ def ellipse95(P: Any) -> Json:
     major = V[:, 1]
     ang = math.atan2(float(major[1]), float(major[0])) % math.pi
     return {
-        "semi_major_m": _f(math.sqrt(CHI2_95_2DOF * w[1]), 3),
-        "semi_minor_m": _f(math.sqrt(CHI2_95_2DOF * w[0]), 3),
-        "orientation_rad": _f(ang, 6),
+        "semi_major_m": _g(math.sqrt(CHI2_95_2DOF * w[1]), 5),
+        "semi_minor_m": _g(math.sqrt(CHI2_95_2DOF * w[0]), 5),
+        "orientation_rad": _f(ang, ANGLE_DECIMALS),
     }
 
 
+def _state4(x: Any) -> list[float | None]:
+    """[n, e, vn, ve]: positions to 0.01 m, velocities to 0.001 m/s."""
+    v = np.asarray(x, dtype=np.float64)
+    return [_f(v[0], POS_DECIMALS), _f(v[1], POS_DECIMALS), _f(v[2], 3), _f(v[3], 3)]
+
+
 def step_entry(k: int, rec: StepRecord) -> Json:
-    """One planning step as the page's history keeps it (trails, criterion series)."""
+    """One planning step as the page's history keeps it (trails, criterion series).
+
+    The criterion is sent exactly (the page's series is the ``cost`` column of
+    ``steps.csv``); what is only drawn is rounded to what a screen can show.
+    """
     return {
         "k": k,
         "t_s": _f(rec.t_s, 6),
         "criterion": _f(rec.cost),
-        "trace_P": _f(float(np.trace(rec.P))),
-        "est": _fl(rec.x, 3),
-        "truth": _fl(rec.truth, 3) if np.all(np.isfinite(rec.truth)) else None,
+        "trace_P": _g(float(np.trace(rec.P))),
+        "est": _state4(rec.x),
+        "truth": _state4(rec.truth) if np.all(np.isfinite(rec.truth)) else None,
         "uav": {
             "sysid": [int(s) for s in rec.receiver_ids],
-            "north_m": _fl(rec.uav_pos_m[:, 0], 2),
-            "east_m": _fl(rec.uav_pos_m[:, 1], 2),
-            "heading_rad": _fl(rec.uav_heading_rad, 5),
-            "cmd_heading_rad": _fl(rec.cmd_heading_rad, 5),
+            "north_m": _fl(rec.uav_pos_m[:, 0], POS_DECIMALS),
+            "east_m": _fl(rec.uav_pos_m[:, 1], POS_DECIMALS),
+            "heading_rad": _fl(rec.uav_heading_rad, ANGLE_DECIMALS),
+            "cmd_heading_rad": _fl(rec.cmd_heading_rad, ANGLE_DECIMALS),
         },
     }
 
@@ -170,7 +213,11 @@ def cost_curves(
     ``info``, which fits ``det J`` rather than its log, no fit is given) come
     with it, and the heading the step commanded with its value, others held.
     Values are the criterion's natural value (``criterion_better`` says whether
-    lower or higher is better).
+    lower or higher is better). The curve is rounded to :data:`CURVE_RESOLUTION`
+    of its range (:func:`curve_values`); the samples, the fit and the value at the
+    chosen heading are exact (the samples give the planner's command back).
+    ``sysids`` lists the aircraft that have a curve (the server sends a client
+    the curves of the aircraft it selected, ``aircraft`` being all of them here).
     """
     n = len(rec.receiver_ids)
     grid = np.arange(grid_n) * (TWO_PI / grid_n)
@@ -180,6 +227,7 @@ def cost_curves(
     out: Json = {
         "t_s": _f(rec.t_s, 6),
         "heading_grid_rad": _fl(grid, 6),
+        "sysids": [],
         "aircraft": [],
     }
     if n == 0 or (cost == "info" and n < 2):
@@ -215,7 +263,7 @@ def cost_curves(
         out["aircraft"].append({
             "sysid": int(sysid),
             "held_rad": _f(base[i], 6),
-            "value": _fl(curve[:, i]),
+            "value": curve_values(curve[:, i]),
             "samples": (
                 {"heading_rad": _fl(t, 6), "value": _fl(samples[:, i])} if planner == "ml" else None
             ),
@@ -223,6 +271,7 @@ def cost_curves(
             "chosen_rad": _f(chosen[i], 6),
             "chosen_value": _f(at_chosen[i]),
         })
+    out["sysids"] = [a["sysid"] for a in out["aircraft"]]
     return out
 
 
@@ -315,10 +364,10 @@ def state_message(
             pos = {
                 "k": k,
                 "t_s": _f(rec.t_s, 6),
-                "north_m": _f(rec.uav_pos_m[j, 0], 2),
-                "east_m": _f(rec.uav_pos_m[j, 1], 2),
-                "heading_rad": _f(rec.uav_heading_rad[j], 5),
-                "cmd_heading_rad": _f(rec.cmd_heading_rad[j], 5),
+                "north_m": _f(rec.uav_pos_m[j, 0], POS_DECIMALS),
+                "east_m": _f(rec.uav_pos_m[j, 1], POS_DECIMALS),
+                "heading_rad": _f(rec.uav_heading_rad[j], ANGLE_DECIMALS),
+                "cmd_heading_rad": _f(rec.cmd_heading_rad[j], ANGLE_DECIMALS),
             }
         aircraft.append({
             "sysid": sysid,
@@ -343,16 +392,16 @@ def state_message(
         estimate = {
             "k": len(st.records) - 1,
             "t_s": _f(rec.t_s, 6),
-            "north_m": _f(rec.x[0], 3),
-            "east_m": _f(rec.x[1], 3),
-            "vn_mps": _f(rec.x[2], 4),
-            "ve_mps": _f(rec.x[3], 4),
-            "P": [_fl(row) for row in rec.P],
-            "trace_P": _f(float(np.trace(rec.P))),
+            "north_m": _f(rec.x[0], POS_DECIMALS),
+            "east_m": _f(rec.x[1], POS_DECIMALS),
+            "vn_mps": _f(rec.x[2], 3),
+            "ve_mps": _f(rec.x[3], 3),
+            "P": [[_g(v) for v in row] for row in np.asarray(rec.P, dtype=np.float64)],
+            "trace_P": _g(float(np.trace(rec.P))),
             "ellipse95": ellipse95(rec.P),
             "truth": (
-                {"north_m": _f(rec.truth[0], 3), "east_m": _f(rec.truth[1], 3),
-                 "vn_mps": _f(rec.truth[2], 4), "ve_mps": _f(rec.truth[3], 4)}
+                dict(zip(("north_m", "east_m", "vn_mps", "ve_mps"), _state4(rec.truth),
+                         strict=True))
                 if np.all(np.isfinite(rec.truth)) else None
             ),  # fmt: skip
         }
@@ -388,6 +437,35 @@ def state_message(
         "rejected": st.rejected(),
         "warnings": list(st.health.warnings[-5:]),
     }
+
+
+def parse_select(text: str) -> set[int] | None:
+    """A client's ``select`` message: the sysids whose cost curves it wants.
+
+    ``{"type": "select", "cost_sysids": [3]}``; ``"cost_sysids": null`` asks for
+    every curve again. Returns the set, or None for all. Raises ``ValueError``
+    when the text is not a well-formed ``select`` (the server ignores it, as
+    anything else a client sends).
+    """
+    m = json.loads(text)
+    if not isinstance(m, dict) or m.get("type") != "select" or "cost_sysids" not in m:
+        raise ValueError("not a select message")
+    ids = m["cost_sysids"]
+    if ids is None:
+        return None
+    if not isinstance(ids, list) or not all(isinstance(i, int) and not isinstance(i, bool)
+                                            for i in ids):  # fmt: skip
+        raise ValueError("cost_sysids must be a list of sysids or null")
+    return {int(i) for i in ids}
+
+
+def select_costs(snapshot: Json, want: set[int] | None) -> Json:
+    """A shallow copy of ``snapshot`` whose cost curves are those of ``want`` (None: all)."""
+    msg = dict(snapshot)
+    cc = msg.get("cost_curves")
+    if want is not None and cc is not None:
+        msg["cost_curves"] = {**cc, "aircraft": [a for a in cc["aircraft"] if a["sysid"] in want]}
+    return msg
 
 
 def end_message(reason: str) -> Json:
@@ -428,6 +506,13 @@ class WebFeed:
 
     def publish(self, station: GroundStation, host_s: float) -> None:
         """Build and hand over a snapshot with the steps not sent yet."""
+        snap, steps = self._build(station, host_s)
+        if self.server is not None:
+            self.server.publish(snap, steps)
+        else:
+            self.sent.append((snap, steps))
+
+    def _build(self, station: GroundStation, host_s: float) -> tuple[Json, list[Json]]:
         self._last_s = host_s
         recs = station.records
         steps = []
@@ -438,11 +523,7 @@ class WebFeed:
                 self._last_seen[int(sysid)] = (k, rec, j)
         self._n = len(recs)
         rates = self._rates(station, host_s)
-        snap = state_message(station, self.links, rates, self._last_seen)
-        if self.server is not None:
-            self.server.publish(snap, steps)
-        else:
-            self.sent.append((snap, steps))
+        return state_message(station, self.links, rates, self._last_seen), steps
 
     def _rates(self, station: GroundStation, host_s: float) -> dict[int, float]:
         now = {s: a.packets for s, a in station.team.aircraft.items()}
@@ -455,10 +536,12 @@ class WebFeed:
 
     def finish(self, station: GroundStation, host_s: float, reason: str) -> None:
         """The final snapshot and the end message; then the server stops."""
-        self.publish(station, host_s)
+        snap, steps = self._build(station, host_s)
         if self.server is not None:
-            self.server.finish(reason)
+            self.server.finish(reason, snap, steps)
             self.server.close()
+        else:
+            self.sent.append((snap, steps))
 
 
 def replay_pacer(
@@ -599,11 +682,20 @@ class WebServer:
         await ws.prepare(request)
         wake = asyncio.Event()
         self._wakeups[ws] = wake
+        # The client's selection of cost curves (None: all) and whether it changed.
+        view: dict[str, Any] = {"cost_sysids": None, "changed": False}
 
-        async def drain() -> None:  # reads the client's close frame (and ignores the rest)
+        async def drain() -> None:  # the client's selections and its close frame
             async for msg in ws:
                 if msg.type == WSMsgType.ERROR:
                     break
+                if msg.type == WSMsgType.TEXT:
+                    try:
+                        view["cost_sysids"] = parse_select(msg.data)
+                    except ValueError:  # json.JSONDecodeError is one
+                        continue
+                    view["changed"] = True
+                    wake.set()
             wake.set()
 
         reader = asyncio.ensure_future(drain())
@@ -618,9 +710,13 @@ class WebServer:
                 wake.clear()
                 if ws.closed:
                     break
-                if self._snapshot is not None and self._seq != seq:
+                # A new snapshot, or the latest again with the curves just selected.
+                if self._snapshot is not None and (self._seq != seq or view["changed"]):
                     seq = self._seq
-                    msg = dict(self._snapshot)
+                    view["changed"] = False
+                    # The last snapshot carries every curve: the page can still switch.
+                    want = None if self._ended is not None else view["cost_sysids"]
+                    msg = select_costs(self._snapshot, want)
                     msg["first_k"] = sent
                     msg["steps"] = self._steps[sent:]
                     msg["sent_unix_ms"] = time.time() * 1e3
@@ -644,7 +740,11 @@ class WebServer:
         for ev in self._wakeups.values():
             ev.set()
 
-    def _on_finish(self, reason: str) -> None:
+    def _on_finish(self, reason: str, snapshot: Json | None, steps: list[Json]) -> None:
+        if snapshot is not None:
+            self._steps.extend(steps)
+            self._snapshot = snapshot
+            self._seq += 1
         self._ended = reason
         for ev in self._wakeups.values():
             ev.set()
@@ -654,10 +754,10 @@ class WebServer:
         if not self._loop.is_closed():
             self._loop.call_soon_threadsafe(self._on_publish, snapshot, steps)
 
-    def finish(self, reason: str) -> None:
-        """Tell every client the run is over."""
+    def finish(self, reason: str, snapshot: Json | None = None, steps: Sequence[Json] = ()) -> None:
+        """Tell every client the run is over, after a last snapshot (with every cost curve)."""
         if not self._loop.is_closed():
-            self._loop.call_soon_threadsafe(self._on_finish, reason)
+            self._loop.call_soon_threadsafe(self._on_finish, reason, snapshot, list(steps))
 
     @property
     def clients(self) -> int:

@@ -14,7 +14,7 @@
     schema: SCHEMA, hello: null, state: null, messages: 0, ended: null, connected: false,
     steps: [],            // {k, t_s, criterion, trace_P, est, truth}
     trails: new Map(),    // sysid -> {n: [], e: []}
-    drawn: { aircraft: 0, ellipse: null, criterion: [], k: -1, steps: 0, cost_sysid: null },
+    drawn: { aircraft: 0, ellipse: null, inset: null, criterion: [], k: -1, steps: 0, cost_sysid: null },
     stats: { latency_ms: [], draw_ms: [], frame_interval_ms: [], bytes: 0 },
   };
   window.muavWeb = W;
@@ -23,6 +23,7 @@
   let dirty = true;
   let pendingSent = null;  // sent_unix_ms of the latest message not drawn yet
   let lastFrame = null;
+  let sock = null;
 
   // ------------------------------------------------------------------ stream
   function push(arr, v, max) { arr.push(v); if (arr.length > max) arr.shift(); }
@@ -71,9 +72,17 @@
     el.textContent = text;
   }
 
+  // Ask the server for the cost curve of the aircraft shown only (not all of them).
+  function sendSelect() {
+    if (!sock || sock.readyState !== WebSocket.OPEN) return;
+    const v = $("uav").value;
+    sock.send(JSON.stringify({ schema: SCHEMA, type: "select", cost_sysids: v === "" ? [] : [Number(v)] }));
+  }
+
   function connect() {
     const ws = new WebSocket(`ws://${location.host}/ws`);
-    ws.onopen = () => { W.connected = true; setStatus("live", "connected"); };
+    sock = ws;
+    ws.onopen = () => { W.connected = true; setStatus("live", "connected"); sendSelect(); };
     ws.onmessage = onMessage;
     ws.onclose = () => {
       W.connected = false;
@@ -174,10 +183,12 @@
         const rot = Math.atan2(-Math.cos(el.orientation_rad), Math.sin(el.orientation_rad));
         ctx.strokeStyle = "#d32f2f"; ctx.fillStyle = "rgba(211,47,47,0.12)"; ctx.lineWidth = 1.5;
         ctx.beginPath();
-        ctx.ellipse(x, y, Math.max(el.semi_major_m * view.s, 1), Math.max(el.semi_minor_m * view.s, 1), rot, 0, 2 * Math.PI);
+        // True scale: at the default view of a kilometre field it is sub-pixel (the close-up shows it).
+        ctx.ellipse(x, y, el.semi_major_m * view.s, el.semi_minor_m * view.s, rot, 0, 2 * Math.PI);
         ctx.fill(); ctx.stroke();
         ellipse = { north_m: est.north_m, east_m: est.east_m, semi_major_m: el.semi_major_m,
-                    semi_minor_m: el.semi_minor_m, orientation_rad: el.orientation_rad, k: est.k };
+                    semi_minor_m: el.semi_minor_m, orientation_rad: el.orientation_rad, k: est.k,
+                    semi_major_px: el.semi_major_m * view.s, semi_minor_px: el.semi_minor_m * view.s };
       }
       ctx.fillStyle = "#d32f2f"; ctx.strokeStyle = "#d32f2f";
       ctx.beginPath(); ctx.arc(x, y, 4, 0, 2 * Math.PI); ctx.fill();
@@ -229,7 +240,85 @@
     if (st) {
       ctx.fillText(`t = ${st.vehicle_s === null ? "-" : st.vehicle_s.toFixed(1)} s  step ${st.steps_planned}  clock ${st.clock || "-"}`, bx, by - 26);
     }
+    W.drawn.inset = $("closeup").checked && est && est.north_m !== null ? drawInset(ctx, est) : null;
   }
+
+  // Close-up of the estimate (bottom right of the map): its own scale, chosen so that the 95%
+  // ellipse (or the truth, up to 3 semi-major axes away) fills about 70% of the half-width.
+  function drawInset(ctx, est) {
+    const size = Math.round(Math.max(120, Math.min(260, 0.34 * Math.min(map.width, map.height))));
+    const x0 = map.width - size - 10, y0 = map.height - size - 10, half = size / 2;
+    const cx = x0 + half, cy = y0 + half;
+    const el = est.ellipse95, tr = est.truth;
+    const a = el && el.semi_major_m !== null ? el.semi_major_m : null;
+    const err = tr && tr.north_m !== null ? Math.hypot(est.north_m - tr.north_m, est.east_m - tr.east_m) : null;
+    let ref = a !== null && a > 0 ? a : (err !== null && err > 0 ? err : 1);
+    if (err !== null && a !== null && a > 0) ref = Math.max(a, Math.min(err, 3 * a));
+    const s = 0.7 * half / ref;  // px per m
+    ctx.save();
+    ctx.fillStyle = "rgba(255,255,255,0.96)"; ctx.strokeStyle = "#607d8b"; ctx.lineWidth = 1;
+    ctx.fillRect(x0, y0, size, size); ctx.strokeRect(x0 + 0.5, y0 + 0.5, size - 1, size - 1);
+    ctx.beginPath(); ctx.rect(x0 + 1, y0 + 1, size - 2, size - 2); ctx.clip();
+    const bar = niceLength(0.3 * size / s);
+    // Grid at the bar's spacing, anchored to the NED frame so it moves with the estimate.
+    ctx.strokeStyle = "#eee"; ctx.beginPath();
+    for (let e = Math.ceil((est.east_m - half / s) / bar) * bar; e < est.east_m + half / s; e += bar) {
+      const x = cx + (e - est.east_m) * s; ctx.moveTo(x, y0); ctx.lineTo(x, y0 + size);
+    }
+    for (let n = Math.ceil((est.north_m - half / s) / bar) * bar; n < est.north_m + half / s; n += bar) {
+      const y = cy - (n - est.north_m) * s; ctx.moveTo(x0, y); ctx.lineTo(x0 + size, y);
+    }
+    ctx.stroke();
+    const out = { size_px: size, centre_px: [cx, cy], scale_px_per_m: s, bar_m: bar, k: est.k,
+                  semi_major_px: null, semi_minor_px: null, rot: null, error_m: err, truth_px: null };
+    if (a !== null) {
+      const rot = Math.atan2(-Math.cos(el.orientation_rad), Math.sin(el.orientation_rad));
+      ctx.strokeStyle = "#d32f2f"; ctx.fillStyle = "rgba(211,47,47,0.12)"; ctx.lineWidth = 2;
+      ctx.beginPath(); ctx.ellipse(cx, cy, a * s, el.semi_minor_m * s, rot, 0, 2 * Math.PI);
+      ctx.fill(); ctx.stroke();
+      out.semi_major_px = a * s; out.semi_minor_px = el.semi_minor_m * s; out.rot = rot;
+    }
+    ctx.fillStyle = "#d32f2f"; ctx.beginPath(); ctx.arc(cx, cy, 3, 0, 2 * Math.PI); ctx.fill();
+    // Velocity: its direction only (a metre-scale view), with the speed written beside it.
+    const sp = Math.hypot(est.vn_mps, est.ve_mps);
+    if (sp > 0) {
+      const L = 0.45 * half, ux = est.ve_mps / sp, uy = -est.vn_mps / sp;
+      ctx.strokeStyle = "#37474f"; ctx.fillStyle = "#37474f"; ctx.lineWidth = 1.5; ctx.setLineDash([5, 3]);
+      ctx.beginPath(); ctx.moveTo(cx, cy); ctx.lineTo(cx + L * ux, cy + L * uy); ctx.stroke(); ctx.setLineDash([]);
+      arrow(ctx, cx + (L - 1) * ux, cy + (L - 1) * uy, ux, uy, 8);
+      ctx.font = "11px system-ui";
+      ctx.fillText(`${sp.toFixed(1)} m/s`, cx + L * ux + (ux >= 0 ? 4 : -48), cy + L * uy + (uy >= 0 ? 12 : -4));
+    }
+    if (err !== null) {
+      // The truth: a green cross, or an arrow at the border towards it when it lies outside.
+      let dx = (tr.east_m - est.east_m) * s, dy = -(tr.north_m - est.north_m) * s;
+      const lim = half - 10, m = Math.max(Math.abs(dx), Math.abs(dy));
+      ctx.strokeStyle = "#2e7d32"; ctx.fillStyle = "#2e7d32"; ctx.lineWidth = 2;
+      if (m > lim) {
+        dx *= lim / m; dy *= lim / m;
+        arrow(ctx, cx + dx * 0.8, cy + dy * 0.8, dx * 0.2, dy * 0.2, 7);
+      } else {
+        ctx.beginPath(); ctx.moveTo(cx + dx - 5, cy + dy - 5); ctx.lineTo(cx + dx + 5, cy + dy + 5);
+        ctx.moveTo(cx + dx + 5, cy + dy - 5); ctx.lineTo(cx + dx - 5, cy + dy + 5); ctx.stroke();
+      }
+      out.truth_px = [cx + dx, cy + dy];
+    }
+    ctx.restore();
+    // Labels: title, error, axes; scale bar bottom left of the panel.
+    ctx.fillStyle = "#222"; ctx.font = "bold 11px system-ui";
+    ctx.fillText("estimate close-up", x0 + 6, y0 + 14);
+    ctx.font = "11px system-ui";
+    if (a !== null) ctx.fillText(`95%: ${fmtNum(a)} x ${fmtNum(el.semi_minor_m)} m`, x0 + 6, y0 + 28);
+    if (err !== null) { ctx.fillStyle = "#2e7d32"; ctx.fillText(`error ${fmtLen(err)} m`, x0 + 6, y0 + 42); }
+    ctx.strokeStyle = "#000"; ctx.fillStyle = "#000"; ctx.lineWidth = 2;
+    const bx = x0 + 8, by = y0 + size - 10, bw = bar * s;
+    ctx.beginPath(); ctx.moveTo(bx, by); ctx.lineTo(bx + bw, by);
+    ctx.moveTo(bx, by - 4); ctx.lineTo(bx, by + 4); ctx.moveTo(bx + bw, by - 4); ctx.lineTo(bx + bw, by + 4); ctx.stroke();
+    ctx.fillText(bar >= 1000 ? `${bar / 1000} km` : `${+bar.toPrecision(3)} m`, bx + 3, by - 6);
+    return out;
+  }
+
+  function fmtLen(m) { return m >= 100 ? m.toFixed(0) : m >= 1 ? m.toFixed(2) : m.toPrecision(2); }
 
   // ------------------------------------------------------------------ plots
   function axes(ctx, w, h, pad, x0, x1, y0, y1, xl, fmt) {
@@ -284,9 +373,10 @@
     const cc = W.state && W.state.cost_curves;
     const note = $("cost-note");
     W.drawn.cost_sysid = null;
-    if (!cc || !cc.aircraft.length) { note.textContent = "no planned step yet"; return; }
+    if (!cc || !cc.sysids.length) { note.textContent = "no planned step yet"; return; }
     const want = Number($("uav").value);
-    const a = cc.aircraft.find((x) => x.sysid === want) || cc.aircraft[0];
+    const a = cc.aircraft.find((x) => x.sysid === want);
+    if (!a) { note.textContent = `aircraft ${want}: its curve comes with the next update`; return; }
     W.drawn.cost_sysid = a.sysid;
     const grid = cc.heading_grid_rad;
     const vals = a.value.slice();
@@ -340,11 +430,12 @@
   // ------------------------------------------------------------------ tables
   function updateSelect(m) {
     const sel = $("uav");
-    const ids = (m.cost_curves ? m.cost_curves.aircraft : []).map((a) => a.sysid);
+    const ids = m.cost_curves ? m.cost_curves.sysids : [];
     if (sel.options.length === ids.length && ids.every((s, i) => Number(sel.options[i].value) === s)) return;
     const keep = sel.value;
     sel.innerHTML = ids.map((s) => `<option value="${s}">aircraft ${s}</option>`).join("");
     if (ids.map(String).includes(keep)) sel.value = keep;
+    if (sel.value !== keep) sendSelect();
   }
 
   function updateTables(m) {
@@ -396,7 +487,8 @@
   }, { passive: false });
   $("fit").addEventListener("click", () => { view.auto = true; $("follow").checked = false; fit(); });
   $("follow").addEventListener("change", () => { dirty = true; });
-  $("uav").addEventListener("change", () => { dirty = true; });
+  $("uav").addEventListener("change", () => { sendSelect(); dirty = true; });
+  $("closeup").addEventListener("change", () => { dirty = true; });
   window.addEventListener("resize", () => { dirty = true; });
 
   // ------------------------------------------------------------------ frame loop

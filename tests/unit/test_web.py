@@ -23,15 +23,19 @@ from gcs_helpers import Wire, radar_msg
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.web import (
     CHI2_95_2DOF,
+    CURVE_RESOLUTION,
     SCHEMA,
     WebError,
     WebFeed,
     WebServer,
     cost_curves,
+    curve_values,
     ellipse95,
     hello_message,
+    parse_select,
     parse_web_address,
     replay_pacer,
+    select_costs,
 )
 from muav_core import world
 from muav_core.config import Scenario
@@ -73,16 +77,38 @@ def test_bad_web_address_is_refused(text: str) -> None:
 def test_ellipse95_axes_and_orientation() -> None:
     P = np.diag([9.0, 4.0, 1.0, 1.0])  # north variance larger: major axis north (0 rad)
     e = ellipse95(P)
-    assert e["semi_major_m"] == pytest.approx(math.sqrt(CHI2_95_2DOF * 9.0), abs=1e-3)
-    assert e["semi_minor_m"] == pytest.approx(math.sqrt(CHI2_95_2DOF * 4.0), abs=1e-3)
-    assert e["orientation_rad"] == pytest.approx(0.0, abs=1e-6)
+    # Axes to 5 significant digits, the orientation to 1e-4 rad (what a screen shows).
+    assert e["semi_major_m"] == pytest.approx(math.sqrt(CHI2_95_2DOF * 9.0), rel=5e-5)
+    assert e["semi_minor_m"] == pytest.approx(math.sqrt(CHI2_95_2DOF * 4.0), rel=5e-5)
+    assert e["orientation_rad"] == pytest.approx(0.0, abs=5e-5)
     a = math.radians(30.0)  # major axis 30 degrees east of north
     R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
     P2 = np.eye(4)
     P2[:2, :2] = R @ np.diag([25.0, 1.0]) @ R.T
     e2 = ellipse95(P2)
-    assert e2["orientation_rad"] == pytest.approx(a, abs=1e-6)
-    assert e2["semi_major_m"] == pytest.approx(math.sqrt(CHI2_95_2DOF * 25.0), abs=1e-3)
+    assert e2["orientation_rad"] == pytest.approx(a, abs=5e-5)
+    assert e2["semi_major_m"] == pytest.approx(math.sqrt(CHI2_95_2DOF * 25.0), rel=5e-5)
+    small = ellipse95(np.diag([1e-6, 4e-6, 1.0, 1.0]))  # millimetres: still 5 digits, not 0
+    assert small["semi_major_m"] == pytest.approx(math.sqrt(CHI2_95_2DOF * 4e-6), rel=5e-5)
+    assert small["orientation_rad"] == pytest.approx(math.pi / 2, abs=5e-5)
+
+
+def test_curve_values_keep_the_shape_a_plot_shows() -> None:
+    # One aircraft's share of a 64-aircraft criterion: a range of 2e-4 on a level of 0.72.
+    psi = np.arange(72) * (2 * math.pi / 72)
+    exact = 0.72 + 1e-4 * np.cos(psi + 0.3) + 1e-6 * np.cos(2 * psi)
+    got = np.array(curve_values(exact))
+    span = float(exact.max() - exact.min())
+    assert np.max(np.abs(got - exact)) <= 0.5 * CURVE_RESOLUTION * span
+    assert int(np.argmin(got)) == int(np.argmin(exact))
+    assert len(json.dumps(curve_values(exact))) < 0.7 * len(json.dumps(exact.tolist()))
+    # Large values: the same relative resolution, rounded to whole units.
+    big = 3.2e7 + 4e5 * np.cos(psi)
+    assert np.max(np.abs(np.array(curve_values(big)) - big)) <= 0.5 * CURVE_RESOLUTION * 8e5
+    flat = curve_values(np.full(4, 21.123456789))
+    assert flat == [21.12346] * 4  # no range: 6 significant digits of the level
+    assert curve_values([1.0, math.nan, 3.0]) == [1.0, None, 3.0]
+    assert curve_values([math.inf]) == [None]
 
 
 def test_cost_curves_are_what_the_ml_planner_sampled(station: GroundStation) -> None:
@@ -96,8 +122,11 @@ def test_cost_curves_are_what_the_ml_planner_sampled(station: GroundStation) -> 
         psi = float(ml_minimiser(J[:, None], np.array([a["held_rad"]]))[0])
         assert psi == pytest.approx(float(rec.cmd_heading_rad[i]), abs=1e-9)
         assert a["chosen_rad"] == pytest.approx(float(rec.cmd_heading_rad[i]), abs=1e-6)
-        # The samples lie on the curve (grid points 0, 90, 180, 270 degrees).
-        np.testing.assert_allclose(np.array(a["value"])[[0, 18, 36, 54]], J, rtol=1e-12)
+        # The samples lie on the curve (grid points 0, 90, 180, 270 degrees), which is
+        # rounded to CURVE_RESOLUTION of its range; the samples are exact.
+        curve = np.array(a["value"])
+        np.testing.assert_allclose(curve[[0, 18, 36, 54]], J, rtol=0, atol=0.5 * CURVE_RESOLUTION
+                                   * float(curve.max() - curve.min()) * (1 + 1e-9))  # fmt: skip
         # The fit is eq. 17's: its minimiser pi - theta is the command, and it misses the
         # four samples only by their second harmonic (+h, -h, +h, -h).
         f = a["fit"]
@@ -107,8 +136,8 @@ def test_cost_curves_are_what_the_ml_planner_sampled(station: GroundStation) -> 
         np.testing.assert_allclose(J - fitted, [h, -h, h, -h], atol=1e-9 * abs(f["beta"]))
         assert math.remainder(math.pi - f["theta_rad"] - psi, 2 * math.pi) == pytest.approx(
             0.0, abs=1e-5)
-        curve = np.array(a["value"])
         assert a["chosen_value"] <= curve.max() and a["chosen_value"] >= curve.min() - 1e-6
+    assert cc["sysids"] == [a["sysid"] for a in cc["aircraft"]] == list(rec.receiver_ids)
     info = cost_curves(rec, station.scenario, "info", "ml")
     assert all(a["fit"] is None for a in info["aircraft"])  # ML fits det J there, not its log
     assert cost_curves(rec, station.scenario, "trace", "brute")["aircraft"][0]["samples"] is None
@@ -122,16 +151,20 @@ def test_state_message_describes_the_station(station: GroundStation) -> None:
     text = json.dumps(snap, allow_nan=False)  # valid JSON: no NaN anywhere
     assert json.loads(text)["schema"] == SCHEMA and snap["type"] == "state"
     assert [a["sysid"] for a in snap["aircraft"]] == [1, 2]
+    # What is only drawn is rounded: positions to 0.01 m, angles to 1e-4 rad, P to 6 digits.
     a1 = snap["aircraft"][0]
-    assert a1["north_m"] == pytest.approx(rec.uav_pos_m[0, 0], abs=0.01)
-    assert a1["cmd_heading_rad"] == pytest.approx(rec.cmd_heading_rad[0], abs=1e-5)
+    assert a1["north_m"] == round(float(rec.uav_pos_m[0, 0]), 2)
+    assert a1["cmd_heading_rad"] == round(float(rec.cmd_heading_rad[0]), 4)
     est = snap["estimate"]
-    assert est["k"] == 0 and est["north_m"] == pytest.approx(rec.x[0], abs=1e-3)
+    assert est["k"] == 0 and est["north_m"] == round(float(rec.x[0]), 2)
+    np.testing.assert_allclose(est["P"], rec.P, rtol=5e-6, atol=0)
     assert est["ellipse95"] == ellipse95(rec.P)
-    assert est["truth"]["north_m"] == pytest.approx(rec.truth[0], abs=1e-3)
+    assert est["truth"]["north_m"] == round(float(rec.truth[0]), 2)
     assert snap["cost_curves"]["k"] == 0 and len(snap["cost_curves"]["aircraft"]) == 2
     assert [s["k"] for s in steps] == [0]
-    assert steps[0]["criterion"] == rec.cost
+    assert steps[0]["criterion"] == rec.cost  # exact: the page's series is steps.csv's cost
+    assert steps[0]["uav"]["heading_rad"] == [round(float(h), 4) for h in rec.uav_heading_rad]
+    assert steps[0]["est"][:2] == [round(float(v), 2) for v in rec.x[:2]]
     assert steps[0]["uav"]["sysid"] == [1, 2]
     hello = hello_message(station.scenario, "ml", "trace", "demo", True, 4.0)
     assert hello["criterion_better"] == "lower" and hello["schema"] == SCHEMA
@@ -214,6 +247,68 @@ def test_server_streams_hello_state_and_end(station: GroundStation) -> None:
             other.start()
     finally:
         server.close(linger_s=0.0)
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [('{"type": "select", "cost_sysids": [3, 1]}', {1, 3}),
+     ('{"schema": "muav.web/1", "type": "select", "cost_sysids": []}', set()),
+     ('{"type": "select", "cost_sysids": null}', None)],
+)  # fmt: skip
+def test_select_message(text: str, expected: set[int] | None) -> None:
+    assert parse_select(text) == expected
+
+
+@pytest.mark.parametrize("text", ["", "[1]", '{"type": "hello"}', '{"type": "select"}',
+                                  '{"type": "select", "cost_sysids": "1"}',
+                                  '{"type": "select", "cost_sysids": [1.5]}',
+                                  '{"type": "select", "cost_sysids": [true]}'])  # fmt: skip
+def test_malformed_select_is_refused(text: str) -> None:
+    with pytest.raises(ValueError):
+        parse_select(text)
+
+
+def test_server_sends_each_client_the_curves_it_selected(station: GroundStation) -> None:
+    aiohttp = pytest.importorskip("aiohttp")
+    hello = hello_message(station.scenario, "ml", "trace", "gcs", True, 4.0)
+    server = WebServer("127.0.0.1", 0, hello)
+    server.start()
+    feed = WebFeed(server, [])
+    feed.publish(station, 1.0)
+
+    def curves(m: dict[str, object]) -> list[int]:
+        return [a["sysid"] for a in m["cost_curves"]["aircraft"]]  # type: ignore[index]
+
+    async def read() -> list[dict[str, object]]:
+        async with aiohttp.ClientSession() as s, s.ws_connect(server.url + "ws") as ws:
+            got = [json.loads((await ws.receive(timeout=5)).data) for _ in range(2)]
+            # The latest snapshot comes again at once with only the selected curve.
+            await ws.send_str('{"type": "select", "cost_sysids": [2]}')
+            got.append(json.loads((await ws.receive(timeout=5)).data))
+            await ws.send_str("not json")  # ignored, as a bad selection is
+            await ws.send_str('{"type": "select", "cost_sysids": "all"}')
+            await asyncio.to_thread(feed.publish, station, 2.0)
+            got.append(json.loads((await ws.receive(timeout=5)).data))
+            # The last snapshot carries every curve, so the page can still switch.
+            done = asyncio.ensure_future(asyncio.to_thread(feed.finish, station, 3.0, "done"))
+            got += [json.loads((await ws.receive(timeout=5)).data) for _ in range(2)]
+            await done
+            return got
+
+    try:
+        msgs = asyncio.run(read())
+    finally:
+        server.close(linger_s=0.0)
+    assert [m["type"] for m in msgs] == ["hello", "state", "state", "state", "state", "end"]
+    assert [curves(m) for m in msgs[1:5]] == [[1, 2], [2], [2], [1, 2]]
+    assert all(m["cost_curves"]["sysids"] == [1, 2] for m in msgs[1:5])  # type: ignore[index]
+    assert [len(m["steps"]) for m in msgs[1:5]] == [1, 0, 0, 0]  # type: ignore[arg-type]
+    # A selection leaves the snapshot it was cut from whole (other clients get it).
+    local = WebFeed(None, [])
+    local.publish(station, 1.0)
+    snap = local.sent[-1][0]
+    assert curves(select_costs(snap, {2})) == [2] and curves(snap) == [1, 2]
+    assert select_costs(snap, None) == snap
 
 
 def _muav(*args: str) -> subprocess.CompletedProcess[str]:
