@@ -10,7 +10,9 @@ however fast the run goes, and hands them to :class:`WebServer`, an aiohttp
 application on its own thread and event loop that serves the page in
 ``ground_station/web/`` and pushes the messages over a WebSocket. A client that
 draws slowly skips snapshots, never steps: each message carries every step the
-client has not had yet, so a page opened late gets the whole run so far.
+client has not had yet, so a page opened late gets the whole run so far; and
+each client gets the cost curves it selected (:func:`parse_select`), the page
+only the one it shows. What is only drawn is rounded to what a screen shows.
 
 The message stream (schema :data:`SCHEMA`, every field and unit) is described in
 ``docs/web.md``. aiohttp is imported only when a server starts.

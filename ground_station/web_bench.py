@@ -8,7 +8,8 @@
     state message to the end of the page's draw of it, same host clock), the
     page's draw time per frame, the interval between animation frames while
     updates arrive (the browser's frame time: 16.7 ms at 60 Hz when nothing
-    blocks), messages and bytes received per second.
+    blocks), messages and bytes received per second (the page asks for the cost
+    curve of the aircraft it shows only, as it does for a user).
 """
 
 from __future__ import annotations
@@ -92,6 +93,7 @@ def run(n: int, duration_s: float, speedup: float, clock: str, chromium: str) ->
         "steps_drawn": drawn["steps"],
         "messages_per_s": round(messages / wall, 2),
         "kbytes_per_s": round(stats["bytes"] / 1e3 / wall, 1),
+        "kbytes_per_message": round(stats["bytes"] / 1e3 / max(messages, 1), 1),
         "update_latency_ms": _pct(stats["latency_ms"]),
         "draw_ms": _pct(stats["draw_ms"]),
         "frame_interval_ms": _pct(stats["frame_interval_ms"]),
