@@ -243,10 +243,12 @@
     W.drawn.inset = $("closeup").checked && est && est.north_m !== null ? drawInset(ctx, est) : null;
   }
 
-  // Close-up of the estimate (bottom right of the map): its own scale, chosen so that the 95%
-  // ellipse (or the truth, up to 3 semi-major axes away) fills about 70% of the half-width.
+  // Close-up of the estimate (bottom right of the map): a text strip above a square at its own
+  // scale, chosen so that the 95% ellipse (or the truth, up to 3 semi-major axes away) fills
+  // about 70% of the half-width.
   function drawInset(ctx, est) {
-    const size = Math.round(Math.max(120, Math.min(260, 0.34 * Math.min(map.width, map.height))));
+    const size = Math.round(Math.max(120, Math.min(260, 0.3 * Math.min(map.width, map.height))));
+    const strip = 46;
     const x0 = map.width - size - 10, y0 = map.height - size - 10, half = size / 2;
     const cx = x0 + half, cy = y0 + half;
     const el = est.ellipse95, tr = est.truth;
@@ -256,8 +258,10 @@
     if (err !== null && a !== null && a > 0) ref = Math.max(a, Math.min(err, 3 * a));
     const s = 0.7 * half / ref;  // px per m
     ctx.save();
-    ctx.fillStyle = "rgba(255,255,255,0.96)"; ctx.strokeStyle = "#607d8b"; ctx.lineWidth = 1;
-    ctx.fillRect(x0, y0, size, size); ctx.strokeRect(x0 + 0.5, y0 + 0.5, size - 1, size - 1);
+    ctx.fillStyle = "#fff"; ctx.strokeStyle = "#607d8b"; ctx.lineWidth = 1;
+    ctx.fillRect(x0, y0 - strip, size, size + strip);
+    ctx.strokeRect(x0 + 0.5, y0 - strip + 0.5, size - 1, size + strip - 1);
+    ctx.beginPath(); ctx.moveTo(x0, y0 + 0.5); ctx.lineTo(x0 + size, y0 + 0.5); ctx.stroke();
     ctx.beginPath(); ctx.rect(x0 + 1, y0 + 1, size - 2, size - 2); ctx.clip();
     const bar = niceLength(0.3 * size / s);
     // Grid at the bar's spacing, anchored to the NED frame so it moves with the estimate.
@@ -306,10 +310,10 @@
     ctx.restore();
     // Labels: title, error, axes; scale bar bottom left of the panel.
     ctx.fillStyle = "#222"; ctx.font = "bold 11px system-ui";
-    ctx.fillText("estimate close-up", x0 + 6, y0 + 14);
+    ctx.fillText("estimate close-up", x0 + 6, y0 - strip + 14);
     ctx.font = "11px system-ui";
-    if (a !== null) ctx.fillText(`95%: ${fmtNum(a)} x ${fmtNum(el.semi_minor_m)} m`, x0 + 6, y0 + 28);
-    if (err !== null) { ctx.fillStyle = "#2e7d32"; ctx.fillText(`error ${fmtLen(err)} m`, x0 + 6, y0 + 42); }
+    if (a !== null) ctx.fillText(`95% ellipse ${fmtNum(a)} x ${fmtNum(el.semi_minor_m)} m`, x0 + 6, y0 - strip + 28);
+    if (err !== null) { ctx.fillStyle = "#2e7d32"; ctx.fillText(`truth: error ${fmtLen(err)} m`, x0 + 6, y0 - strip + 42); }
     ctx.strokeStyle = "#000"; ctx.fillStyle = "#000"; ctx.lineWidth = 2;
     const bx = x0 + 8, by = y0 + size - 10, bw = bar * s;
     ctx.beginPath(); ctx.moveTo(bx, by); ctx.lineTo(bx + bw, by);
