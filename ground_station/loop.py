@@ -54,6 +54,14 @@ from muav_core.world import Truth
 Message = Any
 
 
+_ALIVE_ONLY = (
+    tr.UndecodedEvent, tr.AttitudeEvent, tr.HudEvent, tr.OtherEvent,
+    # read by a bring-up only, and an aircraft on this path has none running:
+    tr.SysStatusEvent, tr.StatusTextEvent, tr.MissionRequestEvent, tr.MissionAckEvent,
+)  # fmt: skip
+"""Events of which the station reads only who sent them, once that aircraft flies in the team."""
+
+
 @dataclass(frozen=True)
 class Outbound:
     """A message to send: to one aircraft (``sysid``) or to every known one (``None``)."""
@@ -212,15 +220,17 @@ class GroundStation:
         if sysid == self.config.gcs_sysid or sysid in self.not_aircraft:
             return []
         raw = ev.frames if isinstance(ev, tr.UndecodedEvent) else 0
-        if raw:
+        if isinstance(ev, _ALIVE_ONLY):
             ac = self.team.aircraft.get(sysid)
             if ac is not None and ac.live and self.ready(sysid):
-                # Undecoded telemetry (fastlink.RawFrame) from a flying team member: only
-                # evidence that it is alive. It moves no clock, so the silence check and
-                # the epochs have nothing new to see (the same result as the full path,
-                # once per datagram instead of once per frame).
-                self.counters.received += raw
-                self.team.heard(sysid, route, -math.inf if host_s is None else host_s, raw)
+                # Telemetry the station does not read (undecoded frames of a fastlink.RawFrame
+                # among it) from a flying team member: only evidence that it is alive. It
+                # moves no clock, so the silence check and the epochs have nothing new to
+                # see (the same result as the full path, for a RawFrame once per datagram
+                # instead of once per frame).
+                n = raw or 1
+                self.counters.received += n
+                self.team.heard(sysid, route, -math.inf if host_s is None else host_s, n)
                 ticked = self._tick_ready(host_s) if self._open else []
                 return ticked + self._heartbeat_due(host_s)
         if isinstance(ev, tr.HeartbeatEvent) and ev.is_gcs:
