@@ -6,7 +6,7 @@ from the ground by the station, then radar epochs, plus a TIMESYNC, a STATUSTEXT
 an invalid radar measurement, undecoded frames and another ground station). A probe
 counts the calls of ``translate.event_from_msg``, flags any ``parse_*`` call made
 outside it, and hands the station each message sealed: reading it anywhere but in
-the edge function is recorded. About 1 s in all.
+the edge function is recorded. About 2 s in all.
 """
 
 from __future__ import annotations
