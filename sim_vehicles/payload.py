@@ -26,13 +26,42 @@ Timing (fixed design)
   linearly. A sample exactly at ``t_k`` is used as it is. An epoch whose
   bracket is longer than ``max_gap_s`` is skipped (counted), as is any epoch
   before the first position fix (lat = lon = 0) or across a reboot (the boot
-  clock going back). A sample whose lat/lon is not on Earth is dropped (counted).
+  clock going back, confirmed as below). A sample whose lat/lon is not on Earth
+  is dropped (counted).
 * Positions come from lat/lon/alt through :mod:`muav_core.mavlink.translate`
   about the scenario's base origin (the local NED frame), velocities from
   vx/vy/vz.
 * ArduPlane streams GLOBAL_POSITION_INT at about 1 Hz by default: the payload
   asks each aircraft for ``position_hz`` with ``SET_MESSAGE_INTERVAL`` (re-sent
   every 5 s of host time until ACCEPTED).
+
+Hostile input (unsigned links: anyone can send as any system)
+-------------------------------------------------------------
+One forged GLOBAL_POSITION_INT must not stop the epochs, poison a measurement
+or fake a reboot, so every sample is judged per aircraft before it is used;
+what is dropped is counted in the report (``rejected`` by reason, per aircraft
+and in all) and logged at the end.
+
+* ``unknown_system``: a sysid that is not one of the scenario's aircraft
+  (1..N) gets no track, so no heartbeat, request or radar is ever sent in its
+  name.
+* ``velocity_implausible``: a ground velocity above ``max_speed_mps`` (80 m/s
+  plus the wind by default): it would bend the Hermite interpolation.
+* The boot clock (:class:`muav_core.peerclock.PeerClock`): a sample is used
+  only if its time advances from the last used one by at most the host time
+  elapsed x ``--max-speedup`` + 1 s (``time_ahead`` otherwise: a boot clock
+  cannot outrun the host by more than the peer's speed-up), does not go back
+  (``time_back``; within 1 s it is a duplicate or reordered datagram, counted in
+  ``repeats``), and is where the aircraft could have flown since the last one
+  (``position_jump``: more than ``max_speed_mps`` x the boot time elapsed +
+  30 m). Such a sample is held instead: if the next sample confirms it (fits it
+  by the same rules while the current clock refuses it) the aircraft rebooted
+  (``reboots``, back) or its clock really jumped (``resyncs``, ahead) and its
+  track starts over from the two; if the next sample fits the current clock the
+  held one is counted rejected. The first sample is held likewise until the
+  next confirms it, so one packet never starts, stops or moves a track. The
+  end of a run (``--duration``) counts only used samples.
+* SYSTEM_TIME, TIMESYNC and HEARTBEAT are not read: they cannot move anything.
 
 :class:`RadarPayload` is the sans-I/O core (times passed in); :func:`run` is
 the socket loop behind the command.
@@ -50,7 +79,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from muav_core import world
+from muav_core import peerclock, world
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, open_link, wait_readable
@@ -69,6 +98,14 @@ PAYLOAD_SYSID_TO_AIRCRAFT = 254
 """System id the payload uses for its requests to the autopilots (not a GCS: 255)."""
 MSG_GLOBAL_POSITION_INT = 33
 REQUEST_EVERY_S = 5.0
+MAX_GROUND_SPEED_MPS = 80.0
+"""Fastest a fixed-wing aircraft of these scenarios flies in still air, with margin [m/s]
+(ArduPlane's AIRSPEED_MAX 30 m/s is about 35 m/s true airspeed at altitude)."""
+POSITION_MARGIN_M = 30.0
+"""Position noise allowed on top of the distance flown between two samples [m]."""
+VELOCITY_IMPLAUSIBLE = "velocity_implausible"
+POSITION_JUMP = "position_jump"
+UNKNOWN_SYSTEM = "unknown_system"
 
 
 @dataclass(frozen=True)
@@ -119,6 +156,7 @@ class ReceiverTrack:
     """What the payload knows of one aircraft."""
 
     sysid: int
+    clock: peerclock.PeerClock[Sample] = field(default_factory=peerclock.PeerClock)
     last: Sample | None = None
     next_k: int | None = None
     samples: int = 0
@@ -126,10 +164,16 @@ class ReceiverTrack:
     emitted: int = 0
     gaps: int = 0
     reboots: int = 0
+    resyncs: int = 0
+    repeats: int = 0
     bad: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
     stream_accepted: bool = False
     next_request_host_s: float = -math.inf
     offsets_s: list[float] = field(default_factory=list)
+
+    def count_rejected(self, why: str) -> None:
+        self.rejected[why] = self.rejected.get(why, 0) + 1
 
 
 class RadarPayload:
@@ -143,13 +187,27 @@ class RadarPayload:
         Truth and noise seed (use the ground station's for its error figures).
     max_gap_s : float, optional
         Longest bracket of samples to interpolate across (default ``2 dt``).
+    limits : peerclock.ClockLimits, optional
+        How fast a boot clock may run against the host clock (default: up to
+        :data:`~muav_core.peerclock.DEFAULT_MAX_SPEEDUP` times, 1 s slack).
+    max_speed_mps : float, optional
+        Fastest an aircraft may fly over the ground (default
+        :data:`MAX_GROUND_SPEED_MPS` plus the scenario's wind speed).
     """
 
-    def __init__(self, scenario: Scenario, seed: int, max_gap_s: float | None = None) -> None:
+    def __init__(self, scenario: Scenario, seed: int, max_gap_s: float | None = None,
+                 limits: peerclock.ClockLimits | None = None,
+                 max_speed_mps: float | None = None) -> None:  # fmt: skip
         self.scenario = scenario
         self.seed = seed
         self.dt_s = scenario.dt_s
         self.max_gap_s = 2.0 * scenario.dt_s if max_gap_s is None else max_gap_s
+        self.limits = limits or peerclock.ClockLimits()
+        wind_mps = math.hypot(scenario.wind.vn_mps, scenario.wind.ve_mps)
+        self.max_speed_mps = (MAX_GROUND_SPEED_MPS + wind_mps if max_speed_mps is None
+                              else max_speed_mps)  # fmt: skip
+        self.sysids = frozenset(range(1, len(scenario.vehicles) + 1))
+        self.rejected_unknown = 0
         # Truth for the scenario's duration and as long again; beyond, CV extrapolation.
         self.truth = world.make_truth(scenario, seed, extra_steps=max(2, scenario.steps))
         self.tracks: dict[int, ReceiverTrack] = {}
@@ -162,12 +220,22 @@ class RadarPayload:
         """The aircraft's track (created on first use)."""
         tk = self.tracks.get(sysid)
         if tk is None:
-            tk = self.tracks[sysid] = ReceiverTrack(sysid)
+            clock = peerclock.PeerClock[Sample](self.limits, self._fits)
+            tk = self.tracks[sysid] = ReceiverTrack(sysid, clock)
         return tk
 
-    def on_position(self, msg: Message) -> list[tuple[RadarMeasurement, Message]]:
-        """One GLOBAL_POSITION_INT from an autopilot: the epochs it completes."""
+    def on_position(
+        self, msg: Message, host_s: float | None = None
+    ) -> list[tuple[RadarMeasurement, Message]]:
+        """One GLOBAL_POSITION_INT received at host time ``host_s``: the epochs it completes.
+
+        ``host_s`` is the payload's monotonic clock [s] when the message arrived; None
+        (an offline replay) judges the boot clock without the rate bound (``peerclock``).
+        """
         sysid = int(msg.get_srcSystem())
+        if sysid not in self.sysids:
+            self.rejected_unknown += 1  # not an aircraft of the scenario: no track, no radar
+            return []
         tk = self.track(sysid)
         has_fix, _h = tr.fix_and_height(msg)
         if not has_fix:
@@ -183,13 +251,40 @@ class RadarPayload:
         b = Sample(gp.t_boot_s, gp.north_m, gp.east_m, gp.down_m, gp.vn_mps, gp.ve_mps,
                    gp.vd_mps)  # fmt: skip
         tk.samples += 1
-        a = tk.last
-        if a is not None and b.t_s < a.t_s - 1.0:
-            tk.reboots += 1  # boot clock went back: start over
-            a = None
+        if math.hypot(b.vn_mps, b.ve_mps, b.vd_mps) > self.max_speed_mps:
+            tk.count_rejected(VELOCITY_IMPLAUSIBLE)  # no airframe here flies that fast
+            return []
+        verdict = tk.clock.observe(b.t_s, host_s, b)
+        for why in verdict.rejected:
+            tk.count_rejected(why)
+        if verdict.kind == peerclock.REPEAT:
+            tk.repeats += 1  # duplicate or reordered datagram
+        if not verdict.use:
+            return []
+        out: list[tuple[RadarMeasurement, Message]] = []
+        if verdict.kind != peerclock.ACCEPT:  # a new clock: start, reboot, resync
+            if verdict.kind == peerclock.REBOOT:
+                tk.reboots += 1
+            elif verdict.kind == peerclock.RESYNC:
+                tk.resyncs += 1
+            tk.last = None
             tk.next_k = None
-        if a is not None and b.t_s <= a.t_s:
-            return []  # duplicate or reordered sample
+            for held in verdict.replay:
+                out += self._advance(tk, held)
+        out += self._advance(tk, b)
+        return out
+
+    def _fits(self, a: Sample, b: Sample, dt_s: float) -> str | None:
+        """Could the aircraft have flown from ``a`` to ``b`` in ``dt_s`` (boot clock)?"""
+        dist_m = math.hypot(b.n_m - a.n_m, b.e_m - a.e_m, b.d_m - a.d_m)
+        if dist_m > self.max_speed_mps * dt_s + POSITION_MARGIN_M:
+            return POSITION_JUMP
+        return None
+
+    def _advance(self, tk: ReceiverTrack, b: Sample) -> list[tuple[RadarMeasurement, Message]]:
+        """Take the accepted sample ``b``: emit every epoch it completes (module docstring)."""
+        sysid = tk.sysid
+        a = tk.last
         tk.last = b
         if tk.next_k is None:
             # First epoch at or after the first sample (an epoch exactly on it is kept).
@@ -232,9 +327,21 @@ class RadarPayload:
                 off = min(tk.offsets_s) - min(ref.offsets_s)
             out[str(s)] = {"samples": tk.samples, "emitted": tk.emitted, "gaps": tk.gaps,
                            "no_fix": tk.no_fix, "reboots": tk.reboots, "bad": tk.bad,
+                           "resyncs": tk.resyncs, "repeats": tk.repeats,
+                           "rejected": dict(sorted(tk.rejected.items())),
                            "stream_accepted": tk.stream_accepted,
                            "boot_offset_s": off}  # fmt: skip
         return out
+
+    def rejected(self) -> dict[str, int]:
+        """Every sample rejected, by reason, over all aircraft (``unknown_system`` included)."""
+        out: dict[str, int] = {}
+        if self.rejected_unknown:
+            out[UNKNOWN_SYSTEM] = self.rejected_unknown
+        for tk in self.tracks.values():
+            for why, n in tk.rejected.items():
+                out[why] = out.get(why, 0) + n
+        return dict(sorted(out.items()))
 
 
 # ----------------------------------------------------------------------------- I/O
@@ -277,14 +384,18 @@ def run(
     signing_key: bytes | None = None,
     signing_state: SigningState | None = None,
     watch: PayloadWatch | None = None,
+    limits: peerclock.ClockLimits | None = None,
+    rejected: dict[str, int] | None = None,
 ) -> dict[str, Any]:
     """Serve until ``stop``, ``max_wall_s`` wall seconds or ``duration_s`` of any boot clock.
 
     With ``signing_key`` every link signs and verifies (MAVLink 2 signing), with
     ``signing_state`` across restarts too (:mod:`muav_core.mavlink.signing_state`).
+    ``limits`` bound the aircraft's boot clocks (:mod:`muav_core.peerclock`); the
+    input rejected by reason is added to ``rejected`` when given.
     """
     stop = stop or threading.Event()
-    payload = RadarPayload(scenario, seed, max_gap_s)
+    payload = RadarPayload(scenario, seed, max_gap_s, limits)
     links: list[Link] = []
     try:
         for u in vehicle_urls:
@@ -317,14 +428,23 @@ def run(
                     sysid = int(m.get_srcSystem())
                     if m.get_srcComponent() != 1 or sysid == PAYLOAD_SYSID_TO_AIRCRAFT:
                         continue
-                    tk = payload.track(sysid)
                     typ = m.get_type()
+                    if sysid not in payload.sysids:
+                        # Not an aircraft of the scenario: never a track, a heartbeat or a
+                        # radar in its name (a forged sysid would otherwise become one).
+                        payload.rejected_unknown += 1
+                        continue
+                    tk = payload.track(sysid)
                     if typ == "GLOBAL_POSITION_INT":
-                        tk.offsets_s.append(time.monotonic() - m.time_boot_ms / 1000.0)
-                        del tk.offsets_s[:-50]
-                        latest_boot_s = max(latest_boot_s, m.time_boot_ms / 1000.0)
-                        for _meas, msg in payload.on_position(m):
+                        rx_s = time.monotonic()
+                        before = tk.clock.peer_s
+                        for _meas, msg in payload.on_position(m, rx_s):
                             sender.send(sysid, msg)
+                        boot_s = tk.clock.peer_s
+                        if boot_s is not None and boot_s != before:  # accepted samples only
+                            tk.offsets_s.append(rx_s - boot_s)
+                            del tk.offsets_s[:-50]
+                            latest_boot_s = max(latest_boot_s, boot_s)
                     elif (typ == "COMMAND_ACK" and m.command == tr.CMD_SET_MESSAGE_INTERVAL
                           and m.target_system in (0, PAYLOAD_SYSID_TO_AIRCRAFT)
                           and m.result == tr.RESULT_ACCEPTED):  # fmt: skip
@@ -338,6 +458,8 @@ def run(
             watch.sample(time.monotonic(), links[:-1], links[-1], final=True)
         for lk in links:
             lk.close()
+        if rejected is not None:
+            rejected.update(payload.rejected())
     return payload.report()
 
 
@@ -412,6 +534,11 @@ def register(sub: Any) -> None:
                    help=ca.default_help("stop once an aircraft's boot clock passes S"))
     p.add_argument("--max-wall", type=ca.positive_or_inf, default=math.inf, metavar="S",
                    help=ca.default_help("stop after S wall seconds"))
+    p.add_argument("--max-speedup", type=ca.positive_float, default=peerclock.DEFAULT_MAX_SPEEDUP,
+                   metavar="X", help=ca.default_help(
+                       "fastest an aircraft's boot clock may run against this host's clock "
+                       "(at least SITL's --speedup); a position stamped further ahead is "
+                       "rejected as time_ahead"))
     p.add_argument("--quiet", action="store_true", help="only warnings on stderr")
     p.add_argument("--signing-key", default=None, metavar="FILE", type=ca.signing_key_file,
                    help="MAVLink 2 signing on every link: 32 raw bytes or a passphrase "
@@ -438,12 +565,18 @@ def _main(args: argparse.Namespace) -> int:
             print(f"muav radar: --signing-key {exc}", file=sys.stderr)
             return 2
     watch = PayloadWatch(signing=key is not None)
+    rejected: dict[str, int] = {}
     report = run(scenario, args.vehicle, args.out_link, seed, args.position_hz, args.max_gap,
                  args.max_wall, args.duration, stop, signing_key=key,
-                 signing_state=state, watch=watch)  # fmt: skip
+                 signing_state=state, watch=watch,
+                 limits=peerclock.ClockLimits(max_speedup=args.max_speedup),
+                 rejected=rejected)  # fmt: skip
     failure = watch.failure(report)
-    print(json.dumps({"aircraft": report, "failure": failure, "link_health": watch.summary()},
-                     sort_keys=True), flush=True)  # fmt: skip
+    if rejected:
+        log.warning("rejected aircraft input: %s (see sim_vehicles/payload.py, Hostile input)",
+                    ", ".join(f"{k} {v}" for k, v in rejected.items()))
+    print(json.dumps({"aircraft": report, "failure": failure, "link_health": watch.summary(),
+                      "rejected": rejected}, sort_keys=True), flush=True)  # fmt: skip
     if failure is not None:
         print(f"muav radar: {failure}", file=sys.stderr)
         return 1

@@ -61,9 +61,12 @@ def test_epochs_on_the_boot_clock_from_bracketing_samples() -> None:
     assert tk.gaps == 3 and tk.emitted == 2
     assert pl.on_position(_gpi(5.5, 151.0, 0.0, 10.0, 0.0)) == []
     assert [m.t_s for m, _ in pl.on_position(_gpi(6.2, 158.0, 0.0, 10.0, 0.0))] == [6.0]
-    # Reboot: the boot clock goes back; the track starts over.
+    # Reboot: the boot clock goes back and the next sample confirms it; the track starts over.
     assert pl.on_position(_gpi(0.5, 0.0, 0.0, 10.0, 0.0)) == []
-    assert tk.reboots == 1
+    assert tk.reboots == 0  # one sample is not a reboot (it could be forged)
+    assert pl.on_position(_gpi(0.9, 4.0, 0.0, 10.0, 0.0)) == []
+    assert tk.reboots == 1 and tk.rejected == {}
+    assert [m.t_s for m, _ in pl.on_position(_gpi(1.3, 8.0, 0.0, 10.0, 0.0))] == [1.0]
 
 
 def test_payload_radar_is_the_aircraft_s_and_never_takes_its_route() -> None:
@@ -76,7 +79,9 @@ def test_payload_radar_is_the_aircraft_s_and_never_takes_its_route() -> None:
         pl = RadarPayload(SC, seed=0)
         sender = Sender(payload_out)
         sender.send(1, tr.payload_heartbeat_msg())
-        for _meas, msg in pl.on_position(_gpi(0.0, 1500.0, 50.0, 10.0, 0.0)):
+        # The first sample is held until the next one confirms the boot clock.
+        assert pl.on_position(_gpi(0.0, 1500.0, 50.0, 10.0, 0.0)) == []
+        for _meas, msg in pl.on_position(_gpi(0.1, 1501.0, 50.0, 10.0, 0.0)):
             sender.send(1, msg)
         got: list[Any] = []
         for _ in range(100):
