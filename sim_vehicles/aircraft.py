@@ -41,8 +41,8 @@ ArduPlane semantics (docs/conventions.md)
   (param2 = 21196).
 * Commands addressed to another system (or component other than 0/1) are
   ignored without an answer; unknown commands get UNSUPPORTED.
-* GCS failsafe: armed by the first ground-station HEARTBEAT (sysid 255 or
-  MAV_TYPE_GCS; in lockstep ``MUAV_STEP`` counts too). After
+* GCS failsafe: armed by the first ground-station HEARTBEAT (sysid 255, as
+  ArduPilot hears only ``MAV_GCS_SYSID``; in lockstep ``MUAV_STEP`` counts too). After
   ``fleet.gcs_timeout_s`` of vehicle time without one, GUIDED is left for
   LOITER about the current position, announced by STATUSTEXT and shown in the
   HEARTBEAT (custom_mode 12, MAV_STATE_CRITICAL). When heartbeats resume it says
@@ -52,6 +52,32 @@ ArduPlane semantics (docs/conventions.md)
   (-1 off, 0 default, > 0 interval) and ``MAV_CMD_GET_MESSAGE_INTERVAL`` work for
   those; ``MAV_CMD_REQUEST_MESSAGE`` sends any of them once, plus
   AUTOPILOT_VERSION, HOME_POSITION and STATUSTEXT (the input-error counters).
+* Hostile input (an unsigned link lets anyone send as any system; each rule
+  keeps one forged packet from steering the aircraft, and what it drops is
+  counted in ``rejected`` by reason, in the fleet's report, and said once per
+  reason in the log):
+
+  - ``not_gcs``: what steers (heading, mode, arming, altitude, SET_MODE,
+    MUAV_STEP, PARAM_SET, mission upload) is taken only from the ground
+    station's system id (:attr:`Aircraft.gcs_sysid`: 255 here, the parameter
+    ``MAV_GCS_SYSID`` in the ``arduplane`` profile) or from the aircraft's own
+    system id (its components), and ignored without an answer otherwise: the
+    ground station is the one system that flies the team. This is ArduPilot with
+    ``MAV_OPTIONS`` bit 0 set (accept MAVLink only from ``MAV_GCS_SYSID``), except
+    that read-only requests stay open to every system: GET_MESSAGE_INTERVAL,
+    REQUEST_MESSAGE, AUTOPILOT_CAPABILITIES, PARAM_REQUEST_*, and a
+    SET_MESSAGE_INTERVAL that makes a stream faster (a radar payload, sysid 254,
+    asks for its positions so); switching a stream off or slowing it is the
+    station's alone. HEARTBEATs from other systems do not feed the failsafe.
+  - ``step_ahead``: ``MUAV_STEP`` with ``time_usec`` beyond the current epoch
+    ``t_k``. A ground station can only answer the epoch whose radar it has read,
+    so a step ahead is never genuine; accepted, it would release every later
+    step at once (the lockstep world would run free of the station and defer
+    each command a step). A rejected step is no heartbeat either.
+  - Times: the aircraft never takes a time from its peer. Its clock is the
+    world's (``t_s`` passed in); SYSTEM_TIME and TIMESYNC are not read (counted
+    in ``ignored_type``), so no reported time can move it.
+
 * Bad input never stops it: non-finite command fields, ignored and rejected
   commands are counted (``counters``); link-level errors come from the link's
   :class:`~muav_core.mavlink.links.LinkStats` and are reported in SYS_STATUS
@@ -88,6 +114,10 @@ MSG_AUTOPILOT_VERSION = 148
 MSG_HOME_POSITION = 242
 MSG_STATUSTEXT = 253
 MSG_SET_MODE = 11  # COMMAND_ACK.command for a SET_MODE message, as ArduPilot answers it
+NOT_GCS = "not_gcs"
+"""Rejection: steering input from a system that is not the ground station."""
+STEP_AHEAD = "step_ahead"
+"""Rejection: a MUAV_STEP for an epoch the aircraft has not reached."""
 
 STREAMED = (
     MSG_HEARTBEAT,
@@ -223,6 +253,8 @@ class Aircraft:
             "stale_step": 0,
             "ignored_type": 0,
         }
+        self.rejected: dict[str, int] = {}
+        """Input dropped because it must not act, by reason (module docstring, Hostile input)."""
         self.link_stats: LinkStats | None = None
         self._sys_status_key: tuple[int, ...] | None = None
         self._sys_status: Message = None
@@ -382,25 +414,73 @@ class Aircraft:
 
     # ------------------------------------------------------------------ input
 
+    @property
+    def gcs_sysid(self) -> int:
+        """The ground station's system id: the only other system that may steer (255)."""
+        return tr.GCS_SYSID
+
+    def _from_gcs(self, sysid: int) -> bool:
+        """Sent by the ground station, or by a component of this aircraft (ArduPilot's own)."""
+        return sysid in (self.gcs_sysid, self.sysid)
+
+    def _reject(self, why: str, detail: str) -> list[Message]:
+        """Drop a message that must not act (module docstring, Hostile input); count it."""
+        n = self.rejected.get(why, 0)
+        self.rejected[why] = n + 1
+        if n == 0:  # said once per reason: a flood must not flood the log too
+            self.log.append(f"rejected ({why}): {detail}; counted in the report")
+        return []
+
+    def _open_command(self, cmd: tr.CommandRequest) -> bool:
+        """May a system other than the ground station send this command? (Read-only ones.)"""
+        c = cmd.command
+        if c in (int(tr.mav.MAV_CMD_GET_MESSAGE_INTERVAL), tr.CMD_REQUEST_MESSAGE,
+                 int(tr.mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)):  # fmt: skip
+            return True
+        if c == tr.CMD_SET_MESSAGE_INTERVAL:
+            # A payload may ask for a stream faster, never slower or off (the station's).
+            p = cmd.params
+            stream = self.streams.get(int(p[0])) if _finite(p[0], p[1]) else None
+            if stream is None or not p[1] > 0.0:
+                return False
+            now_s = stream.interval_s
+            return now_s is None or max(p[1] * 1e-6, 0.01) <= now_s
+        return False
+
     def handle(self, msg: Message, t_s: float) -> list[Message]:
         """React to one received message at ``t_s``; returns the replies to send."""
         typ = msg.get_type()
+        src = int(msg.get_srcSystem())
         if typ == "HEARTBEAT":
-            if tr.parse_heartbeat(msg).is_gcs:
+            if src == self.gcs_sysid:  # ArduPilot's failsafe hears MAV_GCS_SYSID only
                 return self._gcs_alive(t_s)
             return []
         if typ in ("COMMAND_LONG", "COMMAND_INT"):
-            return self._handle_command(tr.parse_command(msg), t_s)
+            cmd = tr.parse_command(msg)
+            if cmd.target_system not in (0, self.sysid) or cmd.target_component not in (0, 1):
+                self.counters["other_target"] += 1
+                return []
+            if not self._from_gcs(src) and not self._open_command(cmd):
+                return self._reject(NOT_GCS, f"command {cmd.command} from system {src}")
+            return self._handle_command(cmd, t_s)
         if typ == "SET_MODE":
             if msg.target_system != self.sysid:
                 self.counters["other_target"] += 1
                 return []
+            if not self._from_gcs(src):
+                return self._reject(NOT_GCS, f"SET_MODE from system {src}")
             result = self._mode_result(float(msg.custom_mode), t_s)
             return [self._ack(MSG_SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent())]
         if typ == "MUAV_STEP":
             if msg.target_system not in (0, self.sysid):
                 self.counters["other_target"] += 1
                 return []
+            if not self._from_gcs(src):
+                return self._reject(NOT_GCS, f"MUAV_STEP from system {src}")
+            now_usec = tr.t_to_usec(self.epoch_t_s)
+            if msg.time_usec > now_usec:
+                return self._reject(STEP_AHEAD, f"MUAV_STEP for t={msg.time_usec / 1e6:.6g} s "
+                                    f"at epoch t={self.epoch_t_s:.6g} s")  # fmt: skip
             if msg.time_usec < self.released_usec:
                 self.counters["stale_step"] += 1
             self.released_usec = max(self.released_usec, int(msg.time_usec))
@@ -431,9 +511,7 @@ class Aircraft:
         return tr.RESULT_ACCEPTED
 
     def _handle_command(self, cmd: tr.CommandRequest, t_s: float) -> list[Message]:
-        if cmd.target_system not in (0, self.sysid) or cmd.target_component not in (0, 1):
-            self.counters["other_target"] += 1
-            return []
+        """A COMMAND_LONG / COMMAND_INT addressed to us, from a sender allowed to send it."""
         if not _finite(*cmd.params):
             self.counters["non_finite"] += 1
         p = cmd.params

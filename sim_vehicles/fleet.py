@@ -41,7 +41,11 @@ A ground station therefore, for each step: receives the radar messages with
 command received before the aircraft's ``MUAV_STEP`` flies over ``[T, T + dt]``;
 a command received after it flies from the next step. Nothing else is read
 between epochs, so the run is a function of the seed and the ground station's
-answers: repeated runs are identical bit for bit.
+answers: repeated runs are identical bit for bit. A ``MUAV_STEP`` is taken only
+from the ground station's system id and for at most the current epoch
+(:mod:`sim_vehicles.aircraft`, Hostile input): one forged step far in the
+future releases nothing beyond the epoch the world is at, and is counted in
+the aircraft's ``rejected`` in the report.
 
 Vehicle time drives everything, including the GCS failsafe: ``MUAV_STEP``
 counts as a ground-station heartbeat in lockstep, so a ground station that
@@ -472,6 +476,7 @@ class Fleet:
                     "mode": ac.mode.name,
                     "failsafe": ac.failsafe,
                     **ac.counters,
+                    "rejected": dict(sorted(ac.rejected.items())),
                     **{f"link_{k}": v for k, v in link.stats.as_dict().items()},
                 }
                 if self.faults is not None:

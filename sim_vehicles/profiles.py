@@ -61,6 +61,12 @@ Commands
   DENIED for bad p1/p2). ``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (43001, z = height
   above home, p3 = climb rate, 0 = default): FAILED outside GUIDED, DENIED for
   z = 0 or -1 or non-finite.
+* Who may steer: as the base class says (Hostile input), only ``MAV_GCS_SYSID``
+  and the aircraft's own system: mode, arming, altitude, heading, PARAM_SET and
+  the mission upload from any other system are ignored without an answer and
+  counted (``rejected.not_gcs``); parameter reads, message requests and a faster
+  stream are open to all. A mission location off the Earth (|lat| > 90 or
+  |lon| > 180) is refused with INVALID_PARAM5_X / INVALID_PARAM6_Y.
 * Parameters (:data:`PARAM_TYPES`): PARAM_REQUEST_READ by name answers
   PARAM_VALUE with ``param_index`` 65535, by index with that index (the names in
   sorted order); PARAM_REQUEST_LIST sends them all; PARAM_SET changes one and
@@ -84,7 +90,7 @@ Flight (calibrated against ArduPlane SITL, ``docs/emulation.md``)
 GCS failsafe (FS_* semantics)
 -----------------------------
 ``FS_GCS_ENABL`` 0 (the default) is off. With 1, once a HEARTBEAT from system
-``MAV_GCS_SYSID`` has been heard, ``FS_LONG_TIMEOUT`` s of vehicle time without
+``MAV_GCS_SYSID`` (255) has been heard, ``FS_LONG_TIMEOUT`` s of vehicle time without
 one (COMMAND_* do not count) while armed triggers it: in GUIDED / TAKEOFF
 ``FS_LONG_ACTN`` 0 continues, 1 RTL, 2 glides (FBWA); in other modes 0 and 1
 RTL, 2 FBWA. When heartbeats resume it says "Cleared" and keeps the mode.
@@ -435,21 +441,26 @@ class ArduPlaneAircraft(base.Aircraft):
 
     # ------------------------------------------------------------------ input
 
+    @property
+    def gcs_sysid(self) -> int:
+        """``MAV_GCS_SYSID``: the ground station that may steer (base class, Hostile input)."""
+        return int(self.params["MAV_GCS_SYSID"])
+
     def handle(self, msg: Message, t_s: float) -> list[Message]:
         typ = msg.get_type()
-        if typ == "HEARTBEAT":
-            if int(msg.get_srcSystem()) == int(self.params["MAV_GCS_SYSID"]):
-                return self._gcs_alive(t_s)
-            return []
         if typ in ("PARAM_SET", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST"):
             if msg.target_system != self.sysid:
                 self.counters["other_target"] += 1
                 return []
+            if typ == "PARAM_SET" and not self._from_gcs(int(msg.get_srcSystem())):
+                return self._reject(base.NOT_GCS, f"PARAM_SET from system {msg.get_srcSystem()}")
             return self._param(msg, typ)
         if typ in ("MISSION_COUNT", "MISSION_ITEM_INT"):
             if msg.target_system != self.sysid:
                 self.counters["other_target"] += 1
                 return []
+            if not self._from_gcs(int(msg.get_srcSystem())):
+                return self._reject(base.NOT_GCS, f"{typ} from system {msg.get_srcSystem()}")
             sender = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
             if typ == "MISSION_COUNT":
                 return self._mission_count(sender, int(msg.count), int(msg.mission_type), t_s)
@@ -528,6 +539,11 @@ class ArduPlaneAircraft(base.Aircraft):
             return tr.MISSION_ACCEPTED  # home: ArduPilot keeps its own
         if item.command not in _ITEM_NAMES:
             return tr.MISSION_UNSUPPORTED  # not emulated (waypoints, landing, DO_*)
+        # ArduPilot's check_lat / check_lng: a location off the Earth is refused.
+        if abs(item.lat_deg) > 90.0:
+            return int(tr.mav.MAV_MISSION_INVALID_PARAM5_X)
+        if abs(item.lon_deg) > 180.0:
+            return int(tr.mav.MAV_MISSION_INVALID_PARAM6_Y)
         return tr.MISSION_ACCEPTED
 
     def _mission_item(self, sender: tuple[int, int], item: tr.MissionItem,
@@ -567,9 +583,6 @@ class ArduPlaneAircraft(base.Aircraft):
             self._outbox.append(tr.mission_request_int_msg(*up.sender, len(up.items)))
 
     def _handle_command(self, cmd: tr.CommandRequest, t_s: float) -> list[Message]:
-        if cmd.target_system not in (0, self.sysid) or cmd.target_component not in (0, 1):
-            self.counters["other_target"] += 1
-            return []
         p = cmd.params
         if cmd.command == tr.CMD_ARM_DISARM:
             out: list[Message] = []

@@ -59,8 +59,12 @@ def test_heading_outside_guided_failed_and_unknown_unsupported() -> None:
 
 def test_ack_goes_back_to_sender() -> None:
     ac = _ac()
-    (ack,) = ac.handle(wire(tr.heading_command_long(2, 1.0, 10.0), sysid=254, compid=77), 0.0)
-    assert (ack.target_system, ack.target_component) == (254, 77)
+    (ack,) = ac.handle(wire(tr.heading_command_long(2, 1.0, 10.0), sysid=255, compid=77), 0.0)
+    assert (ack.target_system, ack.target_component) == (255, 77)
+    # A read-only request may come from any system (a payload): answered to it.
+    req = tr.command_long(2, tr.CMD_REQUEST_MESSAGE, (float(MSG_STATUSTEXT),))
+    ack, _text = ac.handle(wire(req, sysid=254, compid=77), 0.0)
+    assert (ack.target_system, ack.target_component, ack.result) == (254, 77, tr.RESULT_ACCEPTED)
 
 
 def test_other_target_ignored_broadcast_honoured() -> None:
@@ -101,7 +105,9 @@ def test_modes_set_mode_and_arming() -> None:
 def test_failsafe_arms_on_first_gcs_heartbeat_and_loiters() -> None:
     ac = _ac(gcs_timeout_s=3.0)
     assert ac.check_failsafe(100.0) == []  # never heard a GCS: not armed
-    ac.handle(wire(tr.gcs_heartbeat_msg(), sysid=200), 1.0)  # MAV_TYPE_GCS from any sysid
+    ac.handle(wire(tr.gcs_heartbeat_msg(), sysid=200), 0.5)  # MAV_TYPE_GCS, not sysid 255
+    assert not ac.gcs_seen and ac.check_failsafe(100.0) == []  # ArduPilot: MAV_GCS_SYSID only
+    ac.handle(wire(tr.gcs_heartbeat_msg()), 1.0)
     ac.handle(wire(tr.command_long(2, H, (1.0, 90.0, 10.0))), 3.5)  # commands don't reset it
     assert ac.check_failsafe(3.9) == []
     out = ac.check_failsafe(4.1)

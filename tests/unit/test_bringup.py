@@ -301,7 +301,8 @@ def test_mission_upload_by_the_protocol_and_its_refusals() -> None:
     assert req0.get_type() == "MISSION_REQUEST_INT" and req0.seq == 0
     assert _mission_acks(w.send(tr.mission_item_int_msg(1, items[1]))) == [
         tr.MISSION_INVALID_SEQUENCE]  # fmt: skip
-    assert _mission_acks(w.send(tr.mission_count_msg(1, 3), sysid=254)) == [tr.MISSION_DENIED]
+    other = wire(tr.mission_count_msg(1, 3), 255, 191)  # another component of the station
+    assert _mission_acks(w.ac.handle(other, w.t_s)) == [tr.MISSION_DENIED]
     (req1,) = w.send(tr.mission_item_int_msg(1, items[0]))
     assert req1.seq == 1
     # A frame ArduPilot cannot store: refused and the upload abandoned.
