@@ -494,6 +494,11 @@ class PayloadWatch:
             return self.gcs.failure()
         if not any(a["emitted"] for a in report.values()):
             fixes = sum(a["samples"] for a in report.values())
+            ahead = sum(a["rejected"].get(peerclock.AHEAD, 0) for a in report.values())
+            if ahead:
+                return (f"no radar measurement sent: {ahead} of {fixes} positions stamped "
+                        "further ahead than the host clock allows (time_ahead): does the "
+                        "aircraft run faster than --max-speedup?")  # fmt: skip
             return ("no radar measurement sent: " + (
                 "the aircraft sent no GLOBAL_POSITION_INT with a position fix" if not fixes
                 else f"{fixes} positions, none bracketing an epoch"))  # fmt: skip
