@@ -622,6 +622,8 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
                      "--out-link", f"udpout:127.0.0.1:{bound[1]}", "--quiet"]  # fmt: skip
         for i in instances:
             radar_cmd += ["--vehicle", i["payload"]]
+        # The payload judges each boot clock against the host's at up to --max-speedup.
+        radar_cmd += ["--max-speedup", repr(max(20.0, 2.0 * float(args.speedup)))]
         if args.seed is not None:
             radar_cmd += ["--seed", str(args.seed)]
         if args.signing_key:
