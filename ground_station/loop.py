@@ -42,6 +42,7 @@ from ground_station.bringup import Bringup
 from ground_station.clock import Clock, EpochView, LockstepClock, RealtimeClock, next_deadline
 from ground_station.health import RunHealth
 from ground_station.team import Aircraft, Reach, TeamRegistry
+from ground_station.trust import STALL_S, TimeGuard, TrustGate
 from muav_core.config import Scenario
 from muav_core.initiation import initiate
 from muav_core.mavlink import translate as tr
@@ -54,11 +55,11 @@ from muav_core.world import Truth
 Message = Any
 
 
-_ALIVE_ONLY = (
+_ALIVE_ONLY: frozenset[type] = frozenset({
     tr.UndecodedEvent, tr.AttitudeEvent, tr.HudEvent, tr.OtherEvent,
     # read by a bring-up only, and an aircraft on this path has none running:
     tr.SysStatusEvent, tr.StatusTextEvent, tr.MissionRequestEvent, tr.MissionAckEvent,
-)  # fmt: skip
+})  # fmt: skip
 """Events of which the station reads only who sent them, once that aircraft flies in the team."""
 
 
@@ -200,6 +201,14 @@ class GroundStation:
         self._last_heading_t_s: dict[int, float] = {}
         self._planned_any = False  # has the first planned epoch settled whether the prior is stale
         self._gate_lost = 0  # consecutive epochs whose every measurement the gate rejected
+        # Forged and implausible input (ground_station/trust.py, docs/reliability.md).
+        g = scenario.gcs
+        self.trust = TrustGate(frozenset(range(1, scenario.n_vehicles + 1)) | frozenset(g.sysids),
+                               g.trust_after_s)  # fmt: skip
+        self.times = TimeGuard(g.max_speedup, radar_lag_s=max(3.0 * scenario.dt_s, 2.0))
+        self.gcs_claims = 0  # GCS HEARTBEATs in the name of a trusted aircraft (ignored)
+        self._lockstep_seen = False  # an accepted radar said the world runs in lockstep
+        self._release_host_s: float | None = None  # host time of the latest MUAV_STEP release
 
     # ------------------------------------------------------------------ ingest
     def receive(self, msg: Message, route: object = None, host_s: float | None = None) -> list[
@@ -219,8 +228,19 @@ class GroundStation:
         sysid = ev.sysid
         if sysid == self.config.gcs_sysid or sysid in self.not_aircraft:
             return []
+        if sysid not in self.trust.trusted:
+            if isinstance(ev, tr.HeartbeatEvent) and ev.is_gcs:
+                # Another ground station (or MAVProxy) on the link: never a team member.
+                self.not_aircraft.add(sysid)  # at most 256 sysids
+                return []
+            if not self.trust.admit(ev, host_s):
+                if isinstance(ev, tr.MalformedEvent) and ev.msg_type == "MUAV_RADAR_MEASUREMENT":
+                    self.counters.bad_radar += 1  # bad input is counted whoever sent it
+                return []  # unknown: counted, never greeted, commanded or planned on
+        if self._release_host_s is None and host_s is not None:
+            self._release_host_s = host_s  # a lockstep world waits from here
         raw = ev.frames if isinstance(ev, tr.UndecodedEvent) else 0
-        if isinstance(ev, _ALIVE_ONLY):
+        if type(ev) in _ALIVE_ONLY:  # one lookup: this runs for most telemetry
             ac = self.team.aircraft.get(sysid)
             if ac is not None and ac.live and self.ready(sysid):
                 # Telemetry the station does not read (undecoded frames of a fastlink.RawFrame
@@ -234,9 +254,8 @@ class GroundStation:
                 ticked = self._tick_ready(host_s) if self._open else []
                 return ticked + self._heartbeat_due(host_s)
         if isinstance(ev, tr.HeartbeatEvent) and ev.is_gcs:
-            # Another ground station (or MAVProxy) on the link: never a team member.
-            self.not_aircraft.add(sysid)
-            self.team.aircraft.pop(sysid, None)
+            # In the name of a team member: one forged packet must not take it out for good.
+            self.gcs_claims += 1
             return []
         out: list[Outbound] = []
         self.counters.received += raw or 1
@@ -249,9 +268,12 @@ class GroundStation:
         if not was_live and ac.rejoins and ac.last_cmd_rad is not None:
             out += self._heading(ac, ac.last_cmd_rad, host_s)  # rejoined: restate its set-point
         out += self._bringup(ac, ev, host_s)
-        out += [Outbound(sysid, m) for m in self.reach.on_event(ev, host_s)]
-        if isinstance(ev, tr.RadarEvent):
-            out += self._radar(ac, ev, host_s)
+        reads = self.reach.on_event(ev, host_s)
+        if reads:
+            out += [Outbound(sysid, m) for m in reads]
+        # Most frequent first (10 Hz positions).
+        if isinstance(ev, tr.PositionEvent | tr.RadarEvent):
+            out += self._timed(ac, ev, host_s)
         elif isinstance(ev, tr.MalformedEvent):
             if ev.msg_type == "MUAV_RADAR_MEASUREMENT":
                 self.counters.radar += 1
@@ -270,11 +292,9 @@ class GroundStation:
                 # Not in GUIDED: ask for it; the set-point is restated on the mode change.
                 out.append(Outbound(sysid, tr.do_set_mode_command(sysid, tr.PlaneMode.GUIDED)))
         elif isinstance(ev, tr.SystemTimeEvent):
-            self.team.timed(ac, ev.time_boot_s)
-        elif isinstance(ev, tr.PositionEvent):
-            self.team.timed(ac, ev.time_boot_s)
-            if host_s is not None and ev.compid == 1:
-                self.health.observe(sysid, ev.time_boot_s, host_s)
+            out += self._timed(ac, ev, host_s)
+        elif isinstance(ev, tr.TimesyncEvent):
+            self.times.probe(sysid, ev.reported_s, host_s)  # moves nothing: only judged
         # Silence on the vehicle clock is judged as the vehicle clock advances (every
         # 0.1 s of it), so a replay of the same inbound traffic drops and readmits
         # aircraft at the same points.
@@ -320,10 +340,82 @@ class GroundStation:
             self.prev_cmd.pop(ac.sysid, None)
         return out
 
-    def _radar(self, ac: Aircraft, ev: tr.RadarEvent, host_s: float | None) -> list[Outbound]:
-        self.counters.radar += 1
-        ac.radar += 1
+    def _lockstep_world(self, ev: tr.Event) -> bool:
+        """Does the world ``ev`` comes from advance only on our MUAV_STEP?"""
+        if isinstance(self.clock, LockstepClock):
+            return True
+        if isinstance(self.clock, RealtimeClock):
+            return False
+        if isinstance(ev, tr.RadarEvent):
+            return bool(ev.flags & tr.RADAR_FLAG_LOCKSTEP)
+        return self._lockstep_seen
+
+    def _ceiling_s(self, host_s: float | None) -> float:
+        """Lockstep: the latest time the world can have reached [s].
+
+        The last released epoch + dt; a world left without its MUAV_STEP advances
+        on its own (one epoch per ``--lockstep-timeout``), so one epoch more per
+        :data:`~ground_station.trust.STALL_S` of host time since the release.
+        """
+        dt = self.scenario.dt_s
+        base = self._last_usec / 1e6 if self._last_usec >= 0 else 0.0
+        stall = 0.0
+        if host_s is not None and self._release_host_s is not None:
+            stall = dt * math.floor(max(host_s - self._release_host_s, 0.0) / STALL_S)
+        return base + dt + stall + 1e-6
+
+    def _timed(self, ac: Aircraft, ev: tr.RadarEvent | tr.PositionEvent | tr.SystemTimeEvent,
+               host_s: float | None) -> list[Outbound]:  # fmt: skip
+        """Judge the time ``ev`` reports; use it (and what it confirmed) only if plausible."""
+        t_s = ev.reported_s
+        if isinstance(ev, tr.RadarEvent) and 0 <= ev.time_usec <= self._last_usec:
+            return self._radar(ac, ev, host_s)  # stale or a duplicate: counted, moves nothing
+        ceiling: float | None = None
+        rate_host_s = host_s
+        if self._lockstep_world(ev):
+            c = self._ceiling_s(host_s)
+            # Before our first release (a station started while the world waits at a later
+            # epoch) a time above it is judged on the host rate instead.
+            if self._last_usec >= 0 or t_s <= c:
+                ceiling, rate_host_s = c, None
+        used = self.times.sample(ac.sysid, t_s, rate_host_s, ev, ceiling)
+        if isinstance(ev, tr.RadarEvent) and not any(u is ev for u in used):
+            self.counters.radar += 1  # received, its time refused (rejected_times says why)
+            ac.radar += 1
+        out = self._use(ac, ev, used, host_s, ceiling)
+        if self.times.team_started:
+            for sysid, items in self.times.release_held(host_s):
+                other = self.team.aircraft.get(sysid)
+                if other is not None:
+                    out += self._use(other, None, items, host_s, ceiling)
+        return out
+
+    def _use(self, ac: Aircraft, ev: tr.Event | None, used: list[Any], host_s: float | None,
+             ceiling: float | None) -> list[Outbound]:  # fmt: skip
+        """Use the timed events the guard let through (``ev``: the one just received)."""
+        out: list[Outbound] = []
+        for item in used:
+            admitted = self.times.team_admits(ac.sysid, item.reported_s, host_s, ceiling)
+            if isinstance(item, tr.RadarEvent):
+                if admitted:
+                    out += self._radar(ac, item, host_s, count=item is ev)
+                elif item is ev:
+                    self.counters.radar += 1
+                    ac.radar += 1
+            elif admitted:
+                self.team.timed(ac, item.reported_s)
+                if isinstance(item, tr.PositionEvent) and host_s is not None and item.compid == 1:
+                    self.health.observe(ac.sysid, item.time_boot_s, host_s)
+        return out
+
+    def _radar(self, ac: Aircraft, ev: tr.RadarEvent, host_s: float | None,
+               count: bool = True) -> list[Outbound]:  # fmt: skip
+        if count:  # False: held when it arrived (counted then), used now
+            self.counters.radar += 1
+            ac.radar += 1
         m = ev.meas
+        if ev.flags & tr.RADAR_FLAG_LOCKSTEP:
+            self._lockstep_seen = True
         self.health.radar(ac.sysid, m.t_s)
         flags = ev.flags
         if not flags & tr.RADAR_FLAG_SIMULATED:
@@ -569,6 +661,8 @@ class GroundStation:
             self.decisions.append((ep.k, cmds))
         if ep.lockstep:
             usec = ep.usec
+            if host_s is not None:
+                self._release_host_s = host_s
             n_by_id = {rid: 1 for rid in (d.team.receiver_ids if d is not None else ())}
             for sysid in self.team.live_ids():
                 out.append(Outbound(sysid, tr.step_msg(sysid, usec, n_by_id.get(sysid, 0))))
@@ -662,6 +756,13 @@ class GroundStation:
             f"trP={float(np.trace(est.P)):9.2f} | plan {self.last_planner_ms:6.3f} ms | "
             f"rx {c.received} cmd {c.commands} retry {c.retries} stale {c.stale}"
         )
+
+    def forged_summary(self) -> dict[str, Any]:
+        """What ``summary.json`` says of forged and implausible input (docs/reliability.md)."""
+        return {"rejected_times": self.times.summary(), "unknown_systems": self.trust.summary(),
+                "time_repeats": self.times.repeats,
+                "reboots": {str(s): n for s, n in sorted(self.times.reboots.items())},
+                "gcs_heartbeats_from_aircraft": self.gcs_claims}
 
     def rejected(self) -> dict[str, int]:
         """Rejected measurements by reason (tracker's plus the loop's own)."""
