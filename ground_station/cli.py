@@ -296,7 +296,8 @@ def run_station(
             why or f"heard {len(st.team.aircraft)} aircraft")
         brief = {"steps": 0, "ended": res.reason, "failure": reason, "wall_s": res.wall_s,
                  "tlog": str(tlog_path), "links": {lk.url: lk.stats.as_dict() for lk in links},
-                 "link_health": st.health.links.summary(), "clock_health": st.health.summary()}
+                 "link_health": st.health.links.summary(), "clock_health": st.health.summary(),
+                 **st.forged_summary()}
         (out_dir / "summary.json").write_text(json.dumps(brief, indent=2) + "\n")
         return 1, {}, reason
     meta: dict[str, Any] = {
@@ -334,6 +335,7 @@ def run_station(
         "clock_health": st.health.summary(),
         "link_health": st.health.links.summary(),
         "epochs_missing": missing_epochs(st, res),
+        **st.forged_summary(),  # rejected_times, unknown_systems (docs/reliability.md)
     }
     summary = write_run(out_dir, scenario, meta, st.records, figures=not args.no_figures)
     failure = run_failure(st, summary, steps, res)

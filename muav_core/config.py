@@ -191,6 +191,18 @@ class GcsConfig:
     max_stale_fraction : float
         A run in which more than this fraction of the radar arrived after its epoch was
         planned (stale) failed: it planned on partial data. Also the live warning's level.
+    sysids : tuple of int
+        MAVLink system ids to plan with besides the scenario's (1..N from its
+        ``[[vehicle]]`` tables). Any other system is unknown: counted, never
+        greeted, commanded or planned on until it earned trust (``trust_after_s``).
+    trust_after_s : float
+        An unknown system that behaved as an autopilot for this long (autopilot
+        HEARTBEATs at 0.2 Hz or more, plausible positions) is trusted [s of host
+        time; in replay, of its own clock]; 0 = never: only the listed systems fly.
+    max_speedup : float
+        Real time: the fastest a peer's clock may run against the host clock
+        (SITL's ``--speedup``, with room to spare); a time reported beyond it is
+        rejected (``docs/reliability.md``, "Forged and implausible input").
     """
 
     bringup: bool = True
@@ -207,6 +219,9 @@ class GcsConfig:
     reinitiate_after_epochs: int = 3
     drift_warn_s: float = 0.5
     max_stale_fraction: float = 0.05
+    sysids: tuple[int, ...] = ()
+    trust_after_s: float = 10.0
+    max_speedup: float = 100.0
 
 
 @dataclass(frozen=True)
@@ -393,6 +408,9 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "reinitiate_after_epochs": _Num(0, 10_000, why="0: never"),
         "drift_warn_s": _Num(0.0, 3600.0, lo_open=True, unit="s"),
         "max_stale_fraction": _FRACTION,
+        "sysids": _Vec(_Num(1, 254, why="MAVLink system ids; 255 is the ground station")),
+        "trust_after_s": _Num(0.0, 3600.0, unit="s", why="0: never"),
+        "max_speedup": _Num(1.0, 10_000.0),
     },
 }
 
@@ -498,6 +516,14 @@ def _coerce(table: str, key: str, value: Any, annotation: str, index: int | None
         ):
             raise bad(f"expected a list of {n} numbers")
         return tuple(float(v) for v in value)
+    if ann == "tuple[int,...]":
+        if (
+            not isinstance(value, list)
+            or len(value) > MAX_VEHICLES
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+        ):
+            raise bad(f"expected a list of at most {MAX_VEHICLES} integers")
+        return tuple(value)
     raise AssertionError(f"unsupported field type {annotation}")  # pragma: no cover
 
 

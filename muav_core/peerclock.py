@@ -34,6 +34,21 @@ Let ``(p_r, h_r)`` be the last accepted sample (peer time, host time) and
 * **Start**: the first sample is a candidate too, adopted (``start``) by the
   next one that fits it: a forged first packet cannot pin the clock either.
 
+Two options serve a receiver that knows more than the host rate (the ground
+station, ``ground_station/trust.py``); without them the rules above hold as stated:
+
+* **Ceiling** (``observe(..., ceiling_s=c)``): the peer's clock cannot be beyond
+  ``c`` (a lockstep world advances only when the receiver releases an epoch, so
+  its time is at most the last released epoch + dt). A sample above it is
+  rejected at once (``time_ahead``, never a candidate), and a sample at or below
+  it with no clock yet starts the clock at once (``start``): the ceiling is a
+  reference the sender cannot move, so no second sample is needed (a held
+  candidate not after it is replayed first, a later one rejected).
+* **Unstarted repeats** (``repeat_unstarted=True``): before the clock started, a
+  sample within ``slack_s`` at or behind the held candidate is a ``repeat`` (the
+  same instant in another message, e.g. SYSTEM_TIME after GLOBAL_POSITION_INT)
+  instead of replacing it.
+
 The host clock is the receiver's monotonic time in seconds. Without one
 (``host_s = None``, an offline replay) the rate bound is not applied: any
 advance is accepted and only the structure (repeat, candidate, adopt) remains.
@@ -98,7 +113,7 @@ class Verdict(Generic[T]):
         ``accept``, ``start``, ``reboot`` or ``resync`` (use the sample; after
         the last three, first the ``replay`` items, on a fresh start), ``repeat``
         (drop it, harmless), ``held`` (a candidate: drop it for now) or
-        ``time_invalid`` (rejected).
+        ``time_invalid`` / ``time_ahead`` (rejected: invalid, or above the ceiling).
     replay : tuple
         The held candidate this sample confirmed (``start``/``reboot``/``resync``).
     rejected : tuple of str
@@ -135,12 +150,18 @@ class PeerClock(Generic[T]):
         ``fits(prev_item, item, dt_peer_s) -> reason or None``: extra plausibility
         of ``item`` after ``prev_item`` (e.g. how far the peer can have flown in
         ``dt_peer_s``); a reason makes the sample a candidate like a bad time.
+
+    repeat_unstarted : bool, optional
+        Before the clock started, a sample within ``slack_s`` at or behind the
+        held candidate is a repeat (module docstring; default False).
     """
 
     def __init__(self, limits: ClockLimits | None = None,
-                 fits: Callable[[T, T, float], str | None] | None = None) -> None:  # fmt: skip
+                 fits: Callable[[T, T, float], str | None] | None = None,
+                 repeat_unstarted: bool = False) -> None:  # fmt: skip
         self.limits = limits or ClockLimits()
         self.fits = fits
+        self.repeat_unstarted = repeat_unstarted
         self._ref: _Ref[T] | None = None
         self._cand: _Ref[T] | None = None
 
@@ -148,6 +169,32 @@ class PeerClock(Generic[T]):
     def peer_s(self) -> float | None:
         """The last accepted peer time, or None before the clock started."""
         return None if self._ref is None else self._ref.peer_s
+
+    def bound_s(self, host_s: float | None) -> float | None:
+        """The latest peer time the clock would accept at host time ``host_s`` [s].
+
+        None before the clock started; inf when no rate bound applies (no host clock).
+        """
+        ref = self._ref
+        if ref is None:
+            return None
+        if host_s is None or ref.host_s is None:
+            return math.inf
+        return ref.peer_s + max(host_s - ref.host_s, 0.0) * self.limits.max_speedup + (
+            self.limits.slack_s)
+
+    def start_held(self, lo_s: float, hi_s: float) -> T | None:
+        """Start the clock from the held candidate if it lies in ``[lo_s, hi_s]``.
+
+        For a receiver that learnt a reference the sender cannot move (module
+        docstring, "Ceiling") after the candidate arrived. Returns its item, or
+        None (clock started already, nothing held, or outside).
+        """
+        cand = self._cand
+        if self._ref is not None or cand is None or not lo_s <= cand.peer_s <= hi_s:
+            return None
+        self._ref, self._cand = cand, None
+        return cand.item
 
     def reset(self) -> None:
         """Forget everything (the next sample starts a new clock)."""
@@ -166,12 +213,29 @@ class PeerClock(Generic[T]):
             return self.fits(ref.item, item, d)
         return None
 
-    def observe(self, peer_s: float, host_s: float | None, item: T) -> Verdict[T]:
-        """Judge one sample at peer time ``peer_s`` received at host time ``host_s``."""
+    def observe(self, peer_s: float, host_s: float | None, item: T,
+                ceiling_s: float | None = None) -> Verdict[T]:  # fmt: skip
+        """Judge one sample at peer time ``peer_s`` received at host time ``host_s``.
+
+        ``ceiling_s``: the latest time the peer's clock can read [s] (module
+        docstring); None: no such bound.
+        """
         if not math.isfinite(peer_s) or peer_s < 0:
             return Verdict(INVALID, rejected=(INVALID,))
+        if ceiling_s is not None and peer_s > ceiling_s:
+            return Verdict(AHEAD, rejected=(AHEAD,))
         new = _Ref(peer_s, host_s, item)
         ref, cand = self._ref, self._cand
+        if ref is None and ceiling_s is not None:
+            self._ref, self._cand = new, None
+            if cand is None:
+                return Verdict(START)
+            if cand.peer_s <= peer_s:  # under the ceiling too: it was genuine
+                return Verdict(START, replay=(cand.item,))
+            return Verdict(START, rejected=(cand.reason,))
+        if (ref is None and cand is not None and self.repeat_unstarted
+                and cand.peer_s - self.limits.slack_s <= peer_s <= cand.peer_s):  # fmt: skip
+            return Verdict(REPEAT)
         if ref is not None:
             why = self._refuse(ref, peer_s, host_s, item)
             if why is None:

@@ -38,6 +38,8 @@ BAD: dict[str, list[Any]] = {
                 [1.0, 1.0, 1.0, 0.0], [1.0, 1.0, 1.0], {"a": 1.0}, "1", [1.0, 1.0, 1.0, "1"]],
     "vec_nonneg": [[NAN, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, INF], [-1.0, 1.0, 1.0, 1.0],
                    [0.0, 0.0, 0.0, 0.0], [1.0, 1.0], {"a": 1.0}],
+    "sysid_list": [[0], [255], [1, -3], [1.0], [True], [NAN], "1", 7, {"a": 1},
+                   list(range(1, 252))],
 }  # fmt: skip
 
 # Every key a scenario file can hold, with its kind and its out-of-range values.
@@ -105,6 +107,9 @@ KEYS: dict[tuple[str, str], tuple[str, list[Any]]] = {
     ("gcs", "reinitiate_after_epochs"): ("int_nonneg", [10_001]),
     ("gcs", "drift_warn_s"): ("pos", [3601.0]),
     ("gcs", "max_stale_fraction"): ("nonneg", [1.01]),
+    ("gcs", "sysids"): ("sysid_list", []),
+    ("gcs", "trust_after_s"): ("nonneg", [3601.0]),
+    ("gcs", "max_speedup"): ("pos", [0.5, 10_001.0]),
 }
 
 # Values on the edge of a range that must load.
@@ -118,6 +123,8 @@ GOOD: list[tuple[str, str, Any]] = [
     ("planner", "guarded_rounds", 0), ("planner", "guarded_pair_max_candidates", 0),
     ("gcs", "climb_rate_mps", 0.0), ("gcs", "heading_min_interval_s", 0.0),
     ("gcs", "reinitiate_after_epochs", 0), ("gcs", "max_stale_fraction", 0.0),
+    ("gcs", "sysids", [1, 254]), ("gcs", "sysids", []), ("gcs", "trust_after_s", 0.0),
+    ("gcs", "max_speedup", 1.0),
     ("fleet", "profile", "arduplane-notakeoff"),
 ]  # fmt: skip
 
