@@ -6,8 +6,23 @@ builds :math:`A(\Delta_t)` and :math:`Q(\Delta_t)` for the actual interval, and
 each linearised at its own receiver position and velocity.
 
 With ``iterations = 1`` (the paper's filter) the update is filterpy's EKF
-update. With ``iterations = n > 1`` it is the iterated EKF (Bell and Cathey,
-1993): Gauss-Newton on the update's MAP problem, relinearising at the iterate,
+update: for up to :data:`JOINT_MAX_RECEIVERS` receivers exactly that, which
+inverts the :math:`2N \times 2N` innovation covariance (eq. 9). For a larger team
+that inversion (:math:`O(N^3)`: ~13 ms at 250 receivers, several times that on a
+busy CPU) would hold up the epoch's commands, and the same update is computed in
+information form (:func:`_information_update`), which only solves a 4 x 4 system:
+
+.. math::
+
+    P^+ = (P^{-1} + H^T R^{-1} H)^{-1} = (I + P H^T R^{-1} H)^{-1} P, \qquad
+    \hat x^+ = \hat x + P^+ H^T R^{-1} (z - h(\hat x)),
+
+algebraically the same posterior as eqs. 8-10 (matrix inversion lemma). In floating
+point the two agree to ~1e-12 where the joint covariance is well conditioned; where it
+is not (a wide prior over many receivers: rank 4 plus a small diagonal) the
+information form is the accurate one. With ``iterations = n > 1`` it is the iterated
+EKF (Bell and Cathey, 1993): Gauss-Newton on the update's MAP problem, relinearising
+at the iterate,
 
 .. math::
 
@@ -85,6 +100,50 @@ def _is_finite(m: RadarMeasurement) -> bool:
         and m.range_std_m > 0
         and m.range_rate_std_mps > 0
     )
+
+
+JOINT_MAX_RECEIVERS = 32
+"""Largest team whose update inverts the joint innovation covariance (module docstring).
+
+Up to here the joint inversion costs no more than the information form (~0.1 ms); the
+paper's teams, and every figure computed with them, go through filterpy unchanged.
+"""
+
+
+def _information_update(
+    x: FloatArray,
+    P: FloatArray,
+    z: FloatArray,
+    r_var: FloatArray,
+    rx_pos: FloatArray,
+    rx_vel: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """EKF measurement update (eqs. 8-10) in information form; returns ``(x, P)``.
+
+    Parameters
+    ----------
+    x, P : ndarray
+        Predicted state (4,) and covariance (4, 4).
+    z : ndarray, shape (2N,)
+        Ranges then range rates, as :func:`muav_core.measurement.measure` stacks them.
+    r_var : ndarray, shape (2N,)
+        The diagonal of ``R``: the measurements' noise variances, in the same order.
+    rx_pos, rx_vel : ndarray, shape (N, 2)
+        Receiver positions and ground velocities.
+
+    Notes
+    -----
+    ``P+ = (I + P M)^-1 P`` with ``M = H^T R^-1 H`` never inverts ``P`` (a stale
+    prior's may be near singular), and ``I + P M`` is always invertible (the
+    eigenvalues of ``P M``, a product of two positive semi-definite matrices, are
+    non-negative). The gain is ``K = P+ H^T R^-1``, so ``K y = P+ (H^T R^-1 y)``.
+    """
+    H = measurement.jacobian(x, rx_pos, rx_vel)
+    y = z - measurement.measure(x, rx_pos, rx_vel)
+    Hw = H / r_var[:, None]  # R^-1 H, R diagonal
+    P_post = np.asarray(np.linalg.solve(np.eye(4) + P @ (H.T @ Hw), P), dtype=np.float64)
+    x_post: FloatArray = x + P_post @ (Hw.T @ y)
+    return x_post, P_post
 
 
 _IEKF_STEP_TOL = 1e-3  # m and m/s: an iterate moving less than this has converged
@@ -301,15 +360,16 @@ class Tracker:
         pos = np.array([[m.rx_north_m, m.rx_east_m] for m in accepted])
         vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in accepted])
         z = np.concatenate([[m.range_m for m in accepted], [m.range_rate_mps for m in accepted]])
-        R = np.diag(
-            np.concatenate(
-                [
-                    [m.range_std_m * m.range_std_m for m in accepted],
-                    [m.range_rate_std_mps * m.range_rate_std_mps for m in accepted],
-                ]
-            )
+        r_var = np.concatenate(
+            [
+                [m.range_std_m * m.range_std_m for m in accepted],
+                [m.range_rate_std_mps * m.range_rate_std_mps for m in accepted],
+            ]
         )
-        if self._iterations == 1:
+        if self._iterations == 1 and len(accepted) > JOINT_MAX_RECEIVERS:
+            self._ekf.x, self._ekf.P = _information_update(x, P, z, r_var, pos, vel)
+        elif self._iterations == 1:
+            R = np.diag(r_var)
             self._ekf.update(
                 z,
                 HJacobian=measurement.jacobian,
@@ -319,7 +379,9 @@ class Tracker:
                 hx_args=(pos, vel),
             )
         else:
-            self._ekf.x, self._ekf.P = _iterated_update(x, P, z, R, pos, vel, self._iterations)
+            self._ekf.x, self._ekf.P = _iterated_update(
+                x, P, z, np.diag(r_var), pos, vel, self._iterations
+            )
         self._ekf.P = 0.5 * (self._ekf.P + self._ekf.P.T)
         self.applied += len(accepted)
         return UpdateReport(

@@ -10,6 +10,7 @@ import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
 from muav_core import measurement, motion, world
+from muav_core import tracker as tracker_mod
 from muav_core.tracker import Tracker, chi2_gate_2dof
 
 
@@ -184,3 +185,83 @@ def test_reinitialize_resets_state_and_predicted_does_not_mutate(paper):
     np.testing.assert_array_equal(tr.estimate.x, x)
     with pytest.raises(ValueError):
         tr.reinitialize(np.full(4, np.nan), np.eye(4), 21.0)
+
+
+def _ring_epoch(n, t_s, x, rng, wide=False):
+    """``n`` receivers on a ring measuring the target at ``x`` (noise-free plus a jitter)."""
+    from muav_core.types import RadarMeasurement
+
+    out = []
+    for i in range(n):
+        a = 2.0 * math.pi * i / n
+        p = np.array([3000.0 * math.cos(a), 3000.0 * math.sin(a)])
+        u = np.array([-10.0 * math.sin(a), 10.0 * math.cos(a)])
+        r, rd = measurement.predict(x, p[None], u[None])
+        out.append(RadarMeasurement(
+            t_s=t_s, receiver_id=i + 1,
+            range_m=float(r[0]) + rng.normal() * (50.0 if wide else 5.0),
+            range_rate_mps=float(rd[0]) + rng.normal() * 0.5,
+            range_std_m=5.0 + (i % 3), range_rate_std_mps=0.5,
+            rx_north_m=float(p[0]), rx_east_m=float(p[1]),
+            rx_vn_mps=float(u[0]), rx_ve_mps=float(u[1]),
+        ))  # fmt: skip
+    return out
+
+
+def _joint_reference(x, P, ms):
+    """filterpy's joint update (the 2N x 2N innovation covariance inverted) on ``ms``."""
+    ref = ExtendedKalmanFilter(dim_x=4, dim_z=2 * len(ms))
+    ref.x, ref.P = x.copy(), P.copy()
+    pos = np.array([[m.rx_north_m, m.rx_east_m] for m in ms])
+    vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in ms])
+    z = np.array([m.range_m for m in ms] + [m.range_rate_mps for m in ms])
+    R = np.diag([m.range_std_m**2 for m in ms] + [m.range_rate_std_mps**2 for m in ms])
+    ref.update(z, measurement.jacobian, measurement.measure, R=R, args=(pos, vel),
+               hx_args=(pos, vel))  # fmt: skip
+    return ref.x, 0.5 * (ref.P + ref.P.T)
+
+
+@pytest.mark.parametrize("n", [tracker_mod.JOINT_MAX_RECEIVERS + 1, 64, 250])
+def test_large_team_update_is_the_joint_update(paper, n):
+    """Above JOINT_MAX_RECEIVERS the information form gives filterpy's joint posterior."""
+    rng = np.random.default_rng(n)
+    x = np.array([1000.0, -1000.0, 0.0, 20.0])
+    P = np.diag([400.0, 300.0, 4.0, 9.0]) + 10.0  # correlated
+    tr = Tracker(x, P, 0.0, paper.process_noise, gate_probability=1.0)
+    ms = _ring_epoch(n, 0.0, x + np.array([15.0, -10.0, 1.0, -0.5]), rng)
+    rep = tr.update(ms)
+    assert len(rep.applied) == n
+    x_ref, P_ref = _joint_reference(x, P, ms)
+    sigma = np.sqrt(np.diag(P_ref))
+    assert np.max(np.abs(tr.estimate.x - x_ref) / sigma) < 1e-8
+    np.testing.assert_allclose(tr.estimate.P, P_ref, rtol=1e-8, atol=1e-12)
+
+
+def test_small_team_update_is_filterpys_to_the_bit(paper):
+    """Up to JOINT_MAX_RECEIVERS the update is filterpy's own: the same bits, not just close."""
+    rng = np.random.default_rng(3)
+    x = np.array([1000.0, -1000.0, 0.0, 20.0])
+    P = np.diag([400.0, 300.0, 4.0, 9.0]) + 10.0
+    n = tracker_mod.JOINT_MAX_RECEIVERS
+    tr = Tracker(x, P, 0.0, paper.process_noise, gate_probability=1.0)
+    ms = _ring_epoch(n, 0.0, x + np.array([15.0, -10.0, 1.0, -0.5]), rng)
+    tr.update(ms)
+    x_ref, P_ref = _joint_reference(x, P, ms)
+    assert np.array_equal(tr.estimate.x, x_ref)
+    assert np.array_equal(tr.estimate.P, P_ref)
+
+
+def test_large_team_gate_and_rejections(paper):
+    """The gate screens a large team as it does a small one; only the survivors are applied."""
+    rng = np.random.default_rng(7)
+    x = np.array([1000.0, -1000.0, 0.0, 20.0])
+    P = np.diag([100.0, 100.0, 1.0, 1.0])
+    tr = Tracker(x, P, 0.0, paper.process_noise)
+    ms = _ring_epoch(100, 0.0, x, rng)
+    ms[10] = dataclasses.replace(ms[10], range_m=ms[10].range_m + 5000.0)
+    ms[20] = dataclasses.replace(ms[20], range_m=math.nan)
+    rep = tr.update(ms)
+    assert dict(rep.rejected) == {11: "gate", 21: "non_finite"}
+    kept = [m for m in ms if m.receiver_id not in (11, 21)]
+    x_ref, P_ref = _joint_reference(x, P, kept)
+    assert np.max(np.abs(tr.estimate.x - x_ref) / np.sqrt(np.diag(P_ref))) < 1e-8
