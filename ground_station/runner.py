@@ -252,7 +252,14 @@ class StationRunner:
                         self.first_k = st.last_planned_k
                     # From reading the epoch's last measurement to its commands sent.
                     self.tick_latency_ms.append((time.monotonic() - t_read) * 1e3)
-        if host_s >= st.next_deadline(self._last_poll_host_s) or n == 0:
+        # Retries and the host-clock silence check are judged on what has been read: after
+        # a read that stopped at its batch limit, the acks or packets they wait for may be
+        # queued unread, and the next pass reads on at once. Deferred at most
+        # max_poll_defer_s, so heartbeats keep going out however far behind we are.
+        caught_up = all(lk.drained for lk in self.links)
+        if (host_s >= st.next_deadline(self._last_poll_host_s) or n == 0) and (
+            caught_up or host_s - self._last_poll_host_s >= self.max_poll_defer_s
+        ):
             self._last_poll_host_s = host_s
             self._send(st.poll(host_s))
         if not self._lockstep_tuned and st.clock is not None and st.clock.name == "lockstep":
@@ -290,6 +297,7 @@ class StationRunner:
         return n
 
     _last_poll_host_s = -math.inf
+    max_poll_defer_s = 1.0  # longest poll delay while reading a backlog [host s]
     first_k = -1  # the first epoch this runner saw planned
     _lockstep_tuned = False
     _decoding_status = False

@@ -442,9 +442,15 @@ class Link(abc.ABC):
         (stderr). Set it to None to keep quiet, or to your own callable.
     events : list[str]
         The last 100 such lines, oldest first (also kept when ``on_event`` is None).
+    drained : bool
+        The last :meth:`recv` read everything the transport had. False when it
+        stopped at its batch limit with input still waiting: a caller that judges
+        timeouts (an overdue ack, a silent peer) waits until it has read up, or what
+        it is waiting for may be sitting unread in the socket.
     """
 
     datagram = True
+    drained = True
 
     def __init__(self, url: str, source_system: int, source_component: int) -> None:
         self.url = url
@@ -743,14 +749,17 @@ class UdpLink(Link):
         return str(host), int(port)
 
     def _pump(self) -> None:
+        self.drained = False
         for _ in range(_RECV_BATCH):
             try:
                 data, addr = self._sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
+                self.drained = True
                 return
             except ConnectionRefusedError:  # ICMP from an earlier send; keep going
                 continue
             except OSError:
+                self.drained = True
                 return
             self._receive(data, addr)
 

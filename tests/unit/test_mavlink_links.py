@@ -75,6 +75,24 @@ def test_udpin_routes_replies_by_sysid() -> None:
             a2.close()
 
 
+def test_udp_recv_says_whether_it_read_everything(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A read that stops at its batch limit leaves ``drained`` False until one reads up."""
+    monkeypatch.setattr(links, "_RECV_BATCH", 4)
+    with links.open_link("udpin:127.0.0.1:0", 255, 190) as gcs:
+        a1 = links.open_link(f"udpout:127.0.0.1:{gcs.local_address[1]}", 1, 1)
+        try:
+            for _ in range(6):
+                a1.send(tr.heartbeat_msg(15, True))
+            links.wait_readable([gcs], 2.0)
+            time.sleep(0.05)  # loopback: all six are queued on the socket by now
+            assert len(gcs.recv()) == 4
+            assert not gcs.drained
+            assert len(gcs.recv()) == 2
+            assert gcs.drained
+        finally:
+            a1.close()
+
+
 def test_udpin_without_peers_counts_drop() -> None:
     with links.open_link("udpin:127.0.0.1:0") as gcs:
         gcs.send(tr.gcs_heartbeat_msg())
