@@ -328,44 +328,47 @@ class Tracker:
             else:
                 seen.add(m.receiver_id)
                 unique.append(m)
+        # One array of every number the update reads, a row per receiver (one pass over the
+        # measurements; the same float64 values as reading the fields one by one).
+        cols = np.array(
+            [
+                (m.range_m, m.range_rate_mps, m.range_std_m, m.range_rate_std_mps,
+                 m.rx_north_m, m.rx_east_m, m.rx_vn_mps, m.rx_ve_mps)
+                for m in unique
+            ],
+            dtype=np.float64,
+        )  # fmt: skip
+        pos = np.ascontiguousarray(cols[:, 4:6])
+        vel = np.ascontiguousarray(cols[:, 6:8])
         # Per-receiver chi-square gate, all receivers at once: y_i^T S_i^{-1} y_i with the
         # 2x2 innovation covariance S_i = H_i P H_i^T + R_i of receiver i alone.
-        pos = np.array([[m.rx_north_m, m.rx_east_m] for m in unique])
-        vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in unique])
         # Extreme (finite) values may overflow to inf or NaN here: the gate rejects both.
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            var_r = cols[:, 2] * cols[:, 2]
+            var_d = cols[:, 3] * cols[:, 3]
             g, h = measurement.jacobian_rows(x, pos, vel)
             r_hat, rdot_hat = measurement.predict(x, pos, vel)
-            y_r = np.array([m.range_m for m in unique]) - r_hat
-            y_d = np.array([m.range_rate_mps for m in unique]) - rdot_hat
+            y_r = cols[:, 0] - r_hat
+            y_d = cols[:, 1] - rdot_hat
             gP, hP = g @ P, h @ P
-            s_rr = np.einsum("ij,ij->i", gP, g) + np.array(
-                [m.range_std_m * m.range_std_m for m in unique]
-            )
+            s_rr = np.einsum("ij,ij->i", gP, g) + var_r
             s_rd = np.einsum("ij,ij->i", gP, h)
-            s_dd = np.einsum("ij,ij->i", hP, h) + np.array(
-                [m.range_rate_std_mps * m.range_rate_std_mps for m in unique]
-            )
+            s_dd = np.einsum("ij,ij->i", hP, h) + var_d
             det = s_rr * s_dd - s_rd * s_rd
             d2 = (s_dd * y_r * y_r - 2.0 * s_rd * y_r * y_d + s_rr * y_d * y_d) / det
+        keep = d2 <= self._gate  # NaN (degenerate S) fails the test too
         accepted: list[RadarMeasurement] = []
-        for m, d in zip(unique, d2, strict=True):
-            if d <= self._gate:  # NaN (degenerate S) fails the test too
+        for m, ok in zip(unique, keep.tolist(), strict=True):
+            if ok:
                 accepted.append(m)
             else:
                 self._reject(rejected, m, "gate")
         if not accepted:
             return UpdateReport(t_s=self._t_s, applied=(), rejected=tuple(rejected))
 
-        pos = np.array([[m.rx_north_m, m.rx_east_m] for m in accepted])
-        vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in accepted])
-        z = np.concatenate([[m.range_m for m in accepted], [m.range_rate_mps for m in accepted]])
-        r_var = np.concatenate(
-            [
-                [m.range_std_m * m.range_std_m for m in accepted],
-                [m.range_rate_std_mps * m.range_rate_std_mps for m in accepted],
-            ]
-        )
+        pos, vel = pos[keep], vel[keep]
+        z = np.concatenate([cols[keep, 0], cols[keep, 1]])
+        r_var = np.concatenate([var_r[keep], var_d[keep]])
         if self._iterations == 1 and len(accepted) > JOINT_MAX_RECEIVERS:
             self._ekf.x, self._ekf.P = _information_update(x, P, z, r_var, pos, vel)
         elif self._iterations == 1:
