@@ -6,11 +6,16 @@
     of the closed loop itself (``loop_wall_s``, first step planned to last) and
     of the fleet, and the CPU time of both. Both processes share one CPU, as
     under ``muav demo`` in lockstep (``--no-pin``: free).
-``python -m ground_station.bench team --n 64 --duration 30``
-    N aircraft in real time (10 Hz telemetry, 1 Hz radar): radar received
-    against sent, stale measurements, command latency (from reading an epoch's
-    last measurement off the socket to its last set-point handed to the
-    kernel), CPU share of the ground station.
+``python -m ground_station.bench team --n 64,128,250 --repeats 3 --duration 60``
+    N aircraft in real time (10 Hz telemetry, 1 Hz radar), each N ``--repeats``
+    times: radar received against sent and used in plans, stale measurements,
+    drops (aircraft the station gave up on, and datagrams the kernel dropped
+    at either end for a full receive buffer), command retries, command latency
+    (from reading an epoch's last measurement off the socket to its last
+    set-point handed to the kernel), the CPU share of the ground station and of
+    the fleet, and the telemetry each aircraft got through. The station writes
+    its tlog as ``muav gcs`` does (``--no-tlog``: not). Prints a table with the
+    range over the repeats (``--json FILE``: every run's row as well).
 
 The fleet runs as a separate ``muav vehicles`` process, as in ``muav demo``.
 """
@@ -35,6 +40,7 @@ from ground_station.cli import fleet_command, share_one_cpu
 from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.runner import StationRunner
+from muav_core.mavlink.links import TlogWriter
 from muav_core.progress import Progress
 from muav_core.sources import load_scenario
 
@@ -57,8 +63,62 @@ def team_scenario_toml(n: int, radius_m: float = 3000.0) -> str:
     return "".join(parts)
 
 
+MAX_AIRCRAFT = 250
+"""MAVLink system ids 1-250 are aircraft (251: the mirrored target; 255: the ground station)."""
+
+
+def _udp_drops(inodes: set[int]) -> int | None:
+    """Datagrams the kernel dropped on these sockets (``/proc/net/udp``); None off Linux."""
+    try:
+        lines = Path("/proc/net/udp").read_text().splitlines()[1:]
+    except OSError:
+        return None
+    total = 0
+    for line in lines:
+        f = line.split()
+        if len(f) >= 13 and int(f[9]) in inodes:
+            total += int(f[-1])
+    return total
+
+
+def _socket_inodes(pid: int) -> set[int]:
+    """Inodes of the sockets process ``pid`` holds open."""
+    out: set[int] = set()
+    try:
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                out.add(int(target[8:-1]))
+    except OSError:
+        pass
+    return out
+
+
+def _rcvbuf_errors() -> int | None:
+    """The host's UDP receive-buffer overflows so far (all sockets, ``/proc/net/snmp``)."""
+    try:
+        rows = [ln.split() for ln in Path("/proc/net/snmp").read_text().splitlines()
+                if ln.startswith("Udp:")]  # fmt: skip
+        return int(rows[1][rows[0].index("RcvbufErrors")])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _children_cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def _run(
-    scenario_spec: str, clock: str, duration_s: float, speedup: float, pin: bool = False
+    scenario_spec: str,
+    clock: str,
+    duration_s: float,
+    speedup: float,
+    pin: bool = False,
+    tlog_path: Path | None = None,
 ) -> dict[str, Any]:
     scenario = load_scenario(scenario_spec)
     cpu = share_one_cpu() if pin else None  # as muav demo does in lockstep
@@ -67,34 +127,51 @@ def _run(
     port = link.local_address[1]
     cmd = fleet_command(scenario_spec, port, clock, scenario.seed, speedup)
     cmd += ["--duration", str(duration_s), "--quiet"]
+    children_cpu0 = _children_cpu_s()
+    rcvbuf0 = _rcvbuf_errors()
     fleet = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     st = GroundStation(scenario, StationConfig())
-    runner = StationRunner(st, [link])
+    tlog = TlogWriter(tlog_path) if tlog_path is not None else None
+    runner = StationRunner(st, [link], tlog=tlog)
     first_step_s: list[float] = []
+    fleet_sockets: set[int] = set()
+    fleet_drops: list[int | None] = [None]
     bar = Progress("python -m ground_station.bench", steps, "steps")
 
     def done(s: GroundStation) -> bool:
         if s.counters.steps and not first_step_s:
             first_step_s.append(time.monotonic())
+            fleet_sockets.update(_socket_inodes(fleet.pid))  # every aircraft's is open by now
         if s.counters.steps > bar.done:  # a line every few seconds on stderr
             bar.step(s.counters.steps - bar.done)
-        return s.counters.steps >= steps
+        finished = s.counters.steps >= steps
+        if finished:  # before the fleet exits and its sockets go
+            fleet_drops[0] = _udp_drops(fleet_sockets) if fleet_sockets else None
+        return finished
 
     try:
         c0 = time.process_time()
         res = runner.run(done, max_wall_s=duration_s / speedup * 3 + 60, idle_timeout_s=10.0)
         end_s = time.monotonic()
         gcs_cpu = time.process_time() - c0
+        gcs_drops = _udp_drops({os.fstat(link.fileno()).st_ino})
         out, _ = fleet.communicate(timeout=60)
     finally:
         if fleet.poll() is None:
             fleet.kill()
             fleet.wait()
         link.close()
+        if tlog is not None:
+            tlog.close()
     rep = json.loads(out) if out.strip() else {}
-    ru = resource.getrusage(resource.RUSAGE_CHILDREN)  # the fleet, start-up included
-    fleet_cpu = round(ru.ru_utime + ru.ru_stime, 3)
+    fleet_cpu = round(_children_cpu_s() - children_cpu0, 3)  # the fleet, start-up included
+    rcvbuf1 = _rcvbuf_errors()
     lat = np.asarray(runner.tick_latency_ms)
+    loop_wall_s = end_s - first_step_s[0] if first_step_s else math.nan
+    fleet_wall_s = rep.get("wall_s")
+    # What each aircraft got through to the station (all of its messages, per second of the
+    # run): the fleet keeps its rates, or the benchmark measures the fleet.
+    packets = [ac.packets for sid, ac in st.team.aircraft.items() if sid <= scenario.n_vehicles]
     radar_sent = steps * scenario.n_vehicles
     radar_used = sum(len(r.receiver_ids) for r in st.records)
     return {
@@ -106,15 +183,28 @@ def _run(
         "gcs_wall_s": round(res.wall_s, 3),
         # The closed loop itself: from the first step's commands to the last step's,
         # without the fleet process's start-up (which gcs_wall_s includes).
-        "loop_wall_s": round(end_s - first_step_s[0], 3) if first_step_s else None,
-        "fleet_wall_s": rep.get("wall_s"),
+        "loop_wall_s": round(loop_wall_s, 3) if first_step_s else None,
+        "fleet_wall_s": fleet_wall_s,
         "gcs_cpu_s": round(gcs_cpu, 3),
         "gcs_cpu_share": round(gcs_cpu / res.wall_s, 3) if res.wall_s > 0 else None,
         "fleet_cpu_s_incl_startup": fleet_cpu,
+        "fleet_cpu_share": round(fleet_cpu / fleet_wall_s, 3) if fleet_wall_s else None,
         "radar_received": st.counters.radar,
         "radar_expected": radar_sent,
         "radar_used_in_plans": radar_used,
         "stale": st.counters.stale,
+        "commands": st.counters.commands,
+        "command_retries": st.counters.retries,
+        "aircraft_dropped": sum(ac.drops for ac in st.team.aircraft.values()),
+        "udp_drops_gcs": gcs_drops,
+        "udp_drops_fleet": fleet_drops[0],
+        "udp_rcvbuf_errors_host": (rcvbuf1 - rcvbuf0
+                                   if rcvbuf0 is not None and rcvbuf1 is not None
+                                   else None),  # fmt: skip
+        "packets_per_aircraft_s_min": (round(min(packets) / res.wall_s, 1)
+                                       if packets and res.wall_s > 0 else None),  # fmt: skip
+        "packets_per_aircraft_s_median": (round(float(np.median(packets)) / res.wall_s, 1)
+                                          if packets and res.wall_s > 0 else None),  # fmt: skip
         "rejected": st.rejected(),
         "undecoded_frames": getattr(link, "skipped", 0),
         "link_rejected": link.stats.rejected,
@@ -123,33 +213,123 @@ def _run(
         "command_latency_ms_max": round(float(lat.max()), 3) if lat.size else None,
         "planner_ms_mean": round(float(np.mean([r.planner_ms for r in st.records])), 3),
         "ended": res.reason,
+        "tlog_records": tlog.records if tlog is not None else None,
     }
 
 
+_TABLE = (
+    # (heading, row keys, format): one column of the team table
+    ("radar recv/used/sent", ("radar_received", "radar_used_in_plans", "radar_expected"), "{}"),
+    ("stale", ("stale",), "{}"),
+    ("dropped aircraft", ("aircraft_dropped",), "{}"),
+    ("udp drops gcs/fleet", ("udp_drops_gcs", "udp_drops_fleet"), "{}"),
+    ("retries", ("command_retries",), "{}"),
+    ("p50 ms", ("command_latency_ms_p50",), "{:.1f}"),
+    ("p99 ms", ("command_latency_ms_p99",), "{:.1f}"),
+    ("max ms", ("command_latency_ms_max",), "{:.1f}"),
+    ("gcs cpu %", ("gcs_cpu_share",), "pct"),
+    ("fleet cpu %", ("fleet_cpu_share",), "pct"),
+    ("pkt/s/aircraft min", ("packets_per_aircraft_s_min",), "{:.1f}"),
+    ("load", ("load_1min",), "{:.2f}"),
+)
+
+
+def _span(values: list[Any], fmt: str) -> str:
+    """``a-b`` over the runs (one value when they agree); ``-`` when not measured."""
+    vals = [v for v in values if v is not None]
+    if not vals:
+        return "-"
+    if fmt == "pct":
+        vals, fmt = [100.0 * v for v in vals], "{:.1f}"
+    lo, hi = fmt.format(min(vals)), fmt.format(max(vals))
+    return lo if lo == hi else f"{lo}-{hi}"
+
+
+def team_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table of team runs: one line per team size, each cell the range over its runs."""
+    head = ["aircraft", "runs", *(h for h, _k, _f in _TABLE)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for n in sorted({r["n_vehicles"] for r in rows}):
+        runs = [r for r in rows if r["n_vehicles"] == n]
+        cells = [str(n), str(len(runs))]
+        for _h, keys, fmt in _TABLE:
+            cells.append("/".join(_span([r.get(k) for r in runs], fmt) for k in keys))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _team_sizes(text: str) -> list[int]:
+    try:
+        ns = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a list of integers: {text!r}") from None
+    if not ns or any(not 1 <= n <= MAX_AIRCRAFT for n in ns):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: each team size must be 1-{MAX_AIRCRAFT} (MAVLink system ids of aircraft)"
+        )
+    return ns
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1: {text!r}")
+    return v
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run one benchmark and print its JSON row."""
+    """Run a benchmark; lockstep prints its JSON row, team its table."""
     ap = argparse.ArgumentParser(prog="python -m ground_station.bench")
     sub = ap.add_subparsers(dest="which", required=True)
     ls = sub.add_parser("lockstep", help="the paper's 900 s closed loop in lockstep")
     ls.add_argument("--duration", type=float, default=900.0)
     ls.add_argument("--no-pin", dest="pin", action="store_false",
                     help="leave the two processes free to run on any CPU (muav demo --no-pin)")
-    tm = sub.add_parser("team", help="N aircraft in real time")
-    tm.add_argument("--n", type=int, default=64)
+    tm = sub.add_parser("team", help="N aircraft in real time (a table over team sizes)")
+    tm.add_argument("--n", type=_team_sizes, default=[64],
+                    help=f"team sizes, comma-separated (1-{MAX_AIRCRAFT}; default 64)")
+    tm.add_argument("--repeats", type=_positive_int, default=1, help="runs per team size")
     tm.add_argument("--duration", type=float, default=30.0)
     tm.add_argument("--speedup", type=float, default=1.0)
+    tm.add_argument("--json", metavar="FILE", help="also write every run's row here (JSON)")
+    tm.add_argument("--no-tlog", dest="tlog", action="store_false",
+                    help="do not write the tlog (muav gcs always writes one)")
     args = ap.parse_args(argv)
     machine = f"{os.cpu_count()} CPUs, {os.uname().machine}, Python {sys.version.split()[0]}"
     if args.which == "lockstep":
         row = _run("paper", "lockstep", args.duration, 1.0, pin=args.pin)
-    else:
-        with tempfile.TemporaryDirectory() as d:
-            path = Path(d) / f"ring{args.n}.toml"
-            path.write_text(team_scenario_toml(args.n))
-            row = _run(str(path), "realtime", args.duration, args.speedup)
-    row["date"] = time.strftime("%Y-%m-%d")
-    row["machine"] = machine
-    print(json.dumps(row, indent=2))
+        row["date"] = time.strftime("%Y-%m-%d")
+        row["machine"] = machine
+        print(json.dumps(row, indent=2))
+        return 0
+    rows: list[dict[str, Any]] = []
+    for rep in range(args.repeats):
+        for n in args.n:  # interleaved: a slow phase of the machine hits every size alike
+            load0 = os.getloadavg()[0]
+            with tempfile.TemporaryDirectory() as d:
+                path = Path(d) / f"ring{n}.toml"
+                path.write_text(team_scenario_toml(n))
+                tlog_path = Path(d) / "gcs.tlog" if args.tlog else None
+                row = _run(str(path), "realtime", args.duration, args.speedup,
+                           tlog_path=tlog_path)  # fmt: skip
+            row["load_1min"] = round(max(load0, os.getloadavg()[0]), 2)
+            row["repeat"] = rep + 1
+            row["date"] = time.strftime("%Y-%m-%d")
+            row["machine"] = machine
+            rows.append(row)
+            print(f"python -m ground_station.bench: {n} aircraft, run {rep + 1}: p99 "
+                  f"{row['command_latency_ms_p99']} ms, {row['command_retries']} retries, "
+                  f"load {row['load_1min']}", file=sys.stderr, flush=True)  # fmt: skip
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+    print(f"{time.strftime('%Y-%m-%d')}, {machine}, {args.duration:g} s per run, "
+          f"tlog {'written' if args.tlog else 'off'}, "
+          f"1-min load {min(r['load_1min'] for r in rows):.2f}-"
+          f"{max(r['load_1min'] for r in rows):.2f}")  # fmt: skip
+    print(team_table(rows))
     return 0
 
 
