@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import subprocess
 from pathlib import Path
 
@@ -39,9 +40,20 @@ def _config(*profiles: str, files: tuple[str, ...] = ()) -> dict:
     return dict(yaml.safe_load(res.stdout))
 
 
-def test_default_services_are_valid_muav_commands():
+def _as_inside_the_network(monkeypatch: pytest.MonkeyPatch, services: dict) -> None:
+    """Service names resolve as compose's network resolves them (the CLI checks udpout hosts)."""
+    real = socket.getaddrinfo
+
+    def getaddrinfo(host, *args, **kwargs):  # type: ignore[no-untyped-def]
+        return real("127.0.0.1" if host in services else host, *args, **kwargs)
+
+    monkeypatch.setattr(socket, "getaddrinfo", getaddrinfo)
+
+
+def test_default_services_are_valid_muav_commands(monkeypatch):
     cfg = _config()
     services = cfg["services"]
+    _as_inside_the_network(monkeypatch, services)
     assert {"gcs", "vehicles"} <= set(services)
     parser = build_parser()
     for name in ("gcs", "vehicles"):
@@ -69,10 +81,11 @@ def _arg(cmd: list[str], flag: str) -> list[str]:
     return [cmd[i + 1] for i, a in enumerate(cmd) if a == flag]
 
 
-def test_sitl_profile_is_consistent():
+def test_sitl_profile_is_consistent(monkeypatch):
     from muav_core.config import paper_scenario
 
     services = _config("sitl")["services"]
+    _as_inside_the_network(monkeypatch, services)
     assert {"gcs", "vehicles", "sitl1", "sitl2", "radar", "gcs-sitl"} <= set(services)
     # Only `--profile sitl` starts them (docker-compose 1.29's `config` lists every service).
     for name in ("sitl1", "sitl2", "radar", "gcs-sitl"):

@@ -107,7 +107,8 @@ def test_mavsdk_reports_position_and_heading() -> None:
     sc = paper_scenario()
 
     async def client() -> tuple[list[int], object, object, str]:
-        cfg = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
+        # As the team's ground station: the aircraft hear MAV_GCS_SYSID (255) only, as ArduPilot.
+        cfg = mavsdk.Configuration.create_manual(255, 190, True)
         async with mavsdk.Mavsdk(cfg) as m:
             await m.add_any_connection(f"udpin://127.0.0.1:{port}")
             system = await m.first_autopilot(timeout_s=5.0)

@@ -81,25 +81,27 @@ def test_payload_radar_is_the_aircraft_s_and_never_takes_its_route() -> None:
         sender.send(1, tr.payload_heartbeat_msg())
         # The first sample is held until the next one confirms the boot clock.
         assert pl.on_position(_gpi(0.0, 1500.0, 50.0, 10.0, 0.0)) == []
-        for _meas, msg in pl.on_position(_gpi(0.1, 1501.0, 50.0, 10.0, 0.0)):
-            sender.send(1, msg)
+        for x_m, t_s in ((1501.0, 0.1), (1511.0, 1.1), (1521.0, 2.1)):  # epochs 0, 1, 2
+            for _meas, msg in pl.on_position(_gpi(t_s, x_m, 50.0, 10.0, 0.0)):
+                sender.send(1, msg)
         got: list[Any] = []
         for _ in range(100):
             got += gcs.recv()
-            if len(got) >= 3:
+            if len(got) >= 5:
                 break
             time.sleep(0.01)
         assert [(m.get_type(), m.get_srcSystem(), m.get_srcComponent()) for m in got] == [
             ("HEARTBEAT", 1, 1), ("HEARTBEAT", 1, PAYLOAD_COMPID),
-            ("MUAV_RADAR_MEASUREMENT", 1, PAYLOAD_COMPID)]  # fmt: skip
+            *[("MUAV_RADAR_MEASUREMENT", 1, PAYLOAD_COMPID)] * 3]  # fmt: skip
         assert gcs.peers[1] == autopilot.local_address  # commands still go to the autopilot
         st = GroundStation(SC, StationConfig(expect_scenario_team=False))
-        for m in got:
-            st.receive(m, None, 0.0)
+        for i, m in enumerate(got):
+            st.receive(m, None, float(i))  # host seconds: the radar's clock runs at 1x
         ac = st.team.aircraft[1]
         assert ac.custom_mode == tr.PlaneMode.GUIDED  # the payload's HEARTBEAT is not a mode
-        assert st.counters.radar == 1 and st.counters.bad_radar == 0
-        assert st.counters.steps == 1 and math.isfinite(st.records[-1].x[0])  # planned on it
+        assert st.counters.radar == 3 and st.counters.bad_radar == 0
+        # Planned on it (the first time an aircraft reports is believed once a second confirms it).
+        assert st.counters.steps >= 1 and math.isfinite(st.records[-1].x[0])
     finally:
         for lk in (gcs, autopilot, payload_out):
             lk.close()
