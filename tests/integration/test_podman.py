@@ -2,9 +2,10 @@
 
 Each test builds (or reuses from the build cache) the muav image on the local Debian base image
 that docker/make-base-image.sh makes, runs the closed loop in containers on their own internal
-network and reads the ground station's summary.json. Skipped, with the reason, where podman,
-the base image, a compose tool or the ArduPlane SITL binary is missing. Slow (marked ``slow``):
-an image build that misses the cache takes 1-2 minutes.
+network and reads the ground station's summary.json. Run with ``MUAV_CONTAINER_TESTS=1`` (about
+3 minutes with a warm build cache; an image build that misses it takes 1-2 minutes more);
+skipped, with the reason, without it or where podman, the base image, a compose tool or the
+ArduPlane SITL binary is missing.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ def podman_env() -> dict[str, str]:
     hard limit below podman's default), CONTAINERS_CONF points at docker/podman-sandbox.conf,
     as docs/containers.md tells users to do.
     """
+    if os.environ.get("MUAV_CONTAINER_TESTS") != "1":
+        pytest.skip("container runs take minutes: MUAV_CONTAINER_TESTS=1 make test runs them")
     if shutil.which("podman") is None:
         pytest.skip("podman not installed (apt-get install podman)")
     env = dict(os.environ)
