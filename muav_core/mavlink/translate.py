@@ -711,33 +711,6 @@ def message_interval_msg(msg_id: int, interval_s: float | None) -> Message:
 # ----------------------------------------------------------------------------- heartbeat
 
 
-@dataclass(frozen=True)
-class Heartbeat:
-    """A decoded HEARTBEAT."""
-
-    sysid: int
-    compid: int
-    mav_type: int
-    autopilot: int
-    base_mode: int
-    custom_mode: int
-    system_status: int
-
-    @property
-    def armed(self) -> bool:
-        return bool(self.base_mode & int(mav.MAV_MODE_FLAG_SAFETY_ARMED))
-
-    @property
-    def is_autopilot(self) -> bool:
-        """Sent by a flight controller (not a GCS, payload or companion computer)."""
-        return self.autopilot != int(mav.MAV_AUTOPILOT_INVALID)
-
-    @property
-    def is_gcs(self) -> bool:
-        """Counts as a ground station for the failsafe (sysid 255 or MAV_TYPE_GCS)."""
-        return self.sysid == GCS_SYSID or self.mav_type == int(mav.MAV_TYPE_GCS)
-
-
 def heartbeat_msg(custom_mode: int, armed: bool, system_status: int | None = None) -> Message:
     """A fixed-wing ArduPilot HEARTBEAT with an ArduPlane custom mode."""
     base = int(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
@@ -784,17 +757,11 @@ def gcs_heartbeat_msg() -> Message:
     return _component_heartbeat_msg(mav.MAV_TYPE_GCS)
 
 
-def parse_heartbeat(msg: Message) -> Heartbeat:
-    """HEARTBEAT to :class:`Heartbeat`."""
-    return Heartbeat(
-        sysid=int(msg.get_srcSystem()),
-        compid=int(msg.get_srcComponent()),
-        mav_type=int(msg.type),
-        autopilot=int(msg.autopilot),
-        base_mode=int(msg.base_mode),
-        custom_mode=int(msg.custom_mode),
-        system_status=int(msg.system_status),
-    )
+def parse_heartbeat(msg: Message) -> HeartbeatEvent:
+    """HEARTBEAT to its :class:`HeartbeatEvent`, as :func:`event_from_msg` gives it."""
+    return HeartbeatEvent(int(msg.get_srcSystem()), int(msg.get_srcComponent()), int(msg.type),
+                          int(msg.autopilot), int(msg.base_mode), int(msg.custom_mode),
+                          int(msg.system_status))  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- telemetry

@@ -7,7 +7,6 @@ Bounded for CI: each property runs at most 100 examples (about 2 s in all).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
@@ -230,8 +229,11 @@ def test_heartbeat_sys_status_system_time_read_hostile_fields_as_their_parse(
     ev = tr.event_from_msg(m)
     hb = tr.parse_heartbeat(m)
     assert isinstance(ev, tr.HeartbeatEvent)
-    assert tuple(ev) == dataclasses.astuple(hb)
-    assert (ev.armed, ev.is_autopilot, ev.is_gcs) == (hb.armed, hb.is_autopilot, hb.is_gcs)
+    assert ev == hb  # one type: parse_heartbeat gives the edge's event
+    assert (ev.sysid, ev.mav_type, ev.custom_mode) == (sysid, mtype, custom)
+    assert ev.armed == bool(base & int(MAV.MAV_MODE_FLAG_SAFETY_ARMED))
+    assert ev.is_autopilot == (autopilot != int(MAV.MAV_AUTOPILOT_INVALID))
+    assert ev.is_gcs == (sysid == tr.GCS_SYSID or mtype == int(MAV.MAV_TYPE_GCS))
     m = _wire(MAV.MAVLink_sys_status_message(0, 0, health, load, 0, 0, 0, 0, *errs), sysid)
     sv = tr.event_from_msg(m)
     sp = tr.parse_sys_status(m)
