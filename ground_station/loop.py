@@ -297,8 +297,9 @@ class GroundStation:
             self.times.probe(sysid, ev.reported_s, host_s)  # moves nothing: only judged
         # Silence on the vehicle clock is judged as the vehicle clock advances (every
         # 0.1 s of it), so a replay of the same inbound traffic drops and readmits
-        # aircraft at the same points.
-        if self.team.vehicle_s >= self._next_silence_check_s:
+        # aircraft at the same points. Before any time is heard (-inf) nobody can be silent
+        # on it: no check, or a team's start-up would check on every message.
+        if self.team.vehicle_s > -math.inf and self.team.vehicle_s >= self._next_silence_check_s:
             self._next_silence_check_s = self.team.vehicle_s + 0.1
             self.team.check_silence(None)
         out += self._tick_ready(host_s)
