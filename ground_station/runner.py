@@ -219,9 +219,11 @@ class StationRunner:
             buf = lk.pack(o.msg)
             if self.tlog is not None:
                 self.tlog.write(self._tlog_us(), buf, sent=True)
-            if o.sysid is not None and o.sysid in lk.peers and _targeted(o.msg):
+            # Addressed to one aircraft (a greeting HEARTBEAT too, which has no target field:
+            # sent to all, a 250-aircraft start-up would cost ~30000 datagrams).
+            if o.sysid is not None and o.sysid in lk.peers:
                 per_sysid.setdefault(o.sysid, bytearray()).extend(buf)
-            else:  # broadcast (HEARTBEAT) or not yet routable: every known aircraft
+            else:  # broadcast (Outbound sysid None) or not yet routable: every known aircraft
                 for sysid in lk.peers:
                     per_sysid.setdefault(sysid, bytearray()).extend(buf)
         for sysid, data in per_sysid.items():
@@ -407,10 +409,6 @@ class StationRunner:
             self._send(st.force_tick(time.monotonic()))
             if self.first_k < 0 and st.counters.steps != steps_before:
                 self.first_k = st.last_planned_k
-
-
-def _targeted(msg: Any) -> bool:
-    return "target_system" in msg.get_fieldnames() and int(msg.target_system) != 0
 
 
 def stderr_if_tty() -> TextIO | None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.runner import StationRunner
 from muav_core.config import Scenario
@@ -42,3 +44,29 @@ def test_poll_is_deferred_at_most_max_poll_defer_s(paper: Scenario) -> None:
         assert st.counters.retries == 0
         runner.step(runner.max_poll_defer_s + 0.01)
         assert st.counters.retries == 1
+
+
+def test_a_new_aircraft_is_greeted_alone(paper: Scenario) -> None:
+    """The greeting HEARTBEAT of a newly heard aircraft goes to it, not to the whole team."""
+    with links.open_link("udpin:127.0.0.1:0", 255, 190) as gcs:
+        port = gcs.local_address[1]
+        a1 = links.open_link(f"udpout:127.0.0.1:{port}", 1, 1)
+        a2 = links.open_link(f"udpout:127.0.0.1:{port}", 2, 1)
+        try:
+            st = GroundStation(paper, StationConfig())
+            runner = StationRunner(st, [gcs])
+            a1.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
+            links.wait_readable([gcs], 2.0)
+            runner.step(0.0)  # aircraft 1: its greeting (and the first team heartbeat)
+            links.wait_readable([a1], 2.0)
+            assert [m.get_type() for m in a1.recv()][:1] == ["HEARTBEAT"]
+            a2.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
+            links.wait_readable([gcs], 2.0)
+            runner.step(0.1)  # aircraft 2 greeted; no team heartbeat due yet
+            links.wait_readable([a2], 2.0)
+            assert [m.get_type() for m in a2.recv()][:1] == ["HEARTBEAT"]
+            time.sleep(0.05)
+            assert a1.recv() == []
+        finally:
+            a1.close()
+            a2.close()
