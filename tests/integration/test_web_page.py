@@ -44,7 +44,10 @@ ROOT = Path(__file__).resolve().parents[2]
 sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright is not installed "
                                "(pip install -e '.[test]')")  # fmt: skip
 if not (Path(CHROMIUM).exists() or shutil.which("chromium")):
-    pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
+    _why = f"no Chromium at {CHROMIUM} (apt-get install chromium)"
+    if os.environ.get("MUAV_REQUIRE_BROWSER") == "1":  # .ci/run installs it: missing is a failure
+        pytest.fail(_why, pytrace=False)
+    pytest.skip(_why, allow_module_level=True)
 
 
 def _free_tcp_port() -> int:
