@@ -1,4 +1,4 @@
-"""Issue 5 done-when: `muav gcs` takes two emulated ArduPlanes from the ground to a tracked run.
+"""`muav gcs` takes two emulated ArduPlanes from the ground to a tracked run.
 
 Three processes on 127.0.0.1, as with SITL: ``muav vehicles`` (``fleet.profile =
 "arduplane"``: on the ground, disarmed, MANUAL, no radar; realtime at 20x) with a

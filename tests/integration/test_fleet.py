@@ -37,7 +37,7 @@ def _gcs() -> links.Link:
 
 
 def test_cli_realtime_done_when() -> None:
-    """Issue 3 'done when': heartbeats, >= 9 Hz positions, radar; heading 90 on sysid 2; NaN."""
+    """The fleet as a user runs it: heartbeats, >= 9 Hz positions, radar, heading 90, NaN."""
     gcs = _gcs()
     port = gcs.local_address[1]
     env = dict(os.environ)

@@ -66,8 +66,8 @@ def test_late_measurement_is_stale_and_never_applied(paper: Scenario, wire: Wire
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.0)
     x_before = st.tracker.estimate.x
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.1)
-    # The very measurement again after its epoch was planned: a duplicate (issue 6 counts
-    # those apart from late ones; tests/unit/test_faults.py has a late one), never applied.
+    # The very measurement again after its epoch was planned: a duplicate (counted
+    # apart from late ones; tests/unit/test_faults.py has a late one), never applied.
     assert st.counters.duplicates == 1 and st.rejected()["duplicate"] == 1
     assert st.counters.stale == 0
     np.testing.assert_array_equal(st.tracker.estimate.x, x_before)
