@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from muav_core import costs
+from muav_core import costs, planners
 from muav_core.config import Scenario
 from muav_core.geometry import TWO_PI
 from muav_core.report import StepRecord, criterion
@@ -254,14 +254,9 @@ def cost_curves(
     for i, sysid in enumerate(rec.receiver_ids):
         fit: Json | None = None
         if planner == "ml" and cost != "info" and np.all(np.isfinite(samples[:, i])):
-            J = samples[:, i]
-            s = -float(np.sum((J - J.mean()) * np.sin(t)))
-            c = float(np.sum((J - J.mean()) * np.cos(t)))
-            fit = {
-                "alpha": _f(2.0 / m * math.hypot(s, c)),
-                "theta_rad": _f(math.atan2(s, c), 6),
-                "beta": _f(float(J.mean())),
-            }
+            alpha, theta, beta = planners.sinusoid_fit(samples[:, i])
+            fit = {"alpha": _f(float(alpha)), "theta_rad": _f(float(theta), 6),
+                   "beta": _f(float(beta))}  # fmt: skip
         out["aircraft"].append({
             "sysid": int(sysid),
             "held_rad": _f(base[i], 6),

@@ -315,14 +315,39 @@ def ml_minimiser(J: F64, fallback_rad: ArrayLike) -> F64:
         ``pi - theta_ML`` wrapped to [-pi, pi), with
         ``theta_ML = atan2(-sum J sin t, sum J cos t)``.
     """
-    m = J.shape[0]
-    t = (np.arange(m) * (TWO_PI / m)).reshape((m,) + (1,) * (J.ndim - 1))
-    Jr = J - J.mean(axis=0, keepdims=True)  # refer to the mean: the variation is < 1%
-    s = -(Jr * np.sin(t)).sum(axis=0)
-    c = (Jr * np.cos(t)).sum(axis=0)
+    s, c, _ = _phase_sums(J)
     theta = np.arctan2(s, c)
     flat = ~np.isfinite(J).all(axis=0) | (np.hypot(s, c) <= 1e-300)
     return np.asarray(wrap_pi(np.where(flat, fallback_rad, math.pi - theta)), dtype=np.float64)
+
+
+def _phase_sums(J: F64) -> tuple[F64, F64, F64]:
+    """``-sum J sin t_j``, ``sum J cos t_j`` (about the mean) and the mean, along axis 0."""
+    m = J.shape[0]
+    t = (np.arange(m) * (TWO_PI / m)).reshape((m,) + (1,) * (J.ndim - 1))
+    mean = J.mean(axis=0, keepdims=True)
+    Jr = J - mean  # refer to the mean: the variation is < 1%
+    return -(Jr * np.sin(t)).sum(axis=0), (Jr * np.cos(t)).sum(axis=0), mean[0]
+
+
+def sinusoid_fit(J: F64) -> tuple[F64, F64, F64]:
+    """The sinusoid ``alpha cos(psi + theta) + beta`` through samples at ``t_j = 2 pi j / m``.
+
+    The least-squares fit behind eq. 17 (what :func:`ml_minimiser` minimises in
+    closed form: its minimiser is ``pi - theta``).
+
+    Parameters
+    ----------
+    J : ndarray, shape (m, ...)
+        Objective samples at headings ``t_j``.
+
+    Returns
+    -------
+    alpha, theta, beta : ndarray, shape (...)
+        Amplitude, phase [rad] and mean of the fitted sinusoid.
+    """
+    s, c, mean = _phase_sums(J)
+    return 2.0 / J.shape[0] * np.hypot(s, c), np.arctan2(s, c), mean
 
 
 def joint_grid_argmin(

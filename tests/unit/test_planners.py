@@ -402,3 +402,16 @@ def test_simulate_plans_bank_limited_vehicles_within_their_reach(paper):
     # First-order vehicles (the paper's) plan without a limit.
     first = simulate.reach_summary(paper, simulate.scenario_turn_limits(paper), records, {})
     assert first["2"]["max_turn_rate_dps"] is None
+
+
+def test_sinusoid_fit_recovers_the_sampled_sinusoid_and_its_minimiser() -> None:
+    """Eq. 17's fit: samples of alpha cos(psi + theta) + beta give the three back."""
+    m = 4
+    t = np.arange(m) * (2.0 * np.pi / m)
+    for alpha, theta, beta in ((2.5, 0.7, 10.0), (0.01, -2.9, -3.0), (1.0, 3.0, 0.0)):
+        J = alpha * np.cos(t + theta) + beta
+        a, th, b = planners.sinusoid_fit(J)
+        assert (a, th, b) == pytest.approx((alpha, theta, beta), abs=1e-12)
+        # The planner's closed-form command is the fitted sinusoid's minimiser.
+        cmd = float(planners.ml_minimiser(J, 0.0))
+        assert np.cos(cmd - (np.pi - th)) == pytest.approx(1.0, abs=1e-12)
