@@ -258,9 +258,7 @@ def run_station(
     st = GroundStation(scenario, config, clock=_clock(args.clock), truth=truth)
     st.health.links.signing = bool(getattr(args, "signing_key", None))
     resume = getattr(args, "resume", None)
-    if resume is not None:
-        if not Path(resume).exists():
-            raise SystemExit(f"muav {cmd}: --resume {resume}: no such file")
+    if resume is not None:  # an existing, readable file: checked when the arguments were parsed
         # read_tlog stops cleanly at a record cut off by the crash.
         st.adopt_track(check(resume, scenario, config, truth).station)
     out_dir: Path = args.out
