@@ -266,35 +266,52 @@ class FrameParser:
                 quiet_until = max(quiet_until, i + total)
                 i += 1
                 continue
-            try:
-                # pymavlink's decoder for what the fast one declines (and every fault).
-                m = self._fast.decode(frame) or self._mav.decode(frame)
-            except self._mod.MAVError as exc:
-                if i >= quiet_until:
-                    self._count_error(str(exc))
-                    quiet_until = i + total
-                i += 1
+            counted = i >= quiet_until
+            m = self._decode(frame, counted)
+            if m is None:
+                if self._resync:  # did not decode: resynchronise as pymavlink does
+                    if counted:
+                        quiet_until = i + total
+                    i += 1
+                else:  # decoded but refused (unknown id, oversized): the next frame
+                    i += total
                 continue
-            except Exception:  # noqa: BLE001 - a hostile frame must never escape
-                if i >= quiet_until:
-                    self.stats.bad_other += 1
-                    quiet_until = i + total
-                i += 1
-                continue
-            if m.get_msgId() == self._mod.MAVLINK_MSG_ID_UNKNOWN or m.get_type().startswith(
-                "UNKNOWN_"
-            ):
-                self.stats.unknown_id += 1
-                i += total
-                continue
-            if m._header.mlen > type(m).unpacker.size:
-                self.stats.oversized += 1
-                i += total
-                continue
-            self.stats.rx_packets += 1
             out.append(m)
             i += total
         return out
+
+    _resync = False  # the last refused frame did not decode (True) or was refused whole
+
+    def _decode(self, frame: bytearray, count: bool = True) -> Message | None:
+        """One whole frame's message, or None with the fault counted (``count``)."""
+        try:
+            # pymavlink's decoder for what the fast one declines (and every fault).
+            m = self._fast.decode(frame) or self._mav.decode(frame)
+        except self._mod.MAVError as exc:
+            if count:
+                self._count_error(str(exc))
+            self._resync = True
+            return None
+        except Exception:  # noqa: BLE001 - a hostile frame must never escape
+            if count:
+                self.stats.bad_other += 1
+            self._resync = True
+            return None
+        self._resync = False
+        if m.get_msgId() == self._mod.MAVLINK_MSG_ID_UNKNOWN or m.get_type().startswith(
+            "UNKNOWN_"
+        ):
+            self.stats.unknown_id += 1
+            return None
+        if m._header.mlen > type(m).unpacker.size:
+            self.stats.oversized += 1
+            return None
+        self.stats.rx_packets += 1
+        return m
+
+    def decode_frame(self, frame: bytes | bytearray) -> Message | None:
+        """Decode one whole frame whose signature was already checked (faults counted)."""
+        return self._decode(bytearray(frame))  # as feed() hands it: pymavlink wants one
 
     def check_signature(self, frame: bytes | bytearray, count: bool = True) -> bool:
         """Signing links: verify one raw frame, counting a rejection; True if accepted.
@@ -557,18 +574,22 @@ class Link(abc.ABC):
     def _ingest(self, data: bytes, addr: Any) -> None:
         self._accept(self._parser.feed(data, self.datagram), addr)
 
+    def _route(self, m: Message, addr: Any) -> None:
+        """Learn where ``m``'s system is reached from a message just parsed from ``addr``."""
+        sysid = int(m.get_srcSystem())
+        # A system is reached where its autopilot (component 1) speaks from: once it
+        # has been heard, another component of that system (a radar payload on its
+        # own socket) never takes the route.
+        if m.get_srcComponent() == 1:
+            self._autopilots.add(sysid)
+            self.peers[sysid] = addr
+        elif sysid not in self._autopilots:
+            self.peers[sysid] = addr
+
     def _accept(self, msgs: list[Message], addr: Any) -> None:
         """Route, log and queue messages just parsed from ``addr``."""
         for m in msgs:
-            sysid = int(m.get_srcSystem())
-            # A system is reached where its autopilot (component 1) speaks from: once it
-            # has been heard, another component of that system (a radar payload on its
-            # own socket) never takes the route.
-            if m.get_srcComponent() == 1:
-                self._autopilots.add(sysid)
-                self.peers[sysid] = addr
-            elif sysid not in self._autopilots:
-                self.peers[sysid] = addr
+            self._route(m, addr)
             if self._tlog is not None:
                 self._log(bytes(m.get_msgbuf()), sent=False)
             self._queue.append(m)
