@@ -35,7 +35,7 @@ The ground station never takes its loop time from the host. Radar epochs
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Set
 from dataclasses import dataclass
 
 
@@ -47,8 +47,10 @@ class EpochView:
     ----------
     t_s : float
         The epoch's time of validity [s, vehicle clock].
-    reported : frozenset of int
-        Sysids whose measurement of this epoch arrived.
+    reported : set-like of int
+        Sysids whose measurement of this epoch arrived (the epoch's own key
+        view: a view is asked after every message, and a copy would cost a
+        team's size each time).
     expected : frozenset of int
         Sysids currently live.
     vehicle_s : float
@@ -62,7 +64,7 @@ class EpochView:
     """
 
     t_s: float
-    reported: frozenset[int]
+    reported: Set[int]
     expected: frozenset[int]
     vehicle_s: float
     opened_host_s: float | None
@@ -76,7 +78,8 @@ class EpochView:
     @property
     def complete(self) -> bool:
         """Every expected aircraft has reported."""
-        return self.expected <= self.reported
+        # The length test first: most views are of an epoch still filling up.
+        return len(self.reported) >= len(self.expected) and self.expected <= self.reported
 
 
 class LockstepClock:

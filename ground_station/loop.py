@@ -193,6 +193,7 @@ class GroundStation:
         self._hb_pending = True
         self.last_planner_ms = math.nan
         self.bringups: dict[int, Bringup] = {}  # aircraft first heard disarmed (bringup.py)
+        self._unready: set[int] = set()  # of those, the ones not ready (yet, or failed)
         self.reach = Reach(scenario, scenario.gcs.retry_s)  # each aircraft's turn limit
         self.health = RunHealth(drift_warn_s=scenario.gcs.drift_warn_s,
                                         stale_warn_fraction=scenario.gcs.max_stale_fraction)
@@ -309,7 +310,7 @@ class GroundStation:
     @property
     def bringing_up(self) -> bool:
         """Some aircraft is in its bring-up (it needs SYS_STATUS decoded)."""
-        return any(not bu.ready for bu in self.bringups.values())
+        return bool(self._unready)
 
     def ready(self, sysid: int) -> bool:
         """May ``sysid`` be planned (and commanded)? False while its bring-up runs."""
@@ -332,11 +333,13 @@ class GroundStation:
                 ac.sysid, g, g.takeoff_alt_m if g.takeoff_alt_m is not None else cruise, cruise,
                 gcs_sysid=self.config.gcs_sysid, home=self.scenario.base.origin,
             )  # fmt: skip
+            self._unready.add(ac.sysid)
             return [Outbound(ac.sysid, m) for m in bu.start(host_s)]
         if bu.ready:
             return []
         out = [Outbound(ac.sysid, m) for m in bu.on_event(ev, host_s)]
         if bu.ready:
+            self._unready.discard(ac.sysid)
             # It joins the plan flying its own course: "previous command" = its heading.
             self.prev_cmd.pop(ac.sysid, None)
         return out
@@ -481,8 +484,11 @@ class GroundStation:
                         tr.command_long(ac.sysid, p.command, p.params, 1, p.attempts - 1),
                     )
                 )
-        for sysid, bu in self.bringups.items():
+        for sysid in sorted(self._unready):  # a ready one has nothing due
+            bu = self.bringups[sysid]
             out += [Outbound(sysid, m) for m in bu.poll(host_s)]
+            if bu.ready:
+                self._unready.discard(sysid)
         out += [Outbound(sysid, m) for sysid, m in self.reach.poll(host_s)]
         if host_s is not None and self.health.due(host_s):
             c = self.counters
@@ -526,7 +532,7 @@ class GroundStation:
         key = (
             len(self.team.events),
             len(self.team.aircraft),
-            sum(1 for bu in self.bringups.values() if bu.ready),
+            len(self.bringups) - len(self._unready),
         )
         if key != self._expected_key:
             ids = {s for s in self.team.live_ids() if self.ready(s)}
@@ -556,7 +562,7 @@ class GroundStation:
 
         return EpochView(
             t_s=ep.t_s,
-            reported=frozenset(ep.meas),
+            reported=ep.meas.keys(),
             expected=expected,
             vehicle_s=self.team.vehicle_s,
             opened_host_s=ep.opened_host_s,
