@@ -10,6 +10,14 @@ that still routes, logs to the tlog and mirrors like any packet, but is only
 evidence that the aircraft is alive. Everything else, and any frame from a
 system not yet seen, goes through the full parser with its CRC check, so a
 corrupt header can never create an aircraft.
+
+With ``held`` set (the ground-station runner sets it), the frames from known
+systems that the station does read travel as :class:`HeldFrame`: their
+signature is checked on arrival, in order, and their decoding (CRC check
+included) waits until the runner hands them to the station
+(:meth:`SelectiveUdpLink.release`). While a realtime epoch's radar arrives, the
+runner hands on the radar at once and the rest after the plan, so a burst of a
+large team's telemetry is not decoded ahead of the measurements it delays.
 """
 
 from __future__ import annotations
@@ -64,6 +72,39 @@ class RawFrame:
         return b"".join(self.frame_list) if self.frames > 1 else self.frame_list[0]
 
 
+class HeldFrame:
+    """One frame from a known system, signature checked, not yet decoded.
+
+    Carries what routing and scheduling need (system, component, message id)
+    from the header; :meth:`SelectiveUdpLink.release` decodes it.
+    """
+
+    __slots__ = ("addr", "frame", "_compid", "_msgid", "_sysid")
+
+    def __init__(self, frame: bytes, sysid: int, compid: int, msgid: int, addr: Any) -> None:
+        self.frame = frame
+        self._sysid = sysid
+        self._compid = compid
+        self._msgid = msgid
+        self.addr = addr
+
+    def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's interface
+        return self._sysid
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._compid
+
+    def get_msgId(self) -> int:  # noqa: N802
+        return self._msgid
+
+    def get_type(self) -> str:
+        """``HELD:<id>``: never mistaken for a decoded message."""
+        return f"HELD:{self._msgid}"
+
+    def get_msgbuf(self) -> bytes:
+        return self.frame
+
+
 class SelectiveUdpLink(UdpLink):
     """``udpin`` that passes ``skip_ids`` from known systems on undecoded.
 
@@ -77,6 +118,15 @@ class SelectiveUdpLink(UdpLink):
                          source_component)
         self.skipped = 0
         self.skip_ids: frozenset[int] = SKIPPED_IDS
+        self.held = False  # hand on known systems' other frames as HeldFrame (module docstring)
+
+    def release(self, h: HeldFrame) -> Any | None:
+        """The message of a :class:`HeldFrame`, routed as on arrival; None if it does not
+        decode (counted in ``stats`` as the parser counts it)."""
+        m = self._parser.decode_frame(h.frame)
+        if m is not None:
+            self._route(m, h.addr)
+        return m
 
     def _ingest(self, data: bytes, addr: Any) -> None:
         # A datagram may hold several frames (the fleet sends an instant's messages
@@ -111,6 +161,11 @@ class SelectiveUdpLink(UdpLink):
                 else:
                     run = RawFrame(frame, sysid, msgid)
                     self._queue.append(run)
+            elif self.held and sysid in self.peers:
+                run = None
+                self.stats.rx_bytes += total
+                if self.accept_frame(frame):  # signing: in arrival order, as the parser would
+                    self._queue.append(HeldFrame(frame, sysid, frame[6], msgid, addr))
             else:
                 run = None
                 super()._ingest(frame, addr)

@@ -10,6 +10,16 @@ optional mirror.
 The tlog is stamped ``epoch + vehicle time``: the vehicle clock, not the host's,
 so a lockstep run that took 3 s of wall time logs its 900 s of flight, and
 ``muav replay --to`` re-sends it with the aircraft's own timing.
+
+Radar first, in real time: once an epoch's first measurement has been handed
+on, everything else read (telemetry, heartbeats, acknowledgements) waits, in
+arrival order and undecoded (:class:`~ground_station.fastlink.HeldFrame`),
+until that epoch is planned and its set-points have left, or for
+:attr:`StationRunner.max_defer_s` at most. A large team's epoch is a burst of
+every aircraft's telemetry and radar together; handled in arrival order, the
+last measurement waits behind the rest of the burst. Every message is logged
+when it is handed on, so the tlog holds the order the station saw and a replay
+makes the same decisions. Lockstep worlds and replays keep arrival order.
 """
 
 from __future__ import annotations
@@ -22,7 +32,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TextIO
 
-from ground_station.fastlink import GLOBAL_POSITION_INT_ID, SKIPPED_IDS, SelectiveUdpLink
+from ground_station.fastlink import (
+    GLOBAL_POSITION_INT_ID,
+    SKIPPED_IDS,
+    HeldFrame,
+    SelectiveUdpLink,
+)
 from ground_station.loop import GroundStation, Outbound
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, TlogWriter, UdpLink, wait_readable
@@ -165,6 +180,12 @@ class StationRunner:
         # heard on several links; what is addressed to it goes only where its autopilot
         # (component 1) last spoke, so each set-point leaves (and is logged) once.
         self._autopilot_link: dict[int, Link] = {}
+        # Traffic held back while an epoch's radar arrives: (message, link, read time).
+        self._deferred: list[tuple[Any, Link, float]] = []
+        self._deferred_since_s = -math.inf
+        for lk in links:
+            if isinstance(lk, SelectiveUdpLink):
+                lk.held = True  # decoded in _handle, when handed to the station
 
     def _tlog_us(self) -> int:
         v = self.station.team.vehicle_s
@@ -229,36 +250,68 @@ class StationRunner:
         for sysid, data in per_sysid.items():
             lk.send_bytes(bytes(data), sysid)
 
+    def _radar_first(self) -> bool:
+        """Hold other traffic while an epoch's radar arrives? Real time only (module docstring)."""
+        clock = self.station.clock
+        return self.max_defer_s > 0 and clock is not None and clock.name == "realtime"
+
+    def _handle(self, m: Any, lk: Link, host_s: float, t_read: float) -> None:
+        """Log one received message, hand it to the core, send what it returns."""
+        st = self.station
+        if type(m) is HeldFrame:
+            assert isinstance(lk, SelectiveUdpLink)
+            m = lk.release(m)
+            if m is None:
+                return  # did not decode: counted by the link, as any bad frame
+        if self.tlog is not None:
+            self._log_received(m)
+        if len(self.links) > 1 and not getattr(m, "frames", 0) and m.get_srcComponent() == 1:
+            self._autopilot_link[m.get_srcSystem()] = lk
+        if self.mirror is not None and m.get_srcSystem() != st.config.gcs_sysid:
+            self.mirror.forward(m)
+        steps_before = st.counters.steps
+        out = st.receive(m, lk, host_s)
+        if out:
+            self._send(out)
+        if st.counters.steps != steps_before:
+            if self.first_k < 0:
+                self.first_k = st.last_planned_k
+            # From reading the epoch's last measurement to its commands sent.
+            self.tick_latency_ms.append((time.monotonic() - t_read) * 1e3)
+
+    def _flush_deferred(self, host_s: float) -> None:
+        """Hand the core the traffic held back while an epoch's radar arrived, in order."""
+        held, self._deferred = self._deferred, []
+        for m, lk, t_read in held:
+            self._handle(m, lk, host_s, t_read)
+
     def step(self, host_s: float) -> int:
         """Drain every link once, feed the core, send its answers; returns messages read."""
         n = 0
-        st = self.station
-        multi = len(self.links) > 1
         for lk in self.links:
             t_read = time.monotonic()  # latency instrumentation only
             msgs = lk.recv()
             n += len(msgs)
             for m in msgs:
-                if self.tlog is not None:
-                    self._log_received(m)
-                if multi and not getattr(m, "frames", 0) and m.get_srcComponent() == 1:
-                    self._autopilot_link[m.get_srcSystem()] = lk
-                if self.mirror is not None and m.get_srcSystem() != st.config.gcs_sysid:
-                    self.mirror.forward(m)
-                steps_before = st.counters.steps
-                out = st.receive(m, lk, host_s)
-                if out:
-                    self._send(out)
-                if st.counters.steps != steps_before:
-                    if self.first_k < 0:
-                        self.first_k = st.last_planned_k
-                    # From reading the epoch's last measurement to its commands sent.
-                    self.tick_latency_ms.append((time.monotonic() - t_read) * 1e3)
+                if self.station.open_epochs and self._radar_first():
+                    if m.get_msgId() != tr.MSG_ID_RADAR:
+                        if not self._deferred:
+                            self._deferred_since_s = host_s
+                        self._deferred.append((m, lk, t_read))
+                        continue
+                elif self._deferred:
+                    self._flush_deferred(host_s)  # planned mid-read: the held ones go first
+                self._handle(m, lk, host_s, t_read)
+        if self._deferred and (
+            not self.station.open_epochs or host_s - self._deferred_since_s >= self.max_defer_s
+        ):
+            self._flush_deferred(host_s)
+        st = self.station
         # Retries and the host-clock silence check are judged on what has been read: after
         # a read that stopped at its batch limit, the acks or packets they wait for may be
         # queued unread, and the next pass reads on at once. Deferred at most
         # max_poll_defer_s, so heartbeats keep going out however far behind we are.
-        caught_up = all(lk.drained for lk in self.links)
+        caught_up = not self._deferred and all(lk.drained for lk in self.links)
         if (host_s >= st.next_deadline(self._last_poll_host_s) or n == 0) and (
             caught_up or host_s - self._last_poll_host_s >= self.max_poll_defer_s
         ):
@@ -300,6 +353,7 @@ class StationRunner:
 
     _last_poll_host_s = -math.inf
     max_poll_defer_s = 1.0  # longest poll delay while reading a backlog [host s]
+    max_defer_s = 0.05  # longest hold of other traffic while an epoch's radar arrives [host s]
     first_k = -1  # the first epoch this runner saw planned
     _lockstep_tuned = False
     _decoding_status = False
@@ -394,6 +448,8 @@ class StationRunner:
             reason = "interrupted"
         finally:
             gc.set_threshold(*thresholds)
+        if self._deferred:  # read, so handed on and logged: nothing read is lost
+            self._flush_deferred(time.monotonic())
         self.print_status(final=True)
         return RunResult(reason=reason, wall_s=time.monotonic() - t0, first_k=self.first_k,
                          last_k=self.station.last_planned_k if self.first_k >= 0 else -1,
@@ -404,6 +460,8 @@ class StationRunner:
         st = self.station
         while self.step(time.monotonic()) and not done(st):
             pass
+        if self._deferred:
+            self._flush_deferred(time.monotonic())
         while st.open_epochs and not done(st):
             steps_before = st.counters.steps
             self._send(st.force_tick(time.monotonic()))

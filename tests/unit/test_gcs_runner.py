@@ -1,11 +1,15 @@
-"""The real-time adapter: timeouts are judged only on traffic that has been read."""
+"""The real-time adapter: timeouts judged only on traffic read; an epoch's radar first."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from pathlib import Path
 
+from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.runner import StationRunner
+from muav_core import world
 from muav_core.config import Scenario
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
@@ -70,3 +74,131 @@ def test_a_new_aircraft_is_greeted_alone(paper: Scenario) -> None:
         finally:
             a1.close()
             a2.close()
+
+
+def _position(paper: Scenario, t_s: float, sysid: int) -> object:
+    v = paper.vehicles[sysid - 1]
+    return tr.global_position_msg(t_s, v.north_m, v.east_m, -100.0, 10.0, 0.0, 0.0,
+                                  paper.base.origin)  # fmt: skip
+
+
+def _team_burst(paper: Scenario, t_s: float, sysids: list[int]) -> list[list[object]]:
+    """Each aircraft's datagram at epoch ``t_s``: its position, then its radar measurement."""
+    truth = world.make_truth(paper, 0)
+    out = []
+    for s in sysids:
+        v = paper.vehicles[s - 1]
+        meas = world.synthesize(paper, 0, truth, t_s, s, v.north_m, v.east_m, 10.0, 0.0)
+        out.append([_position(paper, t_s, s),
+                    tr.radar_to_msg(meas, paper.radar.carrier_hz, paper.base.origin)])
+    return out
+
+
+def _received_and_sent(path: Path) -> list[str]:
+    """The tlog as the station saw it: ``in:TYPE:sysid`` / ``out:TYPE``, heartbeats left out."""
+    rows = []
+    for _t, sent, m in links.read_tlog(path):
+        if m.get_type() == "HEARTBEAT":
+            continue
+        rows.append(f"out:{m.get_type()}" if sent else f"in:{m.get_type()}:{m.get_srcSystem()}")
+    return rows
+
+
+class _Team:
+    """The paper's aircraft on their own ``udpout`` links to one station over loopback."""
+
+    def __init__(self, paper: Scenario, tmp_path: Path) -> None:
+        self.gcs = open_gcs_link("udpin:127.0.0.1:0")
+        port = self.gcs.local_address[1]
+        self.ids = list(range(1, paper.n_vehicles + 1))
+        self.aircraft = [links.open_link(f"udpout:127.0.0.1:{port}", s, 1) for s in self.ids]
+        self.tlog_path = tmp_path / "gcs.tlog"
+        self.tlog = links.TlogWriter(self.tlog_path)
+        self.st = GroundStation(paper, StationConfig())
+        self.runner = StationRunner(self.st, [self.gcs], tlog=self.tlog)
+
+    def deliver(self, batches: list[list[object]], host_s: float) -> None:
+        """Send each aircraft's batch as one datagram, then read them all in one pass."""
+        for a, msgs in zip(self.aircraft, batches, strict=False):
+            if msgs:
+                a.send_batch(msgs)  # on loopback, queued at the station when this returns
+        self.runner.step(host_s)
+        assert self.gcs.drained
+
+    def start(self, paper: Scenario) -> None:
+        """Heard, then two positions each: every aircraft's clock runs."""
+        self.deliver([[tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)] for _ in self.ids], 0.0)
+        for t in (0.2, 0.4):
+            self.deliver([[_position(paper, t, s)] for s in self.ids], t)
+        assert set(self.st.team.aircraft) == set(self.ids)
+
+    def close(self) -> None:
+        for a in self.aircraft:
+            a.close()
+        self.gcs.close()
+        self.tlog.close()
+
+
+def test_an_epoch_s_radar_is_planned_before_the_telemetry_read_with_it(
+    paper: Scenario, tmp_path: Path
+) -> None:
+    """Real time: once an epoch's radar has begun, the rest waits until its set-points left."""
+    paper = _four(paper)
+    team = _Team(paper, tmp_path)
+    try:
+        team.start(paper)
+        team.deliver(_team_burst(paper, 1.0, team.ids), 1.0)
+        assert team.st.counters.steps == 1
+        assert not team.runner._deferred  # handed on at once after the plan
+    finally:
+        team.close()
+    n = len(team.ids)
+    rows = [r for r in _received_and_sent(team.tlog_path) if r.startswith(("in:", "out:COMMAND"))]
+    rows = rows[2 * len(team.ids):]  # the start's positions
+    first, rest = rows[:2], rows[2:]
+    # The first datagram opens the epoch (its position came before any radar).
+    assert first == ["in:GLOBAL_POSITION_INT:1", "in:MUAV_RADAR_MEASUREMENT:1"]
+    assert rest[: n - 1] == [f"in:MUAV_RADAR_MEASUREMENT:{s}" for s in team.ids[1:]]
+    assert rest[n - 1 : 2 * n - 1] == ["out:COMMAND_LONG"] * n
+    assert rest[2 * n - 1 :] == [f"in:GLOBAL_POSITION_INT:{s}" for s in team.ids[1:]]
+
+
+def _four(paper: Scenario) -> Scenario:
+    """The paper's team twice over, the second pair 500 m further north."""
+    more = tuple(dataclasses.replace(v, north_m=v.north_m + 500.0) for v in paper.vehicles)
+    return dataclasses.replace(paper, vehicles=paper.vehicles + more)
+
+
+def test_held_telemetry_waits_at_most_max_defer_s_and_is_never_lost(
+    paper: Scenario, tmp_path: Path
+) -> None:
+    """An epoch left open by a missing aircraft holds the rest for max_defer_s, no longer;
+    what is still held when the run ends is handed on (and logged) then."""
+    paper = _four(paper)
+    team = _Team(paper, tmp_path)
+    try:
+        team.start(paper)
+        burst = _team_burst(paper, 1.0, team.ids)
+        burst[-1] = []  # the last aircraft's datagram is lost: the epoch stays open
+        team.deliver(burst, 1.0)
+        assert team.st.counters.steps == 0 and team.st.open_epochs == 1
+        held = len(team.ids) - 2  # the positions after the epoch opened
+        assert len(team.runner._deferred) == held
+        received = team.st.counters.received
+        team.runner.step(1.0 + team.runner.max_defer_s / 2)
+        assert len(team.runner._deferred) == held
+        team.runner.step(1.0 + team.runner.max_defer_s)
+        assert not team.runner._deferred
+        assert team.st.counters.received == received + held
+        # Again, and the run ends while they are held.
+        team.deliver(_team_burst(paper, 2.0, team.ids[:1]) + [[tr.heartbeat_msg(
+            tr.PlaneMode.GUIDED, True)] for _ in team.ids[1:]], 2.0)  # fmt: skip
+        assert team.runner._deferred
+        team.runner.run(lambda st: True)
+        assert not team.runner._deferred
+    finally:
+        team.close()
+    rows = _received_and_sent(team.tlog_path)
+    n = len(team.ids)
+    assert rows.count("in:GLOBAL_POSITION_INT:1") == 2 + 2
+    assert sum(r.startswith("in:GLOBAL_POSITION_INT") for r in rows) == 2 * n + (n - 1) + 1
