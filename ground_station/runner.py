@@ -235,20 +235,28 @@ class StationRunner:
         MUAV_STEP then cost the aircraft one wake-up instead of two. Each frame
         is still logged as its own tlog record, in order.
         """
-        per_sysid: dict[int, bytearray] = {}
+        tlog = self.tlog
+        t_us = self._tlog_us() if tlog is not None else 0  # one instant: the vehicle clock
+        peers = lk.peers
+        per_sysid: dict[int, list[bytes]] = {}
         for o in items:
             buf = lk.pack(o.msg)
-            if self.tlog is not None:
-                self.tlog.write(self._tlog_us(), buf, sent=True)
+            if tlog is not None:
+                tlog.write(t_us, buf, sent=True)
             # Addressed to one aircraft (a greeting HEARTBEAT too, which has no target field:
             # sent to all, a 250-aircraft start-up would cost ~30000 datagrams).
-            if o.sysid is not None and o.sysid in lk.peers:
-                per_sysid.setdefault(o.sysid, bytearray()).extend(buf)
+            sysid = o.sysid
+            if sysid is not None and sysid in peers:
+                bufs = per_sysid.get(sysid)
+                if bufs is None:
+                    per_sysid[sysid] = [buf]
+                else:
+                    bufs.append(buf)
             else:  # broadcast (Outbound sysid None) or not yet routable: every known aircraft
-                for sysid in lk.peers:
-                    per_sysid.setdefault(sysid, bytearray()).extend(buf)
-        for sysid, data in per_sysid.items():
-            lk.send_bytes(bytes(data), sysid)
+                for sysid in peers:
+                    per_sysid.setdefault(sysid, []).append(buf)
+        for sysid, bufs in per_sysid.items():
+            lk.send_bytes(bufs[0] if len(bufs) == 1 else b"".join(bufs), sysid)
 
     def _radar_first(self) -> bool:
         """Hold other traffic while an epoch's radar arrives? Real time only (module docstring)."""

@@ -790,10 +790,16 @@ class UdpLink(Link):
         return target_system if target_system and target_system in self.peers else 0
 
     def send_bytes(self, data: bytes, target_system: int = 0) -> None:
+        addr = self.peers.get(target_system) if target_system and self._remote is None else None
+        if addr is not None:  # to one known peer: the ground station's set-points
+            try:
+                self._sock.sendto(data, addr)
+                self._count_tx(data)
+            except OSError:
+                self.stats.tx_dropped += 1
+            return
         if self._remote is not None:
             dests = [self._remote]
-        elif target_system and target_system in self.peers:
-            dests = [self.peers[target_system]]
         else:
             dests = list(dict.fromkeys(self.peers.values()))
         if not dests:
