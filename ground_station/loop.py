@@ -646,7 +646,8 @@ class GroundStation:
         if d is None or d.team.n == 0:
             self.counters.unplanned_steps += 1
         else:
-            used = [m for m in meas if m.receiver_id in d.team.receiver_ids]
+            planned = set(d.team.receiver_ids)
+            used = [m for m in meas if m.receiver_id in planned]
             truth_x = (
                 self.truth.at(ep.t_s)
                 if self.truth is not None and self.simulated

@@ -317,6 +317,8 @@ class Reach:
         self.retry_s = retry_s
         self.readers: dict[int, ParamReader] = {}
         self._configured = scenario_turn_limits(scenario)
+        # turn_limits() is asked every epoch; it changes only with a parameter answered.
+        self._limits: dict[int, TurnLimit] | None = None
 
     def on_event(self, ev: tr.Event, host_s: float | None) -> list[Any]:
         """Start reading an autopilot's parameters, or take its PARAM_VALUE; returns requests."""
@@ -328,6 +330,7 @@ class Reach:
             return []
         if isinstance(ev, tr.ParamValueEvent):
             rd.on_event(ev)
+            self._limits = None
         return []
 
     def poll(self, host_s: float | None) -> list[tuple[int, Any]]:
@@ -340,7 +343,12 @@ class Reach:
         return "params" if rd is not None and rd.values else "telemetry"
 
     def turn_limits(self) -> dict[int, TurnLimit]:
-        """Turn limit by sysid for :func:`muav_core.simulate.decide` (absent = unlimited)."""
+        """Turn limit by sysid for :func:`muav_core.simulate.decide` (absent = unlimited).
+
+        The same mapping until a parameter is answered: callers must not change it.
+        """
+        if self._limits is not None:
+            return self._limits
         out = dict(self._configured)
         accel = self.scenario.fleet.heading_accel_mps2
         vehicles = self.scenario.vehicles
@@ -355,6 +363,7 @@ class Reach:
             eff = vehicle.BANK_TURN_EFFICIENCY if init is None else init.turn_efficiency
             cruise = max(rd.values.get("AIRSPEED_CRUISE", 0.0), 0.0)
             out[sysid] = TurnLimit(accel, roll, cruise, eff)
+        self._limits = out
         return out
 
     def summary(self, records: Sequence[StepRecord]) -> dict[str, dict[str, Any]]:
