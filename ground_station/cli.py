@@ -241,6 +241,7 @@ def run_station(
     from muav_core.world import make_truth
 
     if getattr(args, "signing_key", None):
+        from muav_core.mavlink.links import share_replay_protection
         from muav_core.mavlink.signing import SigningKeyError, load_key
         from muav_core.mavlink.signing_state import open_state
 
@@ -250,6 +251,7 @@ def run_station(
             raise ca.ArgError(f"--signing-key {exc}") from exc
         for i, lk in enumerate(links):
             lk.setup_signing(key, link_id=i % 256, state=state)
+        share_replay_protection(links)  # a frame seen on one link is a replay on the others
     seed = scenario.seed if args.seed is None else args.seed
     steps = scenario.steps if args.duration is None else int(round(args.duration / scenario.dt_s))
     config = StationConfig(planner=args.planner, cost=args.cost, seed=seed,

@@ -1572,6 +1572,26 @@ def open_link(
     return MemLink(url, where, source_system, source_component)
 
 
+def share_replay_protection(links: list[Link]) -> None:
+    """One table of signing streams for all the signing links of one process.
+
+    ArduPilot keeps one table for all its links; with one per link, a signed
+    frame captured on one link would be accepted once more on another. After
+    this, the newest timestamp of each stream ``(link id, sysid, compid)`` is
+    shared: a frame accepted on any of the links is a replay on all of them.
+    Call it after :meth:`Link.setup_signing` on each.
+    """
+    verifiers = [v for lk in links if (v := lk._parser.verifier) is not None]
+    if len(verifiers) < 2:
+        return
+    streams, heard = verifiers[0].streams, verifiers[0].heard_s
+    for v in verifiers[1:]:
+        for stream, ts in v.streams.items():
+            streams[stream] = max(streams.get(stream, 0), ts)
+        heard.update(v.heard_s)
+        v.streams, v.heard_s = streams, heard
+
+
 def wait_readable(links: list[Link], timeout_s: float) -> list[Link]:
     """Block up to ``timeout_s`` until some link has data (``select``); returns those.
 

@@ -147,6 +147,23 @@ def test_replayed_and_reordered_signed_frames_are_rejected() -> None:
         assert len(drain(ac, 1)) == 1
 
 
+def test_a_frame_accepted_on_one_link_is_a_replay_on_another_of_the_same_station() -> None:
+    """The ground station's links share one table of streams, as ArduPilot's do."""
+    frame = bytes(_cmd(255).pack(_packer(sysid=1, compid=1, key=KEY)))
+    for shared in (False, True):
+        with links.open_link("udpin:127.0.0.1:0", 255, 190) as a, \
+                links.open_link("udpin:127.0.0.1:0", 255, 190) as b:  # fmt: skip
+            a.setup_signing(KEY)
+            b.setup_signing(KEY)
+            if shared:
+                links.share_replay_protection([a, b])
+            a.deliver(frame, ("127.0.0.1", 9))
+            b.deliver(frame, ("127.0.0.1", 9))  # the frame captured on a, replayed into b
+            assert len(a.recv()) == 1
+            assert len(b.recv()) == (0 if shared else 1)
+            assert b.stats.replay == (1 if shared else 0)
+
+
 def test_new_stream_more_than_a_minute_old_is_rejected() -> None:
     now = 1.8e9
     v = signing.Verifier(KEY, clock_s=lambda: now)
