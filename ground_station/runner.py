@@ -144,11 +144,18 @@ class StationRunner:
         read in one go [s]; bounds the added latency. Real time only: set to 0
         once the team is seen to run in lockstep.
     full_gc_period_s : float
-        While :meth:`run` runs, Python's automatic full (generation 2) garbage
-        collection is off and one runs when the loop is idle, at most this often
-        [host s]. A full collection walks every live object, the run's history
-        included (~50 ms with a 64-aircraft team): left automatic it lands at
-        random, often between an epoch's last measurement and its commands.
+        While :meth:`run` runs, Python's automatic garbage collection is off:
+        :meth:`_collect_garbage` runs it between passes, the young generations
+        when the loop is idle, a full collection at most this often [host s],
+        just after an epoch was planned (the furthest point from the next one),
+        after which the survivors are frozen (``gc.freeze``) so that the next
+        full collection walks only what is newer. A full collection walks every
+        live object, the run's history included (30-50 ms with 250 aircraft),
+        and even a young one took 1-2 ms: left automatic they land at random,
+        often between an epoch's last measurement and its commands. Reference
+        cycles among frozen objects are never collected (the loop's long-lived
+        state does not form them); the frozen objects are released when
+        :meth:`run` returns.
     """
 
     def __init__(
@@ -409,10 +416,9 @@ class StationRunner:
         last_rx = t0
         heard = False
         reason = "done"
-        thresholds = gc.get_threshold()
-        # Generations 0 and 1 stay automatic (young objects: well under a millisecond).
-        gc.set_threshold(thresholds[0], thresholds[1], 1 << 30)
-        last_full_gc = t0
+        was_enabled = gc.isenabled()
+        gc.disable()  # collected between passes instead (full_gc_period_s)
+        self._last_full_gc_s = t0
         try:
             while True:
                 host_s = time.monotonic()
@@ -435,10 +441,9 @@ class StationRunner:
                     if gone is not None:
                         reason, stopped = gone, True
                         break
+                if self._collect_garbage(host_s, idle=n == 0):
+                    host_s = time.monotonic()
                 if n == 0:
-                    if host_s - last_full_gc >= self.full_gc_period_s:
-                        gc.collect()  # idle: nothing read, nothing due (see the docstring)
-                        last_full_gc = host_s = time.monotonic()
                     wait = min(self.station.next_deadline(host_s), host_s + 0.05) - host_s
                     wait_readable(self.links, max(0.0, wait))
                 elif (
@@ -455,13 +460,44 @@ class StationRunner:
         except KeyboardInterrupt:
             reason = "interrupted"
         finally:
-            gc.set_threshold(*thresholds)
+            gc.unfreeze()
+            if was_enabled:
+                gc.enable()
         if self._deferred:  # read, so handed on and logged: nothing read is lost
             self._flush_deferred(time.monotonic())
         self.print_status(final=True)
         return RunResult(reason=reason, wall_s=time.monotonic() - t0, first_k=self.first_k,
                          last_k=self.station.last_planned_k if self.first_k >= 0 else -1,
                          peer_stopped=stopped)  # fmt: skip
+
+    def _collect_garbage(self, host_s: float, idle: bool) -> bool:
+        """Python's garbage collection at a quiet moment (``full_gc_period_s``); True if run.
+
+        A young collection when its threshold is reached and the loop is idle (or,
+        however busy, once 16 times the threshold is due: memory stays bounded); a
+        full one when idle, no epoch is open and one was planned within the last
+        ``max(dt, 0.5 s) / 2`` of host time (or none for three periods).
+        """
+        st = self.station
+        if st.counters.steps != self._gc_steps:
+            self._gc_steps, self._gc_tick_s = st.counters.steps, host_s
+        if idle and st.open_epochs == 0 and host_s - self._last_full_gc_s >= self.full_gc_period_s:
+            recent = host_s - self._gc_tick_s <= max(st.scenario.dt_s, 0.5) / 2
+            if recent or host_s - self._gc_tick_s >= 3 * self.full_gc_period_s:
+                gc.collect()
+                gc.freeze()  # the survivors: walked no more (see full_gc_period_s)
+                self._last_full_gc_s = host_s
+                return True
+        t0, t1, _t2 = gc.get_threshold()
+        young = gc.get_count()[0]
+        if young >= t0 and (idle or young >= 16 * t0):
+            gc.collect(1 if gc.get_count()[1] >= t1 else 0)
+            return True
+        return False
+
+    _last_full_gc_s = -math.inf
+    _gc_steps = 0  # steps planned when _gc_tick_s was taken
+    _gc_tick_s = -math.inf  # host time the latest planned step was seen
 
     def _finish_open_epochs(self, done: Callable[[GroundStation], bool]) -> None:
         """The peer stopped: read what is left, then plan the open epochs as they are."""

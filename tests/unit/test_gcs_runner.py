@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
 import time
 from pathlib import Path
 
@@ -202,3 +203,28 @@ def test_held_telemetry_waits_at_most_max_defer_s_and_is_never_lost(
     n = len(team.ids)
     assert rows.count("in:GLOBAL_POSITION_INT:1") == 2 + 2
     assert sum(r.startswith("in:GLOBAL_POSITION_INT") for r in rows) == 2 * n + (n - 1) + 1
+
+
+def test_full_garbage_collection_waits_for_the_moment_after_a_plan(paper: Scenario) -> None:
+    """Collected between passes, the full collection just after an epoch was planned; the
+    interpreter's own collection is back as it was once run() returns."""
+    url = "mem:test-gcs-runner-gc"
+    with links.open_link(url, 255, 190) as gcs:
+        st = GroundStation(paper, StationConfig())
+        runner = StationRunner(st, [gcs], full_gc_period_s=10.0)
+        try:
+            st.counters.steps += 1  # an epoch planned
+            runner._collect_garbage(100.0, idle=True)
+            assert runner._last_full_gc_s == 100.0 and gc.get_freeze_count() > 0
+            runner._collect_garbage(111.0, idle=True)  # period over, but mid-way to the next
+            assert runner._last_full_gc_s == 100.0
+            st.counters.steps += 1
+            runner._collect_garbage(111.2, idle=False)  # just planned, but busy
+            assert runner._last_full_gc_s == 100.0
+            runner._collect_garbage(111.3, idle=True)
+            assert runner._last_full_gc_s == 111.3
+        finally:
+            gc.unfreeze()
+        assert gc.isenabled()
+        runner.run(lambda s: True)
+        assert gc.isenabled() and gc.get_freeze_count() == 0
