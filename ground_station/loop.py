@@ -723,8 +723,7 @@ class GroundStation:
                       self.reach.turn_limits())  # fmt: skip
 
     def _heading(self, ac: Aircraft, cmd_rad: float, host_s: float | None) -> list[Outbound]:
-        accel = self.scenario.fleet.heading_accel_mps2
-        msg = tr.heading_command_long(ac.sysid, cmd_rad, accel)
+        accel = float(self.scenario.fleet.heading_accel_mps2)
         params = (
             float(tr.HEADING_TYPE_HEADING),
             tr.heading_deg_on_wire(cmd_rad),
@@ -734,6 +733,8 @@ class GroundStation:
             0.0,
             0.0,
         )
+        # What tr.heading_command_long(ac.sysid, cmd_rad, accel) sends, from the same params.
+        msg = tr.command_long(ac.sysid, tr.CMD_GUIDED_CHANGE_HEADING, params)
         sent_s = -math.inf if host_s is None else host_s
         self.team.sent(ac, tr.CMD_GUIDED_CHANGE_HEADING, params, sent_s)
         ac.last_cmd_rad = cmd_rad

@@ -82,24 +82,17 @@ class UpdateReport:
 
 
 def _is_finite(m: RadarMeasurement) -> bool:
-    vals = (
-        m.t_s,
-        m.range_m,
-        m.range_rate_mps,
-        m.range_std_m,
-        m.range_rate_std_mps,
-        m.rx_north_m,
-        m.rx_east_m,
-        m.rx_vn_mps,
-        m.rx_ve_mps,
-    )
-    # Variances by multiplication: float ** raises OverflowError where * gives inf.
-    variances = (m.range_std_m * m.range_std_m, m.range_rate_std_mps * m.range_rate_std_mps)
-    return (
-        all(math.isfinite(v) for v in vals + variances)
-        and m.range_std_m > 0
-        and m.range_rate_std_mps > 0
-    )
+    """Every number of ``m`` finite, both variances finite, both standard deviations > 0."""
+    sr, sd = m.range_std_m, m.range_rate_std_mps
+    # x * 0.0 is 0.0 for a finite x and NaN for an infinite or NaN one, so the sum is 0.0
+    # exactly when all are finite (it cannot overflow). Variances by multiplication:
+    # float ** raises OverflowError where * gives inf. Asked for every measurement.
+    zero = (
+        m.t_s * 0.0 + m.range_m * 0.0 + m.range_rate_mps * 0.0 + sr * 0.0 + sd * 0.0
+        + m.rx_north_m * 0.0 + m.rx_east_m * 0.0 + m.rx_vn_mps * 0.0 + m.rx_ve_mps * 0.0
+        + (sr * sr) * 0.0 + (sd * sd) * 0.0
+    )  # fmt: skip
+    return zero == 0.0 and sr > 0 and sd > 0
 
 
 JOINT_MAX_RECEIVERS = 32
