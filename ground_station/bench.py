@@ -12,8 +12,14 @@
     drops (aircraft the station gave up on, and datagrams the kernel dropped
     at either end for a full receive buffer), command retries, command latency
     (from reading an epoch's last measurement off the socket to its last
-    set-point handed to the kernel), the CPU share of the ground station and of
-    the fleet, and the telemetry each aircraft got through. The station writes
+    set-point handed to the kernel), the same from the arrival of that
+    measurement's datagram in the station's socket (the kernel's time stamp: the
+    wait in the socket queue included), the CPU
+    share of the ground station and of the fleet, the telemetry each aircraft got
+    through, and two references of the machine's speed at the time: one epoch's
+    EKF update and plan for that team in process just before the run
+    (:func:`reference_tick_ms`), and the share of CPU time the hypervisor gave to
+    other guests during it (``steal``, from ``/proc/stat``). The station writes
     its tlog as ``muav gcs`` does (``--no-tlog``: not). Prints a table with the
     range over the repeats (``--json FILE``: every run's row as well).
 
@@ -67,6 +73,38 @@ MAX_AIRCRAFT = 250
 """MAVLink system ids 1-250 are aircraft (251: the mirrored target; 255: the ground station)."""
 
 
+def _percentiles(name: str, values: list[float]) -> dict[str, float | None]:
+    v = np.asarray(values)
+    return {f"{name}_{q}": (round(float(np.percentile(v, p)), 3) if v.size else None)
+            for q, p in (("p50", 50), ("p99", 99), ("max", 100))}  # fmt: skip
+
+
+def reference_tick_ms(scenario_spec: str, repeats: int = 15) -> float:
+    """How fast this machine is now: the median time of one epoch's EKF update and ML plan
+    for the scenario's team, in process, without any I/O [ms].
+
+    The VM this was measured on drifts in speed by up to 2x within minutes; the latency
+    figures of a run are comparable across runs only with this beside them.
+    """
+    from muav_core.simulate import decide, initial_commands
+    from muav_core.tracker import Tracker
+    from muav_core.world import make_truth, synthesize
+
+    scenario = load_scenario(scenario_spec)
+    truth = make_truth(scenario, scenario.seed)
+    prev = initial_commands(scenario)
+    times = []
+    for k in range(1, repeats + 1):
+        tracker = Tracker.from_scenario(scenario, scenario.seed)
+        meas = [synthesize(scenario, scenario.seed, truth, float(k), i + 1, v.north_m, v.east_m,
+                           0.0, 10.0)
+                for i, v in enumerate(scenario.vehicles)]  # fmt: skip
+        t0 = time.perf_counter()
+        decide(tracker, meas, prev, "ml", "trace", scenario)
+        times.append(time.perf_counter() - t0)
+    return round(float(np.median(times)) * 1e3, 3)
+
+
 def _udp_drops(inodes: set[int]) -> int | None:
     """Datagrams the kernel dropped on these sockets (``/proc/net/udp``); None off Linux."""
     try:
@@ -107,6 +145,23 @@ def _rcvbuf_errors() -> int | None:
         return None
 
 
+def _cpu_times() -> list[int] | None:
+    """The host's CPU time counters (``/proc/stat``, all CPUs); None off Linux."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return [int(v) for v in fields[1:9]]  # user nice system idle iowait irq softirq steal
+    except (OSError, ValueError):
+        return None
+
+
+def _steal_pct(t0: list[int] | None, t1: list[int] | None) -> float | None:
+    """Share of the host's CPU time a hypervisor gave to others between two readings [%]."""
+    if t0 is None or t1 is None or len(t0) < 8 or len(t1) < 8:
+        return None
+    total = sum(t1) - sum(t0)
+    return round(100.0 * (t1[7] - t0[7]) / total, 1) if total > 0 else None
+
+
 def _children_cpu_s() -> float:
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     return ru.ru_utime + ru.ru_stime
@@ -124,11 +179,13 @@ def _run(
     cpu = share_one_cpu() if pin else None  # as muav demo does in lockstep
     steps = int(round(duration_s / scenario.dt_s))
     link = open_gcs_link("udpin:127.0.0.1:0")
+    link.stamp_arrivals()  # the latency from arrival too (Linux)
     port = link.local_address[1]
     cmd = fleet_command(scenario_spec, port, clock, scenario.seed, speedup)
     cmd += ["--duration", str(duration_s), "--quiet"]
     children_cpu0 = _children_cpu_s()
     rcvbuf0 = _rcvbuf_errors()
+    cpu0 = _cpu_times()
     fleet = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     st = GroundStation(scenario, StationConfig())
     tlog = TlogWriter(tlog_path) if tlog_path is not None else None
@@ -166,6 +223,7 @@ def _run(
     rep = json.loads(out) if out.strip() else {}
     fleet_cpu = round(_children_cpu_s() - children_cpu0, 3)  # the fleet, start-up included
     rcvbuf1 = _rcvbuf_errors()
+    steal = _steal_pct(cpu0, _cpu_times())
     lat = np.asarray(runner.tick_latency_ms)
     loop_wall_s = end_s - first_step_s[0] if first_step_s else math.nan
     fleet_wall_s = rep.get("wall_s")
@@ -212,6 +270,12 @@ def _run(
         "command_latency_ms_p99": round(float(np.percentile(lat, 99)), 3) if lat.size else None,
         "command_latency_ms_max": round(float(lat.max()), 3) if lat.size else None,
         "planner_ms_mean": round(float(np.mean([r.planner_ms for r in st.records])), 3),
+        # From the arrival of the epoch's last measurement in the station's socket (the
+        # kernel's time stamp): the wait in the socket queue included.
+        **_percentiles("arrival_latency_ms", runner.arrival_latency_ms),
+        # CPU time the hypervisor gave to other guests during the run: on a shared VM the
+        # latency tail follows it.
+        "host_steal_pct": steal,
         "ended": res.reason,
         "tlog_records": tlog.records if tlog is not None else None,
     }
@@ -227,6 +291,10 @@ _TABLE = (
     ("p50 ms", ("command_latency_ms_p50",), "{:.1f}"),
     ("p99 ms", ("command_latency_ms_p99",), "{:.1f}"),
     ("max ms", ("command_latency_ms_max",), "{:.1f}"),
+    ("from arrival p50/p99 ms", ("arrival_latency_ms_p50", "arrival_latency_ms_p99"),
+     "{:.1f}"),
+    ("ref tick ms", ("reference_tick_ms",), "{:.2f}"),
+    ("steal %", ("host_steal_pct",), "{:.1f}"),
     ("gcs cpu %", ("gcs_cpu_share",), "pct"),
     ("fleet cpu %", ("fleet_cpu_share",), "pct"),
     ("pkt/s/aircraft min", ("packets_per_aircraft_s_min",), "{:.1f}"),
@@ -313,8 +381,10 @@ def main(argv: list[str] | None = None) -> int:
                 path = Path(d) / f"ring{n}.toml"
                 path.write_text(team_scenario_toml(n))
                 tlog_path = Path(d) / "gcs.tlog" if args.tlog else None
+                ref_ms = reference_tick_ms(str(path))
                 row = _run(str(path), "realtime", args.duration, args.speedup,
                            tlog_path=tlog_path)  # fmt: skip
+                row["reference_tick_ms"] = ref_ms
             row["load_1min"] = round(max(load0, os.getloadavg()[0]), 2)
             row["repeat"] = rep + 1
             row["date"] = time.strftime("%Y-%m-%d")

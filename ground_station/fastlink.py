@@ -22,9 +22,12 @@ large team's telemetry is not decoded ahead of the measurements it delays.
 
 from __future__ import annotations
 
+import socket
+import struct
+import sys
 from typing import Any
 
-from muav_core.mavlink.links import UdpLink
+from muav_core.mavlink.links import _RECV_BATCH, UdpLink
 
 _MAGIC_V2 = 0xFD
 
@@ -79,14 +82,16 @@ class HeldFrame:
     from the header; :meth:`SelectiveUdpLink.release` decodes it.
     """
 
-    __slots__ = ("addr", "frame", "_compid", "_msgid", "_sysid")
+    __slots__ = ("addr", "frame", "rx_unix_s", "_compid", "_msgid", "_sysid")
 
-    def __init__(self, frame: bytes, sysid: int, compid: int, msgid: int, addr: Any) -> None:
+    def __init__(self, frame: bytes, sysid: int, compid: int, msgid: int, addr: Any,
+                 rx_unix_s: float | None = None) -> None:  # fmt: skip
         self.frame = frame
         self._sysid = sysid
         self._compid = compid
         self._msgid = msgid
         self.addr = addr
+        self.rx_unix_s = rx_unix_s  # the kernel's arrival time of its datagram, if stamped
 
     def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's interface
         return self._sysid
@@ -119,6 +124,41 @@ class SelectiveUdpLink(UdpLink):
         self.skipped = 0
         self.skip_ids: frozenset[int] = SKIPPED_IDS
         self.held = False  # hand on known systems' other frames as HeldFrame (module docstring)
+        self._arrival_s: float | None = None  # the datagram being ingested (stamp_arrivals)
+        self.stamping = False
+
+    def stamp_arrivals(self) -> bool:
+        """Stamp each :class:`HeldFrame` with its datagram's kernel arrival time
+        (``SO_TIMESTAMPNS``, UNIX seconds): for measuring latency from arrival, queueing
+        included. Costs a ``recvmsg`` per datagram; Linux only (False elsewhere)."""
+        if not sys.platform.startswith("linux"):
+            return False
+        self._sock.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_TIMESTAMPNS", 35), 1)
+        self.stamping = True
+        return True
+
+    def _pump(self) -> None:
+        if not self.stamping:
+            super()._pump()
+            return
+        self.drained = False
+        for _ in range(_RECV_BATCH):
+            try:
+                data, anc, _flags, addr = self._sock.recvmsg(65535, 64)
+            except (BlockingIOError, InterruptedError):
+                self.drained = True
+                return
+            except ConnectionRefusedError:
+                continue
+            except OSError:
+                self.drained = True
+                return
+            self._arrival_s = None
+            for _level, _kind, cdata in anc:
+                if len(cdata) >= 16:
+                    sec, ns = struct.unpack_from("qq", cdata)
+                    self._arrival_s = sec + ns * 1e-9
+            self._receive(data, addr)
 
     def release(self, h: HeldFrame) -> Any | None:
         """The message of a :class:`HeldFrame`, routed as on arrival; None if it does not
@@ -165,7 +205,8 @@ class SelectiveUdpLink(UdpLink):
                 run = None
                 self.stats.rx_bytes += total
                 if self.accept_frame(frame):  # signing: in arrival order, as the parser would
-                    self._queue.append(HeldFrame(frame, sysid, frame[6], msgid, addr))
+                    self._queue.append(HeldFrame(frame, sysid, frame[6], msgid, addr,
+                                                 self._arrival_s))
             else:
                 run = None
                 super()._ingest(frame, addr)

@@ -180,6 +180,7 @@ class StationRunner:
         self.coalesce_s = coalesce_s
         self.full_gc_period_s = full_gc_period_s
         self.tick_latency_ms: list[float] = []
+        self.arrival_latency_ms: list[float] = []  # links with stamp_arrivals() only
         self._epoch_us = int(time.time() * 1e6)  # tlog epoch only; never loop time
         self._last_status_host_s = -math.inf
         self._published = 0
@@ -273,8 +274,10 @@ class StationRunner:
     def _handle(self, m: Any, lk: Link, host_s: float, t_read: float) -> None:
         """Log one received message, hand it to the core, send what it returns."""
         st = self.station
+        rx_unix_s = None
         if type(m) is HeldFrame:
             assert isinstance(lk, SelectiveUdpLink)
+            rx_unix_s = m.rx_unix_s
             m = lk.release(m)
             if m is None:
                 return  # did not decode: counted by the link, as any bad frame
@@ -293,6 +296,8 @@ class StationRunner:
                 self.first_k = st.last_planned_k
             # From reading the epoch's last measurement to its commands sent.
             self.tick_latency_ms.append((time.monotonic() - t_read) * 1e3)
+            if rx_unix_s is not None:  # from its arrival (a link that stamps arrivals)
+                self.arrival_latency_ms.append((time.time() - rx_unix_s) * 1e3)
 
     def _flush_deferred(self, host_s: float) -> None:
         """Hand the core the traffic held back while an epoch's radar arrived, in order."""

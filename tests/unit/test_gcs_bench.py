@@ -40,3 +40,21 @@ def test_team_sizes_out_of_range_are_refused(text: str) -> None:
 
 def test_team_sizes_parse() -> None:
     assert bench._team_sizes("64,128,250") == [64, 128, 250]
+
+
+def test_machine_references_beside_the_figures(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Steal time between two /proc/stat readings, and the in-process reference tick."""
+    t0 = [100, 0, 50, 800, 0, 0, 0, 50]
+    t1 = [200, 0, 100, 1550, 0, 0, 0, 150]  # 1000 ticks in all, 100 of them stolen
+    assert bench._steal_pct(t0, t1) == 10.0
+    assert bench._steal_pct(None, t1) is None
+    path = tmp_path / "ring8.toml"
+    path.write_text(bench.team_scenario_toml(8))
+    assert 0.0 < bench.reference_tick_ms(str(path), repeats=3) < 1000.0
+    row = {**_row(8, 5.0, 0, 0), "arrival_latency_ms_p50": 6.0, "arrival_latency_ms_p99": 9.5,
+           "reference_tick_ms": 0.5, "host_steal_pct": None}  # fmt: skip
+    lines = bench.team_table([row]).splitlines()
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    cells = [c.strip() for c in lines[2].strip("|").split("|")]
+    assert cells[head.index("from arrival p50/p99 ms")] == "6.0/9.5"
+    assert cells[head.index("steal %")] == "-"  # not measured
