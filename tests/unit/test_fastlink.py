@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import socket
+import sys
 import time
 from collections.abc import Iterator
 
@@ -10,6 +12,7 @@ import pytest
 from ground_station.fastlink import HeldFrame, RawFrame, SelectiveUdpLink
 from muav_core.mavlink import dialect
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import wait_readable
 
 MAV = dialect.load()
 ORIGIN = (40.0, -105.0, 1600.0)
@@ -102,3 +105,15 @@ def test_without_held_every_frame_is_decoded(link: SelectiveUdpLink) -> None:
     link.held = False
     link._ingest(_frame(_position(1.0)), ADDR)
     assert [m.get_type() for m in link.recv()] == ["GLOBAL_POSITION_INT"]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO_TIMESTAMPNS is Linux's")
+def test_arrivals_are_stamped_by_the_kernel_when_asked(link: SelectiveUdpLink) -> None:
+    assert link.stamp_arrivals()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        before = time.time()
+        tx.sendto(_frame(_position(1.0)), link.local_address)
+        wait_readable([link], 2.0)
+        (h,) = link.recv()
+    assert isinstance(h, HeldFrame) and h.rx_unix_s is not None
+    assert before - 0.01 <= h.rx_unix_s <= time.time() + 0.01
