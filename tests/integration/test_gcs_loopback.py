@@ -319,3 +319,46 @@ def test_muav_gcs_writes_its_tlog_as_it_goes(tmp_path: Path) -> None:
     assert "step=" in stderr and "1:GUIDED 2:GUIDED" in stderr  # the live status line
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 5 and summary["clock"] == "realtime"
+
+
+def test_a_realtime_team_s_tlog_replays_to_the_same_set_points(tmp_path: Path) -> None:
+    """16 aircraft in real time (10x): the station hands each epoch's radar on first, and
+    the tlog, which holds the order it saw, replays to every set-point it sent."""
+    from ground_station.bench import team_scenario_toml
+    from ground_station.replay import check
+    from muav_core.mavlink.links import TlogWriter
+    from muav_core.sources import load_scenario
+
+    path = tmp_path / "ring16.toml"
+    path.write_text(team_scenario_toml(16))
+    scenario = load_scenario(str(path))
+    link = open_gcs_link("udpin:127.0.0.1:0")
+    port = link.local_address[1]
+    fleet = Fleet(scenario, f"udpout:127.0.0.1:{port}",
+                  FleetOptions(clock="realtime", speedup=10.0, duration_s=25.0))
+    st = GroundStation(scenario, StationConfig())
+    tlog = TlogWriter(tmp_path / "gcs.tlog")
+    runner = StationRunner(st, [link], tlog=tlog)
+    held = []
+    flush = runner._flush_deferred
+
+    def counting_flush(host_s: float) -> None:
+        held.append(len(runner._deferred))
+        flush(host_s)
+
+    runner._flush_deferred = counting_flush  # type: ignore[method-assign]
+    th = threading.Thread(target=fleet.run, daemon=True)
+    try:
+        th.start()
+        res = runner.run(lambda s: s.counters.steps >= 20, max_wall_s=30.0)
+        assert res.reason == "done", (res, st.status_line())
+    finally:
+        fleet.stop.set()
+        th.join(5.0)
+        fleet.close()
+        link.close()
+        tlog.close()
+    assert sum(held) > 0  # telemetry of the epochs' bursts waited for their plans
+    rep = check(tmp_path / "gcs.tlog", scenario, StationConfig())
+    assert rep.mismatch is None
+    assert len(rep.logged) == len(rep.recomputed) >= 16 * 19
