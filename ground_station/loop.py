@@ -657,15 +657,16 @@ class GroundStation:
             self.last_planner_ms = d.planner_ms
             cmds: dict[int, float] = {}
             min_gap_s = self.scenario.gcs.heading_min_interval_s
-            for rid, c in zip(d.team.receiver_ids, d.result.cmd_rad, strict=True):
+            cmd_list: list[float] = d.result.cmd_rad.tolist()  # Python floats, once
+            for rid, c in zip(d.team.receiver_ids, cmd_list, strict=True):
                 last_s = self._last_heading_t_s.get(rid, -math.inf)
                 if min_gap_s > 0 and ep.t_s - last_s < min_gap_s - 1e-9:
                     self.counters.rate_limited += 1  # it keeps flying its last set-point
                     continue
                 self._last_heading_t_s[rid] = ep.t_s
-                self.prev_cmd[rid] = float(c)
-                cmds[rid] = float(c)
-                out += self._heading(self.team.aircraft[rid], float(c), host_s)
+                self.prev_cmd[rid] = c
+                cmds[rid] = c
+                out += self._heading(self.team.aircraft[rid], c, host_s)
             self.decisions.append((ep.k, cmds))
         if ep.lockstep:
             usec = ep.usec

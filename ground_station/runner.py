@@ -152,10 +152,10 @@ class StationRunner:
         full collection walks only what is newer. A full collection walks every
         live object, the run's history included (30-50 ms with 250 aircraft),
         and even a young one took 1-2 ms: left automatic they land at random,
-        often between an epoch's last measurement and its commands. Reference
-        cycles among frozen objects are never collected (the loop's long-lived
-        state does not form them); the frozen objects are released when
-        :meth:`run` returns.
+        often between an epoch's last measurement and its commands. Frozen
+        objects are still freed when their last reference goes; only garbage
+        that a reference cycle among them keeps alive waits until :meth:`run`
+        returns and unfreezes them.
     """
 
     def __init__(
