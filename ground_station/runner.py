@@ -14,10 +14,12 @@ so a lockstep run that took 3 s of wall time logs its 900 s of flight, and
 Radar first, in real time: once an epoch's first measurement has been handed
 on, everything else read (telemetry, heartbeats, acknowledgements) waits, in
 arrival order and undecoded (:class:`~ground_station.fastlink.HeldFrame`),
-until that epoch is planned and its set-points have left, or for
-:attr:`StationRunner.max_defer_s` at most. A large team's epoch is a burst of
-every aircraft's telemetry and radar together; handled in arrival order, the
-last measurement waits behind the rest of the burst. Every message is logged
+until that epoch is planned and its set-points have left; meanwhile, whenever
+the socket is read up, :attr:`StationRunner.defer_chunk` of it goes on per
+pass, and all of it once the oldest has waited :attr:`StationRunner.max_defer_s`.
+A large team's epoch is a burst of every aircraft's telemetry and radar
+together, spread over as long as the senders take to make it; handled in
+arrival order, the last measurement waits behind the rest of the burst. Every message is logged
 when it is handed on, so the tlog holds the order the station saw and a replay
 makes the same decisions. Lockstep worlds and replays keep arrival order.
 """
@@ -188,9 +190,9 @@ class StationRunner:
         # heard on several links; what is addressed to it goes only where its autopilot
         # (component 1) last spoke, so each set-point leaves (and is logged) once.
         self._autopilot_link: dict[int, Link] = {}
-        # Traffic held back while an epoch's radar arrives: (message, link, read time).
-        self._deferred: list[tuple[Any, Link, float]] = []
-        self._deferred_since_s = -math.inf
+        # Traffic held back while an epoch's radar arrives: (message, link, read time for the
+        # latency figures, host time it was held).
+        self._deferred: list[tuple[Any, Link, float, float]] = []
         for lk in links:
             if isinstance(lk, SelectiveUdpLink):
                 lk.held = True  # decoded in _handle, when handed to the station
@@ -299,10 +301,14 @@ class StationRunner:
             if rx_unix_s is not None:  # from its arrival (a link that stamps arrivals)
                 self.arrival_latency_ms.append((time.time() - rx_unix_s) * 1e3)
 
-    def _flush_deferred(self, host_s: float) -> None:
-        """Hand the core the traffic held back while an epoch's radar arrived, in order."""
-        held, self._deferred = self._deferred, []
-        for m, lk, t_read in held:
+    def _flush_deferred(self, host_s: float, limit: int | None = None) -> None:
+        """Hand the core the traffic held back while an epoch's radar arrived, in order
+        (the oldest ``limit`` of it; None: all)."""
+        if limit is None or limit >= len(self._deferred):
+            held, self._deferred = self._deferred, []
+        else:
+            held, self._deferred = self._deferred[:limit], self._deferred[limit:]
+        for m, lk, t_read, _held_s in held:
             self._handle(m, lk, host_s, t_read)
 
     def step(self, host_s: float) -> int:
@@ -315,17 +321,18 @@ class StationRunner:
             for m in msgs:
                 if self.station.open_epochs and self._radar_first():
                     if m.get_msgId() != tr.MSG_ID_RADAR:
-                        if not self._deferred:
-                            self._deferred_since_s = host_s
-                        self._deferred.append((m, lk, t_read))
+                        self._deferred.append((m, lk, t_read, host_s))
                         continue
                 elif self._deferred:
                     self._flush_deferred(host_s)  # planned mid-read: the held ones go first
                 self._handle(m, lk, host_s, t_read)
-        if self._deferred and (
-            not self.station.open_epochs or host_s - self._deferred_since_s >= self.max_defer_s
-        ):
-            self._flush_deferred(host_s)
+        if self._deferred:
+            if not self.station.open_epochs or host_s - self._deferred[0][3] >= self.max_defer_s:
+                self._flush_deferred(host_s)
+            elif self.defer_chunk > 0 and all(lk.drained for lk in self.links):
+                # Read up, the epoch still open: the rest of a long burst is on its way. Hand
+                # on a few held ones now, so that a radar arriving meanwhile waits little.
+                self._flush_deferred(host_s, self.defer_chunk)
         st = self.station
         # Retries and the host-clock silence check are judged on what has been read: after
         # a read that stopped at its batch limit, the acks or packets they wait for may be
@@ -373,7 +380,8 @@ class StationRunner:
 
     _last_poll_host_s = -math.inf
     max_poll_defer_s = 1.0  # longest poll delay while reading a backlog [host s]
-    max_defer_s = 0.05  # longest hold of other traffic while an epoch's radar arrives [host s]
+    max_defer_s = 0.25  # longest hold of other traffic while an epoch's radar arrives [host s]
+    defer_chunk = 32  # held messages handed on per pass once read up, the epoch still open
     first_k = -1  # the first epoch this runner saw planned
     _lockstep_tuned = False
     _decoding_status = False
@@ -446,9 +454,10 @@ class StationRunner:
                     if gone is not None:
                         reason, stopped = gone, True
                         break
-                if self._collect_garbage(host_s, idle=n == 0):
+                busy = n > 0 or bool(self._deferred)  # held traffic is work to do
+                if self._collect_garbage(host_s, idle=not busy):
                     host_s = time.monotonic()
-                if n == 0:
+                if not busy:
                     wait = min(self.station.next_deadline(host_s), host_s + 0.05) - host_s
                     wait_readable(self.links, max(0.0, wait))
                 elif (

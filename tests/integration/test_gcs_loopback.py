@@ -342,9 +342,9 @@ def test_a_realtime_team_s_tlog_replays_to_the_same_set_points(tmp_path: Path) -
     held = []
     flush = runner._flush_deferred
 
-    def counting_flush(host_s: float) -> None:
+    def counting_flush(host_s: float, limit: int | None = None) -> None:
         held.append(len(runner._deferred))
-        flush(host_s)
+        flush(host_s, limit)
 
     runner._flush_deferred = counting_flush  # type: ignore[method-assign]
     th = threading.Thread(target=fleet.run, daemon=True)

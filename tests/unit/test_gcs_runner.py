@@ -173,36 +173,45 @@ def _four(paper: Scenario) -> Scenario:
 def test_held_telemetry_waits_at_most_max_defer_s_and_is_never_lost(
     paper: Scenario, tmp_path: Path
 ) -> None:
-    """An epoch left open by a missing aircraft holds the rest for max_defer_s, no longer;
-    what is still held when the run ends is handed on (and logged) then."""
+    """An epoch left open by a missing aircraft: read up, the held traffic goes on a chunk a
+    pass; however busy, all of it once the oldest waited max_defer_s; what is still held when
+    the run ends is handed on (and logged) then."""
     paper = _four(paper)
     team = _Team(paper, tmp_path)
     try:
         team.start(paper)
+        team.runner.defer_chunk = 1
         burst = _team_burst(paper, 1.0, team.ids)
         burst[-1] = []  # the last aircraft's datagram is lost: the epoch stays open
+        received = team.st.counters.received
         team.deliver(burst, 1.0)
         assert team.st.counters.steps == 0 and team.st.open_epochs == 1
         held = len(team.ids) - 2  # the positions after the epoch opened
-        assert len(team.runner._deferred) == held
-        received = team.st.counters.received
-        team.runner.step(1.0 + team.runner.max_defer_s / 2)
-        assert len(team.runner._deferred) == held
-        team.runner.step(1.0 + team.runner.max_defer_s)
+        assert len(team.runner._deferred) == held - 1  # one went on: read up
+        team.runner.step(1.01)
         assert not team.runner._deferred
-        assert team.st.counters.received == received + held
+        assert team.st.counters.received == received + 2 * (len(team.ids) - 1)
+        # Never read up (a backlog): held until the oldest waited max_defer_s.
+        team.runner.defer_chunk = 0
+        team.deliver(_team_burst(paper, 2.0, team.ids[:1]) + [[_position(paper, 2.0, s)]
+                                                             for s in team.ids[1:]], 2.0)
+        assert len(team.runner._deferred) == len(team.ids)  # epoch 1 is still open
+        oldest = team.runner._deferred[0][3]  # the host time it was held
+        team.runner.step(oldest + team.runner.max_defer_s / 2)
+        assert len(team.runner._deferred) == len(team.ids)
+        team.runner.step(oldest + team.runner.max_defer_s)
+        assert not team.runner._deferred
         # Again, and the run ends while they are held.
-        team.deliver(_team_burst(paper, 2.0, team.ids[:1]) + [[tr.heartbeat_msg(
-            tr.PlaneMode.GUIDED, True)] for _ in team.ids[1:]], 2.0)  # fmt: skip
-        assert team.runner._deferred
+        team.deliver([[_position(paper, 2.1, s)] for s in team.ids], 2.1)
+        assert len(team.runner._deferred) == len(team.ids)
         team.runner.run(lambda st: True)
         assert not team.runner._deferred
     finally:
         team.close()
     rows = _received_and_sent(team.tlog_path)
     n = len(team.ids)
-    assert rows.count("in:GLOBAL_POSITION_INT:1") == 2 + 2
-    assert sum(r.startswith("in:GLOBAL_POSITION_INT") for r in rows) == 2 * n + (n - 1) + 1
+    assert rows.count("in:GLOBAL_POSITION_INT:1") == 2 + 1 + 1 + 1
+    assert sum(r.startswith("in:GLOBAL_POSITION_INT") for r in rows) == 2 * n + (n - 1) + 2 * n
 
 
 def test_full_garbage_collection_waits_for_the_moment_after_a_plan(paper: Scenario) -> None:
