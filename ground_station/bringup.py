@@ -66,7 +66,10 @@ Phases (docs/conventions.md, "ArduPlane")
     The aircraft joins the plan; the loop sends its heading set-points (and
     restates them after every later mode change).
 
-An aircraft first heard armed never gets a bring-up: it is ready at once.
+An aircraft first heard armed never gets a bring-up: it is ready at once. One
+heard armed before ``ARM`` (the disarmed HEARTBEAT that started its bring-up
+was forged, or it was armed by hand meanwhile) is taken the same way: ``READY``
+as it is, never sent to take off.
 
 Parameters the planner needs
 ----------------------------
@@ -119,6 +122,10 @@ class Phase(Enum):
     ALTITUDE = "altitude"
     READY = "ready"
     FAILED = "failed"
+
+
+_BEFORE_ARMING = frozenset({Phase.STREAMS, Phase.FIX, Phase.PREARM, Phase.TKOFF_ALT})
+"""The phases in which the aircraft must still be disarmed."""
 
 
 @dataclass
@@ -376,6 +383,12 @@ class Bringup:
 
     def _on_heartbeat(self, now: float | None) -> list[Message]:
         p = self.phase
+        if self._armed and p in _BEFORE_ARMING:
+            # Armed before we armed it: the disarmed HEARTBEAT that started this was not the
+            # aircraft's state (a forged one, or it was armed by hand meanwhile). Taken as an
+            # aircraft first heard armed: ready as it is, never taken off a second time.
+            self.events.append("armed before the bring-up armed it: ready as it is")
+            return self._enter(Phase.READY, now)
         if p is Phase.ARM and self._armed:
             return self._enter(Phase.TAKEOFF, now)
         if p is Phase.CLIMB:

@@ -476,3 +476,31 @@ def test_param_reader_reads_the_arduplane_profile_or_nothing() -> None:
     assert set(rd.values) == have & set(rd.names)
     assert all(rd.values[n] == world.ac.params[n] for n in rd.values)
     assert rd.done == (set(rd.names) <= have)
+
+
+@pytest.mark.parametrize("phase", [Phase.STREAMS, Phase.FIX, Phase.PREARM, Phase.TKOFF_ALT])
+def test_an_aircraft_heard_armed_before_arming_is_ready_as_it_is(phase: Phase) -> None:
+    """A disarmed HEARTBEAT that does not last (a forged one at start-up, say) must not send a
+    flying aircraft to take off: armed before ARM, it is ready as it is."""
+    bu = Bringup(1, GcsConfig(retry_s=1.0), 40.0, 100.0)
+    bu.start(0.0)
+    bu.phase = phase
+    out = bu.on_event(_ev(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True), 1, 1), 0.5)
+    assert bu.ready and out == []
+    assert bu.poll(5.0) == []  # nothing more: no arming, no take-off
+
+
+def test_the_ground_station_does_not_take_off_an_aircraft_after_a_forged_disarmed_heartbeat(
+) -> None:
+    """One forged disarmed HEARTBEAT before any genuine one: the genuine armed one that
+    follows ends the bring-up, and no command to arm or take off is ever sent."""
+    from ground_station.loop import GroundStation, StationConfig
+
+    sc = SC.replace(gcs=GcsConfig(bringup=True))
+    st = GroundStation(sc, StationConfig())
+    forged = st.receive(wire(tr.heartbeat_msg(tr.PlaneMode.MANUAL, False), 1, 1), None, 0.0)
+    genuine = st.receive(wire(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True), 1, 1), None, 0.2)
+    later = st.poll(3.0) + st.poll(6.0)
+    assert st.ready(1) and not st.bringing_up
+    sent = [o.msg for o in forged + genuine + later if o.msg.get_type() == "COMMAND_LONG"]
+    assert {m.command for m in sent}.isdisjoint({tr.CMD_ARM_DISARM, tr.CMD_DO_SET_MODE})
