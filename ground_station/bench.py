@@ -70,7 +70,9 @@ def team_scenario_toml(n: int, radius_m: float = 3000.0) -> str:
 
 
 MAX_AIRCRAFT = 250
-"""MAVLink system ids 1-250 are aircraft (251: the mirrored target; 255: the ground station)."""
+"""muav's aircraft are MAVLink systems 1-250 (251: the mirrored target, 254: the radar
+payload's requests, 255: the ground station). A system id is one byte and 0 addresses all,
+so no MAVLink network holds more than 254 aircraft beside a ground station."""
 
 
 def _percentiles(name: str, values: list[float]) -> dict[str, float | None]:
@@ -333,7 +335,8 @@ def _team_sizes(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"not a list of integers: {text!r}") from None
     if not ns or any(not 1 <= n <= MAX_AIRCRAFT for n in ns):
         raise argparse.ArgumentTypeError(
-            f"{text!r}: each team size must be 1-{MAX_AIRCRAFT} (MAVLink system ids of aircraft)"
+            f"{text!r}: each team size must be 1-{MAX_AIRCRAFT} (aircraft are MAVLink systems "
+            f"1-{MAX_AIRCRAFT}; a system id is one byte)"
         )
     return ns
 
