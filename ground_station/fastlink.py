@@ -27,7 +27,7 @@ import struct
 import sys
 from typing import Any
 
-from muav_core.mavlink.links import _RECV_BATCH, UdpLink
+from muav_core.mavlink.links import UdpLink
 
 _MAGIC_V2 = 0xFD
 
@@ -137,28 +137,16 @@ class SelectiveUdpLink(UdpLink):
         self.stamping = True
         return True
 
-    def _pump(self) -> None:
+    def _recvfrom(self) -> tuple[bytes, Any]:
         if not self.stamping:
-            super()._pump()
-            return
-        self.drained = False
-        for _ in range(_RECV_BATCH):
-            try:
-                data, anc, _flags, addr = self._sock.recvmsg(65535, 64)
-            except (BlockingIOError, InterruptedError):
-                self.drained = True
-                return
-            except ConnectionRefusedError:
-                continue
-            except OSError:
-                self.drained = True
-                return
-            self._arrival_s = None
-            for _level, _kind, cdata in anc:
-                if len(cdata) >= 16:
-                    sec, ns = struct.unpack_from("qq", cdata)
-                    self._arrival_s = sec + ns * 1e-9
-            self._receive(data, addr)
+            return super()._recvfrom()
+        data, anc, _flags, addr = self._sock.recvmsg(65535, 64)
+        self._arrival_s = None
+        for _level, _kind, cdata in anc:
+            if len(cdata) >= 16:  # struct timespec
+                sec, ns = struct.unpack_from("qq", cdata)
+                self._arrival_s = sec + ns * 1e-9
+        return data, addr
 
     def release(self, h: HeldFrame) -> Any | None:
         """The message of a :class:`HeldFrame`, routed as on arrival; None if it does not

@@ -769,11 +769,15 @@ class UdpLink(Link):
         host, port = self._sock.getsockname()[:2]
         return str(host), int(port)
 
+    def _recvfrom(self) -> tuple[bytes, Any]:
+        """One datagram and its sender (raises as ``socket.recvfrom`` does)."""
+        return self._sock.recvfrom(65535)
+
     def _pump(self) -> None:
         self.drained = False
         for _ in range(_RECV_BATCH):
             try:
-                data, addr = self._sock.recvfrom(65535)
+                data, addr = self._recvfrom()
             except (BlockingIOError, InterruptedError):
                 self.drained = True
                 return
