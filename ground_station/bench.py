@@ -14,12 +14,12 @@
     (from reading an epoch's last measurement off the socket to its last
     set-point handed to the kernel), the same from the arrival of that
     measurement's datagram in the station's socket (the kernel's time stamp: the
-    wait in the socket queue included), the CPU
-    share of the ground station and of the fleet, the telemetry each aircraft got
-    through, and two references of the machine's speed at the time: one epoch's
-    EKF update and plan for that team in process just before the run
-    (:func:`reference_tick_ms`), and the share of CPU time the hypervisor gave to
-    other guests during it (``steal``, from ``/proc/stat``). The station writes
+    wait in the socket queue included), the CPU share of the ground station and
+    of the fleet, the telemetry each aircraft got through, and two references of
+    the machine's speed at the time: one epoch's EKF update and plan for that
+    team in process just before the run (:func:`reference_tick_ms`), and the
+    share of CPU time the hypervisor gave to other guests during it (``steal``,
+    from ``/proc/stat``). The station writes
     its tlog as ``muav gcs`` does (``--no-tlog``: not). Prints a table with the
     range over the repeats (``--json FILE``: every run's row as well).
 
@@ -85,8 +85,8 @@ def reference_tick_ms(scenario_spec: str, repeats: int = 15) -> float:
     """How fast this machine is now: the median time of one epoch's EKF update and ML plan
     for the scenario's team, in process, without any I/O [ms].
 
-    The VM this was measured on drifts in speed by up to 2x within minutes; the latency
-    figures of a run are comparable across runs only with this beside them.
+    A shared VM's speed can drift by 2x within minutes; the latency figures of runs are
+    comparable only with this beside them.
     """
     from muav_core.simulate import decide, initial_commands
     from muav_core.tracker import Tracker
