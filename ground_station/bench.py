@@ -226,7 +226,6 @@ def _run(
     fleet_cpu = round(_children_cpu_s() - children_cpu0, 3)  # the fleet, start-up included
     rcvbuf1 = _rcvbuf_errors()
     steal = _steal_pct(cpu0, _cpu_times())
-    lat = np.asarray(runner.tick_latency_ms)
     loop_wall_s = end_s - first_step_s[0] if first_step_s else math.nan
     fleet_wall_s = rep.get("wall_s")
     # What each aircraft got through to the station (all of its messages, per second of the
@@ -268,9 +267,7 @@ def _run(
         "rejected": st.rejected(),
         "undecoded_frames": getattr(link, "skipped", 0),
         "link_rejected": link.stats.rejected,
-        "command_latency_ms_p50": round(float(np.percentile(lat, 50)), 3) if lat.size else None,
-        "command_latency_ms_p99": round(float(np.percentile(lat, 99)), 3) if lat.size else None,
-        "command_latency_ms_max": round(float(lat.max()), 3) if lat.size else None,
+        **_percentiles("command_latency_ms", runner.tick_latency_ms),
         "planner_ms_mean": round(float(np.mean([r.planner_ms for r in st.records])), 3),
         # From the arrival of the epoch's last measurement in the station's socket (the
         # kernel's time stamp): the wait in the socket queue included.
