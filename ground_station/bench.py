@@ -89,7 +89,7 @@ def reference_tick_ms(scenario_spec: str, repeats: int = 15) -> float:
     comparable only with this beside them.
     """
     from muav_core.simulate import decide, initial_commands
-    from muav_core.tracker import Tracker
+    from muav_core.trackmanager import TrackManager
     from muav_core.world import make_truth, synthesize
 
     scenario = load_scenario(scenario_spec)
@@ -97,12 +97,12 @@ def reference_tick_ms(scenario_spec: str, repeats: int = 15) -> float:
     prev = initial_commands(scenario)
     times = []
     for k in range(1, repeats + 1):
-        tracker = Tracker.from_scenario(scenario, scenario.seed)
+        track = TrackManager(scenario, scenario.seed)
         meas = [synthesize(scenario, scenario.seed, truth, float(k), i + 1, v.north_m, v.east_m,
                            0.0, 10.0)
                 for i, v in enumerate(scenario.vehicles)]  # fmt: skip
         t0 = time.perf_counter()
-        decide(tracker, meas, prev, "ml", "trace", scenario)
+        decide(track, meas, prev, "ml", "trace", scenario)
         times.append(time.perf_counter() - t0)
     return round(float(np.median(times)) * 1e3, 3)
 

@@ -297,7 +297,7 @@ def run_station(
         brief = {"steps": 0, "ended": res.reason, "failure": reason, "wall_s": res.wall_s,
                  "tlog": str(tlog_path), "links": {lk.url: lk.stats.as_dict() for lk in links},
                  "link_health": st.health.links.summary(), "clock_health": st.health.summary(),
-                 **st.forged_summary()}
+                 "track": st.track.summary(), **st.forged_summary()}
         (out_dir / "summary.json").write_text(json.dumps(brief, indent=2) + "\n")
         return 1, {}, reason
     meta: dict[str, Any] = {
@@ -329,6 +329,7 @@ def run_station(
         "not_ready_radar": st.counters.not_ready,
         "rate_limited": st.counters.rate_limited,
         "track_initiations": st.counters.track_initiations,
+        "track": st.track.summary(),  # status and its history (muav_core/trackmanager.py)
         "reach": st.reach.summary(st.records),  # speed and turn limit the planner used
         "gate_lost_epochs": st.counters.gate_lost_epochs,
         "stale_fraction": round(stale_fraction(st), 4),
@@ -380,7 +381,7 @@ def run_failure(
     st: GroundStation, summary: dict[str, Any], steps: int, res: RunResult
 ) -> str | None:
     """Why a run that planned did not do what was asked, or None when it did."""
-    from muav_core.commands import track_lost
+    from muav_core.commands import track_lost, track_unconfirmed
     from muav_core.mavlink.linkwatch import describe
 
     c = st.counters
@@ -393,7 +394,7 @@ def run_failure(
     if missing > MISSING_EPOCHS_FRACTION * span:
         return (f"{missing} of the {span} epochs from step {res.first_k} to {res.last_k} "
                 "were never planned: no radar for them arrived (link loss?)")  # fmt: skip
-    lost = track_lost(summary)
+    lost = track_lost(summary) or track_unconfirmed(summary["track"])
     if lost is not None:
         return lost
     if c.gate_lost_epochs > TRACK_LOST_GATED_FRACTION * max(c.steps, 1):

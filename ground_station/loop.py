@@ -44,11 +44,10 @@ from ground_station.health import RunHealth
 from ground_station.team import Aircraft, Reach, TeamRegistry
 from ground_station.trust import STALL_S, TimeGuard, TrustGate
 from muav_core.config import Scenario
-from muav_core.initiation import initiate
 from muav_core.mavlink import translate as tr
 from muav_core.report import StepRecord
 from muav_core.simulate import Decision, decide, initial_commands, record_of
-from muav_core.tracker import Tracker
+from muav_core.trackmanager import TrackManager, describe
 from muav_core.types import RadarMeasurement
 from muav_core.world import Truth
 
@@ -136,7 +135,7 @@ class Counters:
     unplanned_steps: int = 0
     not_ready: int = 0  # radar from aircraft still in their bring-up (not planned on)
     rate_limited: int = 0  # heading decisions not sent (gcs.heading_min_interval_s)
-    track_initiations: int = 0  # tracks initiated from one epoch (stale prior, track loss)
+    track_initiations: int = 0  # (re)initiations of the track from an epoch's measurements
     gate_lost_epochs: int = 0  # planned epochs in which the gate rejected every measurement
 
 
@@ -175,7 +174,7 @@ class GroundStation:
             max_retries=config.max_retries,
             gcs_sysid=config.gcs_sysid,
         )
-        self.tracker = Tracker.from_scenario(scenario, config.seed)
+        self.track = TrackManager(scenario, config.seed)  # initiation, hypotheses, status
         self.prev_cmd: dict[int, float] = initial_commands(scenario)
         self.records: list[StepRecord] = []
         self.decisions: list[tuple[int, dict[int, float]]] = []  # (k, {sysid: cmd_rad})
@@ -200,8 +199,6 @@ class GroundStation:
         self._expected_key: tuple[int, int, int] | None = None
         self._expected_ids: frozenset[int] = frozenset()
         self._last_heading_t_s: dict[int, float] = {}
-        self._planned_any = False  # has the first planned epoch settled whether the prior is stale
-        self._gate_lost = 0  # consecutive epochs whose every measurement the gate rejected
         # Forged and implausible input (ground_station/trust.py, docs/reliability.md).
         g = scenario.gcs
         self.trust = TrustGate(frozenset(range(1, scenario.n_vehicles + 1)) | frozenset(g.sysids),
@@ -633,15 +630,11 @@ class GroundStation:
         prev = {m.receiver_id: self._prev_for(m) for m in meas}
         self.counters.steps += 1
         out: list[Outbound] = []
-        if meas:
-            self._initiate_if_needed(ep.t_s, meas)
         d = self._decide(meas, prev) if meas else None
-        if d is not None and meas:
+        if d is not None:
             rep = d.report
-            if rep.applied:
-                self._gate_lost = 0
-            elif rep.rejected and all(why == "gate" for _rid, why in rep.rejected):
-                self._gate_lost += 1
+            self.counters.track_initiations += int(d.track.initiated)
+            if not rep.applied and rep.rejected and all(why == "gate" for _r, why in rep.rejected):
                 self.counters.gate_lost_epochs += 1
         if d is None or d.team.n == 0:
             self.counters.unplanned_steps += 1
@@ -677,50 +670,9 @@ class GroundStation:
                 out.append(Outbound(sysid, tr.step_msg(sysid, usec, n_by_id.get(sysid, 0))))
         return out
 
-    def _initiate_if_needed(self, t_s: float, meas: list[RadarMeasurement]) -> None:
-        """Initiate the track from this epoch when the prior is stale or the track lost.
-
-        Stale: at the first epoch planned, the prior predicted to it has a position
-        standard deviation (largest axis) above ``gcs.initiate_pos_std_m`` -- a station
-        started without its old log late in a flight. Lost: the gate rejected every
-        measurement of ``gcs.reinitiate_after_epochs`` consecutive epochs; the prior
-        handed to :func:`~muav_core.initiation.initiate` is then widened by the
-        scenario's initial covariance scaled to that standard deviation.
-
-        The tracker is reset to the initiated state with the *prior* covariance: the
-        epoch's own EKF update, linearised at that state, then brings it to the
-        initiation's ``(H^T R^-1 H + P^-1)^-1`` without counting the epoch twice.
-        """
-        g = self.scenario.gcs
-        first = not self._planned_any
-        lost = 0 < g.reinitiate_after_epochs <= self._gate_lost
-        if not (first or lost) or t_s < self.tracker.t_s:
-            self._planned_any = True
-            return
-        pred = self.tracker.predicted(t_s)
-        prior_P = pred.P
-        if lost:
-            std0 = np.asarray(self.scenario.filter.initial_std, dtype=np.float64)
-            k = g.initiate_pos_std_m / float(np.min(std0[:2]))
-            prior_P = prior_P + np.diag((k * std0) ** 2)
-        else:
-            pos_std = math.sqrt(max(float(np.max(np.linalg.eigvalsh(pred.P[:2, :2]))), 0.0))
-            if pos_std <= g.initiate_pos_std_m:
-                self._planned_any = True
-                return
-        out = initiate(meas, pred.x, prior_P)
-        if out is None:
-            # Too few receivers (the first aircraft up plans alone until the next is) or
-            # singular: the prior is still stale, so try again at the next epoch.
-            return
-        self._planned_any = True
-        self.tracker.reinitialize(out[0], prior_P, t_s)
-        self.counters.track_initiations += 1
-        self._gate_lost = 0
-
     def _decide(self, meas: list[RadarMeasurement], prev: dict[int, float]) -> Decision:
         cfg = self.config
-        return decide(self.tracker, meas, prev, cfg.planner, cfg.cost, self.scenario,
+        return decide(self.track, meas, prev, cfg.planner, cfg.cost, self.scenario,
                       self.reach.turn_limits())  # fmt: skip
 
     def _heading(self, ac: Aircraft, cmd_rad: float, host_s: float | None) -> list[Outbound]:
@@ -743,29 +695,34 @@ class GroundStation:
         return [Outbound(ac.sysid, msg)]
 
     def adopt_track(self, other: GroundStation) -> None:
-        """Continue ``other``'s track: its tracker, previous commands and planned epochs.
+        """Continue ``other``'s track: its hypotheses, previous commands and planned epochs.
 
         A ground station restarted after a crash (``muav gcs --resume TLOG``) replays the
         dead one's tlog into ``other`` and carries on from its estimate, instead of a
         prior drawn at t = 0 that, predicted to the present, the gates may never accept.
         """
-        self.tracker = other.tracker
+        self.track = other.track
         self.prev_cmd = dict(other.prev_cmd)
         self._last_usec = max(self._last_usec, other._last_usec)
 
     # ------------------------------------------------------------------ reporting
     def status_line(self) -> str:
-        """One line: vehicle time, aircraft and link health, trace P, planner time."""
-        est = self.tracker.estimate
+        """One line: vehicle time, aircraft and link health, track status, trace P, planner time."""
+        est = self.track.estimate
+        trp = float(np.trace(est.P)) if est is not None else math.nan
         c = self.counters
         v = self.team.vehicle_s
         t = f"{v:7.1f}s" if math.isfinite(v) else "      -"
         team = self.team.status() or "waiting for aircraft"
         return (
-            f"t={t} step={c.steps:5d} | {team} | "
-            f"trP={float(np.trace(est.P)):9.2f} | plan {self.last_planner_ms:6.3f} ms | "
+            f"t={t} step={c.steps:5d} | {team} | {self.track_text()} | "
+            f"trP={trp:9.2f} | plan {self.last_planner_ms:6.3f} ms | "
             f"rx {c.received} cmd {c.commands} retry {c.retries} stale {c.stale}"
         )
+
+    def track_text(self) -> str:
+        """The track's status in a few words (:func:`muav_core.trackmanager.describe`)."""
+        return describe(self.track)
 
     def forged_summary(self) -> dict[str, Any]:
         """What ``summary.json`` says of forged and implausible input (docs/reliability.md)."""
@@ -776,7 +733,7 @@ class GroundStation:
 
     def rejected(self) -> dict[str, int]:
         """Rejected measurements by reason (tracker's plus the loop's own)."""
-        out = dict(self.tracker.rejected)
+        out = dict(self.track.rejected)
         out["stale"] = out.get("stale", 0) + self.counters.stale
         out["bad_wire"] = self.counters.bad_radar
         out["duplicate"] = out.get("duplicate", 0) + self.counters.duplicates

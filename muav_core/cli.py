@@ -35,6 +35,7 @@ COMMAND_MODULES = (
 COMMAND_OWNERS = {
     "simulate": "muav_core.commands",
     "bench": "muav_core.commands",
+    "tracks": "muav_core.commands",
     "paper": "muav_core.experiments",
     "montecarlo": "muav_core.experiments",
     "vehicles": "sim_vehicles.cli",

@@ -11,6 +11,7 @@ from typing import Any
 from muav_core.cliargs import (
     check_duration,
     default_help,
+    int_in,
     make_dir,
     non_negative_int,
     output_dir,
@@ -18,7 +19,7 @@ from muav_core.cliargs import (
     positive_int,
     scenario_spec,
 )
-from muav_core.config import COSTS, PLANNERS
+from muav_core.config import AMBIGUOUS_PLANS, COSTS, PLANNERS
 from muav_core.progress import Progress
 from muav_core.sources import SCENARIO_HELP, load_scenario
 
@@ -63,6 +64,32 @@ def register(sub: Any) -> None:
     b.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     b.set_defaults(func=run_bench)  # fmt: skip
 
+    t = sub.add_parser(
+        "tracks",
+        help="sweep track initiation without a prior and after restarts: wrong, flagged, time",
+        description="Fly random geometries (the Monte Carlo study's) and the paper's scenario "
+        "in process, the track found without a prior and after a restart without the log, "
+        "with 2 and 3 receivers; report how many runs end on a wrong track, whether the "
+        "track manager flagged each one, the time to confirmation and false calls on "
+        "correct tracks, with 95% confidence intervals. Writes rows.csv and report.md to "
+        "--out; progress goes to stderr.",
+    )
+    t.add_argument("--out", required=True, type=output_dir, metavar="DIR",
+                   help="output directory, created if missing (required)")
+    t.add_argument("--runs", type=positive_int, default=300,
+                   help=default_help("random geometries per team size and start"))
+    t.add_argument("--paper-seeds", type=non_negative_int, default=20,
+                   help=default_help("paper-scenario seeds, each restarted at 7 times "
+                                     "(0: none)"))
+    t.add_argument("--after", type=positive_float, default=180.0, metavar="S",
+                   help=default_help("seconds flown after the start or restart"))
+    t.add_argument("--workers", type=int_in(1, 64), default=2,
+                   help=default_help("processes"))
+    t.add_argument("--ambiguous-plan", choices=AMBIGUOUS_PLANS, default=None,
+                   help="what to plan on while ambiguous (default: the scenario's, "
+                   "discriminate)")
+    t.set_defaults(func=run_tracks)  # fmt: skip
+
 
 def run_simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
@@ -74,17 +101,21 @@ def run_simulate(args: argparse.Namespace) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
     try:
-        records = simulate.run(scenario, args.planner, args.cost, seed, args.duration)
+        loop = simulate.run_loop(scenario, args.planner, args.cost, seed, args.duration)
     except planners.PlannerError as exc:
         print(f"muav simulate: {exc}", file=sys.stderr)
         return 2
+    records = loop.records
     wall = time.perf_counter() - t0
     meta: dict[str, Any] = {"planner": args.planner, "cost": args.cost, "seed": seed,
-                            "wall_s": wall}  # fmt: skip
+                            "wall_s": wall, "track": loop.track.summary()}  # fmt: skip
+    if not records:
+        print(f"muav simulate: run failed: {track_unconfirmed(meta['track'])}", file=sys.stderr)
+        return 1
     limits = simulate.scenario_turn_limits(scenario)
     meta["reach"] = simulate.reach_summary(scenario, limits, records, {})
     summary = write_run(args.out, scenario, meta, records, figures=not args.no_figures)
-    failure = track_lost(summary)
+    failure = track_lost(summary) or track_unconfirmed(summary["track"])
     missing = [] if args.no_figures else missing_outputs(
         args.out, ("trajectories.png", "criterion.png"))  # fmt: skip
     if failure is None and missing:
@@ -108,6 +139,29 @@ def track_lost(summary: dict[str, Any]) -> str | None:
         return (f"track lost: mean NEES {nees:.3g} > {TRACK_LOST_NEES:g} (position RMSE "
                 f"{summary.get('pos_rmse_m', float('nan')):.1f} m)")  # fmt: skip
     return None
+
+
+def track_unconfirmed(track: dict[str, Any]) -> str | None:
+    """Why a run ended without a confirmed track (its ``summary.json`` ``track``), else None.
+
+    Judged by the track manager from the measurements alone
+    (:mod:`muav_core.trackmanager`), never from the truth.
+    """
+    status = track.get("status")
+    if status == "confirmed":
+        return None
+    lead = track.get("leading_probability")
+    if status == "ambiguous":
+        return (f"no confirmed track at the end: ambiguous between {track.get('hypotheses')} "
+                f"hypotheses (the leading one at probability {lead:.3f}); fly longer, or a "
+                "third receiver removes the two-receiver mirror solutions")  # fmt: skip
+    if status == "lost":
+        return ("no confirmed track at the end: the track was lost (its innovations failed "
+                "the integrity test) and not yet found again")
+    if track.get("hypotheses"):
+        return "no confirmed track at the end: the track is still tentative (too few epochs)"
+    return ("no track at the end: no epoch had measurements from two receivers that a target "
+            "could explain")
 
 
 def missing_outputs(out: Any, names: tuple[str, ...]) -> list[str]:
@@ -187,4 +241,29 @@ def run_bench(args: argparse.Namespace) -> int:
     for r in rows:
         cells = f"{r['planner']:8} {r['cost']:8} {r['n']:>3}"
         print(f"{cells} {r['median_ms']:>10.4f} {r['p90_ms']:>10.4f}")
+    return 0
+
+
+def run_tracks(args: argparse.Namespace) -> int:
+    """``muav tracks``: the track-initiation sweep (:mod:`muav_core.experiments.tracksweep`)."""
+    make_dir(args.out, "--out")
+    from muav_core.experiments import tracksweep as ts
+
+    kw: dict[str, Any] = {"after_s": args.after, "ambiguous_plan": args.ambiguous_plan}
+    restarts = [f"restart@{t:g}" for t in ts.RESTART_TIMES_S]
+    tasks = ts.tasks_for("mc", args.runs, (2, 3), ["none", *restarts], **kw)
+    paper_restarts = [f"restart@{t:g}" for t in ts.PAPER_RESTART_TIMES_S]
+    tasks += ts.tasks_for("paper", args.paper_seeds, (2,), paper_restarts, **kw)
+    progress = Progress("muav tracks", len(tasks), "runs")
+    t0 = time.perf_counter()
+    rows = ts.run_tasks(tasks, args.workers, lambda n: progress.step(n))
+    wall = time.perf_counter() - t0
+    ts.write_csv(args.out / "rows.csv", rows)
+    lines = ["# Track initiation sweep", "",
+             f"{len(rows)} runs in {wall:.0f} s; each flown {args.after:g} s after its start "
+             "or restart; wrong: final error > 50 m; flagged: final status not confirmed.",
+             "", *ts.summary_lines(rows)]  # fmt: skip
+    (args.out / "report.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines[4:]))
+    print(f"outputs in {args.out}/ (rows.csv, report.md)")
     return 0

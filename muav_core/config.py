@@ -27,6 +27,8 @@ SPEED_OF_LIGHT_MPS = 299_792_458.0
 PROCESS_NOISE_MODELS = ("paper", "wna")
 COSTS = ("trace", "info", "entropy")
 PLANNERS = ("brute", "ml", "straight", "guarded")
+PRIORS = ("scenario", "none")
+AMBIGUOUS_PLANS = ("mixture", "discriminate", "leading")
 
 
 class ConfigError(ValueError):
@@ -80,13 +82,64 @@ class ProcessNoise:
 
 @dataclass(frozen=True)
 class FilterConfig:
-    """Prior and gating of the tracker."""
+    """Prior and gating of the tracker.
+
+    ``prior = "scenario"``: the filter starts from the scenario's target plus noise of
+    ``initial_std`` (the paper's set-up). ``"none"``: nothing is known of the target; the
+    track is found from the measurements alone (:mod:`muav_core.trackmanager`), within
+    ``search_area_m`` (north min, north max, east min, east max [m]) when given, else
+    anywhere the bistatic ranges allow, with velocities of up to about ``speed_std_mps``.
+    """
 
     initial_std: tuple[float, float, float, float] = (100.0, 100.0, 10.0, 10.0)
+    prior: str = "scenario"
+    search_area_m: tuple[float, float, float, float] | None = None
+    speed_std_mps: float = 50.0
     gate_probability: float = 0.9999  # per-receiver chi-square gate, 2 dof; 1.0 disables
     # Measurement-update linearisations: 1 is the paper's EKF; more is the iterated EKF
     # (Gauss-Newton on the update). Opt-in: it keeps some tracks the EKF loses, loses others.
     iterations: int = 1
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """Track management (``[track]``, :mod:`muav_core.trackmanager`).
+
+    Attributes
+    ----------
+    initiate_pos_std_m : float
+        With a prior, the track is initiated from the first epoch's measurements
+        instead when the prior predicted to that epoch has a position standard
+        deviation (largest axis) above this [m]: a stale prior (a restart).
+    confirm_probability : float
+        A track is confirmed once one hypothesis holds at least this probability
+        (and has been filtered on for ``confirm_epochs`` epochs).
+    confirm_epochs : int
+        Epochs a hypothesis must have been updated before it can be confirmed.
+    prune_probability : float
+        Hypotheses below this probability are deleted.
+    max_hypotheses : int
+        At most this many hypotheses are kept (the most probable).
+    integrity_window : int
+        Epochs of the windowed normalised-innovation test of the leading hypothesis.
+    integrity_false_alarm : float
+        Probability that a consistent track fails one window's test; a failure
+        calls the track ``lost`` and it is initiated again.
+    ambiguous_plan : str
+        What the planner plans on while more than one hypothesis lives:
+        ``mixture`` (the criterion weighted by the hypotheses' probabilities),
+        ``discriminate`` (the headings whose predicted measurements best tell the
+        hypotheses apart) or ``leading`` (the most probable hypothesis alone).
+    """
+
+    initiate_pos_std_m: float = 150.0
+    confirm_probability: float = 0.999
+    confirm_epochs: int = 3
+    prune_probability: float = 1e-3
+    max_hypotheses: int = 8
+    integrity_window: int = 20
+    integrity_false_alarm: float = 1e-6
+    ambiguous_plan: str = "discriminate"
 
 
 @dataclass(frozen=True)
@@ -179,13 +232,6 @@ class GcsConfig:
     heading_min_interval_s : float
         At most one heading set-point per aircraft per this many seconds of
         vehicle time; a decision inside the interval is not sent (0 = no limit).
-    initiate_pos_std_m : float
-        At the first epoch it plans, the ground station initiates the track from that
-        epoch's measurements (:mod:`muav_core.initiation`) when the prior predicted to it
-        has a position standard deviation (largest axis) above this [m].
-    reinitiate_after_epochs : int
-        Track loss: after this many consecutive epochs in which the gate rejected every
-        measurement, the track is initiated again from the next epoch (0 = never).
     drift_warn_s : float
         Real time: warn while the aircraft's clocks are more than this apart [vehicle s].
     max_stale_fraction : float
@@ -215,8 +261,6 @@ class GcsConfig:
     quiet_streams: bool = False
     retry_s: float = 1.0
     heading_min_interval_s: float = 0.0
-    initiate_pos_std_m: float = 500.0
-    reinitiate_after_epochs: int = 3
     drift_warn_s: float = 0.5
     max_stale_fraction: float = 0.05
     sysids: tuple[int, ...] = ()
@@ -237,6 +281,7 @@ class Scenario:
     target: Target = field(default_factory=Target)
     process_noise: ProcessNoise = field(default_factory=ProcessNoise)
     filter: FilterConfig = field(default_factory=FilterConfig)
+    track: TrackConfig = field(default_factory=TrackConfig)
     wind: Wind = field(default_factory=Wind)
     vehicles: tuple[VehicleInit, ...] = ()
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -355,6 +400,19 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "initial_std": _Vec(_Num(0.0, 1e6, lo_open=True, unit="(m, m, m/s, m/s)")),
         "gate_probability": _Num(0.0, 1.0, lo_open=True, why="1 disables the gate"),
         "iterations": _Num(1, 50),
+        "prior": _Choice(PRIORS),
+        "search_area_m": _Vec(_NED_M),
+        "speed_std_mps": _Num(0.0, 1000.0, lo_open=True, unit="m/s"),
+    },
+    "track": {
+        "initiate_pos_std_m": _Num(0.0, 1e6, lo_open=True, unit="m"),
+        "confirm_probability": _Num(0.5, 1.0, lo_open=True, hi_open=True),
+        "confirm_epochs": _Num(1, 10_000, unit="epochs"),
+        "prune_probability": _Num(0.0, 0.5, hi_open=True),
+        "max_hypotheses": _Num(1, 64),
+        "integrity_window": _Num(1, 10_000, unit="epochs"),
+        "integrity_false_alarm": _Num(0.0, 0.5, lo_open=True, hi_open=True),
+        "ambiguous_plan": _Choice(AMBIGUOUS_PLANS),
     },
     "wind": {
         "vn_mps": _Num(-100.0, 100.0, unit="m/s"),
@@ -404,8 +462,6 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "quiet_streams": _FLAG,
         "retry_s": _Num(0.0, 60.0, lo_open=True, unit="s"),
         "heading_min_interval_s": _Num(0.0, 3600.0, unit="s", why="0: no limit"),
-        "initiate_pos_std_m": _Num(0.0, 1e6, lo_open=True, unit="m"),
-        "reinitiate_after_epochs": _Num(0, 10_000, why="0: never"),
         "drift_warn_s": _Num(0.0, 3600.0, lo_open=True, unit="s"),
         "max_stale_fraction": _FRACTION,
         "sysids": _Vec(_Num(1, 254, why="MAVLink system ids; 255 is the ground station")),
@@ -420,11 +476,18 @@ _TABLES: dict[str, type] = {
     "target": Target,
     "process_noise": ProcessNoise,
     "filter": FilterConfig,
+    "track": TrackConfig,
     "wind": Wind,
     "planner": PlannerConfig,
     "fleet": FleetConfig,
     "gcs": GcsConfig,
 }
+_MOVED = {
+    ("gcs", "initiate_pos_std_m"): "moved to [track] initiate_pos_std_m (used by every run)",
+    ("gcs", "reinitiate_after_epochs"): "replaced by [track] integrity_window and "
+    "integrity_false_alarm (a lost track is called from its innovations)",
+}
+"""Keys that moved to another table: named with where they went, not as unknown."""
 _TOP_SCALARS = {"name": "str", "duration_s": "float", "dt_s": "float", "seed": "int"}
 _TOP_KEYS = (*_TOP_SCALARS, *_TABLES, "vehicle")
 
@@ -533,6 +596,8 @@ def _build(cls: type, table_name: str, table: Any, index: int | None = None) -> 
         raise ConfigError(f"{where} = {_show(table)}: expected a table")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in table:
+        if (table_name, key) in _MOVED:
+            raise ConfigError(f"{where} {key}: {_MOVED[table_name, key]}")
         if key not in fields:
             hint = _close(key, list(fields))
             if not hint and key in _TOP_SCALARS:
@@ -679,6 +744,10 @@ def _validate(s: Scenario) -> None:
         )
     for i, v in enumerate(s.vehicles):
         _check_table("vehicle", v, i)
+    area = s.filter.search_area_m
+    if area is not None and not (area[0] < area[1] and area[2] < area[3]):
+        raise _bad("filter", "search_area_m", area,
+                   "must be [north_min, north_max, east_min, east_max] with min < max")
     if s.duration_s < s.dt_s:
         raise _bad("", "duration_s", s.duration_s, f"must be at least dt_s = {_show(s.dt_s)}")
     if s.steps > MAX_STEPS:

@@ -44,7 +44,10 @@ to the prior information). Everything is pure numpy; no clock is read.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -300,3 +303,147 @@ def initiate(
     if P is None:
         return None
     return x, 0.5 * (P + P.T)
+
+
+def chi2_quantile(dof: int, probability: float) -> float:
+    r"""Chi-square quantile by the Wilson-Hilferty approximation (within 1% for dof >= 2).
+
+    .. math:: \chi^2_k(p) \approx k \left(1 - \frac{2}{9k} + z_p \sqrt{\frac{2}{9k}}\right)^3
+
+    with :math:`z_p` the standard normal quantile; exact for 2 dof (:math:`-2\ln(1-p)`).
+    """
+    if dof <= 0:
+        return 0.0
+    if probability >= 1.0:
+        return math.inf
+    if dof == 2:
+        return -2.0 * math.log1p(-probability)
+    z = NormalDist().inv_cdf(probability)
+    a = 2.0 / (9.0 * dof)
+    return float(dof * max(1.0 - a + z * math.sqrt(a), 0.0) ** 3)
+
+
+@dataclass(frozen=True)
+class Solution:
+    r"""One state consistent with an epoch: ``x``, its covariance ``P`` and fit ``chi2``.
+
+    ``chi2`` is the measurements' own residual :math:`\sum_i w_i (z_i - h_i(x))^2`,
+    without the prior's term.
+    """
+
+    x: F64
+    P: F64
+    chi2: float
+
+
+SOLUTION_PROBABILITY = 0.9999
+"""A solution is kept while its residual chi-square is under this quantile (2N dof)."""
+
+
+def search_box(
+    measurements: Sequence[RadarMeasurement], area_m: Sequence[float] | None = None
+) -> tuple[F64, F64]:
+    r"""Centre and half-widths (north, east) of the region a target can be in [m].
+
+    With ``area_m = (n_min, n_max, e_min, e_max)`` that box. Otherwise the box that
+    holds every point the bistatic ranges allow: :math:`r_i = \lVert s \rVert +
+    \lVert s - p_i \rVert \ge 2 \lVert s \rVert - \lVert p_i \rVert`, so
+    :math:`\lVert s \rVert \le \min_i (r_i + \lVert p_i \rVert) / 2` around the base,
+    capped at :data:`MAX_HALF_EXTENT_M`.
+    """
+    if area_m is not None:
+        n0, n1, e0, e1 = (float(v) for v in area_m)
+        return np.array([(n0 + n1) / 2, (e0 + e1) / 2]), np.array([(n1 - n0) / 2, (e1 - e0) / 2])
+    bound = min(
+        (m.range_m + math.hypot(m.rx_north_m, m.rx_east_m)) / 2.0 for m in measurements
+    )
+    half = min(max(bound, 1.0), MAX_HALF_EXTENT_M)
+    return np.zeros(2), np.array([half, half])
+
+
+def solutions(
+    measurements: Sequence[RadarMeasurement],
+    centre_m: ArrayLike,
+    half_m: ArrayLike,
+    speed_std_mps: float,
+    *,
+    grid_n: int = 201,
+    n_starts: int = 24,
+    probability: float = SOLUTION_PROBABILITY,
+) -> list[Solution]:
+    """Every state the epoch's measurements allow within a box (multi-hypothesis initiation).
+
+    The position cost :math:`J(s)` of the module docstring is searched on a
+    ``grid_n`` x ``grid_n`` grid over ``centre_m +- half_m``, with a prior so weak it
+    only keeps the problem well posed (position std: the box's half-width; velocity
+    zero with std ``speed_std_mps``). The ``n_starts`` best grid minima are refined
+    (position, velocity, joint) as in :func:`initiate`; every refined state whose
+    residual chi-square is within the ``probability`` quantile of 2N degrees of
+    freedom is a solution. Solutions closer than 3 of their own standard deviations
+    (Mahalanobis, position) are one. With two receivers there are as many measurements
+    as unknowns, and the ellipse intersections give two (sometimes four) exact
+    solutions: the truth and its mirror images.
+
+    Returns
+    -------
+    list of Solution
+        Best fit first; empty with fewer than two receivers or no consistent state.
+    """
+    seen: set[int] = set()
+    ms: list[RadarMeasurement] = []
+    for m in measurements:
+        if m.receiver_id not in seen:
+            seen.add(m.receiver_id)
+            ms.append(m)
+    if len(ms) < 2:
+        return []
+    c = np.asarray(centre_m, dtype=np.float64).reshape(2)
+    h = np.maximum(np.asarray(half_m, dtype=np.float64).reshape(2), 1.0)
+    pos = np.array([[m.rx_north_m, m.rx_east_m] for m in ms], dtype=np.float64)
+    vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in ms], dtype=np.float64)
+    r = np.array([m.range_m for m in ms], dtype=np.float64)
+    rdot = np.array([m.range_rate_mps for m in ms], dtype=np.float64)
+    sr = np.array([m.range_std_m for m in ms], dtype=np.float64)
+    sd = np.array([m.range_rate_std_mps for m in ms], dtype=np.float64)
+    data = np.concatenate([pos.ravel(), vel.ravel(), r, rdot, sr, sd, c, h])
+    if not np.all(np.isfinite(data)) or np.any(sr <= 0) or np.any(sd <= 0):
+        return []
+    w_r, w_d = 1.0 / (sr * sr), 1.0 / (sd * sd)
+    px = np.array([c[0], c[1], 0.0, 0.0])
+    info = np.diag(1.0 / np.array([h[0], h[1], speed_std_mps, speed_std_mps]) ** 2)
+    info_ss, info_vv = info[:2, :2], info[2:, 2:]
+    gn = np.linspace(c[0] - h[0], c[0] + h[0], grid_n)
+    ge = np.linspace(c[1] - h[1], c[1] + h[1], grid_n)
+    grid = np.stack(np.meshgrid(gn, ge, indexing="ij"), axis=-1)
+    cost = range_cost(grid, r, pos, w_r, px[:2], info_ss)
+    z = np.concatenate([r, rdot])
+    w = np.concatenate([w_r, w_d])
+    limit = chi2_quantile(2 * len(ms), probability)
+    found: list[Solution] = []
+    for i, j in _grid_minima(cost, n_starts):
+        s, _jv = _refine_position(grid[i, j], r, pos, w_r, px[:2], info_ss)
+        v = _velocity(s, rdot, pos, vel, w_d, px[2:], info_vv)
+        if v is None:
+            continue
+        x, _jx = _joint_refine(np.concatenate([s, v]), z, pos, vel, w, px, info)
+        res = z - measurement.measure(x, pos, vel)
+        chi2 = float(np.sum(w * res * res))
+        if not (np.all(np.isfinite(x)) and chi2 <= limit):
+            continue
+        H = measurement.jacobian(x, pos, vel)
+        P = _inv_spd(H.T @ (w[:, None] * H) + info)
+        if P is None:
+            continue
+        sol = Solution(x=x, P=0.5 * (P + P.T), chi2=chi2)
+        same = False
+        for k, other in enumerate(found):
+            d = sol.x[:2] - other.x[:2]
+            info_pos = _inv_spd(sol.P[:2, :2] + other.P[:2, :2])
+            if info_pos is not None and float(d @ info_pos @ d) < 9.0:
+                same = True
+                if sol.chi2 < other.chi2:
+                    found[k] = sol
+                break
+        if not same:
+            found.append(sol)
+    return sorted(found, key=lambda s_: s_.chi2)

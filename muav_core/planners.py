@@ -414,9 +414,8 @@ def _brute_rank2(problem: costs.Problem, grid: F64, chunk: int) -> tuple[int, fl
     return best_idx, best_val
 
 
-def _ml_headings(
-    problem: costs.Problem, team: Team, cfg: PlannerConfig, base_cmd: F64
-) -> tuple[F64, int]:
+def _ml_samples(problem: costs.Problem, team: Team, cfg: PlannerConfig, base_cmd: F64) -> F64:
+    """The fitted samples of eq. 17, shape (m, N): aircraft i at t_j, the others at base."""
     m = cfg.ml_samples
     t = np.arange(m) * (TWO_PI / m)
     N = team.n
@@ -435,9 +434,16 @@ def _ml_headings(
         # model is of det J, and fitting it tracks brute force closer (docs/tracking.md).
         # Scaling by the best sample leaves the phase unchanged and avoids overflow.
         J = -np.exp(-(J - J.min(axis=0, keepdims=True)))
+    return np.asarray(J, dtype=np.float64)
+
+
+def _ml_headings(
+    problem: costs.Problem, team: Team, cfg: PlannerConfig, base_cmd: F64
+) -> tuple[F64, int]:
+    J = _ml_samples(problem, team, cfg, base_cmd)
     psi = ml_minimiser(J, base_cmd)
     # Constrained minimiser of the fitted sinusoid over each reachable arc (module docstring).
-    return _clamp_to_arc(psi, team.heading_rad, reach_rad(team, cfg)), m * N
+    return _clamp_to_arc(psi, team.heading_rad, reach_rad(team, cfg)), cfg.ml_samples * team.n
 
 
 def ml(problem: costs.Problem, team: Team, cfg: PlannerConfig) -> PlanResult:
@@ -595,3 +601,127 @@ def plan(
         return PlanResult(cmd_rad=team.prev_cmd_rad.copy(), cost=math.nan, evaluations=0)
     problem = costs.make_problem(estimate, team.pos_m, team.airspeed_mps, scenario, cost)
     return _PLANNERS[planner](problem, team, scenario.planner)
+
+
+def _mixture_value(problems: Sequence[costs.Problem], w: F64, cmd: F64) -> float:
+    """The probability-weighted criterion of ``cmd`` over the hypotheses' problems."""
+    return float(sum(wi * float(costs.evaluate(pr, cmd[None, :])[0])
+                     for pr, wi in zip(problems, w, strict=True)))  # fmt: skip
+
+
+def _check_mixture(
+    planner: str, cost: str, estimates: Sequence[TargetEstimate], weights: ArrayLike
+) -> F64:
+    if planner not in _PLANNERS:
+        raise PlannerError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
+    w = np.asarray(weights, dtype=np.float64).reshape(-1)
+    if len(estimates) != w.size or w.size == 0 or not np.all(w >= 0) or not w.sum() > 0:
+        raise ValueError("one non-negative weight per hypothesis, not all zero")
+    out: F64 = w / w.sum()
+    return out
+
+
+def plan_mixture(
+    planner: str,
+    cost: str,
+    estimates: Sequence[TargetEstimate],
+    weights: ArrayLike,
+    team: Team,
+    scenario: Scenario,
+) -> PlanResult:
+    r"""Plan on a mixture of hypotheses: the criterion weighted by their probabilities.
+
+    .. math:: \bar J(\psi) = \sum_h \pi_h J_h(\psi)
+
+    With the others held, each :math:`J_h` is a sinusoid in one aircraft's heading
+    (eq. 17), and so is their weighted sum: the ML phase's closed form minimises
+    :math:`\bar J` exactly as it minimises one :math:`J` (same samples, weighted),
+    within each aircraft's reach. ``straight`` holds the current headings. The
+    returned cost is :math:`\bar J` at the command, in the criterion's own sense.
+    """
+    w = _check_mixture(planner, cost, estimates, weights)
+    if team.n == 0 or (cost == "info" and team.n < 2):
+        return PlanResult(cmd_rad=team.prev_cmd_rad.copy(), cost=math.nan, evaluations=0)
+    cfg = scenario.planner
+    problems = [costs.make_problem(e, team.pos_m, team.airspeed_mps, scenario, cost)
+                for e in estimates]  # fmt: skip
+    if planner == "straight":
+        cmd = np.asarray(wrap_pi(team.heading_rad), dtype=np.float64)
+        return PlanResult(cmd_rad=cmd, cost=_mixture_value(problems, w, cmd),
+                          evaluations=len(problems))  # fmt: skip
+    J = sum(wi * _ml_samples(pr, team, cfg, team.prev_cmd_rad)
+            for pr, wi in zip(problems, w, strict=True))  # fmt: skip
+    psi = ml_minimiser(np.asarray(J, dtype=np.float64), team.prev_cmd_rad)
+    cmd = _clamp_to_arc(psi, team.heading_rad, reach_rad(team, cfg))
+    n_eval = len(problems) * (cfg.ml_samples * team.n + 1)
+    return PlanResult(cmd_rad=cmd, cost=_mixture_value(problems, w, cmd), evaluations=n_eval)
+
+
+DISCRIMINATE_GRID_DEG = 5.0
+"""Heading grid of :func:`plan_discriminate` [deg]."""
+
+
+def plan_discriminate(
+    cost: str,
+    estimates: Sequence[TargetEstimate],
+    weights: ArrayLike,
+    team: Team,
+    scenario: Scenario,
+) -> PlanResult:
+    r"""Plan the headings whose next measurements best tell the hypotheses apart.
+
+    Each aircraft :math:`i` at heading :math:`\psi` is one step later at
+    :math:`p_i' = p_i + \Delta_t (V_i [\cos\psi, \sin\psi] + w)` with ground velocity
+    :math:`u_i'`; hypothesis :math:`h` predicts its measurement there,
+    :math:`\hat z_{h,i}(\psi)`, with innovation covariance :math:`S_{h,i}(\psi)`. The
+    command maximises the expected separation
+
+    .. math::
+
+        D_i(\psi) = \sum_{a < b} \pi_a \pi_b\, \delta^T (S_{a,i} + S_{b,i})^{-1} \delta,
+        \qquad \delta = \hat z_{a,i}(\psi) - \hat z_{b,i}(\psi),
+
+    separately for every aircraft (the receivers measure independently), on a
+    :data:`DISCRIMINATE_GRID_DEG` grid within each aircraft's reach. The returned cost
+    is the probability-weighted criterion ``cost`` at the command.
+    """
+    w = _check_mixture("ml", cost, estimates, weights)
+    if team.n == 0 or (cost == "info" and team.n < 2):
+        return PlanResult(cmd_rad=team.prev_cmd_rad.copy(), cost=math.nan, evaluations=0)
+    from muav_core import measurement, motion
+
+    cfg = scenario.planner
+    dt = scenario.dt_s
+    grid = _per_uav_grid(team, cfg, DISCRIMINATE_GRID_DEG)  # (N, G)
+    wind = np.array([scenario.wind.vn_mps, scenario.wind.ve_mps])
+    v = team.airspeed_mps[:, None]
+    vel = np.stack([v * np.cos(grid), v * np.sin(grid)], axis=-1) + wind  # (N, G, 2)
+    pos = team.pos_m[:, None, :] + dt * vel
+    A = motion.transition(dt)
+    Q = motion.process_noise(scenario.process_noise, dt)
+    rv, dv = scenario.radar.range_var_m2, scenario.radar.range_rate_var_m2ps2
+    z, S = [], []
+    for e in estimates:
+        x = A @ e.x
+        P = A @ e.P @ A.T + Q
+        r_hat, d_hat = measurement.predict(x, pos, vel)  # (N, G)
+        g, h = measurement.jacobian_rows(x, pos, vel)  # (N, G, 4)
+        gP, hP = g @ P, h @ P
+        z.append(np.stack([r_hat, d_hat], axis=-1))
+        S.append(np.stack([
+            np.stack([np.einsum("...j,...j", gP, g) + rv, np.einsum("...j,...j", gP, h)], -1),
+            np.stack([np.einsum("...j,...j", hP, g), np.einsum("...j,...j", hP, h) + dv], -1),
+        ], axis=-2))  # fmt: skip
+    score = np.zeros(grid.shape)
+    for a in range(len(estimates)):
+        for b in range(a + 1, len(estimates)):
+            d = z[a] - z[b]
+            score += w[a] * w[b] * np.einsum(
+                "...i,...i", d, np.linalg.solve(S[a] + S[b], d[..., None])[..., 0]
+            )
+    best = np.argmax(np.where(np.isfinite(score), score, -np.inf), axis=1)  # first of equals
+    cmd = np.asarray(wrap_pi(grid[np.arange(team.n), best]), dtype=np.float64)
+    problems = [costs.make_problem(e, team.pos_m, team.airspeed_mps, scenario, cost)
+                for e in estimates]  # fmt: skip
+    return PlanResult(cmd_rad=cmd, cost=_mixture_value(problems, w, cmd),
+                      evaluations=int(grid.size) * len(estimates))  # fmt: skip

@@ -59,7 +59,12 @@ class StepRecord:
     truth: F64
     cost: float
     planner_ms: float
+    track_status: str = "confirmed"  # muav_core.trackmanager.TRACK_STATUSES
+    hypotheses: int = 1  # live target hypotheses after the step
+    p_lead: float = 1.0  # probability of the leading one, whose x, P these are
 
+
+_TEXT_COLUMNS = ("track_status",)
 
 _UAV_FIELDS = (
     "north_m",
@@ -80,6 +85,7 @@ def csv_header(n_vehicles: int) -> list[str]:
     cols += ["est_north_m", "est_east_m", "est_vn_mps", "est_ve_mps"]
     cols += [f"P{r}{c}" for r in range(4) for c in range(4)]
     cols += ["true_north_m", "true_east_m", "true_vn_mps", "true_ve_mps", "cost", "planner_ms"]
+    cols += ["hypotheses", "p_lead", *_TEXT_COLUMNS]
     return cols
 
 
@@ -102,13 +108,15 @@ def _row(rec: StepRecord, n_vehicles: int) -> list[float]:
                 rec.uav_vel_mps[j, 1],
             ]
     row += list(rec.x) + list(rec.P.reshape(16)) + list(rec.truth) + [rec.cost, rec.planner_ms]
+    row += [rec.hypotheses, rec.p_lead]
     return [float(v) for v in row]
 
 
 def read_steps(path: str | Path) -> list[dict[str, float]]:
-    """Read a steps.csv back as dicts of floats."""
+    """Read a steps.csv back as dicts of floats (its text column ``track_status`` left out)."""
     with open(path, newline="") as f:
-        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+        return [{k: float(v) for k, v in r.items() if k not in _TEXT_COLUMNS}
+                for r in csv.DictReader(f)]  # fmt: skip
 
 
 def heading_reversals(records: Sequence[StepRecord]) -> dict[str, int]:
@@ -299,7 +307,7 @@ def write_run(
         w = csv.writer(f)
         w.writerow(csv_header(n))
         for rec in records:
-            w.writerow([repr(v) for v in _row(rec, n)])
+            w.writerow([repr(v) for v in _row(rec, n)] + [rec.track_status])
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if figures:
         plot_run(out, scenario, records, summary)

@@ -28,21 +28,27 @@ import numpy as np
 from muav_core import vehicle, world
 from muav_core.config import Scenario
 from muav_core.geometry import wrap_pi_scalar
-from muav_core.planners import PlanResult, Team, TurnLimit, plan
+from muav_core.planners import PlanResult, Team, TurnLimit, plan, plan_discriminate, plan_mixture
 from muav_core.report import StepRecord
-from muav_core.tracker import Tracker, UpdateReport
+from muav_core.tracker import UpdateReport
+from muav_core.trackmanager import TrackManager, TrackStep
 from muav_core.types import RadarMeasurement, TargetEstimate, VehicleState
 
 
 @dataclass(frozen=True)
 class Decision:
-    """What one step decided, and from what."""
+    """What one step decided, and from what.
 
-    estimate: TargetEstimate
+    ``estimate`` is the leading hypothesis' posterior, None while there is no track
+    (nothing planned: ``team`` is empty); ``track`` is the track manager's step.
+    """
+
+    estimate: TargetEstimate | None
     team: Team
     result: PlanResult
     planner_ms: float
     report: UpdateReport
+    track: TrackStep
 
 
 def initial_states(scenario: Scenario) -> list[VehicleState]:
@@ -121,7 +127,7 @@ def reach_summary(
 
 
 def decide(
-    tracker: Tracker,
+    track: TrackManager,
     measurements: Sequence[RadarMeasurement],
     prev_cmd_by_id: Mapping[int, float],
     planner: str,
@@ -129,15 +135,21 @@ def decide(
     scenario: Scenario,
     turn_limits: Mapping[int, TurnLimit] | None = None,
 ) -> Decision:
-    """Apply one epoch's measurements and plan the next commands.
+    """Hand one epoch's measurements to the track manager and plan the next commands.
 
-    Only receivers whose measurement was applied take part in the plan; the
-    team is ordered by receiver id so the decision does not depend on arrival
-    order. ``turn_limits`` (by receiver id; absent = unlimited) bound each
-    aircraft's one-step reach at the speed its measurement reports.
+    Only receivers whose measurement the leading hypothesis applied take part in
+    the plan; the team is ordered by receiver id so the decision does not depend on
+    arrival order. ``turn_limits`` (by receiver id; absent = unlimited) bound each
+    aircraft's one-step reach at the speed its measurement reports. While the track
+    is ambiguous (more than one hypothesis, none confirmed) the plan follows
+    ``[track] ambiguous_plan`` (:func:`~muav_core.planners.plan_mixture`,
+    :func:`~muav_core.planners.plan_discriminate`, or the leading hypothesis);
+    otherwise it is the planner's on the leading hypothesis.
     """
-    report = tracker.update(measurements)
-    applied = set(report.applied)
+    step = track.step(measurements)
+    report = step.report
+    estimate = track.estimate
+    applied = set(report.applied) if estimate is not None else set()
     used = sorted(
         (m for m in measurements if m.receiver_id in applied), key=lambda m: m.receiver_id
     )
@@ -150,19 +162,30 @@ def decide(
         [limits.get(m.receiver_id) for m in used] if limits else None,
         scenario.dt_s,
     )
-    estimate = tracker.estimate
     t0 = time.perf_counter()  # instrumentation only: model time is never read from a clock
-    result = plan(planner, cost, estimate, team, scenario)
+    mode = scenario.track.ambiguous_plan
+    if estimate is None:
+        result = PlanResult(cmd_rad=team.prev_cmd_rad.copy(), cost=math.nan, evaluations=0)
+    elif step.status == "confirmed" or len(step.hypotheses) < 2 or mode == "leading":
+        result = plan(planner, cost, estimate, team, scenario)
+    else:
+        ests = [h.estimate for h in step.hypotheses]
+        probs = [h.probability for h in step.hypotheses]
+        if mode == "discriminate":
+            result = plan_discriminate(cost, ests, probs, team, scenario)
+        else:
+            result = plan_mixture(planner, cost, ests, probs, team, scenario)
     planner_ms = (time.perf_counter() - t0) * 1e3
-    return Decision(
-        estimate=estimate, team=team, result=result, planner_ms=planner_ms, report=report
-    )
+    return Decision(estimate=estimate, team=team, result=result, planner_ms=planner_ms,
+                    report=report, track=step)  # fmt: skip
 
 
 def record_of(
     decision: Decision, truth_x: np.ndarray, used: Sequence[RadarMeasurement]
 ) -> StepRecord:
-    """The steps.csv row of one decision."""
+    """The steps.csv row of one decision (one with an estimate)."""
+    if decision.estimate is None:
+        raise ValueError("a decision without a track has no steps.csv row")
     return StepRecord(
         t_s=decision.estimate.t_s,
         receiver_ids=decision.team.receiver_ids,
@@ -177,7 +200,18 @@ def record_of(
         truth=np.asarray(truth_x, dtype=np.float64),
         cost=decision.result.cost,
         planner_ms=decision.planner_ms,
+        track_status=decision.track.status,
+        hypotheses=len(decision.track.hypotheses),
+        p_lead=decision.track.hypotheses[0].probability if decision.track.hypotheses else 0.0,
     )
+
+
+@dataclass
+class Run:
+    """A closed loop's step records and its track manager (as it ended)."""
+
+    records: list[StepRecord]
+    track: TrackManager
 
 
 def run(
@@ -187,11 +221,28 @@ def run(
     seed: int | None = None,
     duration_s: float | None = None,
 ) -> list[StepRecord]:
-    """Run the closed loop in process; one record per planning step."""
+    """Run the closed loop in process; one record per planning step with a track."""
+    return run_loop(scenario, planner, cost, seed, duration_s).records
+
+
+def run_loop(
+    scenario: Scenario,
+    planner: str,
+    cost: str,
+    seed: int | None = None,
+    duration_s: float | None = None,
+    restart_s: float | None = None,
+) -> Run:
+    """The closed loop of :func:`run`, with its track manager.
+
+    ``restart_s``: at that time the track manager is replaced by a new one holding
+    only what a station restarted without its log has, the scenario's prior at t = 0
+    (or none); the aircraft fly on from where they are.
+    """
     seed = scenario.seed if seed is None else seed
     steps = scenario.steps if duration_s is None else int(round(duration_s / scenario.dt_s))
     truth = world.make_truth(scenario, seed, extra_steps=max(2, steps - scenario.steps + 2))
-    tracker = Tracker.from_scenario(scenario, seed)
+    track = TrackManager(scenario, seed)
     states = initial_states(scenario)
     prev = initial_commands(scenario)
     limits = scenario_turn_limits(scenario)
@@ -199,6 +250,8 @@ def run(
     records: list[StepRecord] = []
     for k in range(steps):
         t_s = k * scenario.dt_s
+        if restart_s is not None and abs(t_s - restart_s) < 1e-9:
+            track = TrackManager(scenario, seed)
         meas = [
             world.synthesize(
                 scenario,
@@ -212,13 +265,14 @@ def run(
             )
             for i, st in enumerate(states)
         ]
-        d = decide(tracker, meas, prev, planner, cost, scenario, limits)
+        d = decide(track, meas, prev, planner, cost, scenario, limits)
         used = [
             m
             for m in sorted(meas, key=lambda m: m.receiver_id)
             if m.receiver_id in d.team.receiver_ids
         ]
-        records.append(record_of(d, truth.at(t_s), used))
+        if d.estimate is not None:
+            records.append(record_of(d, truth.at(t_s), used))
         for rid, c in zip(d.team.receiver_ids, d.result.cmd_rad, strict=True):
             prev[rid] = float(c)
         for i, v in enumerate(scenario.vehicles):
@@ -226,4 +280,4 @@ def run(
                 states[i], vehicle.command_on_wire(prev[i + 1]),
                 vehicle.turn_model_for(v, scenario.fleet.heading_accel_mps2), scenario.dt_s, wn, we,
             )  # fmt: skip
-    return records
+    return Run(records=records, track=track)

@@ -79,9 +79,12 @@ class UpdateReport:
     t_s: float
     applied: tuple[int, ...]
     rejected: tuple[tuple[int, str], ...] = field(default=())
+    # (receiver, y_i^T S_i^-1 y_i) of every measurement the gate tested, applied or not:
+    # the innovations a track-integrity test reads.
+    gate_d2: tuple[tuple[int, float], ...] = field(default=())
 
 
-def _is_finite(m: RadarMeasurement) -> bool:
+def is_finite_measurement(m: RadarMeasurement) -> bool:
     """Every number of ``m`` finite, both variances finite, both standard deviations > 0."""
     sr, sd = m.range_std_m, m.range_rate_std_mps
     # x * 0.0 is 0.0 for a finite x and NaN for an infinite or NaN one, so the sum is 0.0
@@ -296,7 +299,7 @@ class Tracker:
             return UpdateReport(t_s=self._t_s, applied=())
         finite = []
         for m in measurements:
-            if _is_finite(m):
+            if is_finite_measurement(m):
                 finite.append(m)
             else:
                 self._reject(rejected, m, "non_finite")
@@ -350,6 +353,7 @@ class Tracker:
             det = s_rr * s_dd - s_rd * s_rd
             d2 = (s_dd * y_r * y_r - 2.0 * s_rd * y_r * y_d + s_rr * y_d * y_d) / det
         keep = d2 <= self._gate  # NaN (degenerate S) fails the test too
+        gate_d2 = tuple(zip([m.receiver_id for m in unique], d2.tolist(), strict=True))
         accepted: list[RadarMeasurement] = []
         for m, ok in zip(unique, keep.tolist(), strict=True):
             if ok:
@@ -357,7 +361,8 @@ class Tracker:
             else:
                 self._reject(rejected, m, "gate")
         if not accepted:
-            return UpdateReport(t_s=self._t_s, applied=(), rejected=tuple(rejected))
+            return UpdateReport(t_s=self._t_s, applied=(), rejected=tuple(rejected),
+                                gate_d2=gate_d2)
 
         pos, vel = pos[keep], vel[keep]
         z = np.concatenate([cols[keep, 0], cols[keep, 1]])
@@ -384,4 +389,5 @@ class Tracker:
             t_s=self._t_s,
             applied=tuple(m.receiver_id for m in accepted),
             rejected=tuple(rejected),
+            gate_d2=gate_d2,
         )

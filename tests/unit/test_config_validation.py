@@ -36,6 +36,8 @@ BAD: dict[str, list[Any]] = {
     "text": ["", 1, "a\nb"],
     "vec_pos": [[NAN, 1.0, 1.0, 1.0], [1.0, INF, 1.0, 1.0], [1.0, 1.0, -1.0, 1.0],
                 [1.0, 1.0, 1.0, 0.0], [1.0, 1.0, 1.0], {"a": 1.0}, "1", [1.0, 1.0, 1.0, "1"]],
+    "vec_area": [[NAN, 1.0, 0.0, 1.0], [0.0, 1.0, 0.0, 2e6], [1.0, 0.0, 0.0, 1.0],
+                 [0.0, 1.0, 5.0, 5.0], [0.0, 1.0], "1"],
     "vec_nonneg": [[NAN, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, INF], [-1.0, 1.0, 1.0, 1.0],
                    [0.0, 0.0, 0.0, 0.0], [1.0, 1.0], {"a": 1.0}],
     "sysid_list": [[0], [255], [1, -3], [1.0], [True], [NAN], "1", 7, {"a": 1},
@@ -64,6 +66,17 @@ KEYS: dict[tuple[str, str], tuple[str, list[Any]]] = {
     ("filter", "initial_std"): ("vec_pos", [[1.0, 1.0, 1.0, 2e6]]),
     ("filter", "gate_probability"): ("pos", [1.5]),
     ("filter", "iterations"): ("int_pos", [51]),
+    ("filter", "prior"): ("choice", ["None"]),
+    ("filter", "search_area_m"): ("vec_area", []),
+    ("filter", "speed_std_mps"): ("pos", [1001.0]),
+    ("track", "initiate_pos_std_m"): ("pos", [2e6]),
+    ("track", "confirm_probability"): ("pos", [0.5, 1.0]),
+    ("track", "confirm_epochs"): ("int_pos", [10_001]),
+    ("track", "prune_probability"): ("nonneg", [0.5]),
+    ("track", "max_hypotheses"): ("int_pos", [65]),
+    ("track", "integrity_window"): ("int_pos", [10_001]),
+    ("track", "integrity_false_alarm"): ("pos", [0.5]),
+    ("track", "ambiguous_plan"): ("choice", ["mix"]),
     ("wind", "vn_mps"): ("finite", [101.0]),
     ("wind", "ve_mps"): ("finite", [-101.0]),
     ("vehicle", "north_m"): ("finite", [2e6]),
@@ -103,8 +116,6 @@ KEYS: dict[tuple[str, str], tuple[str, list[Any]]] = {
     ("gcs", "quiet_streams"): ("flag", []),
     ("gcs", "retry_s"): ("pos", [61.0]),
     ("gcs", "heading_min_interval_s"): ("nonneg", [3601.0]),
-    ("gcs", "initiate_pos_std_m"): ("pos", [2e6]),
-    ("gcs", "reinitiate_after_epochs"): ("int_nonneg", [10_001]),
     ("gcs", "drift_warn_s"): ("pos", [3601.0]),
     ("gcs", "max_stale_fraction"): ("nonneg", [1.01]),
     ("gcs", "sysids"): ("sysid_list", []),
@@ -122,7 +133,9 @@ GOOD: list[tuple[str, str, Any]] = [
     ("vehicle", "turn_model", "bank-limited"), ("planner", "trace_weights", [1.0, 0.0, 0.0, 0.0]),
     ("planner", "guarded_rounds", 0), ("planner", "guarded_pair_max_candidates", 0),
     ("gcs", "climb_rate_mps", 0.0), ("gcs", "heading_min_interval_s", 0.0),
-    ("gcs", "reinitiate_after_epochs", 0), ("gcs", "max_stale_fraction", 0.0),
+    ("track", "prune_probability", 0.0), ("gcs", "max_stale_fraction", 0.0),
+    ("filter", "prior", "none"), ("filter", "search_area_m", [-5000.0, 5000, -1e6, 1e6]),
+    ("track", "ambiguous_plan", "mixture"),
     ("gcs", "sysids", [1, 254]), ("gcs", "sysids", []), ("gcs", "trust_after_s", 0.0),
     ("gcs", "max_speedup", 1.0),
     ("fleet", "profile", "arduplane-notakeoff"),
@@ -371,3 +384,10 @@ def test_muav_simulate_refuses_a_bad_file_in_one_line(tmp_path, table, key, valu
     assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
     assert says in res.stderr and str(p) in res.stderr
     assert not (out / "summary.json").exists()
+
+
+@pytest.mark.parametrize("key", ["initiate_pos_std_m", "reinitiate_after_epochs"])
+def test_a_moved_key_says_where_it_went(tmp_path, key):
+    """A [gcs] key that moved to [track] is named with its new place, not as unknown."""
+    with pytest.raises(config.ConfigError, match=rf"\[gcs\] {key}: .*\[track\]"):
+        _load(tmp_path, _with("gcs", key, 200.0))

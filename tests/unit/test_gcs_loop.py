@@ -64,13 +64,13 @@ def test_late_measurement_is_stale_and_never_applied(paper: Scenario, wire: Wire
     st = GroundStation(paper, StationConfig())
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1)), None, 0.0)
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.0)
-    x_before = st.tracker.estimate.x
+    x_before = st.track.estimate.x
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.1)
     # The very measurement again after its epoch was planned: a duplicate (counted
     # apart from late ones; tests/unit/test_faults.py has a late one), never applied.
     assert st.counters.duplicates == 1 and st.rejected()["duplicate"] == 1
     assert st.counters.stale == 0
-    np.testing.assert_array_equal(st.tracker.estimate.x, x_before)
+    np.testing.assert_array_equal(st.track.estimate.x, x_before)
 
 
 def test_lockstep_timeout_drops_the_missing_aircraft_and_it_rejoins(
@@ -196,26 +196,31 @@ def test_another_ground_station_is_never_a_team_member(paper: Scenario, wire: Wi
     assert st.counters.steps == 1 and st.team.live_ids() == [1, 2]
 
 
-def test_track_loss_is_recovered_by_initiation(paper: Scenario, wire: Wire) -> None:
-    """After `reinitiate_after_epochs` epochs whose every measurement fails the gate, the
-    station initiates a new track from an epoch and tracks on (here the target the team
-    measures is suddenly 1.5 km from the track, as after a missed manoeuvre)."""
+def test_track_loss_is_called_and_recovered_by_initiation(paper: Scenario, wire: Wire) -> None:
+    """When the target the team measures is suddenly 1.5 km from the track (as after a
+    missed manoeuvre), the integrity test calls the track lost within a few epochs, the
+    next epoch initiates it again from the measurements alone, and one of the new
+    hypotheses is the target."""
     truth = world.make_truth(paper, 0)
     jumped = world.Truth(dt_s=truth.dt_s, states=truth.states + np.array([1500.0, 0, 0, 0]))
     st = GroundStation(paper, StationConfig(), truth=jumped)
-    after = paper.gcs.reinitiate_after_epochs
-    assert after >= 1
-    for k in range(4 + after + 4):
+    statuses = []
+    for k in range(12):
         src = truth if k < 4 else jumped
         for sysid, (n, e, vn, ve) in ((1, P1), (2, P2)):
             # Receivers held where they start: the geometry is not what this tests.
             st.receive(wire.from_(sysid, radar_msg(paper, sysid, k, n, e, vn, ve, truth=src)),
                        None, float(k))  # fmt: skip
+        statuses.append(st.track.status)
+    assert statuses[3] == "confirmed"
+    lost_at = statuses.index("lost")
+    assert 4 <= lost_at <= 6  # two or three wholly gated epochs fail the 20-epoch window
     assert st.counters.track_initiations == 1
-    assert st.rejected()["gate"] == 2 * after  # both receivers, every lost epoch
-    err = np.hypot(*(st.tracker.estimate.x[:2] - jumped.at(st.tracker.t_s)[:2]))
-    assert err < 30.0  # re-acquired: within a few sigma of the new truth
-    assert st.counters.steps == 4 + after + 4
+    assert st.rejected()["gate"] == 2 * (lost_at - 3)  # both receivers, every gated epoch
+    t = st.track.t_s
+    errs = [np.hypot(*(h.estimate.x[:2] - jumped.at(t)[:2])) for h in st.track.hypotheses()]
+    assert min(errs) < 30.0  # re-acquired: within a few sigma of the new truth
+    assert st.counters.steps == 12
 
 
 def test_payload_radar_before_its_autopilot_is_heard_is_not_planned(paper: Scenario) -> None:
@@ -245,7 +250,7 @@ def test_a_stale_prior_is_initiated_once_two_aircraft_report(paper: Scenario, wi
     # stale-prior check waits for the first epoch that can, instead of giving up.
     from dataclasses import replace
 
-    sc = replace(paper, gcs=replace(paper.gcs, initiate_pos_std_m=50.0))  # 100 m prior: stale
+    sc = replace(paper, track=replace(paper.track, initiate_pos_std_m=50.0))  # 100 m: stale
     truth = world.make_truth(sc, 0)
     st = GroundStation(sc, StationConfig(expect_scenario_team=False), clock=LockstepClock(),
                        truth=truth)  # fmt: skip

@@ -92,19 +92,21 @@ def test_iterated_update_reaches_the_map_stationary_point(paper):
 
 
 def test_iterated_ekf_keeps_a_track_the_ekf_loses():
-    # Monte Carlo run 20 of seed 0, aircraft flying straight for 60 s: the EKF
-    # ends more than 1 km off, the iterated EKF within 30 m.
+    # Monte Carlo run 20 of seed 0, aircraft flying straight for 60 s: the EKF loses
+    # the track (the track manager sees it and finds the target again), the iterated
+    # EKF never does.
     from muav_core import simulate
     from muav_core.experiments import montecarlo as mc
 
-    err = {}
+    losses, err = {}, {}
     for iterations in (1, 10):
         sc, _ = mc.random_scenario(mc.Task(0, 20, 60.0, filter_iterations=iterations))
-        last = simulate.run(sc, "straight", "trace")[-1]
+        run = simulate.run_loop(sc, "straight", "trace")
+        last = run.records[-1]
+        losses[iterations] = run.track.losses
         err[iterations] = float(np.linalg.norm(last.x[:2] - last.truth[:2]))
-    assert err[1] > 1000.0
+    assert losses[1] >= 1 and losses[10] == 0
     assert err[10] < 30.0
-
 
 def test_subset_of_receivers(paper):
     tr = Tracker.from_scenario(paper, 0)

@@ -1,0 +1,477 @@
+r"""One track manager: initiation, hypotheses, confirmation, integrity and deletion.
+
+``muav simulate``, the ground station and replay hand it epochs
+(:meth:`TrackManager.step`) and read its decisions; it never reads a clock and
+draws no random number, so the same measurements always give the same track.
+Split into small parts in the manner of Stone Soup's initiators, updaters and
+deleters:
+
+Initiation
+    From a prior (``[filter] prior = "scenario"``, the paper's set-up), one
+    hypothesis: the EKF (:class:`~muav_core.tracker.Tracker`) starts from it. When
+    that prior, predicted to the first epoch, has a position standard deviation
+    above ``[track] initiate_pos_std_m`` (a station restarted late in a flight), and
+    always without a prior (``prior = "none"``) or after a track was lost, every
+    state consistent with the epoch (:func:`muav_core.initiation.solutions`: with
+    two receivers the truth and its mirror images) becomes a hypothesis with weight
+    :math:`N(x_h;\ \bar x, \bar P + P_h)` under the stale prior, or equal weights
+    without one.
+Scoring
+    Each hypothesis :math:`h` is filtered on by its own EKF; before its update the
+    epoch's measurements are scored by their joint predictive likelihood
+
+    .. math::
+
+        \ell_h = \log N\!\left(z;\ h(x_{h,k|k-1}),\ S_h\right), \qquad
+        S_h = H_h P_{h,k|k-1} H_h^T + R,
+
+    and the log-weights add up: :math:`\log w_h \mathrel{+}= \ell_h`, normalised to
+    probabilities :math:`\pi_h` (computed in information form, so a team of 250
+    receivers costs a 4 x 4 solve: :math:`\log\det S = \log\det R + \log\det(I + P M)`,
+    :math:`y^T S^{-1} y = y^T R^{-1} y - b^T P^+ b` with :math:`M = H^T R^{-1} H`,
+    :math:`b = H^T R^{-1} y`). All hypotheses are scored on the same measurements
+    (finite, one per receiver, not stale), whether or not their gate passes them.
+Pruning and merging
+    Hypotheses under ``prune_probability`` are deleted; two whose states (position
+    and velocity) are within 3 standard deviations (Mahalanobis) are one (the
+    probabilities add);
+    at most ``max_hypotheses`` are kept.
+Integrity
+    The leading hypothesis' innovations are tested over the last
+    ``integrity_window`` epochs: every measurement the gate tested adds its
+    :math:`y_i^T S_i^{-1} y_i` (capped at the gate, so one wild value counts as a
+    gated one) to a sum of 2 degrees of freedom each; the track fails when the sum
+    exceeds the chi-square quantile of ``1 - integrity_false_alarm``. An epoch in
+    which some receivers are gated counts with those receivers at the gate value:
+    partly gated epochs are seen. A failed hypothesis is deleted; when none is left
+    the track is ``lost`` and the next epoch initiates it again, without a prior.
+Status
+    ``tentative`` (no hypothesis yet, or one too young to confirm), ``ambiguous``
+    (more than one hypothesis, none at ``confirm_probability``), ``confirmed``
+    (one hypothesis at ``confirm_probability`` for at least ``confirm_epochs``
+    updates; kept while the same hypothesis leads with more than half the
+    probability) and ``lost`` (the epoch at which the last hypothesis failed).
+    Judged from the measurements alone: the truth never enters.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from muav_core import initiation, measurement
+from muav_core.config import Scenario
+from muav_core.tracker import (
+    REJECT_REASONS,
+    Tracker,
+    UpdateReport,
+    chi2_gate_2dof,
+    is_finite_measurement,
+)
+from muav_core.types import FloatArray, RadarMeasurement, TargetEstimate
+from muav_core.world import initial_prior
+
+TRACK_STATUSES = ("tentative", "ambiguous", "confirmed", "lost")
+_TIME_EPS_S = 1e-9
+_LOG_2PI = math.log(2.0 * math.pi)
+_MERGE_D2 = 9.0  # 3 standard deviations: two hypotheses this close are one
+
+
+@dataclass(frozen=True)
+class HypothesisView:
+    """One hypothesis as the outside sees it: its id, probability and estimate."""
+
+    hid: int
+    probability: float
+    estimate: TargetEstimate
+
+
+@dataclass(frozen=True)
+class TrackStep:
+    """What one :meth:`TrackManager.step` did.
+
+    Attributes
+    ----------
+    report : UpdateReport
+        The measurements applied to (and rejected by) the leading hypothesis; at an
+        initiation, those it was initiated from.
+    status : str
+        One of :data:`TRACK_STATUSES` after the step.
+    initiated : bool
+        The hypotheses were (re)initiated from this epoch.
+    hypotheses : tuple of HypothesisView
+        Most probable first; empty while there is no track.
+    """
+
+    report: UpdateReport
+    status: str
+    initiated: bool
+    hypotheses: tuple[HypothesisView, ...]
+
+
+class _Hypothesis:
+    __slots__ = ("hid", "tracker", "log_w", "updates", "window")
+
+    def __init__(self, hid: int, tracker: Tracker, log_w: float, window: int) -> None:
+        self.hid = hid
+        self.tracker = tracker
+        self.log_w = log_w
+        self.updates = 0
+        self.window: deque[tuple[float, int]] = deque(maxlen=window)
+
+
+def log_likelihood(
+    estimate: TargetEstimate, measurements: Sequence[RadarMeasurement]
+) -> float:
+    r"""Joint predictive log-likelihood :math:`\log N(z; h(x), HPH^T + R)` (module docstring).
+
+    ``estimate`` is the prediction to the measurements' epoch; the measurements are
+    screened already (finite, one per receiver). Information form: no
+    :math:`2N \times 2N` matrix is built.
+    """
+    if not measurements:
+        return 0.0
+    cols = np.array(
+        [(m.range_m, m.range_rate_mps, m.range_std_m, m.range_rate_std_mps,
+          m.rx_north_m, m.rx_east_m, m.rx_vn_mps, m.rx_ve_mps) for m in measurements],
+        dtype=np.float64,
+    )  # fmt: skip
+    pos, vel = cols[:, 4:6], cols[:, 6:8]
+    z = np.concatenate([cols[:, 0], cols[:, 1]])
+    r_var = np.concatenate([cols[:, 2] ** 2, cols[:, 3] ** 2])
+    x, P = estimate.x, estimate.P
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        H = measurement.jacobian(x, pos, vel)
+        y = z - measurement.measure(x, pos, vel)
+        Hw = H / r_var[:, None]
+        B = np.eye(4) + P @ (H.T @ Hw)
+        sign, logdet_b = np.linalg.slogdet(B)
+        if not sign > 0:
+            return -math.inf
+        try:
+            P_post = np.linalg.solve(B, P)
+        except np.linalg.LinAlgError:
+            return -math.inf
+        b = Hw.T @ y
+        q = float(y @ (y / r_var) - b @ P_post @ b)
+        ll = -0.5 * (q + float(np.sum(np.log(r_var))) + logdet_b + z.size * _LOG_2PI)
+    return ll if math.isfinite(ll) else -math.inf
+
+
+class TrackManager:
+    """The track of one target from bistatic range / range rate (module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Supplies the process noise, the gate, the ``[filter]`` prior settings and
+        the ``[track]`` settings.
+    seed : int
+        Seed of the scenario's prior (ignored with ``prior = "none"``).
+    t0_s : float
+        Time of the prior [s].
+    prior : (x, P) or None, optional
+        A prior to start from instead of the scenario's (``None``: the scenario's,
+        or none with ``[filter] prior = "none"``).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int,
+        t0_s: float = 0.0,
+        prior: tuple[FloatArray, FloatArray] | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.cfg = scenario.track
+        f = scenario.filter
+        self._gate = chi2_gate_2dof(f.gate_probability)
+        self._hyps: list[_Hypothesis] = []
+        self._next_id = 1
+        self._prior: tuple[FloatArray, FloatArray] | None = None
+        if prior is not None:
+            self._prior = prior
+        elif f.prior == "scenario":
+            self._prior = initial_prior(scenario, seed)
+        self._first = True  # the prior still waits for its first epoch
+        if self._prior is not None:
+            x0, P0 = self._prior
+            self._add(Tracker(x0, P0, t0_s, scenario.process_noise, f.gate_probability,
+                              f.iterations), 0.0)  # fmt: skip
+        self._t_s = float(t0_s)
+        self.status = "tentative"
+        self.history: list[tuple[float, str]] = [(float(t0_s), "tentative")]
+        self._confirmed_hid: int | None = None
+        self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
+        self.applied = 0
+        self.initiations = 0
+        self.losses = 0
+        self.max_hypotheses_seen = len(self._hyps)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def t_s(self) -> float:
+        """Time of the latest epoch (or of the prior before any) [s]."""
+        return self._t_s
+
+    @property
+    def has_track(self) -> bool:
+        """At least one hypothesis lives."""
+        return bool(self._hyps)
+
+    @property
+    def estimate(self) -> TargetEstimate | None:
+        """The leading hypothesis' posterior (None while there is no track)."""
+        return self._hyps[0].tracker.estimate if self._hyps else None
+
+    def hypotheses(self) -> tuple[HypothesisView, ...]:
+        """Every hypothesis, most probable first."""
+        probs = self._probabilities()
+        return tuple(HypothesisView(h.hid, float(p), h.tracker.estimate)
+                     for h, p in zip(self._hyps, probs, strict=True))  # fmt: skip
+
+    def predicted(self, t_s: float) -> TargetEstimate | None:
+        """The leading hypothesis predicted to ``t_s`` (None while there is no track)."""
+        return self._hyps[0].tracker.predicted(t_s) if self._hyps else None
+
+    def confirmed_at_s(self) -> float | None:
+        """Time the track was first confirmed (None if never)."""
+        return next((t for t, s in self.history if s == "confirmed"), None)
+
+    def summary(self) -> dict[str, object]:
+        """What ``summary.json`` says of the track (``track`` key)."""
+        return {
+            "status": self.status,
+            "confirmed_at_s": self.confirmed_at_s(),
+            "history": [{"t_s": t, "status": s} for t, s in self.history],
+            "initiations": self.initiations,
+            "losses": self.losses,
+            "hypotheses": len(self._hyps),
+            "max_hypotheses": self.max_hypotheses_seen,
+            "leading_probability": float(self._probabilities()[0]) if self._hyps else None,
+        }
+
+    # ------------------------------------------------------------------ internals
+    def _add(self, tracker: Tracker, log_w: float) -> None:
+        self._hyps.append(_Hypothesis(self._next_id, tracker, log_w, self.cfg.integrity_window))
+        self._next_id += 1
+
+    def _probabilities(self) -> FloatArray:
+        if not self._hyps:
+            return np.zeros(0)
+        lw = np.array([h.log_w for h in self._hyps])
+        lw = lw - np.max(lw)
+        p = np.exp(lw)
+        out: FloatArray = p / np.sum(p)
+        return out
+
+    def _screen(
+        self, measurements: Sequence[RadarMeasurement], rejected: list[tuple[int, str]]
+    ) -> list[RadarMeasurement]:
+        """Finite, one per receiver, not older than the track: what every hypothesis scores."""
+        out: list[RadarMeasurement] = []
+        seen: set[int] = set()
+        for m in measurements:
+            if not is_finite_measurement(m):
+                rejected.append((m.receiver_id, "non_finite"))
+            elif m.t_s < self._t_s - _TIME_EPS_S:
+                rejected.append((m.receiver_id, "stale"))
+            elif m.receiver_id in seen:
+                rejected.append((m.receiver_id, "duplicate"))
+            else:
+                seen.add(m.receiver_id)
+                out.append(m)
+        return out
+
+    def _set_status(self, t_s: float, status: str) -> None:
+        if status != self.status:
+            self.status = status
+            self.history.append((float(t_s), status))
+
+    def _initiate(
+        self, t_s: float, meas: list[RadarMeasurement], prior: TargetEstimate | None
+    ) -> bool:
+        """Hypotheses from every solution of this epoch; False when there is none."""
+        f = self.scenario.filter
+        centre, half = initiation.search_box(meas, f.search_area_m)
+        sols = initiation.solutions(meas, centre, half, f.speed_std_mps)
+        if not sols:
+            return False
+        self._hyps = []
+        for s in sols:
+            log_w = 0.0
+            if prior is not None:
+                d = s.x - prior.x
+                C = prior.P + s.P
+                sign, logdet = np.linalg.slogdet(C)
+                try:
+                    q = float(d @ np.linalg.solve(C, d))
+                except np.linalg.LinAlgError:
+                    q = math.inf
+                log_w = -0.5 * (q + logdet) if sign > 0 and math.isfinite(q) else -math.inf
+            tr = Tracker(s.x, s.P, t_s, self.scenario.process_noise, f.gate_probability,
+                         f.iterations)  # fmt: skip
+            self._add(tr, log_w)
+        if all(h.log_w == -math.inf for h in self._hyps):
+            for h in self._hyps:
+                h.log_w = 0.0  # the prior excludes every solution: it is wrong, not the data
+        self._normalise_and_prune()
+        self.initiations += 1
+        return True
+
+    def _normalise_and_prune(self) -> None:
+        if not self._hyps:
+            return
+        lw = np.array([h.log_w for h in self._hyps])
+        top = float(np.max(lw))
+        norm = top + math.log(float(np.sum(np.exp(lw - top))))
+        for h in self._hyps:
+            h.log_w -= norm
+        self._hyps.sort(key=lambda h: (-h.log_w, h.hid))
+        # Merge: a less probable hypothesis within 3 sigma of a more probable one is it.
+        kept: list[_Hypothesis] = []
+        for h in self._hyps:
+            x, P = h.tracker.estimate.x, h.tracker.estimate.P
+            for k in kept:
+                ek = k.tracker.estimate
+                d = x - ek.x
+                try:
+                    d2 = float(d @ np.linalg.solve(P + ek.P, d))
+                except np.linalg.LinAlgError:
+                    continue
+                if d2 < _MERGE_D2:
+                    k.log_w = float(np.logaddexp(k.log_w, h.log_w))
+                    break
+            else:
+                kept.append(h)
+        pp = self.cfg.prune_probability
+        floor = math.log(pp) if pp > 0 else -math.inf
+        self._hyps = [h for i, h in enumerate(kept)
+                      if i == 0 or h.log_w >= floor][: self.cfg.max_hypotheses]  # fmt: skip
+        if len(self._hyps) < len(kept):
+            lw = np.array([h.log_w for h in self._hyps])
+            top = float(np.max(lw))
+            norm = top + math.log(float(np.sum(np.exp(lw - top))))
+            for h in self._hyps:
+                h.log_w -= norm
+        self.max_hypotheses_seen = max(self.max_hypotheses_seen, len(self._hyps))
+
+    def _integrity_ok(self, h: _Hypothesis) -> bool:
+        total = sum(s for s, _ in h.window)
+        dof = sum(n for _, n in h.window)
+        if dof == 0:
+            return True
+        return total <= initiation.chi2_quantile(dof, 1.0 - self.cfg.integrity_false_alarm)
+
+    def _update_status(self, t_s: float) -> None:
+        if not self._hyps:
+            self._confirmed_hid = None
+            if self.status != "lost":
+                self._set_status(t_s, "tentative")
+            return
+        lead = self._hyps[0]
+        p = float(self._probabilities()[0])
+        if self._confirmed_hid == lead.hid and p > 0.5:
+            self._set_status(t_s, "confirmed")
+        elif p >= self.cfg.confirm_probability and lead.updates >= self.cfg.confirm_epochs:
+            self._confirmed_hid = lead.hid
+            self._set_status(t_s, "confirmed")
+        else:
+            self._confirmed_hid = None
+            self._set_status(t_s, "ambiguous" if len(self._hyps) > 1 else "tentative")
+
+    # ------------------------------------------------------------------ the step
+    def step(self, measurements: Sequence[RadarMeasurement]) -> TrackStep:
+        """Take one epoch's measurements (all of one time of validity); returns the decision.
+
+        Raises
+        ------
+        ValueError
+            If the measurements are not all of one epoch.
+        """
+        screen_rej: list[tuple[int, str]] = []
+        meas = self._screen(measurements, screen_rej)
+        if meas and any(abs(m.t_s - meas[0].t_s) > _TIME_EPS_S for m in meas):
+            raise ValueError("step() takes the measurements of one epoch")
+        for _rid, why in screen_rej:
+            self.rejected[why] += 1
+        if not meas:
+            return self._result(UpdateReport(self._t_s, (), tuple(screen_rej)), False)
+        t_s = meas[0].t_s
+        prior_pred: TargetEstimate | None = None
+        initiate = not self._hyps
+        if self._first and self._hyps:
+            self._first = False
+            pred = self._hyps[0].tracker.predicted(t_s)
+            pos_std = math.sqrt(max(float(np.max(np.linalg.eigvalsh(pred.P[:2, :2]))), 0.0))
+            if pos_std > self.cfg.initiate_pos_std_m:
+                initiate, prior_pred = True, pred
+        if initiate:
+            if self._initiate(t_s, meas, prior_pred):
+                self._first = False
+                self._t_s = t_s
+                ids = tuple(sorted(m.receiver_id for m in meas))
+                self.applied += len(ids)
+                self._update_status(t_s)
+                return self._result(UpdateReport(t_s, ids, tuple(screen_rej)), True)
+            if prior_pred is None:
+                # Nothing to initiate from yet (one receiver, or no consistent state).
+                return self._result(UpdateReport(self._t_s, (), tuple(screen_rej)), False)
+        # A stale prior that could not be initiated from (the first aircraft up, alone)
+        # is filtered on, and the next epoch tries again.
+        self._first = prior_pred is not None
+        lead_report: UpdateReport | None = None
+        several = len(self._hyps) > 1  # one hypothesis has probability 1 whatever it scores
+        for i, h in enumerate(self._hyps):
+            if several:
+                h.log_w += log_likelihood(h.tracker.predicted(t_s), meas)
+            rep = h.tracker.update(meas)
+            h.updates += 1
+            if rep.gate_d2:
+                capped = sum(min(d2, self._gate) if d2 == d2 else self._gate
+                             for _rid, d2 in rep.gate_d2)  # fmt: skip
+                h.window.append((capped, 2 * len(rep.gate_d2)))
+            if i == 0:
+                lead_report = rep
+        assert lead_report is not None
+        for _rid, why in lead_report.rejected:
+            self.rejected[why] += 1
+        self.applied += len(lead_report.applied)
+        self._t_s = t_s
+        failed = [h for h in self._hyps if not self._integrity_ok(h)]
+        if failed:
+            self._hyps = [h for h in self._hyps if h not in failed]
+        if any(h.log_w == -math.inf for h in self._hyps):
+            self._hyps = [h for h in self._hyps if h.log_w > -math.inf] or self._hyps[:1]
+        self._normalise_and_prune()
+        if not self._hyps:
+            self.losses += 1
+            self._confirmed_hid = None
+            self._set_status(t_s, "lost")
+        else:
+            self._update_status(t_s)
+        report = UpdateReport(t_s, lead_report.applied,
+                              tuple(screen_rej) + lead_report.rejected, lead_report.gate_d2)
+        return self._result(report, False)
+
+    def _result(self, report: UpdateReport, initiated: bool) -> TrackStep:
+        return TrackStep(report=report, status=self.status, initiated=initiated,
+                         hypotheses=self.hypotheses())  # fmt: skip
+
+    def adopt(self, other: TrackManager) -> None:
+        """Continue ``other``'s track (a station resumed from its predecessor's log)."""
+        self.__dict__.update(other.__dict__)
+
+
+def describe(track: TrackManager) -> str:
+    """The track's status for a status line: ``track confirmed``, ``track ambiguous (2: 0.83)``."""
+    hyps = track.hypotheses()
+    if track.status == "ambiguous":
+        return f"track ambiguous ({len(hyps)}: {hyps[0].probability:.2f})"
+    if track.status == "tentative" and not hyps:
+        return "no track yet"
+    return f"track {track.status}"
