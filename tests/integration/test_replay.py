@@ -53,8 +53,12 @@ def test_replay_of_the_demo_tlog_matches(demo: Path, tmp_path: Path) -> None:
     a = (demo / "steps.csv").read_text().splitlines()
     b = (tmp_path / "r" / "steps.csv").read_text().splitlines()
     # Same decisions, same estimates; only the measured planner time differs.
-    strip = [line.rsplit(",", 1)[0] for line in a]
-    assert strip == [line.rsplit(",", 1)[0] for line in b]
+    col = a[0].split(",").index("planner_ms")
+
+    def strip(lines: list[str]) -> list[list[str]]:
+        return [[v for j, v in enumerate(line.split(",")) if j != col] for line in lines]
+
+    assert strip(a) == strip(b)
 
 
 def _tamper(src: Path, dst: Path, step: int) -> None:

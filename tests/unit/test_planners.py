@@ -415,3 +415,73 @@ def test_sinusoid_fit_recovers_the_sampled_sinusoid_and_its_minimiser() -> None:
         # The planner's closed-form command is the fitted sinusoid's minimiser.
         cmd = float(planners.ml_minimiser(J, 0.0))
         assert np.cos(cmd - (np.pi - th)) == pytest.approx(1.0, abs=1e-12)
+
+
+# ------------------------------------------------------------------ planning on hypotheses
+
+
+def _mirror(est, shift=(-900.0, 1900.0, 15.0, -30.0)):
+    from muav_core.types import TargetEstimate
+
+    return TargetEstimate(est.t_s, est.x + np.array(shift), est.P * 4.0)
+
+
+@pytest.mark.parametrize("planner", ["ml", "straight"])
+@pytest.mark.parametrize("cost", ["trace", "info", "entropy"])
+def test_mixture_of_one_hypothesis_is_the_planner_itself(paper, paper_team, paper_tracker,
+                                                         planner, cost):
+    est = paper_tracker.estimate
+    one = planners.plan_mixture(planner, cost, [est], [1.0], paper_team, paper)
+    ref = planners.plan(planner, cost, est, paper_team, paper)
+    np.testing.assert_allclose(one.cmd_rad, ref.cmd_rad, rtol=0, atol=1e-12)
+    assert one.cost == pytest.approx(ref.cost, rel=1e-12)
+
+
+def test_mixture_minimises_the_weighted_criterion_like_brute_force(paper, paper_tracker):
+    """One aircraft, two hypotheses: the closed form on the weighted samples lands within
+    a degree of the weighted criterion's minimum on a 0.25 degree grid."""
+    est = paper_tracker.estimate
+    team = planners.Team((1,), np.array([[1500.0, 50.0]]), np.zeros(1), np.full(1, 10.0),
+                         np.zeros(1))  # fmt: skip
+    ests, w = [est, _mirror(est)], np.array([0.3, 0.7])
+    got = planners.plan_mixture("ml", "trace", ests, w, team, paper)
+    grid = np.radians(np.arange(0.0, 360.0, 0.25))[:, None]
+    probs = [costs.make_problem(e, team.pos_m, team.airspeed_mps, paper, "trace") for e in ests]
+    J = sum(wi * costs.evaluate(p, grid) for p, wi in zip(probs, w, strict=True))
+    best = float(grid[int(np.argmin(J)), 0])
+    assert abs(float(wrap_pi(got.cmd_rad[0] - best))) < math.radians(1.0)
+    assert got.cost == pytest.approx(float(np.min(J)), rel=1e-4)
+
+
+def test_discriminate_takes_the_heading_that_separates_the_hypotheses_most(paper, paper_team,
+                                                                            paper_tracker):
+    """Against a direct loop: every heading of the 5 degree grid, each hypothesis' predicted
+    measurement and innovation covariance from the full Jacobian, the weighted pair distance."""
+    from muav_core import measurement, motion
+
+    est = paper_tracker.estimate
+    ests, w = [est, _mirror(est), _mirror(est, (700.0, -300.0, -5.0, 5.0))], [0.5, 0.3, 0.2]
+    got = planners.plan_discriminate("trace", ests, w, paper_team, paper)
+    A = motion.transition(paper.dt_s)
+    Q = motion.process_noise(paper.process_noise, paper.dt_s)
+    R = np.diag([paper.radar.range_var_m2, paper.radar.range_rate_var_m2ps2])
+    heads = np.radians(np.arange(0.0, 360.0, planners.DISCRIMINATE_GRID_DEG))
+    for i in range(paper_team.n):
+        score = []
+        for psi in heads:
+            vel = paper_team.airspeed_mps[i] * np.array([[math.cos(psi), math.sin(psi)]])
+            pos = paper_team.pos_m[i][None, :] + paper.dt_s * vel
+            zs, Ss = [], []
+            for e in ests:
+                x, P = A @ e.x, A @ e.P @ A.T + Q
+                H = measurement.jacobian(x, pos, vel)
+                zs.append(measurement.measure(x, pos, vel))
+                Ss.append(H @ P @ H.T + R)
+            total = 0.0
+            for a in range(3):
+                for b in range(a + 1, 3):
+                    d = zs[a] - zs[b]
+                    total += w[a] * w[b] * float(d @ np.linalg.solve(Ss[a] + Ss[b], d))
+            score.append(total)
+        best = heads[int(np.argmax(score))]
+        assert abs(float(wrap_pi(got.cmd_rad[i] - best))) < 1e-9

@@ -1,0 +1,167 @@
+"""The track manager: initiation without a prior, hypothesis scoring, status, integrity.
+
+The truth judges the outcomes here and never enters the manager (it gets measurements
+only). In process, about 10 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from muav_core import config, initiation, measurement, simulate, world
+from muav_core.experiments import montecarlo as mc
+from muav_core.tracker import Tracker
+from muav_core.trackmanager import TRACK_STATUSES, TrackManager, log_likelihood
+from muav_core.types import TargetEstimate
+
+PAPER = config.paper_scenario()
+NO_PRIOR = PAPER.replace(filter=replace(PAPER.filter, prior="none"))
+RX = ((1500.0, 50.0, 10.0, 0.0), (-2000.0, -2000.0, 10.0, 0.0), (3000.0, 2500.0, 0.0, 10.0))
+
+
+def _epoch(sc: config.Scenario, truth: world.Truth, t_s: float, n: int = 2) -> list:
+    return [world.synthesize(sc, sc.seed, truth, t_s, i + 1, rn + vn * t_s, re + ve * t_s,
+                             vn, ve) for i, (rn, re, vn, ve) in enumerate(RX[:n])]  # fmt: skip
+
+
+def test_with_the_paper_prior_it_is_the_bare_ekf_bit_for_bit():
+    """One hypothesis from the prior: the same floats as the EKF alone, epoch by epoch."""
+    truth = world.make_truth(PAPER, 0)
+    tm, ekf = TrackManager(PAPER, 0), Tracker.from_scenario(PAPER, 0)
+    for k in range(60):
+        meas = _epoch(PAPER, truth, float(k))
+        step, rep = tm.step(meas), ekf.update(meas)
+        assert step.report.applied == rep.applied and not step.initiated
+        assert tm.estimate is not None
+        np.testing.assert_array_equal(tm.estimate.x, ekf.estimate.x)
+        np.testing.assert_array_equal(tm.estimate.P, ekf.estimate.P)
+    assert tm.initiations == 0 and len(tm.hypotheses()) == 1
+
+
+def test_a_fresh_prior_is_tentative_then_confirmed_after_confirm_epochs():
+    truth = world.make_truth(PAPER, 0)
+    tm = TrackManager(PAPER, 0)
+    seen = [tm.step(_epoch(PAPER, truth, float(k))).status for k in range(6)]
+    n = PAPER.track.confirm_epochs
+    assert seen[: n - 1] == ["tentative"] * (n - 1) and seen[n - 1 :] == ["confirmed"] * (7 - n)
+
+
+def test_two_receivers_without_a_prior_hold_the_target_and_its_mirror():
+    """Every solution of the first epoch is a hypothesis; one of them is the target."""
+    truth = world.make_truth(NO_PRIOR, 0)
+    tm = TrackManager(NO_PRIOR, 0)
+    assert tm.estimate is None and tm.status == "tentative"
+    step = tm.step(_epoch(NO_PRIOR, truth, 0.0))
+    assert step.initiated and step.status == "ambiguous"
+    errs = sorted(float(np.hypot(*(h.estimate.x[:2] - truth.at(0.0)[:2])))
+                  for h in step.hypotheses)  # fmt: skip
+    assert len(errs) >= 2 and errs[0] < 20.0 and errs[1] > 500.0
+    assert math.isclose(sum(h.probability for h in step.hypotheses), 1.0)
+
+
+def test_three_receivers_without_a_prior_find_one_solution_on_the_target():
+    truth = world.make_truth(NO_PRIOR, 0)
+    tm = TrackManager(NO_PRIOR, 0)
+    step = tm.step(_epoch(NO_PRIOR, truth, 0.0, n=3))
+    assert step.initiated and len(step.hypotheses) == 1
+    assert float(np.hypot(*(step.hypotheses[0].estimate.x[:2] - truth.at(0.0)[:2]))) < 20.0
+
+
+def test_one_receiver_cannot_initiate_and_nothing_is_estimated():
+    truth = world.make_truth(NO_PRIOR, 0)
+    tm = TrackManager(NO_PRIOR, 0)
+    step = tm.step(_epoch(NO_PRIOR, truth, 0.0, n=1))
+    assert not step.initiated and step.report.applied == () and tm.estimate is None
+
+
+def test_log_likelihood_is_the_joint_gaussian_density():
+    """Information form against the explicit 2N x 2N innovation covariance."""
+    truth = world.make_truth(PAPER, 0)
+    meas = _epoch(PAPER, truth, 3.0, n=3)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        x = truth.at(3.0) + rng.normal(0, [50, 50, 5, 5])
+        A = rng.normal(size=(4, 4))
+        P = A @ A.T + np.diag([100.0, 100.0, 4.0, 4.0])
+        pos = np.array([[m.rx_north_m, m.rx_east_m] for m in meas])
+        vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in meas])
+        z = np.array([m.range_m for m in meas] + [m.range_rate_mps for m in meas])
+        R = np.diag([m.range_std_m**2 for m in meas] + [m.range_rate_std_mps**2 for m in meas])
+        H = measurement.jacobian(x, pos, vel)
+        S = H @ P @ H.T + R
+        y = z - measurement.measure(x, pos, vel)
+        ref = -0.5 * (y @ np.linalg.solve(S, y) + np.linalg.slogdet(S)[1] + 6 * np.log(2 * np.pi))
+        got = log_likelihood(TargetEstimate(3.0, x, P), meas)
+        assert got == pytest.approx(ref, rel=1e-9, abs=1e-9)
+
+
+def test_the_same_measurements_give_the_same_decisions():
+    truth = world.make_truth(NO_PRIOR, 0)
+    a, b = TrackManager(NO_PRIOR, 0), TrackManager(NO_PRIOR, 0)
+    for k in range(20):
+        meas = _epoch(NO_PRIOR, truth, float(k))
+        sa, sb = a.step(meas), b.step(meas)
+        assert sa.status == sb.status and len(sa.hypotheses) == len(sb.hypotheses)
+        for ha, hb in zip(sa.hypotheses, sb.hypotheses, strict=True):
+            assert ha.probability == hb.probability
+            np.testing.assert_array_equal(ha.estimate.x, hb.estimate.x)
+
+
+@settings(max_examples=15, deadline=None)
+@given(index=st.integers(0, 10_000), n_uav=st.sampled_from([2, 3]))
+def test_hypotheses_stay_a_normalised_pruned_ordered_set(index, n_uav):
+    """Whatever the geometry: probabilities sum to 1, most probable first, none under the
+    prune floor, at most max_hypotheses, and the status is one of the four."""
+    sc, _ = mc.random_scenario(mc.Task(0, index, 30.0, n_uav=n_uav))
+    sc = sc.replace(filter=replace(sc.filter, prior="none"))
+    cfg = sc.track
+    run = simulate.run_loop(sc, "ml", "trace", duration_s=30.0)
+    hyps = run.track.hypotheses()
+    assert run.track.status in TRACK_STATUSES
+    assert len(hyps) <= cfg.max_hypotheses
+    if hyps:
+        p = [h.probability for h in hyps]
+        assert math.isclose(sum(p), 1.0, rel_tol=1e-9)
+        assert p == sorted(p, reverse=True)
+        assert all(q >= cfg.prune_probability for q in p[1:])
+
+
+def test_no_prior_random_geometries_confirm_fast_and_on_the_target():
+    """Ten random geometries, two receivers, no prior: each confirmed within 15 s, each
+    confirmed track within 50 m of the truth after 120 s (the truth judges after)."""
+    for index in range(10):
+        sc, _ = mc.random_scenario(mc.Task(0, index, 120.0))
+        sc = sc.replace(filter=replace(sc.filter, prior="none"))
+        run = simulate.run_loop(sc, "guarded", "trace", duration_s=120.0)
+        at = run.track.confirmed_at_s()
+        assert at is not None and at <= 15.0, (index, run.track.history)
+        last = run.records[-1]
+        assert run.track.status == "confirmed"
+        assert float(np.hypot(*(last.x[:2] - last.truth[:2]))) < 50.0, index
+
+
+def test_a_late_restart_initiates_instead_of_trusting_the_stale_prior():
+    """Restarted at 240 s with the t = 0 prior: the track is initiated from the epoch
+    (every solution weighted by the stale prior), confirmed, and on the target."""
+    run = simulate.run_loop(PAPER, "ml", "trace", duration_s=240.0 + 120.0, restart_s=240.0)
+    assert run.track.initiations == 1
+    assert run.track.status == "confirmed"
+    last = run.records[-1]
+    assert float(np.hypot(*(last.x[:2] - last.truth[:2]))) < 50.0
+
+
+def test_search_box_holds_every_point_the_ranges_allow():
+    truth = world.make_truth(PAPER, 0)
+    meas = _epoch(PAPER, truth, 0.0)
+    c, h = initiation.search_box(meas)
+    x = truth.at(0.0)
+    assert np.all(np.abs(x[:2] - c) <= h)
+    c2, h2 = initiation.search_box(meas, (0.0, 2000.0, -3000.0, 1000.0))
+    np.testing.assert_array_equal(c2, [1000.0, -1000.0])
+    np.testing.assert_array_equal(h2, [1000.0, 2000.0])
