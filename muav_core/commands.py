@@ -53,8 +53,9 @@ def register(sub: Any) -> None:
         "bench",
         help="measure planner decision times",
         description="Time one decision of every planner and cost for team sizes 2 to 64 "
-        "(brute force: 2 and 3) and print the median and 90th percentile per row; progress "
-        "goes to stderr.",
+        "(brute force: 2 and 3), and one whole epoch (track manager and plan: 'track+ml' "
+        "with one hypothesis at 2 and 64 receivers, 'track+discriminate' with two), and "
+        "print the median and 90th percentile per row; progress goes to stderr.",
     )
     b.add_argument("--json", action="store_true", help="print a JSON list of rows on stdout")
     b.add_argument("--repeats", type=positive_int, default=50,
@@ -231,15 +232,66 @@ def bench_rows(
     return rows
 
 
+def track_rows(scenario_spec: str, repeats: int) -> list[dict[str, Any]]:
+    """Median and p90 time of one whole epoch: the track manager's step and the plan.
+
+    ``track+ml``: one confirmed hypothesis, the ML plan, at 2 and 64 receivers.
+    ``track+discriminate``: two receivers without a prior, while the target and its
+    mirror are both alive (the ambiguity is a two-receiver one), the discriminating plan.
+    """
+    from dataclasses import replace
+
+    import numpy as np
+
+    from muav_core import simulate, world
+    from muav_core.trackmanager import TrackManager
+
+    base = load_scenario(scenario_spec)
+    rows = []
+    for label, n in (("track+ml", 2), ("track+ml", 64), ("track+discriminate", 2)):
+        rng = np.random.default_rng(n)
+        pos = rng.uniform(-2000.0, 2000.0, (n, 2))
+        vel = np.column_stack([np.full(n, 10.0), np.zeros(n)])
+        sc = base
+        if label == "track+discriminate":
+            sc = base.replace(filter=replace(base.filter, prior="none"),
+                              track=replace(base.track, prune_probability=0.0,
+                                            confirm_probability=1.0 - 1e-12))  # fmt: skip
+        truth = world.make_truth(sc, sc.seed, extra_steps=repeats + 4)
+
+        def epoch(k: int, sc: Any = sc, truth: Any = truth, pos: Any = pos,
+                  vel: Any = vel) -> list[Any]:
+            t = float(k)
+            return [world.synthesize(sc, sc.seed, truth, t, i + 1, *(pos[i] + vel[i] * t),
+                                     *vel[i]) for i in range(len(pos))]  # fmt: skip
+
+        track = TrackManager(sc, sc.seed)
+        prev = {i + 1: 0.0 for i in range(n)}
+        for k in range(3):  # warm-up, and past the initiation
+            simulate.decide(track, epoch(k), prev, "ml", "trace", sc)
+        times = []
+        for k in range(3, 3 + repeats):
+            meas = epoch(k)
+            t0 = time.perf_counter()
+            simulate.decide(track, meas, prev, "ml", "trace", sc)
+            times.append((time.perf_counter() - t0) * 1e3)
+        rows.append({"planner": label, "cost": "trace", "n": n,
+                     "median_ms": round(float(np.median(times)), 4),
+                     "p90_ms": round(float(np.percentile(times, 90)), 4),
+                     "hypotheses": len(track.hypotheses())})  # fmt: skip
+    return rows
+
+
 def run_bench(args: argparse.Namespace) -> int:
     progress = Progress("muav bench", 0, "rows", stream=None if args.no_progress else sys.stderr)
     rows = bench_rows(args.scenario, args.repeats, progress)
+    rows += track_rows(args.scenario, args.repeats)
     if args.json:
         print(json.dumps(rows))
         return 0
-    print(f"{'planner':8} {'cost':8} {'n':>3} {'median_ms':>10} {'p90_ms':>10}")
+    print(f"{'planner':18} {'cost':8} {'n':>3} {'median_ms':>10} {'p90_ms':>10}")
     for r in rows:
-        cells = f"{r['planner']:8} {r['cost']:8} {r['n']:>3}"
+        cells = f"{r['planner']:18} {r['cost']:8} {r['n']:>3}"
         print(f"{cells} {r['median_ms']:>10.4f} {r['p90_ms']:>10.4f}")
     return 0
 
