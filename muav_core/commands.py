@@ -84,6 +84,10 @@ def register(sub: Any) -> None:
                                      "(0: none)"))
     t.add_argument("--after", type=positive_float, default=180.0, metavar="S",
                    help=default_help("seconds flown after the start or restart"))
+    t.add_argument("--starts", choices=("all", "none", "restarts"), default="all",
+                   help=default_help("which starts: no prior, restarts, or both"))
+    t.add_argument("--receivers", type=int_in(2, 250), nargs="+", default=[2, 3],
+                   metavar="N", help=default_help("team sizes of the random geometries"))
     t.add_argument("--workers", type=int_in(1, 64), default=2,
                    help=default_help("processes"))
     t.add_argument("--ambiguous-plan", choices=AMBIGUOUS_PLANS, default=None,
@@ -303,9 +307,11 @@ def run_tracks(args: argparse.Namespace) -> int:
 
     kw: dict[str, Any] = {"after_s": args.after, "ambiguous_plan": args.ambiguous_plan}
     restarts = [f"restart@{t:g}" for t in ts.RESTART_TIMES_S]
-    tasks = ts.tasks_for("mc", args.runs, (2, 3), ["none", *restarts], **kw)
-    paper_restarts = [f"restart@{t:g}" for t in ts.PAPER_RESTART_TIMES_S]
-    tasks += ts.tasks_for("paper", args.paper_seeds, (2,), paper_restarts, **kw)
+    starts = {"all": ["none", *restarts], "none": ["none"], "restarts": restarts}[args.starts]
+    tasks = ts.tasks_for("mc", args.runs, args.receivers, starts, **kw)
+    if args.starts != "none":
+        paper_restarts = [f"restart@{t:g}" for t in ts.PAPER_RESTART_TIMES_S]
+        tasks += ts.tasks_for("paper", args.paper_seeds, (2,), paper_restarts, **kw)
     progress = Progress("muav tracks", len(tasks), "runs")
     t0 = time.perf_counter()
     rows = ts.run_tasks(tasks, args.workers, lambda n: progress.step(n))

@@ -125,6 +125,14 @@ class TrackConfig:
     integrity_false_alarm : float
         Probability that a consistent track fails one window's test; a failure
         calls the track ``lost`` and it is initiated again.
+    watch_epochs : int
+        With two receivers every epoch has a mirror solution besides the target: every
+        this many epochs the epoch's solutions are searched again, and one that no
+        hypothesis holds is born as a new hypothesis at twice ``prune_probability``, so
+        that a track that slid onto a mirror where the two met is seen (0 = never).
+    integrity : bool
+        False: no innovation test; a track is never called lost (the filter alone,
+        as the Monte Carlo study flies it).
     ambiguous_plan : str
         What the planner plans on while more than one hypothesis lives:
         ``mixture`` (the criterion weighted by the hypotheses' probabilities),
@@ -139,6 +147,8 @@ class TrackConfig:
     max_hypotheses: int = 8
     integrity_window: int = 20
     integrity_false_alarm: float = 1e-6
+    watch_epochs: int = 5
+    integrity: bool = True
     ambiguous_plan: str = "discriminate"
 
 
@@ -412,6 +422,8 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "max_hypotheses": _Num(1, 64),
         "integrity_window": _Num(1, 10_000, unit="epochs"),
         "integrity_false_alarm": _Num(0.0, 0.5, lo_open=True, hi_open=True),
+        "watch_epochs": _Num(0, 10_000, unit="epochs", why="0: never"),
+        "integrity": _FLAG,
         "ambiguous_plan": _Choice(AMBIGUOUS_PLANS),
     },
     "wind": {

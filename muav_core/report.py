@@ -5,6 +5,8 @@
 - ``summary.json``: scenario, planner, cost, seed, dt_s, steps, n_vehicles,
   mean_trace_P, final_trace_P, mean_cost, pos_rmse_m, vel_rmse_mps, nees_mean,
   sqrt_pcrlb_pos_m, heading_reversals (per aircraft), planner_ms_mean, planner_ms_p99,
+  ambiguous_steps (steps planned while the track was ambiguous; the error figures are over
+  the others),
   wall_s (plus what the caller adds to ``meta``). Error figures are ``null`` where the
   truth is unknown. Three keys say what two of those numbers are
   (:func:`explanations`): ``criterion_definition`` and ``criterion_better``
@@ -152,8 +154,15 @@ def summarize(scenario: Scenario, records: Sequence[StepRecord]) -> dict[str, An
         "sqrt_pcrlb_pos_m": None,
         "heading_reversals": heading_reversals(records),
     }
+    # Error figures judge the track the station held: an ambiguous step's estimate is one of
+    # several hypotheses (the planner does not act on it alone), so those steps are counted
+    # apart, not averaged (a run with a prior has none).
+    judged = np.array([r.track_status != "ambiguous" for r in records], dtype=bool)
+    out["ambiguous_steps"] = int(np.count_nonzero(~judged))
     known = np.all(np.isfinite(truth), axis=1)
-    if known.all():
+    if known.all() and judged.any():
+        x, truth, P = x[judged], truth[judged], P[judged]
+        records = [r for r, j in zip(records, judged, strict=True) if j]
         e = x - truth
         out["pos_rmse_m"] = float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, axis=1))))
         out["vel_rmse_mps"] = float(np.sqrt(np.mean(np.sum(e[:, 2:] ** 2, axis=1))))

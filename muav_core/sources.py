@@ -55,7 +55,8 @@ def random_scenario(
     The target and every aircraft start uniformly in ``[0, area_m]^2`` (north,
     east), every heading uniform in ``[0, 360)`` degrees, the target at
     ``target_speed_mps``; everything else is ``base`` (default: the paper preset)
-    with the innovation gate off. Geometry and simulation seed are drawn from
+    with the innovation gate and the track-integrity test off: the study measures the
+    planners with the paper's filter alone. Geometry and simulation seed are drawn from
     ``numpy.random.default_rng([master_seed, index])`` only.
 
     Parameters
@@ -108,6 +109,7 @@ def random_scenario(
     )
     scenario = b.replace(
         filter=dataclasses.replace(b.filter, gate_probability=1.0, iterations=filter_iterations),
+        track=dataclasses.replace(b.track, integrity=False),
         planner=dataclasses.replace(b.planner, grid_step_deg=brute_grid_deg),
         name=f"mc-{master_seed}-{index}",
         duration_s=duration_s,

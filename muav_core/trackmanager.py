@@ -36,6 +36,16 @@ Pruning and merging
     and velocity) are within 3 standard deviations (Mahalanobis) are one (the
     probabilities add);
     at most ``max_hypotheses`` are kept.
+Watch
+    With two receivers an epoch has as many measurements as unknowns, and a mirror
+    solution besides the target; where the two meet (the receivers' geometry passes
+    through a degenerate one) a single EKF can slide from one onto the other, and stay
+    consistent with every measurement after. Every ``watch_epochs`` epochs the epoch's
+    solutions are searched again, and each that no hypothesis holds (within 3 standard
+    deviations) is born as a hypothesis with probability ``2 prune_probability``: the
+    likelihood then decides, and a newborn that overtakes a confirmed track makes it
+    ambiguous again. Only for a track initiated from measurements: one that started from
+    a given prior (the paper's set-up) is left to it, every number unchanged.
 Integrity
     The leading hypothesis' innovations are tested over the last
     ``integrity_window`` epochs: every measurement the gate tested adds its
@@ -44,7 +54,8 @@ Integrity
     exceeds the chi-square quantile of ``1 - integrity_false_alarm``. An epoch in
     which some receivers are gated counts with those receivers at the gate value:
     partly gated epochs are seen. A failed hypothesis is deleted; when none is left
-    the track is ``lost`` and the next epoch initiates it again, without a prior.
+    the track is ``lost`` and the next epoch initiates it again, without a prior
+    (``[track] integrity = false``: never).
 Status
     ``tentative`` (no hypothesis yet, or one too young to confirm), ``ambiguous``
     (more than one hypothesis, none at ``confirm_probability``), ``confirmed``
@@ -210,6 +221,8 @@ class TrackManager:
         self.applied = 0
         self.initiations = 0
         self.losses = 0
+        self.births = 0  # hypotheses born by the two-receiver watch
+        self._since_watch = 0
         self.max_hypotheses_seen = len(self._hyps)
 
     # ------------------------------------------------------------------ state
@@ -250,6 +263,7 @@ class TrackManager:
             "history": [{"t_s": t, "status": s} for t, s in self.history],
             "initiations": self.initiations,
             "losses": self.losses,
+            "births": self.births,
             "hypotheses": len(self._hyps),
             "max_hypotheses": self.max_hypotheses_seen,
             "leading_probability": float(self._probabilities()[0]) if self._hyps else None,
@@ -360,6 +374,41 @@ class TrackManager:
                 h.log_w -= norm
         self.max_hypotheses_seen = max(self.max_hypotheses_seen, len(self._hyps))
 
+    def _watch(self, t_s: float, meas: list[RadarMeasurement]) -> None:
+        """Every ``watch_epochs``: a solution of this epoch that no hypothesis holds is born."""
+        every = self.cfg.watch_epochs
+        self._since_watch += 1
+        if every <= 0 or self._since_watch < every:
+            return
+        self._since_watch = 0
+        f = self.scenario.filter
+        centre, half = initiation.search_box(meas, f.search_area_m)
+        born = False
+        # A coarser search than an initiation's: only a solution far from every hypothesis
+        # is new, and the grid's minima are refined to the exact solutions either way.
+        for sol in initiation.solutions(meas, centre, half, f.speed_std_mps, grid_n=121,
+                                        n_starts=12):  # fmt: skip
+            held = False
+            for h in self._hyps:
+                e = h.tracker.estimate
+                d = sol.x - e.x
+                try:
+                    held = float(d @ np.linalg.solve(sol.P + e.P, d)) < _MERGE_D2
+                except np.linalg.LinAlgError:
+                    held = False
+                if held:
+                    break
+            if held or len(self._hyps) >= self.cfg.max_hypotheses:
+                continue
+            tr = Tracker(sol.x, sol.P, t_s, self.scenario.process_noise, f.gate_probability,
+                         f.iterations)  # fmt: skip
+            # Probabilities are normalised here, so the newborn's share is 2 prune_probability.
+            self._add(tr, math.log(2.0 * max(self.cfg.prune_probability, 1e-12)))
+            self.births += 1
+            born = True
+        if born:
+            self._normalise_and_prune()
+
     def _integrity_ok(self, h: _Hypothesis) -> bool:
         total = sum(s for s, _ in h.window)
         dof = sum(n for _, n in h.window)
@@ -442,12 +491,14 @@ class TrackManager:
             self.rejected[why] += 1
         self.applied += len(lead_report.applied)
         self._t_s = t_s
-        failed = [h for h in self._hyps if not self._integrity_ok(h)]
+        failed = [h for h in self._hyps if self.cfg.integrity and not self._integrity_ok(h)]
         if failed:
             self._hyps = [h for h in self._hyps if h not in failed]
         if any(h.log_w == -math.inf for h in self._hyps):
             self._hyps = [h for h in self._hyps if h.log_w > -math.inf] or self._hyps[:1]
         self._normalise_and_prune()
+        if self._hyps and len(meas) == 2 and self.initiations:
+            self._watch(t_s, meas)
         if not self._hyps:
             self.losses += 1
             self._confirmed_hid = None

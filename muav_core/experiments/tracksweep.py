@@ -12,7 +12,8 @@ starts its track in one of two ways:
     the run lasts ``T + after_s``.
 
 Geometries are the Monte Carlo study's (``mc:SEED:i``, :func:`muav_core.sources.random_scenario`)
-or the paper's scenario with seed ``i``. The truth judges, after the run, and never
+or the paper's scenario with seed ``i``, flown with the innovation gate and the integrity
+test on (the Monte Carlo study turns both off). The truth judges, after the run, and never
 informs: a run *ends wrong* when the final estimate is more than ``wrong_m`` from the
 truth, and is *flagged* when its final status is anything but ``confirmed`` (the exit
 code 1 of ``muav simulate``). A *false call* is a change from ``confirmed`` to
@@ -54,8 +55,9 @@ class SweepTask:
     ambiguous_plan: str | None = None  # [track] ambiguous_plan; None: the scenario's
 
 
-def _scenario(task: SweepTask) -> tuple[Any, int]:
+def scenario_of(task: SweepTask) -> tuple[Any, int]:
     from muav_core import config, sources
+    from muav_core.config import FilterConfig
 
     if task.geometry == "paper":
         sc = config.paper_scenario()
@@ -63,6 +65,9 @@ def _scenario(task: SweepTask) -> tuple[Any, int]:
     else:
         sc, geo = sources.random_scenario(task.master_seed, task.index, 900.0, n_uav=task.n_uav)
         seed = sc.seed
+    # The study judges the track manager as a station runs it: gate and integrity test on.
+    sc = sc.replace(filter=replace(sc.filter, gate_probability=FilterConfig().gate_probability),
+                    track=replace(sc.track, integrity=True))
     if task.start == "none":
         sc = sc.replace(filter=replace(sc.filter, prior="none"))
     if task.ambiguous_plan is not None:
@@ -74,7 +79,7 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     """One run's row: how it ended, by the truth and by the track manager."""
     from muav_core import simulate
 
-    sc, seed = _scenario(task)
+    sc, seed = scenario_of(task)
     restart = None if task.start == "none" else float(task.start.split("@", 1)[1])
     t0 = restart or 0.0
     run = simulate.run_loop(sc, task.planner, task.cost, seed, t0 + task.after_s,

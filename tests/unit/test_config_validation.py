@@ -77,6 +77,8 @@ KEYS: dict[tuple[str, str], tuple[str, list[Any]]] = {
     ("track", "integrity_window"): ("int_pos", [10_001]),
     ("track", "integrity_false_alarm"): ("pos", [0.5]),
     ("track", "ambiguous_plan"): ("choice", ["mix"]),
+    ("track", "integrity"): ("flag", []),
+    ("track", "watch_epochs"): ("int_nonneg", [10_001]),
     ("wind", "vn_mps"): ("finite", [101.0]),
     ("wind", "ve_mps"): ("finite", [-101.0]),
     ("vehicle", "north_m"): ("finite", [2e6]),

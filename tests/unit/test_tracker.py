@@ -101,6 +101,7 @@ def test_iterated_ekf_keeps_a_track_the_ekf_loses():
     losses, err = {}, {}
     for iterations in (1, 10):
         sc, _ = mc.random_scenario(mc.Task(0, 20, 60.0, filter_iterations=iterations))
+        sc = sc.replace(track=dataclasses.replace(sc.track, integrity=True))
         run = simulate.run_loop(sc, "straight", "trace")
         last = run.records[-1]
         losses[iterations] = run.track.losses

@@ -133,12 +133,15 @@ def test_hypotheses_stay_a_normalised_pruned_ordered_set(index, n_uav):
 
 
 def test_no_prior_random_geometries_confirm_fast_and_on_the_target():
-    """Ten random geometries, two receivers, no prior: each confirmed within 15 s, each
-    confirmed track within 50 m of the truth after 120 s (the truth judges after)."""
+    """Ten random geometries, two receivers, no prior, as a station flies them (gate and
+    integrity test on): each confirmed within 15 s, each confirmed track within 50 m of the
+    truth after 120 s (the truth judges after)."""
+    from muav_core.experiments.tracksweep import SweepTask, scenario_of
+
     for index in range(10):
-        sc, _ = mc.random_scenario(mc.Task(0, index, 120.0))
-        sc = sc.replace(filter=replace(sc.filter, prior="none"))
-        run = simulate.run_loop(sc, "guarded", "trace", duration_s=120.0)
+        sc, seed = scenario_of(SweepTask("mc", index, 2, "none"))
+        assert sc.filter.prior == "none" and sc.track.integrity
+        run = simulate.run_loop(sc, "guarded", "trace", seed, duration_s=120.0)
         at = run.track.confirmed_at_s()
         assert at is not None and at <= 15.0, (index, run.track.history)
         last = run.records[-1]
