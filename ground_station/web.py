@@ -304,10 +304,29 @@ def hello_message(
     }
 
 
+LISTENING_SCHEMES = ("udpin", "tcpin")
+"""Link schemes whose URL names a local address (port 0 there binds any free port)."""
+
+
+def link_url_in_use(lk: Link) -> str:
+    """The link's URL with the port it is bound to, for a listening link.
+
+    ``udpin:127.0.0.1:0`` is shown as, for example, ``udpin:127.0.0.1:40123``:
+    the port a peer must send to. Other links keep their URL (``udpout``'s and
+    ``tcp``'s name the peer, not this end).
+    """
+    scheme, _, rest = lk.url.partition(":")
+    bound = lk.local_address
+    if scheme not in LISTENING_SCHEMES or bound is None or ":" not in rest:
+        return lk.url
+    host, _, _port = rest.rpartition(":")
+    return f"{scheme}:{host}:{bound[1]}"
+
+
 def _link_entry(lk: Link) -> Json:
     st = lk.stats
     return {
-        "url": lk.url,
+        "url": link_url_in_use(lk),
         "signing": bool(getattr(lk, "signing", False)),
         "rx_packets": st.rx_packets,
         "tx_packets": st.tx_packets,

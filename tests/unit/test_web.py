@@ -39,6 +39,7 @@ from ground_station.web import (
 )
 from muav_core import world
 from muav_core.config import Scenario
+from muav_core.mavlink.links import open_link
 from muav_core.planners import ml_minimiser
 
 P1 = (1500.0, 50.0, 10.0, 0.0)
@@ -168,6 +169,35 @@ def test_state_message_describes_the_station(station: GroundStation) -> None:
     assert steps[0]["uav"]["sysid"] == [1, 2]
     hello = hello_message(station.scenario, "ml", "trace", "demo", True, 4.0)
     assert hello["criterion_better"] == "lower" and hello["schema"] == SCHEMA
+
+
+@pytest.mark.parametrize("url", ["udpin:127.0.0.1:0", "tcpin:127.0.0.1:0"])
+def test_links_show_the_port_in_use(station: GroundStation, url: str) -> None:
+    # A listening link opened on port 0 is shown with the port it bound (where a peer must
+    # send), not with 0. Nothing is sent or received: the sockets are only bound, on loopback.
+    lk = open_link(url)
+    try:
+        bound = lk.local_address
+        assert bound is not None and bound[1] != 0
+        feed = WebFeed(None, [lk])
+        feed.publish(station, 10.0)
+        snap, _ = feed.sent[-1]
+        assert snap["links"][0]["url"] == f"{url.split(':')[0]}:127.0.0.1:{bound[1]}"
+    finally:
+        lk.close()
+
+
+def test_links_to_a_peer_keep_their_url(station: GroundStation) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:  # bound, never read
+        peer.bind(("127.0.0.1", 0))
+        url = f"udpout:127.0.0.1:{peer.getsockname()[1]}"
+        lk = open_link(url)
+        try:
+            feed = WebFeed(None, [lk])
+            feed.publish(station, 10.0)
+            assert feed.sent[-1][0]["links"][0]["url"] == url  # the peer's port, not ours
+        finally:
+            lk.close()
 
 
 def test_feed_is_coalesced_and_sends_each_step_once(paper: Scenario) -> None:
