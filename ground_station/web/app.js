@@ -14,7 +14,10 @@
     schema: SCHEMA, hello: null, state: null, messages: 0, ended: null, connected: false,
     steps: [],            // {k, t_s, criterion, trace_P, est, truth}
     trails: new Map(),    // sysid -> {n: [], e: []}
-    drawn: { aircraft: 0, ellipse: null, inset: null, criterion: [], k: -1, steps: 0, cost_sysid: null },
+    // view: the map's transform (centre [m], scale [px/m], canvas size [px]); overlays: what
+    // the map draws over itself ({name, x0, y0, x1, y1} [px]), which the fitted view keeps clear.
+    drawn: { aircraft: 0, ellipse: null, inset: null, criterion: [], k: -1, steps: 0, cost_sysid: null,
+             cost: null, view: null, overlays: [] },
     stats: { latency_ms: [], draw_ms: [], frame_interval_ms: [], bytes: 0 },
   };
   window.muavWeb = W;
@@ -97,19 +100,117 @@
   const toX = (e) => map.width / 2 + (e - view.e) * view.s;
   const toY = (n) => map.height / 2 - (n - view.n) * view.s;
 
-  function fit() {
-    const pts = [[0, 0]];
-    for (const t of W.trails.values()) {
-      for (let i = 0; i < t.n.length; i += Math.max(1, t.n.length >> 6)) pts.push([t.n[i], t.e[i]]);
-      if (t.n.length) pts.push([t.n[t.n.length - 1], t.e[t.e.length - 1]]);
+  // What the map draws over itself, in canvas pixels: the scale bar with the north arrow
+  // (bottom left) and the close-up (bottom right, when shown).
+  const FURNITURE = { w: 190, h: 64 };
+  function insetBox() {
+    const size = Math.round(Math.max(120, Math.min(260, 0.3 * Math.min(map.width, map.height))));
+    const strip = 46;
+    return { size, strip, x0: map.width - size - 10, y0: map.height - size - 10 };
+  }
+  function overlays() {
+    const out = [{ name: "scale", x0: 0, y0: map.height - FURNITURE.h, x1: FURNITURE.w, y1: map.height }];
+    const est = W.state && W.state.estimate;
+    if ($("closeup").checked && est && est.north_m !== null) {
+      const b = insetBox();
+      out.push({ name: "close-up", x0: b.x0 - 6, y0: b.y0 - b.strip - 6, x1: map.width, y1: map.height });
+    }
+    return out;
+  }
+
+  // Rectangles of the canvas that no overlay covers: every box between the canvas's and the
+  // overlays' edges that meets none of them (a handful of overlays: a few hundred boxes).
+  function freeRects(obs) {
+    const xs = [0, map.width], ys = [0, map.height];
+    for (const o of obs) { xs.push(o.x0, o.x1); ys.push(o.y0, o.y1); }
+    const ux = [...new Set(xs.map((v) => Math.min(map.width, Math.max(0, v))))].sort((a, b) => a - b);
+    const uy = [...new Set(ys.map((v) => Math.min(map.height, Math.max(0, v))))].sort((a, b) => a - b);
+    const out = [];
+    for (let i = 0; i < ux.length; i++) for (let j = i + 1; j < ux.length; j++) {
+      for (let k = 0; k < uy.length; k++) for (let l = k + 1; l < uy.length; l++) {
+        const r = { x0: ux[i], x1: ux[j], y0: uy[k], y1: uy[l] };
+        if (!obs.some((o) => o.x0 < r.x1 && r.x0 < o.x1 && o.y0 < r.y1 && r.y0 < o.y1)) out.push(r);
+      }
+    }
+    return out;
+  }
+
+  // What the fitted view must show, in groups that share a margin around each point [px]
+  // (l, r, t, b): marks (base, trails, estimate and its velocity arrow, truth) and the
+  // aircraft now (body, commanded-heading line, label on the right).
+  function fitGroups() {
+    const marks = { n: [0], e: [0], l: 12, r: 12, t: 12, b: 12 };
+    const add = (g, n, e) => { if (n !== null && e !== null) { g.n.push(n); g.e.push(e); } };
+    for (const t of W.trails.values()) for (let i = 0; i < t.n.length; i++) add(marks, t.n[i], t.e[i]);
+    for (const st of W.steps) {
+      if (st.est) add(marks, st.est[0], st.est[1]);
+      if (st.truth) add(marks, st.truth[0], st.truth[1]);
     }
     const est = W.state && W.state.estimate;
-    if (est && est.north_m !== null) pts.push([est.north_m, est.east_m]);
-    let n0 = Infinity, n1 = -Infinity, e0 = Infinity, e1 = -Infinity;
-    for (const [n, e] of pts) { n0 = Math.min(n0, n); n1 = Math.max(n1, n); e0 = Math.min(e0, e); e1 = Math.max(e1, e); }
-    const span = Math.max(n1 - n0, e1 - e0, 500) * 1.15;
-    view.n = (n0 + n1) / 2; view.e = (e0 + e1) / 2;
-    view.s = Math.min(map.width, map.height) / span;
+    if (est && est.north_m !== null) {
+      add(marks, est.north_m, est.east_m);
+      add(marks, est.north_m + 60 * est.vn_mps, est.east_m + 60 * est.ve_mps);
+      if (est.truth) add(marks, est.truth.north_m, est.truth.east_m);
+    }
+    const planes = { n: [], e: [], l: 32, r: 32, t: 32, b: 32 };
+    const ctx = map.getContext("2d");
+    ctx.font = "11px system-ui";
+    for (const a of (W.state ? W.state.aircraft : [])) {
+      if (a.north_m === null) continue;
+      add(planes, a.north_m, a.east_m);
+      planes.r = Math.max(planes.r, 10 + ctx.measureText(aircraftLabel(a)).width);
+    }
+    return [marks, planes].filter((g) => g.n.length);
+  }
+
+  // The largest scale, and the offset, at which every group's points with their margins fit
+  // in [lo, hi] along one axis (screen = offset + v * scale).
+  function fitAxis(groups, key, pads, lo, hi) {
+    const lim = groups.map((g) => {
+      let a = Infinity, b = -Infinity;
+      for (const v of g[key]) { a = Math.min(a, v); b = Math.max(b, v); }
+      return [a, b];
+    });
+    let s = Infinity;
+    groups.forEach((ga, i) => groups.forEach((gb, j) => {
+      const room = hi - lo - ga[pads[0]] - gb[pads[1]], d = lim[j][1] - lim[i][0];
+      if (room <= 0) s = 0;
+      else if (d > 0) s = Math.min(s, room / d);
+    }));
+    return { s, place: (sc) => {
+      let a = -Infinity, b = Infinity;
+      groups.forEach((g, i) => {
+        a = Math.max(a, lo + g[pads[0]] - lim[i][0] * sc);
+        b = Math.min(b, hi - g[pads[1]] - lim[i][1] * sc);
+      });
+      return (a + b) / 2;
+    } };
+  }
+
+  // Fit the run into the canvas clear of the overlays: the whole canvas when nothing then
+  // falls under an overlay, else the clear rectangle that shows it largest.
+  function fit() {
+    const groups = fitGroups(), obs = overlays();
+    const cands = [{ x0: 0, x1: map.width, y0: 0, y1: map.height, check: true }, ...freeRects(obs)];
+    // y along -north, so that "t" is the margin on the north (top) side.
+    const neg = groups.map((g) => ({ ...g, m: g.n.map((v) => -v) }));
+    let best = null;
+    for (const r of cands) {
+      const fx = fitAxis(groups, "e", ["l", "r"], r.x0, r.x1), fy = fitAxis(neg, "m", ["t", "b"], r.y0, r.y1);
+      const sc = Math.min(fx.s, fy.s, Math.min(r.x1 - r.x0, r.y1 - r.y0) / 575);  // a field of at least ~500 m
+      if (!(sc > 0) || (best && sc <= best.s)) continue;
+      const u = fx.place(sc), v = fy.place(sc);  // X = u + e s, Y = v - n s
+      if (r.check && groups.some((g) => g.n.some((n, i) => {
+        const x = u + g.e[i] * sc, y = v - n * sc;
+        return obs.some((o) => x + g.r > o.x0 && x - g.l < o.x1 && y + g.b > o.y0 && y - g.t < o.y1);
+      }))) continue;
+      best = { s: sc, u, v };
+    }
+    if (best) {
+      view.s = best.s;
+      view.e = (map.width / 2 - best.u) / best.s;
+      view.n = (best.v - map.height / 2) / best.s;
+    }
     dirty = true;
   }
 
@@ -204,7 +305,6 @@
     W.drawn.ellipse = ellipse;
     // Aircraft: body along its heading, dashed commanded heading, label.
     let drawnAircraft = 0;
-    const many = st && st.aircraft.length > 16;
     for (const a of (st ? st.aircraft : [])) {
       if (a.north_m === null) continue;
       const x = toX(a.east_m), y = toY(a.north_m);
@@ -220,36 +320,42 @@
       ctx.fill();
       ctx.restore();
       ctx.fillStyle = "#222"; ctx.font = "11px system-ui";
-      let label = String(a.sysid);
-      if (!many) label += ` ${a.live ? a.mode : "silent"}` + (a.phase && a.phase !== "ready" ? ` (${a.phase})` : "");
-      ctx.fillText(label, x + 8, y - 6);
+      ctx.fillText(aircraftLabel(a), x + 8, y - 6);
       drawnAircraft += 1;
     }
     W.drawn.aircraft = drawnAircraft;
     map.dataset.aircraftCount = String(drawnAircraft);
     map.dataset.step = String(est ? est.k : -1);
-    // Scale bar and north arrow.
+    // North arrow and scale bar, in the bottom-left box the fitted view keeps clear; the
+    // bar is at most 120 px (niceLength).
+    const bx = 40, by = H - 18, bw = bar * view.s;
     ctx.fillStyle = "#000"; ctx.strokeStyle = "#000"; ctx.lineWidth = 2;
-    const bx = 16, by = H - 18, bw = bar * view.s;
+    ctx.font = "12px system-ui";
+    arrow(ctx, 18, H - 12, 0, -36, 8);
+    ctx.fillText("N", 24, H - 40);
     ctx.beginPath(); ctx.moveTo(bx, by); ctx.lineTo(bx + bw, by);
     ctx.moveTo(bx, by - 5); ctx.lineTo(bx, by + 5); ctx.moveTo(bx + bw, by - 5); ctx.lineTo(bx + bw, by + 5); ctx.stroke();
-    ctx.font = "12px system-ui";
     ctx.fillText(bar >= 1000 ? `${bar / 1000} km` : `${bar} m`, bx + 4, by - 7);
-    arrow(ctx, Wd - 24, 58, 0, -30, 8);
-    ctx.fillText("N", Wd - 28, 72);
-    if (st) {
-      ctx.fillText(`t = ${st.vehicle_s === null ? "-" : st.vehicle_s.toFixed(1)} s  step ${st.steps_planned}  clock ${st.clock || "-"}`, bx, by - 26);
-    }
+    // The step shown everywhere is the latest planned step's k (estimate, close-up, cost).
+    $("mapstatus").textContent = st ? `t = ${st.vehicle_s === null ? "-" : st.vehicle_s.toFixed(1)} s  ` +
+      `step ${est ? est.k : "-"}  clock ${st.clock || "-"}` : "";
     W.drawn.inset = $("closeup").checked && est && est.north_m !== null ? drawInset(ctx, est) : null;
+    W.drawn.view = { e: view.e, n: view.n, s: view.s, width: Wd, height: H };
+    W.drawn.overlays = overlays();
+  }
+
+  function aircraftLabel(a) {
+    // Labels shortened to the sysid above 16 aircraft.
+    const many = W.state && W.state.aircraft.length > 16;
+    return String(a.sysid) + (many ? "" : ` ${a.live ? a.mode : "silent"}` +
+      (a.phase && a.phase !== "ready" ? ` (${a.phase})` : ""));
   }
 
   // Close-up of the estimate (bottom right of the map): a text strip above a square at its own
   // scale, chosen so that the 95% ellipse (or the truth, up to 3 semi-major axes away) fills
   // about 70% of the half-width.
   function drawInset(ctx, est) {
-    const size = Math.round(Math.max(120, Math.min(260, 0.3 * Math.min(map.width, map.height))));
-    const strip = 46;
-    const x0 = map.width - size - 10, y0 = map.height - size - 10, half = size / 2;
+    const { size, strip, x0, y0 } = insetBox(), half = size / 2;
     const cx = x0 + half, cy = y0 + half;
     const el = est.ellipse95, tr = est.truth;
     const a = el && el.semi_major_m !== null ? el.semi_major_m : null;
@@ -322,6 +428,12 @@
     return out;
   }
 
+  // A duration [ms] to two significant digits (three from 100 ms): what a reader compares.
+  function fmtMs(v) {
+    if (v === null || !isFinite(v)) return "-";
+    return Math.abs(v) >= 100 ? v.toFixed(0) : String(Number(v.toPrecision(2)));
+  }
+
   function fmtLen(m) { return m >= 100 ? m.toFixed(0) : m >= 1 ? m.toFixed(2) : m.toPrecision(2); }
 
   // ------------------------------------------------------------------ plots
@@ -377,6 +489,7 @@
     const cc = W.state && W.state.cost_curves;
     const note = $("cost-note");
     W.drawn.cost_sysid = null;
+    W.drawn.cost = null;
     if (!cc || !cc.sysids.length) { note.textContent = "no planned step yet"; return; }
     const want = Number($("uav").value);
     const a = cc.aircraft.find((x) => x.sysid === want);
@@ -388,6 +501,8 @@
     if (a.chosen_value !== null) vals.push(a.chosen_value);
     const [y0, y1] = range(vals);
     const pad = { l: 58, r: 6, t: 6, b: 16 };
+    // Headings in degrees on the plot's own 0-360 axis (the stream's (-pi, pi] wrapped).
+    const deg360 = (r) => Math.round(((r * 180 / Math.PI) % 360 + 360) % 360) % 360;
     const deg = (r) => `${(r * 180 / Math.PI).toFixed(0)}°`;
     axes(ctx, c.width, c.height, pad, 0, 2 * Math.PI, y0, y1, deg, fmtNum);
     const X = (r) => pad.l + (((r % (2 * Math.PI)) + 2 * Math.PI) % (2 * Math.PI)) / (2 * Math.PI) * (c.width - pad.l - pad.r);
@@ -426,9 +541,12 @@
       ctx.beginPath(); ctx.moveTo(X(a.chosen_rad), pad.t); ctx.lineTo(X(a.chosen_rad), c.height - pad.b); ctx.stroke();
       ctx.fillStyle = "#c62828"; ctx.beginPath(); ctx.arc(X(a.chosen_rad), Y(a.chosen_value), 4.5, 0, 2 * Math.PI); ctx.fill();
     }
+    const chosen = a.chosen_rad === null ? null : deg360(a.chosen_rad);
+    W.drawn.cost = { sysid: a.sysid, k: cc.k, axis_deg: [0, 360], chosen_deg: chosen,
+                     plot_px: [pad.l, c.width - pad.r] };
     note.textContent = `aircraft ${a.sysid} at step ${cc.k} (t = ${cc.t_s} s): curve (black), ` +
       (a.samples ? "ML samples and fit (orange), " : "") +
-      `held heading (grey), commanded ${deg(a.chosen_rad)} (red)`;
+      `held heading (grey), commanded ${chosen === null ? "-" : chosen + "°"} (red)`;
   }
 
   // ------------------------------------------------------------------ tables
@@ -458,7 +576,7 @@
         (rej ? `  rejected: ${rej}` : "");
     }).join("\n");
     s += `\nradar ${c.radar}  stale ${c.stale}  duplicates ${c.duplicates}  bad ${c.bad_radar}  ` +
-      `not ready ${c.not_ready}  retries ${c.retries}  plan ${fmtNum(m.planner_ms)} ms`;
+      `not ready ${c.not_ready}  retries ${c.retries}  plan ${fmtMs(m.planner_ms)} ms`;
     if (m.warnings.length) s += "\nwarning: " + m.warnings[m.warnings.length - 1];
     $("links").textContent = s;
     const rows = m.aircraft.map((a) =>

@@ -11,9 +11,18 @@ replayed with ``--web --speed 40`` (about 3 s): its page updates live and ends
 with the demo's criterion series. The screenshot of the demo's page is kept in
 ``out/test-artifacts/web.png`` (``docs/web.png`` is that file).
 
+A three-aircraft demo (``scenarios/example.toml``) is watched at 1280 x 800 and
+1920 x 1080 at once: all through the run and at its end, no aircraft, estimate,
+truth or base of the fitted map may lie under the legend, a panel or anything
+the map draws over itself (checked where the browser says the topmost element
+is, against the overlays the page reports, and in the canvas's pixels), at
+those sizes and at others the window is then resized to; every label of the
+latest step names one step; headings read on the cost plot's 0-360 axis; the
+link shows the port it listens on; the team table fits its panel.
+
 Skipped where Playwright or Chromium is missing (``.ci/run`` installs Debian's
 ``chromium``; Playwright is a test extra; its own browser download is never used).
-Cost: about 15-20 s for both.
+Cost: about 15-20 s for the first two, about 10 s for the three-aircraft run.
 """
 
 from __future__ import annotations
@@ -21,6 +30,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -221,3 +231,230 @@ def test_replay_page_shows_the_tlog_run_live(demo_run: dict[str, Any]) -> None:
     assert drawn["steps"] == len(rows) and drawn["k"] == len(rows) - 1
     np.testing.assert_allclose(drawn["criterion"], [r["cost"] for r in rows], rtol=1e-12)
     assert drawn["aircraft"] == 2 and drawn["inset"]["semi_major_px"] is not None
+
+
+# Where each thing the map shows lies, and what covers it. Run in an animation frame after the
+# page's own, so that the canvas holds the state it reports. Positions from the page's view
+# (centre, scale) and the latest state; the topmost element there from the browser; the
+# overlays the map draws over itself as the page reports them; the pixel under each aircraft.
+COVER_JS = """() => new Promise((done) => requestAnimationFrame(() => {
+  const W = window.muavWeb, v = W.drawn.view, st = W.state;
+  if (!v || !st || !st.estimate) { done(null); return; }
+  const c = document.getElementById("map"), box = c.getBoundingClientRect();
+  const ctx = c.getContext("2d");
+  const marks = [{ what: "base", n: 0, e: 0 }];
+  for (const a of st.aircraft) {
+    if (a.north_m === null) continue;
+    marks.push({ what: `aircraft ${a.sysid}`, n: a.north_m, e: a.east_m, plane: true });
+  }
+  const est = st.estimate;
+  marks.push({ what: "estimate", n: est.north_m, e: est.east_m });
+  if (est.truth) marks.push({ what: "truth", n: est.truth.north_m, e: est.truth.east_m });
+  const bad = [];
+  for (const m of marks) {
+    const x = v.width / 2 + (m.e - v.e) * v.s, y = v.height / 2 - (m.n - v.n) * v.s;
+    if (!(x >= 0 && x < c.width && y >= 0 && y < c.height)) {
+      bad.push(`${m.what} off the map`);
+      continue;
+    }
+    const top = document.elementFromPoint(box.left + x * box.width / c.width,
+                                          box.top + y * box.height / c.height);
+    if (top !== c) bad.push(`${m.what} under #${top ? top.id || top.tagName : "nothing"}`);
+    for (const o of W.drawn.overlays) {
+      const inside = x >= o.x0 && x <= o.x1 && y >= o.y0 && y <= o.y1;
+      if (inside) bad.push(`${m.what} under the ${o.name}`);
+    }
+    if (m.plane) {  // its body is coloured: not the white and grey of a panel drawn over it
+      const d = ctx.getImageData(Math.round(x), Math.round(y), 1, 1).data;
+      const chroma = Math.max(d[0], d[1], d[2]) - Math.min(d[0], d[1], d[2]);
+      if (chroma < 60) bad.push(`${m.what} not drawn on top (${d})`);
+    }
+  }
+  done({ k: W.drawn.k, marks: marks.length, bad, size: [innerWidth, innerHeight], view: v });
+}))"""
+
+# The texts that name the latest step, the cost plot's chosen heading, the link and the
+# planner time; the team table's widest layout against its box.
+TEXTS_JS = """() => {
+  const t = document.getElementById("team"), box = t.parentElement;
+  t.style.width = "auto";  // as wide as its columns need, up to the box (wider: cut)
+  const need = t.getBoundingClientRect().width;
+  t.style.width = "min-content";
+  const least = t.getBoundingClientRect().width;
+  t.style.width = "";
+  const th = t.querySelectorAll("th");
+  const status = document.getElementById("mapstatus");  // the map's own line of text
+  return { map: status ? status.textContent : "",
+           est: document.getElementById("est").textContent,
+           cost: document.getElementById("cost-note").textContent,
+           links: document.getElementById("links").textContent,
+           k: window.muavWeb.drawn.k, cost_drawn: window.muavWeb.drawn.cost,
+           curves: window.muavWeb.state.cost_curves,
+           planner_ms: window.muavWeb.state.planner_ms,
+           table_need_px: need, table_least_px: least, table_box_px: box.clientWidth,
+           last_th: th.length ? th[th.length - 1].textContent : null,
+           last_th_right: th.length ? th[th.length - 1].getBoundingClientRect().right : null,
+           box_right: box.getBoundingClientRect().right };
+}"""
+
+# Is the cost plot's red commanded-heading line drawn at x (canvas px)?
+RED_LINE_JS = """(x) => {
+  const c = document.getElementById("cost"), d = c.getContext("2d")
+    .getImageData(Math.round(x) - 2, 10, 5, c.height - 30).data;
+  let red = 0;
+  for (let i = 0; i < d.length; i += 4) if (d[i] > 150 && d[i + 1] < 80 && d[i + 2] < 80) red += 1;
+  return red;
+}"""
+
+SIZES = [(1280, 800), (1920, 1080)]
+RESIZED = [(1400, 860), (1024, 700), (800, 600), (2560, 1440), (1280, 800)]
+
+
+def _cover(page: Any, where: str, bad: list[str]) -> dict[str, Any] | None:
+    got: dict[str, Any] | None = page.evaluate(COVER_JS)
+    if got is not None:
+        bad += [f"{where}, step {got['k']}: {b}" for b in got["bad"]]
+    return got
+
+
+@pytest.fixture(scope="module")
+def team_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """A 3-aircraft realtime demo at x20, watched at 1280 x 800 and 1920 x 1080 all through."""
+    tmp = tmp_path_factory.mktemp("web3")
+    port = _free_tcp_port()
+    out = tmp / "demo"
+    cmd = [sys.executable, "-m", "muav_core.cli", "demo", "--scenario", "scenarios/example.toml",
+           "--web", f"127.0.0.1:{port}", "--clock", "realtime", "--speedup", "20",
+           "--duration", "120", "--out", str(out), "--no-figures", "--quiet"]  # fmt: skip
+    exe = CHROMIUM if Path(CHROMIUM).exists() else str(shutil.which("chromium"))
+    got: dict[str, Any] = {"bad": [], "checks": {}, "texts": {}, "resized": [], "shots": []}
+    artefacts = ROOT / "out" / "test-artifacts"
+    artefacts.mkdir(parents=True, exist_ok=True)
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                cwd=ROOT)  # fmt: skip
+        try:
+            _wait_listening(port, proc, 30.0, "muav demo")
+            pages = {}
+            for w, h in SIZES:
+                pages[(w, h)] = browser.new_page(viewport={"width": w, "height": h})
+                pages[(w, h)].goto(f"http://127.0.0.1:{port}/")
+                got["checks"][w] = []
+            first = pages[SIZES[0]]
+            first.wait_for_function("window.muavWeb && window.muavWeb.drawn.k >= 0",
+                                    timeout=20_000)  # fmt: skip
+            shot_k = 30
+            deadline = time.monotonic() + 60
+            while first.evaluate("window.muavWeb.ended") is None and time.monotonic() < deadline:
+                for (w, h), page in pages.items():
+                    c = _cover(page, f"{w}x{h} live", got["bad"])
+                    if c is not None and page.evaluate("window.muavWeb.ended") is None:
+                        got["checks"][w].append(c["k"])
+                    shot = artefacts / f"web-3-live-{w}.png"
+                    if c is not None and c["k"] >= shot_k and shot not in got["shots"]:
+                        page.screenshot(path=str(shot))
+                        got["shots"].append(shot)
+                time.sleep(0.25)
+            for (w, h), page in pages.items():
+                page.wait_for_function("window.muavWeb.ended !== null", timeout=30_000)
+                page.wait_for_function("window.muavWeb.drawn.k === window.muavWeb.drawn.steps - 1",
+                                       timeout=5_000)  # fmt: skip
+                page.wait_for_timeout(200)
+                got["end"] = _cover(page, f"{w}x{h} at the end", got["bad"])
+                got["texts"][w] = page.evaluate(TEXTS_JS)
+                shot = artefacts / f"web-3-end-{w}.png"
+                page.screenshot(path=str(shot))
+                got["shots"].append(shot)
+            # Every aircraft's cost curve (the last snapshot carries them all) on the 0-360 axis.
+            page = pages[SIZES[0]]
+            got["cost_notes"] = []
+            for sysid in page.evaluate("window.muavWeb.state.cost_curves.sysids"):
+                page.select_option("#uav", str(sysid))
+                page.wait_for_function(f"window.muavWeb.drawn.cost_sysid === {sysid}",
+                                       timeout=5_000)  # fmt: skip
+                texts = page.evaluate(TEXTS_JS)
+                drawn = texts["cost_drawn"]
+                red = None
+                m = re.search(r"commanded (-?\d+)°", texts["cost"])
+                if m and drawn:
+                    x0, x1 = drawn["plot_px"]
+                    red = page.evaluate(RED_LINE_JS, x0 + int(m.group(1)) / 360 * (x1 - x0))
+                got["cost_notes"].append((sysid, texts, red))
+            # Other window sizes: the fitted view follows the window.
+            for w, h in RESIZED:
+                page.set_viewport_size({"width": w, "height": h})
+                page.wait_for_timeout(300)
+                c = _cover(page, f"resized to {w}x{h}", got["bad"])
+                got["resized"].append((w, h, c, page.evaluate(TEXTS_JS)))
+                shot = artefacts / f"web-3-resized-{w}.png"
+                page.screenshot(path=str(shot))
+                got["shots"].append(shot)
+        finally:
+            browser.close()
+            try:
+                stdout, stderr = proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                stdout, stderr = proc.communicate()
+    got.update(returncode=proc.returncode, stdout=stdout, stderr=stderr, out=out)
+    return got
+
+
+def test_nothing_the_map_shows_lies_under_an_overlay(team_run: dict[str, Any]) -> None:
+    got = team_run
+    assert got["returncode"] == 0, got["stderr"]
+    summary = json.loads((got["out"] / "summary.json").read_text())
+    assert summary["n_vehicles"] == 3
+    for w, ks in got["checks"].items():
+        # Checked all through the run, not only at its end (about 6 s at 4 updates a second).
+        assert len(ks) >= 8 and ks[0] < summary["steps"] / 2 and ks[-1] > ks[0], (w, ks)
+    assert got["end"] is not None and got["end"]["marks"] == 3 + 3  # base, 3 aircraft, est, truth
+    assert [r[2] is not None for r in got["resized"]] == [True] * len(RESIZED)
+    assert got["bad"] == []
+
+
+def _step_numbers(text: str) -> list[int]:
+    return [int(n) for n in re.findall(r"\bstep (\d+)", text)]
+
+
+def test_page_texts_agree_and_fit(team_run: dict[str, Any]) -> None:
+    got = team_run
+    for w, t in got["texts"].items():
+        # One step everywhere: the map's status, the estimate panel, the cost note.
+        k = t["k"]
+        assert (_step_numbers(t["map"]), _step_numbers(t["est"]), _step_numbers(t["cost"])) == (
+            [k], [k], [k]), (w, t["map"], t["est"], t["cost"])  # fmt: skip
+        # The link as it listens: the port the fleet sends to, not the 0 it was opened with.
+        m = re.search(r"udpin:127\.0\.0\.1:(\d+)", t["links"])
+        assert m and int(m.group(1)) != 0, t["links"]
+        fleet = re.search(r"-> udpout:127\.0\.0\.1:(\d+)", got["stderr"])
+        if fleet:
+            assert m.group(1) == fleet.group(1)
+        # The planner's time to two significant digits (three from 100 ms).
+        p = re.search(r"plan (\S+) ms", t["links"])
+        assert p, t["links"]
+        digits = p.group(1).replace(".", "").lstrip("0")
+        assert len(digits) <= max(2, len(str(int(float(p.group(1)))))), p.group(1)
+        assert float(p.group(1)) == pytest.approx(t["planner_ms"], rel=0.05, abs=0.005)
+    # The team table's every column fits its panel at 1280, 1400 and 1920 px.
+    texts = dict(got["texts"])
+    texts.update({w: t for w, _, _, t in got["resized"]})
+    for w in (1280, 1400, 1920):
+        t = texts[w]
+        assert t["last_th"] == "retries" and t["table_need_px"] <= t["table_box_px"], (w, t)
+        assert t["last_th_right"] <= t["box_right"] + 0.5, (w, t)
+
+
+def test_cost_plot_names_headings_on_its_own_axis(team_run: dict[str, Any]) -> None:
+    notes = team_run["cost_notes"]
+    assert [s for s, _, _ in notes] == [1, 2, 3]
+    for sysid, t, _ in notes:
+        a = next(x for x in t["curves"]["aircraft"] if x["sysid"] == sysid)
+        m = re.search(r"commanded (-?\d+)°", t["cost"])
+        assert m, t["cost"]
+        shown = int(m.group(1))
+        assert 0 <= shown < 360, t["cost"]  # the plot's axis runs 0-360 degrees
+        assert shown == round(math.degrees(a["chosen_rad"]) % 360) % 360, t["cost"]
+    for sysid, _, red in notes:
+        assert red and red > 10, (sysid, red)  # the red line is where the note says
