@@ -137,10 +137,19 @@
 
   // What the fitted view must show, in groups that share a margin around each point [px]
   // (l, r, t, b): marks (base, trails, estimate and its velocity arrow, truth) and the
-  // aircraft now (body, commanded-heading line, label on the right).
+  // aircraft now (body, commanded-heading line, label on the right). Each group keeps its
+  // points and their extent (lo, hi) along east and along -north (screen y grows south).
   function fitGroups() {
-    const marks = { n: [0], e: [0], l: 12, r: 12, t: 12, b: 12 };
-    const add = (g, n, e) => { if (n !== null && e !== null) { g.n.push(n); g.e.push(e); } };
+    const group = (pad) => ({ n: [], e: [], ...pad,
+                              lo: { e: Infinity, s: Infinity }, hi: { e: -Infinity, s: -Infinity } });
+    const add = (g, n, e) => {
+      if (n === null || e === null) return;
+      g.n.push(n); g.e.push(e);
+      g.lo.e = Math.min(g.lo.e, e); g.hi.e = Math.max(g.hi.e, e);
+      g.lo.s = Math.min(g.lo.s, -n); g.hi.s = Math.max(g.hi.s, -n);
+    };
+    const marks = group({ l: 12, r: 12, t: 12, b: 12 });
+    add(marks, 0, 0);
     for (const t of W.trails.values()) for (let i = 0; i < t.n.length; i++) add(marks, t.n[i], t.e[i]);
     for (const st of W.steps) {
       if (st.est) add(marks, st.est[0], st.est[1]);
@@ -152,7 +161,7 @@
       add(marks, est.north_m + 60 * est.vn_mps, est.east_m + 60 * est.ve_mps);
       if (est.truth) add(marks, est.truth.north_m, est.truth.east_m);
     }
-    const planes = { n: [], e: [], l: 32, r: 32, t: 32, b: 32 };
+    const planes = group({ l: 32, r: 32, t: 32, b: 32 });
     const ctx = map.getContext("2d");
     ctx.font = "11px system-ui";
     for (const a of (W.state ? W.state.aircraft : [])) {
@@ -163,26 +172,21 @@
     return [marks, planes].filter((g) => g.n.length);
   }
 
-  // The largest scale, and the offset, at which every group's points with their margins fit
-  // in [lo, hi] along one axis (screen = offset + v * scale).
+  // The largest scale, and the offset, at which every group's extent along axis `key`, with
+  // its margins `pads` (before, after), fits in [lo, hi] (screen = offset + v * scale).
   function fitAxis(groups, key, pads, lo, hi) {
-    const lim = groups.map((g) => {
-      let a = Infinity, b = -Infinity;
-      for (const v of g[key]) { a = Math.min(a, v); b = Math.max(b, v); }
-      return [a, b];
-    });
     let s = Infinity;
-    groups.forEach((ga, i) => groups.forEach((gb, j) => {
-      const room = hi - lo - ga[pads[0]] - gb[pads[1]], d = lim[j][1] - lim[i][0];
+    for (const ga of groups) for (const gb of groups) {
+      const room = hi - lo - ga[pads[0]] - gb[pads[1]], d = gb.hi[key] - ga.lo[key];
       if (room <= 0) s = 0;
       else if (d > 0) s = Math.min(s, room / d);
-    }));
+    }
     return { s, place: (sc) => {
       let a = -Infinity, b = Infinity;
-      groups.forEach((g, i) => {
-        a = Math.max(a, lo + g[pads[0]] - lim[i][0] * sc);
-        b = Math.min(b, hi - g[pads[1]] - lim[i][1] * sc);
-      });
+      for (const g of groups) {
+        a = Math.max(a, lo + g[pads[0]] - g.lo[key] * sc);
+        b = Math.min(b, hi - g[pads[1]] - g.hi[key] * sc);
+      }
       return (a + b) / 2;
     } };
   }
@@ -192,11 +196,9 @@
   function fit() {
     const groups = fitGroups(), obs = overlays();
     const cands = [{ x0: 0, x1: map.width, y0: 0, y1: map.height, check: true }, ...freeRects(obs)];
-    // y along -north, so that "t" is the margin on the north (top) side.
-    const neg = groups.map((g) => ({ ...g, m: g.n.map((v) => -v) }));
     let best = null;
     for (const r of cands) {
-      const fx = fitAxis(groups, "e", ["l", "r"], r.x0, r.x1), fy = fitAxis(neg, "m", ["t", "b"], r.y0, r.y1);
+      const fx = fitAxis(groups, "e", ["l", "r"], r.x0, r.x1), fy = fitAxis(groups, "s", ["t", "b"], r.y0, r.y1);
       const sc = Math.min(fx.s, fy.s, Math.min(r.x1 - r.x0, r.y1 - r.y0) / 575);  // a field of at least ~500 m
       if (!(sc > 0) || (best && sc <= best.s)) continue;
       const u = fx.place(sc), v = fy.place(sc);  // X = u + e s, Y = v - n s
