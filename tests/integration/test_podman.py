@@ -213,13 +213,18 @@ def read_in_order(seq: list[Block]) -> list[str]:
     return problems
 
 
+def _assert_every_way(seq: list[Block]) -> None:
+    """Every way the page gives for podman is in ``seq``."""
+    text = "".join(b.text for b in seq)
+    for what in ("docker/run-demo.sh --base", "podman-compose", "podman system service",
+                 "docker-compose", "--profile sitl up"):  # fmt: skip
+        assert what in text, f"no block marked {RUN_MARK!r} runs {what!r}"
+
+
 def test_the_page_reads_in_order() -> None:
     seq = podman_blocks(restricted=True)
-    text = "".join(b.text for b in seq)
-    # Every way the page gives for podman is in the sequence the live test runs.
-    for what in ("export CONTAINERS_CONF", "docker/run-demo.sh --base", "podman-compose",
-                 "podman system service", "docker-compose", "--profile sitl up"):  # fmt: skip
-        assert what in text, f"no block marked {RUN_MARK!r} runs {what!r}"
+    _assert_every_way(seq)
+    assert "export CONTAINERS_CONF" in seq[0].text
     assert read_in_order(seq) == []
 
 
@@ -342,6 +347,7 @@ def test_the_page_runs_in_order_under_podman(podman_env: dict[str, str]) -> None
     restricted = podman_env.get("CONTAINERS_CONF") == str(SANDBOX_CONF) and (
         "CONTAINERS_CONF" not in os.environ)  # fmt: skip
     seq = podman_blocks(restricted=restricted)
+    _assert_every_way(seq)
     binary = _sitl_binary()
     sitl = binary.is_file() and (binary.parent / "plane.parm").is_file()
     if not sitl:  # the page up to the sitl profile
