@@ -425,6 +425,20 @@ def state_message(
             cfg = st.config
             costs_msg = {"k": len(st.records) - 1,
                          **cost_curves(rec, st.scenario, cfg.cost, cfg.planner)}  # fmt: skip
+    hyps = st.track.hypotheses()
+    track = {
+        "status": st.track.status,
+        "hypotheses": [
+            {"id": h.hid, "probability": _g(h.probability),
+             "north_m": _f(h.estimate.x[0], POS_DECIMALS),
+             "east_m": _f(h.estimate.x[1], POS_DECIMALS),
+             "vn_mps": _f(h.estimate.x[2], 3), "ve_mps": _f(h.estimate.x[3], 3),
+             "ellipse95": ellipse95(h.estimate.P)}
+            for h in hyps
+        ],
+        "confirmed_at_s": st.track.confirmed_at_s(),
+        "history": [[t, s_] for t, s_ in st.track.history[-10:]],
+    }  # fmt: skip
     v = st.team.vehicle_s
     return {
         "schema": SCHEMA,
@@ -435,6 +449,7 @@ def state_message(
         "clock": st.clock.name if st.clock is not None else None,
         "planner_ms": _f(st.last_planner_ms, 3),
         "estimate": estimate,
+        "track": track,
         "aircraft": aircraft,
         "cost_curves": costs_msg,
         "links": [_link_entry(lk) for lk in links],

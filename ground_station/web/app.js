@@ -155,6 +155,9 @@
       if (st.est) add(marks, st.est[0], st.est[1]);
       if (st.truth) add(marks, st.truth[0], st.truth[1]);
     }
+    for (const h of (W.state && W.state.track ? W.state.track.hypotheses : [])) {
+      add(marks, h.north_m, h.east_m);
+    }
     const est = W.state && W.state.estimate;
     if (est && est.north_m !== null) {
       add(marks, est.north_m, est.east_m);
@@ -305,6 +308,33 @@
       }
     }
     W.drawn.ellipse = ellipse;
+    // Every target hypothesis while more than one lives: a dashed 95% ellipse (at least a
+    // 6 px ring), its velocity and its probability, so an ambiguous track shows as one.
+    const hyps = st && st.track ? st.track.hypotheses : [];
+    W.drawn.hypotheses = [];
+    if (hyps.length > 1) {
+      ctx.setLineDash([5, 3]); ctx.lineWidth = 1.5; ctx.font = "11px system-ui";
+      for (const [i, h] of hyps.entries()) {
+        if (h.north_m === null) continue;
+        const x = toX(h.east_m), y = toY(h.north_m);
+        const el = h.ellipse95;
+        const col = i === 0 ? "#d32f2f" : "#7b1fa2";
+        ctx.strokeStyle = col; ctx.fillStyle = col;
+        ctx.beginPath();
+        if (el && el.semi_major_m !== null && el.semi_major_m * view.s > 6) {
+          const rot = Math.atan2(-Math.cos(el.orientation_rad), Math.sin(el.orientation_rad));
+          ctx.ellipse(x, y, el.semi_major_m * view.s, el.semi_minor_m * view.s, rot, 0, 2 * Math.PI);
+        } else {
+          ctx.arc(x, y, 6, 0, 2 * Math.PI);
+        }
+        ctx.stroke();
+        arrow(ctx, x, y, h.ve_mps * 60 * view.s, -h.vn_mps * 60 * view.s, 6);
+        const label = `H${h.id} ${(h.probability * 100).toFixed(h.probability < 0.1 ? 1 : 0)}%`;
+        ctx.fillText(label, x + 9, y + 14);
+        W.drawn.hypotheses.push({ id: h.id, probability: h.probability, x, y, label });
+      }
+      ctx.setLineDash([]);
+    }
     // Aircraft: body along its heading, dashed commanded heading, label.
     let drawnAircraft = 0;
     for (const a of (st ? st.aircraft : [])) {
@@ -564,13 +594,19 @@
 
   function updateTables(m) {
     const e = m.estimate;
-    $("est").textContent = e ? (
+    const tk = m.track;
+    const trackLine = !tk ? "" : (tk.status === "ambiguous"
+      ? `track ambiguous: ${tk.hypotheses.length} hypotheses, ` +
+        tk.hypotheses.map((h) => `H${h.id} ${(h.probability * 100).toFixed(1)}%`).join(", ")
+      : `track ${tk.status}` + (tk.confirmed_at_s !== null ? ` (first confirmed at ${tk.confirmed_at_s} s)` : "")) + "\n";
+    $("est").dataset.track = tk ? tk.status : "";
+    $("est").textContent = trackLine + (e ? (
       `step ${e.k}  t = ${e.t_s} s  trace P = ${fmtNum(e.trace_P)}\n` +
       `N ${fmtNum(e.north_m)} m  E ${fmtNum(e.east_m)} m  vN ${fmtNum(e.vn_mps)} m/s  vE ${fmtNum(e.ve_mps)} m/s\n` +
       `95% ellipse ${fmtNum(e.ellipse95.semi_major_m)} x ${fmtNum(e.ellipse95.semi_minor_m)} m at ` +
       `${e.ellipse95.orientation_rad === null ? "-" : (e.ellipse95.orientation_rad * 180 / Math.PI).toFixed(1)}°` +
       (e.truth ? `\nerror ${Math.hypot(e.north_m - e.truth.north_m, e.east_m - e.truth.east_m).toFixed(1)} m` : "")
-    ) : "no estimate yet";
+    ) : "no estimate yet");
     const c = m.counters;
     let s = m.links.map((l, i) => {
       const rej = Object.entries(l.rejected).filter(([, v]) => v > 0).map(([k, v]) => `${k} ${v}`).join(", ");

@@ -458,3 +458,53 @@ def test_cost_plot_names_headings_on_its_own_axis(team_run: dict[str, Any]) -> N
         assert shown == round(math.degrees(a["chosen_rad"]) % 360) % 360, t["cost"]
     for sysid, _, red in notes:
         assert red and red > 10, (sysid, red)  # the red line is where the note says
+
+
+def test_an_ambiguous_track_shows_every_hypothesis_with_its_probability(tmp_path: Path) -> None:
+    """No prior, two receivers, in real time at x1: while the target and its mirror are both
+    alive the page draws each hypothesis with its probability (in the map's free area, not
+    under an overlay) and says the track is ambiguous; at the end it says confirmed."""
+    port = _free_tcp_port()
+    cmd = [sys.executable, "-m", "muav_core.cli", "demo", "--web", f"127.0.0.1:{port}",
+           "--scenario", "scenarios/no-prior.toml", "--clock", "realtime", "--speedup", "1",
+           "--duration", "12", "--out", str(tmp_path / "np"), "--no-figures", "--quiet"]
+    exe = CHROMIUM if Path(CHROMIUM).exists() else str(shutil.which("chromium"))
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                cwd=ROOT)  # fmt: skip
+        try:
+            _wait_listening(port, proc, 30.0, "muav demo")
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(f"http://127.0.0.1:{port}/")
+            page.wait_for_function("window.muavWeb && (window.muavWeb.drawn.hypotheses || [])"
+                                   ".length >= 2", timeout=20_000)  # fmt: skip
+            hyps = page.evaluate("window.muavWeb.drawn.hypotheses")
+            overlays = page.evaluate("window.muavWeb.drawn.overlays")
+            view = page.evaluate("window.muavWeb.drawn.view")
+            ambiguous_text = page.text_content("#est")
+            page.wait_for_function("window.muavWeb.ended !== null", timeout=60_000)
+            page.wait_for_timeout(300)
+            end_text = page.text_content("#est")
+            end_hyps = page.evaluate("window.muavWeb.drawn.hypotheses")
+        finally:
+            browser.close()
+            try:
+                proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+    assert proc.returncode == 0
+    assert "track ambiguous" in (ambiguous_text or "")
+    assert math.isclose(sum(h["probability"] for h in hyps), 1.0, rel_tol=1e-6)
+    for h in hyps:
+        assert re.fullmatch(r"H\d+ \d+(\.\d)?%", h["label"])
+        assert f"H{h['id']} " in (ambiguous_text or "")
+        assert 0 <= h["x"] <= view["width"] and 0 <= h["y"] <= view["height"], h
+        for o in overlays:
+            assert not (o["x0"] <= h["x"] <= o["x1"] and o["y0"] <= h["y"] <= o["y1"]), (h, o)
+    assert "track confirmed" in (end_text or "")
+    # A mirror born by the two-receiver watch may live on, drawn, far below the leader.
+    assert all(h["probability"] < 0.01 for h in end_hyps[1:])
+    track = json.loads((tmp_path / "np" / "summary.json").read_text())["track"]
+    assert track["status"] == "confirmed"
