@@ -19,11 +19,13 @@ from muav_core.cliargs import (
     non_negative_int,
     output_file,
     positive_float,
+    positive_or_inf,
     scenario_spec,
     signing_key_file,
     sysid_list,
 )
 from muav_core.sources import SCENARIO_HELP, load_scenario
+from sim_vehicles.fleet import GCS_LOST_TIMEOUT_S, START_TIMEOUT_S
 from sim_vehicles.process import stop_event
 
 
@@ -61,11 +63,20 @@ def register(subparsers: Any) -> None:
                    help=default_help("wall s to wait for MUAV_STEP"))
     p.add_argument(
         "--start-timeout",
-        type=positive_float,
-        default=None,
+        type=positive_or_inf,
+        default=START_TIMEOUT_S,
         metavar="S",
-        help="wall s to wait for the first GCS heartbeat before the clock starts "
-        "(default: forever); without one the run ends with status 1",
+        help=default_help("wall s to wait for the first ground-station HEARTBEAT before the "
+                          "clock starts (inf: forever, as SITL); without one the run ends "
+                          "with status 1"),
+    )
+    p.add_argument(
+        "--gcs-lost-timeout",
+        type=positive_or_inf,
+        default=GCS_LOST_TIMEOUT_S,
+        metavar="S",
+        help=default_help("wall s without anything from a ground station already heard "
+                          "after which the run ends with status 1 (inf: never)"),
     )
     p.add_argument(
         "--no-wait-gcs",
@@ -187,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         lockstep_timeout_s=args.lockstep_timeout,
         start_timeout_s=args.start_timeout,
+        gcs_lost_timeout_s=args.gcs_lost_timeout,
         tlog_path=None if args.tlog is None else str(args.tlog),
         wait_for_gcs=args.wait_gcs,
     )
@@ -215,13 +227,6 @@ def run(args: argparse.Namespace) -> int:
         "sent": report.sent, "aircraft": report.aircraft,
         "failure": report.failure, "link_health": report.link_health,
     }, sort_keys=True), flush=True)  # fmt: skip
-    if not report.started and not stop.is_set():
-        # A start timeout; what arrived meanwhile, if anything, was rejected.
-        rejected = report.link_health.get("rejected_total", 0)
-        why = f": {report.failure}" if rejected and report.failure else ""
-        print(f"muav vehicles: error: no ground-station HEARTBEAT on {args.gcs} within "
-              f"--start-timeout {args.start_timeout:g} s{why}", file=sys.stderr)
-        return 1
     if report.failure is not None:
         print(f"muav vehicles: {report.failure}", file=sys.stderr)
         return 1

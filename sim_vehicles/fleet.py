@@ -54,6 +54,15 @@ the world sends HEARTBEATs once a wall second and starts when every aircraft
 has heard a ground-station HEARTBEAT (or ``MUAV_STEP``), so the ground station
 can learn the peers first; ``start_timeout_s`` bounds that wait.
 
+Ground station gone
+-------------------
+Once the ground station has been heard, the run ends (with a failure) when no
+aircraft has received anything from its system id for ``gcs_lost_timeout_s``
+wall seconds, in either clock: a station that finished or died leaves nobody to
+fly for, and a lockstep world would otherwise creep on one lockstep timeout per
+step to the end of its duration. The aircraft's own GCS failsafe, in vehicle
+time, acts long before (``fleet.gcs_timeout_s``); this bound is the process's.
+
 Realtime
 --------
 No handshake: vehicle time is (wall time - start) x speedup, events are sent
@@ -94,6 +103,10 @@ log = logging.getLogger("muav.vehicles")
 Message = Any
 _EPS_S = 1e-9
 _BAD_INPUT_LOG_INTERVAL_S = 5.0
+START_TIMEOUT_S = 30.0
+"""Default wall seconds to wait for the ground station before the clock starts."""
+GCS_LOST_TIMEOUT_S = 8.0
+"""Default wall seconds of silence from a ground station already heard that end the run."""
 
 
 @dataclass(frozen=True)
@@ -113,9 +126,13 @@ class FleetOptions:
     lockstep_timeout_s : float
         Wall seconds to wait for ``MUAV_STEP`` before advancing anyway.
     start_timeout_s : float, optional
-        Lockstep: wall seconds to wait for the first ground-station heartbeat
-        (None: forever, as SITL waits for its first client); realtime too unless
-        ``wait_for_gcs`` is False.
+        Wall seconds to wait for the first ground-station heartbeat before the
+        clock starts (realtime: unless ``wait_for_gcs`` is False); None or inf:
+        forever, as SITL waits for its first client.
+    gcs_lost_timeout_s : float, optional
+        Wall seconds without anything from the ground station's system id, once
+        it has been heard, after which the run ends with a failure (module
+        docstring, Ground station gone); None or inf: never.
     tlog_path : str, optional
         Write every packet the aircraft send and receive to this tlog, stamped
         with vehicle time (+ the UNIX time of t = 0 in realtime).
@@ -147,7 +164,8 @@ class FleetOptions:
     seed: int | None = None
     duration_s: float | None = None
     lockstep_timeout_s: float = 5.0
-    start_timeout_s: float | None = None
+    start_timeout_s: float | None = START_TIMEOUT_S
+    gcs_lost_timeout_s: float | None = GCS_LOST_TIMEOUT_S
     tlog_path: str | None = None
     record_states: bool = False
     signing_key: bytes | None = None
@@ -294,6 +312,10 @@ class Fleet:
                                where=gcs_url)  # fmt: skip
         self._last_err: list[tuple[int, ...]] = [ac.error_counts() for ac in self.aircraft]
         self._next_err_log_s = _BAD_INPUT_LOG_INTERVAL_S
+        self._gcs_heard_s: float | None = None  # host time the station was last heard
+        self._gcs_heard_t_s = 0.0  # ... and the vehicle time then
+        self._gcs_lost: str | None = None  # why the run ended early: the station went silent
+        self._start_timed_out = False
 
     # ------------------------------------------------------------------ plumbing
 
@@ -347,15 +369,34 @@ class Fleet:
                 log.warning(line)
 
     def _failure(self) -> str | None:
-        """Why the run did not do what was asked: aircraft that never heard the station."""
+        """Why the run did not do what was asked: a station never heard, or gone silent."""
+        if self._gcs_lost is not None:
+            return self._gcs_lost
         deaf = [ac.sysid for ac in self.aircraft if not ac.gcs_seen]
         if not deaf:
             return None
         why = self.watch.failure()
-        if why is not None:
-            return why
-        ids = ", ".join(str(s) for s in deaf)
-        return f"aircraft {ids} never heard a ground-station HEARTBEAT on {self.gcs_url}"
+        if why is None:
+            ids = ", ".join(str(s) for s in deaf)
+            why = f"aircraft {ids} never heard a ground-station HEARTBEAT on {self.gcs_url}"
+        if self._start_timed_out:
+            why += f"; gave up after --start-timeout {self.options.start_timeout_s:g} s"
+        return why
+
+    def _station_gone(self) -> bool:
+        """Has the ground station, once heard, been silent for ``gcs_lost_timeout_s``?"""
+        limit = self.options.gcs_lost_timeout_s
+        if self._gcs_lost is not None:
+            return True
+        if limit is None or self._gcs_heard_s is None:
+            return False
+        if time.monotonic() - self._gcs_heard_s < limit:
+            return False
+        self._gcs_lost = (f"nothing received from the ground station in {limit:g} s on "
+                          f"{self.gcs_url} since vehicle t = {self._gcs_heard_t_s:.1f} s (it "
+                          "stopped, or the link is down)")  # fmt: skip
+        log.warning("%s; the run ends", self._gcs_lost)
+        return True
 
     def _flush_logs(self) -> None:
         self._watch_links()
@@ -380,6 +421,8 @@ class Fleet:
             if i is None:
                 continue
             ac = self.aircraft[i]
+            station = ac.gcs_sysid
+            heard = False
             self._collect()  # the replies to everything read now: one datagram
             try:
                 for msg in link.recv():
@@ -389,9 +432,13 @@ class Fleet:
                     if t_cap_s is not None:
                         t = min(t, t_cap_s)
                     self._t_s = t  # stamps the tlog
+                    heard = heard or msg.get_srcSystem() == station
                     self._send(i, ac.handle(msg, t))
             finally:
                 self._flush_out()
+            if heard:
+                self._gcs_heard_s = time.monotonic()
+                self._gcs_heard_t_s = self._t_s
 
     def _events_at(self, t_s: float) -> None:
         """Failsafe checks, guidance ticks and periodic messages due at ``t_s``."""
@@ -496,11 +543,8 @@ class Fleet:
         What arrives meanwhile is handled at vehicle time ``min(now, t_cap_s)``
         (0: the clock has not started). Returns False on stop or start timeout.
         """
-        deadline = (
-            None
-            if self.options.start_timeout_s is None
-            else time.monotonic() + self.options.start_timeout_s
-        )
+        limit_s = self.options.start_timeout_s
+        deadline = math.inf if limit_s is None else time.monotonic() + limit_s
         next_hb = 0.0
         announced = False
         while not self.stop.is_set():
@@ -509,11 +553,10 @@ class Fleet:
                     log.info("ground station heard: the clock starts")
                 return True
             now = time.monotonic()
-            if deadline is not None and now >= deadline:
-                log.warning(
-                    "%s: no ground-station heartbeat within the start timeout (%g s)",
-                    self.options.clock, self.options.start_timeout_s,
-                )  # fmt: skip
+            if now >= deadline:
+                self._start_timed_out = True
+                log.warning("%s: no ground-station heartbeat within the start timeout (%g s)",
+                            self.options.clock, limit_s)  # fmt: skip
                 return False
             if now >= next_hb:
                 next_hb = now + 1.0
@@ -524,7 +567,8 @@ class Fleet:
                 announced = True
                 # SITL prints "Waiting for connection" likewise: say why nothing moves.
                 log.info("waiting for the ground station on %s (its first HEARTBEAT) before "
-                         "starting the clock", self.gcs_url)  # fmt: skip
+                         "starting the clock, for up to %g s", self.gcs_url,
+                         math.inf if limit_s is None else limit_s)  # fmt: skip
             self._service(self._wait(min(0.2, max(0.0, next_hb - now))), t_cap_s=t_cap_s)
         return False
 
@@ -549,9 +593,10 @@ class Fleet:
         if not self._wait_for_gcs():
             return
         self.report.started = True
+        self._gcs_heard_s = time.monotonic()  # every aircraft has just heard it
         dt = self.scenario.dt_s
         for k in range(self.steps):
-            if self.stop.is_set():
+            if self.stop.is_set() or self._station_gone():
                 return
             self._epoch(k)
             self._record()
@@ -577,7 +622,7 @@ class Fleet:
         deadline, resend_at = t0 + timeout_s, t0 + every_s
         while not self.stop.is_set():
             waiting = [ac for ac in self.aircraft if ac.alive and not ac.released_for(time_usec)]
-            if not waiting:
+            if not waiting or self._station_gone():
                 return
             if time.monotonic() >= resend_at:
                 resend_at += every_s  # (module docstring)
@@ -643,7 +688,7 @@ class Fleet:
             if t_ev <= now and t_ev < t_next_epoch - _EPS_S:
                 self._events_at(t_ev)
                 continue
-            if now >= t_stop:
+            if now >= t_stop or self._station_gone():
                 return
             self._flush_logs()
             t_wake = min(t_ev, t_next_epoch, t_stop)

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
+import socket
 import subprocess
 import time
 from pathlib import Path
@@ -81,8 +83,11 @@ def test_signing_key_mismatch_fails_both_sides_naming_the_signature(tmp_path: Pa
     assert summary["failure"] == last.removeprefix("muav gcs: ")
     # The station answers nobody it cannot authenticate: the fleet hears nothing.
     assert f_code == 1
-    assert _last(f_err).startswith("muav vehicles: error: no ground-station HEARTBEAT on ")
-    assert "another --signing-key" in json.loads(f_out.splitlines()[-1])["failure"]
+    last = _last(f_err)
+    assert last.startswith("muav vehicles: nothing received from the ground station in "), last
+    assert last.endswith("; gave up after --start-timeout 4 s"), last
+    failure = json.loads(f_out.splitlines()[-1])["failure"]
+    assert "another --signing-key" in failure and failure == last.removeprefix("muav vehicles: ")
 
 
 def test_fleet_and_payload_with_nobody_to_talk_to_fail() -> None:
@@ -103,6 +108,50 @@ def test_fleet_and_payload_with_nobody_to_talk_to_fail() -> None:
     assert r_code == 1
     assert _last(r_err).startswith("muav radar: nothing received from the aircraft in "), r_err
     assert json.loads(r_out.splitlines()[-1])["failure"] is not None
+
+
+def test_lockstep_fleet_ends_soon_after_its_station_and_says_why(tmp_path: Path) -> None:
+    """The README's separate-process recipe with a station that plans 20 of 900 steps."""
+    port = free_udp_port()
+    url = f"udpout:127.0.0.1:{port}"
+    fleet = _start("vehicles", "--gcs", url, "--clock", "lockstep", "--quiet")
+    gcs = _start("gcs", "--listen", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
+                 "--duration", "20", "--out", str(tmp_path / "gcs"), "--no-figures", "--quiet",
+                 "--max-wall", "30")  # fmt: skip
+    g_code, _, g_err = _finish(gcs)
+    t_gcs = time.monotonic()
+    f_code, f_out, f_err = _finish(fleet, 20.0)
+    after_s = time.monotonic() - t_gcs
+    assert g_code == 0, g_err[-2000:]
+    assert f_code == 1, f_err[-2000:]
+    assert after_s < 8.0 + 4.0, after_s  # --gcs-lost-timeout 8, not a 5 s wait per step
+    last = _last(f_err)
+    assert re.fullmatch(r"muav vehicles: nothing received from the ground station in 8 s on "
+                        + re.escape(url) + r" since vehicle t = (19|20)\.0 s \(it stopped, or "
+                        r"the link is down\)", last), last  # fmt: skip
+    report = json.loads(f_out.splitlines()[-1])
+    assert report["failure"] == last.removeprefix("muav vehicles: ")
+    assert report["steps"] <= 24 and report["lockstep_timeouts"] <= 2 * 2  # 2 aircraft
+
+
+def test_fleet_with_nobody_there_gives_up_after_the_default_start_timeout() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        tcp_port = s.getsockname()[1]  # closed again: nobody listens there
+    urls = (f"udpout:127.0.0.1:{free_udp_port()}", f"tcp:127.0.0.1:{tcp_port}")
+    fleets = [(u, _start("vehicles", "--gcs", u, "--duration", "2", "--quiet")) for u in urls]
+    t0 = time.monotonic()
+    for url, proc in fleets:
+        code, out, err = _finish(proc, 45.0)
+        assert code == 1, err[-2000:]  # it ran and failed: not "error:" (bad input, exit 2)
+        assert "error:" not in err and "Traceback" not in err, err[-2000:]
+        last = _last(err)
+        assert re.fullmatch(r"muav vehicles: nothing received from the ground station in "
+                            r"(29|30) s on " + re.escape(url) + r" \(is it running and "
+                            r"sending here\?\); gave up after --start-timeout 30 s",
+                            last), last  # fmt: skip
+        assert json.loads(out.splitlines()[-1])["steps"] == 0
+    assert time.monotonic() - t0 < 40.0
 
 
 def test_demo_replay_and_their_failures(tmp_path: Path) -> None:

@@ -488,9 +488,30 @@ def test_no_wait_gcs_starts_at_once_and_start_timeout_fails_clearly() -> None:
     assert last.startswith("muav vehicles: nothing received from the ground station in "), last
     assert f" s on udpout:127.0.0.1:{port} (is it running and sending here?)" in last
     code, out, err = _finish(_fleet_cli(port, "--start-timeout", "1", "--quiet"))
-    assert code == 1
+    assert code == 1  # it ran and failed (README, exit codes): no "error:", that is bad input
     assert err.strip().splitlines()[-1] == (
-        f"muav vehicles: error: no ground-station HEARTBEAT on udpout:127.0.0.1:{port} "
-        "within --start-timeout 1 s"
+        f"muav vehicles: nothing received from the ground station in 1 s on "
+        f"udpout:127.0.0.1:{port} (is it running and sending here?); gave up after "
+        "--start-timeout 1 s"
     )
     assert json.loads(out.strip().splitlines()[-1])["steps"] == 0
+
+
+def test_realtime_fleet_ends_when_its_station_goes_silent() -> None:
+    url = f"mem:lost-{os.getpid()}-{next(_bus)}"
+    gcs = links.open_link(url, 255, 190)
+    fleet = Fleet(paper_scenario(), url, FleetOptions(clock="realtime", duration_s=600.0,
+                                                      start_timeout_s=5.0,
+                                                      gcs_lost_timeout_s=0.5))  # fmt: skip
+    try:
+        gcs.send(tr.gcs_heartbeat_msg())  # heard once, then never again
+        t0 = time.monotonic()
+        with FleetThread(fleet) as ft:
+            ft.join(5.0)
+            wall_s = time.monotonic() - t0
+    finally:
+        gcs.close()
+    rep = fleet.report
+    assert rep.started and wall_s < 2.0, wall_s  # not the 5 s join, nor the 600 s duration
+    assert rep.failure == (f"nothing received from the ground station in 0.5 s on {url} since "
+                           "vehicle t = 0.0 s (it stopped, or the link is down)")  # fmt: skip
