@@ -342,10 +342,51 @@ def turn_rate_now(state: VehicleState, cmd_rad: float, model: TurnModel) -> floa
     return model.alpha_psi * wrap_pi_scalar(cmd_rad - state.heading_rad)
 
 
+ISA_RANGE_M = (-5_000.0, 84_852.0)
+"""Altitudes the ISA defines [m]; beyond them :func:`isa_density_ratio` holds its end values."""
+_ISA_G_M_OVER_R = 9.80665 * 0.0289644 / 8.3144598  # g0 M / R* [K/m]
+_ISA_LAYERS = (  # above the troposphere: (base altitude [m], base temperature [K], lapse [K/m])
+    (11_000.0, 216.65, 0.0),
+    (20_000.0, 216.65, 0.001),
+    (32_000.0, 228.65, 0.0028),
+    (47_000.0, 270.65, 0.0),
+    (51_000.0, 270.65, -0.0028),
+    (71_000.0, 214.65, -0.002),
+)
+
+
 def isa_density_ratio(alt_amsl_m: float) -> float:
-    """ISA troposphere density over sea-level density at ``alt_amsl_m`` (sigma)."""
-    t_ratio = 1.0 - 0.0065 * alt_amsl_m / 288.15
-    return float(t_ratio**4.255876)
+    """ISA density over sea-level density at ``alt_amsl_m`` (sigma), > 0 at any altitude.
+
+    The International Standard Atmosphere's layers, the altitude taken as
+    geopotential; below and above :data:`ISA_RANGE_M` the end values hold.
+
+    Raises
+    ------
+    ValueError
+        ``alt_amsl_m`` is not a finite number.
+    """
+    if not math.isfinite(alt_amsl_m):
+        raise ValueError(f"altitude must be a finite number, got {alt_amsl_m!r}")
+    h = min(max(alt_amsl_m, ISA_RANGE_M[0]), ISA_RANGE_M[1])
+    if h <= _ISA_LAYERS[0][0]:  # the troposphere
+        t_ratio = 1.0 - 0.0065 * h / 288.15
+        return float(t_ratio**4.255876)
+    base = _ISA_LAYERS[0][0]
+    t_k = _ISA_LAYERS[0][1]
+    p_ratio = (1.0 - 0.0065 * base / 288.15) ** 4.255876 * t_k / 288.15  # at the tropopause
+    for i, (base, t_base, lapse) in enumerate(_ISA_LAYERS):
+        top = _ISA_LAYERS[i + 1][0] if i + 1 < len(_ISA_LAYERS) else ISA_RANGE_M[1]
+        dh = min(h, top) - base
+        if lapse == 0.0:
+            t_k = t_base
+            p_ratio *= math.exp(-_ISA_G_M_OVER_R * dh / t_base)
+        else:
+            t_k = t_base + lapse * dh
+            p_ratio *= (t_k / t_base) ** (-_ISA_G_M_OVER_R / lapse)
+        if h <= top:
+            break
+    return float(p_ratio * 288.15 / t_k)
 
 
 def sitl_ground_speed_mps(airspeed_cruise_mps: float, alt_amsl_m: float) -> float:

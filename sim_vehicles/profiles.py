@@ -58,21 +58,37 @@ Commands
   still in TAKEOFF.
 * GUIDED: holds the height it entered at and circles the entry point until a
   ``MAV_CMD_GUIDED_CHANGE_HEADING`` (inherited semantics: FAILED outside GUIDED,
-  DENIED for bad p1/p2). ``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (43001, z = height
-  above home, p3 = climb rate, 0 = default): FAILED outside GUIDED, DENIED for
-  z = 0 or -1 or non-finite.
+  DENIED for p2 outside [0, 360) or non-finite, p1 not 0/1/2 or a non-finite p3).
+  ``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (43001, z = height above home, p3 = climb
+  rate, 0 = default): FAILED outside GUIDED, DENIED for z = 0 or -1 (as ArduPlane)
+  and for a non-finite z or p3 or a height the airframe cannot fly: below home
+  (its ground is flat at home's altitude) or above :data:`CEILING_AMSL_M`.
+  ArduPlane takes |p3| as the rate and its TECS caps the climb; here the cap is
+  :data:`TAKEOFF_CLIMB_MPS`.
+* Speed: ``MAV_CMD_GUIDED_CHANGE_SPEED`` (43000; p1 speed type, p2 m/s): FAILED
+  outside GUIDED, DENIED for p1 other than 0 (airspeed) and for p2 outside
+  AIRSPEED_MIN..AIRSPEED_MAX or non-finite. ``MAV_CMD_DO_CHANGE_SPEED`` (178):
+  FAILED outside GUIDED and AUTO; p1 = 0 with p2 = -2 returns to AIRSPEED_CRUISE,
+  with p2 in AIRSPEED_MIN..AIRSPEED_MAX sets it ("Set airspeed N m/s"); p1 = 1
+  (ground speed) or a throttle p3 > 0 is ACCEPTED and not emulated; anything else
+  FAILED, as ArduPlane answers an airspeed out of range there. The speed set
+  flies from the next radar epoch, until the next mode change.
 * Who may steer: as the base class says (Hostile input), only ``MAV_GCS_SYSID``
   and the aircraft's own system: mode, arming, altitude, heading, PARAM_SET and
   the mission upload from any other system are ignored without an answer and
   counted (``rejected.not_gcs``); parameter reads, message requests and a faster
   stream are open to all. A mission location off the Earth (|lat| > 90 or
-  |lon| > 180) is refused with INVALID_PARAM5_X / INVALID_PARAM6_Y.
+  |lon| > 180) is refused with INVALID_PARAM5_X / INVALID_PARAM6_Y, a height the
+  airframe cannot fly (as for GUIDED_CHANGE_ALTITUDE) with INVALID_PARAM7.
 * Parameters (:data:`PARAM_TYPES`): PARAM_REQUEST_READ by name answers
   PARAM_VALUE with ``param_index`` 65535, by index with that index (the names in
   sorted order); PARAM_REQUEST_LIST sends them all; PARAM_SET changes one and
   echoes it. ``param_count`` is the number emulated. Integer parameters
   (ArduPlane's INT8/INT16) keep the integer part of what is set, as SITL did
-  (TKOFF_ALT 100.6 reads back 100). Unknown names and indices get no answer.
+  (TKOFF_ALT 100.6 reads back 100), held within their type's range as ArduPilot
+  holds them; a non-finite value is ignored. Unknown names and indices get no
+  answer. ArduPilot stores any other value it is sent, and so does the emulation;
+  what the airframe flies stays within its envelope (Flight).
 
 Flight (calibrated against ArduPlane SITL, ``docs/emulation.md``)
 -----------------------------------------------------------------
@@ -80,12 +96,17 @@ Flight (calibrated against ArduPlane SITL, ``docs/emulation.md``)
   model (:func:`muav_core.vehicle.advance_bank_limited`) at the calibrated
   constants, lateral acceleration p3 of the heading command and bank limit
   ``ROLL_LIMIT_DEG`` (65).
-* It flies ``AIRSPEED_CRUISE`` (22, kept within AIRSPEED_MIN..MAX) as SITL does:
+* It flies ``AIRSPEED_CRUISE`` (22, kept within AIRSPEED_MIN..MAX and the
+  airframe's :data:`AIRFRAME_EAS_MPS`) as SITL does:
   ArduPlane holds it as an equivalent airspeed and SITL flies it at
   ``EAS / sigma`` over the ground in still air (ISA density ratio sigma at its
   altitude: 25.5 m/s at 1500 m AMSL), not at the scenario's ``speed_mps``.
   VFR_HUD reports the 22 m/s airspeed and the ground speed, as SITL does. A
   changed AIRSPEED_CRUISE, and the altitude, take effect at the next radar epoch.
+* Envelope: whatever was set or commanded, it flies between home's altitude
+  and :data:`CEILING_AMSL_M` (a take-off height, TKOFF_ALT, is held within it)
+  and climbs at most at :data:`TAKEOFF_CLIMB_MPS`, so no input moves it where
+  its atmosphere and its telemetry cannot follow.
 
 GCS failsafe (FS_* semantics)
 -----------------------------
@@ -135,6 +156,17 @@ MISSION_UPLOAD_TIMEOUT_S = 8.0
 """An upload without an item for this long is cancelled (MAV_MISSION_OPERATION_CANCELLED)."""
 AIRSPEED_CRUISE_MPS = 22.0
 """ArduPlane SITL's AIRSPEED_CRUISE (plane.parm), an equivalent airspeed."""
+AIRFRAME_EAS_MPS = (5.0, 100.0)
+"""Equivalent airspeeds the emulated airframe flies: ArduPlane's documented range of
+AIRSPEED_MIN and AIRSPEED_MAX (PARAM_SET does not enforce it; the airframe does)."""
+CEILING_AMSL_M = 11_000.0
+"""Highest the emulated airframe flies [m AMSL]: the tropopause, the top of the ISA
+layer whose density sets its speed (SITL's EAS / sigma)."""
+CMD_GUIDED_CHANGE_SPEED = int(tr.mav.MAV_CMD_GUIDED_CHANGE_SPEED)  # 43000
+CMD_DO_CHANGE_SPEED = int(tr.mav.MAV_CMD_DO_CHANGE_SPEED)  # 178
+SPEED_RESET = -2.0
+"""DO_CHANGE_SPEED p2 that returns to AIRSPEED_CRUISE (ArduPlane)."""
+_INT_RANGES = {tr.PARAM_TYPE_INT8: (-128.0, 127.0), tr.PARAM_TYPE_INT16: (-32768.0, 32767.0)}
 ROLL_LIMIT_DEG = 65.0
 """ArduPlane SITL's ROLL_LIMIT_DEG (plane.parm)."""
 PARAM_TYPES: dict[str, int] = {
@@ -221,6 +253,7 @@ class ArduPlaneAircraft(base.Aircraft):
         self._alt_target_m = 0.0
         self._climb_mps = TAKEOFF_CLIMB_MPS
         self._revert_at_s: float | None = None
+        self._speed_mps: float | None = None  # a commanded airspeed (None: AIRSPEED_CRUISE)
         self._outbox: list[Message] = []
         self.params: dict[str, float] = {
             "AIRSPEED_CRUISE": AIRSPEED_CRUISE_MPS,
@@ -253,10 +286,25 @@ class ArduPlaneAircraft(base.Aircraft):
 
     @property
     def cruise_speed_mps(self) -> float:
-        """Still-air ground speed of AIRSPEED_CRUISE at the current altitude (SITL's)."""
+        """Still-air ground speed of the airspeed flown at the current altitude (SITL's).
+
+        AIRSPEED_CRUISE, or the speed a command set, within AIRSPEED_MIN..MAX and
+        the airframe's :data:`AIRFRAME_EAS_MPS`.
+        """
         p = self.params
-        eas = min(max(p["AIRSPEED_CRUISE"], p["AIRSPEED_MIN"]), p["AIRSPEED_MAX"])
+        want = p["AIRSPEED_CRUISE"] if self._speed_mps is None else self._speed_mps
+        eas = min(max(want, p["AIRSPEED_MIN"]), p["AIRSPEED_MAX"])
+        eas = min(max(eas, AIRFRAME_EAS_MPS[0]), AIRFRAME_EAS_MPS[1])
         return vehicle.sitl_ground_speed_mps(eas, self.origin[2] + self.alt_m)
+
+    @property
+    def max_height_m(self) -> float:
+        """Highest the airframe flies, above home [m] (:data:`CEILING_AMSL_M`)."""
+        return CEILING_AMSL_M - self.origin[2]
+
+    def _flyable(self, height_m: float) -> bool:
+        """Is ``height_m`` above home within the envelope (home's ground up to the ceiling)?"""
+        return 0.0 <= height_m <= self.max_height_m
 
     # ------------------------------------------------------------------ height
 
@@ -269,8 +317,9 @@ class ArduPlaneAircraft(base.Aircraft):
 
     def _set_height_target(self, t_s: float, target_m: float, rate_mps: float) -> None:
         self._alt_ref = (t_s, self.height_at(t_s))
-        self._alt_target_m = target_m
-        self._climb_mps = rate_mps
+        # The envelope (module docstring): a TKOFF_ALT set out of it is flown to its edge.
+        self._alt_target_m = min(max(target_m, 0.0), max(self.max_height_m, 0.0))
+        self._climb_mps = min(rate_mps, TAKEOFF_CLIMB_MPS)
 
     # ------------------------------------------------------------------ dynamics
 
@@ -345,6 +394,7 @@ class ArduPlaneAircraft(base.Aircraft):
 
     def _set_mode(self, mode: int, t_s: float) -> None:
         super()._set_mode(mode, t_s)
+        self._speed_mps = None  # a commanded speed lasts until the mode changes
         if self.mode == tr.PlaneMode.TAKEOFF:
             self._climb_out(t_s)
         if self.mode in (tr.PlaneMode.GUIDED, tr.PlaneMode.LOITER, tr.PlaneMode.CIRCLE):
@@ -490,7 +540,9 @@ class ArduPlaneAircraft(base.Aircraft):
                 self.counters["non_finite"] += 1
                 return []
             if PARAM_TYPES[name] != tr.PARAM_TYPE_REAL32:
-                value = float(math.trunc(value))  # integer parameters keep the integer part
+                lo, hi = _INT_RANGES[PARAM_TYPES[name]]
+                # Integer parameters keep the integer part, within their type (AP_Param).
+                value = float(math.trunc(min(max(value, lo), hi)))
             self.params[name] = value
             self.log.append(f"param {name} = {value:g}")
             if name == "ROLL_LIMIT_DEG" and 0.0 < value < 90.0:
@@ -544,6 +596,8 @@ class ArduPlaneAircraft(base.Aircraft):
             return int(tr.mav.MAV_MISSION_INVALID_PARAM5_X)
         if abs(item.lon_deg) > 180.0:
             return int(tr.mav.MAV_MISSION_INVALID_PARAM6_Y)
+        if not self._flyable(self._item_height_m(item)):
+            return int(tr.mav.MAV_MISSION_INVALID_PARAM7)  # a height the airframe cannot fly
         return tr.MISSION_ACCEPTED
 
     def _mission_item(self, sender: tuple[int, int], item: tr.MissionItem,
@@ -591,7 +645,49 @@ class ArduPlaneAircraft(base.Aircraft):
         if cmd.command == tr.CMD_GUIDED_CHANGE_ALTITUDE:
             result = self._change_altitude(p[6], p[2], t_s)
             return [self._ack(cmd.command, result, cmd.sender_sysid, cmd.sender_compid)]
+        if cmd.command in (CMD_GUIDED_CHANGE_SPEED, CMD_DO_CHANGE_SPEED):
+            out = []
+            if cmd.command == CMD_GUIDED_CHANGE_SPEED:
+                result = self._guided_change_speed(p[0], p[1])
+            else:
+                result = self._do_change_speed(p[0], p[1], p[2], out)
+            return [self._ack(cmd.command, result, cmd.sender_sysid, cmd.sender_compid), *out]
         return super()._handle_command(cmd, t_s)
+
+    def _airspeed_in_range(self, speed_mps: float) -> bool:
+        p = self.params
+        return math.isfinite(speed_mps) and p["AIRSPEED_MIN"] <= speed_mps <= p["AIRSPEED_MAX"]
+
+    def _guided_change_speed(self, p1: float, p2: float) -> int:
+        """MAV_CMD_GUIDED_CHANGE_SPEED, answered as ArduPlane answers it."""
+        if self.mode != tr.PlaneMode.GUIDED:
+            return tr.RESULT_FAILED
+        if not (math.isfinite(p1) and int(p1) == 0):  # only airspeed
+            return tr.RESULT_DENIED
+        if not self._airspeed_in_range(p2):
+            return tr.RESULT_DENIED
+        self._speed_mps = p2
+        return tr.RESULT_ACCEPTED
+
+    def _do_change_speed(self, p1: float, p2: float, p3: float, out: list[Message]) -> int:
+        """MAV_CMD_DO_CHANGE_SPEED, answered as ArduPlane answers it (module docstring)."""
+        if self.mode not in (tr.PlaneMode.GUIDED, tr.PlaneMode.AUTO):
+            return tr.RESULT_FAILED
+        kind = int(p1) if math.isfinite(p1) else -1
+        if kind == 0 and p2 == SPEED_RESET:
+            self._speed_mps = None
+            return tr.RESULT_ACCEPTED
+        if kind == 0 and self._airspeed_in_range(p2):
+            self._speed_mps = p2
+            out.append(tr.statustext_msg(f"Set airspeed {int(p2)} m/s"))
+            return tr.RESULT_ACCEPTED
+        if kind == 1 and math.isfinite(p2):
+            out.append(tr.statustext_msg(f"Set groundspeed {int(p2)}"))  # not emulated
+            return tr.RESULT_ACCEPTED
+        if math.isfinite(p3) and p3 > 0.0:
+            out.append(tr.statustext_msg(f"Set throttle {int(min(p3, 100.0))}"))  # not emulated
+            return tr.RESULT_ACCEPTED
+        return tr.RESULT_FAILED
 
     def _arm(self, p1: float, p2: float, t_s: float, out: list[Message]) -> int:
         if not (math.isfinite(p1) and math.isfinite(p2)):
@@ -618,11 +714,15 @@ class ArduPlaneAircraft(base.Aircraft):
         return tr.RESULT_DENIED
 
     def _change_altitude(self, z_m: float, rate_mps: float, t_s: float) -> int:
+        """MAV_CMD_GUIDED_CHANGE_ALTITUDE (module docstring)."""
         if self.mode != tr.PlaneMode.GUIDED:
             return tr.RESULT_FAILED
         if not (math.isfinite(z_m) and math.isfinite(rate_mps)) or z_m in (0.0, -1.0):
             return tr.RESULT_DENIED
-        self._set_height_target(t_s, z_m, rate_mps if rate_mps > 0 else TAKEOFF_CLIMB_MPS)
+        if not self._flyable(z_m):
+            return tr.RESULT_DENIED
+        rate = abs(rate_mps)  # ArduPlane reads the rate's magnitude
+        self._set_height_target(t_s, z_m, rate if rate > 0.0 else TAKEOFF_CLIMB_MPS)
         return tr.RESULT_ACCEPTED
 
     # ------------------------------------------------------------------ output

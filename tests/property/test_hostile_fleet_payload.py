@@ -17,15 +17,17 @@ from typing import Any
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from muav_core import config
+from muav_core import config, vehicle
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
+from sim_vehicles import profiles as base_profiles
 from sim_vehicles.aircraft import Aircraft
 from sim_vehicles.fleet import Fleet, FleetOptions
 from sim_vehicles.payload import RadarPayload
-from tests.fleet_helpers import FleetThread, wire
+from tests.fleet_helpers import FleetThread, acks, wire
 
 MAV = tr.mav
+H = tr.CMD_GUIDED_CHANGE_HEADING
 PAPER = config.paper_scenario()
 O = PAPER.base.origin
 NT = PAPER.replace(fleet=config.FleetConfig(profile="arduplane"))
@@ -202,6 +204,144 @@ def test_aircraft_unchanged_by_steering_from_another_system(
         assert ac.rejected == {} and ac.counters["ignored_type"] == 1  # not read at all
     else:
         assert ac.rejected == {"not_gcs": 1}
+
+
+# ------------------------------------------------------- arduplane: the station's sysid, unsigned
+
+AP = PAPER.replace(fleet=config.FleetConfig(profile="arduplane"))
+_SPEED_CMDS = (int(MAV.MAV_CMD_GUIDED_CHANGE_SPEED), int(MAV.MAV_CMD_DO_CHANGE_SPEED))
+
+
+def _airborne_arduplane() -> tuple[Aircraft, int]:
+    """An arduplane-profile aircraft armed, taken off to 100 m and in GUIDED; its epoch."""
+    ac = Aircraft(1, AP.vehicles[0], AP, lockstep=False)
+    ac.handle(wire(tr.gcs_heartbeat_msg()), 0.0)
+    k = 0
+    while k < 24:
+        k += 1
+        ac.begin_epoch(k)
+    ac.handle(wire(tr.arm_command(1, True)), k)
+    ac.handle(wire(tr.set_mode_msg(1, tr.PlaneMode.TAKEOFF)), k)
+    while ac.height_at(k) < ac.params["TKOFF_ALT"]:
+        k += 1
+        ac.begin_epoch(k)
+    ac.handle(wire(tr.set_mode_msg(1, tr.PlaneMode.GUIDED)), k)
+    return ac, k
+
+
+def _fly_ap(forged: Any | None, at_s: float) -> tuple[list[Any], list[Any]]:
+    """Four epochs of genuine station traffic; ``forged`` (from the station's sysid) at
+    ``at_s`` after the first. Returns the trace and the forged frame's replies."""
+    ac, k0 = _airborne_arduplane()
+    script = [(0.3, tr.heading_command_long(1, 1.0, 10.0)), (1.6, tr.gcs_heartbeat_msg()),
+              (2.2, tr.heading_command_int(1, -2.0, 10.0))]  # fmt: skip
+    if forged is not None:
+        script.append((at_s, forged))
+    script.sort(key=lambda x: x[0])
+    trace: list[Any] = []
+    replies: list[Any] = []
+    k = k0
+    for dt, m in script:
+        while k + 1 <= k0 + dt:
+            k += 1
+            ac.begin_epoch(k)
+            trace.append((ac.state, ac.alt_m, ac.mode, ac.segments, ac.message(74, k).to_dict()))
+        got = ac.handle(wire(m), k0 + dt)
+        if m is forged:
+            replies = got
+    while k < k0 + 4:
+        k += 1
+        ac.begin_epoch(k)
+        trace.append((ac.state, ac.alt_m, ac.mode, ac.segments, ac.message(74, k).to_dict()))
+    return [*trace, dict(ac.params), ac.guided_heading_rad], replies
+
+
+AP_CLEAN, _ = _fly_ap(None, 0.0)
+# Exactly representable bounds just outside the ranges: the wire carries float32.
+_off_heading = st.one_of(st.floats(max_value=-(2.0**-20), width=32),
+                         st.floats(min_value=360.0, width=32), st.just(math.nan))  # fmt: skip
+_off_speed = st.one_of(st.floats(max_value=9.9375, width=32),  # AIRSPEED_MIN..MAX: 10..30
+                       st.floats(min_value=30.0625, width=32), st.just(math.nan))  # fmt: skip
+_any = st.floats(allow_nan=True, allow_infinity=True, width=32)
+_CEILING_M = base_profiles.CEILING_AMSL_M - AP.base.origin[2]  # above home
+
+
+@st.composite
+def _out_of_range(draw: st.DrawFn) -> tuple[Any, int, int]:
+    """(a command from the station with a value ArduPlane refuses, its command id, the ack)."""
+    kind = draw(st.sampled_from(["heading", "heading_int", "altitude", "speed", "do_speed",
+                                 "mode", "set_mode"]))  # fmt: skip
+    if kind in ("heading", "heading_int"):
+        p2, p3 = draw(_off_heading), draw(_any)
+        msg: Any = tr.command_long(1, H, (1.0, p2, p3))
+        if kind == "heading_int":
+            msg = tr.heading_command_int(1, 0.0, 10.0)
+            msg.param2, msg.param3 = p2, p3
+        return msg, H, tr.RESULT_DENIED
+    if kind == "altitude":  # below home, above the ceiling, or not a number
+        z = draw(st.one_of(st.floats(max_value=-(2.0**-10), width=32),
+                           st.floats(min_value=_CEILING_M + 0.5, width=32),
+                           st.sampled_from([0.0, math.nan, math.inf])))  # fmt: skip
+        msg = tr.change_altitude_command_int(1, 100.0, draw(_any))
+        msg.z = z
+        return msg, tr.CMD_GUIDED_CHANGE_ALTITUDE, tr.RESULT_DENIED
+    if kind == "speed":
+        return (tr.command_long(1, _SPEED_CMDS[0], (0.0, draw(_off_speed), draw(_any))),
+                _SPEED_CMDS[0], tr.RESULT_DENIED)  # fmt: skip
+    if kind == "do_speed":  # an airspeed out of range and no throttle: FAILED (ArduPlane)
+        p2 = draw(_off_speed.filter(lambda v: v != -2.0))
+        p3 = draw(st.one_of(st.floats(max_value=0.0, width=32), st.just(math.nan)))
+        return tr.command_long(1, _SPEED_CMDS[1], (0.0, p2, p3)), _SPEED_CMDS[1], tr.RESULT_FAILED
+    modes = {int(m) for m in tr.PlaneMode}
+    mode = draw(st.integers(0, 2**32 - 1).filter(lambda m: m not in modes))
+    if kind == "mode":
+        return tr.do_set_mode_command(1, mode), tr.CMD_DO_SET_MODE, tr.RESULT_FAILED
+    return tr.set_mode_msg(1, mode), 11, tr.RESULT_FAILED
+
+
+@HOSTILE
+@given(f=_out_of_range(), at_s=st.floats(0.0, 3.5))
+def test_arduplane_refuses_out_of_range_station_commands_and_flies_on_unchanged(
+    f: tuple[Any, int, int], at_s: float,
+) -> None:
+    """Unsigned, anyone can send as the station: values ArduPlane refuses change nothing."""
+    msg, command, result = f
+    trace, replies = _fly_ap(msg, at_s)
+    assert acks(replies) == [(command, result)]
+    assert trace == AP_CLEAN
+
+
+_ANY_CMDS = (H, tr.CMD_GUIDED_CHANGE_ALTITUDE, *_SPEED_CMDS, tr.CMD_DO_SET_MODE,
+             tr.CMD_ARM_DISARM, tr.CMD_SET_MESSAGE_INTERVAL, tr.CMD_REQUEST_MESSAGE)  # fmt: skip
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(cmds=st.lists(st.tuples(st.sampled_from(_ANY_CMDS), st.lists(_any, min_size=7,
+                                                                    max_size=7)),
+                     min_size=1, max_size=12),
+       params=st.lists(st.tuples(st.sampled_from(sorted(base_profiles.PARAM_TYPES)), _any),
+                       max_size=4))  # fmt: skip
+def test_arduplane_flies_within_its_envelope_whatever_the_station_sends(
+    cmds: list[tuple[int, list[float]]], params: list[tuple[str, float]],
+) -> None:
+    """Any values at all: no exception, and it stays where its atmosphere and telemetry go."""
+    ac, k = _airborne_arduplane()
+    t = float(k)
+    for name, value in params:
+        ac.handle(wire(tr.param_set_msg(1, name, value)), t)
+    for command, p in cmds:
+        ac.handle(wire(tr.command_long(1, command, tuple(p))), t)
+        t += 0.25
+    for _ in range(30):  # long enough to climb or speed to any edge it was allowed to
+        k += 1
+        ac.begin_epoch(k)
+        for mid in (0, 1, 2, 30, 33, 74):
+            ac.message(mid, k + 0.5)
+        h = ac.height_at(k)
+        assert 0.0 <= h <= _CEILING_M
+        top = base_profiles.AIRFRAME_EAS_MPS[1] / vehicle.isa_density_ratio(
+            base_profiles.CEILING_AMSL_M)  # fmt: skip
+        assert math.isfinite(ac.state.north_m) and 0.0 <= ac.state.airspeed_mps <= top
 
 
 @HOSTILE

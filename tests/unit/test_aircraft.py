@@ -356,3 +356,86 @@ def test_arduplane_flies_airspeed_cruise_and_the_bank_limited_turn_whatever_the_
     ac.handle(wire(tr.param_set_msg(1, "AIRSPEED_CRUISE", 50.0)), ac.epoch_t_s)
     ac.begin_epoch(ac.epoch_k + 1)  # held within AIRSPEED_MAX (30)
     assert ac.state.airspeed_mps == pytest.approx(30.0 / vehicle.isa_density_ratio(1500.0))
+
+
+def test_isa_density_ratio_is_the_standard_atmosphere_at_every_altitude() -> None:
+    for h in (-400.0, 0.0, 1500.0, 6000.0, 11_000.0):  # the troposphere, as it always was
+        assert vehicle.isa_density_ratio(h) == float((1.0 - 0.0065 * h / 288.15) ** 4.255876)
+    # ISA tables (geopotential km: density / 1.225 kg/m^3), above the troposphere.
+    for km, sigma in ((20, 0.088035 / 1.225), (32, 0.013225 / 1.225), (47, 0.0014275 / 1.225),
+                      (71, 6.4211e-5 / 1.225)):  # fmt: skip
+        assert vehicle.isa_density_ratio(km * 1000.0) == pytest.approx(sigma, rel=2e-3), km
+    grid = [-1e7, -5e3, 0.0, 11e3 - 1e-6, 11e3 + 1e-6, 44_330.0, 44_400.0, 6e4, 84_852.0, 1e7]
+    got = [vehicle.isa_density_ratio(h) for h in grid]  # above 44.33 km the troposphere's
+    assert all(isinstance(g, float) and g > 0.0 for g in got)  # formula went complex
+    assert got == sorted(got, reverse=True)
+    assert vehicle.isa_density_ratio(11e3 - 1e-6) == pytest.approx(got[4], rel=1e-9)
+    with pytest.raises(ValueError, match="finite"):
+        vehicle.isa_density_ratio(math.nan)
+
+
+def _command(ac: Aircraft, command: int, *params: float, t_s: float = 0.0) -> list:
+    return ac.handle(wire(tr.command_long(1, command, params)), t_s)
+
+
+def test_arduplane_refuses_out_of_range_commands_as_arduplane_does() -> None:
+    from sim_vehicles import profiles
+
+    ac = _arduplane()
+    t = _fly_guided(ac)
+    ceiling_m = profiles.CEILING_AMSL_M - ac.origin[2]  # above home
+    alt, spd, do_spd = tr.CMD_GUIDED_CHANGE_ALTITUDE, 43000, 178
+    denied, failed, ok = tr.RESULT_DENIED, tr.RESULT_FAILED, tr.RESULT_ACCEPTED
+    cases = [
+        (H, (1.0, 360.0, 10.0), denied), (H, (1.0, -0.5, 10.0), denied),
+        (H, (1.0, math.nan, 10.0), denied), (H, (7.0, 90.0, 10.0), denied),
+        (alt, (0, 0, 0, 0, 0, 0, 0.0), denied), (alt, (0, 0, 0, 0, 0, 0, -1.0), denied),
+        (alt, (0, 0, 0, 0, 0, 0, -50.0), denied), (alt, (0, 0, 0, 0, 0, 0, 1e6), denied),
+        (alt, (0, 0, 0, 0, 0, 0, ceiling_m + 1.0), denied),
+        (alt, (0, 0, math.inf, 0, 0, 0, 200.0), denied),
+        (spd, (0.0, 31.0), denied), (spd, (0.0, 9.0), denied), (spd, (1.0, 20.0), denied),
+        (spd, (0.0, math.nan), denied),
+        (do_spd, (0.0, 31.0), failed), (do_spd, (0.0, 1e30), failed),
+        (do_spd, (0.0, math.nan), failed),
+        (tr.CMD_DO_SET_MODE, (1.0, 99.0), failed), (tr.CMD_DO_SET_MODE, (1.0, 2.5), failed),
+    ]  # fmt: skip
+    for command, params, want in cases:
+        assert acks(_command(ac, command, *params, t_s=t)) == [(command, want)], (command, params)
+    assert ac.mode == tr.PlaneMode.GUIDED and ac._alt_target_m == 100.0
+    assert acks(ac.handle(wire(tr.set_mode_msg(1, 99)), t)) == [(11, failed)]
+    # In range: accepted; a climb rate is its magnitude, at most the airframe's.
+    assert acks(_command(ac, alt, 0, 0, -1e9, 0, 0, 0, ceiling_m, t_s=t)) == [(alt, ok)]
+    assert ac.height_at(t + 10.0) == pytest.approx(100.0 + 10.0 * profiles.TAKEOFF_CLIMB_MPS)
+    assert acks(_command(ac, alt, 0, 0, -2.0, 0, 0, 0, 150.0, t_s=t)) == [(alt, ok)]
+    assert ac.height_at(t + 10.0) == pytest.approx(100.0 + 10.0 * 2.0)
+    assert acks(_command(ac, spd, 0.0, 25.0, t_s=t)) == [(spd, ok)]
+    k = ac.epoch_k + 1
+    ac.begin_epoch(k)
+    assert ac.state.airspeed_mps == pytest.approx(
+        25.0 / vehicle.isa_density_ratio(ac.origin[2] + ac.alt_m))  # fmt: skip
+    replies = _command(ac, do_spd, 0.0, 12.0, t_s=k)
+    assert acks(replies) == [(do_spd, ok)] and replies[1].text == "Set airspeed 12 m/s"
+    assert acks(_command(ac, do_spd, 0.0, -2.0, t_s=k)) == [(do_spd, ok)]  # back to cruise
+    assert ac._speed_mps is None
+    # Outside GUIDED (and AUTO): FAILED.
+    assert acks(_command(ac, tr.CMD_DO_SET_MODE, 1.0, tr.PlaneMode.LOITER, t_s=k)) == [
+        (tr.CMD_DO_SET_MODE, ok)]  # fmt: skip
+    for command, params in ((alt, (0, 0, 0, 0, 0, 0, 200.0)), (spd, (0.0, 20.0)),
+                            (do_spd, (0.0, 20.0)), (H, (1.0, 90.0, 10.0))):  # fmt: skip
+        assert acks(_command(ac, command, *params, t_s=k)) == [(command, failed)]
+    # A parameter is held within its type as ArduPilot holds it; the airframe flies
+    # within its envelope whatever is stored.
+    (r,) = ac.handle(wire(tr.param_set_msg(1, "TKOFF_ALT", 1e9)), k)
+    assert r.param_value == 32767.0
+    (r,) = ac.handle(wire(tr.param_set_msg(1, "FS_LONG_ACTN", -1e9)), k)
+    assert r.param_value == -128.0
+    ac.handle(wire(tr.param_set_msg(1, "AIRSPEED_MAX", 32767.0)), k)
+    ac.handle(wire(tr.param_set_msg(1, "AIRSPEED_CRUISE", 3e38)), k)
+    ac.begin_epoch(k + 1)
+    assert ac.state.airspeed_mps == pytest.approx(
+        profiles.AIRFRAME_EAS_MPS[1] / vehicle.isa_density_ratio(ac.origin[2] + ac.alt_m))
+    # A mission whose take-off goes above the ceiling: refused (INVALID_PARAM7).
+    assert ac.handle(wire(tr.mission_count_msg(1, 2)), k + 1)[0].seq == 0
+    ac.handle(wire(tr.mission_item_int_msg(1, tr.home_item(ac.origin))), k + 1)
+    (ack,) = ac.handle(wire(tr.mission_item_int_msg(1, tr.takeoff_item(1, 0.0, 5e4))), k + 1)
+    assert ack.type == int(tr.mav.MAV_MISSION_INVALID_PARAM7)
