@@ -3,8 +3,11 @@
 Each test compares a run with the packet against the same run without it: what
 the packet may change must stay within what dropping it gives (identical
 measurements, trajectory and mode), and the report's ``rejected`` must say
-what was dropped. In-process (the lockstep world on a ``mem:`` bus), bounded
-for CI: each property at most 60 examples; about 2 s in all.
+what was dropped. The ``arduplane`` profile also gets packets from the station's
+own system id (an unsigned link cannot tell them from the station's): one with a
+value ArduPlane refuses changes nothing but the ack, and any sequence of any
+values keeps it flying within its envelope. In-process (the lockstep world on a
+``mem:`` bus), bounded for CI: each property at most 60 examples; about 4 s in all.
 """
 
 from __future__ import annotations
@@ -226,6 +229,7 @@ def _airborne_arduplane() -> tuple[Aircraft, int]:
         k += 1
         ac.begin_epoch(k)
     ac.handle(wire(tr.set_mode_msg(1, tr.PlaneMode.GUIDED)), k)
+    assert ac.airborne and ac.mode == tr.PlaneMode.GUIDED
     return ac, k
 
 
