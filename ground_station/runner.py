@@ -59,10 +59,10 @@ class Mirror:
     The target appears as system :data:`TARGET_SYSID` with a HEARTBEAT
     (MAV_TYPE_GROUND_ROVER) and a GLOBAL_POSITION_INT at the estimate's position
     and velocity, which stock ground stations (MAVProxy, QGroundControl) draw on
-    their map like any vehicle. Only a confirmed track is published as a position:
-    while the track is tentative, ambiguous or lost the target's HEARTBEAT says
-    ``MAV_STATE_UNINIT`` and no position is sent, so no map shows a confident
-    estimate that the station itself does not hold.
+    their map like any vehicle. While the track is ambiguous (more than one hypothesis:
+    the target and its mirror) the target's HEARTBEAT says ``MAV_STATE_UNINIT`` and no
+    position is sent, so no map shows a confident estimate that the station itself does
+    not hold.
 
     Parameters
     ----------
@@ -89,19 +89,20 @@ class Mirror:
             )
             for state in (tr.mav.MAV_STATE_ACTIVE, tr.mav.MAV_STATE_UNINIT)
         )
-        self.withheld = 0  # estimates not published: the track was not confirmed
+        self.withheld = 0  # estimates not published: the track was ambiguous
 
     def forward(self, msg: Any) -> None:
         """Forward one received packet as it came."""
         self.link.send_bytes(bytes(msg.get_msgbuf()))
         self.forwarded += 1
 
-    def publish(self, t_s: float, x: Any, confirmed: bool = True) -> None:
+    def publish(self, t_s: float, x: Any, trusted: bool = True) -> None:
         """Send the target at estimate ``x = [n, e, vn, ve]`` valid at ``t_s``.
 
-        ``confirmed`` false: only the HEARTBEAT, saying the estimate is not to be trusted.
+        ``trusted`` false (an ambiguous track): only the HEARTBEAT, saying the estimate is
+        not to be trusted.
         """
-        if not confirmed:
+        if not trusted:
             self.link.send(self._hb_unconfirmed)
             self.withheld += 1
             return
@@ -378,7 +379,7 @@ class StationRunner:
         if self.mirror is not None and len(st.records) > self._published:
             self._published = len(st.records)
             est = st.records[-1]
-            self.mirror.publish(est.t_s, est.x, est.track_status == "confirmed")
+            self.mirror.publish(est.t_s, est.x, est.track_status != "ambiguous")
         if self.web is not None:
             self.web.update(st, host_s)  # the live page: coalesced to its own rate
         if self.tlog is not None:

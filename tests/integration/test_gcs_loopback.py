@@ -225,6 +225,54 @@ def test_mirror_shows_the_team_and_the_target_to_a_pymavlink_listener(paper: Sce
 
 
 
+def test_mirror_publishes_no_position_while_the_track_is_ambiguous() -> None:
+    """No prior: while the target and its mirror are both alive the mirrored target says
+    MAV_STATE_UNINIT and sends no position; once one is confirmed it is published."""
+    from pymavlink import mavutil
+
+    from muav_core.config import from_toml
+
+    sc = from_toml(Path(__file__).resolve().parents[2] / "scenarios" / "no-prior.toml")
+    dialect.load()
+    mport = free_udp_port()
+    listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{mport}", dialect="muav")
+    link = open_gcs_link("udpin:127.0.0.1:0")
+    steps = 12
+    team = MiniTeam(sc, f"udpout:127.0.0.1:{link.local_address[1]}", steps=steps)
+    mirror = Mirror(open_link(f"udpout:127.0.0.1:{mport}", source_system=TARGET_SYSID,
+                              source_component=1), sc.base.origin)
+    st = GroundStation(sc, StationConfig())
+    states: list[int] = []
+    fixes = 0
+    try:
+        team.start()
+        _run_station(st, link, steps, max_wall_s=30.0, mirror=mirror)
+        team.join(10.0)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            m = listener.recv_match(blocking=True, timeout=0.2)
+            if m is None:
+                if len(states) >= steps:
+                    break
+                continue
+            if m.get_srcSystem() != TARGET_SYSID:
+                continue
+            if m.get_type() == "HEARTBEAT":
+                states.append(int(m.system_status))
+            elif m.get_type() == "GLOBAL_POSITION_INT":
+                fixes += 1
+    finally:
+        team.close()
+        link.close()
+        mirror.link.close()
+        listener.close()
+    ambiguous = sum(r.track_status == "ambiguous" for r in st.records)
+    assert ambiguous >= 1 and st.track.status == "confirmed"
+    assert mirror.withheld == ambiguous and fixes == len(st.records) - ambiguous
+    assert states.count(int(mavutil.mavlink.MAV_STATE_UNINIT)) == ambiguous
+    assert states.count(int(mavutil.mavlink.MAV_STATE_ACTIVE)) == fixes
+
+
 def test_one_link_per_aircraft_with_vehicle_urls(paper: Scenario) -> None:
     """``--vehicle udpout:...`` per aircraft: the aircraft listen, we speak first."""
     steps = 20
