@@ -116,6 +116,13 @@ class TrackConfig:
         (and has been filtered on for ``confirm_epochs`` epochs).
     confirm_epochs : int
         Epochs a hypothesis must have been updated before it can be confirmed.
+    challenge_probability : float
+        A confirmed track whose other hypotheses hold more than this in all is planned
+        as an ambiguous one (``ambiguous_plan``), to settle them while they are small.
+    keep_probability : float
+        A confirmed hypothesis stays confirmed, and leads, while it holds at least this
+        probability: a challenger must take all but this from it to make the track
+        ambiguous again.
     prune_probability : float
         Hypotheses below this probability are deleted.
     max_hypotheses : int
@@ -140,9 +147,11 @@ class TrackConfig:
         hypotheses apart) or ``leading`` (the most probable hypothesis alone).
     """
 
-    initiate_pos_std_m: float = 150.0
+    initiate_pos_std_m: float = 120.0
     confirm_probability: float = 0.999
     confirm_epochs: int = 3
+    keep_probability: float = 0.1
+    challenge_probability: float = 0.01
     prune_probability: float = 1e-3
     max_hypotheses: int = 8
     integrity_window: int = 20
@@ -418,6 +427,8 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "initiate_pos_std_m": _Num(0.0, 1e6, lo_open=True, unit="m"),
         "confirm_probability": _Num(0.5, 1.0, lo_open=True, hi_open=True),
         "confirm_epochs": _Num(1, 10_000, unit="epochs"),
+        "keep_probability": _Num(0.0, 0.5, lo_open=True),
+        "challenge_probability": _Num(0.0, 0.5, lo_open=True),
         "prune_probability": _Num(0.0, 0.5, hi_open=True),
         "max_hypotheses": _Num(1, 64),
         "integrity_window": _Num(1, 10_000, unit="epochs"),

@@ -141,8 +141,9 @@ def decide(
     the plan; the team is ordered by receiver id so the decision does not depend on
     arrival order. ``turn_limits`` (by receiver id; absent = unlimited) bound each
     aircraft's one-step reach at the speed its measurement reports. While the track
-    is ambiguous (more than one hypothesis, none confirmed) the plan follows
-    ``[track] ambiguous_plan`` (:func:`~muav_core.planners.plan_mixture`,
+    is ambiguous (more than one hypothesis, none confirmed), and while a confirmed
+    track's other hypotheses hold more than ``[track] challenge_probability``, the plan
+    follows ``[track] ambiguous_plan`` (:func:`~muav_core.planners.plan_mixture`,
     :func:`~muav_core.planners.plan_discriminate`, or the leading hypothesis);
     otherwise it is the planner's on the leading hypothesis.
     """
@@ -166,7 +167,9 @@ def decide(
     mode = scenario.track.ambiguous_plan
     if estimate is None:
         result = PlanResult(cmd_rad=team.prev_cmd_rad.copy(), cost=math.nan, evaluations=0)
-    elif step.status == "confirmed" or len(step.hypotheses) < 2 or mode == "leading":
+    elif (len(step.hypotheses) < 2 or mode == "leading" or (
+            step.status == "confirmed"
+            and 1.0 - step.hypotheses[0].probability <= scenario.track.challenge_probability)):
         result = plan(planner, cost, estimate, team, scenario)
     else:
         ests = [h.estimate for h in step.hypotheses]

@@ -42,10 +42,12 @@ Watch
     through a degenerate one) a single EKF can slide from one onto the other, and stay
     consistent with every measurement after. Every ``watch_epochs`` epochs the epoch's
     solutions are searched again, and each that no hypothesis holds (within 3 standard
-    deviations) is born as a hypothesis with probability ``2 prune_probability``: the
-    likelihood then decides, and a newborn that overtakes a confirmed track makes it
-    ambiguous again. Only for a track initiated from measurements: one that started from
-    a given prior (the paper's set-up) is left to it, every number unchanged.
+    deviations) is born as a hypothesis with probability ``2 prune_probability``, and is
+    not pruned for its first ``2 confirm_epochs`` updates, so that the measurements
+    that follow can raise it. A newborn that takes all but ``keep_probability`` from a
+    confirmed hypothesis makes the track ambiguous again. Only for a confirmed track
+    initiated from measurements: one that started from a given prior (the paper's
+    set-up) is left to it, every number unchanged.
 Integrity
     The leading hypothesis' innovations are tested over the last
     ``integrity_window`` epochs: every measurement the gate tested adds its
@@ -60,8 +62,9 @@ Status
     ``tentative`` (no hypothesis yet, or one too young to confirm), ``ambiguous``
     (more than one hypothesis, none at ``confirm_probability``), ``confirmed``
     (one hypothesis at ``confirm_probability`` for at least ``confirm_epochs``
-    updates; kept while the same hypothesis leads with more than half the
-    probability) and ``lost`` (the epoch at which the last hypothesis failed).
+    updates; it stays confirmed, and the leading hypothesis whatever the others hold,
+    while it keeps at least ``keep_probability``) and ``lost`` (the epoch at which the
+    last hypothesis failed).
     Judged from the measurements alone: the truth never enters.
 """
 
@@ -94,11 +97,16 @@ _MERGE_D2 = 9.0  # 3 standard deviations: two hypotheses this close are one
 
 @dataclass(frozen=True)
 class HypothesisView:
-    """One hypothesis as the outside sees it: its id, probability and estimate."""
+    """One hypothesis as the outside sees it: its id, probability, estimate and age.
+
+    ``updates``: epochs it has been filtered on; ``born``: by the two-receiver watch.
+    """
 
     hid: int
     probability: float
     estimate: TargetEstimate
+    updates: int = 0
+    born: bool = False
 
 
 @dataclass(frozen=True)
@@ -125,7 +133,7 @@ class TrackStep:
 
 
 class _Hypothesis:
-    __slots__ = ("hid", "tracker", "log_w", "updates", "window")
+    __slots__ = ("hid", "tracker", "log_w", "updates", "window", "born")
 
     def __init__(self, hid: int, tracker: Tracker, log_w: float, window: int) -> None:
         self.hid = hid
@@ -133,6 +141,7 @@ class _Hypothesis:
         self.log_w = log_w
         self.updates = 0
         self.window: deque[tuple[float, int]] = deque(maxlen=window)
+        self.born = False  # by the two-receiver watch
 
 
 def log_likelihood(
@@ -242,9 +251,10 @@ class TrackManager:
         return self._hyps[0].tracker.estimate if self._hyps else None
 
     def hypotheses(self) -> tuple[HypothesisView, ...]:
-        """Every hypothesis, most probable first."""
+        """Every hypothesis: the leading one first (the confirmed one while the track is
+        confirmed, else the most probable), the others most probable first."""
         probs = self._probabilities()
-        return tuple(HypothesisView(h.hid, float(p), h.tracker.estimate)
+        return tuple(HypothesisView(h.hid, float(p), h.tracker.estimate, h.updates, h.born)
                      for h, p in zip(self._hyps, probs, strict=True))  # fmt: skip
 
     def predicted(self, t_s: float) -> TargetEstimate | None:
@@ -364,8 +374,9 @@ class TrackManager:
                 kept.append(h)
         pp = self.cfg.prune_probability
         floor = math.log(pp) if pp > 0 else -math.inf
-        self._hyps = [h for i, h in enumerate(kept)
-                      if i == 0 or h.log_w >= floor][: self.cfg.max_hypotheses]  # fmt: skip
+        # A newborn is kept through its first updates (_young): its score is held down then.
+        self._hyps = [h for i, h in enumerate(kept) if i == 0 or h.log_w >= floor
+                      or self._young(h)][: self.cfg.max_hypotheses]  # fmt: skip
         if len(self._hyps) < len(kept):
             lw = np.array([h.log_w for h in self._hyps])
             top = float(np.max(lw))
@@ -373,6 +384,10 @@ class TrackManager:
             for h in self._hyps:
                 h.log_w -= norm
         self.max_hypotheses_seen = max(self.max_hypotheses_seen, len(self._hyps))
+
+    def _young(self, h: _Hypothesis) -> bool:
+        """Born by the watch and updated fewer than twice ``confirm_epochs`` times."""
+        return h.born and h.updates < 2 * self.cfg.confirm_epochs
 
     def _watch(self, t_s: float, meas: list[RadarMeasurement]) -> None:
         """Every ``watch_epochs``: a solution of this epoch that no hypothesis holds is born."""
@@ -404,6 +419,7 @@ class TrackManager:
                          f.iterations)  # fmt: skip
             # Probabilities are normalised here, so the newborn's share is 2 prune_probability.
             self._add(tr, math.log(2.0 * max(self.cfg.prune_probability, 1e-12)))
+            self._hyps[-1].born = True
             self.births += 1
             born = True
         if born:
@@ -422,11 +438,16 @@ class TrackManager:
             if self.status != "lost":
                 self._set_status(t_s, "tentative")
             return
-        lead = self._hyps[0]
-        p = float(self._probabilities()[0])
-        if self._confirmed_hid == lead.hid and p > 0.5:
+        probs = self._probabilities()
+        held = next((i for i, h in enumerate(self._hyps) if h.hid == self._confirmed_hid), None)
+        if held is not None and probs[held] >= self.cfg.keep_probability:
+            # Confirmed, it stays the leading hypothesis (estimate, plan, report) until a
+            # challenger takes all but keep_probability from it.
+            self._hyps.insert(0, self._hyps.pop(held))
             self._set_status(t_s, "confirmed")
-        elif p >= self.cfg.confirm_probability and lead.updates >= self.cfg.confirm_epochs:
+            return
+        lead = self._hyps[0]
+        if probs[0] >= self.cfg.confirm_probability and lead.updates >= self.cfg.confirm_epochs:
             self._confirmed_hid = lead.hid
             self._set_status(t_s, "confirmed")
         else:
@@ -475,9 +496,11 @@ class TrackManager:
         self._first = prior_pred is not None
         lead_report: UpdateReport | None = None
         several = len(self._hyps) > 1  # one hypothesis has probability 1 whatever it scores
+        if several:
+            ll = [log_likelihood(h.tracker.predicted(t_s), meas) for h in self._hyps]
+            for h, v in zip(self._hyps, ll, strict=True):
+                h.log_w += v
         for i, h in enumerate(self._hyps):
-            if several:
-                h.log_w += log_likelihood(h.tracker.predicted(t_s), meas)
             rep = h.tracker.update(meas)
             h.updates += 1
             if rep.gate_d2:
@@ -497,7 +520,7 @@ class TrackManager:
         if any(h.log_w == -math.inf for h in self._hyps):
             self._hyps = [h for h in self._hyps if h.log_w > -math.inf] or self._hyps[:1]
         self._normalise_and_prune()
-        if self._hyps and len(meas) == 2 and self.initiations:
+        if self._hyps and len(meas) == 2 and self.initiations and self._confirmed_hid is not None:
             self._watch(t_s, meas)
         if not self._hyps:
             self.losses += 1

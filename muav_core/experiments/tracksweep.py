@@ -97,8 +97,9 @@ def run_task(task: SweepTask) -> dict[str, Any]:
         if s == "confirmed":
             was_confirmed = True
         elif was_confirmed and s in ("ambiguous", "lost"):
-            # The call is judged at the epoch it was made: the estimate then, against the truth.
-            before = [e for tt, e in err.items() if tt <= t + 1e-9]
+            # The call is judged by the track it was made on: the estimate of the epoch
+            # before it, against the truth.
+            before = [e for tt, e in err.items() if tt < t - 1e-9]
             if before and before[-1] <= task.wrong_m:
                 false_calls += 1
     wrong = not final_err <= task.wrong_m

@@ -35,11 +35,14 @@ def test_demo_outputs_have_the_simulate_schema(demo: Path) -> None:
     from muav_core.report import csv_header, read_steps
 
     rows = read_steps(demo / "steps.csv")
-    assert len(rows) == DEMO_S and list(rows[0]) == csv_header(2)
+    header = (demo / "steps.csv").read_text().splitlines()[0].split(",")
+    assert header == csv_header(2) and header[-1] == "track_status"
+    assert len(rows) == DEMO_S and list(rows[0]) == header[:-1]  # the numbers, as floats
     summary = json.loads((demo / "summary.json").read_text())
     for key in ("scenario", "planner", "cost", "seed", "dt_s", "steps", "n_vehicles",
                 "mean_trace_P", "final_trace_P", "mean_cost", "pos_rmse_m", "vel_rmse_mps",
-                "nees_mean", "sqrt_pcrlb_pos_m", "planner_ms_mean", "planner_ms_p99", "wall_s"):
+                "nees_mean", "sqrt_pcrlb_pos_m", "planner_ms_mean", "planner_ms_p99", "wall_s",
+                "track", "ambiguous_steps"):
         assert key in summary, key
     assert summary["pos_rmse_m"] is not None  # emulated run: truth known
     assert (demo / "gcs.tlog").stat().st_size > 0

@@ -72,6 +72,8 @@ KEYS: dict[tuple[str, str], tuple[str, list[Any]]] = {
     ("track", "initiate_pos_std_m"): ("pos", [2e6]),
     ("track", "confirm_probability"): ("pos", [0.5, 1.0]),
     ("track", "confirm_epochs"): ("int_pos", [10_001]),
+    ("track", "keep_probability"): ("pos", [0.6]),
+    ("track", "challenge_probability"): ("pos", [0.6]),
     ("track", "prune_probability"): ("nonneg", [0.5]),
     ("track", "max_hypotheses"): ("int_pos", [65]),
     ("track", "integrity_window"): ("int_pos", [10_001]),

@@ -116,20 +116,26 @@ def test_the_same_measurements_give_the_same_decisions():
 @settings(max_examples=15, deadline=None)
 @given(index=st.integers(0, 10_000), n_uav=st.sampled_from([2, 3]))
 def test_hypotheses_stay_a_normalised_pruned_ordered_set(index, n_uav):
-    """Whatever the geometry: probabilities sum to 1, most probable first, none under the
-    prune floor, at most max_hypotheses, and the status is one of the four."""
-    sc, _ = mc.random_scenario(mc.Task(0, index, 30.0, n_uav=n_uav))
-    sc = sc.replace(filter=replace(sc.filter, prior="none"))
+    """Whatever the geometry: probabilities sum to 1; the leading hypothesis first (the
+    most probable, or a confirmed one that keeps keep_probability), the others most
+    probable first; none under the prune floor but a newborn in its first updates; at
+    most max_hypotheses; and the status is one of the four."""
+    from muav_core.experiments.tracksweep import SweepTask, scenario_of
+
+    sc, seed = scenario_of(SweepTask("mc", index, n_uav, "none"))
     cfg = sc.track
-    run = simulate.run_loop(sc, "ml", "trace", duration_s=30.0)
+    run = simulate.run_loop(sc, "ml", "trace", seed, duration_s=40.0)
     hyps = run.track.hypotheses()
     assert run.track.status in TRACK_STATUSES
     assert len(hyps) <= cfg.max_hypotheses
     if hyps:
         p = [h.probability for h in hyps]
         assert math.isclose(sum(p), 1.0, rel_tol=1e-9)
-        assert p == sorted(p, reverse=True)
-        assert all(q >= cfg.prune_probability for q in p[1:])
+        assert p[1:] == sorted(p[1:], reverse=True)
+        assert p[0] == max(p) or (run.track.status == "confirmed"
+                                  and p[0] >= cfg.keep_probability)
+        assert all(h.probability >= cfg.prune_probability
+                   or (h.born and h.updates < 2 * cfg.confirm_epochs) for h in hyps[1:])
 
 
 def test_no_prior_random_geometries_confirm_fast_and_on_the_target():
