@@ -15,7 +15,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from muav_core import config, initiation, measurement, simulate, world
-from muav_core.experiments import montecarlo as mc
 from muav_core.tracker import Tracker
 from muav_core.trackmanager import TRACK_STATUSES, TrackManager, log_likelihood
 from muav_core.types import TargetEstimate
