@@ -95,7 +95,7 @@ def register(sub: Any) -> None:
         "and check that it decides every logged heading set-point again (exit 1 on the first "
         "mismatch), or with --to re-send the aircraft traffic with its original timing.",
     )
-    r.add_argument("tlog", type=ca.input_file,
+    r.add_argument("tlog", type=ca.tlog_file,
                    help="a tlog written by muav gcs or muav demo (its sidecar TLOG.json names "
                    "the scenario, planner, cost and seed)")
     r.add_argument("--out", type=ca.output_dir, default=None, metavar="DIR",
@@ -666,20 +666,73 @@ def _resend_progress(speed: float, every_s: float = 5.0) -> Callable[[int, float
     return report
 
 
+def _tlog_warning(tlog: Path) -> str | None:
+    """A tlog whose end is not a whole record: what is replayed and what is not."""
+    lay = ca.tlog_layout(tlog)
+    if lay.end == lay.size:
+        return None
+    if lay.cut:
+        return (f"{tlog} is cut off mid-record: its last {lay.size - lay.end} bytes are an "
+                f"incomplete record; the {lay.records} whole records before them are "
+                "replayed")  # fmt: skip
+    return (f"{tlog}: byte {lay.end} of {lay.size} starts no tlog record; the {lay.records} "
+            "records before it are replayed, the rest is not")  # fmt: skip
+
+
+def _replay_settings(args: argparse.Namespace) -> tuple[str, dict[str, Any], str | None]:
+    """The scenario spec, the sidecar (``{}`` when absent) and a warning when it is absent."""
+    from ground_station.replay import SidecarError, read_sidecar, sidecar_path, sidecar_scenario
+    from muav_core.mavlink.links import read_tlog
+
+    if next(read_tlog(args.tlog), None) is None:  # the reader closes its file once dropped
+        raise ca.ArgError(f"argument tlog: {args.tlog}: not a tlog (no MAVLink message in it "
+                          "decodes)")  # fmt: skip
+    try:
+        side = read_sidecar(args.tlog)
+        spec = args.scenario or (None if side is None else sidecar_scenario(args.tlog, side))
+    except SidecarError as exc:
+        raise ca.ArgError(str(exc)) from None
+    warning = None
+    if side is None:
+        assumed = [f"{name} {value}" for name, value, given in (
+            ("--scenario", "paper", args.scenario), ("--planner", "ml", args.planner),
+            ("--cost", "trace", args.cost), ("--seed", "the scenario's", args.seed))
+            if given is None]  # fmt: skip
+        if assumed:
+            warning = (f"no sidecar {sidecar_path(args.tlog)} (the run's settings): replaying "
+                       f"with {', '.join(assumed)}")  # fmt: skip
+    return spec or "paper", side or {}, warning
+
+
 def run_replay(args: argparse.Namespace) -> int:
     """``muav replay``: re-check a tlog's decisions (exit 1 on mismatch) or re-send it."""
     from ground_station.loop import StationConfig
-    from ground_station.replay import check, read_sidecar, resend
+    from ground_station.replay import check, resend, sidecar_path
+    from muav_core.config import ConfigError
     from muav_core.report import write_run
     from muav_core.world import make_truth
 
     if args.to and args.web is not None:
         raise ca.ArgError("argument --web: not with --to (the ground station that receives the "
                           "traffic serves the page: muav gcs --web)")
+    cut = _tlog_warning(args.tlog)
     if args.to:
         link = _open_or_explain(args.to, "replay", arg="--to")
+        if cut is not None:
+            print(f"muav replay: warning: {cut}", file=sys.stderr, flush=True)
+        sent = [0]
+        report = _resend_progress(args.speed)
+
+        def progress(n: int, log_s: float) -> None:
+            sent[0] = n
+            report(n, log_s)
+
         try:
-            n = resend(args.tlog, link, speed=args.speed, progress=_resend_progress(args.speed))
+            n = resend(args.tlog, link, speed=args.speed, progress=progress)
+        except KeyboardInterrupt:
+            print(f"muav replay: interrupted after re-sending {sent[0]} packets to {args.to}; "
+                  "nothing written", file=sys.stderr, flush=True)  # fmt: skip
+            return 130
         finally:
             link.close()
         print(f"re-sent {n} packets to {args.to}")
@@ -687,9 +740,17 @@ def run_replay(args: argparse.Namespace) -> int:
             _say_why("replay", f"{args.tlog}: no aircraft traffic in the log to re-send")
             return 1
         return 0
-    side = read_sidecar(args.tlog)
-    spec = args.scenario or side.get("scenario") or "paper"
-    scenario = load_scenario(spec)
+    spec, side, no_sidecar = _replay_settings(args)
+    try:
+        scenario = load_scenario(spec)
+    except ConfigError as exc:
+        if args.scenario:
+            raise
+        raise ca.ArgError(f"{sidecar_path(args.tlog)}: scenario {side['scenario']}: "
+                          f"{exc}") from None  # fmt: skip
+    for warning in (no_sidecar, cut):
+        if warning is not None:
+            print(f"muav replay: warning: {warning}", file=sys.stderr, flush=True)
     seed = args.seed if args.seed is not None else int(side.get("seed", scenario.seed))
     config = StationConfig(
         planner=args.planner or side.get("planner", "ml"),
@@ -718,7 +779,8 @@ def run_replay(args: argparse.Namespace) -> int:
                 "rejected": res.station.rejected()}
         write_run(args.out, scenario, meta, res.station.records, figures=not args.no_figures)
     if not res.ok:
-        print(f"muav replay: {res.mismatch}", file=sys.stderr)
+        hint = " (no sidecar: the settings were assumed, see the warning)" if no_sidecar else ""
+        print(f"muav replay: {res.mismatch}{hint}", file=sys.stderr)
         return 1
     print(f"replay ok: {len(res.logged)} set-points over {len(res.station.records)} steps "
           f"match the log ({wall:.2f} s)")

@@ -15,7 +15,11 @@ with its original timing, scaled by ``speed``, so a stock ground station can
 watch a past run.
 
 Each tlog written by ``muav gcs`` has a sidecar ``<tlog>.json`` naming the
-scenario, planner, cost and seed; the command line can override each.
+scenario, planner, cost and seed; the command line can override each. A
+scenario file is named by its path relative to the tlog's folder (``scenario``),
+so a run's folder moved together with the scenarios still replays, and by its
+absolute path at the time of the run (``scenario_absolute``), used when the
+relative one finds nothing; an absolute ``scenario`` is read as it is.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from __future__ import annotations
 import collections
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,7 +36,7 @@ from typing import Any
 
 from ground_station.clock import ReplayClock
 from ground_station.loop import GroundStation, Outbound, StationConfig
-from muav_core.config import Scenario
+from muav_core.config import COSTS, PLANNERS, Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, read_tlog
 from muav_core.world import Truth
@@ -43,18 +48,93 @@ def sidecar_path(tlog: str | Path) -> Path:
     return p.with_name(p.name + ".json")
 
 
+class SidecarError(ValueError):
+    """A sidecar that cannot be used; the message names its file and what is wrong."""
+
+
 def write_sidecar(tlog: str | Path, meta: dict[str, Any]) -> None:
-    """Write the run's metadata beside its tlog."""
+    """Write the run's metadata beside its tlog; a scenario file relative to the tlog.
+
+    ``meta["scenario"]`` is a built-in name (kept) or a file's path (stored
+    relative to the tlog's folder, and absolute as ``scenario_absolute``).
+    """
+    from muav_core.sources import is_named_scenario
+
+    meta = dict(meta)
+    spec = meta.get("scenario")
+    if isinstance(spec, str) and not is_named_scenario(spec):
+        absolute = Path(spec).resolve()
+        folder = Path(tlog).resolve().parent
+        meta["scenario"] = Path(os.path.relpath(absolute, folder)).as_posix()
+        meta["scenario_absolute"] = str(absolute)
     sidecar_path(tlog).write_text(json.dumps(meta, indent=2) + "\n")
 
 
-def read_sidecar(tlog: str | Path) -> dict[str, Any]:
-    """The run's metadata, or ``{}`` when the tlog has no sidecar."""
+_SIDECAR_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "scenario": (lambda v: isinstance(v, str) and v != "", "a scenario name or file"),
+    "scenario_absolute": (lambda v: isinstance(v, str) and Path(v).is_absolute(),
+                          "an absolute path"),
+    "planner": (lambda v: v in PLANNERS, f"one of {', '.join(PLANNERS)}"),
+    "cost": (lambda v: v in COSTS, f"one of {', '.join(COSTS)}"),
+    "seed": (lambda v: type(v) is int and v >= 0, "an integer >= 0"),
+    "truth": (lambda v: isinstance(v, bool), "true or false"),
+    "gcs_sysid": (lambda v: type(v) is int and 1 <= v <= 255, "an integer in [1, 255]"),
+}
+
+
+def read_sidecar(tlog: str | Path) -> dict[str, Any] | None:
+    """The run's metadata, or None when the tlog has no sidecar.
+
+    Raises
+    ------
+    SidecarError
+        Not readable, not a JSON object, or a known key of the wrong type; the
+        message starts with the sidecar's path.
+    """
     p = sidecar_path(tlog)
     if not p.exists():
-        return {}
-    data: dict[str, Any] = json.loads(p.read_text())
+        return None
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise SidecarError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SidecarError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise SidecarError(f"{p}: not valid JSON: {exc.msg} at line {exc.lineno} column "
+                           f"{exc.colno}") from None  # fmt: skip
+    if not isinstance(data, dict):
+        raise SidecarError(f"{p}: not a JSON object (got {type(data).__name__})")
+    for key, (ok, what) in _SIDECAR_CHECKS.items():
+        if key in data and not ok(data[key]):
+            raise SidecarError(f"{p}: {key} = {json.dumps(data[key])}: must be {what}")
     return data
+
+
+def sidecar_scenario(tlog: str | Path, side: dict[str, Any]) -> str | None:
+    """A sidecar's scenario as a spec to load, or None when it names none.
+
+    A relative file is taken from the tlog's folder; when nothing is there, the
+    run's ``scenario_absolute``.
+
+    Raises
+    ------
+    SidecarError
+        No file is where it says.
+    """
+    from muav_core.sources import is_named_scenario
+
+    spec = side.get("scenario")
+    if spec is None or is_named_scenario(spec):
+        return spec
+    tried = [Path(spec) if Path(spec).is_absolute() else Path(tlog).parent / spec]
+    if "scenario_absolute" in side:
+        tried.append(Path(side["scenario_absolute"]))
+    for path in tried:
+        if path.is_file():
+            return str(path)
+    raise SidecarError(f"{sidecar_path(tlog)}: scenario {spec}: no such file (looked for "
+                       f"{' and '.join(map(str, tried))}); give it with --scenario")  # fmt: skip
 
 
 @dataclass(frozen=True)

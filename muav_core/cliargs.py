@@ -24,6 +24,7 @@ import math
 import os
 import socket
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
 
@@ -178,6 +179,85 @@ def text_file(text: str) -> Path:
         raise argparse.ArgumentTypeError(
             f"{text}: not UTF-8 text (byte {exc.start})"
         ) from None
+    return path
+
+
+@dataclass(frozen=True)
+class TlogLayout:
+    """How a file splits into tlog records (``muav_core/mavlink/links.py``, ``TlogWriter``).
+
+    Attributes
+    ----------
+    records : int
+        Whole records from the start of the file (all of them, or up to ``limit``).
+    end : int
+        Byte offset just after the last whole record read.
+    size : int
+        The file's size in bytes.
+    cut : bool
+        The bytes after ``end`` begin a record that the file cuts off (a run that
+        crashed mid-write), rather than bytes that start no record at all.
+    """
+
+    records: int
+    end: int
+    size: int
+    cut: bool
+
+    def problem(self) -> str | None:
+        """Why the file is not a tlog at all (no whole record at its start), else None."""
+        if self.records:
+            return None
+        if self.size == 0:
+            return "empty file"
+        if self.cut:
+            return f"its first record is cut off ({self.size} bytes)"
+        return "it does not start with a timestamped MAVLink record"
+
+
+_MAVLINK_V1, _MAVLINK_V2 = 0xFE, 0xFD
+_STAMP_BYTES = 8
+
+
+def tlog_layout(path: str | Path, limit: int | None = None) -> TlogLayout:
+    """Walk the records of a tlog by their headers (no decoding, no CRC); ``limit``: stop early.
+
+    Each record is an 8-byte timestamp and one MAVLink frame, whose length its
+    header gives: MAVLink 1 (magic 0xFE) or 2 (0xFD, 13 more bytes when signed).
+    """
+    size = os.path.getsize(path)
+    records = end = 0
+    with open(path, "rb") as f:
+        while limit is None or records < limit:
+            head = f.read(_STAMP_BYTES + 3)
+            if not head:
+                return TlogLayout(records, end, size, cut=False)
+            if len(head) < _STAMP_BYTES + 1:
+                return TlogLayout(records, end, size, cut=True)
+            magic = head[_STAMP_BYTES]
+            if magic not in (_MAVLINK_V1, _MAVLINK_V2):
+                return TlogLayout(records, end, size, cut=False)
+            if len(head) < _STAMP_BYTES + 3:
+                return TlogLayout(records, end, size, cut=True)
+            n = head[_STAMP_BYTES + 1]
+            if magic == _MAVLINK_V2:
+                frame = 10 + n + 2 + (13 if head[_STAMP_BYTES + 2] & 1 else 0)
+            else:
+                frame = 6 + n + 2
+            if end + _STAMP_BYTES + frame > size:
+                return TlogLayout(records, end, size, cut=True)
+            end += _STAMP_BYTES + frame
+            records += 1
+            f.seek(end)
+    return TlogLayout(records, end, size, cut=False)
+
+
+def tlog_file(text: str) -> Path:
+    """An :func:`input_file` that starts with a whole tlog record (a cut-off end is allowed)."""
+    path = input_file(text)
+    why = tlog_layout(path, limit=1).problem()
+    if why is not None:
+        raise argparse.ArgumentTypeError(f"{text}: not a tlog ({why})")
     return path
 
 
@@ -366,6 +446,7 @@ def default_help(text: str) -> str:
 __all__ = [
     "ArgError",
     "Parser",
+    "TlogLayout",
     "check_duration",
     "check_link_url",
     "check_listen_ports",
@@ -389,4 +470,6 @@ __all__ = [
     "signing_key_file",
     "sysid_list",
     "text_file",
+    "tlog_file",
+    "tlog_layout",
 ]

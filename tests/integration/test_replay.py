@@ -180,3 +180,85 @@ def test_replay_to_resends_aircraft_traffic_with_its_timing(demo: Path) -> None:
     span = radar_t[-1][1] - radar_t[0][1]
     assert 1.2 <= span <= 4.0, span
     assert [u for u, _ in radar_t] == sorted(u for u, _ in radar_t)
+
+
+def test_a_tlog_without_its_sidecar_says_what_it_assumes(demo: Path, tmp_path: Path) -> None:
+    bare = tmp_path / "bare.tlog"
+    bare.write_bytes((demo / "gcs.tlog").read_bytes())
+    res = run_muav(["replay", str(bare)])
+    warning = (f"muav replay: warning: no sidecar {bare}.json (the run's settings): replaying "
+               "with --scenario paper, --planner ml, --cost trace, --seed the scenario's")
+    assert res.returncode == 0 and res.stderr.splitlines() == [warning], res.stderr
+    # A mismatch then says that the settings were assumed, not given.
+    res = run_muav(["replay", str(bare), "--seed", "5"])
+    assert res.returncode == 1
+    lines = res.stderr.splitlines()
+    assert lines[0].startswith(f"muav replay: warning: no sidecar {bare}.json"), lines
+    assert "--seed" not in lines[0]  # given on the command line, so not assumed
+    assert lines[-1].startswith("muav replay: first mismatch at step "), lines
+    assert lines[-1].endswith("(no sidecar: the settings were assumed, see the warning)")
+
+
+def test_a_cut_off_tlog_replays_up_to_the_cut_and_says_so(demo: Path, tmp_path: Path) -> None:
+    data = (demo / "gcs.tlog").read_bytes()
+    cut = tmp_path / "cut.tlog"
+    cut.write_bytes(data[:-5])
+    cut.with_name("cut.tlog.json").write_text((demo / "gcs.tlog.json").read_text())
+    res = run_muav(["replay", str(cut)])
+    assert res.returncode == 0, res.stderr
+    (line,) = res.stderr.splitlines()
+    assert line.startswith(f"muav replay: warning: {cut} is cut off mid-record: its last "), line
+    assert line.endswith("whole records before them are replayed"), line
+    junk = tmp_path / "junk.tlog"
+    junk.write_bytes(data + b"not a record at all")
+    junk.with_name("junk.tlog.json").write_text((demo / "gcs.tlog.json").read_text())
+    res = run_muav(["replay", str(junk)])
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.splitlines() == [
+        f"muav replay: warning: {junk}: byte {len(data)} of {len(data) + 19} starts no tlog "
+        f"record; the {len(_record_offsets(data))} records before it are replayed, the rest "
+        "is not"]
+    # A whole log: no word about it.
+    assert run_muav(["replay", str(demo / "gcs.tlog")]).stderr == ""
+
+
+def _record_offsets(data: bytes) -> list[int]:
+    """Offsets of a tlog's records, walked by each frame's length (MAVLink 2 here)."""
+    out, i = [], 0
+    while i < len(data):
+        out.append(i)
+        i += 8 + 10 + data[i + 9] + 2 + (13 if data[i + 10] & 1 else 0)
+    return out
+
+
+def test_the_sidecar_names_the_scenario_from_the_tlog_so_a_moved_run_replays(
+    tmp_path: Path,
+) -> None:
+    src = Path(__file__).resolve().parents[2] / "scenarios" / "example.toml"
+    (tmp_path / "proj" / "scen").mkdir(parents=True)
+    (tmp_path / "proj" / "scen" / "mine.toml").write_text(src.read_text())
+    out = tmp_path / "proj" / "runs" / "a"
+    res = run_muav(["demo", "--scenario", str(tmp_path / "proj" / "scen" / "mine.toml"),
+                    "--duration", "10", "--out", str(out), "--quiet", "--no-figures"])
+    assert res.returncode == 0, res.stderr
+    side = json.loads((out / "gcs.tlog.json").read_text())
+    assert side["scenario"] == "../../scen/mine.toml"
+    assert side["scenario_absolute"] == str(tmp_path / "proj" / "scen" / "mine.toml")
+    # Move the project: the absolute path is gone, the relative one finds the scenario.
+    (tmp_path / "proj").rename(tmp_path / "moved")
+    moved = tmp_path / "moved" / "runs" / "a" / "gcs.tlog"
+    res = run_muav(["replay", str(moved)])
+    assert res.returncode == 0 and res.stderr == "", res.stderr
+    # A sidecar of an older run, with the absolute path alone, still replays.
+    side = {k: v for k, v in side.items() if k != "scenario_absolute"}
+    side["scenario"] = str(tmp_path / "moved" / "scen" / "mine.toml")
+    moved.with_name("gcs.tlog.json").write_text(json.dumps(side))
+    res = run_muav(["replay", str(moved)])
+    assert res.returncode == 0 and res.stderr == "", res.stderr
+    # Moved without the scenario: the line names the sidecar and where it looked.
+    (tmp_path / "moved" / "scen" / "mine.toml").unlink()
+    res = run_muav(["replay", str(moved)])
+    assert res.returncode == 2
+    assert res.stderr.splitlines() == [
+        f"muav replay: error: {moved}.json: scenario {side['scenario']}: no such file (looked "
+        f"for {side['scenario']}); give it with --scenario"]
