@@ -50,7 +50,7 @@ def register(sub: Any) -> None:
                      "(default: --listen)")
     g.add_argument("--tlog", type=ca.output_file, default=None, metavar="FILE",
                    help="tlog file, its folder created if missing (default: OUT/gcs.tlog)")
-    g.add_argument("--resume", type=ca.input_file, default=None, metavar="TLOG",
+    g.add_argument("--resume", type=ca.tlog_file, default=None, metavar="TLOG",
                    help="after a crash: replay a previous run's tlog and continue its track "
                    "(default: a fresh track)")
     g.add_argument("--max-wall", type=ca.positive_or_inf, default=math.inf, metavar="S",
