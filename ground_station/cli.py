@@ -491,6 +491,13 @@ def run_demo(args: argparse.Namespace) -> int:
         return run_sitl_demo(args)
     scenario = load_scenario(args.scenario)
     ca.check_duration(args.duration, scenario.dt_s)
+    if scenario.fleet.profile != "guided":
+        # These aircraft carry no radar: a demo of them alone would never plan a step.
+        raise ca.ArgError(
+            f"argument --scenario: {args.scenario}: [fleet] profile = "
+            f'"{scenario.fleet.profile}" flies aircraft without radar and muav demo starts no '
+            "radar payload; fly them with muav vehicles --payload, muav radar and muav gcs "
+            '(README, "ArduPlane-like aircraft and the radar payload")')
     seed = scenario.seed if args.seed is None else args.seed
     args.out = ca.make_dir(args.out or Path("out/demo"), "--out")
     clock = "lockstep" if args.clock in ("auto", "lockstep") else "realtime"
