@@ -590,6 +590,12 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     """
     if args.clock == "lockstep":
         raise ca.ArgError("argument --clock: --sitl runs in realtime (SITL has no lockstep)")
+    from sim_vehicles.sitl import SitlError, find_binary, find_defaults
+
+    try:  # as muav sitl will, so that a missing binary is the demo's own error line
+        find_defaults(args.defaults, find_binary(args.binary))
+    except SitlError as exc:
+        raise ca.ArgError(str(exc)) from None
     mirror = bool(args.mirror) or args.web is not None  # a namespace would hide the page too
     want_ns = args.netns == "on" or (args.netns == "auto" and not mirror)
     if want_ns and os.environ.get(NETNS_ENV) != "1":
