@@ -13,12 +13,15 @@ alone or ``muav --help`` imports them all to list every command.
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from muav_core.cliargs import ArgError, Parser
 from muav_core.config import ConfigError
@@ -84,7 +87,47 @@ def _stop_signals_interrupt() -> None:
             signal.signal(sig, signal.default_int_handler)
 
 
+def _subparser(parser: argparse.ArgumentParser, command: str | None) -> argparse.ArgumentParser:
+    """The parser of ``command`` (its errors carry its name), else ``parser`` itself."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            sub: argparse.ArgumentParser = action.choices[command]
+            return sub
+    return parser
+
+
+def unrecognized(parser: argparse.ArgumentParser, extra: Sequence[str]) -> str:
+    """``unrecognized arguments: ...``, with the closest option of ``parser`` for each."""
+    options = [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
+    hints = []
+    for word in extra:
+        if not word.startswith("-"):
+            continue
+        close = difflib.get_close_matches(word.split("=", 1)[0], options, n=1, cutoff=0.6)
+        if close:
+            hints.append(f"{word.split('=', 1)[0]}: did you mean {close[0]}?")
+    said = f"unrecognized arguments: {' '.join(extra)}"
+    return f"{said} ({'; '.join(hints)})" if hints else said
+
+
+def interrupted(command: str, out: object, since: float) -> str:
+    """What an interrupted in-process command kept: the files it wrote into ``out``.
+
+    Files older than the command's start (``since``, a ``time.time()``) were left by
+    an earlier run and are not counted as kept.
+    """
+    if not isinstance(out, Path) or not out.is_dir():
+        return f"muav {command}: interrupted; nothing written"
+    kept = sorted(str(p.relative_to(out)) for p in out.rglob("*")
+                  if p.is_file() and p.stat().st_mtime >= since)  # fmt: skip
+    if not kept:
+        return f"muav {command}: interrupted; nothing written to {out}/"
+    shown = ", ".join(kept[:8]) + (f" and {len(kept) - 8} more" if len(kept) > 8 else "")
+    return f"muav {command}: interrupted; kept in {out}/: {shown}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``muav ARGV``; returns the exit status (README, "Errors and exit codes")."""
     # One BLAS thread unless the user says otherwise: muav's matrices are 4x4 to 2N x 2N, and
     # a BLAS thread pool only contends with the planner, the fleet and the other workers
     # (2-3x slower brute force measured on 2 cores). Effective because numpy loads later.
@@ -93,17 +136,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     _stop_signals_interrupt()
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv else None)
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # Reported by the command's own parser, so that the line names the command.
+        sub = _subparser(parser, getattr(args, "command", None))
+        sub.error(unrecognized(sub, extra))
     args.argv = argv  # a command that re-runs itself (in a network namespace) needs them
     if not getattr(args, "func", None):
-        parser.print_help()
+        # No command: the usage and the command list are the answer, on stderr (status 2).
+        parser.print_help(sys.stderr)
         return 2
+    since = time.time()
     try:
         code: int = args.func(args)
     except (ConfigError, ArgError) as exc:
         print(f"muav {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        sys.stdout.flush()
+        print(interrupted(args.command, getattr(args, "out", None), since), file=sys.stderr,
+              flush=True)  # fmt: skip
         return 130
     return code
 

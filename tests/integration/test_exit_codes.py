@@ -200,3 +200,22 @@ def test_paper_and_montecarlo_finish_with_status_0(tmp_path: Path) -> None:
     m_code, _, m_err = _finish(mc, 120)
     assert p_code == 0, p_err[-2000:]
     assert m_code == 0, m_err[-2000:]
+
+
+def test_muav_alone_prints_its_usage_on_stderr_with_status_2() -> None:
+    res = subprocess.run(muav_cmd(), capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert res.stdout == ""
+    assert res.stderr.startswith("usage: muav ") and "COMMAND" in res.stderr
+    assert "simulate" in res.stderr and "replay" in res.stderr  # the commands are listed
+
+
+def test_the_readme_exit_code_table_lists_the_codes_commands_exit_with() -> None:
+    """0, 1, 2 and 130 (interrupted in-process commands), each said where it is used."""
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Errors and exit codes", 1)[1].split("\n## ", 1)[0]
+    table = re.findall(r"(?m)^\| (\d+) \| (.+) \|$", section)
+    assert [code for code, _ in table] == ["0", "1", "2", "130"]
+    meaning = dict(table)
+    assert "no command" in meaning["2"]
+    assert "interrupted" in meaning["130"] and "what it kept" in meaning["130"]
