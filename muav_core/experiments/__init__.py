@@ -57,9 +57,9 @@ def register(sub: Any) -> None:
     eng = m.add_mutually_exclusive_group()
     eng.add_argument("--workers", type=positive_int, default=None,
                      help="local processes (default: the CPU count)")
-    eng.add_argument("--dask", metavar="ADDRESS", default=None,
-                     help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (default: none, "
-                     "local processes)")
+    eng.add_argument("--dask", metavar="ADDRESS", default=None, type=dask_address,
+                     help="Dask scheduler address, e.g. tcp://127.0.0.1:8786; it must answer "
+                     "within 10 s (default: none, local processes)")
     m.add_argument("--out", required=True, type=output_dir, metavar="DIR",
                    help="output directory, created if missing (required)")
     m.add_argument("--brute-grid-deg", type=float_in(0.0, 90.0), default=1.0, metavar="G",
@@ -102,6 +102,34 @@ def register(sub: Any) -> None:
         help="replay failing runs and report their one-step regret against brute force",
     )
     m.set_defaults(func=_run_montecarlo)
+
+
+def dask_address(text: str) -> str:
+    """An address Dask's distributed can connect to, e.g. ``tcp://127.0.0.1:8786``.
+
+    Checked with distributed's own parser (imported only when ``--dask`` is given);
+    whether a scheduler answers there is checked before the sweep starts.
+    """
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+        from distributed.comm.registry import get_backend
+    except ImportError:
+        raise argparse.ArgumentTypeError(
+            "needs the 'dask' extra: pip install 'muav[dask]'") from None  # fmt: skip
+    try:
+        scheme, where = parse_address(text)
+        get_backend(scheme)
+        if scheme in ("tcp", "tls"):
+            host, port = parse_host_port(where)
+            if not host:
+                raise ValueError("no host")
+            if not 1 <= int(port) <= 65535:
+                raise ValueError(f"port {port} is not in [1, 65535]")
+    except (ValueError, TypeError) as exc:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a Dask scheduler address ({exc}); e.g. tcp://127.0.0.1:8786"
+        ) from None
+    return text
 
 
 def _run_paper(args: argparse.Namespace) -> int:

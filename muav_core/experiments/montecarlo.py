@@ -32,6 +32,7 @@ import csv
 import dataclasses
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -319,25 +320,85 @@ def _single_threaded_blas() -> Iterator[None]:
                 os.environ[n] = v
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C, SIGTERM or SIGHUP during the sweep, with the runs that had finished.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The finished runs' rows, in task order.
+    """
+
+    def __init__(self, rows: list[dict[str, Any]]) -> None:
+        super().__init__()
+        self.rows = rows
+
+
+def _in_order(tasks: Sequence[Task], results: Mapping[int, dict[str, Any]]) -> list[dict[str, Any]]:
+    return [results[t.index] for t in tasks if t.index in results]
+
+
 def run_local(tasks: Sequence[Task], workers: int, progress: ProgressFn) -> list[dict[str, Any]]:
-    """Run tasks in this process (``workers == 1``) or a spawned process pool."""
+    """Run tasks in this process (``workers == 1``) or a spawned process pool.
+
+    Raises
+    ------
+    SweepInterrupted
+        On an interrupt; the runs not started are cancelled.
+    """
+    results: dict[int, dict[str, Any]] = {}
     if workers <= 1:
-        out = []
-        for t in tasks:
-            out.append(run_task(t))
-            progress(1)
-        return out
+        try:
+            for t in tasks:
+                results[t.index] = run_task(t)
+                progress(1)
+        except KeyboardInterrupt:
+            raise SweepInterrupted(_in_order(tasks, results)) from None
+        return _in_order(tasks, results)
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")
-    results: dict[int, dict[str, Any]] = {}
     with _single_threaded_blas(), ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
         futures = {ex.submit(run_task, t): t.index for t in tasks}
-        for f in as_completed(futures):
-            results[futures[f]] = f.result()
-            progress(1)
-    return [results[t.index] for t in tasks]
+        try:
+            for f in as_completed(futures):
+                results[futures[f]] = f.result()
+                progress(1)
+        except KeyboardInterrupt:
+            # Leaving the pool would otherwise wait for every queued and running run: the
+            # queued ones are cancelled, the workers stopped. The pool keeps its workers
+            # privately, and forgets them on shutdown.
+            workers_left = list((getattr(ex, "_processes", None) or {}).values())
+            ex.shutdown(wait=False, cancel_futures=True)
+            for proc in workers_left:
+                proc.terminate()
+            raise SweepInterrupted(_in_order(tasks, results)) from None
+    return _in_order(tasks, results)
+
+
+DASK_CONNECT_S = 10.0
+"""How long ``muav montecarlo --dask`` waits for its scheduler to answer before the sweep."""
+
+
+def check_dask(address: str, timeout_s: float = DASK_CONNECT_S) -> None:
+    """Connect to the scheduler at ``address`` once, before any run is submitted.
+
+    Raises
+    ------
+    ArgError
+        Nothing answered there within ``timeout_s``: the ``--dask`` argument's error.
+    """
+    from distributed import Client
+
+    from muav_core.cliargs import ArgError
+
+    try:
+        Client(address, timeout=timeout_s).close()  # type: ignore[no-untyped-call]
+    except (OSError, TimeoutError) as exc:
+        why = "" if isinstance(exc, TimeoutError) or "Timed out" in str(exc) else f" ({exc})"
+        raise ArgError(f"argument --dask: {address}: no Dask scheduler answered within "
+                       f"{timeout_s:g} s{why}; is it running there?") from None  # fmt: skip
 
 
 def run_dask(tasks: Sequence[Task], address: str, progress: ProgressFn) -> list[dict[str, Any]]:
@@ -353,10 +414,14 @@ def run_dask(tasks: Sequence[Task], address: str, progress: ProgressFn) -> list[
     with Client(address) as client:  # type: ignore[no-untyped-call]
         futures = [client.submit(run_task, t, pure=False) for t in tasks]
         index = {f.key: t.index for f, t in zip(futures, tasks, strict=True)}
-        for f in as_completed(futures):  # type: ignore[no-untyped-call]
-            results[index[f.key]] = f.result()
-            progress(1)
-    return [results[t.index] for t in tasks]
+        try:
+            for f in as_completed(futures):  # type: ignore[no-untyped-call]
+                results[index[f.key]] = f.result()
+                progress(1)
+        except KeyboardInterrupt:
+            client.cancel(futures)
+            raise SweepInterrupted(_in_order(tasks, results)) from None
+    return _in_order(tasks, results)
 
 
 def run_all(
@@ -843,6 +908,8 @@ def run_montecarlo_cli(args: Any) -> int:
         raise ArgError("argument --check-grid-deg: the check grid is the reference's (change "
                        "its step or --check-offset-deg)")  # fmt: skip
     check_duration(float(args.duration), paper_scenario().dt_s)  # the runs' base scenario
+    if args.dask is not None:
+        check_dask(args.dask)  # before --out is made: an address with no scheduler is bad input
     make_dir(Path(args.out), "--out")  # before the sweep: a path it cannot write fails now
     tasks = [
         Task(
@@ -860,7 +927,16 @@ def run_montecarlo_cli(args: Any) -> int:
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     engine = f"dask at {args.dask}" if args.dask else f"local process pool, {workers} worker(s)"
     t0 = time.perf_counter()  # wall time for the report only
-    rows = run_all(tasks, workers, args.dask, show_progress=not args.no_progress)
+    try:
+        rows = run_all(tasks, workers, args.dask, show_progress=not args.no_progress)
+    except SweepInterrupted as stop:
+        kept = "nothing written"
+        if stop.rows:
+            write_csv(Path(args.out) / "runs.csv", stop.rows)
+            kept = f"kept in {args.out}/: runs.csv with the finished runs (no report)"
+        print(f"muav montecarlo: interrupted after {len(stop.rows)} of {len(tasks)} runs; "
+              f"{kept}", file=sys.stderr, flush=True)  # fmt: skip
+        return 130
     wall = time.perf_counter() - t0
     meta = {
         "runs": args.runs,
