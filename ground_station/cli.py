@@ -572,12 +572,15 @@ def _in_netns(argv: list[str]) -> int:
     script = 'ip link set lo up && exec "$@"'
     cmd = ["unshare", "-rn", "sh", "-c", script, "sh", sys.executable, "-m", "muav_core.cli",
            *argv]  # fmt: skip
-    child = subprocess.Popen(cmd, env={**os.environ, NETNS_ENV: "1"})
-    try:
-        return child.wait()
-    except KeyboardInterrupt:  # Ctrl-C, SIGTERM or SIGHUP: the child ends the same way
-        child.send_signal(signal.SIGTERM)
-        return child.wait()
+    # Its own process group: a Ctrl-C at the terminal reaches this process alone, which
+    # passes it on once. Were the child to get the terminal's SIGINT and then the one passed
+    # on, the second would cut short the outputs it writes after the first.
+    child = subprocess.Popen(cmd, env={**os.environ, NETNS_ENV: "1"}, process_group=0)
+    while True:
+        try:
+            return child.wait()
+        except KeyboardInterrupt:  # Ctrl-C, SIGTERM or SIGHUP: the child ends the same way
+            child.send_signal(signal.SIGTERM)
 
 
 def run_sitl_demo(args: argparse.Namespace) -> int:
