@@ -22,19 +22,33 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import TlogWriter
+
 TIMEOUT_S = 20.0
+REPO = Path(__file__).resolve().parents[2]
 MUAV = Path(sys.executable).with_name("muav")
 CMD = [str(MUAV)] if MUAV.exists() else [sys.executable, "-m", "muav_core.cli"]
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
 # Placeholders in the rows, filled in by the fixture: files made in tmp_path and two
-# ports bound on 127.0.0.1 (UDP and TCP) for the "already in use" rows.
+# ports bound on 127.0.0.1 (UDP and TCP) for the "already in use" rows. {tlog} is a
+# one-record tlog with no sidecar; {tlog_*} are copies whose sidecar is broken as named.
 FILE, DIR, NONUTF8, UNREADABLE, MISSING, UDP_BUSY, TCP_BUSY, OUT = (
     "{file}", "{dir}", "{nonutf8}", "{unreadable}", "{missing}", "{udp_busy}", "{tcp_busy}",
     "{out}",
 )  # fmt: skip
+SIDECARS = {
+    "tlog_badjson": '{"scenario": "paper",\n',
+    "tlog_notobject": "[1, 2]\n",
+    "tlog_badseed": '{"scenario": "paper", "seed": "x"}\n',
+    "tlog_badplanner": '{"planner": "bogus"}\n',
+    "tlog_noscenario": '{"scenario": "../gone/nowhere.toml", "seed": 0}\n',
+    "tlog_badscenario": '{"scenario": "bad.toml"}\n',
+}
 
 
 @dataclass(frozen=True)
@@ -144,15 +158,52 @@ ROWS = [
     # replay
     row("replay {missing}", "tlog"),
     row("replay {dir}", "tlog"),
-    row("replay {file} --to udpout:127.0.0.1:99999", "--to"),
-    row("replay {file} --to udpin:127.0.0.1:{udp_busy}", "--to"),
-    row("replay {file} --to udpout:127.0.0.1:14550 --speed 0", "--speed"),
-    row("replay {file} --scenario {nonutf8}", "--scenario"),
-    row("replay {file} --seed x", "--seed"),
-    row("replay {file} --out {file}", "--out"),
+    row("replay {tlog} --to udpout:127.0.0.1:99999", "--to"),
+    row("replay {tlog} --to udpin:127.0.0.1:{udp_busy}", "--to"),
+    row("replay {tlog} --to udpout:127.0.0.1:14550 --speed 0", "--speed"),
+    row("replay {tlog} --scenario {nonutf8}", "--scenario"),
+    row("replay {tlog} --seed x", "--seed"),
+    row("replay {tlog} --out {file}", "--out"),
+    # replay of what is not a tlog, and of a tlog whose sidecar is broken (the line names it)
+    row("replay {file}", "not a tlog"),
+    row("replay {empty}", "not a tlog (empty file)"),
+    row("replay {random}", "not a tlog"),
+    row("replay {nonutf8}", "not a tlog"),
+    row("replay {file} --to udpout:127.0.0.1:14550", "not a tlog"),
+    row("replay {tlog_badjson}", "tlog_badjson.tlog.json: not valid JSON"),
+    row("replay {tlog_notobject}", "tlog_notobject.tlog.json: not a JSON object"),
+    row("replay {tlog_badseed}", 'tlog_badseed.tlog.json: seed = "x"'),
+    row("replay {tlog_badplanner}", 'tlog_badplanner.tlog.json: planner = "bogus"'),
+    row("replay {tlog_noscenario}", "tlog_noscenario.tlog.json: scenario ../gone/nowhere.toml"),
+    row("replay {tlog_badscenario}", "tlog_badscenario.tlog.json: scenario bad.toml"),
+    row("gcs --out {out} --listen udpin:127.0.0.1:0 --resume {file}", "--resume"),
+    row("gcs --out {out} --listen udpin:127.0.0.1:0 --resume {empty}", "--resume"),
+    # montecarlo --dask: an address that is none, and one where no scheduler answers
+    row("montecarlo --out {out} --runs 1 --dask notanaddress", "--dask"),
+    row("montecarlo --out {out} --runs 1 --dask bogus://127.0.0.1:1", "--dask"),
+    row("montecarlo --out {out} --runs 1 --dask tcp://127.0.0.1:99999", "--dask"),
+    row("montecarlo --out {out} --runs 1 --dask tcp://127.0.0.1:{tcp_closed}",
+        "no Dask scheduler answered"),
+    # demo of aircraft that carry no radar; demo --sitl without SITL, in the demo's words
+    row("demo --out {out} --scenario scenarios/arduplane.toml", "without radar"),
+    row("demo --out {out} --sitl --binary {missing}", "--binary"),
+    row("demo --out {out} --sitl", "--binary"),
+    # a misspelt option: the command's line, with the option meant
+    row("simulate --out {out} --senario paper", "did you mean --scenario?"),
+    row("gcs --out {out} --listen udpin:127.0.0.1:0 --idle-timout 3",
+        "did you mean --idle-timeout?"),
+    row("replay {tlog} --sped 2", "did you mean --speed?"),
     # the dispatcher itself
     row("nosuchcommand", "nosuchcommand"),
 ]
+
+
+def _one_record_tlog(path: Path) -> None:
+    """A tlog of one received HEARTBEAT: the smallest file that is a tlog."""
+    packer = tr.mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    msg = packer.heartbeat_encode(1, 3, 0, 0, 4)
+    with TlogWriter(path) as log:
+        log.write(1_000_000, bytes(msg.pack(packer)), sent=False)
 
 
 def _command(r: Row) -> str:
@@ -172,10 +223,20 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[Row, obje
     (tmp / "latin1.toml").write_bytes(b'name = "caf\xe9"\n')
     (tmp / "secret.toml").write_text('name = "x"\n')
     (tmp / "secret.toml").chmod(0)
+    (tmp / "empty.tlog").write_bytes(b"")
+    (tmp / "random.tlog").write_bytes(np.random.default_rng(7).bytes(4096))
+    (tmp / "bad.toml").write_text("[wind]\nvn_mps = nan\n")
+    (tmp / "scenarios").symlink_to(REPO / "scenarios")
+    _one_record_tlog(tmp / "heartbeat.tlog")
+    for name, text in SIDECARS.items():
+        (tmp / f"{name}.tlog").write_bytes((tmp / "heartbeat.tlog").read_bytes())
+        (tmp / f"{name}.tlog.json").write_text(text)
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    closed = socket.socket(socket.AF_INET, socket.SOCK_STREAM)  # bound, never listening
     udp.bind(("127.0.0.1", 0))
     tcp.bind(("127.0.0.1", 0))
+    closed.bind(("127.0.0.1", 0))
     tcp.listen(1)
     env = {**os.environ, "MUAV_SITL_BINARY": "", "MUAV_SITL_DEFAULTS": ""}
 
@@ -184,7 +245,10 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[Row, obje
         fill = {"file": tmp / "afile", "dir": tmp / "adir", "nonutf8": tmp / "latin1.toml",
                 "unreadable": tmp / "secret.toml", "missing": tmp / "missing.toml",
                 "udp_busy": udp.getsockname()[1], "tcp_busy": tcp.getsockname()[1],
-                "out": out}  # fmt: skip
+                "tcp_closed": closed.getsockname()[1], "out": out,
+                "empty": tmp / "empty.tlog", "random": tmp / "random.tlog",
+                "tlog": tmp / "heartbeat.tlog",
+                **{name: tmp / f"{name}.tlog" for name in SIDECARS}}  # fmt: skip
         argv = [a.format(**fill) for a in r.argv]
         try:
             res = subprocess.run([*CMD, *argv], capture_output=True, text=True, cwd=tmp,
@@ -201,6 +265,7 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[Row, obje
     finally:
         udp.close()
         tcp.close()
+        closed.close()
         (tmp / "secret.toml").chmod(0o600)
 
 
