@@ -126,3 +126,33 @@ def test_readme_has_its_two_commands_and_contents() -> None:
     listed = set(re.findall(r"\(#([^)]+)\)", contents))
     sections = {_anchor(h) for h in re.findall(r"(?m)^## (.+)$", text)} - {"contents"}
     assert listed == sections
+
+
+def _make_dry_run(target: str, tmp_path: Path) -> list[str]:
+    """The commands ``make TARGET`` runs in a fresh clone (no .venv yet), not run."""
+    work = tmp_path / target
+    work.mkdir()
+    for name in ("Makefile", "pyproject.toml"):
+        (work / name).symlink_to(REPO / name)
+    r = subprocess.run(["make", "-n", target], cwd=work, capture_output=True, text=True,
+                       timeout=30)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return r.stdout.splitlines()
+
+
+def test_make_demo_installs_the_runtime_alone_and_make_test_the_test_extras(
+    tmp_path: Path,
+) -> None:
+    demo = _make_dry_run("demo", tmp_path)
+    installs = [c for c in demo if " pip install " in c and "--upgrade pip" not in c]
+    assert installs == [".venv/bin/python -m pip install -q -e ."], demo
+    assert not any("[test]" in c or "mavproxy" in c for c in demo), demo
+    assert demo[-1] == ".venv/bin/muav demo --out out/demo"
+    test = _make_dry_run("test", tmp_path)
+    assert test[0].startswith("test -x .venv/bin/python || ")  # a fresh clone gets its .venv
+    assert ".venv/bin/python -m pip install -q -e '.[test]'" in test
+    assert any("--no-deps 'mavproxy" in c for c in test)
+    assert test[-3:] == [".venv/bin/ruff check muav_core ground_station sim_vehicles tests",
+                         ".venv/bin/mypy", ".venv/bin/python -m pytest -q"]  # fmt: skip
+    ci = (REPO / ".ci" / "run").read_text().strip().splitlines()
+    assert ci[-1] == "make test"
