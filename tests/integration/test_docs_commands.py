@@ -156,3 +156,25 @@ def test_make_demo_installs_the_runtime_alone_and_make_test_the_test_extras(
                          ".venv/bin/mypy", ".venv/bin/python -m pytest -q"]  # fmt: skip
     ci = (REPO / ".ci" / "run").read_text().strip().splitlines()
     assert ci[-1] == "make test"
+
+
+KEY_BLOCKS = [b for b in RUNNABLE if "/dev/urandom" in b.text]
+
+
+@pytest.mark.parametrize("block", KEY_BLOCKS, ids=[b.name for b in KEY_BLOCKS])
+def test_a_block_that_makes_a_key_leaves_only_files_git_ignores(
+    block: Block, tmp_path: Path
+) -> None:
+    """A signing key (and its state files) made by following the docs is never committed."""
+    env = dict(os.environ)
+    env["PATH"] = f"{_venv() / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    r = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", block.command()], cwd=tmp_path,
+                       env=env, capture_output=True, text=True,
+                       timeout=BLOCK_TIMEOUT_S)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    made = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
+    assert any(name.endswith(".key") for name in made), made
+    for name in made:
+        ignored = subprocess.run(["git", "check-ignore", "--no-index", "-q", name], cwd=REPO,
+                                 timeout=30)  # fmt: skip
+        assert ignored.returncode == 0, f"{block.name} leaves {name}, which git would commit"
