@@ -21,6 +21,7 @@ from muav_core.cliargs import (
     positive_float,
     positive_int,
 )
+from muav_core.config import COSTS, PLANNERS
 
 
 def register(sub: Any) -> None:
@@ -28,9 +29,10 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "paper",
         help="reproduce the paper's figures 2-6 and its table",
-        description="Fly the paper's section V scenario under every cost and planner (9 "
-        "runs), then write report.md, the figures fig2-fig6 and each run's outputs to --out. "
-        "Progress (one line per run and per figure) goes to stderr.",
+        description="Fly the paper's section V scenario under every cost and planner "
+        f"({len(COSTS) * len(PLANNERS)} runs), then write report.md, the figures fig2-fig6 and "
+        "each run's outputs to --out. Progress (one line per run and per figure) goes to "
+        "stderr.",
     )
     p.add_argument("--out", required=True, type=output_dir, metavar="DIR",
                    help="output directory, created if missing (required)")

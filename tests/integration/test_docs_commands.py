@@ -9,6 +9,7 @@ every document must point at files the repository has.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import os
 import re
@@ -178,3 +179,111 @@ def test_a_block_that_makes_a_key_leaves_only_files_git_ignores(
         ignored = subprocess.run(["git", "check-ignore", "--no-index", "-q", name], cwd=REPO,
                                  timeout=30)  # fmt: skip
         assert ignored.returncode == 0, f"{block.name} leaves {name}, which git would commit"
+
+
+def _prose(path: Path) -> str:
+    """A document's text with its lines joined: quotes may wrap."""
+    return " ".join(path.read_text(encoding="utf-8").split())
+
+
+def _muav_stderr(*args: str) -> str:
+    r = subprocess.run([sys.executable, "-m", "muav_core.cli", *args], capture_output=True,
+                       text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    return r.stderr.strip()
+
+
+def test_the_error_lines_the_documents_quote_are_the_ones_printed(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        said = _muav_stderr("gcs", "--listen", f"udpin:127.0.0.1:{port}", "--out",
+                            str(tmp_path / "a"))  # fmt: skip
+    assert said.replace(str(port), "14550") in _prose(REPO / "docs" / "ground-station.md"), said
+    device = "/dev/ttyUSB9"
+    if Path(device).exists():
+        pytest.skip(f"{device} exists here")
+    said = _muav_stderr("gcs", "--vehicle", f"serial:{device}:57600", "--out", str(tmp_path / "b"))
+    assert said in _prose(REPO / "docs" / "links.md"), said
+
+
+HISTORY = re.compile(
+    r"as before|bit for bit as|\bprevious(ly)? (code|version)|latest code|used to be|\bgained\b"
+    r"|\bissue \d+|\bthe old (code|guarded|way|path)|\bnow (reuses|plans|uses)\b|done-when",
+    re.IGNORECASE,
+)
+
+
+def test_the_documents_describe_muav_not_its_development() -> None:
+    for path in (*DOCUMENTS, *sorted((REPO / "scenarios").glob("*.toml"))):
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            m = HISTORY.search(line)
+            assert m is None, f"{path.relative_to(REPO)}:{n}: {m.group(0)!r}: {line.strip()}"
+
+
+def test_implementation_detail_is_on_the_contributors_page_alone() -> None:
+    internals = REPO / "docs" / "internals.md"
+    for word in ("gc.freeze", "HeldFrame"):
+        holders = [p.name for p in DOCUMENTS if word in p.read_text(encoding="utf-8")]
+        assert holders == ["internals.md"], (word, holders)
+    assert "(docs/internals.md)" in (REPO / "README.md").read_text(encoding="utf-8")
+    assert "(internals.md)" in (REPO / "docs" / "ground-station.md").read_text(encoding="utf-8")
+    assert internals.read_text(encoding="utf-8").startswith("# Internals")
+
+
+def test_the_scenario_reference_lists_every_key_the_loader_knows() -> None:
+    import tomllib
+
+    from muav_core import config
+
+    text = (REPO / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    listing = tomllib.loads(next(b.text for b in blocks(REPO / "docs" / "scenarios.md")
+                                 if b.lang == "toml"))  # fmt: skip
+    for table, rules in config._RULES.items():
+        if table == "":
+            listed = {k for k, v in listing.items() if not isinstance(v, dict | list)}
+        elif table == "vehicle":
+            listed = {k for v in listing["vehicle"] for k in v}
+        else:
+            listed = set(listing.get(table, {}))
+        # A key the listing leaves out must at least be named in the text (the bank-limited
+        # turn's fitted parameters are listed in a comment).
+        missing = [k for k in rules if k not in listed and f"{k} =" not in text]
+        assert not missing, f"[{table}] keys missing from docs/scenarios.md: {missing}"
+
+
+def test_the_shipped_scenarios_point_where_their_keys_are_described() -> None:
+    for path in sorted((REPO / "scenarios").glob("*.toml")):
+        text = path.read_text(encoding="utf-8")
+        for doc in re.findall(r"docs/[\w.-]+\.md", text):
+            assert (REPO / doc).exists(), f"{path.name} points to {doc}"
+        assert "in the README" not in text and "shown in the README" not in text, path.name
+    example = (REPO / "scenarios" / "example.toml").read_text(encoding="utf-8")
+    planner = next(ln for ln in example.splitlines() if ln.startswith("[planner]"))
+    assert "docs/scenarios.md" in planner
+
+
+def test_every_file_a_block_names_exists_or_an_earlier_block_makes_it() -> None:
+    for path in DOCUMENTS:
+        made: set[str] = set()
+        for b in blocks(path):
+            if b.lang != "sh":
+                continue
+            made |= set(re.findall(r">\s*([\w./-]+)", b.text))
+            for arg in re.findall(r"--(?:scenario|signing-key|resume|defaults)[ =](\S+)", b.text):
+                if arg == "paper" or arg.startswith(("mc:", "$")) or arg in made:
+                    continue
+                assert (REPO / arg).exists(), f"{b.name}: {arg} is neither shipped nor made"
+
+
+def test_paper_help_gives_the_number_of_runs_it_flies() -> None:
+    from muav_core.cli import build_parser
+    from muav_core.config import paper_scenario
+    from muav_core.experiments import paper
+
+    parser = build_parser("paper")
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    runs = len(paper.run_all(paper_scenario(), 0, 1.0))
+    assert f"({runs} runs)" in " ".join(sub.choices["paper"].format_help().split())
