@@ -682,17 +682,17 @@ def _resend_progress(speed: float, every_s: float = 5.0) -> Callable[[int, float
     return report
 
 
-def _tlog_warning(tlog: Path) -> str | None:
-    """A tlog whose end is not a whole record: what is replayed and what is not."""
+def _tlog_warning(tlog: Path, done: str) -> str | None:
+    """A tlog whose end is not a whole record: what is ``done`` (replayed, re-sent) and not."""
     lay = ca.tlog_layout(tlog)
     if lay.end == lay.size:
         return None
     if lay.cut:
         return (f"{tlog} is cut off mid-record: its last {lay.size - lay.end} bytes are an "
                 f"incomplete record; the {lay.records} whole records before them are "
-                "replayed")  # fmt: skip
+                f"{done}")  # fmt: skip
     return (f"{tlog}: byte {lay.end} of {lay.size} starts no tlog record; the {lay.records} "
-            "records before it are replayed, the rest is not")  # fmt: skip
+            f"records before it are {done}, the rest is not")  # fmt: skip
 
 
 def _replay_settings(args: argparse.Namespace) -> tuple[str, dict[str, Any], str | None]:
@@ -731,7 +731,7 @@ def run_replay(args: argparse.Namespace) -> int:
     if args.to and args.web is not None:
         raise ca.ArgError("argument --web: not with --to (the ground station that receives the "
                           "traffic serves the page: muav gcs --web)")
-    cut = _tlog_warning(args.tlog)
+    cut = _tlog_warning(args.tlog, "re-sent" if args.to else "replayed")
     if args.to:
         link = _open_or_explain(args.to, "replay", arg="--to")
         if cut is not None:
