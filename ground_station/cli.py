@@ -50,7 +50,7 @@ def register(sub: Any) -> None:
                      "(default: --listen)")
     g.add_argument("--tlog", type=ca.output_file, default=None, metavar="FILE",
                    help="tlog file, its folder created if missing (default: OUT/gcs.tlog)")
-    g.add_argument("--resume", type=ca.input_file, default=None, metavar="TLOG",
+    g.add_argument("--resume", type=ca.tlog_file, default=None, metavar="TLOG",
                    help="after a crash: replay a previous run's tlog and continue its track "
                    "(default: a fresh track)")
     g.add_argument("--max-wall", type=ca.positive_or_inf, default=math.inf, metavar="S",
@@ -95,7 +95,7 @@ def register(sub: Any) -> None:
         "and check that it decides every logged heading set-point again (exit 1 on the first "
         "mismatch), or with --to re-send the aircraft traffic with its original timing.",
     )
-    r.add_argument("tlog", type=ca.input_file,
+    r.add_argument("tlog", type=ca.tlog_file,
                    help="a tlog written by muav gcs or muav demo (its sidecar TLOG.json names "
                    "the scenario, planner, cost and seed)")
     r.add_argument("--out", type=ca.output_dir, default=None, metavar="DIR",
@@ -491,6 +491,13 @@ def run_demo(args: argparse.Namespace) -> int:
         return run_sitl_demo(args)
     scenario = load_scenario(args.scenario)
     ca.check_duration(args.duration, scenario.dt_s)
+    if scenario.fleet.profile != "guided":
+        # These aircraft carry no radar: a demo of them alone would never plan a step.
+        raise ca.ArgError(
+            f"argument --scenario: {args.scenario}: [fleet] profile = "
+            f'"{scenario.fleet.profile}" flies aircraft without radar and muav demo starts no '
+            "radar payload; fly them with muav vehicles --payload, muav radar and muav gcs "
+            '(README, "ArduPlane-like aircraft and the radar payload")')
     seed = scenario.seed if args.seed is None else args.seed
     args.out = ca.make_dir(args.out or Path("out/demo"), "--out")
     clock = "lockstep" if args.clock in ("auto", "lockstep") else "realtime"
@@ -565,12 +572,15 @@ def _in_netns(argv: list[str]) -> int:
     script = 'ip link set lo up && exec "$@"'
     cmd = ["unshare", "-rn", "sh", "-c", script, "sh", sys.executable, "-m", "muav_core.cli",
            *argv]  # fmt: skip
-    child = subprocess.Popen(cmd, env={**os.environ, NETNS_ENV: "1"})
-    try:
-        return child.wait()
-    except KeyboardInterrupt:  # Ctrl-C, SIGTERM or SIGHUP: the child ends the same way
-        child.send_signal(signal.SIGTERM)
-        return child.wait()
+    # Its own process group: a Ctrl-C at the terminal reaches this process alone, which
+    # passes it on once. Were the child to get the terminal's SIGINT and then the one passed
+    # on, the second would cut short the outputs it writes after the first.
+    child = subprocess.Popen(cmd, env={**os.environ, NETNS_ENV: "1"}, process_group=0)
+    while True:
+        try:
+            return child.wait()
+        except KeyboardInterrupt:  # Ctrl-C, SIGTERM or SIGHUP: the child ends the same way
+            child.send_signal(signal.SIGTERM)
 
 
 def run_sitl_demo(args: argparse.Namespace) -> int:
@@ -583,6 +593,12 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     """
     if args.clock == "lockstep":
         raise ca.ArgError("argument --clock: --sitl runs in realtime (SITL has no lockstep)")
+    from sim_vehicles.sitl import SitlError, find_binary, find_defaults
+
+    try:  # as muav sitl will, so that a missing binary is the demo's own error line
+        find_defaults(args.defaults, find_binary(args.binary))
+    except SitlError as exc:
+        raise ca.ArgError(str(exc)) from None
     mirror = bool(args.mirror) or args.web is not None  # a namespace would hide the page too
     want_ns = args.netns == "on" or (args.netns == "auto" and not mirror)
     if want_ns and os.environ.get(NETNS_ENV) != "1":
@@ -666,20 +682,73 @@ def _resend_progress(speed: float, every_s: float = 5.0) -> Callable[[int, float
     return report
 
 
+def _tlog_warning(tlog: Path, done: str) -> str | None:
+    """A tlog whose end is not a whole record: what is ``done`` (replayed, re-sent) and not."""
+    lay = ca.tlog_layout(tlog)
+    if lay.end == lay.size:
+        return None
+    if lay.cut:
+        return (f"{tlog} is cut off mid-record: its last {lay.size - lay.end} bytes are an "
+                f"incomplete record; the {lay.records} whole records before them are "
+                f"{done}")  # fmt: skip
+    return (f"{tlog}: byte {lay.end} of {lay.size} starts no tlog record; the {lay.records} "
+            f"records before it are {done}, the rest is not")  # fmt: skip
+
+
+def _replay_settings(args: argparse.Namespace) -> tuple[str, dict[str, Any], str | None]:
+    """The scenario spec, the sidecar (``{}`` when absent) and a warning when it is absent."""
+    from ground_station.replay import SidecarError, read_sidecar, sidecar_path, sidecar_scenario
+    from muav_core.mavlink.links import read_tlog
+
+    if next(read_tlog(args.tlog), None) is None:  # the reader closes its file once dropped
+        raise ca.ArgError(f"argument tlog: {args.tlog}: not a tlog (no MAVLink message in it "
+                          "decodes)")  # fmt: skip
+    try:
+        side = read_sidecar(args.tlog)
+        spec = args.scenario or (None if side is None else sidecar_scenario(args.tlog, side))
+    except SidecarError as exc:
+        raise ca.ArgError(str(exc)) from None
+    warning = None
+    if side is None:
+        assumed = [f"{name} {value}" for name, value, given in (
+            ("--scenario", "paper", args.scenario), ("--planner", "ml", args.planner),
+            ("--cost", "trace", args.cost), ("--seed", "the scenario's", args.seed))
+            if given is None]  # fmt: skip
+        if assumed:
+            warning = (f"no sidecar {sidecar_path(args.tlog)} (the run's settings): replaying "
+                       f"with {', '.join(assumed)}")  # fmt: skip
+    return spec or "paper", side or {}, warning
+
+
 def run_replay(args: argparse.Namespace) -> int:
     """``muav replay``: re-check a tlog's decisions (exit 1 on mismatch) or re-send it."""
     from ground_station.loop import StationConfig
-    from ground_station.replay import check, read_sidecar, resend
+    from ground_station.replay import check, resend, sidecar_path
+    from muav_core.config import ConfigError
     from muav_core.report import write_run
     from muav_core.world import make_truth
 
     if args.to and args.web is not None:
         raise ca.ArgError("argument --web: not with --to (the ground station that receives the "
                           "traffic serves the page: muav gcs --web)")
+    cut = _tlog_warning(args.tlog, "re-sent" if args.to else "replayed")
     if args.to:
         link = _open_or_explain(args.to, "replay", arg="--to")
+        if cut is not None:
+            print(f"muav replay: warning: {cut}", file=sys.stderr, flush=True)
+        sent = [0]
+        report = _resend_progress(args.speed)
+
+        def progress(n: int, log_s: float) -> None:
+            sent[0] = n
+            report(n, log_s)
+
         try:
-            n = resend(args.tlog, link, speed=args.speed, progress=_resend_progress(args.speed))
+            n = resend(args.tlog, link, speed=args.speed, progress=progress)
+        except KeyboardInterrupt:
+            print(f"muav replay: interrupted after re-sending {sent[0]} packets to {args.to}; "
+                  "nothing written", file=sys.stderr, flush=True)  # fmt: skip
+            return 130
         finally:
             link.close()
         print(f"re-sent {n} packets to {args.to}")
@@ -687,9 +756,17 @@ def run_replay(args: argparse.Namespace) -> int:
             _say_why("replay", f"{args.tlog}: no aircraft traffic in the log to re-send")
             return 1
         return 0
-    side = read_sidecar(args.tlog)
-    spec = args.scenario or side.get("scenario") or "paper"
-    scenario = load_scenario(spec)
+    spec, side, no_sidecar = _replay_settings(args)
+    try:
+        scenario = load_scenario(spec)
+    except ConfigError as exc:
+        if args.scenario:
+            raise
+        raise ca.ArgError(f"{sidecar_path(args.tlog)}: scenario {side['scenario']}: "
+                          f"{exc}") from None  # fmt: skip
+    for warning in (no_sidecar, cut):
+        if warning is not None:
+            print(f"muav replay: warning: {warning}", file=sys.stderr, flush=True)
     seed = args.seed if args.seed is not None else int(side.get("seed", scenario.seed))
     config = StationConfig(
         planner=args.planner or side.get("planner", "ml"),
@@ -718,7 +795,8 @@ def run_replay(args: argparse.Namespace) -> int:
                 "rejected": res.station.rejected()}
         write_run(args.out, scenario, meta, res.station.records, figures=not args.no_figures)
     if not res.ok:
-        print(f"muav replay: {res.mismatch}", file=sys.stderr)
+        hint = " (no sidecar: the settings were assumed, see the warning)" if no_sidecar else ""
+        print(f"muav replay: {res.mismatch}{hint}", file=sys.stderr)
         return 1
     print(f"replay ok: {len(res.logged)} set-points over {len(res.station.records)} steps "
           f"match the log ({wall:.2f} s)")
