@@ -36,8 +36,8 @@ def register(subparsers: Any) -> None:
         help="emulate the scenario's aircraft and target over MAVLink",
         description=(
             "One process emulating the scenario's N fixed-wing aircraft (MAVLink sysid 1..N, "
-            "component 1, one socket each) and the truth target. See sim_vehicles/fleet.py "
-            "for the lockstep handshake. Prints a JSON report on stdout at the end."
+            "component 1, one socket each) and the truth target. The lockstep handshake is in "
+            "docs/mavlink.md. Prints a JSON report on stdout at the end."
         ),
     )
     p.add_argument("--scenario", default="paper", type=scenario_spec,
@@ -116,7 +116,7 @@ def add_link_security_and_fault_args(p: argparse.ArgumentParser) -> None:
         "injected link faults",
         "per datagram, seeded from the run seed; VALUE applies both ways, UP:DOWN sets "
         "ground station->aircraft and aircraft->ground station separately; delays are "
-        "vehicle-clock ms in realtime, wall ms in lockstep (sim_vehicles/faultlink.py)",
+        "vehicle-clock ms in realtime, wall ms in lockstep (docs/reliability.md)",
     )
     prob, ms = fault_value(probability=True), fault_value(probability=False)
     f.add_argument("--loss", default="0", metavar="P", type=prob,

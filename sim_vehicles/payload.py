@@ -518,7 +518,7 @@ def register(sub: Any) -> None:
         help="radar payload for aircraft without one (ArduPlane SITL)",
         description="Synthesise each aircraft's bistatic radar measurement of the scenario's "
         "truth target from its GLOBAL_POSITION_INT and send it into the ground station's link "
-        "(see sim_vehicles/payload.py for the timing). Prints a JSON report on stdout at the "
+        "(the timing: docs/sitl.md, \"The radar payload\"). Prints a JSON report on stdout at the "
         "end.",
     )
     p.add_argument("--vehicle", action="append", required=True, metavar="URL", type=ca.link_url,
