@@ -29,6 +29,7 @@ The fleet runs as a separate ``muav vehicles`` process, as in ``muav demo``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -95,9 +96,11 @@ def reference_tick_ms(scenario_spec: str, repeats: int = 15) -> float:
     scenario = load_scenario(scenario_spec)
     truth = make_truth(scenario, scenario.seed)
     prev = initial_commands(scenario)
+    # The prior trusted at every k: one EKF update and plan, never an initiation.
+    ekf_only = scenario.replace(track=dataclasses.replace(scenario.track, initiate_pos_std_m=1e6))
     times = []
     for k in range(1, repeats + 1):
-        track = TrackManager(scenario, scenario.seed)
+        track = TrackManager(ekf_only, scenario.seed)
         meas = [synthesize(scenario, scenario.seed, truth, float(k), i + 1, v.north_m, v.east_m,
                            0.0, 10.0)
                 for i, v in enumerate(scenario.vehicles)]  # fmt: skip

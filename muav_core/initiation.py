@@ -336,6 +336,10 @@ class Solution:
     chi2: float
 
 
+GRID_RECEIVERS = 4
+"""The coarse grid of :func:`solutions` scores the first this many receivers (a team of 250
+would cost 60 times more for the same minima)."""
+
 SOLUTION_PROBABILITY = 0.9999
 """A solution is kept while its residual chi-square is under this quantile (2N dof)."""
 
@@ -415,7 +419,10 @@ def solutions(
     gn = np.linspace(c[0] - h[0], c[0] + h[0], grid_n)
     ge = np.linspace(c[1] - h[1], c[1] + h[1], grid_n)
     grid = np.stack(np.meshgrid(gn, ge, indexing="ij"), axis=-1)
-    cost = range_cost(grid, r, pos, w_r, px[:2], info_ss)
+    # The grid needs only a few receivers to show where the ellipses meet (with three the
+    # meeting point is unique); every receiver enters the refinement and the test below.
+    g = slice(0, min(len(ms), GRID_RECEIVERS))
+    cost = range_cost(grid, r[g], pos[g], w_r[g], px[:2], info_ss)
     z = np.concatenate([r, rdot])
     w = np.concatenate([w_r, w_d])
     limit = chi2_quantile(2 * len(ms), probability)
