@@ -195,9 +195,10 @@ def test_ground_station_receive_hostile_but_valid_frames(msgs: list, sysid: int)
                                            "doppler_std", "rx_north", "rx_east", "rx_vn",
                                            "rx_ve")))
     assert rej["bad_wire"] >= n_bad > bad_before - 1
-    est = gs.tracker.estimate
-    # Whatever got through the gates, the track stays a finite estimate.
-    assert np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P))
+    # Whatever got through the gates, every hypothesis stays a finite estimate.
+    assert gs.track.estimate is not None
+    for h in gs.track.hypotheses():
+        assert np.all(np.isfinite(h.estimate.x)) and np.all(np.isfinite(h.estimate.P))
 
 
 @FUZZ

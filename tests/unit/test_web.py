@@ -39,7 +39,8 @@ from ground_station.web import (
 )
 from muav_core import world
 from muav_core.config import Scenario
-from muav_core.mavlink.links import open_link
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import TlogWriter, open_link
 from muav_core.planners import ml_minimiser
 
 P1 = (1500.0, 50.0, 10.0, 0.0)
@@ -359,7 +360,10 @@ def test_web_port_in_use_or_bad_address_exits_2_with_one_line(tmp_path: Path) ->
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert r.stderr.startswith("muav gcs: error: argument --web: host must be an IP address")
     tlog = tmp_path / "run.tlog"
-    tlog.write_bytes(b"")
+    packer = tr.mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    with TlogWriter(tlog) as log:  # a tlog: its argument is checked first
+        log.write(1_000_000, bytes(packer.heartbeat_encode(1, 3, 0, 0, 4).pack(packer)),
+                  sent=False)
     r = _muav("replay", str(tlog), "--web", "0", "--to", "udpout:127.0.0.1:9")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert r.stderr.startswith("muav replay: error: argument --web: not with --to")
