@@ -1,23 +1,26 @@
-r"""Single-epoch track initiation from bistatic range / range rate (no filter state needed).
+r"""Single-epoch track initiation from bistatic range / range rate: every state an epoch allows.
 
-When the tracker's prior is stale (a ground station restarted without its log) or the
-track is lost (the gates reject everything), an EKF update from the predicted state
-diverges. :func:`initiate` instead solves the epoch's measurements directly.
+When a track has to be found from the measurements alone (no prior, a stale prior after
+a restart, a lost track), :func:`solutions` solves the epoch's measurements directly and
+returns every state consistent with them; :mod:`muav_core.trackmanager` makes each one a
+hypothesis.
 
 Position. With the transmitter at the origin of the local frame and receiver :math:`i`
 at :math:`p_i`, each bistatic range :math:`r_i = \lVert s \rVert + \lVert s - p_i \rVert`
 puts the target on an ellipse with foci :math:`0` and :math:`p_i`. Two ellipses meet in
-up to four points, so the weak prior :math:`(\bar s, \bar P_{ss})` chooses between them:
+up to four points. The misfit, with a weak prior :math:`(\bar s, \bar P_{ss})` that only
+keeps the problem well posed,
 
 .. math::
 
     J(s) = \sum_i \frac{(r_i - \lVert s \rVert - \lVert s - p_i \rVert)^2}{\sigma_{r,i}^2}
          + (s - \bar s)^T \bar P_{ss}^{-1} (s - \bar s)
 
-is evaluated on a coarse grid over :math:`\bar s \pm 4 \sigma` (each axis, clipped to
-``max_half_extent_m``); the best few local minima of the grid are refined by damped
+is evaluated on a coarse grid over the region the target can be in
+(:func:`search_box`); the best local minima of the grid are refined by damped
 Gauss-Newton (Levenberg-Marquardt) on :math:`J`; each then gets its velocity and the
-joint refinement below, and the one of lowest full cost wins.
+joint refinement below, and every one whose residual passes a chi-square test is a
+solution.
 
 Velocity. Given :math:`s`, the range rates are linear in :math:`v`:
 
@@ -26,7 +29,7 @@ Velocity. Given :math:`s`, the range rates are linear in :math:`v`:
     \dot r_i = (e_b + e_i)^T v - e_i^T u_i, \qquad
     e_b = s / \lVert s \rVert,\; e_i = (s - p_i) / \lVert s - p_i \rVert,
 
-solved by weighted least squares with the prior's velocity information
+solved by weighted least squares with the weak prior's velocity information
 :math:`\bar P_{vv}^{-1}` added (so two parallel bisectors never make it singular).
 
 Joint refinement and covariance. A few Gauss-Newton steps on the full state then
@@ -44,6 +47,7 @@ to the prior information). Everything is pure numpy; no clock is read.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -57,10 +61,8 @@ from muav_core.types import RadarMeasurement
 
 F64 = NDArray[np.float64]
 
-N_SIGMA = 4.0
-"""Half-width of the coarse grid in prior standard deviations (per axis)."""
 MAX_HALF_EXTENT_M = 20_000.0
-"""The grid never reaches further than this from the prior mean (per axis) [m]."""
+"""The search region never reaches further than this from the base (per axis) [m]."""
 
 
 def _inv_spd(a: F64) -> F64 | None:
@@ -213,42 +215,21 @@ def _joint_refine(
     return x, jx
 
 
-def initiate(
-    measurements: Sequence[RadarMeasurement],
-    prior_x: ArrayLike,
-    prior_P: ArrayLike,
-    *,
-    grid_n: int = 161,
-    n_starts: int = 6,
-    n_sigma: float = N_SIGMA,
-    max_half_extent_m: float = MAX_HALF_EXTENT_M,
-) -> tuple[F64, F64] | None:
-    """Target state and covariance from one epoch of measurements (module docstring).
+@dataclass(frozen=True)
+class _Epoch:
+    """One epoch's first measurement of each receiver, as arrays (N receivers)."""
 
-    Parameters
-    ----------
-    measurements : sequence of RadarMeasurement
-        One epoch, at least two distinct receivers; each carries its receiver's
-        position and velocity and its noise standard deviations. Only the first
-        measurement of a receiver is used.
-    prior_x : array_like, shape (4,)
-        Weak prior mean ``[n, e, vn, ve]`` at the epoch (e.g. a stale track predicted to it).
-    prior_P : array_like, shape (4, 4)
-        Its covariance (symmetric positive definite).
-    grid_n : int
-        Grid points per axis of the coarse position search.
-    n_starts : int
-        Grid minima refined by Gauss-Newton.
-    n_sigma, max_half_extent_m : float
-        Grid half-width: ``min(n_sigma * std, max_half_extent_m)`` per axis.
+    pos: F64  # (N, 2) receiver positions [m]
+    vel: F64  # (N, 2) receiver ground velocities [m/s]
+    r: F64  # bistatic ranges [m]
+    rdot: F64  # bistatic range rates [m/s]
+    w_r: F64  # 1 / range variance
+    w_d: F64  # 1 / range-rate variance
 
-    Returns
-    -------
-    (x, P) or None
-        The state ``[n, e, vn, ve]`` and its covariance
-        ``(H^T R^-1 H + prior_P^-1)^-1``; None with fewer than two receivers, a
-        non-finite or non-positive-definite input, or a singular solution.
-    """
+
+def _epoch(measurements: Sequence[RadarMeasurement]) -> _Epoch | None:
+    """The epoch's arrays; None with fewer than two receivers or a non-finite or
+    non-positive noise value."""
     seen: set[int] = set()
     ms: list[RadarMeasurement] = []
     for m in measurements:
@@ -257,60 +238,42 @@ def initiate(
             ms.append(m)
     if len(ms) < 2:
         return None
-    px = np.asarray(prior_x, dtype=np.float64).reshape(4)
-    pP = np.asarray(prior_P, dtype=np.float64).reshape(4, 4)
-    info = _inv_spd(pP)
-    if info is None or not np.all(np.isfinite(px)):
+    cols = np.array([(m.rx_north_m, m.rx_east_m, m.rx_vn_mps, m.rx_ve_mps, m.range_m,
+                      m.range_rate_mps, m.range_std_m, m.range_rate_std_mps) for m in ms],
+                    dtype=np.float64)  # fmt: skip
+    sr, sd = cols[:, 6], cols[:, 7]
+    if not np.all(np.isfinite(cols)) or np.any(sr <= 0) or np.any(sd <= 0):
         return None
-    pos = np.array([[m.rx_north_m, m.rx_east_m] for m in ms], dtype=np.float64)
-    vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in ms], dtype=np.float64)
-    r = np.array([m.range_m for m in ms], dtype=np.float64)
-    rdot = np.array([m.range_rate_mps for m in ms], dtype=np.float64)
-    sr = np.array([m.range_std_m for m in ms], dtype=np.float64)
-    sd = np.array([m.range_rate_std_mps for m in ms], dtype=np.float64)
-    data = np.concatenate([pos.ravel(), vel.ravel(), r, rdot, sr, sd])
-    if not np.all(np.isfinite(data)) or np.any(sr <= 0) or np.any(sd <= 0):
-        return None
-    w_r, w_d = 1.0 / (sr * sr), 1.0 / (sd * sd)
-    info_ss = _inv_spd(pP[:2, :2])
-    info_vv = _inv_spd(pP[2:, 2:])
-    if info_ss is None or info_vv is None:
-        return None
-
-    # Coarse grid over the prior's region, all points and receivers at once.
-    half = np.minimum(n_sigma * np.sqrt(np.diag(pP)[:2]), max_half_extent_m)
-    gn = np.linspace(px[0] - half[0], px[0] + half[0], grid_n)
-    ge = np.linspace(px[1] - half[1], px[1] + half[1], grid_n)
-    grid = np.stack(np.meshgrid(gn, ge, indexing="ij"), axis=-1)
-    cost = range_cost(grid, r, pos, w_r, px[:2], info_ss)
-    z = np.concatenate([r, rdot])
-    w = np.concatenate([w_r, w_d])
-    best_x: F64 | None = None
-    best_j = np.inf
-    for i, j in _grid_minima(cost, n_starts):
-        s, _jv = _refine_position(grid[i, j], r, pos, w_r, px[:2], info_ss)
-        v = _velocity(s, rdot, pos, vel, w_d, px[2:], info_vv)
-        if v is None:
-            continue
-        x, jx = _joint_refine(np.concatenate([s, v]), z, pos, vel, w, px, info)
-        if jx < best_j:
-            best_x, best_j = x, jx
-    if best_x is None or not np.isfinite(best_j):
-        return None
-    x = best_x
-    H = measurement.jacobian(x, pos, vel)
-    P = _inv_spd(H.T @ (w[:, None] * H) + info)
-    if P is None:
-        return None
-    return x, 0.5 * (P + P.T)
+    return _Epoch(pos=cols[:, 0:2].copy(), vel=cols[:, 2:4].copy(), r=cols[:, 4].copy(),
+                  rdot=cols[:, 5].copy(), w_r=1.0 / (sr * sr), w_d=1.0 / (sd * sd))
 
 
+_EXACT_MAX_DOF = 200
+
+
+def _chi2_sf_even(x: float, dof: int) -> float:
+    """``P(chi2_dof > x)`` for an even ``dof``: the Poisson sum ``P(Poisson(x/2) < dof/2)``."""
+    lam = 0.5 * x
+    if lam <= 0.0:
+        return 1.0
+    logs = [-lam + j * math.log(lam) - math.lgamma(j + 1) for j in range(dof // 2)]
+    top = max(logs)
+    return math.exp(top) * math.fsum(math.exp(v - top) for v in logs)
+
+
+@functools.lru_cache(maxsize=4096)
 def chi2_quantile(dof: int, probability: float) -> float:
-    r"""Chi-square quantile by the Wilson-Hilferty approximation (within 1% for dof >= 2).
+    r"""Chi-square quantile: exact for an even ``dof`` up to 200, else Wilson-Hilferty.
+
+    Every test of muav's has an even number of degrees of freedom (2 per receiver). There
+    the survival function is a finite Poisson sum, :math:`P(\chi^2_{2n} > x) =
+    e^{-x/2} \sum_{j<n} (x/2)^j / j!`, and the quantile is found by bisection. Above
+    200 degrees of freedom, and for an odd number,
 
     .. math:: \chi^2_k(p) \approx k \left(1 - \frac{2}{9k} + z_p \sqrt{\frac{2}{9k}}\right)^3
 
-    with :math:`z_p` the standard normal quantile; exact for 2 dof (:math:`-2\ln(1-p)`).
+    with :math:`z_p` the standard normal quantile (within 0.2% there). Cached: the
+    integrity test asks for the same few values every epoch.
     """
     if dof <= 0:
         return 0.0
@@ -320,7 +283,22 @@ def chi2_quantile(dof: int, probability: float) -> float:
         return -2.0 * math.log1p(-probability)
     z = NormalDist().inv_cdf(probability)
     a = 2.0 / (9.0 * dof)
-    return float(dof * max(1.0 - a + z * math.sqrt(a), 0.0) ** 3)
+    approx = float(dof * max(1.0 - a + z * math.sqrt(a), 0.0) ** 3)
+    if dof % 2 or dof > _EXACT_MAX_DOF:
+        return approx
+    tail = 1.0 - probability
+    lo, hi = 0.0, max(2.0 * approx, 1.0)
+    while _chi2_sf_even(hi, dof) > tail:
+        hi *= 2.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if _chi2_sf_even(mid, dof) > tail:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-9 * hi:
+            break
+    return 0.5 * (lo + hi)
 
 
 @dataclass(frozen=True)
@@ -393,26 +371,13 @@ def solutions(
     list of Solution
         Best fit first; empty with fewer than two receivers or no consistent state.
     """
-    seen: set[int] = set()
-    ms: list[RadarMeasurement] = []
-    for m in measurements:
-        if m.receiver_id not in seen:
-            seen.add(m.receiver_id)
-            ms.append(m)
-    if len(ms) < 2:
-        return []
+    ep = _epoch(measurements)
     c = np.asarray(centre_m, dtype=np.float64).reshape(2)
     h = np.maximum(np.asarray(half_m, dtype=np.float64).reshape(2), 1.0)
-    pos = np.array([[m.rx_north_m, m.rx_east_m] for m in ms], dtype=np.float64)
-    vel = np.array([[m.rx_vn_mps, m.rx_ve_mps] for m in ms], dtype=np.float64)
-    r = np.array([m.range_m for m in ms], dtype=np.float64)
-    rdot = np.array([m.range_rate_mps for m in ms], dtype=np.float64)
-    sr = np.array([m.range_std_m for m in ms], dtype=np.float64)
-    sd = np.array([m.range_rate_std_mps for m in ms], dtype=np.float64)
-    data = np.concatenate([pos.ravel(), vel.ravel(), r, rdot, sr, sd, c, h])
-    if not np.all(np.isfinite(data)) or np.any(sr <= 0) or np.any(sd <= 0):
+    if ep is None or not np.all(np.isfinite(np.concatenate([c, h]))):
         return []
-    w_r, w_d = 1.0 / (sr * sr), 1.0 / (sd * sd)
+    pos, vel, r, rdot, w_r, w_d = ep.pos, ep.vel, ep.r, ep.rdot, ep.w_r, ep.w_d
+    n_rx = r.size
     px = np.array([c[0], c[1], 0.0, 0.0])
     info = np.diag(1.0 / np.array([h[0], h[1], speed_std_mps, speed_std_mps]) ** 2)
     info_ss, info_vv = info[:2, :2], info[2:, 2:]
@@ -421,11 +386,11 @@ def solutions(
     grid = np.stack(np.meshgrid(gn, ge, indexing="ij"), axis=-1)
     # The grid needs only a few receivers to show where the ellipses meet (with three the
     # meeting point is unique); every receiver enters the refinement and the test below.
-    g = slice(0, min(len(ms), GRID_RECEIVERS))
+    g = slice(0, min(n_rx, GRID_RECEIVERS))
     cost = range_cost(grid, r[g], pos[g], w_r[g], px[:2], info_ss)
     z = np.concatenate([r, rdot])
     w = np.concatenate([w_r, w_d])
-    limit = chi2_quantile(2 * len(ms), probability)
+    limit = chi2_quantile(2 * n_rx, probability)
     found: list[Solution] = []
     for i, j in _grid_minima(cost, n_starts):
         s, _jv = _refine_position(grid[i, j], r, pos, w_r, px[:2], info_ss)

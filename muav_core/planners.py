@@ -603,6 +603,14 @@ def plan(
     return _PLANNERS[planner](problem, team, scenario.planner)
 
 
+def _problems(
+    estimates: Sequence[TargetEstimate], team: Team, scenario: Scenario, cost: str
+) -> list[costs.Problem]:
+    """One decision's problem per hypothesis."""
+    return [costs.make_problem(e, team.pos_m, team.airspeed_mps, scenario, cost)
+            for e in estimates]  # fmt: skip
+
+
 def _mixture_value(problems: Sequence[costs.Problem], w: F64, cmd: F64) -> float:
     """The probability-weighted criterion of ``cmd`` over the hypotheses' problems."""
     return float(sum(wi * float(costs.evaluate(pr, cmd[None, :])[0])
@@ -643,8 +651,7 @@ def plan_mixture(
     if team.n == 0 or (cost == "info" and team.n < 2):
         return PlanResult(cmd_rad=team.prev_cmd_rad.copy(), cost=math.nan, evaluations=0)
     cfg = scenario.planner
-    problems = [costs.make_problem(e, team.pos_m, team.airspeed_mps, scenario, cost)
-                for e in estimates]  # fmt: skip
+    problems = _problems(estimates, team, scenario, cost)
     if planner == "straight":
         cmd = np.asarray(wrap_pi(team.heading_rad), dtype=np.float64)
         return PlanResult(cmd_rad=cmd, cost=_mixture_value(problems, w, cmd),
@@ -721,7 +728,6 @@ def plan_discriminate(
             )
     best = np.argmax(np.where(np.isfinite(score), score, -np.inf), axis=1)  # first of equals
     cmd = np.asarray(wrap_pi(grid[np.arange(team.n), best]), dtype=np.float64)
-    problems = [costs.make_problem(e, team.pos_m, team.airspeed_mps, scenario, cost)
-                for e in estimates]  # fmt: skip
+    problems = _problems(estimates, team, scenario, cost)
     return PlanResult(cmd_rad=cmd, cost=_mixture_value(problems, w, cmd),
                       evaluations=int(grid.size) * len(estimates))  # fmt: skip

@@ -123,7 +123,8 @@ class TrackStep:
     initiated : bool
         The hypotheses were (re)initiated from this epoch.
     hypotheses : tuple of HypothesisView
-        Most probable first; empty while there is no track.
+        The leading one first (:meth:`TrackManager.hypotheses`); empty while there is no
+        track.
     """
 
     report: UpdateReport
@@ -535,10 +536,6 @@ class TrackManager:
     def _result(self, report: UpdateReport, initiated: bool) -> TrackStep:
         return TrackStep(report=report, status=self.status, initiated=initiated,
                          hypotheses=self.hypotheses())  # fmt: skip
-
-    def adopt(self, other: TrackManager) -> None:
-        """Continue ``other``'s track (a station resumed from its predecessor's log)."""
-        self.__dict__.update(other.__dict__)
 
 
 def describe(track: TrackManager) -> str:

@@ -1,13 +1,15 @@
-"""Single-epoch track initiation: truth recovered, ambiguity resolved by the prior, or None."""
+"""Single-epoch initiation: every state an epoch allows, the truth among them, or none."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from muav_core import measurement
-from muav_core.initiation import _full_cost, initiate
+from muav_core.initiation import chi2_quantile, search_box, solutions
 from muav_core.types import RadarMeasurement
 
 SR = SD = float(np.sqrt(10.0))
@@ -23,14 +25,17 @@ def _meas(x, pos, vel, rng=None):
     return out
 
 
-def _scene(seed, n_rx, prior_std_m):
+def _scene(seed, n_rx):
     rng = np.random.default_rng(seed)
     x = np.r_[rng.uniform(-5000, 5000, 2), rng.normal(0, 20, 2)]
     pos = rng.uniform(-5000, 5000, (n_rx, 2))
     vel = rng.normal(0, 10, (n_rx, 2))
-    P0 = np.diag([prior_std_m**2] * 2 + [30.0**2] * 2)
-    px = x + rng.normal(size=4) * np.sqrt(np.diag(P0))
-    return x, pos, vel, P0, px, _meas(x, pos, vel, rng)
+    return x, pos, vel, _meas(x, pos, vel, rng)
+
+
+def _solve(ms):
+    c, h = search_box(ms)
+    return solutions(ms, c, h, 50.0)
 
 
 def _mahalanobis2(xe, P, x):
@@ -40,86 +45,81 @@ def _mahalanobis2(xe, P, x):
 
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1))
-def test_four_receivers_recover_truth_within_a_few_sigma(seed):
-    # Four ranges over-determine the position: no ambiguity left, even with a 1 km prior
-    # (three can still be near-ambiguous in random geometry; two always may be, see below).
-    x, pos, vel, P0, px, ms = _scene(seed, 4, 1000.0)
-    out = initiate(ms, px, P0)
-    assert out is not None
-    xe, P = out
-    assert np.all(np.linalg.eigvalsh(P) > 0)
+def test_four_receivers_best_solution_is_the_truth(seed):
+    # Four ranges over-determine the position: the best fit is the truth (a second,
+    # worse one may pass the test where three receivers nearly coincide).
+    x, pos, vel, ms = _scene(seed, 4)
+    sols = _solve(ms)
+    assert len(sols) >= 1
+    best = sols[0]
+    assert np.all(np.linalg.eigvalsh(best.P) > 0)
     # chi-square with 4 dof: P(> 40) ~ 5e-8; nonlinearity adds a little.
-    assert _mahalanobis2(xe, P, x) < 40.0
+    assert _mahalanobis2(best.x, best.P, x) < 40.0  # the best fit is the truth
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**32 - 1))
-def test_two_receivers_find_the_global_minimum(seed):
-    # With two receivers the ellipses meet in several points: whatever it picks must be
-    # at least as good as the truth under the cost it minimises (the search missed nothing).
-    x, pos, vel, P0, px, ms = _scene(seed, 2, 1000.0)
-    out = initiate(ms, px, P0)
-    assert out is not None
-    xe, _P = out
-    z = np.r_[[m.range_m for m in ms], [m.range_rate_mps for m in ms]]
-    w = np.full(4, 1.0 / SR**2)
-    info = np.linalg.inv(P0)
-    found = _full_cost(xe, z, pos, vel, w, px, info)
-    assert found <= _full_cost(x, z, pos, vel, w, px, info) + 1e-6
+def test_two_receivers_find_the_truth_among_the_solutions():
+    """With two receivers the ellipses meet in two (or four) points; on exact measurements
+    the truth is one. Over 300 random geometries the search finds it in all but at most 3,
+    and each it misses is one where the ellipses are nearly tangent (the target nearly in
+    line with the base and a receiver): the two solutions then lie within a few hundred
+    metres and the search returns the one beside the truth (the track manager's integrity
+    test and watch carry such a track). Every solution fits the measurements."""
+    limit = chi2_quantile(4, 0.9999)
+    missed = []
+    for seed in range(300):
+        x, pos, vel, _ = _scene(seed, 2)
+        sols = _solve(_meas(x, pos, vel))
+        assert sols and all(s.chi2 <= limit for s in sols)
+        assert [s.chi2 for s in sols] == sorted(s.chi2 for s in sols)
+        d = [float(np.hypot(*(s.x[:2] - x[:2]))) for s in sols]
+        if min(d) > 10.0:
+            missed.append(seed)
+            assert min(d) < 500.0, (seed, d)
+    assert len(missed) <= 3, missed
 
 
-def test_two_receivers_with_a_good_prior_recover_truth():
-    # Paper-like geometry: the paper's UAV starts, target at its start, a 500 m prior.
+def test_the_paper_geometry_has_the_target_and_its_mirror():
     x = np.array([1000.0, -1000.0, 0.0, 20.0])
     pos = np.array([[1500.0, 50.0], [-2000.0, -2000.0]])
     vel = np.array([[10.0, 0.0], [10.0, 0.0]])
-    rng = np.random.default_rng(3)
-    hits = 0
-    for _ in range(50):
-        P0 = np.diag([500.0**2] * 2 + [50.0**2] * 2)
-        px = x + rng.normal(size=4) * np.sqrt(np.diag(P0))
-        xe, P = initiate(_meas(x, pos, vel, rng), px, P0)  # type: ignore[misc]
-        hits += _mahalanobis2(xe, P, x) < 20.0
-    assert hits >= 48
+    sols = _solve(_meas(x, pos, vel))
+    assert len(sols) == 2
+    d = sorted(float(np.hypot(*(s.x[:2] - x[:2]))) for s in sols)
+    assert d[0] < 1.0 and d[1] > 500.0
+    for s in sols:  # both exact: as many measurements as unknowns
+        r, rd = measurement.predict(s.x, pos, vel)
+        assert np.all(np.abs(r - measurement.predict(x, pos, vel)[0]) < 0.5)
 
 
-def test_picks_the_intersection_nearer_the_prior():
-    x = np.array([1000.0, -1000.0, 5.0, 20.0])
-    pos = np.array([[1500.0, 50.0], [-2000.0, -2000.0]])
-    vel = np.array([[10.0, 0.0], [0.0, 10.0]])
-    ms = _meas(x, pos, vel)
-    broad = np.diag([3000.0**2] * 2 + [50.0**2] * 2)
-    # Every position the two range ellipses share, found from many starting priors.
-    sols = []
-    for pn in np.linspace(-4000, 4000, 9):
-        for pe in np.linspace(-4000, 4000, 9):
-            out = initiate(ms, np.array([pn, pe, 0.0, 0.0]), broad)
-            assert out is not None
-            s = out[0][:2]
-            r, _ = measurement.predict(out[0], pos, vel)
-            if np.all(np.abs(r - [m.range_m for m in ms]) < 1.0) and not any(
-                np.hypot(*(s - t)) < 50.0 for t in sols
-            ):
-                sols.append(s)
-    assert len(sols) >= 2  # the ambiguity is real here
-    assert any(np.hypot(*(s - x[:2])) < 1.0 for s in sols)
-    for s in sols:
-        prior = np.diag([400.0**2] * 2 + [50.0**2] * 2)
-        offset = np.array([150.0, -150.0])
-        out = initiate(ms, np.r_[s + offset, 0.0, 0.0], prior)
-        assert out is not None
-        assert np.hypot(*(out[0][:2] - s)) < 1.0
-
-
-def test_none_for_one_receiver_and_bad_input():
+def test_search_box_and_area():
     x = np.array([1000.0, -1000.0, 0.0, 20.0])
     pos = np.array([[1500.0, 50.0], [-2000.0, -2000.0]])
-    vel = np.zeros((2, 2))
-    ms = _meas(x, pos, vel)
-    P0 = np.diag([500.0**2] * 2 + [50.0**2] * 2)
-    assert initiate(ms[:1], x, P0) is None
-    assert initiate([ms[0], ms[0]], x, P0) is None  # the same receiver twice is one
-    assert initiate([], x, P0) is None
-    assert initiate(ms, x, np.zeros((4, 4))) is None  # prior not positive definite
-    assert initiate(ms, np.full(4, np.nan), P0) is None
-    assert initiate(ms, x, P0) is not None
+    ms = _meas(x, pos, np.zeros((2, 2)))
+    c, h = search_box(ms)
+    bound = min((m.range_m + math.hypot(m.rx_north_m, m.rx_east_m)) / 2 for m in ms)
+    np.testing.assert_allclose(c, [0.0, 0.0])
+    np.testing.assert_allclose(h, [bound, bound])
+    # A search area that leaves out the target finds no solution there.
+    c2, h2 = search_box(ms, (-3000.0, -2000.0, 2000.0, 3000.0))
+    assert all(abs(s.x[0] - x[0]) > 100.0 for s in solutions(ms, c2, h2, 50.0))
+
+
+def test_nothing_for_one_receiver_and_bad_input():
+    x = np.array([1000.0, -1000.0, 0.0, 20.0])
+    pos = np.array([[1500.0, 50.0], [-2000.0, -2000.0]])
+    ms = _meas(x, pos, np.zeros((2, 2)))
+    c, h = search_box(ms)
+    assert solutions(ms[:1], c, h, 50.0) == []
+    assert solutions([ms[0], ms[0]], c, h, 50.0) == []  # the same receiver twice is one
+    assert solutions([], c, h, 50.0) == []
+    bad = ms[0]._replace(range_std_m=0.0) if hasattr(ms[0], "_replace") else None
+    if bad is not None:
+        assert solutions([bad, ms[1]], c, h, 50.0) == []
+    assert solutions(ms, np.full(2, np.nan), h, 50.0) == []
+    assert len(solutions(ms, c, h, 50.0)) == 2
+
+
+def test_chi2_quantile_is_close_to_the_tables():
+    # 0.999 quantiles from the chi-square tables.
+    for dof, q in ((2, 13.816), (4, 18.467), (10, 29.588), (40, 73.402), (100, 149.449)):
+        assert abs(chi2_quantile(dof, 0.999) - q) / q < 1e-4
