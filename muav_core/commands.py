@@ -312,9 +312,20 @@ def run_tracks(args: argparse.Namespace) -> int:
     if args.starts != "none":
         paper_restarts = [f"restart@{t:g}" for t in ts.PAPER_RESTART_TIMES_S]
         tasks += ts.tasks_for("paper", args.paper_seeds, (2,), paper_restarts, **kw)
+    from muav_core.experiments.montecarlo import SweepInterrupted
+
     progress = Progress("muav tracks", len(tasks), "runs")
     t0 = time.perf_counter()
-    rows = ts.run_tasks(tasks, args.workers, lambda n: progress.step(n))
+    try:
+        rows = ts.run_tasks(tasks, args.workers, lambda n: progress.step(n))
+    except SweepInterrupted as stop:
+        if stop.rows:
+            ts.write_csv(args.out / "rows.csv", stop.rows)
+            print(f"muav tracks: interrupted after {len(stop.rows)} of {len(tasks)} runs; "
+                  f"kept in {args.out}/: rows.csv", file=sys.stderr)  # fmt: skip
+        else:
+            print("muav tracks: interrupted; nothing written", file=sys.stderr)
+        return 130
     wall = time.perf_counter() - t0
     ts.write_csv(args.out / "rows.csv", rows)
     lines = ["# Track initiation sweep", "",

@@ -216,7 +216,6 @@ class Tracker:
         self._iterations = int(iterations)
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         self.applied = 0
-        self.reinitialized = 0
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, seed: int, t0_s: float = 0.0) -> Tracker:
@@ -261,23 +260,6 @@ class Tracker:
         P = A @ np.asarray(self._ekf.P, dtype=np.float64) @ A.T
         P = P + motion.process_noise(self._process_noise, dt)
         return TargetEstimate(t_s=float(t_s), x=x, P=0.5 * (P + P.T))
-
-    def reinitialize(self, x: FloatArray, P: FloatArray, t_s: float) -> None:
-        """Reset the filter to ``(x, P)`` at ``t_s`` (track initiation); counted.
-
-        Raises
-        ------
-        ValueError
-            If ``x`` or ``P`` is not finite.
-        """
-        xa = np.asarray(x, dtype=np.float64).reshape(4)
-        Pa = np.asarray(P, dtype=np.float64).reshape(4, 4)
-        if not (np.all(np.isfinite(xa)) and np.all(np.isfinite(Pa))):
-            raise ValueError("reinitialize: state must be finite")
-        self._ekf.x = xa.copy()
-        self._ekf.P = 0.5 * (Pa + Pa.T)
-        self._t_s = float(t_s)
-        self.reinitialized += 1
 
     def _reject(self, out: list[tuple[int, str]], m: RadarMeasurement, reason: str) -> None:
         self.rejected[reason] += 1

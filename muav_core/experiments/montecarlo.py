@@ -38,7 +38,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -320,6 +320,9 @@ def _single_threaded_blas() -> Iterator[None]:
                 os.environ[n] = v
 
 
+T = TypeVar("T")
+
+
 class SweepInterrupted(KeyboardInterrupt):
     """Ctrl-C, SIGTERM or SIGHUP during the sweep, with the runs that had finished.
 
@@ -338,29 +341,36 @@ def _in_order(tasks: Sequence[Task], results: Mapping[int, dict[str, Any]]) -> l
     return [results[t.index] for t in tasks if t.index in results]
 
 
-def run_local(tasks: Sequence[Task], workers: int, progress: ProgressFn) -> list[dict[str, Any]]:
-    """Run tasks in this process (``workers == 1``) or a spawned process pool.
+def run_pool(
+    fn: Callable[[T], dict[str, Any]], tasks: Sequence[T], workers: int, progress: ProgressFn
+) -> list[dict[str, Any]]:
+    """``fn`` over ``tasks`` in this process (``workers == 1``) or a spawned process pool;
+    the rows in task order.
 
     Raises
     ------
     SweepInterrupted
-        On an interrupt; the runs not started are cancelled.
+        On an interrupt, with the finished rows; the runs not started are cancelled.
     """
     results: dict[int, dict[str, Any]] = {}
+
+    def in_order() -> list[dict[str, Any]]:
+        return [results[i] for i in range(len(tasks)) if i in results]
+
     if workers <= 1:
         try:
-            for t in tasks:
-                results[t.index] = run_task(t)
+            for i, t in enumerate(tasks):
+                results[i] = fn(t)
                 progress(1)
         except KeyboardInterrupt:
-            raise SweepInterrupted(_in_order(tasks, results)) from None
-        return _in_order(tasks, results)
+            raise SweepInterrupted(in_order()) from None
+        return in_order()
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")
     with _single_threaded_blas(), ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-        futures = {ex.submit(run_task, t): t.index for t in tasks}
+        futures = {ex.submit(fn, t): i for i, t in enumerate(tasks)}
         try:
             for f in as_completed(futures):
                 results[futures[f]] = f.result()
@@ -373,8 +383,13 @@ def run_local(tasks: Sequence[Task], workers: int, progress: ProgressFn) -> list
             ex.shutdown(wait=False, cancel_futures=True)
             for proc in workers_left:
                 proc.terminate()
-            raise SweepInterrupted(_in_order(tasks, results)) from None
-    return _in_order(tasks, results)
+            raise SweepInterrupted(in_order()) from None
+    return in_order()
+
+
+def run_local(tasks: Sequence[Task], workers: int, progress: ProgressFn) -> list[dict[str, Any]]:
+    """Run the study's tasks in this process or a spawned pool (:func:`run_pool`)."""
+    return run_pool(run_task, tasks, workers, progress)
 
 
 DASK_CONNECT_S = 10.0

@@ -124,23 +124,16 @@ def tasks_for(
 def run_tasks(
     tasks: Sequence[SweepTask], workers: int, progress: Callable[[int], None]
 ) -> list[dict[str, Any]]:
-    """Run in this process (``workers == 1``) or a spawned pool; rows in task order."""
-    if workers <= 1:
-        out = []
-        for t in tasks:
-            out.append(run_task(t))
-            progress(1)
-        return out
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    """Run in this process (``workers == 1``) or a spawned pool; rows in task order.
 
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-        rows = []
-        for row in ex.map(run_task, tasks, chunksize=4):
-            rows.append(row)
-            progress(1)
-    return rows
+    Raises
+    ------
+    muav_core.experiments.montecarlo.SweepInterrupted
+        On an interrupt, with the finished rows.
+    """
+    from muav_core.experiments.montecarlo import run_pool
+
+    return run_pool(run_task, tasks, workers, progress)
 
 
 def _groups(rows: Sequence[Mapping[str, Any]]) -> Iterator[tuple[str, list[Mapping[str, Any]]]]:

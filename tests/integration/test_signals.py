@@ -134,6 +134,28 @@ def test_ctrl_c_of_montecarlo_keeps_the_finished_runs(tmp_path: Path, workers: s
     assert stopped_s < 15.0  # the queued runs are not waited for
 
 
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_ctrl_c_of_tracks_keeps_the_finished_runs(tmp_path: Path, workers: str) -> None:
+    out = tmp_path / "tracks"
+    proc = _start_group("tracks", "--runs", "50", "--workers", workers, "--out", str(out))
+    try:
+        time.sleep(6.0)  # some runs finished, most not
+        t0 = time.monotonic()
+        _, err = _ctrl_c(proc)
+        stopped_s = time.monotonic() - t0
+    finally:
+        stop_process(proc)
+    assert proc.returncode == 130, err[-1500:]
+    assert "Traceback" not in err, err[-1500:]
+    last = err.splitlines()[-1]
+    m = re.fullmatch(r"muav tracks: interrupted after (\d+) of 640 runs; kept in (.*)/: rows.csv",
+                     last)  # fmt: skip
+    assert m and m.group(2) == str(out), last
+    assert len((out / "rows.csv").read_text().splitlines()) == int(m.group(1)) + 1
+    assert not (out / "report.md").exists()
+    assert stopped_s < 15.0  # the queued runs are not waited for
+
+
 def test_ctrl_c_of_replay_to_says_how_much_was_sent(tmp_path: Path) -> None:
     demo = subprocess.run(muav_cmd("demo", "--duration", "120", "--out", str(tmp_path / "d"),
                                    "--quiet", "--no-figures"),

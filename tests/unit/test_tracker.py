@@ -173,7 +173,7 @@ def test_overflowing_noise_is_rejected_not_raised(paper):
     assert rep.applied == (1,) and rep.rejected == ((2, "non_finite"),)
 
 
-def test_reinitialize_resets_state_and_predicted_does_not_mutate(paper):
+def test_predicted_does_not_mutate(paper):
     tr = Tracker.from_scenario(paper, 0)
     before = tr.estimate
     pred = tr.predicted(10.0)
@@ -182,12 +182,6 @@ def test_reinitialize_resets_state_and_predicted_does_not_mutate(paper):
     ref.predict(10.0)
     np.testing.assert_allclose(pred.x, ref.estimate.x)
     np.testing.assert_allclose(pred.P, ref.estimate.P)
-    x = np.array([1.0, 2.0, 3.0, 4.0])
-    tr.reinitialize(x, 5.0 * np.eye(4), 20.0)
-    assert tr.t_s == 20.0 and tr.reinitialized == 1
-    np.testing.assert_array_equal(tr.estimate.x, x)
-    with pytest.raises(ValueError):
-        tr.reinitialize(np.full(4, np.nan), np.eye(4), 21.0)
 
 
 def _ring_epoch(n, t_s, x, rng, wide=False):
