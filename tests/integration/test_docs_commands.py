@@ -135,8 +135,12 @@ def _make_dry_run(target: str, tmp_path: Path) -> list[str]:
     work.mkdir()
     for name in ("Makefile", "pyproject.toml"):
         (work / name).symlink_to(REPO / name)
+    # Run from `make test` itself, make's own variables would make this a sub-make that
+    # announces its directory: the dry run must see what a user's shell sees.
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS", "MAKEOVERRIDES")}
     r = subprocess.run(["make", "-n", target], cwd=work, capture_output=True, text=True,
-                       timeout=30)  # fmt: skip
+                       timeout=30, env=env)  # fmt: skip
     assert r.returncode == 0, r.stderr
     return r.stdout.splitlines()
 
