@@ -5,8 +5,11 @@ over MAVLink in lockstep and a run in process make identical decisions. The
 step sequence at epoch ``t_k = k dt``:
 
 1. every aircraft measures the target from its own state ``S_k``;
-2. the tracker predicts to ``t_k`` and applies those measurements;
-3. the planner decides from ``x_{k|k}, P_{k|k}`` and the team as the
+2. the track manager (:mod:`muav_core.trackmanager`) predicts every target
+   hypothesis to ``t_k`` and applies those measurements, or initiates the track
+   from them when it has none;
+3. the planner decides from the leading hypothesis' ``x_{k|k}, P_{k|k}`` (while
+   the track is ambiguous, from all of them) and the team as the
    measurements describe it (:meth:`Team.from_measurements`), each aircraft
    within its one-step reach (:func:`scenario_turn_limits`: bank-limited
    vehicles have one, first-order ones none);
