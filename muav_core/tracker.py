@@ -1,6 +1,7 @@
 r"""The target tracker: filterpy's ExtendedKalmanFilter on the CV model (eqs. 5-10).
 
-The one stateful object of ``muav_core``. Time is passed in: ``predict(t_s)``
+The filter of one target hypothesis (:mod:`muav_core.trackmanager` keeps one per
+hypothesis and decides between them). Time is passed in: ``predict(t_s)``
 builds :math:`A(\Delta_t)` and :math:`Q(\Delta_t)` for the actual interval, and
 ``update`` applies any subset of receivers' measurements taken at one epoch,
 each linearised at its own receiver position and velocity.
