@@ -553,7 +553,11 @@ def _print_demo_summary(summary: dict[str, Any]) -> None:
     keys = ("scenario", "planner", "cost", "seed", "steps", "n_vehicles", "mean_trace_P",
             "final_trace_P", "pos_rmse_m", "vel_rmse_mps", "planner_ms_mean", "wall_s",
             "clock", "tlog")
-    print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+    brief = {k: summary.get(k) for k in keys}
+    track = summary.get("track") or {}
+    brief["track_status"] = track.get("status")
+    brief["track_confirmed_at_s"] = track.get("confirmed_at_s")
+    print(json.dumps(brief, indent=2))
 
 
 NETNS_ENV = "MUAV_IN_NETNS"
