@@ -97,6 +97,21 @@ def _start_group(*args: str) -> subprocess.Popen[str]:
                             text=True, start_new_session=True)  # fmt: skip
 
 
+def _interrupted_sweep(after_s: float, *args: str) -> tuple[str, float]:
+    """``muav ARGS`` interrupted ``after_s`` into it (some runs finished, most not): its
+    stderr and how long it took to stop; it must exit 130."""
+    proc = _start_group(*args)
+    try:
+        time.sleep(after_s)
+        t0 = time.monotonic()
+        _, err = _ctrl_c(proc)
+        stopped_s = time.monotonic() - t0
+    finally:
+        stop_process(proc)
+    assert proc.returncode == 130, err[-1500:]
+    return err, stopped_s
+
+
 def test_ctrl_c_of_simulate_says_what_was_kept(tmp_path: Path) -> None:
     out = tmp_path / "sim"
     proc = _start_group("simulate", "--duration", "50000", "--out", str(out))
@@ -112,16 +127,8 @@ def test_ctrl_c_of_simulate_says_what_was_kept(tmp_path: Path) -> None:
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_ctrl_c_of_montecarlo_keeps_the_finished_runs(tmp_path: Path, workers: str) -> None:
     out = tmp_path / "mc"
-    proc = _start_group("montecarlo", "--runs", "60", "--duration", "30", "--workers", workers,
-                        "--no-progress", "--out", str(out))  # fmt: skip
-    try:
-        time.sleep(8.0)  # some runs finished, most not
-        t0 = time.monotonic()
-        _, err = _ctrl_c(proc)
-        stopped_s = time.monotonic() - t0
-    finally:
-        stop_process(proc)
-    assert proc.returncode == 130, err[-1500:]
+    err, stopped_s = _interrupted_sweep(8.0, "montecarlo", "--runs", "60", "--duration", "30",
+                                        "--workers", workers, "--no-progress", "--out", str(out))
     lines = err.splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err[-1500:]
     m = re.fullmatch(r"muav montecarlo: interrupted after (\d+) of 60 runs; (.*)", lines[0])
@@ -137,15 +144,8 @@ def test_ctrl_c_of_montecarlo_keeps_the_finished_runs(tmp_path: Path, workers: s
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_ctrl_c_of_tracks_keeps_the_finished_runs(tmp_path: Path, workers: str) -> None:
     out = tmp_path / "tracks"
-    proc = _start_group("tracks", "--runs", "50", "--workers", workers, "--out", str(out))
-    try:
-        time.sleep(6.0)  # some runs finished, most not
-        t0 = time.monotonic()
-        _, err = _ctrl_c(proc)
-        stopped_s = time.monotonic() - t0
-    finally:
-        stop_process(proc)
-    assert proc.returncode == 130, err[-1500:]
+    err, stopped_s = _interrupted_sweep(6.0, "tracks", "--runs", "50", "--workers", workers,
+                                        "--out", str(out))
     assert "Traceback" not in err, err[-1500:]
     last = err.splitlines()[-1]
     m = re.fullmatch(r"muav tracks: interrupted after (\d+) of 640 runs; kept in (.*)/: rows.csv",

@@ -27,6 +27,7 @@ Cost: about 15-20 s for the first two, about 10 s for the three-aircraft run.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -36,6 +37,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -79,6 +81,32 @@ def _wait_listening(port: int, proc: subprocess.Popen[str], timeout_s: float, na
     raise AssertionError(f"nothing listens on {port} after {timeout_s} s")
 
 
+@contextlib.contextmanager
+def _served(cmd: list[str], port: int, name: str) -> Iterator[tuple[Any, dict[str, Any]]]:
+    """Start ``muav ...`` serving the page on ``port`` and a headless Chromium.
+
+    Yields the browser and a dict that, once the block ends (the browser closed, the
+    process waited for, killed after 60 s), holds ``returncode``, ``stdout`` and ``stderr``.
+    """
+    exe = CHROMIUM if Path(CHROMIUM).exists() else str(shutil.which("chromium"))
+    ended: dict[str, Any] = {}
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                cwd=ROOT)  # fmt: skip
+        try:
+            _wait_listening(port, proc, 30.0, name)
+            yield browser, ended
+        finally:
+            browser.close()
+            try:
+                stdout, stderr = proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                stdout, stderr = proc.communicate()
+            ended.update(returncode=proc.returncode, stdout=stdout, stderr=stderr)
+
+
 def _ellipse95(P: np.ndarray) -> tuple[float, float, float]:
     w, V = np.linalg.eigh(P[:2, :2])
     return (math.sqrt(5.991 * w[1]), math.sqrt(5.991 * w[0]),
@@ -94,41 +122,28 @@ def _run_with_page(cmd: list[str], port: int, name: str,
     attribute, pixels probed in the close-up (``probe``) and the process's
     exit status and output.
     """
-    exe = CHROMIUM if Path(CHROMIUM).exists() else str(shutil.which("chromium"))
     got: dict[str, Any] = {}
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                cwd=ROOT)  # fmt: skip
-        try:
-            _wait_listening(port, proc, 30.0, name)
-            page = browser.new_page(viewport={"width": 1400, "height": 860})
-            page.goto(f"http://127.0.0.1:{port}/")
-            # Live: state messages arrive and the drawn step advances while the run goes.
-            page.wait_for_function("window.muavWeb && window.muavWeb.drawn.k >= 0", timeout=20_000)
-            k0 = page.evaluate("window.muavWeb.drawn.k")
-            page.wait_for_function(f"window.muavWeb.drawn.k > {k0}", timeout=20_000)
-            got["k_live"] = [k0, page.evaluate("window.muavWeb.drawn.k")]
-            got["ended_live"] = page.evaluate("window.muavWeb.ended")
-            page.wait_for_function("window.muavWeb.ended !== null", timeout=60_000)
-            page.wait_for_function("window.muavWeb.drawn.k === window.muavWeb.drawn.steps - 1",
-                                   timeout=5_000)  # fmt: skip
-            page.wait_for_timeout(200)  # the end message redraws once more
-            got["drawn"] = page.evaluate("window.muavWeb.drawn")
-            got["stats"] = page.evaluate("window.muavWeb.stats")
-            got["messages"] = page.evaluate("window.muavWeb.messages")
-            got["count_attr"] = page.get_attribute("#map", "data-aircraft-count")
-            got["probe"] = page.evaluate(PROBE_JS)
-            if shot is not None:
-                page.screenshot(path=str(shot))
-        finally:
-            browser.close()
-            try:
-                stdout, stderr = proc.communicate(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                stdout, stderr = proc.communicate()
-    got.update(returncode=proc.returncode, stdout=stdout, stderr=stderr)
+    with _served(cmd, port, name) as (browser, ended):
+        page = browser.new_page(viewport={"width": 1400, "height": 860})
+        page.goto(f"http://127.0.0.1:{port}/")
+        # Live: state messages arrive and the drawn step advances while the run goes.
+        page.wait_for_function("window.muavWeb && window.muavWeb.drawn.k >= 0", timeout=20_000)
+        k0 = page.evaluate("window.muavWeb.drawn.k")
+        page.wait_for_function(f"window.muavWeb.drawn.k > {k0}", timeout=20_000)
+        got["k_live"] = [k0, page.evaluate("window.muavWeb.drawn.k")]
+        got["ended_live"] = page.evaluate("window.muavWeb.ended")
+        page.wait_for_function("window.muavWeb.ended !== null", timeout=60_000)
+        page.wait_for_function("window.muavWeb.drawn.k === window.muavWeb.drawn.steps - 1",
+                               timeout=5_000)  # fmt: skip
+        page.wait_for_timeout(200)  # the end message redraws once more
+        got["drawn"] = page.evaluate("window.muavWeb.drawn")
+        got["stats"] = page.evaluate("window.muavWeb.stats")
+        got["messages"] = page.evaluate("window.muavWeb.messages")
+        got["count_attr"] = page.get_attribute("#map", "data-aircraft-count")
+        got["probe"] = page.evaluate(PROBE_JS)
+        if shot is not None:
+            page.screenshot(path=str(shot))
+    got.update(ended)
     return got
 
 
@@ -326,78 +341,65 @@ def team_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "muav_core.cli", "demo", "--scenario", "scenarios/example.toml",
            "--web", f"127.0.0.1:{port}", "--clock", "realtime", "--speedup", "20",
            "--duration", "120", "--out", str(out), "--no-figures", "--quiet"]  # fmt: skip
-    exe = CHROMIUM if Path(CHROMIUM).exists() else str(shutil.which("chromium"))
     got: dict[str, Any] = {"bad": [], "checks": {}, "texts": {}, "resized": [], "shots": []}
     artefacts = ROOT / "out" / "test-artifacts"
     artefacts.mkdir(parents=True, exist_ok=True)
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                cwd=ROOT)  # fmt: skip
-        try:
-            _wait_listening(port, proc, 30.0, "muav demo")
-            pages = {}
-            for w, h in SIZES:
-                pages[(w, h)] = browser.new_page(viewport={"width": w, "height": h})
-                pages[(w, h)].goto(f"http://127.0.0.1:{port}/")
-                got["checks"][w] = []
-            first = pages[SIZES[0]]
-            first.wait_for_function("window.muavWeb && window.muavWeb.drawn.k >= 0",
-                                    timeout=20_000)  # fmt: skip
-            shot_k = 30
-            deadline = time.monotonic() + 60
-            while first.evaluate("window.muavWeb.ended") is None and time.monotonic() < deadline:
-                for (w, h), page in pages.items():
-                    c = _cover(page, f"{w}x{h} live", got["bad"])
-                    if c is not None and page.evaluate("window.muavWeb.ended") is None:
-                        got["checks"][w].append(c["k"])
-                    shot = artefacts / f"web-3-live-{w}.png"
-                    if c is not None and c["k"] >= shot_k and shot not in got["shots"]:
-                        page.screenshot(path=str(shot))
-                        got["shots"].append(shot)
-                time.sleep(0.25)
+    with _served(cmd, port, "muav demo") as (browser, ended):
+        pages = {}
+        for w, h in SIZES:
+            pages[(w, h)] = browser.new_page(viewport={"width": w, "height": h})
+            pages[(w, h)].goto(f"http://127.0.0.1:{port}/")
+            got["checks"][w] = []
+        first = pages[SIZES[0]]
+        first.wait_for_function("window.muavWeb && window.muavWeb.drawn.k >= 0",
+                                timeout=20_000)  # fmt: skip
+        shot_k = 30
+        deadline = time.monotonic() + 60
+        while first.evaluate("window.muavWeb.ended") is None and time.monotonic() < deadline:
             for (w, h), page in pages.items():
-                page.wait_for_function("window.muavWeb.ended !== null", timeout=30_000)
-                page.wait_for_function("window.muavWeb.drawn.k === window.muavWeb.drawn.steps - 1",
-                                       timeout=5_000)  # fmt: skip
-                page.wait_for_timeout(200)
-                got["end"] = _cover(page, f"{w}x{h} at the end", got["bad"])
-                got["texts"][w] = page.evaluate(TEXTS_JS)
-                shot = artefacts / f"web-3-end-{w}.png"
-                page.screenshot(path=str(shot))
-                got["shots"].append(shot)
-            # Every aircraft's cost curve (the last snapshot carries them all) on the 0-360 axis.
-            page = pages[SIZES[0]]
-            got["cost_notes"] = []
-            for sysid in page.evaluate("window.muavWeb.state.cost_curves.sysids"):
-                page.select_option("#uav", str(sysid))
-                page.wait_for_function(f"window.muavWeb.drawn.cost_sysid === {sysid}",
-                                       timeout=5_000)  # fmt: skip
-                texts = page.evaluate(TEXTS_JS)
-                drawn = texts["cost_drawn"]
-                red = None
-                m = re.search(r"commanded (-?\d+)°", texts["cost"])
-                if m and drawn:
-                    x0, x1 = drawn["plot_px"]
-                    red = page.evaluate(RED_LINE_JS, x0 + int(m.group(1)) / 360 * (x1 - x0))
-                got["cost_notes"].append((sysid, texts, red))
-            # Other window sizes: the fitted view follows the window.
-            for w, h in RESIZED:
-                page.set_viewport_size({"width": w, "height": h})
-                page.wait_for_timeout(300)
-                c = _cover(page, f"resized to {w}x{h}", got["bad"])
-                got["resized"].append((w, h, c, page.evaluate(TEXTS_JS)))
-                shot = artefacts / f"web-3-resized-{w}.png"
-                page.screenshot(path=str(shot))
-                got["shots"].append(shot)
-        finally:
-            browser.close()
-            try:
-                stdout, stderr = proc.communicate(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                stdout, stderr = proc.communicate()
-    got.update(returncode=proc.returncode, stdout=stdout, stderr=stderr, out=out)
+                c = _cover(page, f"{w}x{h} live", got["bad"])
+                if c is not None and page.evaluate("window.muavWeb.ended") is None:
+                    got["checks"][w].append(c["k"])
+                shot = artefacts / f"web-3-live-{w}.png"
+                if c is not None and c["k"] >= shot_k and shot not in got["shots"]:
+                    page.screenshot(path=str(shot))
+                    got["shots"].append(shot)
+            time.sleep(0.25)
+        for (w, h), page in pages.items():
+            page.wait_for_function("window.muavWeb.ended !== null", timeout=30_000)
+            page.wait_for_function("window.muavWeb.drawn.k === window.muavWeb.drawn.steps - 1",
+                                   timeout=5_000)  # fmt: skip
+            page.wait_for_timeout(200)
+            got["end"] = _cover(page, f"{w}x{h} at the end", got["bad"])
+            got["texts"][w] = page.evaluate(TEXTS_JS)
+            shot = artefacts / f"web-3-end-{w}.png"
+            page.screenshot(path=str(shot))
+            got["shots"].append(shot)
+        # Every aircraft's cost curve (the last snapshot carries them all) on the 0-360 axis.
+        page = pages[SIZES[0]]
+        got["cost_notes"] = []
+        for sysid in page.evaluate("window.muavWeb.state.cost_curves.sysids"):
+            page.select_option("#uav", str(sysid))
+            page.wait_for_function(f"window.muavWeb.drawn.cost_sysid === {sysid}",
+                                   timeout=5_000)  # fmt: skip
+            texts = page.evaluate(TEXTS_JS)
+            drawn = texts["cost_drawn"]
+            red = None
+            m = re.search(r"commanded (-?\d+)°", texts["cost"])
+            if m and drawn:
+                x0, x1 = drawn["plot_px"]
+                red = page.evaluate(RED_LINE_JS, x0 + int(m.group(1)) / 360 * (x1 - x0))
+            got["cost_notes"].append((sysid, texts, red))
+        # Other window sizes: the fitted view follows the window.
+        for w, h in RESIZED:
+            page.set_viewport_size({"width": w, "height": h})
+            page.wait_for_timeout(300)
+            c = _cover(page, f"resized to {w}x{h}", got["bad"])
+            got["resized"].append((w, h, c, page.evaluate(TEXTS_JS)))
+            shot = artefacts / f"web-3-resized-{w}.png"
+            page.screenshot(path=str(shot))
+            got["shots"].append(shot)
+    got.update(ended, out=out)
     return got
 
 
@@ -468,33 +470,20 @@ def test_an_ambiguous_track_shows_every_hypothesis_with_its_probability(tmp_path
     cmd = [sys.executable, "-m", "muav_core.cli", "demo", "--web", f"127.0.0.1:{port}",
            "--scenario", "scenarios/no-prior.toml", "--clock", "realtime", "--speedup", "1",
            "--duration", "12", "--out", str(tmp_path / "np"), "--no-figures", "--quiet"]
-    exe = CHROMIUM if Path(CHROMIUM).exists() else str(shutil.which("chromium"))
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                cwd=ROOT)  # fmt: skip
-        try:
-            _wait_listening(port, proc, 30.0, "muav demo")
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.goto(f"http://127.0.0.1:{port}/")
-            page.wait_for_function("window.muavWeb && (window.muavWeb.drawn.hypotheses || [])"
-                                   ".length >= 2", timeout=20_000)  # fmt: skip
-            hyps = page.evaluate("window.muavWeb.drawn.hypotheses")
-            overlays = page.evaluate("window.muavWeb.drawn.overlays")
-            view = page.evaluate("window.muavWeb.drawn.view")
-            ambiguous_text = page.text_content("#est")
-            page.wait_for_function("window.muavWeb.ended !== null", timeout=60_000)
-            page.wait_for_timeout(300)
-            end_text = page.text_content("#est")
-            end_hyps = page.evaluate("window.muavWeb.drawn.hypotheses")
-        finally:
-            browser.close()
-            try:
-                proc.communicate(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.communicate()
-    assert proc.returncode == 0
+    with _served(cmd, port, "muav demo") as (browser, ended):
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(f"http://127.0.0.1:{port}/")
+        page.wait_for_function("window.muavWeb && (window.muavWeb.drawn.hypotheses || [])"
+                               ".length >= 2", timeout=20_000)  # fmt: skip
+        hyps = page.evaluate("window.muavWeb.drawn.hypotheses")
+        overlays = page.evaluate("window.muavWeb.drawn.overlays")
+        view = page.evaluate("window.muavWeb.drawn.view")
+        ambiguous_text = page.text_content("#est")
+        page.wait_for_function("window.muavWeb.ended !== null", timeout=60_000)
+        page.wait_for_timeout(300)
+        end_text = page.text_content("#est")
+        end_hyps = page.evaluate("window.muavWeb.drawn.hypotheses")
+    assert ended["returncode"] == 0, ended["stderr"][-1500:]
     assert "track ambiguous" in (ambiguous_text or "")
     assert math.isclose(sum(h["probability"] for h in hyps), 1.0, rel_tol=1e-6)
     for h in hyps:
