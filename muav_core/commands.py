@@ -53,9 +53,10 @@ def register(sub: Any) -> None:
         "bench",
         help="measure planner decision times",
         description="Time one decision of every planner and cost for team sizes 2 to 64 "
-        "(brute force: 2 and 3), and one whole epoch (track manager and plan: 'track+ml' "
-        "with one hypothesis at 2 and 64 receivers, 'track+discriminate' with two), and "
-        "print the median and 90th percentile per row; progress goes to stderr.",
+        "(brute force: 2 and 3), one whole epoch (track manager and plan: 'track+ml' "
+        "with one hypothesis at 2 and 64 receivers, 'track+discriminate' with two) and "
+        "the search of an epoch's solutions ('initiation', 'watch'), and print the median "
+        "and 90th percentile per row; progress goes to stderr.",
     )
     b.add_argument("--json", action="store_true", help="print a JSON list of rows on stdout")
     b.add_argument("--repeats", type=positive_int, default=50,
@@ -242,6 +243,9 @@ def track_rows(scenario_spec: str, repeats: int) -> list[dict[str, Any]]:
     ``track+ml``: one confirmed hypothesis, the ML plan, at 2 and 64 receivers.
     ``track+discriminate``: two receivers without a prior, while the target and its
     mirror are both alive (the ambiguity is a two-receiver one), the discriminating plan.
+    ``initiation`` (2 and 250 receivers) and ``watch`` (2): the search of an epoch's
+    solutions (:func:`muav_core.initiation.solutions`) an initiation runs once and a
+    confirmed two-receiver track every ``[track] watch_epochs``.
     """
     from dataclasses import replace
 
@@ -283,6 +287,26 @@ def track_rows(scenario_spec: str, repeats: int) -> list[dict[str, Any]]:
                      "median_ms": round(float(np.median(times)), 4),
                      "p90_ms": round(float(np.percentile(times, 90)), 4),
                      "hypotheses": len(track.hypotheses())})  # fmt: skip
+    # The searches an initiation (and, every 5 epochs, a two-receiver watch) runs once.
+    from muav_core import initiation
+
+    for label, n, grid in (("initiation", 2, 201), ("initiation", 250, 201), ("watch", 2, 121)):
+        rng = np.random.default_rng(n)
+        pos = rng.uniform(-2000.0, 2000.0, (n, 2))
+        truth = world.make_truth(base, base.seed)
+        meas = [world.synthesize(base, base.seed, truth, 0.0, i + 1, float(pos[i, 0]),
+                                 float(pos[i, 1]), 10.0, 0.0) for i in range(n)]  # fmt: skip
+        centre, half = initiation.search_box(meas)
+        starts = 24 if grid == 201 else 12
+        times = []
+        for _ in range(max(3, repeats // 5)):
+            t0 = time.perf_counter()
+            initiation.solutions(meas, centre, half, base.filter.speed_std_mps, grid_n=grid,
+                                 n_starts=starts)  # fmt: skip
+            times.append((time.perf_counter() - t0) * 1e3)
+        rows.append({"planner": label, "cost": "-", "n": n,
+                     "median_ms": round(float(np.median(times)), 4),
+                     "p90_ms": round(float(np.percentile(times, 90)), 4)})  # fmt: skip
     return rows
 
 

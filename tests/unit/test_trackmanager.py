@@ -173,3 +173,16 @@ def test_search_box_holds_every_point_the_ranges_allow():
     c2, h2 = initiation.search_box(meas, (0.0, 2000.0, -3000.0, 1000.0))
     np.testing.assert_array_equal(c2, [1000.0, -1000.0])
     np.testing.assert_array_equal(h2, [1000.0, 2000.0])
+
+
+def test_the_bench_epoch_rows_measure_what_they_say():
+    """``muav bench``'s epoch rows: one hypothesis at 2 and 64 receivers, two alive for the
+    discriminating row, and the two searches, each timed."""
+    from muav_core.commands import track_rows
+
+    by = {(r["planner"], r["n"]): r for r in track_rows("paper", 3)}
+    assert set(by) == {("track+ml", 2), ("track+ml", 64), ("track+discriminate", 2),
+                       ("initiation", 2), ("initiation", 250), ("watch", 2)}
+    assert by[("track+ml", 2)]["hypotheses"] == by[("track+ml", 64)]["hypotheses"] == 1
+    assert by[("track+discriminate", 2)]["hypotheses"] == 2
+    assert all(0 < r["median_ms"] <= r["p90_ms"] for r in by.values())
