@@ -133,6 +133,15 @@ class TrackStep:
     hypotheses: tuple[HypothesisView, ...]
 
 
+def _same(x: FloatArray, P: FloatArray, other: TargetEstimate) -> bool:
+    """Two states within 3 standard deviations of each other (Mahalanobis, full state)."""
+    d = x - other.x
+    try:
+        return float(d @ np.linalg.solve(P + other.P, d)) < _MERGE_D2
+    except np.linalg.LinAlgError:
+        return False
+
+
 class _Hypothesis:
     __slots__ = ("hid", "tracker", "log_w", "updates", "window", "born")
 
@@ -351,24 +360,14 @@ class TrackManager:
     def _normalise_and_prune(self) -> None:
         if not self._hyps:
             return
-        lw = np.array([h.log_w for h in self._hyps])
-        top = float(np.max(lw))
-        norm = top + math.log(float(np.sum(np.exp(lw - top))))
-        for h in self._hyps:
-            h.log_w -= norm
+        _renormalise(self._hyps)
         self._hyps.sort(key=lambda h: (-h.log_w, h.hid))
         # Merge: a less probable hypothesis within 3 sigma of a more probable one is it.
         kept: list[_Hypothesis] = []
         for h in self._hyps:
-            x, P = h.tracker.estimate.x, h.tracker.estimate.P
+            e = h.tracker.estimate
             for k in kept:
-                ek = k.tracker.estimate
-                d = x - ek.x
-                try:
-                    d2 = float(d @ np.linalg.solve(P + ek.P, d))
-                except np.linalg.LinAlgError:
-                    continue
-                if d2 < _MERGE_D2:
+                if _same(e.x, e.P, k.tracker.estimate):
                     k.log_w = float(np.logaddexp(k.log_w, h.log_w))
                     break
             else:
@@ -379,11 +378,7 @@ class TrackManager:
         self._hyps = [h for i, h in enumerate(kept) if i == 0 or h.log_w >= floor
                       or self._young(h)][: self.cfg.max_hypotheses]  # fmt: skip
         if len(self._hyps) < len(kept):
-            lw = np.array([h.log_w for h in self._hyps])
-            top = float(np.max(lw))
-            norm = top + math.log(float(np.sum(np.exp(lw - top))))
-            for h in self._hyps:
-                h.log_w -= norm
+            _renormalise(self._hyps)
         self.max_hypotheses_seen = max(self.max_hypotheses_seen, len(self._hyps))
 
     def _young(self, h: _Hypothesis) -> bool:
@@ -404,16 +399,7 @@ class TrackManager:
         # is new, and the grid's minima are refined to the exact solutions either way.
         for sol in initiation.solutions(meas, centre, half, f.speed_std_mps, grid_n=121,
                                         n_starts=12):  # fmt: skip
-            held = False
-            for h in self._hyps:
-                e = h.tracker.estimate
-                d = sol.x - e.x
-                try:
-                    held = float(d @ np.linalg.solve(sol.P + e.P, d)) < _MERGE_D2
-                except np.linalg.LinAlgError:
-                    held = False
-                if held:
-                    break
+            held = any(_same(sol.x, sol.P, h.tracker.estimate) for h in self._hyps)
             if held or len(self._hyps) >= self.cfg.max_hypotheses:
                 continue
             tr = Tracker(sol.x, sol.P, t_s, self.scenario.process_noise, f.gate_probability,
@@ -536,6 +522,15 @@ class TrackManager:
     def _result(self, report: UpdateReport, initiated: bool) -> TrackStep:
         return TrackStep(report=report, status=self.status, initiated=initiated,
                          hypotheses=self.hypotheses())  # fmt: skip
+
+
+def _renormalise(hyps: Sequence[_Hypothesis]) -> None:
+    """Shift the log-weights so that their probabilities sum to 1 (log-sum-exp)."""
+    lw = np.array([h.log_w for h in hyps])
+    top = float(np.max(lw))
+    norm = top + math.log(float(np.sum(np.exp(lw - top))))
+    for h in hyps:
+        h.log_w -= norm
 
 
 def describe(track: TrackManager) -> str:
