@@ -86,15 +86,25 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
 
 from muav_core.config import GcsConfig
 from muav_core.mavlink import translate as tr
+from muav_core.orders import (
+    Arm,
+    ChangeAltitude,
+    DataStreams,
+    FlightMode,
+    MessageRate,
+    MissionCount,
+    MissionItem,
+    MissionUpload,
+    Order,
+    ParamRequest,
+    ParamSet,
+    SetMode,
+    Telemetry,
+)
 
-Message = Any
-
-MSG_SYS_STATUS = 1
-MSG_GLOBAL_POSITION_INT = 33
 STREAM_TRIES = 3
 MISSION_TRIES = 3
 """Mission uploads (MISSION_COUNT sends) before the bring-up gives up."""
@@ -186,12 +196,12 @@ class Bringup:
         return self.phase is Phase.READY
 
     # ------------------------------------------------------------------ driving
-    def start(self, now: float | None) -> list[Message]:
+    def start(self, now: float | None) -> list[Order]:
         """First requests (the streams)."""
         self._started = True
         return self._enter(Phase.STREAMS, now)
 
-    def poll(self, now: float | None) -> list[Message]:
+    def poll(self, now: float | None) -> list[Order]:
         """Re-send the current request if unanswered for ``config.retry_s`` (host s)."""
         if not self._started or now is None or self.phase in (Phase.READY, Phase.FAILED):
             return []
@@ -205,7 +215,7 @@ class Bringup:
             return self._enter(Phase.FAILED, now)
         return self._request(now)
 
-    def on_event(self, ev: tr.Event, now: float | None) -> list[Message]:
+    def on_event(self, ev: tr.Event, now: float | None) -> list[Order]:
         """React to one event from the aircraft."""
         if isinstance(ev, tr.HeartbeatEvent):
             if not ev.is_autopilot:
@@ -245,7 +255,7 @@ class Bringup:
         return []
 
     # ------------------------------------------------------------------ transitions
-    def _enter(self, phase: Phase, now: float | None) -> list[Message]:
+    def _enter(self, phase: Phase, now: float | None) -> list[Order]:
         if phase is not self.phase:
             self.events.append(f"{self.phase.value} -> {phase.value}")
         self.phase = phase
@@ -255,53 +265,47 @@ class Bringup:
             return []
         return self._request(now)
 
-    def _request(self, now: float | None) -> list[Message]:
+    def _request(self, now: float | None) -> list[Order]:
         """(Re-)send the request of the current phase."""
         self._tries += 1
         self._last_sent = -math.inf if now is None else now
-        s = self.sysid
         p = self.phase
         if p is Phase.STREAMS:
             self._streams_accepted = 0
             # On a radio, first stop every stream the autopilot sends by default (about
             # 1 KB/s on ArduPlane): the two asked for next are all the station reads.
-            quiet = ([tr.request_data_stream_msg(s, tr.DATA_STREAM_ALL, 0, start=False)]
-                     if self.config.quiet_streams else [])  # fmt: skip
+            quiet: list[Order] = (
+                [DataStreams(Telemetry.ALL, 0, start=False)] if self.config.quiet_streams else [])
             return quiet + [
-                tr.set_message_interval_command(
-                    s, MSG_GLOBAL_POSITION_INT, 1.0 / self.config.position_hz),
-                tr.set_message_interval_command(s, MSG_SYS_STATUS, 1.0 / self.config.status_hz),
-            ]  # fmt: skip
+                MessageRate(Telemetry.POSITION, 1.0 / self.config.position_hz),
+                MessageRate(Telemetry.STATUS, 1.0 / self.config.status_hz),
+            ]
         if p is Phase.TKOFF_ALT:
-            return [tr.param_set_msg(s, "TKOFF_ALT", self.takeoff_alt_m)]
+            return [ParamSet("TKOFF_ALT", self.takeoff_alt_m)]
         if p is Phase.ARM:
-            return [tr.arm_command(s, True)]
+            return [Arm(True)]
         if p is Phase.TAKEOFF:
-            return [tr.do_set_mode_command(s, tr.PlaneMode.TAKEOFF)]
+            return [SetMode(FlightMode.TAKEOFF)]
         if p is Phase.MISSION:
             self._item_sent = -1
-            return [tr.mission_count_msg(s, len(self.mission_items()))]
+            return [MissionCount(len(self.mission_items()))]
         if p is Phase.AUTO:
-            return [tr.do_set_mode_command(s, tr.PlaneMode.AUTO)]
+            return [SetMode(FlightMode.AUTO)]
         if p is Phase.GUIDED:
-            return [tr.do_set_mode_command(s, tr.PlaneMode.GUIDED)]
+            return [SetMode(FlightMode.GUIDED)]
         if p is Phase.ALTITUDE:
-            return [tr.change_altitude_command_int(s, self.cruise_alt_m,
-                                                   self.config.climb_rate_mps)]  # fmt: skip
+            return [ChangeAltitude(self.cruise_alt_m, self.config.climb_rate_mps)]
         return []
 
-    def _fallback(self, now: float | None) -> list[Message]:
+    def _fallback(self, now: float | None) -> list[Order]:
         self.fallback_streams = True
-        s = self.sysid
-        out = [
-            tr.request_data_stream_msg(s, tr.DATA_STREAM_POSITION,
-                                       max(1, round(self.config.position_hz))),
-            tr.request_data_stream_msg(s, tr.DATA_STREAM_EXTENDED_STATUS,
-                                       max(1, round(self.config.status_hz))),
-        ]  # fmt: skip
+        out: list[Order] = [
+            DataStreams(Telemetry.POSITION, max(1, round(self.config.position_hz))),
+            DataStreams(Telemetry.STATUS, max(1, round(self.config.status_hz))),
+        ]
         return out + self._enter(Phase.FIX, now)
 
-    def _on_ack(self, command: int, result: int, now: float | None) -> list[Message]:
+    def _on_ack(self, command: int, result: int, now: float | None) -> list[Order]:
         self.acks.append((command, result))
         p = self.phase
         ok = result == tr.RESULT_ACCEPTED
@@ -351,22 +355,22 @@ class Bringup:
             return self._enter(Phase.READY, now)
         return []
 
-    def mission_items(self) -> list[tr.MissionItem]:
+    def mission_items(self) -> list[MissionItem]:
         """The take-off mission: home, NAV_TAKEOFF, NAV_LOITER_UNLIM (module docstring)."""
         return [tr.home_item(self.home),
                 tr.takeoff_item(1, TAKEOFF_PITCH_DEG, self.takeoff_alt_m),
                 tr.loiter_unlim_item(2, self.takeoff_alt_m)]  # fmt: skip
 
-    def _on_item_request(self, seq: int, now: float | None) -> list[Message]:
+    def _on_item_request(self, seq: int, now: float | None) -> list[Order]:
         items = self.mission_items()
         if not 0 <= seq < len(items):
             self.events.append(f"aircraft asked for mission item {seq} of {len(items)}")
             return []
         self._item_sent = max(self._item_sent, seq)
         self._last_sent = -math.inf if now is None else now  # the upload is progressing
-        return [tr.mission_item_int_msg(self.sysid, items[seq])]
+        return [MissionUpload(items[seq])]
 
-    def _on_mission_ack(self, result: int, now: float | None) -> list[Message]:
+    def _on_mission_ack(self, result: int, now: float | None) -> list[Order]:
         self.mission_acks.append(result)
         if result == tr.MISSION_ACCEPTED and self._item_sent == len(self.mission_items()) - 1:
             return self._enter(Phase.AUTO, now)
@@ -378,10 +382,10 @@ class Bringup:
         self.events.append(f"mission refused ({result}); uploading again")
         return self._request(now)
 
-    def _after_guided(self, now: float | None) -> list[Message]:
+    def _after_guided(self, now: float | None) -> list[Order]:
         return self._enter(Phase.ALTITUDE if self.config.hold_alt else Phase.READY, now)
 
-    def _on_heartbeat(self, now: float | None) -> list[Message]:
+    def _on_heartbeat(self, now: float | None) -> list[Order]:
         p = self.phase
         if self._armed and p in _BEFORE_ARMING:
             # Armed before we armed it: the disarmed HEARTBEAT that started this was not the
@@ -401,7 +405,7 @@ class Bringup:
             return self._after_guided(now)
         return []
 
-    def _on_position(self, pos: tr.PositionEvent, now: float | None) -> list[Message]:
+    def _on_position(self, pos: tr.PositionEvent, now: float | None) -> list[Order]:
         p = self.phase
         if p not in (Phase.FIX, Phase.CLIMB):
             return []
@@ -452,11 +456,11 @@ class ParamReader:
         """Every name has been answered."""
         return all(n in self.values for n in self.names)
 
-    def start(self, now: float | None) -> list[Message]:
+    def start(self, now: float | None) -> list[Order]:
         """The first requests."""
         return self._request(now)
 
-    def poll(self, now: float | None) -> list[Message]:
+    def poll(self, now: float | None) -> list[Order]:
         """Re-send requests unanswered for ``retry_s`` (host s); give up after ``tries``."""
         if self.done or self.gave_up or now is None or self.sent == 0:
             return []
@@ -477,10 +481,10 @@ class ParamReader:
         self.values[ev.name] = ev.value
         return new
 
-    def _request(self, now: float | None) -> list[Message]:
+    def _request(self, now: float | None) -> list[Order]:
         missing = [n for n in self.names if n not in self.values]
         if not missing:
             return []
         self.sent += 1
         self._last_sent = -math.inf if now is None else now
-        return [tr.param_request_read_msg(self.sysid, n) for n in missing]
+        return [ParamRequest(n) for n in missing]

@@ -14,8 +14,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ground_station.clock import Clock, LockstepClock, RealtimeClock
 from ground_station.fastlink import open_gcs_link
+from ground_station.ticks import LockstepTicks, RealtimeTicks, Ticks
 from muav_core import cliargs as ca
 from muav_core.config import COSTS, PLANNERS, Scenario
 from muav_core.mavlink.links import Link, LinkError, TlogWriter, open_link
@@ -159,11 +159,11 @@ def _common(
                    "rejected and counted (default: unsigned)")
 
 
-def _clock(name: str) -> Clock | None:
+def _ticks(name: str) -> Ticks | None:
     if name == "lockstep":
-        return LockstepClock()
+        return LockstepTicks()
     if name == "realtime":
-        return RealtimeClock()
+        return RealtimeTicks()
     return None
 
 
@@ -257,7 +257,7 @@ def run_station(
     config = StationConfig(planner=args.planner, cost=args.cost, seed=seed,
                            announce=bool(getattr(args, "vehicle", None)))
     truth = None if args.no_truth else make_truth(scenario, seed, extra_steps=max(2, steps))
-    st = GroundStation(scenario, config, clock=_clock(args.clock), truth=truth)
+    st = GroundStation(scenario, config, ticks=_ticks(args.clock), truth=truth)
     st.health.links.signing = bool(getattr(args, "signing_key", None))
     resume = getattr(args, "resume", None)
     if resume is not None:  # an existing, readable file: checked when the arguments were parsed
@@ -300,25 +300,27 @@ def run_station(
                  "track": st.track.summary(), **st.forged_summary()}
         (out_dir / "summary.json").write_text(json.dumps(brief, indent=2) + "\n")
         return 1, {}, reason
+    snap = st.snapshot()
+    c = snap.counters
     meta: dict[str, Any] = {
         "planner": args.planner,
         "cost": args.cost,
         "seed": seed,
         "wall_s": res.wall_s,
-        "clock": st.clock.name if st.clock is not None else "none",
+        "clock": snap.ticks or "none",
         "ended": res.reason,
         "tlog": str(tlog_path),
         "tlog_records": records_tlog,
-        "rejected": st.rejected(),
+        "rejected": snap.rejected,
         "links": {lk.url: lk.stats.as_dict() for lk in links},  # bad input, by kind
-        "unplanned_steps": st.counters.unplanned_steps,
-        "command_retries": st.counters.retries,
+        "unplanned_steps": c["unplanned_steps"],
+        "command_retries": c["retries"],
         "command_latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
         "command_latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,
         "aircraft": {
             str(a.sysid): {"packets": a.packets, "radar": a.radar, "drops": a.drops,
-                           "rejoins": a.rejoins, "degraded": a.degraded, "mode": a.mode_name}
-            for a in st.team.aircraft.values()
+                           "rejoins": a.rejoins, "degraded": a.degraded, "mode": a.mode}
+            for a in snap.aircraft
         },
         "bringup": {
             str(s): {"phase": bu.phase.value, "acks": [list(x) for x in bu.acks],
@@ -326,12 +328,12 @@ def run_station(
                      "takeoff_method": bu.takeoff_method, "mission_acks": bu.mission_acks}
             for s, bu in sorted(st.bringups.items())
         },
-        "not_ready_radar": st.counters.not_ready,
-        "rate_limited": st.counters.rate_limited,
-        "track_initiations": st.counters.track_initiations,
+        "not_ready_radar": c["not_ready"],
+        "rate_limited": c["rate_limited"],
+        "track_initiations": c["track_initiations"],
         "track": st.track.summary(),  # status and its history (muav_core/trackmanager.py)
         "reach": st.reach.summary(st.records),  # speed and turn limit the planner used
-        "gate_lost_epochs": st.counters.gate_lost_epochs,
+        "gate_lost_epochs": c["gate_lost_epochs"],
         "stale_fraction": round(stale_fraction(st), 4),
         "clock_health": st.health.summary(),
         "link_health": st.health.links.summary(),

@@ -2,7 +2,7 @@
 
 In real time the ground station plans epoch ``t_k`` once every aircraft has
 reported it, or once each missing aircraft's own clock has passed ``t_k + grace``
-(see :class:`~ground_station.clock.RealtimeClock`). Aircraft whose simulations run
+(see :class:`~ground_station.ticks.RealtimeTicks`). Aircraft whose simulations run
 at different speeds (SITL instances that cannot keep the asked speed-up on a
 busy machine) drift apart; once one is more than the grace behind, its radar
 reaches the station after its epoch was planned and is rejected as stale, and

@@ -2,49 +2,57 @@
 
 Sans-I/O in the manner of aioquic: :class:`GroundStation` is fed decoded MAVLink
 messages with :meth:`~GroundStation.receive` and asked for due work with
-:meth:`~GroundStation.poll`; both return the messages to send as
-:class:`Outbound` items. Each received message is translated once, on entry,
-into a domain event (:func:`muav_core.mavlink.translate.event_from_msg`): this
-module, the bring-up and the team registry read events, never the wire
-message. It never reads a clock. The vehicles' clock (radar
-times of validity, SYSTEM_TIME, telemetry boot times) is the loop time; the host
-time ``host_s`` that the real-time adapter passes in only paces retransmissions,
-heartbeats and the last-resort timeouts of :mod:`ground_station.clock`, and is
-``None`` in replay.
+:meth:`~GroundStation.poll`; both return the orders to send (:class:`Outbound`
+items of :mod:`muav_core.orders`, which :func:`muav_core.mavlink.outbound.encode`
+puts on the wire), and what happened meanwhile (a planned step, a change of the
+tick policy or of the bring-up) is queued for :meth:`~GroundStation.happenings`.
+Each received message is translated once, on entry, into a domain event
+(:func:`muav_core.mavlink.translate.event_from_msg`) and dispatched by its type
+(:data:`GroundStation.HANDLERS`). It never reads a clock. The vehicles' clock
+(radar times of validity, SYSTEM_TIME, telemetry boot times) is the loop time; the
+host time ``host_s`` that the real-time adapter passes in only paces
+retransmissions, heartbeats and the last-resort timeouts of
+:mod:`ground_station.ticks`, and is ``None`` in replay.
 
-A planning tick for the epoch ``t_k`` (fired by the clock):
+The jobs are split: :mod:`ground_station.trust` admits systems and judges times,
+:mod:`ground_station.epochs` holds measurements until their tick (and screens late
+and repeated ones), :mod:`ground_station.bringup` brings aircraft up from the ground,
+:mod:`ground_station.commander` sends, retries and rate-limits set-points, and
+:mod:`ground_station.team` keeps who is flying.
+
+A planning tick for the epoch ``t_k`` (fired by the tick policy):
 
 1. the epoch's measurements, one per live receiver, ordered by sysid, go to
    :func:`muav_core.simulate.decide` -- the very step ``muav simulate`` runs --
    which predicts the track to ``t_k``, applies them (each carries its
    receiver's own state at ``t_k``) and plans;
-2. each planned aircraft gets ``MAV_CMD_GUIDED_CHANGE_HEADING`` (COMMAND_LONG,
-   p1 = 1 vehicle heading, p2 degrees, p3 = ``fleet.heading_accel_mps2``), tracked
-   until its COMMAND_ACK, retransmitted a bounded number of times, then the
-   aircraft is marked degraded;
-3. in lockstep, every live aircraft then gets ``MUAV_STEP(t_k)``: the world
-   may advance to ``t_{k+1}``.
+2. each planned aircraft gets a heading set-point (:class:`ground_station.commander.Commander`);
+3. in lockstep, every live aircraft then gets a :class:`~muav_core.orders.Step` for
+   ``t_k``: the world may advance to ``t_{k+1}``.
 
-Measurements of an epoch that was already planned are stale: counted, never
-applied. An aircraft that goes silent is left out of planning (the rest keep
-flying their plan) and rejoins when it is heard again.
+An aircraft that goes silent is left out of planning (the rest keep flying their
+plan) and rejoins when it is heard again.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ground_station.bringup import Bringup
-from ground_station.clock import Clock, EpochView, LockstepClock, RealtimeClock, next_deadline
+from ground_station.commander import Commander, Outbound
+from ground_station.epochs import Epoch, EpochBook, Verdict
 from ground_station.health import RunHealth
-from ground_station.team import Aircraft, Reach, TeamRegistry
+from ground_station.team import Reach, TeamMember, TeamRegistry
+from ground_station.ticks import EpochView, LockstepTicks, RealtimeTicks, Ticks, next_deadline
 from ground_station.trust import STALL_S, TimeGuard, TrustGate
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
+from muav_core.orders import GCS_HEARTBEAT, Step
 from muav_core.report import StepRecord
 from muav_core.simulate import Decision, decide, initial_commands, record_of
 from muav_core.trackmanager import TrackManager, describe
@@ -53,6 +61,7 @@ from muav_core.world import Truth
 
 Message = Any
 
+__all__ = ["GroundStation", "Outbound", "Planned", "StationConfig", "Snapshot"]
 
 _ALIVE_ONLY: frozenset[type] = frozenset({
     tr.UndecodedEvent, tr.AttitudeEvent, tr.HudEvent, tr.OtherEvent,
@@ -63,16 +72,8 @@ _ALIVE_ONLY: frozenset[type] = frozenset({
 
 
 @dataclass(frozen=True)
-class Outbound:
-    """A message to send: to one aircraft (``sysid``) or to every known one (``None``)."""
-
-    sysid: int | None
-    msg: Message
-
-
-@dataclass(frozen=True)
 class StationConfig:
-    """Ground-station settings (everything but the scenario).
+    """Ground-station settings of one run (the scenario holds the rest).
 
     Attributes
     ----------
@@ -80,16 +81,19 @@ class StationConfig:
         Names as in ``muav simulate``.
     seed : int
         Seed of the tracker's prior (and of the truth used for error figures).
-    heartbeat_period_s : float
-        GCS HEARTBEAT period, on the vehicle clock and on the host clock,
-        whichever comes first (at 10x speed-up the aircraft's 5 s failsafe is
-        0.5 s of wall time).
-    set_guided : bool
-        Send GUIDED to armed aircraft in another mode.
+    gcs_sysid : int
+        The station's own MAVLink system id.
+    silent_after_s, host_silent_after_s : float
+        An aircraft not heard for this long on the vehicle clock (on the host's)
+        leaves the plan.
+    ack_timeout_s : float
+        Host seconds before an unacknowledged set-point is sent again.
+    max_retries : int
+        Retransmissions of one set-point before the aircraft is marked degraded.
     expect_scenario_team : bool
-        Until first heard (or given up by a clock timeout), the aircraft the
-        scenario describes (sysids 1..N) count as expected at every epoch, so the
-        first tick does not fire on whichever aircraft spoke first.
+        Until first heard (or given up by a timeout), the aircraft the scenario
+        describes (sysids 1..N) count as expected at every epoch, so the first tick
+        does not fire on whichever aircraft spoke first.
     announce : bool
         Send HEARTBEATs before any aircraft is heard: needed on ``udpout`` links
         to aircraft that listen (``--vehicle``), which learn where we are from
@@ -100,24 +104,17 @@ class StationConfig:
     cost: str = "trace"
     seed: int = 0
     gcs_sysid: int = tr.GCS_SYSID
-    heartbeat_period_s: float = 1.0
     silent_after_s: float = 3.0
     host_silent_after_s: float = 2.0
     ack_timeout_s: float = 0.25
     max_retries: int = 3
-    set_guided: bool = True
     expect_scenario_team: bool = True
     announce: bool = False
 
 
-@dataclass
-class _Epoch:
-    k: int
-    usec: int
-    t_s: float
-    meas: dict[int, RadarMeasurement] = field(default_factory=dict)
-    lockstep: bool = False
-    opened_host_s: float | None = None
+HEARTBEAT_PERIOD_S = 1.0
+"""GCS HEARTBEAT period, on the vehicle clock and on the host clock, whichever comes
+first (at 10x speed-up an aircraft's 5 s failsafe is 0.5 s of wall time)."""
 
 
 @dataclass
@@ -129,14 +126,74 @@ class Counters:
     stale: int = 0
     bad_radar: int = 0
     duplicates: int = 0
-    commands: int = 0
-    retries: int = 0
     steps: int = 0
     unplanned_steps: int = 0
     not_ready: int = 0  # radar from aircraft still in their bring-up (not planned on)
-    rate_limited: int = 0  # heading decisions not sent (gcs.heading_min_interval_s)
     track_initiations: int = 0  # (re)initiations of the track from an epoch's measurements
     gate_lost_epochs: int = 0  # planned epochs in which the gate rejected every measurement
+
+
+@dataclass(frozen=True)
+class Planned:
+    """A planning tick happened: epoch ``k``; ``record`` is None when nothing was planned."""
+
+    k: int
+    record: StepRecord | None
+
+
+@dataclass(frozen=True)
+class TicksChosen:
+    """The tick policy was chosen from the first radar: ``name`` (lockstep or realtime)."""
+
+    name: str
+
+
+@dataclass(frozen=True)
+class BringingUp:
+    """Some aircraft's bring-up began (``active``) or the last one running ended."""
+
+    active: bool
+
+
+Happening = Planned | TicksChosen | BringingUp
+
+
+@dataclass(frozen=True)
+class MemberView:
+    """One aircraft as the station sees it now (see :meth:`GroundStation.snapshot`)."""
+
+    sysid: int
+    live: bool
+    mode: str
+    armed: bool
+    phase: str | None  # its bring-up's phase (None: none ran)
+    degraded: bool
+    route: object
+    packets: int
+    radar: int
+    drops: int
+    rejoins: int
+    retries: int
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The station's state now: what the status line, the summary and the live page show.
+
+    ``counters`` holds :class:`Counters` plus the commander's ``commands``,
+    ``retries`` and ``rate_limited``.
+    """
+
+    vehicle_s: float
+    counters: dict[str, int]
+    aircraft: tuple[MemberView, ...]
+    team_text: str
+    track_text: str
+    trace_p_m2: float
+    planner_ms: float
+    ticks: str | None
+    records: int
+    rejected: dict[str, int]
 
 
 class GroundStation:
@@ -149,9 +206,9 @@ class GroundStation:
         aircraft it describes (sysid i + 1 is ``vehicles[i]``), the initial
         headings that stand for "previous command" before the first decision.
     config : StationConfig
-    clock : Clock or None
-        None follows the aircraft: lockstep when their radar messages carry the
-        LOCKSTEP flag, realtime otherwise.
+    ticks : Ticks or None
+        When to plan an epoch. None follows the aircraft: lockstep when their radar
+        messages carry the LOCKSTEP flag, realtime otherwise.
     truth : Truth or None
         For error figures only (emulated runs); None writes NaN truth columns.
     """
@@ -160,12 +217,12 @@ class GroundStation:
         self,
         scenario: Scenario,
         config: StationConfig,
-        clock: Clock | None = None,
+        ticks: Ticks | None = None,
         truth: Truth | None = None,
     ) -> None:
         self.scenario = scenario
         self.config = config
-        self.clock: Clock | None = clock
+        self.ticks: Ticks | None = ticks
         self.truth = truth
         self.team = TeamRegistry(
             silent_after_s=config.silent_after_s,
@@ -174,6 +231,10 @@ class GroundStation:
             max_retries=config.max_retries,
             gcs_sysid=config.gcs_sysid,
         )
+        g = scenario.gcs
+        self.commander = Commander(self.team, float(scenario.fleet.heading_accel_mps2),
+                                   g.heading_min_interval_s)  # fmt: skip
+        self.epochs = EpochBook(scenario.dt_s)
         self.track = TrackManager(scenario, config.seed)  # initiation, hypotheses, status
         self.prev_cmd: dict[int, float] = initial_commands(scenario)
         self.records: list[StepRecord] = []
@@ -181,11 +242,7 @@ class GroundStation:
         self.counters = Counters()
         self.simulated = True  # every radar so far says it was synthesised from a truth
         self.not_aircraft: set[int] = set()  # systems that announced themselves as a GCS
-        # Open epochs keyed by their exact time of validity (us): one tracker update
-        # takes measurements of one instant, whatever grid the senders keep.
-        self._open: dict[int, _Epoch] = {}
-        self._last_usec = -1
-        self._planned: dict[int, frozenset[int]] = {}
+        self._happened: list[Happening] = []
         self._last_hb_vehicle_s = -math.inf
         self._last_hb_host_s = -math.inf
         self._next_silence_check_s = -math.inf
@@ -193,20 +250,18 @@ class GroundStation:
         self.last_planner_ms = math.nan
         self.bringups: dict[int, Bringup] = {}  # aircraft first heard disarmed (bringup.py)
         self._unready: set[int] = set()  # of those, the ones not ready (yet, or failed)
-        self.reach = Reach(scenario, scenario.gcs.retry_s)  # each aircraft's turn limit
-        self.health = RunHealth(drift_warn_s=scenario.gcs.drift_warn_s,
-                                        stale_warn_fraction=scenario.gcs.max_stale_fraction)
+        self.reach = Reach(scenario, g.retry_s)  # each aircraft's turn limit
+        self.health = RunHealth(drift_warn_s=g.drift_warn_s,
+                                stale_warn_fraction=g.max_stale_fraction)  # fmt: skip
         self._expected_key: tuple[int, int, int] | None = None
         self._expected_ids: frozenset[int] = frozenset()
-        self._last_heading_t_s: dict[int, float] = {}
         # Forged and implausible input (ground_station/trust.py, docs/reliability.md).
-        g = scenario.gcs
         self.trust = TrustGate(frozenset(range(1, scenario.n_vehicles + 1)) | frozenset(g.sysids),
                                g.trust_after_s)  # fmt: skip
         self.times = TimeGuard(g.max_speedup, radar_lag_s=max(3.0 * scenario.dt_s, 2.0))
         self.gcs_claims = 0  # GCS HEARTBEATs in the name of a trusted aircraft (ignored)
         self._lockstep_seen = False  # an accepted radar said the world runs in lockstep
-        self._release_host_s: float | None = None  # host time of the latest MUAV_STEP release
+        self._release_host_s: float | None = None  # host time of the latest Step release
 
     # ------------------------------------------------------------------ ingest
     def receive(self, msg: Message, route: object = None, host_s: float | None = None) -> list[
@@ -219,6 +274,11 @@ class GroundStation:
         """
         return self.on_event(tr.event_from_msg(msg), route, host_s)
 
+    def happenings(self) -> list[Happening]:
+        """What happened since the last call (planned steps, policy and bring-up changes)."""
+        out, self._happened = self._happened, []
+        return out
+
     def on_event(self, ev: tr.Event, route: object = None, host_s: float | None = None) -> list[
         Outbound
     ]:
@@ -226,30 +286,22 @@ class GroundStation:
         sysid = ev.sysid
         if sysid == self.config.gcs_sysid or sysid in self.not_aircraft:
             return []
-        if sysid not in self.trust.trusted:
-            if isinstance(ev, tr.HeartbeatEvent) and ev.is_gcs:
-                # Another ground station (or MAVProxy) on the link: never a team member.
-                self.not_aircraft.add(sysid)  # at most 256 sysids
-                return []
-            if not self.trust.admit(ev, host_s):
-                if isinstance(ev, tr.MalformedEvent) and ev.msg_type == "MUAV_RADAR_MEASUREMENT":
-                    self.counters.bad_radar += 1  # bad input is counted whoever sent it
-                return []  # unknown: counted, never greeted, commanded or planned on
+        if sysid not in self.trust.trusted and not self._admit(ev, host_s):
+            return []
         if self._release_host_s is None and host_s is not None:
             self._release_host_s = host_s  # a lockstep world waits from here
         raw = ev.frames if isinstance(ev, tr.UndecodedEvent) else 0
         if type(ev) in _ALIVE_ONLY:  # one lookup: this runs for most telemetry
             ac = self.team.aircraft.get(sysid)
             if ac is not None and ac.live and self.ready(sysid):
-                # Telemetry the station does not read (undecoded frames of a fastlink.RawFrame
-                # among it) from a flying team member: only evidence that it is alive. It
-                # moves no clock, so the silence check and the epochs have nothing new to
-                # see (the same result as the full path, for a RawFrame once per datagram
-                # instead of once per frame).
+                # Telemetry the station does not read (the undecoded frames of a held
+                # datagram among it) from a flying team member: only evidence that it is
+                # alive. It moves no clock, so the silence check and the epochs have
+                # nothing new to see: the full path below would do the same.
                 n = raw or 1
                 self.counters.received += n
                 self.team.heard(sysid, route, -math.inf if host_s is None else host_s, n)
-                ticked = self._tick_ready(host_s) if self._open else []
+                ticked = self._tick_ready(host_s) if self.epochs.open else []
                 return ticked + self._heartbeat_due(host_s)
         if isinstance(ev, tr.HeartbeatEvent) and ev.is_gcs:
             # In the name of a team member: one forged packet must not take it out for good.
@@ -262,37 +314,14 @@ class GroundStation:
         ac = self.team.heard(sysid, route, -math.inf if host_s is None else host_s, raw or 1)
         if not known:
             # Greet a new aircraft at once: a lockstep world starts on our first HEARTBEAT.
-            out.append(Outbound(sysid, tr.gcs_heartbeat_msg()))
-        if not was_live and ac.rejoins and ac.last_cmd_rad is not None:
-            out += self._heading(ac, ac.last_cmd_rad, host_s)  # rejoined: restate its set-point
+            out.append(Outbound(sysid, GCS_HEARTBEAT))
+        if not was_live:
+            out += self.commander.rejoined(ac, host_s)
         out += self._bringup(ac, ev, host_s)
-        reads = self.reach.on_event(ev, host_s)
-        if reads:
-            out += [Outbound(sysid, m) for m in reads]
-        # Most frequent first (10 Hz positions).
-        if isinstance(ev, tr.PositionEvent | tr.RadarEvent):
-            out += self._timed(ac, ev, host_s)
-        elif isinstance(ev, tr.MalformedEvent):
-            if ev.msg_type == "MUAV_RADAR_MEASUREMENT":
-                self.counters.radar += 1
-                ac.radar += 1
-                self.counters.bad_radar += 1
-        elif isinstance(ev, tr.HeartbeatEvent):
-            if ev.is_autopilot:  # not a payload's own HEARTBEAT
-                out += self._heartbeat(ac, ev, host_s)
-        elif isinstance(ev, tr.CommandAckEvent):
-            settled = self.team.ack(ac, ev.command, ev.result)
-            if (
-                ev.command == tr.CMD_GUIDED_CHANGE_HEADING
-                and ev.result in (tr.RESULT_TEMPORARILY_REJECTED, tr.RESULT_FAILED)
-                and settled is not None
-            ):
-                # Not in GUIDED: ask for it; the set-point is restated on the mode change.
-                out.append(Outbound(sysid, tr.do_set_mode_command(sysid, tr.PlaneMode.GUIDED)))
-        elif isinstance(ev, tr.SystemTimeEvent):
-            out += self._timed(ac, ev, host_s)
-        elif isinstance(ev, tr.TimesyncEvent):
-            self.times.probe(sysid, ev.reported_s, host_s)  # moves nothing: only judged
+        out += [Outbound(sysid, r) for r in self.reach.on_event(ev, host_s)]
+        handler = self.HANDLERS.get(type(ev))
+        if handler is not None:
+            out += handler(self, ac, ev, host_s)
         # Silence on the vehicle clock is judged as the vehicle clock advances (every
         # 0.1 s of it), so a replay of the same inbound traffic drops and readmits
         # aircraft at the same points. Before any time is heard (-inf) nobody can be silent
@@ -304,6 +333,49 @@ class GroundStation:
         out += self._heartbeat_due(host_s)
         return out
 
+    def _admit(self, ev: tr.Event, host_s: float | None) -> bool:
+        """A system not (yet) trusted: may its event go on?"""
+        if isinstance(ev, tr.HeartbeatEvent) and ev.is_gcs:
+            # Another ground station (or MAVProxy) on the link: never a team member.
+            self.not_aircraft.add(ev.sysid)  # at most 256 sysids
+            return False
+        if not self.trust.admit(ev, host_s):
+            if isinstance(ev, tr.MalformedEvent) and ev.msg_type == "MUAV_RADAR_MEASUREMENT":
+                self.counters.bad_radar += 1  # bad input is counted whoever sent it
+            return False  # unknown: counted, never greeted, commanded or planned on
+        return True
+
+    # -- handlers, by event type (HANDLERS)
+    def _on_malformed(self, ac: TeamMember, ev: tr.MalformedEvent,
+                      host_s: float | None) -> list[Outbound]:  # fmt: skip
+        if ev.msg_type == "MUAV_RADAR_MEASUREMENT":
+            self._count_radar(ac)
+            self.counters.bad_radar += 1
+        return []
+
+    def _on_heartbeat(self, ac: TeamMember, hb: tr.HeartbeatEvent,
+                      host_s: float | None) -> list[Outbound]:  # fmt: skip
+        if not hb.is_autopilot:  # a payload's own HEARTBEAT
+            return []
+        prev_mode = ac.custom_mode
+        self.team.heartbeat(ac, hb.custom_mode, hb.armed)
+        if not self.ready(ac.sysid):
+            return []  # its bring-up sets the modes
+        return self.commander.on_mode(ac, prev_mode, hb.custom_mode, hb.armed, host_s)
+
+    def _on_ack(self, ac: TeamMember, ev: tr.CommandAckEvent,
+                host_s: float | None) -> list[Outbound]:  # fmt: skip
+        return self.commander.on_ack(ac, ev)
+
+    def _on_timesync(self, ac: TeamMember, ev: tr.TimesyncEvent,
+                     host_s: float | None) -> list[Outbound]:  # fmt: skip
+        self.times.probe(ac.sysid, ev.reported_s, host_s)  # moves nothing: only judged
+        return []
+
+    HANDLERS: dict[type, Callable[[GroundStation, TeamMember, Any, float | None],
+                                  list[Outbound]]] = {}  # fmt: skip
+    """What each kind of event does, once its sender is admitted and heard (filled below)."""
+
     @property
     def bringing_up(self) -> bool:
         """Some aircraft is in its bring-up (it needs SYS_STATUS decoded)."""
@@ -314,7 +386,16 @@ class GroundStation:
         bu = self.bringups.get(sysid)
         return bu is None or bu.ready
 
-    def _bringup(self, ac: Aircraft, ev: tr.Event, host_s: float | None) -> list[Outbound]:
+    def _set_unready(self, sysid: int, unready: bool) -> None:
+        was = bool(self._unready)
+        if unready:
+            self._unready.add(sysid)
+        else:
+            self._unready.discard(sysid)
+        if bool(self._unready) != was:
+            self._happened.append(BringingUp(bool(self._unready)))
+
+    def _bringup(self, ac: TeamMember, ev: tr.Event, host_s: float | None) -> list[Outbound]:
         """Start (first HEARTBEAT disarmed) or drive an aircraft's bring-up."""
         bu = self.bringups.get(ac.sysid)
         if bu is None:
@@ -330,22 +411,22 @@ class GroundStation:
                 ac.sysid, g, g.takeoff_alt_m if g.takeoff_alt_m is not None else cruise, cruise,
                 gcs_sysid=self.config.gcs_sysid, home=self.scenario.base.origin,
             )  # fmt: skip
-            self._unready.add(ac.sysid)
+            self._set_unready(ac.sysid, True)
             return [Outbound(ac.sysid, m) for m in bu.start(host_s)]
         if bu.ready:
             return []
         out = [Outbound(ac.sysid, m) for m in bu.on_event(ev, host_s)]
         if bu.ready:
-            self._unready.discard(ac.sysid)
+            self._set_unready(ac.sysid, False)
             # It joins the plan flying its own course: "previous command" = its heading.
             self.prev_cmd.pop(ac.sysid, None)
         return out
 
     def _lockstep_world(self, ev: tr.Event) -> bool:
-        """Does the world ``ev`` comes from advance only on our MUAV_STEP?"""
-        if isinstance(self.clock, LockstepClock):
+        """Does the world ``ev`` comes from advance only on our Step?"""
+        if isinstance(self.ticks, LockstepTicks):
             return True
-        if isinstance(self.clock, RealtimeClock):
+        if isinstance(self.ticks, RealtimeTicks):
             return False
         if isinstance(ev, tr.RadarEvent):
             return bool(ev.flags & tr.RADAR_FLAG_LOCKSTEP)
@@ -354,22 +435,23 @@ class GroundStation:
     def _ceiling_s(self, host_s: float | None) -> float:
         """Lockstep: the latest time the world can have reached [s].
 
-        The last released epoch + dt; a world left without its MUAV_STEP advances
+        The last released epoch + dt; a world left without its Step advances
         on its own (one epoch per ``--lockstep-timeout``), so one epoch more per
         :data:`~ground_station.trust.STALL_S` of host time since the release.
         """
         dt = self.scenario.dt_s
-        base = self._last_usec / 1e6 if self._last_usec >= 0 else 0.0
+        last = self.epochs.last_usec
+        base = last / 1e6 if last >= 0 else 0.0
         stall = 0.0
         if host_s is not None and self._release_host_s is not None:
             stall = dt * math.floor(max(host_s - self._release_host_s, 0.0) / STALL_S)
         return base + dt + stall + 1e-6
 
-    def _timed(self, ac: Aircraft, ev: tr.RadarEvent | tr.PositionEvent | tr.SystemTimeEvent,
-               host_s: float | None) -> list[Outbound]:  # fmt: skip
+    def _on_timed(self, ac: TeamMember, ev: tr.RadarEvent | tr.PositionEvent | tr.SystemTimeEvent,
+                  host_s: float | None) -> list[Outbound]:  # fmt: skip
         """Judge the time ``ev`` reports; use it (and what it confirmed) only if plausible."""
         t_s = ev.reported_s
-        if isinstance(ev, tr.RadarEvent) and 0 <= ev.time_usec <= self._last_usec:
+        if isinstance(ev, tr.RadarEvent) and self.epochs.late(ev.time_usec):
             return self._radar(ac, ev, host_s)  # stale or a duplicate: counted, moves nothing
         ceiling: float | None = None
         rate_host_s = host_s
@@ -377,12 +459,11 @@ class GroundStation:
             c = self._ceiling_s(host_s)
             # Before our first release (a station started while the world waits at a later
             # epoch) a time above it is judged on the host rate instead.
-            if self._last_usec >= 0 or t_s <= c:
+            if self.epochs.last_usec >= 0 or t_s <= c:
                 ceiling, rate_host_s = c, None
         used = self.times.sample(ac.sysid, t_s, rate_host_s, ev, ceiling)
         if isinstance(ev, tr.RadarEvent) and not any(u is ev for u in used):
-            self.counters.radar += 1  # received, its time refused (rejected_times says why)
-            ac.radar += 1
+            self._count_radar(ac)  # received, its time refused (rejected_times says why)
         out = self._use(ac, ev, used, host_s, ceiling)
         if self.times.team_started:
             for sysid, items in self.times.release_held(host_s):
@@ -391,7 +472,7 @@ class GroundStation:
                     out += self._use(other, None, items, host_s, ceiling)
         return out
 
-    def _use(self, ac: Aircraft, ev: tr.Event | None, used: list[Any], host_s: float | None,
+    def _use(self, ac: TeamMember, ev: tr.Event | None, used: list[Any], host_s: float | None,
              ceiling: float | None) -> list[Outbound]:  # fmt: skip
         """Use the timed events the guard let through (``ev``: the one just received)."""
         out: list[Outbound] = []
@@ -401,28 +482,32 @@ class GroundStation:
                 if admitted:
                     out += self._radar(ac, item, host_s, count=item is ev)
                 elif item is ev:
-                    self.counters.radar += 1
-                    ac.radar += 1
+                    self._count_radar(ac)
             elif admitted:
                 self.team.timed(ac, item.reported_s)
                 if isinstance(item, tr.PositionEvent) and host_s is not None and item.compid == 1:
                     self.health.observe(ac.sysid, item.time_boot_s, host_s)
         return out
 
-    def _radar(self, ac: Aircraft, ev: tr.RadarEvent, host_s: float | None,
+    def _count_radar(self, ac: TeamMember) -> None:
+        """One radar message received from ``ac`` (whatever becomes of it)."""
+        self.counters.radar += 1
+        ac.radar += 1
+
+    def _radar(self, ac: TeamMember, ev: tr.RadarEvent, host_s: float | None,
                count: bool = True) -> list[Outbound]:  # fmt: skip
         if count:  # False: held when it arrived (counted then), used now
-            self.counters.radar += 1
-            ac.radar += 1
+            self._count_radar(ac)
         m = ev.meas
-        if ev.flags & tr.RADAR_FLAG_LOCKSTEP:
+        lockstep = bool(ev.flags & tr.RADAR_FLAG_LOCKSTEP)
+        if lockstep:
             self._lockstep_seen = True
         self.health.radar(ac.sysid, m.t_s)
-        flags = ev.flags
-        if not flags & tr.RADAR_FLAG_SIMULATED:
+        if not ev.flags & tr.RADAR_FLAG_SIMULATED:
             self.simulated = False
-        if self.clock is None:
-            self.clock = LockstepClock() if flags & tr.RADAR_FLAG_LOCKSTEP else RealtimeClock()
+        if self.ticks is None:
+            self.ticks = LockstepTicks() if lockstep else RealtimeTicks()
+            self._happened.append(TicksChosen(self.ticks.name))
         self.team.timed(ac, m.t_s)
         payload_first = (
             self.scenario.gcs.bringup and ev.compid != 1 and ac.custom_mode is None
@@ -433,59 +518,24 @@ class GroundStation:
             # set-point sent to an aircraft on the ground would race that bring-up.
             self.counters.not_ready += 1
             return []
-        usec = ev.time_usec
-        if usec <= self._last_usec:
-            if ac.sysid in self._planned.get(usec, ()):
-                self.counters.duplicates += 1  # a copy of one already applied
-            else:
-                self.counters.stale += 1  # its epoch (or a later one) was already planned
-            return []
-        ep = self._open.get(usec)
-        if ep is None:
-            k = tr.usec_to_step(usec, self.scenario.dt_s)
-            ep = self._open[usec] = _Epoch(k=k, usec=usec, t_s=m.t_s, opened_host_s=host_s)
-        if ac.sysid in ep.meas:
+        verdict = self.epochs.add(m, ev.time_usec, lockstep, host_s)
+        if verdict is Verdict.STALE:
+            self.counters.stale += 1  # its epoch (or a later one) was already planned
+        elif verdict is Verdict.DUPLICATE:
             self.counters.duplicates += 1
-            return []
-        ep.meas[ac.sysid] = m
-        ep.lockstep = ep.lockstep or bool(flags & tr.RADAR_FLAG_LOCKSTEP)
         return []
-
-    def _heartbeat(
-        self, ac: Aircraft, hb: tr.HeartbeatEvent, host_s: float | None
-    ) -> list[Outbound]:
-        prev_mode = ac.custom_mode
-        self.team.heartbeat(ac, hb.custom_mode, hb.armed)
-        out: list[Outbound] = []
-        if not self.ready(ac.sysid):
-            return out  # its bring-up sets the modes
-        guided = hb.custom_mode == tr.PlaneMode.GUIDED
-        if not guided and hb.armed and self.config.set_guided:
-            out.append(Outbound(ac.sysid, tr.do_set_mode_command(ac.sysid, tr.PlaneMode.GUIDED)))
-        changed = prev_mode is not None and prev_mode != hb.custom_mode
-        if guided and changed and ac.last_cmd_rad is not None:
-            # Any mode change drops ArduPlane's heading hold: restate the set-point.
-            out += self._heading(ac, ac.last_cmd_rad, host_s)
-        return out
 
     # ------------------------------------------------------------------ timers
     def poll(self, host_s: float | None) -> list[Outbound]:
         """Due work on the host clock: retries, silence, forced ticks, heartbeats."""
         out: list[Outbound] = []
         if host_s is not None:
-            for ac, p in self.team.due_retries(host_s):
-                self.counters.retries += 1
-                out.append(
-                    Outbound(
-                        ac.sysid,
-                        tr.command_long(ac.sysid, p.command, p.params, 1, p.attempts - 1),
-                    )
-                )
+            out += self.commander.due(host_s)
         for sysid in sorted(self._unready):  # a ready one has nothing due
             bu = self.bringups[sysid]
             out += [Outbound(sysid, m) for m in bu.poll(host_s)]
             if bu.ready:
-                self._unready.discard(sysid)
+                self._set_unready(sysid, False)
         out += [Outbound(sysid, m) for sysid, m in self.reach.poll(host_s)]
         if host_s is not None and self.health.due(host_s):
             c = self.counters
@@ -502,15 +552,15 @@ class GroundStation:
         """Host time by which :meth:`poll` should be called next."""
         d = host_s + 0.1
         if self.team.aircraft or self.config.announce:
-            d = min(d, self._last_hb_host_s + self.config.heartbeat_period_s)
-        if self._open and self.clock is not None:
-            d = min(d, next_deadline(self.clock, self._open[min(self._open)].opened_host_s))
+            d = min(d, self._last_hb_host_s + HEARTBEAT_PERIOD_S)
+        ep = self.epochs.oldest()
+        if ep is not None and self.ticks is not None:
+            d = min(d, next_deadline(self.ticks, ep.opened_host_s))
         return d
 
     def _heartbeat_due(self, host_s: float | None) -> list[Outbound]:
-        period = self.config.heartbeat_period_s
-        by_vehicle = self.team.vehicle_s - self._last_hb_vehicle_s >= period
-        by_host = host_s is not None and host_s - self._last_hb_host_s >= period
+        by_vehicle = self.team.vehicle_s - self._last_hb_vehicle_s >= HEARTBEAT_PERIOD_S
+        by_host = host_s is not None and host_s - self._last_hb_host_s >= HEARTBEAT_PERIOD_S
         if not (self._hb_pending or by_vehicle or by_host):
             return []
         if not self.team.aircraft and not (self.config.announce and by_host):
@@ -519,7 +569,7 @@ class GroundStation:
         self._last_hb_vehicle_s = self.team.vehicle_s
         if host_s is not None:
             self._last_hb_host_s = host_s
-        return [Outbound(None, tr.gcs_heartbeat_msg())]
+        return [Outbound(None, GCS_HEARTBEAT)]
 
     # ------------------------------------------------------------------ planning
     def _expected(self) -> frozenset[int]:
@@ -539,11 +589,11 @@ class GroundStation:
             self._expected_key = key
         return self._expected_ids
 
-    def _drop_missing(self, ep: _Epoch) -> None:
+    def _drop_missing(self, ep: Epoch) -> None:
         for sysid in sorted(self._expected() - set(ep.meas)):
             self.team.give_up(sysid, f"no measurement at t={ep.t_s:g} s")
 
-    def _view(self, ep: _Epoch) -> EpochView:
+    def _view(self, ep: Epoch) -> EpochView:
         expected = self._expected()
 
         def missing_clock() -> float:
@@ -568,25 +618,26 @@ class GroundStation:
 
     def _tick_ready(self, host_s: float | None) -> list[Outbound]:
         out: list[Outbound] = []
-        while self._open and self.clock is not None:
-            ep = self._open[min(self._open)]
+        while self.epochs.open and self.ticks is not None:
+            ep = self.epochs.oldest()
+            assert ep is not None
             view = self._view(ep)
-            if not self.clock.ready(view, host_s):
+            if not self.ticks.ready(view, host_s):
                 break
-            if not view.complete and self.clock.drops_missing:
+            if not view.complete and self.ticks.drops_missing:
                 self._drop_missing(ep)
             out += self._tick(ep, host_s)
         return out
 
     def force_tick(self, host_s: float | None = None) -> list[Outbound]:
-        """Plan the oldest open epoch now, whatever the clock says (replay).
+        """Plan the oldest open epoch now, whatever the tick policy says (replay).
 
         A lockstep epoch is only ever forced by the timeout that drops the
         aircraft missing from it, so those are dropped here too.
         """
-        if not self._open:
+        ep = self.epochs.oldest()
+        if ep is None:
             return []
-        ep = self._open[min(self._open)]
         if ep.lockstep:
             self._drop_missing(ep)
         return self._tick(ep, host_s)
@@ -594,17 +645,17 @@ class GroundStation:
     @property
     def open_epochs(self) -> int:
         """Epochs with measurements awaiting their tick."""
-        return len(self._open)
+        return len(self.epochs.open)
 
     @property
     def oldest_open_k(self) -> int:
         """Index of the oldest epoch awaiting its tick (-1 when none)."""
-        return self._open[min(self._open)].k if self._open else -1
+        return self.epochs.oldest_k
 
     @property
     def last_planned_k(self) -> int:
         """Index of the latest epoch planned (-1 before the first)."""
-        return tr.usec_to_step(self._last_usec, self.scenario.dt_s) if self._last_usec >= 0 else -1
+        return self.epochs.last_planned_k
 
     def _prev_for(self, m: RadarMeasurement) -> float:
         prev = self.prev_cmd.get(m.receiver_id)
@@ -615,17 +666,8 @@ class GroundStation:
             self.prev_cmd[m.receiver_id] = prev
         return prev
 
-    def _tick(self, ep: _Epoch, host_s: float | None) -> list[Outbound]:
-        del self._open[ep.usec]
-        self._last_usec = max(self._last_usec, ep.usec)
-        # Who was applied at the latest instants: a duplicated datagram arriving after
-        # its epoch's tick is then counted as a duplicate, not as a late measurement.
-        self._planned[ep.usec] = frozenset(ep.meas)
-        while len(self._planned) > 32:
-            del self._planned[min(self._planned)]
-        # Older epochs than this one can no longer be planned: their late measurements are stale.
-        for u in [u for u in self._open if u < ep.usec]:
-            self.counters.stale += len(self._open.pop(u).meas)
+    def _tick(self, ep: Epoch, host_s: float | None) -> list[Outbound]:
+        self.counters.stale += self.epochs.close(ep)
         meas = [ep.meas[s] for s in sorted(ep.meas)]
         prev = {m.receiver_id: self._prev_for(m) for m in meas}
         self.counters.steps += 1
@@ -636,6 +678,7 @@ class GroundStation:
             self.counters.track_initiations += int(d.track.initiated)
             if not rep.applied and rep.rejected and all(why == "gate" for _r, why in rep.rejected):
                 self.counters.gate_lost_epochs += 1
+        record: StepRecord | None = None
         if d is None or d.team.n == 0:
             self.counters.unplanned_steps += 1
         else:
@@ -646,53 +689,27 @@ class GroundStation:
                 if self.truth is not None and self.simulated
                 else np.full(4, math.nan)
             )
-            self.records.append(record_of(d, truth_x, used))
+            record = record_of(d, truth_x, used)
+            self.records.append(record)
             self.last_planner_ms = d.planner_ms
-            cmds: dict[int, float] = {}
-            min_gap_s = self.scenario.gcs.heading_min_interval_s
-            cmd_list: list[float] = d.result.cmd_rad.tolist()  # Python floats, once
-            for rid, c in zip(d.team.receiver_ids, cmd_list, strict=True):
-                last_s = self._last_heading_t_s.get(rid, -math.inf)
-                if min_gap_s > 0 and ep.t_s - last_s < min_gap_s - 1e-9:
-                    self.counters.rate_limited += 1  # it keeps flying its last set-point
-                    continue
-                self._last_heading_t_s[rid] = ep.t_s
-                self.prev_cmd[rid] = c
-                cmds[rid] = c
-                out += self._heading(self.team.aircraft[rid], c, host_s)
+            cmds, sent = self.commander.plan(ep.t_s, list(d.team.receiver_ids),
+                                             d.result.cmd_rad.tolist(), host_s)  # fmt: skip
+            self.prev_cmd.update(cmds)
+            out += sent
             self.decisions.append((ep.k, cmds))
         if ep.lockstep:
-            usec = ep.usec
             if host_s is not None:
                 self._release_host_s = host_s
             n_by_id = {rid: 1 for rid in (d.team.receiver_ids if d is not None else ())}
             for sysid in self.team.live_ids():
-                out.append(Outbound(sysid, tr.step_msg(sysid, usec, n_by_id.get(sysid, 0))))
+                out.append(Outbound(sysid, Step(ep.usec, n_by_id.get(sysid, 0))))
+        self._happened.append(Planned(ep.k, record))
         return out
 
     def _decide(self, meas: list[RadarMeasurement], prev: dict[int, float]) -> Decision:
         cfg = self.config
         return decide(self.track, meas, prev, cfg.planner, cfg.cost, self.scenario,
                       self.reach.turn_limits())  # fmt: skip
-
-    def _heading(self, ac: Aircraft, cmd_rad: float, host_s: float | None) -> list[Outbound]:
-        accel = float(self.scenario.fleet.heading_accel_mps2)
-        params = (
-            float(tr.HEADING_TYPE_HEADING),
-            tr.heading_deg_on_wire(cmd_rad),
-            accel,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-        )
-        # What tr.heading_command_long(ac.sysid, cmd_rad, accel) sends, from the same params.
-        msg = tr.command_long(ac.sysid, tr.CMD_GUIDED_CHANGE_HEADING, params)
-        sent_s = -math.inf if host_s is None else host_s
-        self.team.sent(ac, tr.CMD_GUIDED_CHANGE_HEADING, params, sent_s)
-        ac.last_cmd_rad = cmd_rad
-        self.counters.commands += 1
-        return [Outbound(ac.sysid, msg)]
 
     def adopt_track(self, other: GroundStation) -> None:
         """Continue ``other``'s track: its hypotheses, previous commands and planned epochs.
@@ -703,26 +720,50 @@ class GroundStation:
         """
         self.track = other.track
         self.prev_cmd = dict(other.prev_cmd)
-        self._last_usec = max(self._last_usec, other._last_usec)
+        self.epochs.continue_from(other.epochs)
 
     # ------------------------------------------------------------------ reporting
-    def status_line(self) -> str:
-        """One line: vehicle time, aircraft and link health, track status, trace P, planner time."""
-        est = self.track.estimate
-        trp = float(np.trace(est.P)) if est is not None else math.nan
+    def snapshot(self) -> Snapshot:
+        """The station's state now (the status line, the summary and the live page read it)."""
         c = self.counters
-        v = self.team.vehicle_s
-        t = f"{v:7.1f}s" if math.isfinite(v) else "      -"
-        team = self.team.status() or "waiting for aircraft"
-        return (
-            f"t={t} step={c.steps:5d} | {team} | {self.track_text()} | "
-            f"trP={trp:9.2f} | plan {self.last_planner_ms:6.3f} ms | "
-            f"rx {c.received} cmd {c.commands} retry {c.retries} stale {c.stale}"
+        cm = self.commander
+        counters = {**vars(c), "commands": cm.sent, "retries": cm.retries,
+                    "rate_limited": cm.rate_limited}  # fmt: skip
+        rows = []
+        for sysid in sorted(self.team.aircraft):
+            a = self.team.aircraft[sysid]
+            bu = self.bringups.get(sysid)
+            rows.append(MemberView(
+                sysid=sysid, live=a.live, mode=a.mode_name, armed=a.armed,
+                phase=bu.phase.value if bu is not None else None, degraded=a.degraded,
+                route=a.route, packets=a.packets, radar=a.radar, drops=a.drops,
+                rejoins=a.rejoins, retries=a.retries,
+            ))  # fmt: skip
+        est = self.track.estimate
+        return Snapshot(
+            vehicle_s=self.team.vehicle_s,
+            counters=counters,
+            aircraft=tuple(rows),
+            team_text=self.team.status(),
+            track_text=describe(self.track),
+            trace_p_m2=float(np.trace(est.P)) if est is not None else math.nan,
+            planner_ms=self.last_planner_ms,
+            ticks=self.ticks.name if self.ticks is not None else None,
+            records=len(self.records),
+            rejected=self.rejected(),
         )
 
-    def track_text(self) -> str:
-        """The track's status in a few words (:func:`muav_core.trackmanager.describe`)."""
-        return describe(self.track)
+    def status_line(self, snap: Snapshot | None = None) -> str:
+        """One line: vehicle time, aircraft and link health, track status, trace P, planner time."""
+        s = self.snapshot() if snap is None else snap
+        c = s.counters
+        v = s.vehicle_s
+        t = f"{v:7.1f}s" if math.isfinite(v) else "      -"
+        return (
+            f"t={t} step={c['steps']:5d} | {s.team_text or 'waiting for aircraft'} | "
+            f"{s.track_text} | trP={s.trace_p_m2:9.2f} | plan {s.planner_ms:6.3f} ms | "
+            f"rx {c['received']} cmd {c['commands']} retry {c['retries']} stale {c['stale']}"
+        )
 
     def forged_summary(self) -> dict[str, Any]:
         """What ``summary.json`` says of forged and implausible input (docs/reliability.md)."""
@@ -739,3 +780,13 @@ class GroundStation:
         out["duplicate"] = out.get("duplicate", 0) + self.counters.duplicates
         return out
 
+
+GroundStation.HANDLERS = {
+    tr.PositionEvent: GroundStation._on_timed,
+    tr.RadarEvent: GroundStation._on_timed,
+    tr.SystemTimeEvent: GroundStation._on_timed,
+    tr.MalformedEvent: GroundStation._on_malformed,
+    tr.HeartbeatEvent: GroundStation._on_heartbeat,
+    tr.CommandAckEvent: GroundStation._on_ack,
+    tr.TimesyncEvent: GroundStation._on_timesync,
+}

@@ -2,7 +2,7 @@
 
 :func:`check` feeds the logged inbound traffic, in order, to a fresh
 :class:`~ground_station.loop.GroundStation` driven by a
-:class:`~ground_station.clock.ReplayClock`, and compares every heading set-point
+:class:`~ground_station.ticks.ReplayTicks`, and compares every heading set-point
 it decides with the ones the logged run sent (first transmissions only:
 retransmissions carry ``confirmation > 0``). The replay ticks where the logged
 run ticked: at the first logged outbound set-point or ``MUAV_STEP`` that the
@@ -34,11 +34,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ground_station.clock import ReplayClock
 from ground_station.loop import GroundStation, Outbound, StationConfig
+from ground_station.ticks import ReplayTicks
 from muav_core.config import COSTS, PLANNERS, Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, read_tlog
+from muav_core.mavlink.outbound import decode_order
+from muav_core.orders import HeadingSetpoint, Order, Step
 from muav_core.world import Truth
 
 
@@ -161,20 +163,19 @@ class ReplayResult:
         return self.mismatch is None and len(self.logged) > 0
 
 
-def _is_first_heading(msg: Any) -> bool:
-    return (
-        msg.get_type() == "COMMAND_LONG"
-        and int(msg.command) == tr.CMD_GUIDED_CHANGE_HEADING
-        and int(msg.confirmation) == 0
-    )
+def _marker(sysid: int | None, order: Order) -> tuple[str, int] | None:
+    """A tick's outbound trace: a first heading set-point or a lockstep step, and to whom."""
+    if isinstance(order, HeadingSetpoint) and order.attempt == 0 and sysid is not None:
+        return ("heading", sysid)
+    if isinstance(order, Step) and sysid is not None:
+        return ("step", sysid)
+    return None
 
 
-def _marker(msg: Any) -> tuple[str, int] | None:
-    """A tick's outbound trace: a first heading set-point or a MUAV_STEP, and to whom."""
-    if _is_first_heading(msg):
-        return ("heading", int(msg.target_system))
-    if msg.get_type() == "MUAV_STEP":
-        return ("step", int(msg.target_system))
+def _first_deg(sysid: int | None, order: Order) -> tuple[int, float] | None:
+    """(sysid, float32 degrees on the wire) of a first heading set-point, else None."""
+    if isinstance(order, HeadingSetpoint) and order.attempt == 0 and sysid is not None:
+        return sysid, tr.heading_deg_on_wire(order.heading_rad)
     return None
 
 
@@ -192,7 +193,7 @@ def check(
     ``before_record(t_us, station)`` is called before each logged record with its
     tlog time [us] (``muav replay --web`` paces the replay and feeds its page there).
     """
-    st = GroundStation(scenario, config, clock=ReplayClock(), truth=truth)
+    st = GroundStation(scenario, config, ticks=ReplayTicks(), truth=truth)
     res = ReplayResult(station=st)
     step_of_tick = -1
     # The markers (first set-points, MUAV_STEPs) the replay itself just produced, in order:
@@ -204,18 +205,21 @@ def check(
     def collect(out: list[Outbound]) -> None:
         expected.clear()
         for o in out:
-            key = _marker(o.msg)
+            key = _marker(o.sysid, o.order)
             if key is not None:
                 expected.append(key)
-            if _is_first_heading(o.msg):
-                res.recomputed.append(SetPoint(step_of_tick, int(o.msg.target_system),
-                                               float(o.msg.param2)))
+            first = _first_deg(o.sysid, o.order)
+            if first is not None:
+                res.recomputed.append(SetPoint(step_of_tick, *first))
 
     for t_us, sent, msg in read_tlog(tlog):
         if before_record is not None:
             before_record(t_us, st)
         if sent:
-            key = _marker(msg)
+            logged = decode_order(msg)
+            if logged is None:
+                continue
+            key = _marker(*logged)
             if key is not None:
                 if expected and expected[0] == key:
                     expected.popleft()
@@ -228,8 +232,9 @@ def check(
                         collect(st.force_tick(None))
                     if expected and expected[0] == key:
                         expected.popleft()
-            if _is_first_heading(msg):
-                res.logged.append(SetPoint(-1, int(msg.target_system), float(msg.param2)))
+            first = _first_deg(*logged)
+            if first is not None:
+                res.logged.append(SetPoint(-1, *first))
             continue
         collect(st.receive(msg, None, None))
     while st.open_epochs:  # measurements after the last logged tick: planned, not compared

@@ -40,9 +40,10 @@ from ground_station.fastlink import (
     HeldFrame,
     SelectiveUdpLink,
 )
-from ground_station.loop import GroundStation, Outbound
+from ground_station.loop import BringingUp, GroundStation, Outbound, Planned, TicksChosen
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, TlogWriter, UdpLink, wait_readable
+from muav_core.mavlink.outbound import encode, target_heartbeat
 
 if TYPE_CHECKING:
     from ground_station.web import WebFeed
@@ -78,17 +79,7 @@ class Mirror:
         self.origin = origin
         self.forwarded = 0
         self.published = 0
-        self._hb, self._hb_unconfirmed = (
-            tr.mav.MAVLink_heartbeat_message(
-                type=int(tr.mav.MAV_TYPE_GROUND_ROVER),
-                autopilot=int(tr.mav.MAV_AUTOPILOT_GENERIC),
-                base_mode=0,
-                custom_mode=0,
-                system_status=int(state),
-                mavlink_version=3,
-            )
-            for state in (tr.mav.MAV_STATE_ACTIVE, tr.mav.MAV_STATE_UNINIT)
-        )
+        self._hb, self._hb_unconfirmed = target_heartbeat(True), target_heartbeat(False)
         self.withheld = 0  # estimates not published: the track was ambiguous
 
     def forward(self, msg: Any) -> None:
@@ -200,7 +191,6 @@ class StationRunner:
         self.arrival_latency_ms: list[float] = []  # links with stamp_arrivals() only
         self._epoch_us = int(time.time() * 1e6)  # tlog epoch only; never loop time
         self._last_status_host_s = -math.inf
-        self._published = 0
         # With one link per aircraft (SITL's SERIAL0s) plus the payload's link, a system is
         # heard on several links; what is addressed to it goes only where its autopilot
         # (component 1) last spoke, so each set-point leaves (and is logged) once.
@@ -224,16 +214,17 @@ class StationRunner:
             return
         if len(self.links) == 1:
             for o in items:
-                self._send_on(self.links[0], o.msg)
+                self._send_on(self.links[0], encode(o.sysid, o.order))
             return
         for o in items:
+            msg = encode(o.sysid, o.order)
             home = self._autopilot_link.get(o.sysid) if o.sysid is not None else None
             if home is not None:
-                self._send_on(home, o.msg)  # once, where that system's autopilot speaks
+                self._send_on(home, msg)  # once, where that system's autopilot speaks
                 continue
             for lk in self.links:
                 if o.sysid is None or o.sysid in lk.peers:
-                    self._send_on(lk, o.msg)
+                    self._send_on(lk, msg)
 
     # The runner, not the links, writes the tlog: a received frame is logged when it is
     # handed to the station, so the log's order is the order the station saw, and a replay
@@ -265,7 +256,7 @@ class StationRunner:
         peers = lk.peers
         per_sysid: dict[int, list[bytes]] = {}
         for o in items:
-            buf = lk.pack(o.msg)
+            buf = lk.pack(encode(o.sysid, o.order))
             if tlog is not None:
                 tlog.write(t_us, buf, sent=True)
             # Addressed to one aircraft (a greeting HEARTBEAT too, which has no target field:
@@ -285,8 +276,7 @@ class StationRunner:
 
     def _radar_first(self) -> bool:
         """Hold other traffic while an epoch's radar arrives? Real time only (module docstring)."""
-        clock = self.station.clock
-        return self.max_defer_s > 0 and clock is not None and clock.name == "realtime"
+        return self.max_defer_s > 0 and self.ticks == "realtime"
 
     def _handle(self, m: Any, lk: Link, host_s: float, t_read: float) -> None:
         """Log one received message, hand it to the core, send what it returns."""
@@ -304,17 +294,45 @@ class StationRunner:
             self._autopilot_link[m.get_srcSystem()] = lk
         if self.mirror is not None and m.get_srcSystem() != st.config.gcs_sysid:
             self.mirror.forward(m)
-        steps_before = st.counters.steps
         out = st.receive(m, lk, host_s)
         if out:
             self._send(out)
-        if st.counters.steps != steps_before:
-            if self.first_k < 0:
-                self.first_k = st.last_planned_k
+        if self._react(st.happenings()):
             # From reading the epoch's last measurement to its commands sent.
             self.tick_latency_ms.append((time.monotonic() - t_read) * 1e3)
             if rx_unix_s is not None:  # from its arrival (a link that stamps arrivals)
                 self.arrival_latency_ms.append((time.time() - rx_unix_s) * 1e3)
+
+    def _react(self, happened: list[Any]) -> bool:
+        """Act on what the station reports it did; True when it planned a step."""
+        planned = False
+        for h in happened:
+            if type(h) is Planned:
+                planned = True
+                self.steps += 1
+                if self.first_k < 0:
+                    self.first_k = h.k
+                if self.mirror is not None and h.record is not None:
+                    rec = h.record
+                    self.mirror.publish(rec.t_s, rec.x, rec.track_status != "ambiguous")
+            elif type(h) is TicksChosen:
+                self.ticks = h.name
+                if h.name == "lockstep":
+                    # A lockstep world sends each step's telemetry corked (few datagrams),
+                    # and waits for our answer: pausing to coalesce would only delay it.
+                    self.coalesce_s = 0.0
+                    for lk in self.links:
+                        if isinstance(lk, SelectiveUdpLink):
+                            lk.skip_ids = SKIPPED_IDS | {GLOBAL_POSITION_INT_ID}
+            elif type(h) is BringingUp:
+                # A bring-up waits for the SYS_STATUS pre-arm bit: decode it meanwhile.
+                for lk in self.links:
+                    if isinstance(lk, SelectiveUdpLink):
+                        if h.active:
+                            lk.skip_ids = lk.skip_ids - {SYS_STATUS_ID}
+                        else:
+                            lk.skip_ids = lk.skip_ids | {SYS_STATUS_ID}
+        return planned
 
     def _flush_deferred(self, host_s: float, limit: int | None = None) -> None:
         """Hand the core the traffic held back while an epoch's radar arrived, in order
@@ -359,27 +377,7 @@ class StationRunner:
         ):
             self._last_poll_host_s = host_s
             self._send(st.poll(host_s))
-        if not self._lockstep_tuned and st.clock is not None and st.clock.name == "lockstep":
-            self._lockstep_tuned = True
-            # A lockstep world sends each step's telemetry corked (few datagrams), and
-            # waits for our answer: pausing to coalesce would only delay it.
-            self.coalesce_s = 0.0
-            for lk in self.links:
-                if isinstance(lk, SelectiveUdpLink):
-                    lk.skip_ids = SKIPPED_IDS | {GLOBAL_POSITION_INT_ID}
-        if st.bringing_up != self._decoding_status:
-            # A bring-up waits for the SYS_STATUS pre-arm bit: decode it meanwhile.
-            self._decoding_status = st.bringing_up
-            for lk in self.links:
-                if isinstance(lk, SelectiveUdpLink):
-                    if self._decoding_status:
-                        lk.skip_ids = lk.skip_ids - {SYS_STATUS_ID}
-                    else:
-                        lk.skip_ids = lk.skip_ids | {SYS_STATUS_ID}
-        if self.mirror is not None and len(st.records) > self._published:
-            self._published = len(st.records)
-            est = st.records[-1]
-            self.mirror.publish(est.t_s, est.x, est.track_status != "ambiguous")
+            self._react(st.happenings())
         if self.web is not None:
             self.web.update(st, host_s)  # the live page: coalesced to its own rate
         if self.tlog is not None:
@@ -398,8 +396,8 @@ class StationRunner:
     max_defer_s = 0.25  # longest hold of other traffic while an epoch's radar arrives [host s]
     defer_chunk = 32  # held messages handed on per pass once read up, the epoch still open
     first_k = -1  # the first epoch this runner saw planned
-    _lockstep_tuned = False
-    _decoding_status = False
+    steps = 0  # planning ticks this runner saw
+    ticks: str | None = None  # the station's tick policy, once chosen
 
     def _warn(self, line: str) -> None:
         # Its own line, whatever the status display does: warnings must not scroll away.
@@ -450,7 +448,7 @@ class StationRunner:
         try:
             while True:
                 host_s = time.monotonic()
-                steps_before = self.station.counters.steps
+                steps_before = self.steps
                 n = self.step(host_s)
                 if n:
                     last_rx = host_s
@@ -477,7 +475,7 @@ class StationRunner:
                     wait_readable(self.links, max(0.0, wait))
                 elif (
                     self.coalesce_s > 0
-                    and self.station.counters.steps == steps_before
+                    and self.steps == steps_before
                     and self.station.open_epochs == 0
                 ):
                     # Mid-burst of telemetry: let the rest queue up, so one wake-up reads
@@ -508,8 +506,8 @@ class StationRunner:
         ``max(dt, 0.5 s) / 2`` of host time (or none for three periods).
         """
         st = self.station
-        if st.counters.steps != self._gc_steps:
-            self._gc_steps, self._gc_tick_s = st.counters.steps, host_s
+        if self.steps != self._gc_steps:
+            self._gc_steps, self._gc_tick_s = self.steps, host_s
         if idle and st.open_epochs == 0 and host_s - self._last_full_gc_s >= self.full_gc_period_s:
             recent = host_s - self._gc_tick_s <= max(st.scenario.dt_s, 0.5) / 2
             if recent or host_s - self._gc_tick_s >= 3 * self.full_gc_period_s:
@@ -536,10 +534,8 @@ class StationRunner:
         if self._deferred:
             self._flush_deferred(time.monotonic())
         while st.open_epochs and not done(st):
-            steps_before = st.counters.steps
             self._send(st.force_tick(time.monotonic()))
-            if self.first_k < 0 and st.counters.steps != steps_before:
-                self.first_k = st.last_planned_k
+            self._react(st.happenings())
 
 
 def stderr_if_tty() -> TextIO | None:

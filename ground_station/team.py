@@ -23,35 +23,11 @@ from ground_station.bringup import REACH_PARAMS, ParamReader
 from muav_core import vehicle
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.outbound import answered_by
+from muav_core.orders import ACKED_ORDERS, Acked, Order, retried
 from muav_core.planners import TurnLimit
 from muav_core.report import StepRecord
 from muav_core.simulate import reach_summary, scenario_turn_limits
-
-# ArduPlane custom modes (HEARTBEAT.custom_mode), docs/conventions.md "ArduPlane".
-PLANE_MODE_MANUAL = 0
-PLANE_MODE_RTL = 11
-PLANE_MODE_LOITER = 12
-PLANE_MODE_GUIDED = 15
-PLANE_MODE_NAMES = {
-    0: "MANUAL",
-    1: "CIRCLE",
-    2: "STABILIZE",
-    5: "FBWA",
-    6: "FBWB",
-    10: "AUTO",
-    PLANE_MODE_RTL: "RTL",
-    PLANE_MODE_LOITER: "LOITER",
-    13: "TAKEOFF",
-    PLANE_MODE_GUIDED: "GUIDED",
-}
-
-# MAV_RESULT values (common.xml).
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
-MAV_RESULT_IN_PROGRESS = 5
 
 
 class LinkState(Enum):
@@ -62,30 +38,35 @@ class LinkState(Enum):
 
 
 @dataclass
-class PendingCommand:
-    """A COMMAND_LONG awaiting its COMMAND_ACK.
+class PendingOrder:
+    """An order awaiting its acknowledgement.
 
     Attributes
     ----------
-    command : int
-        MAV_CMD id.
-    params : tuple of 7 floats
-        param1..param7 as sent.
+    order : Acked
+        As first sent.
+    answered_by : int
+        The command number whose acknowledgement settles it
+        (:func:`muav_core.mavlink.outbound.answered_by`).
     attempts : int
-        Transmissions so far (the next retry carries ``confirmation = attempts``).
+        Transmissions so far.
     sent_host_s : float
         Host time of the latest transmission [s].
     """
 
-    command: int
-    params: tuple[float, float, float, float, float, float, float]
+    order: Acked
+    answered_by: int
     attempts: int
     sent_host_s: float
 
+    def retry(self) -> Order:
+        """The order to send again now (it says how many times it was sent before)."""
+        return retried(self.order, self.attempts - 1)
+
 
 @dataclass
-class Aircraft:
-    """What the ground station knows about one MAVLink system."""
+class TeamMember:
+    """What the ground station knows about one aircraft (one MAVLink system)."""
 
     sysid: int
     route: object = None  # adapter-defined address (socket address or link) to reach it
@@ -102,15 +83,13 @@ class Aircraft:
     degraded: bool = False
     acks: dict[int, int] = field(default_factory=dict)  # MAV_RESULT -> count
     retries: int = 0
-    pending: dict[int, PendingCommand] = field(default_factory=dict)  # by MAV_CMD id
+    pending: dict[int, PendingOrder] = field(default_factory=dict)  # by answering command
     last_cmd_rad: float | None = None  # latest heading set-point sent [rad]
 
     @property
     def mode_name(self) -> str:
         """ArduPlane mode name from the latest HEARTBEAT ("?" before one)."""
-        if self.custom_mode is None:
-            return "?"
-        return PLANE_MODE_NAMES.get(self.custom_mode, str(self.custom_mode))
+        return tr.plane_mode_name(self.custom_mode)
 
     @property
     def live(self) -> bool:
@@ -160,16 +139,16 @@ class TeamRegistry:
         self.ack_timeout_s = ack_timeout_s
         self.max_retries = max_retries
         self.gcs_sysid = gcs_sysid
-        self.aircraft: dict[int, Aircraft] = {}
+        self.aircraft: dict[int, TeamMember] = {}
         self.vehicle_s = -math.inf  # the team's vehicle clock: latest time heard from anyone
         self.events: list[LinkEvent] = []
 
     # ------------------------------------------------------------------ ingest
-    def heard(self, sysid: int, route: object, host_s: float, packets: int = 1) -> Aircraft:
+    def heard(self, sysid: int, route: object, host_s: float, packets: int = 1) -> TeamMember:
         """Register ``packets`` packets from ``sysid``; readmit it if it was silent."""
         ac = self.aircraft.get(sysid)
         if ac is None:
-            ac = Aircraft(sysid=sysid, route=route)
+            ac = TeamMember(sysid=sysid, route=route)
             self.aircraft[sysid] = ac
             self.events.append(LinkEvent(sysid, LinkState.LIVE, self.vehicle_s, "discovered"))
         elif ac.state is LinkState.SILENT:
@@ -183,7 +162,7 @@ class TeamRegistry:
         ac.last_host_s = host_s
         return ac
 
-    def timed(self, ac: Aircraft, vehicle_s: float) -> None:
+    def timed(self, ac: TeamMember, vehicle_s: float) -> None:
         """Note a time of validity from ``ac`` on the vehicles' clock."""
         if math.isfinite(vehicle_s):
             if self.vehicle_s == -math.inf:
@@ -194,41 +173,37 @@ class TeamRegistry:
             ac.own_clock_s = max(ac.own_clock_s, vehicle_s)
             self.vehicle_s = max(self.vehicle_s, vehicle_s)
 
-    def heartbeat(self, ac: Aircraft, custom_mode: int, armed: bool) -> bool:
+    def heartbeat(self, ac: TeamMember, custom_mode: int, armed: bool) -> bool:
         """Record a HEARTBEAT; True when the mode changed (set-points must be re-sent)."""
         changed = ac.custom_mode is not None and ac.custom_mode != custom_mode
         ac.custom_mode = custom_mode
         ac.armed = armed
         return changed
 
-    def ack(self, ac: Aircraft, command: int, result: int) -> PendingCommand | None:
-        """Record a COMMAND_ACK; returns the command it settles, if one was pending."""
+    def ack(self, ac: TeamMember, command: int, result: int) -> PendingOrder | None:
+        """Record a COMMAND_ACK; returns the order it settles, if one was pending."""
         ac.acks[result] = ac.acks.get(result, 0) + 1
-        if result == MAV_RESULT_IN_PROGRESS:
+        if result == tr.RESULT_IN_PROGRESS:
             return None
         pending = ac.pending.pop(command, None)
-        if result == MAV_RESULT_ACCEPTED:
+        if result == tr.RESULT_ACCEPTED:
             ac.degraded = False
         return pending
 
     # ------------------------------------------------------------------ commands
-    def sent(
-        self,
-        ac: Aircraft,
-        command: int,
-        params: tuple[float, float, float, float, float, float, float],
-        host_s: float,
-    ) -> None:
-        """Note a first transmission of ``command`` (it supersedes one still pending)."""
-        ac.pending[command] = PendingCommand(command, params, 1, host_s)
+    def sent(self, ac: TeamMember, order: Order, host_s: float) -> None:
+        """Note a first transmission of ``order`` (it supersedes one of its kind still pending)."""
+        key = answered_by(order)
+        if key is not None and isinstance(order, ACKED_ORDERS):
+            ac.pending[key] = PendingOrder(order, key, 1, host_s)
 
-    def due_retries(self, host_s: float) -> list[tuple[Aircraft, PendingCommand]]:
+    def due_retries(self, host_s: float) -> list[tuple[TeamMember, PendingOrder]]:
         """Commands whose ack is overdue and that still have retries left.
 
         Each returned command is counted as retransmitted now; commands out of
         retries are dropped and their aircraft marked degraded.
         """
-        due: list[tuple[Aircraft, PendingCommand]] = []
+        due: list[tuple[TeamMember, PendingOrder]] = []
         for ac in self.aircraft.values():
             for cmd_id, p in list(ac.pending.items()):
                 if host_s - p.sent_host_s < self.ack_timeout_s:
@@ -244,7 +219,7 @@ class TeamRegistry:
         return due
 
     # ------------------------------------------------------------------ health
-    def check_silence(self, host_s: float | None) -> list[Aircraft]:
+    def check_silence(self, host_s: float | None) -> list[TeamMember]:
         """Drop aircraft that went quiet; returns those dropped now."""
         dropped = []
         for ac in self.aircraft.values():
@@ -257,7 +232,7 @@ class TeamRegistry:
                 dropped.append(ac)
         return dropped
 
-    def drop(self, ac: Aircraft, reason: str) -> None:
+    def drop(self, ac: TeamMember, reason: str) -> None:
         """Take ``ac`` out of planning until it is heard again."""
         if ac.live:
             ac.state = LinkState.SILENT
@@ -269,7 +244,7 @@ class TeamRegistry:
         """Mark an aircraft silent, registering it first if it was never heard."""
         ac = self.aircraft.get(sysid)
         if ac is None:
-            ac = self.aircraft[sysid] = Aircraft(sysid=sysid, state=LinkState.SILENT)
+            ac = self.aircraft[sysid] = TeamMember(sysid=sysid, state=LinkState.SILENT)
             self.events.append(LinkEvent(sysid, LinkState.SILENT, self.vehicle_s, reason))
             return
         self.drop(ac, reason)
@@ -320,7 +295,7 @@ class Reach:
         # turn_limits() is asked every epoch; it changes only with a parameter answered.
         self._limits: dict[int, TurnLimit] | None = None
 
-    def on_event(self, ev: tr.Event, host_s: float | None) -> list[Any]:
+    def on_event(self, ev: tr.Event, host_s: float | None) -> list[Order]:
         """Start reading an autopilot's parameters, or take its PARAM_VALUE; returns requests."""
         rd = self.readers.get(ev.sysid)
         if rd is None:
@@ -333,8 +308,8 @@ class Reach:
             self._limits = None
         return []
 
-    def poll(self, host_s: float | None) -> list[tuple[int, Any]]:
-        """Re-sends due, as (sysid, message)."""
+    def poll(self, host_s: float | None) -> list[tuple[int, Order]]:
+        """Re-sends due, as (sysid, order)."""
         return [(s, m) for s, rd in self.readers.items() for m in rd.poll(host_s)]
 
     def source(self, sysid: int) -> str:

@@ -343,6 +343,11 @@ def _link_entry(lk: Link) -> Json:
     }
 
 
+PAGE_COUNTERS = ("received", "radar", "stale", "duplicates", "bad_radar", "not_ready", "commands",
+                 "retries", "unplanned_steps", "gate_lost_epochs")  # fmt: skip
+"""The station's counters the page shows."""
+
+
 def state_message(
     station: GroundStation,
     links: Sequence[Link],
@@ -366,12 +371,12 @@ def state_message(
         Include the cost curves of the latest step.
     """
     st = station
-    c = st.counters
+    snap = st.snapshot()
+    c = snap.counters
     link_index = {id(lk): i for i, lk in enumerate(links)}
     aircraft = []
-    for sysid in sorted(st.team.aircraft):
-        a = st.team.aircraft[sysid]
-        bu = st.bringups.get(sysid)
+    for a in snap.aircraft:
+        sysid = a.sysid
         seen = last_seen.get(sysid)
         pos: Json = {"k": None, "t_s": None, "north_m": None, "east_m": None,
                      "heading_rad": None, "cmd_heading_rad": None}  # fmt: skip
@@ -389,9 +394,9 @@ def state_message(
             "sysid": sysid,
             **pos,
             "live": a.live,
-            "mode": a.mode_name,
+            "mode": a.mode,
             "armed": a.armed,
-            "phase": bu.phase.value if bu is not None else None,
+            "phase": a.phase,
             "degraded": a.degraded,
             "link": link_index.get(id(a.route), 0 if len(links) == 1 else None),
             "packets": a.packets,
@@ -439,33 +444,22 @@ def state_message(
         "confirmed_at_s": st.track.confirmed_at_s(),
         "history": [[t, s_] for t, s_ in st.track.history[-10:]],
     }  # fmt: skip
-    v = st.team.vehicle_s
+    v = snap.vehicle_s
     return {
         "schema": SCHEMA,
         "type": "state",
         "vehicle_s": _f(v, 3),
-        "steps_planned": c.steps,
-        "records": len(st.records),
-        "clock": st.clock.name if st.clock is not None else None,
-        "planner_ms": _f(st.last_planner_ms, 3),
+        "steps_planned": c["steps"],
+        "records": snap.records,
+        "clock": snap.ticks,
+        "planner_ms": _f(snap.planner_ms, 3),
         "estimate": estimate,
         "track": track,
         "aircraft": aircraft,
         "cost_curves": costs_msg,
         "links": [_link_entry(lk) for lk in links],
-        "counters": {
-            "received": c.received,
-            "radar": c.radar,
-            "stale": c.stale,
-            "duplicates": c.duplicates,
-            "bad_radar": c.bad_radar,
-            "not_ready": c.not_ready,
-            "commands": c.commands,
-            "retries": c.retries,
-            "unplanned_steps": c.unplanned_steps,
-            "gate_lost_epochs": c.gate_lost_epochs,
-        },
-        "rejected": st.rejected(),
+        "counters": {k: c[k] for k in PAGE_COUNTERS},
+        "rejected": snap.rejected,
         "warnings": list(st.health.warnings[-5:]),
     }
 

@@ -76,7 +76,7 @@ def run_cell(
         "radar_sent": steps * scenario.n_vehicles,
         "stale": st.counters.stale,
         "duplicates": st.counters.duplicates,
-        "retries": st.counters.retries,
+        "retries": st.commander.retries,
         "datagrams_lost_up": lost_up,
         "datagrams_lost_down": lost_down,
         "link_rejected": link.stats.rejected,

@@ -42,6 +42,7 @@ import numpy as np
 from muav_core.config import SPEED_OF_LIGHT_MPS
 from muav_core.geometry import geodetic_to_ned, ned_to_geodetic, wrap_pi_scalar
 from muav_core.mavlink import dialect
+from muav_core.orders import MissionItem as MissionItem  # the mission functions take it
 from muav_core.types import RadarMeasurement
 
 mav: Any = dialect.load()
@@ -69,6 +70,7 @@ RESULT_TEMPORARILY_REJECTED = int(mav.MAV_RESULT_TEMPORARILY_REJECTED)
 RESULT_DENIED = int(mav.MAV_RESULT_DENIED)
 RESULT_UNSUPPORTED = int(mav.MAV_RESULT_UNSUPPORTED)
 RESULT_FAILED = int(mav.MAV_RESULT_FAILED)
+RESULT_IN_PROGRESS = int(mav.MAV_RESULT_IN_PROGRESS)
 
 HEADING_TYPE_COURSE_OVER_GROUND = 0
 HEADING_TYPE_HEADING = 1
@@ -94,6 +96,16 @@ class PlaneMode(IntEnum):
     LOITER = 12
     TAKEOFF = 13
     GUIDED = 15
+
+
+_PLANE_MODE_NAMES = {**{int(m): m.name for m in PlaneMode}, 2: "STABILIZE", 6: "FBWB"}
+
+
+def plane_mode_name(custom_mode: int | None) -> str:
+    """ArduPlane's name for a HEARTBEAT ``custom_mode`` ("?" for None, the number if unknown)."""
+    if custom_mode is None:
+        return "?"
+    return _PLANE_MODE_NAMES.get(custom_mode, str(custom_mode))
 
 
 class WireError(ValueError):
@@ -462,28 +474,34 @@ def set_mode_msg(target_system: int, mode: int) -> Message:
     )
 
 
-def do_set_mode_command(target_system: int, mode: int, target_component: int = 1) -> Message:
+def do_set_mode_command(target_system: int, mode: int, target_component: int = 1,
+                        confirmation: int = 0) -> Message:  # fmt: skip
     """COMMAND_LONG MAV_CMD_DO_SET_MODE (p1 = 1 custom, p2 = ArduPlane mode)."""
     return command_long(
         target_system,
         CMD_DO_SET_MODE,
         (float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode)),
         target_component,
+        confirmation,
     )
 
 
-def arm_command(target_system: int, arm: bool, target_component: int = 1) -> Message:
+def arm_command(target_system: int, arm: bool, target_component: int = 1,
+                confirmation: int = 0) -> Message:  # fmt: skip
     """COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM."""
-    return command_long(target_system, CMD_ARM_DISARM, (1.0 if arm else 0.0,), target_component)
+    return command_long(target_system, CMD_ARM_DISARM, (1.0 if arm else 0.0,), target_component,
+                        confirmation)  # fmt: skip
 
 
 def set_message_interval_command(
-    target_system: int, msg_id: int, interval_s: float | None, target_component: int = 1
-) -> Message:
+    target_system: int, msg_id: int, interval_s: float | None, target_component: int = 1,
+    confirmation: int = 0,
+) -> Message:  # fmt: skip
     """MAV_CMD_SET_MESSAGE_INTERVAL: ``None`` disables the stream, ``0`` restores the default."""
     interval_us = -1.0 if interval_s is None else float(round(interval_s * 1e6))
     return command_long(
-        target_system, CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval_us), target_component
+        target_system, CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval_us), target_component,
+        confirmation,
     )
 
 
@@ -543,26 +561,6 @@ MISSION_INVALID = int(mav.MAV_MISSION_INVALID)  # 5
 MISSION_INVALID_SEQUENCE = int(mav.MAV_MISSION_INVALID_SEQUENCE)  # 13
 MISSION_DENIED = int(mav.MAV_MISSION_DENIED)  # 14
 MISSION_OPERATION_CANCELLED = int(mav.MAV_MISSION_OPERATION_CANCELLED)  # 15
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """One mission item in SI units (MISSION_ITEM_INT carries lat/lon in degE7).
-
-    ``lat_deg = lon_deg = 0`` means "where the aircraft is" (ArduPilot's reading of a
-    zero location); ``alt_m`` is read in ``frame`` (relative: metres above home).
-    """
-
-    seq: int
-    command: int
-    frame: int
-    params_1_to_4: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-    lat_deg: float = 0.0
-    lon_deg: float = 0.0
-    alt_m: float = 0.0
-    current: bool = False
-    autocontinue: bool = True
-    mission_type: int = MISSION_TYPE_MISSION
 
 
 def home_item(origin: tuple[float, float, float]) -> MissionItem:
@@ -735,26 +733,33 @@ def heartbeat_msg(custom_mode: int, armed: bool, system_status: int | None = Non
     )
 
 
-def _component_heartbeat_msg(mav_type: int) -> Message:
-    """HEARTBEAT of a component that is not an autopilot (no modes, always active)."""
+MAV_TYPE_GROUND_ROVER = int(mav.MAV_TYPE_GROUND_ROVER)
+AUTOPILOT_GENERIC = int(mav.MAV_AUTOPILOT_GENERIC)
+STATE_ACTIVE = int(mav.MAV_STATE_ACTIVE)
+STATE_UNINIT = int(mav.MAV_STATE_UNINIT)
+
+
+def component_heartbeat_msg(mav_type: int, autopilot: int = int(mav.MAV_AUTOPILOT_INVALID),
+                            system_status: int = STATE_ACTIVE) -> Message:  # fmt: skip
+    """HEARTBEAT of a system with no modes (not an autopilot unless ``autopilot`` says so)."""
     return mav.MAVLink_heartbeat_message(
         type=int(mav_type),
-        autopilot=int(mav.MAV_AUTOPILOT_INVALID),
+        autopilot=int(autopilot),
         base_mode=0,
         custom_mode=0,
-        system_status=int(mav.MAV_STATE_ACTIVE),
+        system_status=int(system_status),
         mavlink_version=3,
     )
 
 
 def payload_heartbeat_msg() -> Message:
     """HEARTBEAT of an onboard payload component (MAV_TYPE_ONBOARD_CONTROLLER, no autopilot)."""
-    return _component_heartbeat_msg(mav.MAV_TYPE_ONBOARD_CONTROLLER)
+    return component_heartbeat_msg(mav.MAV_TYPE_ONBOARD_CONTROLLER)
 
 
 def gcs_heartbeat_msg() -> Message:
     """A ground-station HEARTBEAT (MAV_TYPE_GCS, no autopilot)."""
-    return _component_heartbeat_msg(mav.MAV_TYPE_GCS)
+    return component_heartbeat_msg(mav.MAV_TYPE_GCS)
 
 
 def parse_heartbeat(msg: Message) -> HeartbeatEvent:

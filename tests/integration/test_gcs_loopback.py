@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from gcs_helpers import MiniTeam, fleet_process, free_udp_port, run_muav
 
-from ground_station.clock import LockstepClock
 from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.runner import TARGET_SYSID, Mirror, StationRunner
+from ground_station.ticks import LockstepTicks
 from muav_core import simulate, world
 from muav_core.config import Scenario
 from muav_core.mavlink import dialect
@@ -49,7 +49,7 @@ def test_lockstep_over_udp_reproduces_muav_simulate(paper: Scenario) -> None:
             fleet.wait(timeout=20)
     finally:
         link.close()
-    assert isinstance(st.clock, LockstepClock)
+    assert isinstance(st.ticks, LockstepTicks)
     ref = simulate.run(paper, "ml", "trace", 0, duration_s=float(steps))
     assert len(st.records) == len(ref) == steps
     for a, b in zip(st.records, ref, strict=True):
@@ -75,7 +75,7 @@ def test_realtime_over_udp_tracks_like_lockstep(paper: Scenario, tmp_path: Path)
             _run_station(st, link, steps - 1, max_wall_s=30.0)
     finally:
         link.close()
-    assert st.clock is not None and st.clock.name == "realtime"
+    assert st.ticks is not None and st.ticks.name == "realtime"
     assert len(st.records) >= steps - 1
     assert all(r.receiver_ids == (1, 2) for r in st.records)
     acks = {k: v for a in st.team.aircraft.values() for k, v in a.acks.items()}
@@ -92,7 +92,7 @@ def test_aircraft_silent_mid_run_is_dropped_and_rejoins(paper: Scenario) -> None
     link = open_gcs_link("udpin:127.0.0.1:0")
     port = link.local_address[1]
     team = MiniTeam(paper, f"udpout:127.0.0.1:{port}", steps=steps, outage={2: (8, 12)})
-    st = GroundStation(paper, StationConfig(), clock=LockstepClock(wait_host_s=0.3))
+    st = GroundStation(paper, StationConfig(), ticks=LockstepTicks(wait_host_s=0.3))
     try:
         team.start()
         _run_station(st, link, steps, max_wall_s=30.0)

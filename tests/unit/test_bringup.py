@@ -7,15 +7,31 @@ from typing import Any
 
 import pytest
 
-from ground_station.bringup import Bringup, Phase
+from ground_station.bringup import Bringup as _Bringup
+from ground_station.bringup import Phase
 from muav_core.config import FleetConfig, GcsConfig, Wind, paper_scenario
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.outbound import encode
+from muav_core.orders import Arm, ParamRequest, ParamSet, SetMode
 from sim_vehicles.aircraft import Aircraft
 from sim_vehicles.profiles import PREARM_S, ArduPlaneAircraft
 from tests.fleet_helpers import acks, wire
 
 SC = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
 H = tr.CMD_GUIDED_CHANGE_HEADING
+
+
+class Bringup(_Bringup):
+    """The bring-up with its orders as they leave on the wire (what an ArduPlane reads)."""
+
+    def start(self, now: float | None) -> list[Any]:  # type: ignore[override]
+        return [encode(self.sysid, o) for o in super().start(now)]
+
+    def poll(self, now: float | None) -> list[Any]:  # type: ignore[override]
+        return [encode(self.sysid, o) for o in super().poll(now)]
+
+    def on_event(self, ev: tr.Event, now: float | None) -> list[Any]:  # type: ignore[override]
+        return [encode(self.sysid, o) for o in super().on_event(ev, now)]
 
 
 def _ev(msg: Any, sysid: int = 255, compid: int = 190) -> tr.Event:
@@ -441,9 +457,9 @@ def test_bringup_mission_upload_is_bounded() -> None:
 # ----------------------------------------------------------------------------- ParamReader
 
 
-def _names(msgs: list[Any]) -> list[str]:
-    assert all(m.get_type() == "PARAM_REQUEST_READ" for m in msgs)
-    return [tr.param_name(m) for m in msgs]
+def _names(orders: list[Any]) -> list[str]:
+    assert all(isinstance(o, ParamRequest) for o in orders)
+    return [o.name for o in orders]
 
 
 def test_param_reader_asks_again_for_the_unanswered_then_gives_up() -> None:
@@ -470,7 +486,7 @@ def test_param_reader_reads_the_arduplane_profile_or_nothing() -> None:
     world = World(_plane())
     rd = ParamReader(1, retry_s=1.0)
     for m in rd.start(0.0):
-        for reply in world.send(m):
+        for reply in world.send(encode(1, m)):
             rd.on_event(_ev(reply, 1, 1))
     have = set(world.ac.params)
     assert set(rd.values) == have & set(rd.names)
@@ -502,5 +518,5 @@ def test_the_ground_station_does_not_take_off_an_aircraft_after_a_forged_disarme
     genuine = st.receive(wire(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True), 1, 1), None, 0.2)
     later = st.poll(3.0) + st.poll(6.0)
     assert st.ready(1) and not st.bringing_up
-    sent = [o.msg for o in forged + genuine + later if o.msg.get_type() == "COMMAND_LONG"]
-    assert {m.command for m in sent}.isdisjoint({tr.CMD_ARM_DISARM, tr.CMD_DO_SET_MODE})
+    sent = {type(o.order) for o in forged + genuine + later}
+    assert sent.isdisjoint({Arm, SetMode, ParamSet})

@@ -24,6 +24,7 @@ from muav_core import vehicle
 from muav_core.config import FleetConfig, paper_scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
+from muav_core.mavlink.outbound import encode
 from sim_vehicles.aircraft import Aircraft
 from tests.fleet_helpers import wire
 
@@ -132,7 +133,7 @@ def test_synthesised_bringup_and_radar_stream_is_translated_once_per_message(
         while queue:
             o = queue.pop(0)
             if o.sysid in (None, 1):
-                for r in ac.handle(wire(o.msg), t):
+                for r in ac.handle(wire(encode(o.sysid, o.order)), t):
                     queue += probe.receive(st, wire(r, 1, 1), t)
 
     def fly_to(t_end: float) -> None:
@@ -174,5 +175,5 @@ def test_synthesised_bringup_and_radar_stream_is_translated_once_per_message(
     fly_to(t + 10.0)
     probe.check()
     assert st.counters.bad_radar == 1 and 7 in st.not_aircraft
-    assert st.counters.steps >= 10 and st.counters.commands >= 10  # planned, commanded
+    assert st.counters.steps >= 10 and st.commander.sent >= 10  # planned, commanded
     assert st.team.aircraft[1].acks.get(tr.RESULT_ACCEPTED, 0) >= 10

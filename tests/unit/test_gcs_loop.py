@@ -8,28 +8,32 @@ import numpy as np
 import pytest
 from gcs_helpers import Wire, radar_msg
 
-from ground_station.clock import LockstepClock, RealtimeClock
-from ground_station.loop import GroundStation, Outbound, StationConfig
+from ground_station.loop import GroundStation, Outbound, Planned, StationConfig, TicksChosen
+from ground_station.ticks import LockstepTicks, RealtimeTicks
 from muav_core import simulate, vehicle, world
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
+from muav_core.orders import FlightMode, HeadingSetpoint, SetMode, Step
 
 P1 = (1500.0, 50.0, 10.0, 0.0)  # aircraft 1 at t = 0: north, east, vn, ve
 P2 = (-2000.0, -2000.0, 10.0, 0.0)
 
 
-def _types(out: list[Outbound]) -> list[tuple[int | None, str]]:
-    return [(o.sysid, o.msg.get_type()) for o in out]
+def _kinds(out: list[Outbound]) -> list[type]:
+    return [type(o.order) for o in out]
 
 
 def _headings(out: list[Outbound]) -> dict[int, float]:
+    """First transmissions of heading set-points (not retries), by sysid [rad]."""
     return {
-        int(o.msg.target_system): float(o.msg.param2)
+        o.sysid: o.order.heading_rad
         for o in out
-        if o.msg.get_type() == "COMMAND_LONG"
-        and o.msg.command == tr.CMD_GUIDED_CHANGE_HEADING
-        and o.msg.confirmation == 0  # first transmissions, not retries
+        if isinstance(o.order, HeadingSetpoint) and o.order.attempt == 0 and o.sysid is not None
     }
+
+
+def _setpoints(out: list[Outbound]) -> list[Outbound]:
+    return [o for o in out if isinstance(o.order, HeadingSetpoint | SetMode)]
 
 
 @pytest.fixture
@@ -45,16 +49,17 @@ def test_lockstep_tick_waits_for_the_team_and_matches_simulate(
     out = st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1, truth=truth)), None, 0.0)
     assert st.counters.steps == 0 and _headings(out) == {}  # aircraft 2 is expected too
     out = st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2, truth=truth)), None, 0.0)
-    assert st.counters.steps == 1 and isinstance(st.clock, LockstepClock)
+    assert st.counters.steps == 1 and isinstance(st.ticks, LockstepTicks)
     ref = simulate.run(paper, "ml", "trace", 0, duration_s=1.0)[0]
-    expected = {i + 1: tr.heading_deg_on_wire(c) for i, c in enumerate(ref.cmd_heading_rad)}
+    expected = {i + 1: float(c) for i, c in enumerate(ref.cmd_heading_rad)}
     assert _headings(out) == expected
-    steps = [o for o in out if o.msg.get_type() == "MUAV_STEP"]
-    assert sorted(o.sysid for o in steps) == [1, 2]
-    assert all(o.msg.time_usec == 0 for o in steps)
+    steps = [o for o in out if isinstance(o.order, Step)]
+    assert sorted(o.sysid for o in steps if o.sysid is not None) == [1, 2]
+    assert all(isinstance(o.order, Step) and o.order.time_usec == 0 for o in steps)
     # Commands first, then the handshake that lets the world advance.
-    kinds = [t for _, t in _types(out) if t in ("COMMAND_LONG", "MUAV_STEP")]
-    assert kinds == ["COMMAND_LONG", "COMMAND_LONG", "MUAV_STEP", "MUAV_STEP"]
+    kinds = [t for t in _kinds(out) if t in (HeadingSetpoint, Step)]
+    assert kinds == [HeadingSetpoint, HeadingSetpoint, Step, Step]
+    assert [type(h) for h in st.happenings()] == [TicksChosen, Planned]
     np.testing.assert_allclose(st.records[0].x, ref.x, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(st.records[0].truth, truth.at(0.0))
     assert st.records[0].t_s == 0.0
@@ -76,7 +81,7 @@ def test_late_measurement_is_stale_and_never_applied(paper: Scenario, wire: Wire
 def test_lockstep_timeout_drops_the_missing_aircraft_and_it_rejoins(
     paper: Scenario, wire: Wire
 ) -> None:
-    st = GroundStation(paper, StationConfig(), clock=LockstepClock(wait_host_s=0.5))
+    st = GroundStation(paper, StationConfig(), ticks=LockstepTicks(wait_host_s=0.5))
     for k in range(2):
         for sysid, p in ((1, P1), (2, P2)):
             st.receive(wire.from_(sysid, radar_msg(paper, sysid, k, *p)), None, float(k))
@@ -87,19 +92,19 @@ def test_lockstep_timeout_drops_the_missing_aircraft_and_it_rejoins(
     out = st.poll(2.6)
     assert st.counters.steps == 3 and st.team.live_ids() == [1]
     assert _headings(out).keys() == {1}
-    assert [o.sysid for o in out if o.msg.get_type() == "MUAV_STEP"] == [1]
+    assert [o.sysid for o in out if isinstance(o.order, Step)] == [1]
     assert st.records[-1].receiver_ids == (1,)
     # Aircraft 2 comes back at the next epoch: readmitted, its last set-point restated.
     last_cmd_2 = st.team.aircraft[2].last_cmd_rad
     out = st.receive(wire.from_(2, radar_msg(paper, 2, 3, *P2)), None, 3.0)
     assert st.team.aircraft[2].rejoins == 1
-    assert _headings(out) == {2: tr.heading_deg_on_wire(last_cmd_2)}
+    assert _headings(out) == {2: last_cmd_2}
     out = st.receive(wire.from_(1, radar_msg(paper, 1, 3, *P1)), None, 3.0)
     assert st.records[-1].receiver_ids == (1, 2)
 
 
 def test_realtime_ticks_on_vehicle_time_without_dropping(paper: Scenario, wire: Wire) -> None:
-    st = GroundStation(paper, StationConfig(), clock=RealtimeClock(grace_s=0.5))
+    st = GroundStation(paper, StationConfig(), ticks=RealtimeTicks(grace_s=0.5))
     st.receive(wire.from_(2, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)), None, None)
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1, lockstep=False)), None, None)
     gpi = tr.global_position_msg(0.4, 1504.0, 50.0, -100.0, 10.0, 0.0, 0.0, paper.base.origin)
@@ -108,7 +113,7 @@ def test_realtime_ticks_on_vehicle_time_without_dropping(paper: Scenario, wire: 
     gpi = tr.global_position_msg(0.6, 1506.0, 50.0, -100.0, 10.0, 0.0, 0.0, paper.base.origin)
     out = st.receive(wire.from_(1, gpi), None, None)
     assert st.counters.steps == 1 and _headings(out).keys() == {1}
-    assert not [o for o in out if o.msg.get_type() == "MUAV_STEP"]  # realtime: no handshake
+    assert not [o for o in out if isinstance(o.order, Step)]  # realtime: no handshake
     assert st.team.live_ids() == [1, 2]  # a missing datagram is not a lost aircraft
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2, lockstep=False)), None, None)
     assert st.counters.stale == 1
@@ -126,12 +131,11 @@ def test_mode_change_restores_guided_and_restates_the_heading(
     assert cmd1 is not None
     # A failsafe put aircraft 1 in LOITER: ask for GUIDED ...
     out = st.receive(wire.from_(1, tr.heartbeat_msg(tr.PlaneMode.LOITER, True)), None, 0.5)
-    modes = [o.msg for o in out if o.msg.get_type() == "COMMAND_LONG"]
-    assert [(m.command, m.param2) for m in modes] == [(tr.CMD_DO_SET_MODE, tr.PlaneMode.GUIDED)]
+    assert [o.order for o in _setpoints(out)] == [SetMode(FlightMode.GUIDED)]
     assert st.team.aircraft[1].mode_name == "LOITER"
     # ... and once back in GUIDED, restate the set-point (the mode change dropped it).
     out = st.receive(wire.from_(1, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)), None, 0.6)
-    assert _headings(out) == {1: tr.heading_deg_on_wire(cmd1)}
+    assert _headings(out) == {1: cmd1}
 
 
 def test_failed_heading_ack_asks_for_guided(paper: Scenario, wire: Wire) -> None:
@@ -140,9 +144,7 @@ def test_failed_heading_ack_asks_for_guided(paper: Scenario, wire: Wire) -> None
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.0)
     ack = tr.command_ack_msg(tr.CMD_GUIDED_CHANGE_HEADING, tr.RESULT_FAILED, 255, 190)
     out = st.receive(wire.from_(2, ack), None, 0.1)
-    assert [(o.sysid, o.msg.command) for o in out if o.msg.get_type() == "COMMAND_LONG"] == [
-        (2, tr.CMD_DO_SET_MODE)
-    ]
+    assert [(o.sysid, o.order) for o in _setpoints(out)] == [(2, SetMode(FlightMode.GUIDED))]
     assert st.team.aircraft[2].acks == {tr.RESULT_FAILED: 1}
 
 
@@ -154,8 +156,8 @@ def test_unacknowledged_command_is_retried_with_confirmation(
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.0)
     ack = tr.command_ack_msg(tr.CMD_GUIDED_CHANGE_HEADING, tr.RESULT_ACCEPTED, 255, 190)
     st.receive(wire.from_(1, ack), None, 0.05)
-    retry = [o for o in st.poll(0.3) if o.msg.get_type() == "COMMAND_LONG"]
-    assert [(o.sysid, o.msg.confirmation) for o in retry] == [(2, 1)]
+    retry = _setpoints(st.poll(0.3))
+    assert [(o.sysid, o.order.attempt) for o in retry] == [(2, 1)]
     assert st.poll(0.6) == [] or not st.team.aircraft[2].pending
     assert st.team.aircraft[2].degraded and not st.team.aircraft[1].degraded
     assert "2:GUIDED!" in st.status_line() or "2:?!" in st.status_line()
@@ -233,7 +235,7 @@ def test_payload_radar_before_its_autopilot_is_heard_is_not_planned(paper: Scena
     for sysid, (n, e) in ((1, (1500.0, 50.0)), (2, (-2000.0, -2000.0))):
         out = st.receive(wire.from_(sysid, radar_msg(paper, sysid, 0, n, e, 10.0, 0.0), payload),
                          None, 0.0)  # fmt: skip
-        assert not any(o.msg.get_type() == "COMMAND_LONG" for o in out)
+        assert not _setpoints(out)
     assert st.counters.not_ready == 2 and st.counters.steps == 0
     for sysid in (1, 2):  # now the autopilots: airborne in GUIDED, no bring-up needed
         st.receive(wire.from_(sysid, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)), None, 0.1)
@@ -242,7 +244,7 @@ def test_payload_radar_before_its_autopilot_is_heard_is_not_planned(paper: Scena
         out += st.receive(wire.from_(sysid, radar_msg(paper, sysid, 1, n, e, 10.0, 0.0), payload),
                           None, 1.0)  # fmt: skip
     assert st.counters.steps == 1 and st.counters.not_ready == 2
-    assert {o.sysid for o in out if o.msg.get_type() == "COMMAND_LONG"} == {1, 2}
+    assert {o.sysid for o in _setpoints(out)} == {1, 2}
 
 
 def test_a_stale_prior_is_initiated_once_two_aircraft_report(paper: Scenario, wire: Wire) -> None:
@@ -252,7 +254,7 @@ def test_a_stale_prior_is_initiated_once_two_aircraft_report(paper: Scenario, wi
 
     sc = replace(paper, track=replace(paper.track, initiate_pos_std_m=50.0))  # 100 m: stale
     truth = world.make_truth(sc, 0)
-    st = GroundStation(sc, StationConfig(expect_scenario_team=False), clock=LockstepClock(),
+    st = GroundStation(sc, StationConfig(expect_scenario_team=False), ticks=LockstepTicks(),
                        truth=truth)  # fmt: skip
     st.receive(wire.from_(1, radar_msg(sc, 1, 0, *P1, truth=truth)), None, 0.0)
     assert st.counters.steps == 1 and st.counters.track_initiations == 0

@@ -8,13 +8,15 @@ import numpy as np
 import pytest
 from gcs_helpers import Wire, radar_msg
 
-from ground_station.clock import LockstepClock
 from ground_station.loop import GroundStation, StationConfig
 from ground_station.replay import SetPoint, _compare, check, resend
+from ground_station.ticks import LockstepTicks
 from muav_core import simulate, vehicle, world
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import TlogWriter
+from muav_core.mavlink.outbound import encode
+from muav_core.orders import HeadingSetpoint
 
 
 def _logged_run(paper: Scenario, path: Path, steps: int) -> GroundStation:
@@ -24,7 +26,7 @@ def _logged_run(paper: Scenario, path: Path, steps: int) -> GroundStation:
     truth = world.make_truth(paper, 0)
     states = simulate.initial_states(paper)
     cmd = {i + 1: c for i, c in enumerate(simulate.initial_commands(paper).values())}
-    st = GroundStation(paper, StationConfig(), clock=LockstepClock())
+    st = GroundStation(paper, StationConfig(), ticks=LockstepTicks())
     with TlogWriter(path) as log:
         for k in range(steps):
             for i, s in enumerate(states):
@@ -33,10 +35,10 @@ def _logged_run(paper: Scenario, path: Path, steps: int) -> GroundStation:
                                                 truth=truth))
                 log.write(k * 1_000_000, bytes(m.get_msgbuf()), sent=False)
                 for o in st.receive(m, None, float(k)):
-                    buf = bytes(o.msg.pack(packer))
-                    log.write(k * 1_000_000, buf, sent=True)
-                    if o.msg.get_type() == "COMMAND_LONG":
-                        cmd[o.sysid] = tr.decode_heading_rad(o.msg.param2)
+                    msg = encode(o.sysid, o.order)
+                    log.write(k * 1_000_000, bytes(msg.pack(packer)), sent=True)
+                    if isinstance(o.order, HeadingSetpoint):
+                        cmd[o.sysid] = tr.decode_heading_rad(msg.param2)  # what it flies
             for i, v in enumerate(paper.vehicles):
                 states[i] = vehicle.advance(states[i], cmd[i + 1], v.alpha_psi, paper.dt_s)
     return st

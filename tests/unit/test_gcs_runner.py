@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import math
 import time
 from pathlib import Path
 
@@ -14,8 +15,9 @@ from muav_core import world
 from muav_core.config import Scenario
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
+from muav_core.orders import HeadingSetpoint
 
-_PARAMS = (float(tr.HEADING_TYPE_HEADING), 10.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+_SETPOINT = HeadingSetpoint(math.radians(10.0), 1.0)
 
 
 def test_no_retry_while_the_ack_may_be_unread(paper: Scenario) -> None:
@@ -26,13 +28,13 @@ def test_no_retry_while_the_ack_may_be_unread(paper: Scenario) -> None:
         runner = StationRunner(st, [gcs])
         aircraft.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
         assert runner.step(0.0) == 1
-        st.team.sent(st.team.aircraft[1], tr.CMD_GUIDED_CHANGE_HEADING, _PARAMS, 0.0)
+        st.team.sent(st.team.aircraft[1], _SETPOINT, 0.0)
         gcs.drained = False  # as after a read of a full batch: its ack may be queued
         runner.step(0.6)  # 0.35 s past the ack timeout
-        assert st.counters.retries == 0
+        assert st.commander.retries == 0
         gcs.drained = True  # read up: the ack is not there
         runner.step(0.7)
-        assert st.counters.retries == 1
+        assert st.commander.retries == 1
 
 
 def test_poll_is_deferred_at_most_max_poll_defer_s(paper: Scenario) -> None:
@@ -43,12 +45,12 @@ def test_poll_is_deferred_at_most_max_poll_defer_s(paper: Scenario) -> None:
         runner = StationRunner(st, [gcs])
         aircraft.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
         runner.step(0.0)
-        st.team.sent(st.team.aircraft[1], tr.CMD_GUIDED_CHANGE_HEADING, _PARAMS, 0.0)
+        st.team.sent(st.team.aircraft[1], _SETPOINT, 0.0)
         gcs.drained = False
         runner.step(0.9)
-        assert st.counters.retries == 0
+        assert st.commander.retries == 0
         runner.step(runner.max_poll_defer_s + 0.01)
-        assert st.counters.retries == 1
+        assert st.commander.retries == 1
 
 
 def test_a_new_aircraft_is_greeted_alone(paper: Scenario) -> None:
@@ -222,12 +224,12 @@ def test_full_garbage_collection_waits_for_the_moment_after_a_plan(paper: Scenar
         st = GroundStation(paper, StationConfig())
         runner = StationRunner(st, [gcs], full_gc_period_s=10.0)
         try:
-            st.counters.steps += 1  # an epoch planned
+            runner.steps += 1  # an epoch planned
             runner._collect_garbage(100.0, idle=True)
             assert runner._last_full_gc_s == 100.0 and gc.get_freeze_count() > 0
             runner._collect_garbage(111.0, idle=True)  # period over, but mid-way to the next
             assert runner._last_full_gc_s == 100.0
-            st.counters.steps += 1
+            runner.steps += 1
             runner._collect_garbage(111.2, idle=False)  # just planned, but busy
             assert runner._last_full_gc_s == 100.0
             runner._collect_garbage(111.3, idle=True)

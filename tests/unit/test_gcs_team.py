@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from ground_station.team import (
-    MAV_RESULT_ACCEPTED,
-    MAV_RESULT_IN_PROGRESS,
-    LinkState,
-    TeamRegistry,
+from ground_station.team import LinkState, TeamRegistry
+from muav_core.mavlink.translate import (
+    CMD_GUIDED_CHANGE_HEADING,
+    RESULT_ACCEPTED,
+    RESULT_IN_PROGRESS,
 )
+from muav_core.orders import HeadingSetpoint, ParamRequest
 
-PARAMS = (1.0, 90.0, 10.0, 0.0, 0.0, 0.0, 0.0)
+SETPOINT = HeadingSetpoint(1.5, 10.0)
 
 
 def test_discovery_and_silence_on_the_vehicle_clock() -> None:
@@ -54,21 +55,22 @@ def test_host_clock_silence_catches_a_stopped_world() -> None:
 def test_ack_settles_and_retries_are_bounded_then_degraded() -> None:
     reg = TeamRegistry(ack_timeout_s=0.25, max_retries=2)
     ac = reg.heard(1, None, 0.0)
-    reg.sent(ac, 43002, PARAMS, host_s=0.0)
+    reg.sent(ac, SETPOINT, host_s=0.0)
     assert reg.due_retries(0.1) == []
     first = reg.due_retries(0.3)
     assert [(a.sysid, p.attempts) for a, p in first] == [(1, 2)]
+    assert first[0][1].retry() == HeadingSetpoint(1.5, 10.0, attempt=1)
     assert [p.attempts for _, p in reg.due_retries(0.6)] == [3]
     assert not ac.degraded
     assert reg.due_retries(0.9) == []  # out of retries: dropped, aircraft degraded
     assert ac.degraded and ac.retries == 2 and not ac.pending
     # A later accepted command clears the degraded mark.
-    reg.sent(ac, 43002, PARAMS, host_s=1.0)
-    assert reg.ack(ac, 43002, MAV_RESULT_IN_PROGRESS) is None  # still pending
-    settled = reg.ack(ac, 43002, MAV_RESULT_ACCEPTED)
-    assert settled is not None and settled.params == PARAMS
+    reg.sent(ac, SETPOINT, host_s=1.0)
+    assert reg.ack(ac, CMD_GUIDED_CHANGE_HEADING, RESULT_IN_PROGRESS) is None  # still pending
+    settled = reg.ack(ac, CMD_GUIDED_CHANGE_HEADING, RESULT_ACCEPTED)
+    assert settled is not None and settled.order == SETPOINT
     assert not ac.degraded and not ac.pending
-    assert ac.acks == {MAV_RESULT_IN_PROGRESS: 1, MAV_RESULT_ACCEPTED: 1}
+    assert ac.acks == {RESULT_IN_PROGRESS: 1, RESULT_ACCEPTED: 1}
 
 
 def test_give_up_registers_a_never_heard_aircraft_as_silent() -> None:
@@ -100,7 +102,7 @@ def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
         return tr.event_from_msg(wire(msg, sysid, compid))
 
     hb = tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)
-    assert [tr.param_name(m) for m in reach.on_event(_ev(hb, 1, 1), 0.0)] == [
+    assert [o.name for o in reach.on_event(_ev(hb, 1, 1), 0.0)] == [
         "AIRSPEED_CRUISE", "ROLL_LIMIT_DEG"]  # fmt: skip
     assert reach.on_event(_ev(hb, 1, 1), 0.1) == []  # asked once per aircraft
     reach.on_event(_ev(hb, 2, 1), 0.0)
@@ -144,8 +146,8 @@ def test_station_plans_an_armed_aircraft_within_the_reach_its_parameters_give() 
     asked: dict[int, list[str]] = {}
     for sysid in (1, 2):  # first heard armed: no bring-up, but its parameters are asked for
         out = st.receive(wire.from_(sysid, hb), None, 0.0)
-        reads = [o for o in out if o.msg.get_type() == "PARAM_REQUEST_READ" and o.sysid == sysid]
-        asked[sysid] = [tr.param_name(o.msg) for o in reads]
+        asked[sysid] = [o.order.name for o in out
+                        if isinstance(o.order, ParamRequest) and o.sysid == sysid]  # fmt: skip
     assert asked == {1: ["AIRSPEED_CRUISE", "ROLL_LIMIT_DEG"],
                      2: ["AIRSPEED_CRUISE", "ROLL_LIMIT_DEG"]}  # fmt: skip
     for name, value in (("AIRSPEED_CRUISE", 22.0), ("ROLL_LIMIT_DEG", 65.0)):
@@ -159,9 +161,7 @@ def test_station_plans_an_armed_aircraft_within_the_reach_its_parameters_give() 
         vn, ve = 25.0 * math.cos(heading[sysid]), 25.0 * math.sin(heading[sysid])
         out += st.receive(wire.from_(sysid, radar_msg(sc, sysid, 0, *pos[sysid], vn, ve,
                                                       truth=truth)), None, 0.2)  # fmt: skip
-    cmds = {o.sysid: tr.decode_heading_rad(float(o.msg.param2)) for o in out
-            if o.msg.get_type() == "COMMAND_LONG"
-            and o.msg.command == tr.CMD_GUIDED_CHANGE_HEADING}  # fmt: skip
+    cmds = {o.sysid: o.order.heading_rad for o in out if isinstance(o.order, HeadingSetpoint)}
     assert set(cmds) == {1, 2}
     # eta p3 / V per 1 s step (g tan 65 deg = 21 m/s^2 does not bind)
     reach_1 = sc.vehicles[0].turn_efficiency * 10.0 / 25.0

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
-from ground_station.clock import EpochView, RealtimeClock
 from ground_station.health import RunHealth
+from ground_station.ticks import EpochView, RealtimeTicks
 
 
 def _view(team_s: float, missing_s: float) -> EpochView:
@@ -15,16 +15,16 @@ def _view(team_s: float, missing_s: float) -> EpochView:
 
 
 def test_a_lagging_aircraft_is_waited_for_on_its_own_clock() -> None:
-    clock = RealtimeClock(grace_s=0.5, wait_host_s=1.0, max_lag_s=2.0)
+    ticks = RealtimeTicks(grace_s=0.5, wait_host_s=1.0, max_lag_s=2.0)
     # The team's clock (aircraft 1) is past t_k + grace, aircraft 2's is 0.3 s behind it:
     # its measurement of t_k may still be on its way.
-    assert not clock.ready(_view(10.6, 10.3), host_s=0.05)
-    assert clock.ready(_view(10.8, 10.5), host_s=0.06)  # its own clock passed t_k + grace
-    assert clock.ready(_view(12.5, 9.0), host_s=0.07)  # too far behind: plan without it
-    assert clock.ready(_view(10.6, 10.3), host_s=1.0)  # host timeout, the last resort
+    assert not ticks.ready(_view(10.6, 10.3), host_s=0.05)
+    assert ticks.ready(_view(10.8, 10.5), host_s=0.06)  # its own clock passed t_k + grace
+    assert ticks.ready(_view(12.5, 9.0), host_s=0.07)  # too far behind: plan without it
+    assert ticks.ready(_view(10.6, 10.3), host_s=1.0)  # host timeout, the last resort
     done = EpochView(t_s=10.0, reported=frozenset({1, 2}), expected=frozenset({1, 2}),
                      vehicle_s=10.0, opened_host_s=0.0)  # fmt: skip
-    assert clock.ready(done, host_s=0.0)
+    assert ticks.ready(done, host_s=0.0)
 
 
 def test_drift_between_aircraft_clocks_is_measured_and_warned_once() -> None:

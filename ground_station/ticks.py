@@ -1,21 +1,21 @@
-"""When a planning tick fires: three small clocks over the vehicles' time.
+"""When a planning tick fires: three tick policies over the vehicles' time.
 
 The ground station never takes its loop time from the host. Radar epochs
-``t_k = k dt`` come from the aircraft; a clock only decides *when* the epoch
-``k`` is complete enough to plan on. Each clock answers two questions:
+``t_k = k dt`` come from the aircraft; a policy only decides *when* the epoch
+``k`` is complete enough to plan on. Each policy answers two questions:
 
 ``ready(...)``
     Asked after every inbound message and on every poll: should the oldest open
     epoch be planned now?
-``on_forced(...)``
-    What happens to the aircraft that did not report before a forced tick.
+``drops_missing``
+    Whether the aircraft that did not report before a forced tick are dropped.
 
-:class:`LockstepClock`
+:class:`LockstepTicks`
     The world waits for us, so an epoch is complete when every live aircraft
     has reported. An aircraft that has not reported after ``wait_host_s`` of host
     time (the world cannot advance without us, so vehicle time stands still)
     is dropped; it rejoins when it is heard again.
-:class:`RealtimeClock`
+:class:`RealtimeTicks`
     Complete as above, or once the clock of every aircraft still missing from
     the epoch has passed ``t_k + grace_s`` (later measurements of ``k`` are
     stale), or once the team's clock is ``max_lag_s`` beyond that, or after
@@ -26,7 +26,7 @@ The ground station never takes its loop time from the host. Radar epochs
     radar would be stale before it was late. Missing aircraft are not dropped at a tick:
     a lost datagram is not a lost aircraft (silence decides that, see
     :class:`~ground_station.team.TeamRegistry`).
-:class:`ReplayClock`
+:class:`ReplayTicks`
     Never ready on its own: replay ticks exactly where the logged run ticked,
     at the first logged outbound set-point or MUAV_STEP after that epoch's
     measurements (see :mod:`ground_station.replay`).
@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class EpochView:
-    """What a clock sees of the oldest open epoch.
+    """What a tick policy sees of the oldest open epoch.
 
     Attributes
     ----------
@@ -82,7 +82,7 @@ class EpochView:
         return len(self.reported) >= len(self.expected) and self.expected <= self.reported
 
 
-class LockstepClock:
+class LockstepTicks:
     """Tick when every live aircraft reported; a host timeout drops the missing ones."""
 
     name = "lockstep"
@@ -107,7 +107,7 @@ def _waited(ep: EpochView, host_s: float | None, wait_host_s: float) -> bool:
     )
 
 
-class RealtimeClock:
+class RealtimeTicks:
     """Tick when complete, when the missing aircraft's own clocks passed ``t_k + grace_s``
     (the team's by ``max_lag_s`` at most), or on a host timeout."""
 
@@ -132,7 +132,7 @@ class RealtimeClock:
         return _waited(ep, host_s, self.wait_host_s)
 
 
-class ReplayClock:
+class ReplayTicks:
     """Ticks only when told to (at the logged run's own tick points)."""
 
     name = "replay"
@@ -143,12 +143,12 @@ class ReplayClock:
         return False
 
 
-Clock = LockstepClock | RealtimeClock | ReplayClock
+Ticks = LockstepTicks | RealtimeTicks | ReplayTicks
 
 
-def next_deadline(clock: Clock, opened_host_s: float | None) -> float:
-    """Host time at which ``clock`` forces the open epoch (inf when never)."""
-    wait = getattr(clock, "wait_host_s", None)
+def next_deadline(ticks: Ticks, opened_host_s: float | None) -> float:
+    """Host time at which ``ticks`` forces the open epoch (inf when never)."""
+    wait = getattr(ticks, "wait_host_s", None)
     if wait is None or opened_host_s is None:
         return math.inf
     return opened_host_s + float(wait)

@@ -1,0 +1,190 @@
+"""The station's orders on the wire: one encoder, for every order and every aircraft.
+
+:func:`encode` turns a :mod:`muav_core.orders` value into the MAVLink message an
+ArduPilot aircraft (and muav's emulated fleet) understands; :func:`answered_by`
+says which ``COMMAND_ACK`` settles it. Nothing above this module builds a
+message or knows a command number.
+
+ArduPlane, as flown here (docs/mavlink.md):
+
+=====================  ================================================================
+order                  message
+=====================  ================================================================
+``HeadingSetpoint``    COMMAND_LONG ``MAV_CMD_GUIDED_CHANGE_HEADING`` (43002): p1 = 1
+                       (vehicle heading), p2 = heading [deg, float32, in [0, 360)],
+                       p3 = lateral acceleration limit [m/s^2]
+``SetMode``            COMMAND_LONG ``MAV_CMD_DO_SET_MODE`` (176): p1 = custom mode
+                       enabled, p2 = ArduPlane mode number
+``Arm``                COMMAND_LONG ``MAV_CMD_COMPONENT_ARM_DISARM`` (400)
+``ChangeAltitude``     COMMAND_INT ``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (43001), z above home
+``MessageRate``        COMMAND_LONG ``MAV_CMD_SET_MESSAGE_INTERVAL`` (511)
+``DataStreams``        REQUEST_DATA_STREAM
+``ParamSet``           PARAM_SET (REAL32); ``ParamRequest``: PARAM_REQUEST_READ by name
+``MissionCount``       MISSION_COUNT; ``MissionUpload``: MISSION_ITEM_INT
+``Step``               MUAV_STEP (muav's dialect)
+``GcsHeartbeat``       HEARTBEAT, MAV_TYPE_GCS
+=====================  ================================================================
+
+A retry (``attempt`` > 0) carries its count in COMMAND_LONG's ``confirmation``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from muav_core import orders as o
+from muav_core.mavlink import translate as tr
+
+Message = Any
+
+MSG_ID_SYS_STATUS = 1
+MSG_ID_GLOBAL_POSITION_INT = 33
+
+_MODE_NUMBER = {
+    o.FlightMode.GUIDED: tr.PlaneMode.GUIDED,
+    o.FlightMode.TAKEOFF: tr.PlaneMode.TAKEOFF,
+    o.FlightMode.AUTO: tr.PlaneMode.AUTO,
+}
+_STREAM_MSG_ID = {o.Telemetry.POSITION: MSG_ID_GLOBAL_POSITION_INT,
+                  o.Telemetry.STATUS: MSG_ID_SYS_STATUS}  # fmt: skip
+_STREAM_GROUP = {
+    o.Telemetry.POSITION: tr.DATA_STREAM_POSITION,
+    o.Telemetry.STATUS: tr.DATA_STREAM_EXTENDED_STATUS,
+    o.Telemetry.ALL: tr.DATA_STREAM_ALL,
+}
+_GCS_HEARTBEAT = tr.gcs_heartbeat_msg()  # the same message every time: built once
+
+
+def mode_number(mode: o.FlightMode) -> int:
+    """ArduPlane's custom mode for ``mode`` (what its HEARTBEAT reports when in it)."""
+    return int(_MODE_NUMBER[mode])
+
+
+def _heading(s: int, c: o.HeadingSetpoint) -> Message:
+    params = (float(tr.HEADING_TYPE_HEADING), tr.heading_deg_on_wire(c.heading_rad),
+              float(c.accel_mps2))  # fmt: skip
+    return tr.command_long(s, tr.CMD_GUIDED_CHANGE_HEADING, params, 1, c.attempt)
+
+
+def _set_mode(s: int, c: o.SetMode) -> Message:
+    return tr.do_set_mode_command(s, _MODE_NUMBER[c.mode], confirmation=c.attempt)
+
+
+def _arm(s: int, c: o.Arm) -> Message:
+    return tr.arm_command(s, c.arm, confirmation=c.attempt)
+
+
+def _altitude(s: int, c: o.ChangeAltitude) -> Message:
+    return tr.change_altitude_command_int(s, c.alt_rel_m, c.climb_rate_mps)
+
+
+def _rate(s: int, c: o.MessageRate) -> Message:
+    return tr.set_message_interval_command(s, _STREAM_MSG_ID[c.stream], c.interval_s,
+                                           confirmation=c.attempt)  # fmt: skip
+
+
+def _streams(s: int, c: o.DataStreams) -> Message:
+    return tr.request_data_stream_msg(s, _STREAM_GROUP[c.stream], c.rate_hz, start=c.start)
+
+
+def _param_set(s: int, c: o.ParamSet) -> Message:
+    return tr.param_set_msg(s, c.name, c.value)
+
+
+def _param_request(s: int, c: o.ParamRequest) -> Message:
+    return tr.param_request_read_msg(s, c.name)
+
+
+def _mission_count(s: int, c: o.MissionCount) -> Message:
+    return tr.mission_count_msg(s, c.count)
+
+
+def _mission_item(s: int, c: o.MissionUpload) -> Message:
+    return tr.mission_item_int_msg(s, c.item)
+
+
+def _step(s: int, c: o.Step) -> Message:
+    return tr.step_msg(s, c.time_usec, c.n_commands)
+
+
+def _heartbeat(_s: int, _c: o.GcsHeartbeat) -> Message:
+    return _GCS_HEARTBEAT
+
+
+_ENCODERS: dict[type, Callable[[int, Any], Message]] = {
+    o.HeadingSetpoint: _heading,
+    o.SetMode: _set_mode,
+    o.Arm: _arm,
+    o.ChangeAltitude: _altitude,
+    o.MessageRate: _rate,
+    o.DataStreams: _streams,
+    o.ParamSet: _param_set,
+    o.ParamRequest: _param_request,
+    o.MissionCount: _mission_count,
+    o.MissionUpload: _mission_item,
+    o.Step: _step,
+    o.GcsHeartbeat: _heartbeat,
+}
+
+_ANSWERED_BY: dict[type, int] = {
+    o.HeadingSetpoint: tr.CMD_GUIDED_CHANGE_HEADING,
+    o.SetMode: tr.CMD_DO_SET_MODE,
+    o.Arm: tr.CMD_ARM_DISARM,
+    o.ChangeAltitude: tr.CMD_GUIDED_CHANGE_ALTITUDE,
+    o.MessageRate: tr.CMD_SET_MESSAGE_INTERVAL,
+}
+
+
+def encode(sysid: int | None, order: o.Order) -> Message:
+    """The message that carries ``order`` to aircraft ``sysid`` (None: to every aircraft).
+
+    Raises
+    ------
+    TypeError
+        ``order`` is not an order, or one that needs a single addressee was broadcast.
+    """
+    enc = _ENCODERS.get(type(order))
+    if enc is None:
+        raise TypeError(f"not an order: {order!r}")
+    if sysid is None and not isinstance(order, o.GcsHeartbeat):
+        raise TypeError(f"{type(order).__name__} needs one aircraft to go to")
+    return enc(0 if sysid is None else sysid, order)
+
+
+def answered_by(order: o.Order) -> int | None:
+    """The command number whose ``COMMAND_ACK`` settles ``order`` (None: no such answer).
+
+    Compare with :attr:`~muav_core.mavlink.translate.CommandAckEvent.command`.
+    """
+    return _ANSWERED_BY.get(type(order))
+
+
+def target_heartbeat(trusted: bool) -> Message:
+    """The HEARTBEAT under which the mirror publishes the target estimate.
+
+    A ground rover (so stock ground stations draw it like a vehicle), ``MAV_STATE_ACTIVE``
+    while the estimate may be trusted, ``MAV_STATE_UNINIT`` while the track is ambiguous.
+    """
+    return tr.component_heartbeat_msg(
+        tr.MAV_TYPE_GROUND_ROVER, tr.AUTOPILOT_GENERIC,
+        tr.STATE_ACTIVE if trusted else tr.STATE_UNINIT,
+    )  # fmt: skip
+
+
+def decode_order(msg: Message) -> tuple[int, o.Order] | None:
+    """The station's own order in a logged outbound message, and its addressee.
+
+    The inverse of :func:`encode` for what a replay compares (heading set-points and
+    lockstep steps); None for anything else. A set-point's heading is the one the
+    wire carried (float32 degrees), in radians.
+    """
+    kind = msg.get_type()
+    if kind == "COMMAND_LONG" and int(msg.command) == tr.CMD_GUIDED_CHANGE_HEADING:
+        heading_rad = math.radians(float(msg.param2))
+        return int(msg.target_system), o.HeadingSetpoint(heading_rad, float(msg.param3),
+                                                         int(msg.confirmation))  # fmt: skip
+    if kind == "MUAV_STEP":
+        return int(msg.target_system), o.Step(int(msg.time_usec), int(msg.n_commands))
+    return None
