@@ -45,7 +45,7 @@ import numpy as np
 
 from ground_station.cli import fleet_command, share_one_cpu
 from ground_station.fastlink import open_gcs_link
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav_core.mavlink.links import TlogWriter
 from muav_core.progress import Progress
@@ -192,7 +192,7 @@ def _run(
     rcvbuf0 = _rcvbuf_errors()
     cpu0 = _cpu_times()
     fleet = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-    st = GroundStation(scenario, StationConfig())
+    st = GroundStation(scenario, RunOptions())
     tlog = TlogWriter(tlog_path) if tlog_path is not None else None
     runner = StationRunner(st, [link], tlog=tlog)
     first_step_s: list[float] = []

@@ -234,7 +234,7 @@ def run_station(
     """
     import numpy as np
 
-    from ground_station.loop import GroundStation, StationConfig
+    from ground_station.loop import GroundStation, RunOptions
     from ground_station.replay import check, write_sidecar
     from ground_station.runner import TARGET_SYSID, Mirror, StationRunner, stderr_if_tty
     from muav_core.report import write_run
@@ -254,7 +254,7 @@ def run_station(
         share_replay_protection(links)  # a frame seen on one link is a replay on the others
     seed = scenario.seed if args.seed is None else args.seed
     steps = scenario.steps if args.duration is None else int(round(args.duration / scenario.dt_s))
-    config = StationConfig(planner=args.planner, cost=args.cost, seed=seed,
+    config = RunOptions(planner=args.planner, cost=args.cost, seed=seed,
                            announce=bool(getattr(args, "vehicle", None)))
     truth = None if args.no_truth else make_truth(scenario, seed, extra_steps=max(2, steps))
     st = GroundStation(scenario, config, ticks=_ticks(args.clock), truth=truth)
@@ -728,7 +728,7 @@ def _replay_settings(args: argparse.Namespace) -> tuple[str, dict[str, Any], str
 
 def run_replay(args: argparse.Namespace) -> int:
     """``muav replay``: re-check a tlog's decisions (exit 1 on mismatch) or re-send it."""
-    from ground_station.loop import StationConfig
+    from ground_station.loop import RunOptions
     from ground_station.replay import check, resend, sidecar_path
     from muav_core.config import ConfigError
     from muav_core.report import write_run
@@ -774,7 +774,7 @@ def run_replay(args: argparse.Namespace) -> int:
         if warning is not None:
             print(f"muav replay: warning: {warning}", file=sys.stderr, flush=True)
     seed = args.seed if args.seed is not None else int(side.get("seed", scenario.seed))
-    config = StationConfig(
+    config = RunOptions(
         planner=args.planner or side.get("planner", "ml"),
         cost=args.cost or side.get("cost", "trace"),
         seed=seed,

@@ -61,7 +61,7 @@ from muav_core.world import Truth
 
 Message = Any
 
-__all__ = ["GroundStation", "Outbound", "Planned", "StationConfig", "Snapshot"]
+__all__ = ["GroundStation", "Outbound", "Planned", "RunOptions", "Snapshot"]
 
 _ALIVE_ONLY: frozenset[type] = frozenset({
     tr.UndecodedEvent, tr.AttitudeEvent, tr.HudEvent, tr.OtherEvent,
@@ -72,8 +72,11 @@ _ALIVE_ONLY: frozenset[type] = frozenset({
 
 
 @dataclass(frozen=True)
-class StationConfig:
-    """Ground-station settings of one run (the scenario holds the rest).
+class RunOptions:
+    """What one run asks of the station (the command line's choices).
+
+    The station's own settings are the scenario's ``[gcs]`` table
+    (:class:`~muav_core.config.GcsConfig`).
 
     Attributes
     ----------
@@ -83,13 +86,6 @@ class StationConfig:
         Seed of the tracker's prior (and of the truth used for error figures).
     gcs_sysid : int
         The station's own MAVLink system id.
-    silent_after_s, host_silent_after_s : float
-        An aircraft not heard for this long on the vehicle clock (on the host's)
-        leaves the plan.
-    ack_timeout_s : float
-        Host seconds before an unacknowledged set-point is sent again.
-    max_retries : int
-        Retransmissions of one set-point before the aircraft is marked degraded.
     expect_scenario_team : bool
         Until first heard (or given up by a timeout), the aircraft the scenario
         describes (sysids 1..N) count as expected at every epoch, so the first tick
@@ -104,10 +100,6 @@ class StationConfig:
     cost: str = "trace"
     seed: int = 0
     gcs_sysid: int = tr.GCS_SYSID
-    silent_after_s: float = 3.0
-    host_silent_after_s: float = 2.0
-    ack_timeout_s: float = 0.25
-    max_retries: int = 3
     expect_scenario_team: bool = True
     announce: bool = False
 
@@ -205,7 +197,7 @@ class GroundStation:
         dt, planner options, wind, the fleet's heading acceleration and, for the
         aircraft it describes (sysid i + 1 is ``vehicles[i]``), the initial
         headings that stand for "previous command" before the first decision.
-    config : StationConfig
+    config : RunOptions
     ticks : Ticks or None
         When to plan an epoch. None follows the aircraft: lockstep when their radar
         messages carry the LOCKSTEP flag, realtime otherwise.
@@ -216,7 +208,7 @@ class GroundStation:
     def __init__(
         self,
         scenario: Scenario,
-        config: StationConfig,
+        config: RunOptions,
         ticks: Ticks | None = None,
         truth: Truth | None = None,
     ) -> None:
@@ -224,14 +216,14 @@ class GroundStation:
         self.config = config
         self.ticks: Ticks | None = ticks
         self.truth = truth
+        g = scenario.gcs
         self.team = TeamRegistry(
-            silent_after_s=config.silent_after_s,
-            host_silent_after_s=config.host_silent_after_s,
-            ack_timeout_s=config.ack_timeout_s,
-            max_retries=config.max_retries,
+            silent_after_s=g.silent_after_s,
+            host_silent_after_s=g.host_silent_after_s,
+            ack_timeout_s=g.ack_timeout_s,
+            max_retries=g.max_retries,
             gcs_sysid=config.gcs_sysid,
         )
-        g = scenario.gcs
         self.commander = Commander(self.team, float(scenario.fleet.heading_accel_mps2),
                                    g.heading_min_interval_s)  # fmt: skip
         self.epochs = EpochBook(scenario.dt_s)

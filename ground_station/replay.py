@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ground_station.loop import GroundStation, Outbound, StationConfig
+from ground_station.loop import GroundStation, Outbound, RunOptions
 from ground_station.ticks import ReplayTicks
 from muav_core.config import COSTS, PLANNERS, Scenario
 from muav_core.mavlink import translate as tr
@@ -182,7 +182,7 @@ def _first_deg(sysid: int | None, order: Order) -> tuple[int, float] | None:
 def check(
     tlog: str | Path,
     scenario: Scenario,
-    config: StationConfig,
+    config: RunOptions,
     truth: Truth | None = None,
     before_record: Callable[[int, GroundStation], None] | None = None,
 ) -> ReplayResult:

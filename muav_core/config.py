@@ -268,6 +268,13 @@ class GcsConfig:
         Real time: the fastest a peer's clock may run against the host clock
         (SITL's ``--speedup``, with room to spare); a time reported beyond it is
         rejected (``docs/reliability.md``, "Forged and implausible input").
+    silent_after_s, host_silent_after_s : float
+        An aircraft not heard for this long on the vehicle clock (on the host's, for a
+        world that stopped) leaves the plan until it is heard again [s].
+    ack_timeout_s : float
+        Host seconds before an unacknowledged heading set-point is sent again.
+    max_retries : int
+        Retransmissions of one set-point before its aircraft is marked degraded.
     """
 
     bringup: bool = True
@@ -285,6 +292,10 @@ class GcsConfig:
     sysids: tuple[int, ...] = ()
     trust_after_s: float = 10.0
     max_speedup: float = 100.0
+    silent_after_s: float = 3.0
+    host_silent_after_s: float = 2.0
+    ack_timeout_s: float = 0.25
+    max_retries: int = 3
 
 
 @dataclass(frozen=True)
@@ -490,6 +501,10 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "sysids": _Vec(_Num(1, 254, why="MAVLink system ids; 255 is the ground station")),
         "trust_after_s": _Num(0.0, 3600.0, unit="s", why="0: never"),
         "max_speedup": _Num(1.0, 10_000.0),
+        "silent_after_s": _Num(0.0, 3600.0, lo_open=True, unit="s"),
+        "host_silent_after_s": _Num(0.0, 3600.0, lo_open=True, unit="s"),
+        "ack_timeout_s": _Num(0.0, 60.0, lo_open=True, unit="s"),
+        "max_retries": _Num(0, 100),
     },
 }
 

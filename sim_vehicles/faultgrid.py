@@ -22,7 +22,7 @@ from typing import Any
 
 from ground_station.cli import fleet_command
 from ground_station.fastlink import open_gcs_link
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav_core import simulate, world
 from muav_core.config import Scenario
@@ -48,7 +48,7 @@ def run_cell(
     cmd += ["--duration", str(duration_s), "--quiet", "--loss", str(loss),
             "--jitter-ms", str(jitter_ms), *(extra or [])]  # fmt: skip
     truth = world.make_truth(scenario, seed, extra_steps=max(2, steps))
-    st = GroundStation(scenario, StationConfig(seed=seed), truth=truth)
+    st = GroundStation(scenario, RunOptions(seed=seed), truth=truth)
     fleet = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         # Epochs whose every measurement was lost never open: stop when the fleet ends.

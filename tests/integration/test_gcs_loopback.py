@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ import pytest
 from gcs_helpers import MiniTeam, fleet_process, free_udp_port, run_muav
 
 from ground_station.fastlink import open_gcs_link
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import TARGET_SYSID, Mirror, StationRunner
 from ground_station.ticks import LockstepTicks
 from muav_core import simulate, world
@@ -43,7 +44,7 @@ def test_lockstep_over_udp_reproduces_muav_simulate(paper: Scenario) -> None:
     link = open_gcs_link("udpin:127.0.0.1:0")
     try:
         port = link.local_address[1]
-        st = GroundStation(paper, StationConfig(planner="ml", cost="trace", seed=0))
+        st = GroundStation(paper, RunOptions(planner="ml", cost="trace", seed=0))
         with fleet_process(port, "lockstep", duration_s=float(steps)) as fleet:
             _run_station(st, link, steps, max_wall_s=60.0)
             fleet.wait(timeout=20)
@@ -70,7 +71,7 @@ def test_realtime_over_udp_tracks_like_lockstep(paper: Scenario, tmp_path: Path)
     truth = world.make_truth(paper, 0)
     try:
         port = link.local_address[1]
-        st = GroundStation(paper, StationConfig(), truth=truth)
+        st = GroundStation(paper, RunOptions(), truth=truth)
         with fleet_process(port, "realtime", duration_s=duration_s, speedup=20.0):
             _run_station(st, link, steps - 1, max_wall_s=30.0)
     finally:
@@ -92,7 +93,7 @@ def test_aircraft_silent_mid_run_is_dropped_and_rejoins(paper: Scenario) -> None
     link = open_gcs_link("udpin:127.0.0.1:0")
     port = link.local_address[1]
     team = MiniTeam(paper, f"udpout:127.0.0.1:{port}", steps=steps, outage={2: (8, 12)})
-    st = GroundStation(paper, StationConfig(), ticks=LockstepTicks(wait_host_s=0.3))
+    st = GroundStation(paper, RunOptions(), ticks=LockstepTicks(wait_host_s=0.3))
     try:
         team.start()
         _run_station(st, link, steps, max_wall_s=30.0)
@@ -116,7 +117,7 @@ def test_fleet_aircraft_killed_mid_run_is_dropped_and_rejoins(paper: Scenario) -
     port = link.local_address[1]
     fleet = Fleet(paper, f"udpout:127.0.0.1:{port}",
                   FleetOptions(clock="realtime", speedup=10.0, duration_s=40.0))
-    st = GroundStation(paper, StationConfig(silent_after_s=2.0))
+    st = GroundStation(paper.replace(gcs=replace(paper.gcs, silent_after_s=2.0)), RunOptions())
     th = threading.Thread(target=fleet.run, daemon=True)
 
     def killer() -> None:
@@ -186,7 +187,7 @@ def test_mirror_shows_the_team_and_the_target_to_a_pymavlink_listener(paper: Sce
     team = MiniTeam(paper, f"udpout:127.0.0.1:{port}", steps=steps)
     mirror = Mirror(open_link(f"udpout:127.0.0.1:{mport}", source_system=TARGET_SYSID,
                               source_component=1), paper.base.origin)
-    st = GroundStation(paper, StationConfig())
+    st = GroundStation(paper, RunOptions())
     try:
         team.start()
         _run_station(st, link, steps, max_wall_s=30.0, mirror=mirror)
@@ -241,7 +242,7 @@ def test_mirror_publishes_no_position_while_the_track_is_ambiguous() -> None:
     team = MiniTeam(sc, f"udpout:127.0.0.1:{link.local_address[1]}", steps=steps)
     mirror = Mirror(open_link(f"udpout:127.0.0.1:{mport}", source_system=TARGET_SYSID,
                               source_component=1), sc.base.origin)
-    st = GroundStation(sc, StationConfig())
+    st = GroundStation(sc, RunOptions())
     states: list[int] = []
     fixes = 0
     try:
@@ -285,7 +286,7 @@ def test_one_link_per_aircraft_with_vehicle_urls(paper: Scenario) -> None:
         except OSError:
             base = free_udp_port()
     links = [open_gcs_link(f"udpout:127.0.0.1:{base + i}") for i in range(2)]
-    st = GroundStation(paper, StationConfig(announce=True))
+    st = GroundStation(paper, RunOptions(announce=True))
     cmd = [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", "paper",
            "--gcs", f"udpin:127.0.0.1:{base}", "--clock", "lockstep", "--duration", str(steps),
            "--quiet", "--start-timeout", "20"]
@@ -325,7 +326,7 @@ def test_mavproxy_detects_the_mirrored_target_as_a_vehicle(paper: Scenario, tmp_
     try:
         time.sleep(2.0)  # MAVProxy binds its port
         team.start()
-        _run_station(GroundStation(paper, StationConfig()), link, 10, 30.0, mirror=mirror)
+        _run_station(GroundStation(paper, RunOptions()), link, 10, 30.0, mirror=mirror)
         time.sleep(1.0)
     finally:
         team.close()
@@ -384,7 +385,7 @@ def test_a_realtime_team_s_tlog_replays_to_the_same_set_points(tmp_path: Path) -
     port = link.local_address[1]
     fleet = Fleet(scenario, f"udpout:127.0.0.1:{port}",
                   FleetOptions(clock="realtime", speedup=10.0, duration_s=25.0))
-    st = GroundStation(scenario, StationConfig())
+    st = GroundStation(scenario, RunOptions())
     tlog = TlogWriter(tmp_path / "gcs.tlog")
     runner = StationRunner(st, [link], tlog=tlog)
     held = []
@@ -407,6 +408,6 @@ def test_a_realtime_team_s_tlog_replays_to_the_same_set_points(tmp_path: Path) -
         link.close()
         tlog.close()
     assert sum(held) > 0  # telemetry of the epochs' bursts waited for their plans
-    rep = check(tmp_path / "gcs.tlog", scenario, StationConfig())
+    rep = check(tmp_path / "gcs.tlog", scenario, RunOptions())
     assert rep.mismatch is None
     assert len(rep.logged) == len(rep.recomputed) >= 16 * 19

@@ -12,12 +12,13 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from gcs_helpers import free_udp_port
 
 from ground_station.fastlink import open_gcs_link
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav_core.config import Scenario
 from muav_core.mavlink import dialect
@@ -56,7 +57,7 @@ def test_aircraft_process_killed_and_restarted_is_dropped_and_rejoins(paper: Sce
     link = open_gcs_link("udpin:127.0.0.1:0")
     port = link.local_address[1]
     start = time.time() + 1.0  # both processes share the vehicle clock from here
-    st = GroundStation(paper, StationConfig(silent_after_s=2.0))
+    st = GroundStation(paper.replace(gcs=replace(paper.gcs, silent_after_s=2.0)), RunOptions())
     runner = StationRunner(st, [link])
     a1 = a2 = a2b = None
     try:

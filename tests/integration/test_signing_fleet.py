@@ -13,7 +13,7 @@ from fleet_helpers import FleetThread
 from gcs_helpers import fleet_process
 
 from ground_station.fastlink import open_gcs_link
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav_core import simulate
 from muav_core.config import Scenario
@@ -78,7 +78,7 @@ def test_signed_lockstep_over_udp_is_still_transparent(paper: Scenario, tmp_path
 
         link.setup_signing(load_key(key_file))
         port = link.local_address[1]
-        st = GroundStation(paper, StationConfig())
+        st = GroundStation(paper, RunOptions())
         with fleet_process(port, "lockstep", duration_s=float(steps),
                            extra=["--signing-key", str(key_file)]):
             res = StationRunner(st, [link]).run(lambda s: s.counters.steps >= steps,

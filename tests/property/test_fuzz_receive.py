@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ground_station.fastlink import SelectiveUdpLink
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from muav_core import config, world
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import FrameParser, LinkStats
@@ -135,7 +135,7 @@ def test_fastlink_ingest_random_and_mixed(data: list[bytes], signed: bool) -> No
 
 
 def _station() -> GroundStation:
-    return GroundStation(PAPER, StationConfig(), truth=None)
+    return GroundStation(PAPER, RunOptions(), truth=None)
 
 
 radar_fields = st.fixed_dictionaries({

@@ -18,7 +18,7 @@ from gcs_helpers import Wire, radar_msg
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from muav_core import config, world
 from muav_core.mavlink import translate as tr
 
@@ -58,7 +58,7 @@ GENUINE = _genuine()
 def _run(forged: list[tuple[int, int, Any]]) -> GroundStation:
     """Feed the clean run, and each ``(after frame i, sysid, msg)`` of ``forged``."""
     wire = Wire()
-    gs = GroundStation(PAPER, StationConfig(), truth=world.make_truth(PAPER, 0, extra_steps=2))
+    gs = GroundStation(PAPER, RunOptions(), truth=world.make_truth(PAPER, 0, extra_steps=2))
     extra: dict[int, list[tuple[int, Any]]] = {}
     for i, sysid, msg in forged:
         extra.setdefault(i, []).append((sysid, msg))

@@ -510,10 +510,10 @@ def test_the_ground_station_does_not_take_off_an_aircraft_after_a_forged_disarme
 ) -> None:
     """One forged disarmed HEARTBEAT before any genuine one: the genuine armed one that
     follows ends the bring-up, and no command to arm or take off is ever sent."""
-    from ground_station.loop import GroundStation, StationConfig
+    from ground_station.loop import GroundStation, RunOptions
 
     sc = SC.replace(gcs=GcsConfig(bringup=True))
-    st = GroundStation(sc, StationConfig())
+    st = GroundStation(sc, RunOptions())
     forged = st.receive(wire(tr.heartbeat_msg(tr.PlaneMode.MANUAL, False), 1, 1), None, 0.0)
     genuine = st.receive(wire(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True), 1, 1), None, 0.2)
     later = st.poll(3.0) + st.poll(6.0)

@@ -125,6 +125,10 @@ KEYS: dict[tuple[str, str], tuple[str, list[Any]]] = {
     ("gcs", "sysids"): ("sysid_list", []),
     ("gcs", "trust_after_s"): ("nonneg", [3601.0]),
     ("gcs", "max_speedup"): ("pos", [0.5, 10_001.0]),
+    ("gcs", "silent_after_s"): ("pos", [3601.0]),
+    ("gcs", "host_silent_after_s"): ("pos", [3601.0]),
+    ("gcs", "ack_timeout_s"): ("pos", [61.0]),
+    ("gcs", "max_retries"): ("int_nonneg", [101]),
 }
 
 # Values on the edge of a range that must load.
@@ -141,7 +145,7 @@ GOOD: list[tuple[str, str, Any]] = [
     ("filter", "prior", "none"), ("filter", "search_area_m", [-5000.0, 5000, -1e6, 1e6]),
     ("track", "ambiguous_plan", "mixture"),
     ("gcs", "sysids", [1, 254]), ("gcs", "sysids", []), ("gcs", "trust_after_s", 0.0),
-    ("gcs", "max_speedup", 1.0),
+    ("gcs", "max_speedup", 1.0), ("gcs", "max_retries", 0), ("gcs", "ack_timeout_s", 60.0),
     ("fleet", "profile", "arduplane-notakeoff"),
 ]  # fmt: skip
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from gcs_helpers import Wire, radar_msg
 
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from ground_station.ticks import RealtimeTicks
 from muav_core import world
 from muav_core.config import Scenario
@@ -73,7 +73,7 @@ def _feed(paper: Scenario, order: list[tuple[int, int]]) -> GroundStation:
     """Radar of the listed (epoch, sysid) pairs, in that order, to a realtime station."""
     truth = world.make_truth(paper, 0)
     wire = Wire()
-    gs = GroundStation(paper, StationConfig(), ticks=RealtimeTicks(wait_host_s=1e9))
+    gs = GroundStation(paper, RunOptions(), ticks=RealtimeTicks(wait_host_s=1e9))
     for k, sysid in order:
         v = paper.vehicles[sysid - 1]
         m = radar_msg(paper, sysid, k, v.north_m, v.east_m, v.speed_mps, 0.0, lockstep=False,

@@ -19,7 +19,7 @@ import pytest
 from gcs_helpers import radar_msg
 
 from ground_station.fastlink import RawFrame
-from ground_station.loop import GroundStation, Outbound, StationConfig
+from ground_station.loop import GroundStation, Outbound, RunOptions
 from muav_core import vehicle
 from muav_core.config import FleetConfig, paper_scenario
 from muav_core.mavlink import translate as tr
@@ -104,7 +104,7 @@ def test_recorded_arduplane_stream_is_translated_once_per_message(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     probe = EdgeProbe(monkeypatch)
-    st = GroundStation(paper_scenario(), StationConfig())
+    st = GroundStation(paper_scenario(), RunOptions())
     inbound = [m for _t, sent, m in read_tlog(TLOG) if not sent]
     types = {m.get_type() for m in inbound}
     assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "COMMAND_ACK", "PARAM_VALUE"} <= types
@@ -123,7 +123,7 @@ def test_synthesised_bringup_and_radar_stream_is_translated_once_per_message(
 ) -> None:
     probe = EdgeProbe(monkeypatch)
     sc = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
-    st = GroundStation(sc, StationConfig(expect_scenario_team=False))
+    st = GroundStation(sc, RunOptions(expect_scenario_team=False))
     ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
     t = 0.0
 

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from gcs_helpers import Wire, radar_msg
 
-from ground_station.loop import GroundStation, Outbound, Planned, StationConfig, TicksChosen
+from ground_station.loop import GroundStation, Outbound, Planned, RunOptions, TicksChosen
 from ground_station.ticks import LockstepTicks, RealtimeTicks
 from muav_core import simulate, vehicle, world
 from muav_core.config import Scenario
@@ -45,7 +46,7 @@ def test_lockstep_tick_waits_for_the_team_and_matches_simulate(
     paper: Scenario, wire: Wire
 ) -> None:
     truth = world.make_truth(paper, 0)
-    st = GroundStation(paper, StationConfig(), truth=truth)
+    st = GroundStation(paper, RunOptions(), truth=truth)
     out = st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1, truth=truth)), None, 0.0)
     assert st.counters.steps == 0 and _headings(out) == {}  # aircraft 2 is expected too
     out = st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2, truth=truth)), None, 0.0)
@@ -66,7 +67,7 @@ def test_lockstep_tick_waits_for_the_team_and_matches_simulate(
 
 
 def test_late_measurement_is_stale_and_never_applied(paper: Scenario, wire: Wire) -> None:
-    st = GroundStation(paper, StationConfig())
+    st = GroundStation(paper, RunOptions())
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1)), None, 0.0)
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.0)
     x_before = st.track.estimate.x
@@ -81,7 +82,7 @@ def test_late_measurement_is_stale_and_never_applied(paper: Scenario, wire: Wire
 def test_lockstep_timeout_drops_the_missing_aircraft_and_it_rejoins(
     paper: Scenario, wire: Wire
 ) -> None:
-    st = GroundStation(paper, StationConfig(), ticks=LockstepTicks(wait_host_s=0.5))
+    st = GroundStation(paper, RunOptions(), ticks=LockstepTicks(wait_host_s=0.5))
     for k in range(2):
         for sysid, p in ((1, P1), (2, P2)):
             st.receive(wire.from_(sysid, radar_msg(paper, sysid, k, *p)), None, float(k))
@@ -104,7 +105,7 @@ def test_lockstep_timeout_drops_the_missing_aircraft_and_it_rejoins(
 
 
 def test_realtime_ticks_on_vehicle_time_without_dropping(paper: Scenario, wire: Wire) -> None:
-    st = GroundStation(paper, StationConfig(), ticks=RealtimeTicks(grace_s=0.5))
+    st = GroundStation(paper, RunOptions(), ticks=RealtimeTicks(grace_s=0.5))
     st.receive(wire.from_(2, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)), None, None)
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1, lockstep=False)), None, None)
     gpi = tr.global_position_msg(0.4, 1504.0, 50.0, -100.0, 10.0, 0.0, 0.0, paper.base.origin)
@@ -122,7 +123,7 @@ def test_realtime_ticks_on_vehicle_time_without_dropping(paper: Scenario, wire: 
 def test_mode_change_restores_guided_and_restates_the_heading(
     paper: Scenario, wire: Wire
 ) -> None:
-    st = GroundStation(paper, StationConfig())
+    st = GroundStation(paper, RunOptions())
     for sysid in (1, 2):
         st.receive(wire.from_(sysid, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)), None, 0.0)
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1)), None, 0.0)
@@ -139,7 +140,7 @@ def test_mode_change_restores_guided_and_restates_the_heading(
 
 
 def test_failed_heading_ack_asks_for_guided(paper: Scenario, wire: Wire) -> None:
-    st = GroundStation(paper, StationConfig())
+    st = GroundStation(paper, RunOptions())
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1)), None, 0.0)
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.0)
     ack = tr.command_ack_msg(tr.CMD_GUIDED_CHANGE_HEADING, tr.RESULT_FAILED, 255, 190)
@@ -151,7 +152,8 @@ def test_failed_heading_ack_asks_for_guided(paper: Scenario, wire: Wire) -> None
 def test_unacknowledged_command_is_retried_with_confirmation(
     paper: Scenario, wire: Wire
 ) -> None:
-    st = GroundStation(paper, StationConfig(ack_timeout_s=0.2, max_retries=1))
+    st = GroundStation(paper.replace(gcs=replace(paper.gcs, ack_timeout_s=0.2, max_retries=1)),
+                       RunOptions())
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1)), None, 0.0)
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2)), None, 0.0)
     ack = tr.command_ack_msg(tr.CMD_GUIDED_CHANGE_HEADING, tr.RESULT_ACCEPTED, 255, 190)
@@ -165,7 +167,7 @@ def test_unacknowledged_command_is_retried_with_confirmation(
 
 def test_truth_is_nan_when_the_radar_is_not_simulated(paper: Scenario, wire: Wire) -> None:
     truth = world.make_truth(paper, 0)
-    st = GroundStation(paper, StationConfig(), truth=truth)
+    st = GroundStation(paper, RunOptions(), truth=truth)
     for sysid, p in ((1, P1), (2, P2)):
         msg = radar_msg(paper, sysid, 0, *p)
         msg.flags &= ~tr.RADAR_FLAG_SIMULATED
@@ -174,7 +176,7 @@ def test_truth_is_nan_when_the_radar_is_not_simulated(paper: Scenario, wire: Wir
 
 
 def test_non_finite_radar_is_counted_not_applied(paper: Scenario, wire: Wire) -> None:
-    st = GroundStation(paper, StationConfig())
+    st = GroundStation(paper, RunOptions())
     msg = radar_msg(paper, 1, 0, *P1)
     msg.delay = math.nan
     st.receive(wire.from_(1, msg), None, 0.0)
@@ -183,13 +185,13 @@ def test_non_finite_radar_is_counted_not_applied(paper: Scenario, wire: Wire) ->
 
 
 def test_initial_previous_command_is_the_scenario_heading(paper: Scenario) -> None:
-    st = GroundStation(paper, StationConfig())
+    st = GroundStation(paper, RunOptions())
     assert st.prev_cmd == {1: 0.0, 2: 0.0}
     assert vehicle.command_on_wire(st.prev_cmd[1]) == 0.0
 
 
 def test_another_ground_station_is_never_a_team_member(paper: Scenario, wire: Wire) -> None:
-    st = GroundStation(paper, StationConfig())
+    st = GroundStation(paper, RunOptions())
     assert st.receive(wire.from_(200, tr.gcs_heartbeat_msg()), None, 0.0) == []
     st.receive(wire.from_(200, tr.statustext_msg("hello")), None, 0.0)
     assert 200 not in st.team.aircraft and st.team.live_ids() == []
@@ -205,7 +207,7 @@ def test_track_loss_is_called_and_recovered_by_initiation(paper: Scenario, wire:
     hypotheses is the target."""
     truth = world.make_truth(paper, 0)
     jumped = world.Truth(dt_s=truth.dt_s, states=truth.states + np.array([1500.0, 0, 0, 0]))
-    st = GroundStation(paper, StationConfig(), truth=jumped)
+    st = GroundStation(paper, RunOptions(), truth=jumped)
     statuses = []
     for k in range(12):
         src = truth if k < 4 else jumped
@@ -230,7 +232,7 @@ def test_payload_radar_before_its_autopilot_is_heard_is_not_planned(paper: Scena
     # HEARTBEAT; until that says whether the aircraft needs a bring-up, nothing is
     # planned or commanded (a set-point to an aircraft on the ground races its bring-up).
     wire = Wire()
-    st = GroundStation(paper, StationConfig(), truth=None)
+    st = GroundStation(paper, RunOptions(), truth=None)
     payload = tr.COMP_ID_PERIPHERAL
     for sysid, (n, e) in ((1, (1500.0, 50.0)), (2, (-2000.0, -2000.0))):
         out = st.receive(wire.from_(sysid, radar_msg(paper, sysid, 0, n, e, 10.0, 0.0), payload),
@@ -254,7 +256,7 @@ def test_a_stale_prior_is_initiated_once_two_aircraft_report(paper: Scenario, wi
 
     sc = replace(paper, track=replace(paper.track, initiate_pos_std_m=50.0))  # 100 m: stale
     truth = world.make_truth(sc, 0)
-    st = GroundStation(sc, StationConfig(expect_scenario_team=False), ticks=LockstepTicks(),
+    st = GroundStation(sc, RunOptions(expect_scenario_team=False), ticks=LockstepTicks(),
                        truth=truth)  # fmt: skip
     st.receive(wire.from_(1, radar_msg(sc, 1, 0, *P1, truth=truth)), None, 0.0)
     assert st.counters.steps == 1 and st.counters.track_initiations == 0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from gcs_helpers import Wire, radar_msg
 
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from ground_station.replay import SetPoint, _compare, check, resend
 from ground_station.ticks import LockstepTicks
 from muav_core import simulate, vehicle, world
@@ -26,7 +26,7 @@ def _logged_run(paper: Scenario, path: Path, steps: int) -> GroundStation:
     truth = world.make_truth(paper, 0)
     states = simulate.initial_states(paper)
     cmd = {i + 1: c for i, c in enumerate(simulate.initial_commands(paper).values())}
-    st = GroundStation(paper, StationConfig(), ticks=LockstepTicks())
+    st = GroundStation(paper, RunOptions(), ticks=LockstepTicks())
     with TlogWriter(path) as log:
         for k in range(steps):
             for i, s in enumerate(states):
@@ -46,7 +46,7 @@ def _logged_run(paper: Scenario, path: Path, steps: int) -> GroundStation:
 
 def test_replay_recomputes_every_logged_set_point(paper: Scenario, tmp_path: Path) -> None:
     st = _logged_run(paper, tmp_path / "run.tlog", steps=15)
-    res = check(tmp_path / "run.tlog", paper, StationConfig())
+    res = check(tmp_path / "run.tlog", paper, RunOptions())
     assert res.ok, res.mismatch
     assert len(res.logged) == len(res.recomputed) == 30
     assert [p.k for p in res.recomputed] == [k for k in range(15) for _ in (1, 2)]
@@ -57,7 +57,7 @@ def test_replay_recomputes_every_logged_set_point(paper: Scenario, tmp_path: Pat
 
 def test_replay_with_another_planner_mismatches_at_step_0(paper: Scenario, tmp_path: Path) -> None:
     _logged_run(paper, tmp_path / "run.tlog", steps=3)
-    res = check(tmp_path / "run.tlog", paper, StationConfig(planner="straight"))
+    res = check(tmp_path / "run.tlog", paper, RunOptions(planner="straight"))
     assert not res.ok and res.mismatch is not None
     assert res.mismatch.startswith("first mismatch at step 0")
 

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from ground_station.fastlink import open_gcs_link
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav_core import world
 from muav_core.config import Scenario
@@ -24,7 +24,7 @@ def test_no_retry_while_the_ack_may_be_unread(paper: Scenario) -> None:
     """An overdue set-point is not retransmitted while a read stopped at its batch limit."""
     url = "mem:test-gcs-runner-backlog"
     with links.open_link(url, 255, 190) as gcs, links.open_link(url, 1, 1) as aircraft:
-        st = GroundStation(paper, StationConfig())
+        st = GroundStation(paper, RunOptions())
         runner = StationRunner(st, [gcs])
         aircraft.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
         assert runner.step(0.0) == 1
@@ -41,7 +41,7 @@ def test_poll_is_deferred_at_most_max_poll_defer_s(paper: Scenario) -> None:
     """However far behind the reads are, the timers (heartbeats, retries) still run."""
     url = "mem:test-gcs-runner-defer"
     with links.open_link(url, 255, 190) as gcs, links.open_link(url, 1, 1) as aircraft:
-        st = GroundStation(paper, StationConfig())
+        st = GroundStation(paper, RunOptions())
         runner = StationRunner(st, [gcs])
         aircraft.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
         runner.step(0.0)
@@ -60,7 +60,7 @@ def test_a_new_aircraft_is_greeted_alone(paper: Scenario) -> None:
         a1 = links.open_link(f"udpout:127.0.0.1:{port}", 1, 1)
         a2 = links.open_link(f"udpout:127.0.0.1:{port}", 2, 1)
         try:
-            st = GroundStation(paper, StationConfig())
+            st = GroundStation(paper, RunOptions())
             runner = StationRunner(st, [gcs])
             a1.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
             links.wait_readable([gcs], 2.0)
@@ -117,7 +117,7 @@ class _Team:
         self.aircraft = [links.open_link(f"udpout:127.0.0.1:{port}", s, 1) for s in self.ids]
         self.tlog_path = tmp_path / "gcs.tlog"
         self.tlog = links.TlogWriter(self.tlog_path)
-        self.st = GroundStation(paper, StationConfig())
+        self.st = GroundStation(paper, RunOptions())
         self.runner = StationRunner(self.st, [self.gcs], tlog=self.tlog)
 
     def deliver(self, batches: list[list[object]], host_s: float) -> None:
@@ -221,7 +221,7 @@ def test_full_garbage_collection_waits_for_the_moment_after_a_plan(paper: Scenar
     interpreter's own collection is back as it was once run() returns."""
     url = "mem:test-gcs-runner-gc"
     with links.open_link(url, 255, 190) as gcs:
-        st = GroundStation(paper, StationConfig())
+        st = GroundStation(paper, RunOptions())
         runner = StationRunner(st, [gcs], full_gc_period_s=10.0)
         try:
             runner.steps += 1  # an epoch planned

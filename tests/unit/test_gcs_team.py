@@ -133,7 +133,7 @@ def test_station_plans_an_armed_aircraft_within_the_reach_its_parameters_give() 
 
     from gcs_helpers import Wire, radar_msg
 
-    from ground_station.loop import GroundStation, StationConfig
+    from ground_station.loop import GroundStation, RunOptions
     from muav_core import world
     from muav_core.config import paper_scenario
     from muav_core.geometry import wrap_pi_scalar
@@ -141,7 +141,7 @@ def test_station_plans_an_armed_aircraft_within_the_reach_its_parameters_give() 
 
     sc = paper_scenario()
     wire = Wire()
-    st = GroundStation(sc, StationConfig())
+    st = GroundStation(sc, RunOptions())
     hb = tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)
     asked: dict[int, list[str]] = {}
     for sysid in (1, 2):  # first heard armed: no bring-up, but its parameters are asked for

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from muav_core import world
 from muav_core.config import paper_scenario
 from muav_core.mavlink import translate as tr
@@ -94,7 +94,7 @@ def test_payload_radar_is_the_aircraft_s_and_never_takes_its_route() -> None:
             ("HEARTBEAT", 1, 1), ("HEARTBEAT", 1, PAYLOAD_COMPID),
             *[("MUAV_RADAR_MEASUREMENT", 1, PAYLOAD_COMPID)] * 3]  # fmt: skip
         assert gcs.peers[1] == autopilot.local_address  # commands still go to the autopilot
-        st = GroundStation(SC, StationConfig(expect_scenario_team=False))
+        st = GroundStation(SC, RunOptions(expect_scenario_team=False))
         for i, m in enumerate(got):
             st.receive(m, None, float(i))  # host seconds: the radar's clock runs at 1x
         ac = st.team.aircraft[1]

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from gcs_helpers import Wire, radar_msg
 
-from ground_station.loop import GroundStation, StationConfig
+from ground_station.loop import GroundStation, RunOptions
 from ground_station.web import (
     CHI2_95_2DOF,
     CURVE_RESOLUTION,
@@ -51,7 +51,7 @@ P2 = (-2000.0, -2000.0, 10.0, 0.0)
 def station(paper: Scenario) -> GroundStation:
     """A station that planned epoch 0 of the paper scenario from two aircraft."""
     truth = world.make_truth(paper, 0)
-    st = GroundStation(paper, StationConfig(), truth=truth)
+    st = GroundStation(paper, RunOptions(), truth=truth)
     wire = Wire()
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1, truth=truth)), None, 0.0)
     st.receive(wire.from_(2, radar_msg(paper, 2, 0, *P2, truth=truth)), None, 0.0)
@@ -203,7 +203,7 @@ def test_links_to_a_peer_keep_their_url(station: GroundStation) -> None:
 
 def test_feed_is_coalesced_and_sends_each_step_once(paper: Scenario) -> None:
     truth = world.make_truth(paper, 0)
-    st = GroundStation(paper, StationConfig(), truth=truth)
+    st = GroundStation(paper, RunOptions(), truth=truth)
     wire = Wire()
     feed = WebFeed(None, [], rate_hz=4.0)
     pos = {1: P1, 2: P2}
