@@ -209,7 +209,8 @@ def _start_web(args: argparse.Namespace, scenario: Scenario, cmd: str, planner: 
     """``--web``: start the page's server before anything else (its errors exit 2)."""
     if getattr(args, "web", None) is None:
         return None
-    from ground_station.web import DEFAULT_RATE_HZ, hello_message, open_web
+    from ground_station.web import DEFAULT_RATE_HZ, open_web
+    from ground_station.webstate import hello_message
 
     hello = hello_message(scenario, planner, cost, cmd, truth, DEFAULT_RATE_HZ, speed)
     args.web_server = open_web(args.web, hello, cmd)

@@ -76,15 +76,6 @@ class RadarMeasurement:
 
 
 @dataclass(frozen=True)
-class HeadingCommand:
-    """A heading set-point for one aircraft, decided at ``t_s``."""
-
-    receiver_id: int
-    heading_rad: float
-    t_s: float
-
-
-@dataclass(frozen=True)
 class TargetEstimate:
     """The tracker's posterior ``x_{k|k}, P_{k|k}`` at ``t_s``; state [n, e, vn, ve]."""
 

@@ -1094,10 +1094,8 @@ def home_position_msg(origin: tuple[float, float, float], t_s: float = 0.0) -> M
 
 # ----------------------------------------------------------------------------- statustext
 
-SEVERITY_EMERGENCY = int(mav.MAV_SEVERITY_EMERGENCY)
 SEVERITY_CRITICAL = int(mav.MAV_SEVERITY_CRITICAL)
 SEVERITY_WARNING = int(mav.MAV_SEVERITY_WARNING)
-SEVERITY_NOTICE = int(mav.MAV_SEVERITY_NOTICE)
 SEVERITY_INFO = int(mav.MAV_SEVERITY_INFO)
 
 

@@ -21,20 +21,16 @@ import pytest
 from gcs_helpers import Wire, radar_msg
 
 from ground_station.loop import GroundStation, RunOptions
-from ground_station.web import (
+from ground_station.web import WebError, WebFeed, WebServer, parse_web_address, replay_pacer
+from ground_station.webstate import (
     CHI2_95_2DOF,
     CURVE_RESOLUTION,
     SCHEMA,
-    WebError,
-    WebFeed,
-    WebServer,
     cost_curves,
     curve_values,
     ellipse95,
     hello_message,
     parse_select,
-    parse_web_address,
-    replay_pacer,
     select_costs,
 )
 from muav_core import world
