@@ -157,10 +157,10 @@ class StationRunner:
         when the loop is idle, a full collection at most this often [host s],
         just after an epoch was planned (the furthest point from the next one),
         after which the survivors are frozen (``gc.freeze``) so that the next
-        full collection walks only what is newer. A full collection walks every
-        live object, the run's history included (30-50 ms with 250 aircraft),
-        and even a young one took 1-2 ms: left automatic they land at random,
-        often between an epoch's last measurement and its commands. Frozen
+        full collection walks only what is newer (a full collection walks every
+        live object, the run's history included: docs/internals.md has what that
+        costs). Left automatic, collections land at random, often between an
+        epoch's last measurement and its commands. Frozen
         objects are still freed when their last reference goes; only garbage
         that a reference cycle among them keeps alive waits until :meth:`run`
         returns and unfreezes them.
