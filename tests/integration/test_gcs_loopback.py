@@ -59,7 +59,7 @@ def test_lockstep_over_udp_reproduces_muav_simulate(paper: Scenario) -> None:
         np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
         np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(a.uav_pos_m, b.uav_pos_m, rtol=0, atol=1e-9)
-    assert st.counters.stale == 0 and st.counters.retries == 0
+    assert st.counters.stale == 0 and st.commander.retries == 0
     assert all(a.degraded is False for a in st.team.aircraft.values())
 
 
