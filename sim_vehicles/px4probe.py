@@ -239,6 +239,14 @@ class Client:
         return msg
 
 
+class SensorStallError(RuntimeError):
+    """PX4's simulated sensors stopped after arming (a PX4 SITL fault: restart it fresh)."""
+
+
+STALL_TEXTS = ("No valid data from Baro", "No valid data from Compass")
+"""STATUSTEXTs of the SIH sensor stall seen after arming (in about 1 of 15 boots here)."""
+
+
 @dataclass
 class Timeline:
     """Host seconds since the link opened and PX4 seconds, at each bring-up step."""
@@ -298,7 +306,14 @@ def bring_up(c: Client, tl: Timeline, rel_alt_m: float = TAKEOFF_REL_M,
     tl.mark(c, "takeoff accepted")
     c.command(px4.arm_command(c.sysid), tr.CMD_ARM_DISARM, "arm", left())
     tl.mark(c, "armed")
-    c.wait(lambda: c.st.rel_alt_m > 3.0, "airborne", left())
+    n_texts = len(c.st.texts)
+
+    def airborne() -> bool:
+        if any(any(x in text for x in STALL_TEXTS) for _t, _s, text in c.st.texts[n_texts:]):
+            raise SensorStallError("PX4's simulated baro and compass stopped after arming")
+        return c.st.rel_alt_m > 3.0
+
+    c.wait(airborne, "airborne", left())
     tl.mark(c, "airborne")
     c.wait(lambda: c.st.mode == px4.HOLD and c.st.armed and c.st.rel_alt_m >= rel_alt_m - 5.0,
            "Hold at the take-off altitude", left())  # fmt: skip
@@ -355,6 +370,16 @@ def record(px4_dir: Path, out: Path, speed_factor: float, log: Callable[[str], N
     str, Any
 ]:
     """Fly :data:`calibrate.SEQUENCE` on one PX4 instance and write the trimmed tlog."""
+    for attempt in range(2):
+        try:
+            return _record_once(px4_dir, out, speed_factor, log)
+        except SensorStallError as exc:
+            log(f"{exc}; restarting PX4 (attempt {attempt + 1})")
+    return _record_once(px4_dir, out, speed_factor, log)
+
+
+def _record_once(px4_dir: Path, out: Path, speed_factor: float,
+                 log: Callable[[str], None]) -> dict[str, Any]:  # fmt: skip
     work = Path(tempfile.mkdtemp(prefix="muav-px4-calib-"))
     scenario = load_scenario(str(REPO / "scenarios" / "sitl-pair.toml"))
     inst = plan_instances(scenario, work, 1)[0]
@@ -467,10 +492,12 @@ def recorded_speed_mps(rec: calibrate.Recording) -> float:
 PX4_MODEL = vehicle.TurnModel(kind="bank-limited", roll_limit_deg=50.0,
                               lateral_accel_mps2=vehicle.GRAVITY_MPS2 * math.tan(
                                   math.radians(50.0)),
-                              heading_gain_per_s=0.4407, roll_tau_s=0.55,
-                              turn_efficiency=0.9167)  # fmt: skip
-"""The bank-limited model fitted to ``tests/data/px4_heading_steps.tlog`` by ``fit``
-(``FW_R_LIM`` 50 deg); the ``px4`` emulation profile is to fly it."""
+                              heading_gain_per_s=0.5222, roll_tau_s=0.6333,
+                              turn_efficiency=0.8889)  # fmt: skip
+"""The bank-limited model fitted to ``tests/data/px4_heading_steps.tlog`` by
+``python -m sim_vehicles.px4probe fit`` (:func:`sim_vehicles.calibrate.fit`'s grid, at
+the recorded 13.6 m/s, ``FW_R_LIM`` 50 deg): the constants the ``px4`` emulation
+profile is to fly, and the heading RMS it is held to (``docs/px4.md``)."""
 
 
 def score_recording(rec: calibrate.Recording, model: vehicle.TurnModel | None = None) -> dict[
@@ -503,57 +530,76 @@ def measure_speed(px4_dir: Path, count: int, factors: Sequence[float],
     scenario = load_scenario(str(REPO / "scenarios" / "sitl-pair.toml"))
     rows = []
     for factor in factors:
-        work = Path(tempfile.mkdtemp(prefix="muav-px4-speed-"))
-        insts = plan_instances(scenario, work, count)
-        try:
-            with Px4Team(insts, px4_dir, factor):
-                clients = [Client(i.gcs_url, i.sysid) for i in insts]
-                alts = []
-                for c in clients:  # start every link first: PX4's clocks start at boot anyway
-                    c.pump(0.1)
-                for c in clients:
-                    tl = Timeline()
-                    alts.append(bring_up(c, tl, params=("FW_R_LIM",)))
-                # Fly all together: each aircraft steps +90 then reverses (180).
-                t_wall0 = time.monotonic()
-                b0 = [c.st.t_boot_s for c in clients]
-                resp: list[list[float | None]] = [[] for _ in clients]
-                for step in (90.0, 180.0):
-                    targets = [(c.st.course_deg + step) % 360.0 for c in clients]
-                    t0 = [c.st.t_boot_s for c in clients]
-                    k = [0 for _ in clients]
-                    reached: list[float | None] = [None for _ in clients]
-                    end = time.monotonic() + 120.0
-                    while min(c.st.t_boot_s - t for c, t in zip(clients, t0, strict=True)) < 20:
-                        for j, c in enumerate(clients):
-                            if c.st.t_boot_s >= t0[j] + k[j]:
-                                c.heading(targets[j], alts[j])
-                                k[j] += 1
-                            c.pump(0.0)
-                            if reached[j] is None and course_error_deg(c, targets[j]) < 5.0:
-                                reached[j] = round(c.st.t_boot_s - t0[j], 2)
-                        select.select([c.link.fileno() for c in clients], [], [], 0.01)
-                        if time.monotonic() > end:
-                            raise RuntimeError("PX4's clock stalled")
-                    for j in range(len(clients)):
-                        resp[j].append(reached[j])
-                wall = time.monotonic() - t_wall0
-                reach = [round((c.st.t_boot_s - b) / wall, 3) for c, b in zip(clients, b0,
-                                                                             strict=True)]
-                row = {"count": count, "factor": factor, "reached": reach,
-                       "ratio_min": round(min(reach) / factor, 3),
-                       "step_90_s": [r[0] for r in resp], "step_180_s": [r[1] for r in resp],
-                       "load": os.getloadavg()[0]}  # fmt: skip
-                log(json.dumps(row))
-                rows.append(row)
-                for c in clients:
-                    c.link.close()
-        except RuntimeError as exc:
-            rows.append({"count": count, "factor": factor, "error": str(exc)})
-            log(json.dumps(rows[-1]))
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
+        for attempt in range(3):
+            try:
+                rows.append(_speed_once(px4_dir, scenario, count, factor, log))
+                break
+            except SensorStallError as exc:
+                log(f"{exc}; restarting PX4 (attempt {attempt + 1})")
     return rows
+
+
+def _speed_once(px4_dir: Path, scenario: Any, count: int, factor: float,
+                log: Callable[[str], None]) -> dict[str, Any]:  # fmt: skip
+    """One factor of :func:`measure_speed` (raises :class:`SensorStallError` for a retry)."""
+    work = Path(tempfile.mkdtemp(prefix="muav-px4-speed-"))
+    insts = plan_instances(scenario, work, count)
+    try:
+        with Px4Team(insts, px4_dir, factor):
+            clients = [Client(i.gcs_url, i.sysid) for i in insts]
+            alts = []
+            for c in clients:  # start every link first: PX4's clocks start at boot anyway
+                c.pump(0.1)
+            for c in clients:
+                tl = Timeline()
+                alts.append(bring_up(c, tl, params=("FW_R_LIM",)))
+            # Every link drained for a moment, so that no state is from before the
+            # other aircraft's bring-up; then all fly together: +90, then a reversal.
+            t_fresh = time.monotonic() + 2.0
+            while time.monotonic() < t_fresh:
+                for c in clients:
+                    c.pump(0.01)
+            t_wall0 = time.monotonic()
+            b0 = [c.st.t_boot_s for c in clients]
+            resp: list[list[float | None]] = [[] for _ in clients]
+            for step in (90.0, 180.0):
+                targets = [(c.st.course_deg + step) % 360.0 for c in clients]
+                t0 = [c.st.t_boot_s for c in clients]
+                k = [0 for _ in clients]
+                reached: list[float | None] = [None for _ in clients]
+                end = time.monotonic() + 120.0
+                while min(c.st.t_boot_s - t for c, t in zip(clients, t0, strict=True)) < 20:
+                    for j, c in enumerate(clients):
+                        if c.st.t_boot_s >= t0[j] + k[j]:
+                            c.heading(targets[j], alts[j])
+                            k[j] += 1
+                        c.pump(0.0)
+                        if reached[j] is None and course_error_deg(c, targets[j]) < 5.0:
+                            reached[j] = round(c.st.t_boot_s - t0[j], 2)
+                    select.select([c.link.fileno() for c in clients], [], [], 0.01)
+                    if time.monotonic() > end:
+                        raise RuntimeError("PX4's clock stalled")
+                for j in range(len(clients)):
+                    resp[j].append(reached[j])
+            wall = time.monotonic() - t_wall0
+            reach = [round((c.st.t_boot_s - b) / wall, 3) for c, b in zip(clients, b0,
+                                                                         strict=True)]
+            row = {"count": count, "factor": factor, "reached": reach,
+                   "ratio_min": round(min(reach) / factor, 3),
+                   "step_90_s": [r[0] for r in resp], "step_180_s": [r[1] for r in resp],
+                   "load": os.getloadavg()[0]}  # fmt: skip
+            log(json.dumps(row))
+            for c in clients:
+                c.link.close()
+            return row
+    except SensorStallError:
+        raise
+    except RuntimeError as exc:
+        row = {"count": count, "factor": factor, "error": str(exc)}
+        log(json.dumps(row))
+        return row
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def measure_links(px4_dir: Path, speed_factor: float) -> dict[str, Any]:

@@ -1,0 +1,273 @@
+"""The PX4 SITL launcher and the PX4 wire facts, against the real PX4 (SIH fixed-wing).
+
+PX4 is ``$MUAV_PX4_DIR``, else ``../shared/px4`` beside the repository. Where it is
+absent (a fresh clone) or ``unshare -rn`` is not permitted, the tests that need it
+skip and say why; with ``MUAV_REQUIRE_PX4=1`` (CI) they fail instead. Every PX4
+runs in a loopback-only network namespace of its own, bounded in time, and is
+stopped by pid; each test checks that no pid it started outlives it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from muav_core.config import ConfigError
+from muav_core.mavlink import translate as tr
+from muav_core.sources import load_scenario
+from sim_vehicles import px4sitl
+
+REPO = Path(__file__).resolve().parents[2]
+SCENARIO = REPO / "scenarios" / "sitl-pair.toml"
+
+
+def require_px4() -> Path:
+    """The PX4 package; skips (fails under ``MUAV_REQUIRE_PX4=1``) with the reason where not."""
+    reason = None
+    try:
+        path = px4sitl.find_px4_dir()
+    except px4sitl.Px4Error as exc:
+        reason = str(exc)
+    else:
+        if not px4sitl.unshare_works():
+            reason = "unshare -rn is not permitted here (PX4 must run in its own network namespace)"
+    if reason is not None:
+        if os.environ.get("MUAV_REQUIRE_PX4") == "1":
+            pytest.fail(reason)
+        pytest.skip(reason)
+    return path
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # A zombie still answers kill(0): read its state.
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def _wait_gone(pids: list[int], timeout_s: float = 10.0) -> list[int]:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        left = [p for p in pids if _alive(p)]
+        if not left:
+            return []
+        time.sleep(0.1)
+    return [p for p in pids if _alive(p)]
+
+
+def _kill_leftovers(pids: list[int]) -> None:
+    for p in pids:
+        if _alive(p):
+            os.kill(p, signal.SIGKILL)
+
+
+# ----------------------------------------------------------------------------- no PX4 needed
+
+
+def test_instances_planned_from_the_scenario(tmp_path: Path) -> None:
+    sc = load_scenario(str(SCENARIO))
+    insts = px4sitl.plan_instances(sc, tmp_path)
+    assert [i.sysid for i in insts] == [1, 2]
+    assert [i.gcs_url for i in insts] == ["udpout:127.0.0.1:18570", "udpout:127.0.0.1:18571"]
+    assert [i.payload_url for i in insts] == ["udpout:127.0.0.1:14580",
+                                              "udpout:127.0.0.1:14581"]  # fmt: skip
+    assert [i.workdir for i in insts] == [tmp_path / "i0", tmp_path / "i1"]
+    # Homes at each vehicle's position; PX4 at 0 m AMSL, the base's altitude as the shift.
+    from muav_core.geometry import geodetic_to_ned
+
+    for inst, v in zip(insts, sc.vehicles, strict=True):
+        n, e, _ = geodetic_to_ned(inst.lat_deg, inst.lon_deg, 0.0, sc.base.origin)
+        assert n == pytest.approx(v.north_m, abs=0.01) and e == pytest.approx(v.east_m, abs=0.01)
+        assert inst.alt_shift_m == sc.base.alt_m == 1400.0
+    team = px4sitl.Px4Team(insts, tmp_path, 3.0, {"NAV_DLL_ACT": "2"})
+    env = team.environment(insts[1])
+    assert env["PX4_HOME_ALT"] == "0" and env["PX4_SIM_SPEED_FACTOR"] == "3"
+    assert env["PX4_SIM_MODEL"] == "sihsim_airplane" and env["PX4_PARAM_NAV_DLL_ACT"] == "2"
+    assert env["PATH"].startswith(str(insts[1].workdir / ".bin"))
+    assert team.command(insts[1])[1:5] == ["-d", "-i", "1", "-w"]
+    with pytest.raises(ConfigError):
+        px4sitl.plan_instances(sc, tmp_path, 3)
+    with pytest.raises(px4sitl.Px4Error):
+        px4sitl.Px4Team(insts, tmp_path, 0.0)
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    env = {**os.environ, "MUAV_PX4_DIR": str(tmp_path / "no-px4")}
+    for args, says in (([], "no PX4 SITL package"),
+                       (["--scenario", str(tmp_path / "x.toml")], "no such scenario file"),
+                       (["--count", "5", "--scenario", str(SCENARIO)], "--count must be 1..2"),
+                       (["--speed-factor", "-2"], "must be a positive number")):  # fmt: skip
+        r = subprocess.run([sys.executable, "-m", "sim_vehicles.px4sitl", *args], cwd=REPO,
+                           env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert r.returncode == 2, (args, r.stderr)
+        assert says in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) <= 3, r.stderr  # argparse adds its usage
+
+
+def test_without_px4_the_tests_skip_and_say_why(tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "MUAV_REQUIRE_PX4"}
+    env["MUAV_PX4_DIR"] = str(tmp_path / "no-px4")
+    r = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider",
+         f"{__file__}::test_both_links_and_stop_by_pid"],
+        cwd=REPO, capture_output=True, text=True, env=env, timeout=120,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-2000:]
+    assert "1 skipped" in r.stdout and "no PX4 SITL package" in r.stdout, r.stdout
+
+
+# ----------------------------------------------------------------------------- real PX4
+
+LINKS_CHECK = r"""
+import json, sys, time
+from muav_core.mavlink import px4, translate as tr
+from muav_core.mavlink.links import open_link
+spec = json.loads(sys.stdin.readline())
+out = {}
+for inst in spec["instances"]:
+    sysid = inst["sysid"]
+    gcs = open_link(inst["gcs"], 255, 190)
+    pay = open_link(inst["payload"], sysid, tr.COMP_ID_PERIPHERAL)
+    seen = {"gcs": {}, "payload": {}}
+    acks = {"gcs": None, "payload": None}
+    end = time.monotonic() + 40.0
+    sent = 0.0
+    while time.monotonic() < end and not all(acks.values()):
+        now = time.monotonic()
+        if now - sent > 0.5:
+            sent = now
+            gcs.send(tr.gcs_heartbeat_msg())
+            pay.send(tr.payload_heartbeat_msg())
+            for name, link in (("gcs", gcs), ("payload", pay)):
+                if "HEARTBEAT" in seen[name] and acks[name] is None:
+                    link.send(px4.set_message_interval_command(sysid, 33, 10.0))
+        for name, link in (("gcs", gcs), ("payload", pay)):
+            for m in link.recv():
+                if m.get_srcSystem() != sysid or m.get_srcComponent() != 1:
+                    continue
+                seen[name][m.get_type()] = seen[name].get(m.get_type(), 0) + 1
+                if m.get_type() == "HEARTBEAT":
+                    seen[name]["autopilot"] = m.autopilot
+                if m.get_type() == "COMMAND_ACK" and m.command == tr.CMD_SET_MESSAGE_INTERVAL:
+                    acks[name] = int(m.result) + 1
+        time.sleep(0.01)
+    out[str(sysid)] = {"seen": seen, "acks": acks}
+print(json.dumps(out), flush=True)
+"""
+
+
+def test_both_links_and_stop_by_pid(tmp_path: Path) -> None:
+    """Two instances: the station's and the payload's links each hear and command both."""
+    px4_dir = require_px4()
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "sim_vehicles.px4sitl", "--netns", "--json", "--px4-dir",
+         str(px4_dir), "--scenario", str(SCENARIO), "--speed-factor", "2", "--workdir",
+         str(tmp_path / "run"), "--then", sys.executable, "-c",
+         "import sys, subprocess; sys.exit(subprocess.run([sys.executable, '-c', "
+         f"{LINKS_CHECK!r}], stdin=open({str(tmp_path / 'spec.json')!r})).returncode)"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    pids: list[int] = []
+    try:
+        assert launcher.stdout is not None
+        line = launcher.stdout.readline()
+        spec = json.loads(line)
+        pids = spec["pids"]
+        assert len(pids) == 2 and all(_alive(p) for p in pids)
+        (tmp_path / "spec.json").write_text(line)
+        out, err = launcher.communicate(timeout=120)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait()
+    try:
+        assert launcher.returncode == 0, err[-2000:]
+        result = json.loads(out.strip().splitlines()[-1])
+        for sysid in ("1", "2"):
+            r = result[sysid]
+            for link in ("gcs", "payload"):
+                assert r["seen"][link]["autopilot"] == 12  # MAV_AUTOPILOT_PX4
+                assert r["seen"][link].get("GLOBAL_POSITION_INT", 0) > 10, r
+                assert r["acks"][link] == tr.RESULT_ACCEPTED + 1, r
+        assert "PX4 instances stopped" in err
+        assert (tmp_path / "run" / "i1" / "px4.log").is_file()
+        assert _wait_gone(pids) == []  # stopped by pid, none left
+    finally:
+        _kill_leftovers(pids)
+
+
+@pytest.mark.parametrize("how", ["SIGINT", "SIGKILL"])
+def test_px4_does_not_outlive_the_launcher(tmp_path: Path, how: str) -> None:
+    """Ctrl-C stops every instance; a launcher killed outright takes them with it."""
+    px4_dir = require_px4()
+    # unshare and sh exec the launcher: the pid signalled is the launcher's own.
+    launcher = subprocess.Popen(
+        px4sitl.netns_argv([sys.executable, "-m", "sim_vehicles.px4sitl", "--json",
+                            "--px4-dir", str(px4_dir), "--scenario", str(SCENARIO), "--count",
+                            "1", "--workdir", str(tmp_path / "run")]),
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    pids: list[int] = []
+    try:
+        assert launcher.stdout is not None
+        spec = json.loads(launcher.stdout.readline())
+        pids = spec["pids"]
+        assert all(_alive(p) for p in pids)
+        time.sleep(2.0)
+        launcher.send_signal(signal.SIGINT if how == "SIGINT" else signal.SIGKILL)
+        launcher.wait(timeout=30)
+        assert _wait_gone(pids) == [], f"px4 outlived a launcher stopped by {how}"
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait()
+        _kill_leftovers(pids)
+
+
+def _probe(*args: str, timeout_s: float) -> dict[str, object]:
+    r = subprocess.run([sys.executable, "-m", "sim_vehicles.px4probe", *args], cwd=REPO,
+                       capture_output=True, text=True, timeout=timeout_s)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    out: dict[str, object] = json.loads(r.stdout.strip().splitlines()[-1])
+    return out
+
+
+def test_px4_flies_the_heading_setpoint_after_the_bring_up() -> None:
+    """Boot, take off, Hold, then +90 and 180 degree steps of Hold + reposition at 2x."""
+    require_px4()
+    out = _probe("speed", "--count", "1", "--factors", "2", timeout_s=240)
+    rows = out["result"]
+    assert isinstance(rows, list) and len(rows) == 1
+    row: dict[str, Any] = rows[0]
+    assert "error" not in row, row
+    # The turn as measured at 1x (docs/px4.md): within 5 deg after about 4 s and 6 s.
+    assert 2.0 < row["step_90_s"][0] < 8.0, row
+    assert 3.0 < row["step_180_s"][0] < 10.0, row
+    assert row["reached"][0] > 1.0, row  # PX4's clock ran faster than the host's
+
+
+def test_px4_does_not_sign() -> None:
+    require_px4()
+    res = _probe("signing", "--speed-factor", "1", timeout_s=120)["result"]
+    assert isinstance(res, dict)
+    assert res["signed_frames_from_px4"] == 0 and res["frames_from_px4"] > 100
+    assert res["setup_signing"]["ack"] is None  # no answer to SETUP_SIGNING
+    # A command signed with a key PX4 was never given is acted on: nothing is checked.
+    assert res["signed_command_bytes_flag"] == 1
+    assert res["signed_command_ack"] == tr.RESULT_ACCEPTED
+    assert res["autopilot_version_sent"] >= 1
