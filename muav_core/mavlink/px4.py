@@ -24,11 +24,13 @@ Heading set-point (muav's choice: Hold + reposition)
     ACKed on its own and needs nothing streamed: PX4 flies the line from where it
     is to the point, in Hold (AUTO.LOITER), until the next. OFFBOARD with
     position set-points also steers, but must be streamed faster than
-    ``COM_OF_LOSS_T`` (1 s of PX4 time); when the stream stops PX4 falls back to
-    POSCTL and flies straight on for ever (``COM_OBL_RC_ACT`` 0): a ground station
-    that stalls would lose the aircraft's turn, where Hold keeps flying the last
-    line and then circles the point it reaches. Hence Hold + reposition, re-sent
-    once per planning step (every second) so the point stays ahead.
+    ``COM_OF_LOSS_T`` (1 s; PX4's SITL start-up multiplies it by the speed
+    factor); when the stream stops PX4 falls back to POSCTL and flies straight on
+    for ever (``COM_OBL_RC_ACT`` 0): a ground station that stalls would lose the
+    aircraft's turn, where Hold keeps flying the last line (60 s of silence
+    measured) and, by Hold's semantics, would then circle the point. Hence Hold +
+    reposition, re-sent once per planning step (every second) so the point stays
+    ahead.
 Take-off and arming
     ``MAV_CMD_NAV_TAKEOFF`` with p7 = altitude **AMSL** (p4-p6 NaN), then
     ``MAV_CMD_COMPONENT_ARM_DISARM`` p1 = 1 (:func:`takeoff_command`,

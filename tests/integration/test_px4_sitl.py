@@ -135,19 +135,24 @@ def test_without_px4_the_tests_skip_and_say_why(tmp_path: Path) -> None:
 
 LINKS_CHECK = r"""
 import json, sys, time
+from pathlib import Path
 from muav_core.mavlink import px4, translate as tr
 from muav_core.mavlink.links import open_link
-spec = json.loads(sys.stdin.readline())
+from muav_core.sources import load_scenario
+from sim_vehicles.px4sitl import plan_instances
 out = {}
-for inst in spec["instances"]:
-    sysid = inst["sysid"]
-    gcs = open_link(inst["gcs"], 255, 190)
-    pay = open_link(inst["payload"], sysid, tr.COMP_ID_PERIPHERAL)
+for inst in plan_instances(load_scenario(sys.argv[1]), Path(".")):
+    sysid = inst.sysid
+    gcs = open_link(inst.gcs_url, 255, 190)
+    pay = open_link(inst.payload_url, sysid, tr.COMP_ID_PERIPHERAL)
     seen = {"gcs": {}, "payload": {}}
     acks = {"gcs": None, "payload": None}
     end = time.monotonic() + 40.0
     sent = 0.0
-    while time.monotonic() < end and not all(acks.values()):
+    def done():
+        return all(acks.values()) and all(
+            seen[n].get("GLOBAL_POSITION_INT", 0) > 20 for n in seen)
+    while time.monotonic() < end and not done():
         now = time.monotonic()
         if now - sent > 0.5:
             sent = now
@@ -171,15 +176,14 @@ print(json.dumps(out), flush=True)
 """
 
 
+@pytest.mark.slow
 def test_both_links_and_stop_by_pid(tmp_path: Path) -> None:
     """Two instances: the station's and the payload's links each hear and command both."""
     px4_dir = require_px4()
     launcher = subprocess.Popen(
         [sys.executable, "-m", "sim_vehicles.px4sitl", "--netns", "--json", "--px4-dir",
          str(px4_dir), "--scenario", str(SCENARIO), "--speed-factor", "2", "--workdir",
-         str(tmp_path / "run"), "--then", sys.executable, "-c",
-         "import sys, subprocess; sys.exit(subprocess.run([sys.executable, '-c', "
-         f"{LINKS_CHECK!r}], stdin=open({str(tmp_path / 'spec.json')!r})).returncode)"],
+         str(tmp_path / "run"), "--then", sys.executable, "-c", LINKS_CHECK, str(SCENARIO)],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     pids: list[int] = []
@@ -189,7 +193,6 @@ def test_both_links_and_stop_by_pid(tmp_path: Path) -> None:
         spec = json.loads(line)
         pids = spec["pids"]
         assert len(pids) == 2 and all(_alive(p) for p in pids)
-        (tmp_path / "spec.json").write_text(line)
         out, err = launcher.communicate(timeout=120)
     finally:
         if launcher.poll() is None:
@@ -211,6 +214,7 @@ def test_both_links_and_stop_by_pid(tmp_path: Path) -> None:
         _kill_leftovers(pids)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGINT", "SIGKILL"])
 def test_px4_does_not_outlive_the_launcher(tmp_path: Path, how: str) -> None:
     """Ctrl-C stops every instance; a launcher killed outright takes them with it."""
@@ -247,6 +251,7 @@ def _probe(*args: str, timeout_s: float) -> dict[str, object]:
     return out
 
 
+@pytest.mark.slow
 def test_px4_flies_the_heading_setpoint_after_the_bring_up() -> None:
     """Boot, take off, Hold, then +90 and 180 degree steps of Hold + reposition at 2x."""
     require_px4()
@@ -261,6 +266,7 @@ def test_px4_flies_the_heading_setpoint_after_the_bring_up() -> None:
     assert row["reached"][0] > 1.0, row  # PX4's clock ran faster than the host's
 
 
+@pytest.mark.slow
 def test_px4_does_not_sign() -> None:
     require_px4()
     res = _probe("signing", "--speed-factor", "1", timeout_s=120)["result"]
