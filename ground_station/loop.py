@@ -47,12 +47,15 @@ from ground_station.bringup import Bringup
 from ground_station.commander import Commander, Outbound
 from ground_station.epochs import Epoch, EpochBook, Verdict
 from ground_station.health import RunHealth
+from ground_station.px4bringup import Px4Bringup
 from ground_station.team import Reach, TeamMember, TeamRegistry
 from ground_station.ticks import EpochView, LockstepTicks, RealtimeTicks, Ticks, next_deadline
 from ground_station.trust import STALL_S, TimeGuard, TrustGate
 from muav_core.config import Scenario
+from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
-from muav_core.orders import GCS_HEARTBEAT, Step
+from muav_core.mavlink.outbound import autopilot_of
+from muav_core.orders import GCS_HEARTBEAT, Autopilot, Order, Step
 from muav_core.report import StepRecord
 from muav_core.simulate import Decision, decide, initial_commands, record_of
 from muav_core.trackmanager import TrackManager, describe
@@ -225,7 +228,7 @@ class GroundStation:
             gcs_sysid=config.gcs_sysid,
         )
         self.commander = Commander(self.team, float(scenario.fleet.heading_accel_mps2),
-                                   g.heading_min_interval_s)  # fmt: skip
+                                   g.heading_min_interval_s, hold_alt_m=self._cruise_alt_m)
         self.epochs = EpochBook(scenario.dt_s)
         self.track = TrackManager(scenario, config.seed)  # initiation, hypotheses, status
         self.prev_cmd: dict[int, float] = initial_commands(scenario)
@@ -240,7 +243,7 @@ class GroundStation:
         self._next_silence_check_s = -math.inf
         self._hb_pending = True
         self.last_planner_ms = math.nan
-        self.bringups: dict[int, Bringup] = {}  # aircraft first heard disarmed (bringup.py)
+        self.bringups: dict[int, Bringup | Px4Bringup] = {}  # first heard disarmed
         self._unready: set[int] = set()  # of those, the ones not ready (yet, or failed)
         self.reach = Reach(scenario, g.retry_s)  # each aircraft's turn limit
         self.health = RunHealth(drift_warn_s=g.drift_warn_s,
@@ -310,7 +313,7 @@ class GroundStation:
         if not was_live:
             out += self.commander.rejoined(ac, host_s)
         out += self._bringup(ac, ev, host_s)
-        out += [Outbound(sysid, r) for r in self.reach.on_event(ev, host_s)]
+        out += self._to(sysid, self.reach.on_event(ev, host_s))
         handler = self.HANDLERS.get(type(ev))
         if handler is not None:
             out += handler(self, ac, ev, host_s)
@@ -350,10 +353,12 @@ class GroundStation:
         if not hb.is_autopilot:  # a payload's own HEARTBEAT
             return []
         prev_mode = ac.custom_mode
+        if prev_mode is None and hb.compid == tr.COMP_ID_AUTOPILOT:
+            ac.autopilot = autopilot_of(hb)  # what it speaks, from its first HEARTBEAT
         self.team.heartbeat(ac, hb.custom_mode, hb.armed)
         if not self.ready(ac.sysid):
             return []  # its bring-up sets the modes
-        return self.commander.on_mode(ac, prev_mode, hb.custom_mode, hb.armed, host_s)
+        return self.commander.on_mode(ac, prev_mode, hb.armed, host_s)
 
     def _on_ack(self, ac: TeamMember, ev: tr.CommandAckEvent,
                 host_s: float | None) -> list[Outbound]:  # fmt: skip
@@ -396,23 +401,36 @@ class GroundStation:
             if not ev.is_autopilot or ev.armed or ac.custom_mode is not None:
                 return []  # first heard armed: ready as it is (never re-launched later)
             g = self.scenario.gcs
-            i = ac.sysid - 1
-            cruise = (self.scenario.vehicles[i].alt_m if 0 <= i < self.scenario.n_vehicles
-                      else g.takeoff_alt_m or 100.0)  # fmt: skip
-            bu = self.bringups[ac.sysid] = Bringup(
-                ac.sysid, g, g.takeoff_alt_m if g.takeoff_alt_m is not None else cruise, cruise,
-                gcs_sysid=self.config.gcs_sysid, home=self.scenario.base.origin,
-            )  # fmt: skip
+            cruise = self._cruise_alt_m(ac.sysid)
+            takeoff = g.takeoff_alt_m if g.takeoff_alt_m is not None else cruise
+            kind = Px4Bringup if px4.is_px4(ev) else Bringup
+            bu = self.bringups[ac.sysid] = kind(
+                ac.sysid, g, takeoff, cruise, gcs_sysid=self.config.gcs_sysid,
+                home=self.scenario.base.origin,
+            )
             self._set_unready(ac.sysid, True)
-            return [Outbound(ac.sysid, m) for m in bu.start(host_s)]
+            return self._to(ac.sysid, bu.start(host_s))
         if bu.ready:
             return []
-        out = [Outbound(ac.sysid, m) for m in bu.on_event(ev, host_s)]
+        out = self._to(ac.sysid, bu.on_event(ev, host_s))
         if bu.ready:
             self._set_unready(ac.sysid, False)
             # It joins the plan flying its own course: "previous command" = its heading.
             self.prev_cmd.pop(ac.sysid, None)
         return out
+
+    def _cruise_alt_m(self, sysid: int) -> float:
+        """Height above home aircraft ``sysid`` flies at [m] (its scenario vehicle's)."""
+        i = sysid - 1
+        if 0 <= i < self.scenario.n_vehicles:
+            return self.scenario.vehicles[i].alt_m
+        return self.scenario.gcs.takeoff_alt_m or 100.0
+
+    def _to(self, sysid: int, orders: list[Order]) -> list[Outbound]:
+        """``orders`` addressed to team member ``sysid``, in its autopilot's language."""
+        ac = self.team.aircraft.get(sysid)
+        autopilot = ac.autopilot if ac is not None else Autopilot.ARDUPILOT
+        return [Outbound(sysid, o, autopilot) for o in orders]
 
     def _lockstep_world(self, ev: tr.Event) -> bool:
         """Does the world ``ev`` comes from advance only on our Step?"""
@@ -477,8 +495,11 @@ class GroundStation:
                     self._count_radar(ac)
             elif admitted:
                 self.team.timed(ac, item.reported_s)
-                if isinstance(item, tr.PositionEvent) and host_s is not None and item.compid == 1:
-                    self.health.observe(ac.sysid, item.time_boot_s, host_s)
+                if isinstance(item, tr.PositionEvent) and item.compid == tr.COMP_ID_AUTOPILOT:
+                    if item.has_fix:
+                        ac.position = item  # where a set-point to a point starts from
+                    if host_s is not None:
+                        self.health.observe(ac.sysid, item.time_boot_s, host_s)
         return out
 
     def _count_radar(self, ac: TeamMember) -> None:
@@ -525,10 +546,10 @@ class GroundStation:
             out += self.commander.due(host_s)
         for sysid in sorted(self._unready):  # a ready one has nothing due
             bu = self.bringups[sysid]
-            out += [Outbound(sysid, m) for m in bu.poll(host_s)]
+            out += self._to(sysid, bu.poll(host_s))
             if bu.ready:
                 self._set_unready(sysid, False)
-        out += [Outbound(sysid, m) for sysid, m in self.reach.poll(host_s)]
+        out += [o for sysid, m in self.reach.poll(host_s) for o in self._to(sysid, [m])]
         if host_s is not None and self.health.due(host_s):
             c = self.counters
             self.health.sample(host_s, c.stale, c.radar - c.not_ready - c.bad_radar)

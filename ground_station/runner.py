@@ -214,10 +214,10 @@ class StationRunner:
             return
         if len(self.links) == 1:
             for o in items:
-                self._send_on(self.links[0], encode(o.sysid, o.order))
+                self._send_on(self.links[0], encode(o.sysid, o.order, o.autopilot))
             return
         for o in items:
-            msg = encode(o.sysid, o.order)
+            msg = encode(o.sysid, o.order, o.autopilot)
             home = self._autopilot_link.get(o.sysid) if o.sysid is not None else None
             if home is not None:
                 self._send_on(home, msg)  # once, where that system's autopilot speaks
@@ -256,7 +256,7 @@ class StationRunner:
         peers = lk.peers
         per_sysid: dict[int, list[bytes]] = {}
         for o in items:
-            buf = lk.pack(encode(o.sysid, o.order))
+            buf = lk.pack(encode(o.sysid, o.order, o.autopilot))
             if tlog is not None:
                 tlog.write(t_us, buf, sent=True)
             # Addressed to one aircraft (a greeting HEARTBEAT too, which has no target field:

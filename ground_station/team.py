@@ -22,9 +22,10 @@ from typing import Any
 from ground_station.bringup import REACH_PARAMS, ParamReader
 from muav_core import vehicle
 from muav_core.config import Scenario
+from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.outbound import answered_by
-from muav_core.orders import ACKED_ORDERS, Acked, Order, retried
+from muav_core.mavlink.outbound import answered_by, flight_mode, mode_name
+from muav_core.orders import ACKED_ORDERS, Acked, Autopilot, FlightMode, Order, retried
 from muav_core.planners import TurnLimit
 from muav_core.report import StepRecord
 from muav_core.simulate import reach_summary, scenario_turn_limits
@@ -85,11 +86,18 @@ class TeamMember:
     retries: int = 0
     pending: dict[int, PendingOrder] = field(default_factory=dict)  # by answering command
     last_cmd_rad: float | None = None  # latest heading set-point sent [rad]
+    autopilot: Autopilot = Autopilot.ARDUPILOT  # from its autopilot's first HEARTBEAT
+    position: tr.PositionEvent | None = None  # its autopilot's latest position with a fix
 
     @property
     def mode_name(self) -> str:
-        """ArduPlane mode name from the latest HEARTBEAT ("?" before one)."""
-        return tr.plane_mode_name(self.custom_mode)
+        """The autopilot's name of the mode of the latest HEARTBEAT ("?" before one)."""
+        return mode_name(self.autopilot, self.custom_mode)
+
+    @property
+    def flight_mode(self) -> FlightMode | None:
+        """The latest HEARTBEAT's mode as the station's (None: none it asks for)."""
+        return flight_mode(self.autopilot, self.custom_mode)
 
     @property
     def live(self) -> bool:
@@ -193,7 +201,7 @@ class TeamRegistry:
     # ------------------------------------------------------------------ commands
     def sent(self, ac: TeamMember, order: Order, host_s: float) -> None:
         """Note a first transmission of ``order`` (it supersedes one of its kind still pending)."""
-        key = answered_by(order)
+        key = answered_by(order, ac.autopilot)
         if key is not None and isinstance(order, ACKED_ORDERS):
             ac.pending[key] = PendingOrder(order, key, 1, host_s)
 
@@ -275,7 +283,10 @@ class Reach:
     Once it answered, it turns at most ``min(p3, g tan(ROLL_LIMIT_DEG)) / V`` with
     p3 = ``fleet.heading_accel_mps2`` (the lateral acceleration its heading
     commands carry) and V its measured speed, never less than ``AIRSPEED_CRUISE``
-    (source ``"params"``). Until then, or if it never answers, the scenario's
+    (source ``"params"``). A PX4 aircraft is asked for ``FW_AIRSPD_TRIM``/``MIN``/``MAX``
+    and ``FW_R_LIM`` instead; its set-points carry no acceleration limit, so it turns at
+    most ``g tan(FW_R_LIM) / V``, V never less than ``FW_AIRSPD_MIN``
+    (:func:`muav_core.mavlink.px4.turn_limit`). Until then, or if it never answers, the scenario's
     vehicle of that sysid decides: bank-limited at its ``roll_limit_deg``, or
     first-order with no limit (source ``"telemetry"``: the speed is still the
     aircraft's own, from its measurements). ``planner.max_turn_deg`` applies on top.
@@ -300,7 +311,8 @@ class Reach:
         rd = self.readers.get(ev.sysid)
         if rd is None:
             if isinstance(ev, tr.HeartbeatEvent) and ev.is_autopilot:
-                rd = self.readers[ev.sysid] = ParamReader(ev.sysid, self.retry_s)
+                names = px4.REACH_PARAMS if px4.is_px4(ev) else REACH_PARAMS
+                rd = self.readers[ev.sysid] = ParamReader(ev.sysid, self.retry_s, names)
                 return rd.start(host_s)
             return []
         if isinstance(ev, tr.ParamValueEvent):
@@ -332,10 +344,14 @@ class Reach:
                 continue
             # What the parameters do not say comes from the scenario's vehicle (or its defaults).
             init = vehicles[sysid - 1] if 0 < sysid <= len(vehicles) else None
+            eff = vehicle.BANK_TURN_EFFICIENCY if init is None else init.turn_efficiency
+            if rd.names == px4.REACH_PARAMS:
+                if rd.done:
+                    out[sysid] = px4.turn_limit(px4.Limits.from_params(rd.values), eff)
+                continue
             roll = rd.values.get(
                 "ROLL_LIMIT_DEG", DEFAULT_ROLL_LIMIT_DEG if init is None else init.roll_limit_deg
             )
-            eff = vehicle.BANK_TURN_EFFICIENCY if init is None else init.turn_efficiency
             cruise = max(rd.values.get("AIRSPEED_CRUISE", 0.0), 0.0)
             out[sysid] = TurnLimit(accel, roll, cruise, eff)
         self._limits = out
@@ -356,7 +372,8 @@ class Reach:
             rd = self.readers.get(int(sysid))
             entry["params"] = dict(rd.values) if rd is not None else {}
             if rd is None or not rd.done:
-                missing = ", ".join(n for n in REACH_PARAMS if rd is None or n not in rd.values)
+                names = REACH_PARAMS if rd is None else rd.names
+                missing = ", ".join(n for n in names if rd is None or n not in rd.values)
                 tries = 0 if rd is None else rd.sent
                 entry["note"] = (
                     f"no PARAM_VALUE for {missing} after {tries} request(s): speed from "

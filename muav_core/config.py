@@ -175,7 +175,8 @@ class VehicleInit:
     ``"bank-limited"`` is ArduPlane's GUIDED heading hold: turn rate
     ``clamp(k err, +-eta min(p3, g tan(roll_limit)) / V)`` reached through a
     first-order roll-in of ``roll_tau_s`` (p3 = ``fleet.heading_accel_mps2``). Its
-    defaults are fitted to ArduPlane SITL.
+    defaults are fitted to ArduPlane SITL. ``autopilot`` is the flight stack the
+    aircraft flies (``"arduplane"`` or ``"px4"``): which SITL ``muav sitl`` starts for it.
     """
 
     north_m: float
@@ -189,6 +190,11 @@ class VehicleInit:
     roll_tau_s: float = _vehicle.BANK_ROLL_TAU_S
     heading_gain_per_s: float = _vehicle.BANK_HEADING_GAIN_PER_S
     turn_efficiency: float = _vehicle.BANK_TURN_EFFICIENCY
+    autopilot: str = "arduplane"
+
+
+AUTOPILOTS = ("arduplane", "px4")
+"""The flight stacks a ``[[vehicle]]`` may fly."""
 
 
 @dataclass(frozen=True)
@@ -464,6 +470,7 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "roll_tau_s": _Num(0.0, 10.0, unit="s"),
         "heading_gain_per_s": _Num(0.0, 100.0, lo_open=True, unit="1/s"),
         "turn_efficiency": _Num(0.0, 1.0, lo_open=True),
+        "autopilot": _Choice(AUTOPILOTS),
     },
     "planner": {
         "grid_step_deg": _Num(0.0, 90.0, lo_open=True, unit="deg"),

@@ -9,14 +9,22 @@ earlier transmissions of the same order (its retries carry it, as MAVLink's
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from enum import StrEnum
+
+
+class Autopilot(StrEnum):
+    """The flight stacks the station speaks to (each has its own encoding of an order)."""
+
+    ARDUPILOT = "ardupilot"
+    PX4 = "px4"
 
 
 class FlightMode(StrEnum):
     """The modes the station asks for (each autopilot has its own number for them)."""
 
-    GUIDED = "GUIDED"  # flies the station's heading set-points
+    GUIDED = "GUIDED"  # flies the station's heading set-points (PX4: Hold)
     TAKEOFF = "TAKEOFF"
     AUTO = "AUTO"  # runs the uploaded take-off mission
 
@@ -31,11 +39,19 @@ class Telemetry(StrEnum):
 
 @dataclass(frozen=True, slots=True)
 class HeadingSetpoint:
-    """Fly ``heading_rad`` (clockwise from north), turning with at most ``accel_mps2``."""
+    """Fly ``heading_rad`` (clockwise from north), turning with at most ``accel_mps2``.
+
+    An autopilot that steers to points rather than headings (PX4) is sent a point
+    ahead on the heading from where the aircraft is: ``lat_deg``, ``lon_deg``, holding
+    ``alt_amsl_m`` (the aircraft's own AMSL); NaN where the autopilot needs none.
+    """
 
     heading_rad: float
     accel_mps2: float
     attempt: int = 0
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_amsl_m: float = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,6 +67,14 @@ class Arm:
     """Arm (or disarm) the motor."""
 
     arm: bool = True
+    attempt: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Takeoff:
+    """Take off and climb to ``alt_amsl_m`` (the aircraft's own AMSL)."""
+
+    alt_amsl_m: float
     attempt: int = 0
 
 
@@ -146,15 +170,15 @@ class GcsHeartbeat:
 
 
 Order = (
-    HeadingSetpoint | SetMode | Arm | ChangeAltitude | MessageRate | DataStreams | ParamSet
-    | ParamRequest | MissionCount | MissionUpload | Step | GcsHeartbeat
+    HeadingSetpoint | SetMode | Arm | Takeoff | ChangeAltitude | MessageRate | DataStreams
+    | ParamSet | ParamRequest | MissionCount | MissionUpload | Step | GcsHeartbeat
 )  # fmt: skip
 """Anything the station sends."""
 
-Acked = HeadingSetpoint | SetMode | Arm | ChangeAltitude | MessageRate
+Acked = HeadingSetpoint | SetMode | Arm | Takeoff | ChangeAltitude | MessageRate
 """Orders an aircraft answers with an acknowledgement (the others it answers otherwise)."""
 
-ACKED_ORDERS = (HeadingSetpoint, SetMode, Arm, ChangeAltitude, MessageRate)
+ACKED_ORDERS = (HeadingSetpoint, SetMode, Arm, Takeoff, ChangeAltitude, MessageRate)
 
 
 def retried(order: Acked, attempt: int) -> Acked:

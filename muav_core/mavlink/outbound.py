@@ -1,9 +1,10 @@
-"""The station's orders on the wire: one encoder, for every order and every aircraft.
+"""The station's orders on the wire: one encoder, for every order and every autopilot.
 
-:func:`encode` turns a :mod:`muav_core.orders` value into the MAVLink message an
-ArduPilot aircraft (and muav's emulated fleet) understands; :func:`answered_by`
-says which ``COMMAND_ACK`` settles it. Nothing above this module builds a
-message or knows a command number.
+:func:`encode` turns a :mod:`muav_core.orders` value into the MAVLink message the
+aircraft's autopilot understands (ArduPilot, and muav's emulated fleet, or PX4);
+:func:`answered_by` says which ``COMMAND_ACK`` settles it; :func:`flight_mode` reads a
+HEARTBEAT's mode back as a :class:`~muav_core.orders.FlightMode`. Nothing above this
+module builds a message or knows a command or mode number.
 
 ArduPlane, as flown here (docs/mavlink.md):
 
@@ -26,6 +27,13 @@ order                  message
 =====================  ================================================================
 
 A retry (``attempt`` > 0) carries its count in COMMAND_LONG's ``confirmation``.
+
+PX4 (:mod:`muav_core.mavlink.px4`, ``docs/px4.md``) differs in four orders: a
+``HeadingSetpoint`` is ``MAV_CMD_DO_REPOSITION`` (COMMAND_INT) to the point
+:data:`~muav_core.mavlink.px4.LOOKAHEAD_M` ahead of the aircraft on the heading, held
+at the set-point's AMSL altitude, in Hold; ``SetMode`` GUIDED is Hold (AUTO.LOITER) and
+TAKEOFF is AUTO.TAKEOFF, as PX4's main/sub modes; ``Takeoff`` is ``MAV_CMD_NAV_TAKEOFF``
+with an AMSL altitude; ``MessageRate`` is a rate in PX4's own (simulated) time.
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ from collections.abc import Callable
 from typing import Any
 
 from muav_core import orders as o
+from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 
 Message = Any
@@ -137,28 +146,104 @@ _ANSWERED_BY: dict[type, int] = {
 }
 
 
-def encode(sysid: int | None, order: o.Order) -> Message:
+def _px4_heading(s: int, c: o.HeadingSetpoint) -> Message:
+    return px4.heading_setpoint_command(s, c.lat_deg, c.lon_deg, c.heading_rad, c.alt_amsl_m)
+
+
+_PX4_MODE = {o.FlightMode.GUIDED: px4.HOLD, o.FlightMode.TAKEOFF: px4.TAKEOFF}
+
+
+def _px4_set_mode(s: int, c: o.SetMode) -> Message:
+    mode = _PX4_MODE.get(c.mode)
+    if mode is None:
+        raise TypeError(f"PX4 has no {c.mode} mode for muav to ask for")
+    return px4.set_mode_command(s, mode)
+
+
+def _px4_takeoff(s: int, c: o.Takeoff) -> Message:
+    return px4.takeoff_command(s, c.alt_amsl_m)
+
+
+def _px4_rate(s: int, c: o.MessageRate) -> Message:
+    rate_hz = None if c.interval_s is None else 1.0 / c.interval_s
+    return px4.set_message_interval_command(s, _STREAM_MSG_ID[c.stream], rate_hz)
+
+
+_PX4_ENCODERS: dict[type, Callable[[int, Any], Message]] = {
+    **_ENCODERS,
+    o.HeadingSetpoint: _px4_heading,
+    o.SetMode: _px4_set_mode,
+    o.Takeoff: _px4_takeoff,
+    o.MessageRate: _px4_rate,
+}
+_PX4_ANSWERED_BY: dict[type, int] = {
+    **_ANSWERED_BY,
+    o.HeadingSetpoint: px4.CMD_DO_REPOSITION,
+    o.Takeoff: tr.CMD_NAV_TAKEOFF,
+}
+_TABLES = {
+    o.Autopilot.ARDUPILOT: (_ENCODERS, _ANSWERED_BY),
+    o.Autopilot.PX4: (_PX4_ENCODERS, _PX4_ANSWERED_BY),
+}
+
+
+def encode(sysid: int | None, order: o.Order,
+           autopilot: o.Autopilot = o.Autopilot.ARDUPILOT) -> Message:  # fmt: skip
     """The message that carries ``order`` to aircraft ``sysid`` (None: to every aircraft).
 
     Raises
     ------
     TypeError
-        ``order`` is not an order, or one that needs a single addressee was broadcast.
+        ``order`` is not an order (or not one ``autopilot`` takes), or one that needs a
+        single addressee was broadcast.
     """
-    enc = _ENCODERS.get(type(order))
+    enc = _TABLES[autopilot][0].get(type(order))
     if enc is None:
-        raise TypeError(f"not an order: {order!r}")
+        raise TypeError(f"not an order for {autopilot}: {order!r}")
     if sysid is None and not isinstance(order, o.GcsHeartbeat):
         raise TypeError(f"{type(order).__name__} needs one aircraft to go to")
     return enc(0 if sysid is None else sysid, order)
 
 
-def answered_by(order: o.Order) -> int | None:
+def answered_by(order: o.Order, autopilot: o.Autopilot = o.Autopilot.ARDUPILOT) -> int | None:
     """The command number whose ``COMMAND_ACK`` settles ``order`` (None: no such answer).
 
     Compare with :attr:`~muav_core.mavlink.translate.CommandAckEvent.command`.
     """
-    return _ANSWERED_BY.get(type(order))
+    return _TABLES[autopilot][1].get(type(order))
+
+
+def steers_to_points(autopilot: o.Autopilot) -> bool:
+    """Does ``autopilot`` fly a heading as a point ahead (its set-points need a position)?"""
+    return autopilot is o.Autopilot.PX4
+
+
+def autopilot_of(hb: tr.HeartbeatEvent) -> o.Autopilot:
+    """Which flight stack sent this autopilot HEARTBEAT (anything but PX4 speaks ArduPilot)."""
+    return o.Autopilot.PX4 if px4.is_px4(hb) else o.Autopilot.ARDUPILOT
+
+
+_ARDUPILOT_MODES = {int(tr.PlaneMode.GUIDED): o.FlightMode.GUIDED,
+                    int(tr.PlaneMode.TAKEOFF): o.FlightMode.TAKEOFF,
+                    int(tr.PlaneMode.AUTO): o.FlightMode.AUTO}  # fmt: skip
+_PX4_MODES = {px4.HOLD: o.FlightMode.GUIDED, px4.TAKEOFF: o.FlightMode.TAKEOFF}
+
+
+def flight_mode(autopilot: o.Autopilot, custom_mode: int | None) -> o.FlightMode | None:
+    """A HEARTBEAT's ``custom_mode`` as the station's mode (None: none it asks for)."""
+    if custom_mode is None:
+        return None
+    table = _PX4_MODES if autopilot is o.Autopilot.PX4 else _ARDUPILOT_MODES
+    return table.get(custom_mode)
+
+
+def mode_name(autopilot: o.Autopilot, custom_mode: int | None) -> str:
+    """The autopilot's own name of a HEARTBEAT's mode ("?" before one)."""
+    if custom_mode is None:
+        return "?"
+    if autopilot is o.Autopilot.PX4:
+        return px4.mode_name(custom_mode)
+    return tr.plane_mode_name(custom_mode)
 
 
 def target_heartbeat(trusted: bool) -> Message:

@@ -109,6 +109,7 @@ KEYS: dict[tuple[str, str], tuple[str, list[Any]]] = {
     ("fleet", "telemetry_hz"): ("pos", [101.0]),
     ("fleet", "gcs_timeout_s"): ("pos", [3601.0]),
     ("fleet", "profile"): ("choice", ["arduplane-nosuch"]),
+    ("vehicle", "autopilot"): ("choice", ["ardupilot", "PX4"]),
     ("fleet", "heading_accel_mps2"): ("pos", [101.0]),
     ("gcs", "bringup"): ("flag", []),
     ("gcs", "takeoff_alt_m"): ("pos", [10_001.0]),
@@ -146,7 +147,7 @@ GOOD: list[tuple[str, str, Any]] = [
     ("track", "ambiguous_plan", "mixture"),
     ("gcs", "sysids", [1, 254]), ("gcs", "sysids", []), ("gcs", "trust_after_s", 0.0),
     ("gcs", "max_speedup", 1.0), ("gcs", "max_retries", 0), ("gcs", "ack_timeout_s", 60.0),
-    ("fleet", "profile", "arduplane-notakeoff"),
+    ("fleet", "profile", "arduplane-notakeoff"), ("vehicle", "autopilot", "px4"),
 ]  # fmt: skip
 
 
