@@ -1,7 +1,10 @@
 """One emulated fixed-wing aircraft: eq. 3 dynamics, ArduPlane command semantics, streams.
 
-The aircraft never reads a clock and owns no socket: the world (``fleet.py``)
-passes the vehicle-clock time ``t_s`` into every call and carries its messages.
+The aircraft never reads a clock, owns no socket and knows no wire encoding: the
+world (``fleet.py``) passes the vehicle-clock time ``t_s`` into every call, hands
+it each received message as the event
+:func:`muav_core.mavlink.vehicle_wire.vehicle_event_from_msg` makes of it, and
+carries the replies it builds with :mod:`muav_core.mavlink.translate`.
 
 Dynamics (fixed design, shared with ``muav simulate``)
 ------------------------------------------------------
@@ -87,6 +90,7 @@ ArduPlane semantics (docs/conventions.md)
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -94,6 +98,7 @@ from muav_core import vehicle
 from muav_core.config import Scenario, VehicleInit
 from muav_core.geometry import wrap_pi_scalar
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink import vehicle_wire as vw
 from muav_core.mavlink.links import LinkStats
 from muav_core.types import VehicleState
 
@@ -104,16 +109,16 @@ LOITER_RADIUS_M = 60.0  # ArduPlane WP_LOITER_RAD default
 CONTROL_INTERVAL_S = 0.1  # guidance update rate outside a GUIDED heading hold
 FORCE_DISARM_MAGIC = 21196.0
 
-MSG_HEARTBEAT = 0
-MSG_SYS_STATUS = 1
-MSG_SYSTEM_TIME = 2
-MSG_ATTITUDE = 30
-MSG_GLOBAL_POSITION_INT = 33
-MSG_VFR_HUD = 74
-MSG_AUTOPILOT_VERSION = 148
-MSG_HOME_POSITION = 242
-MSG_STATUSTEXT = 253
-MSG_SET_MODE = 11  # COMMAND_ACK.command for a SET_MODE message, as ArduPilot answers it
+MSG_HEARTBEAT = tr.MSG_ID_HEARTBEAT
+MSG_SYS_STATUS = tr.MSG_ID_SYS_STATUS
+MSG_SYSTEM_TIME = tr.MSG_ID_SYSTEM_TIME
+MSG_ATTITUDE = tr.MSG_ID_ATTITUDE
+MSG_GLOBAL_POSITION_INT = tr.MSG_ID_GLOBAL_POSITION_INT
+MSG_VFR_HUD = tr.MSG_ID_VFR_HUD
+MSG_AUTOPILOT_VERSION = tr.MSG_ID_AUTOPILOT_VERSION
+MSG_HOME_POSITION = tr.MSG_ID_HOME_POSITION
+MSG_STATUSTEXT = tr.MSG_ID_STATUSTEXT
+MSG_SET_MODE = tr.MSG_ID_SET_MODE  # COMMAND_ACK.command answering SET_MODE, as ArduPilot does
 NOT_GCS = "not_gcs"
 """Rejection: steering input from a system that is not the ground station."""
 STEP_AHEAD = "step_ahead"
@@ -155,6 +160,38 @@ class Stream:
             self.n = math.floor(t_s / interval_s + 1e-9) + 1
 
 
+@dataclass(frozen=True)
+class Start:
+    """How an aircraft starts; each None takes the scenario's value.
+
+    Attributes
+    ----------
+    turn_model : vehicle.TurnModel, optional
+        The turn it flies (default: the scenario vehicle's).
+    airspeed_mps : float, optional
+        Initial airspeed (default: the vehicle's ``speed_mps``; 0 parked).
+    alt_m : float, optional
+        Initial height above the base (default: the vehicle's ``alt_m``).
+    mode : tr.PlaneMode
+        Initial ArduPlane mode.
+    armed : bool
+        Initially armed.
+    hold_heading : bool
+        Holds its initial heading (a GUIDED heading hold) from the start.
+    stream_interval_s : float, optional
+        Default interval of every stream (default: HEARTBEAT and SYSTEM_TIME 1 s,
+        the rest at ``fleet.telemetry_hz``).
+    """
+
+    turn_model: vehicle.TurnModel | None = None
+    airspeed_mps: float | None = None
+    alt_m: float | None = None
+    mode: tr.PlaneMode = tr.PlaneMode.GUIDED
+    armed: bool = True
+    hold_heading: bool = True
+    stream_interval_s: float | None = None
+
+
 def _finite(*vals: float) -> bool:
     return all(math.isfinite(v) for v in vals)
 
@@ -179,15 +216,6 @@ class Aircraft:
     carries_radar = True
     """The world sends this aircraft's radar measurement at every epoch."""
 
-    def __new__(cls, sysid: int, init: VehicleInit, scenario: Scenario, *args: Any,
-                **kwargs: Any) -> Aircraft:  # fmt: skip
-        """``fleet.profile = "arduplane[-notakeoff]"`` builds a ``profiles.ArduPlaneAircraft``."""
-        if cls is Aircraft and scenario.fleet.profile in ("arduplane", "arduplane-notakeoff"):
-            from sim_vehicles.profiles import ArduPlaneAircraft
-
-            return super().__new__(ArduPlaneAircraft)
-        return super().__new__(cls)
-
     def __init__(
         self,
         sysid: int,
@@ -195,12 +223,16 @@ class Aircraft:
         scenario: Scenario,
         lockstep: bool,
         unix_epoch_usec: int = 0,
+        *,
+        start: Start | None = None,
     ) -> None:
+        st0 = start or Start()
         self.sysid = sysid
         self.init = init
         self.alpha_psi = init.alpha_psi
-        self.turn_model = vehicle.turn_model_for(init, scenario.fleet.heading_accel_mps2)
-        self.alt_m = init.alt_m
+        self.turn_model = st0.turn_model or vehicle.turn_model_for(
+            init, scenario.fleet.heading_accel_mps2)  # fmt: skip
+        self.alt_m = init.alt_m if st0.alt_m is None else st0.alt_m
         self.dt_s = scenario.dt_s
         self.wind_n_mps = scenario.wind.vn_mps
         self.wind_e_mps = scenario.wind.ve_mps
@@ -211,7 +243,8 @@ class Aircraft:
         self.alive = True
 
         h0 = wrap_pi_scalar(math.radians(init.heading_deg))
-        self._S = VehicleState(init.north_m, init.east_m, h0, init.speed_mps)
+        speed_mps = init.speed_mps if st0.airspeed_mps is None else st0.airspeed_mps
+        self._S = VehicleState(init.north_m, init.east_m, h0, speed_mps)
         self.epoch_k = 0
         self.epoch_t_s = 0.0
         self._segments: list[tuple[float, float]] = [(0.0, h0)]
@@ -223,9 +256,9 @@ class Aircraft:
         self._deferred_cmd: float | None = None
         self.released_usec = -1  # highest MUAV_STEP time_usec received
 
-        self.mode = tr.PlaneMode.GUIDED
-        self.armed = True
-        self.guided_heading_rad: float | None = h0
+        self.mode = st0.mode
+        self.armed = st0.armed
+        self.guided_heading_rad: float | None = h0 if st0.hold_heading else None
         self.heading_accel_mps2 = scenario.fleet.heading_accel_mps2
         self.loiter_center: tuple[float, float] | None = None
         self._next_control_n = 0
@@ -234,14 +267,17 @@ class Aircraft:
         self.last_gcs_t_s = 0.0
         self.failsafe = False
 
-        hz = scenario.fleet.telemetry_hz
+        fast_s = 1.0 / scenario.fleet.telemetry_hz
+        slow_s = 1.0
+        if st0.stream_interval_s is not None:
+            fast_s = slow_s = st0.stream_interval_s
         self.streams: dict[int, Stream] = {
-            MSG_HEARTBEAT: Stream(1.0, 1.0),
-            MSG_SYSTEM_TIME: Stream(1.0, 1.0),
-            MSG_SYS_STATUS: Stream(1.0 / hz, 1.0 / hz),
-            MSG_GLOBAL_POSITION_INT: Stream(1.0 / hz, 1.0 / hz),
-            MSG_ATTITUDE: Stream(1.0 / hz, 1.0 / hz),
-            MSG_VFR_HUD: Stream(1.0 / hz, 1.0 / hz),
+            MSG_HEARTBEAT: Stream(slow_s, slow_s),
+            MSG_SYSTEM_TIME: Stream(slow_s, slow_s),
+            MSG_SYS_STATUS: Stream(fast_s, fast_s),
+            MSG_GLOBAL_POSITION_INT: Stream(fast_s, fast_s),
+            MSG_ATTITUDE: Stream(fast_s, fast_s),
+            MSG_VFR_HUD: Stream(fast_s, fast_s),
         }
         self.counters: dict[str, int] = {
             "non_finite": 0,
@@ -259,6 +295,13 @@ class Aircraft:
         self._sys_status_key: tuple[int, ...] | None = None
         self._sys_status: Message = None
         self.log: list[str] = []  # human-readable events the world prints and clears
+        # What each event heard does: a table by event type (a profile adds its own).
+        self._on: dict[type, Callable[[Any, float], list[Message]]] = {
+            tr.HeartbeatEvent: self._on_heartbeat,
+            vw.CommandEvent: self._on_command,
+            vw.SetModeEvent: self._on_set_mode,
+            vw.StepEvent: self._on_step,
+        }
 
     # ------------------------------------------------------------------ dynamics
 
@@ -431,11 +474,11 @@ class Aircraft:
             self.log.append(f"rejected ({why}): {detail}; counted in the report")
         return []
 
-    def _open_command(self, cmd: tr.CommandRequest) -> bool:
+    def _open_command(self, cmd: vw.CommandEvent) -> bool:
         """May a system other than the ground station send this command? (Read-only ones.)"""
         c = cmd.command
-        if c in (int(tr.mav.MAV_CMD_GET_MESSAGE_INTERVAL), tr.CMD_REQUEST_MESSAGE,
-                 int(tr.mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)):  # fmt: skip
+        if c in (tr.CMD_GET_MESSAGE_INTERVAL, tr.CMD_REQUEST_MESSAGE,
+                 tr.CMD_REQUEST_AUTOPILOT_CAPABILITIES):  # fmt: skip
             return True
         if c == tr.CMD_SET_MESSAGE_INTERVAL:
             # A payload may ask for a stream faster, never slower or off (the station's).
@@ -447,46 +490,55 @@ class Aircraft:
             return now_s is None or max(p[1] * 1e-6, 0.01) <= now_s
         return False
 
-    def handle(self, msg: Message, t_s: float) -> list[Message]:
-        """React to one received message at ``t_s``; returns the replies to send."""
-        typ = msg.get_type()
-        src = int(msg.get_srcSystem())
-        if typ == "HEARTBEAT":
-            if src == self.gcs_sysid:  # ArduPilot's failsafe hears MAV_GCS_SYSID only
-                return self._gcs_alive(t_s)
+    def handle(self, ev: vw.VehicleEvent, t_s: float) -> list[Message]:
+        """React to one event heard at ``t_s``; returns the replies to send.
+
+        ``ev`` is what :func:`muav_core.mavlink.vehicle_wire.vehicle_event_from_msg`
+        made of a received message; an event this aircraft does not act on is
+        counted (``ignored_type``).
+        """
+        on = self._on.get(type(ev))
+        if on is None:
+            self.counters["ignored_type"] += 1
             return []
-        if typ in ("COMMAND_LONG", "COMMAND_INT"):
-            cmd = tr.parse_command(msg)
-            if cmd.target_system not in (0, self.sysid) or cmd.target_component not in (0, 1):
-                self.counters["other_target"] += 1
-                return []
-            if not self._from_gcs(src) and not self._open_command(cmd):
-                return self._reject(NOT_GCS, f"command {cmd.command} from system {src}")
-            return self._handle_command(cmd, t_s)
-        if typ == "SET_MODE":
-            if msg.target_system != self.sysid:
-                self.counters["other_target"] += 1
-                return []
-            if not self._from_gcs(src):
-                return self._reject(NOT_GCS, f"SET_MODE from system {src}")
-            result = self._mode_result(float(msg.custom_mode), t_s)
-            return [self._ack(MSG_SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent())]
-        if typ == "MUAV_STEP":
-            if msg.target_system not in (0, self.sysid):
-                self.counters["other_target"] += 1
-                return []
-            if not self._from_gcs(src):
-                return self._reject(NOT_GCS, f"MUAV_STEP from system {src}")
-            now_usec = tr.t_to_usec(self.epoch_t_s)
-            if msg.time_usec > now_usec:
-                return self._reject(STEP_AHEAD, f"MUAV_STEP for t={msg.time_usec / 1e6:.6g} s "
-                                    f"at epoch t={self.epoch_t_s:.6g} s")  # fmt: skip
-            if msg.time_usec < self.released_usec:
-                self.counters["stale_step"] += 1
-            self.released_usec = max(self.released_usec, int(msg.time_usec))
-            return self._gcs_alive(t_s) if self.lockstep else []
-        self.counters["ignored_type"] += 1
+        return on(ev, t_s)
+
+    def _on_heartbeat(self, ev: tr.HeartbeatEvent, t_s: float) -> list[Message]:
+        if ev.sysid == self.gcs_sysid:  # ArduPilot's failsafe hears MAV_GCS_SYSID only
+            return self._gcs_alive(t_s)
         return []
+
+    def _on_command(self, cmd: vw.CommandEvent, t_s: float) -> list[Message]:
+        if cmd.target_system not in (0, self.sysid) or cmd.target_component not in (0, 1):
+            self.counters["other_target"] += 1
+            return []
+        if not self._from_gcs(cmd.sysid) and not self._open_command(cmd):
+            return self._reject(NOT_GCS, f"command {cmd.command} from system {cmd.sysid}")
+        return self._handle_command(cmd, t_s)
+
+    def _on_set_mode(self, ev: vw.SetModeEvent, t_s: float) -> list[Message]:
+        if ev.target_system != self.sysid:
+            self.counters["other_target"] += 1
+            return []
+        if not self._from_gcs(ev.sysid):
+            return self._reject(NOT_GCS, f"SET_MODE from system {ev.sysid}")
+        result = self._mode_result(float(ev.custom_mode), t_s)
+        return [self._ack(MSG_SET_MODE, result, ev.sysid, ev.compid)]
+
+    def _on_step(self, ev: vw.StepEvent, t_s: float) -> list[Message]:
+        if ev.target_system not in (0, self.sysid):
+            self.counters["other_target"] += 1
+            return []
+        if not self._from_gcs(ev.sysid):
+            return self._reject(NOT_GCS, f"MUAV_STEP from system {ev.sysid}")
+        now_usec = tr.t_to_usec(self.epoch_t_s)
+        if ev.time_usec > now_usec:
+            return self._reject(STEP_AHEAD, f"MUAV_STEP for t={ev.time_usec / 1e6:.6g} s "
+                                f"at epoch t={self.epoch_t_s:.6g} s")  # fmt: skip
+        if ev.time_usec < self.released_usec:
+            self.counters["stale_step"] += 1
+        self.released_usec = max(self.released_usec, ev.time_usec)
+        return self._gcs_alive(t_s) if self.lockstep else []
 
     def _ack(self, command: int, result: int, sysid: int, compid: int) -> Message:
         key = {
@@ -510,7 +562,7 @@ class Aircraft:
             self._set_mode(mode, t_s)
         return tr.RESULT_ACCEPTED
 
-    def _handle_command(self, cmd: tr.CommandRequest, t_s: float) -> list[Message]:
+    def _handle_command(self, cmd: vw.CommandEvent, t_s: float) -> list[Message]:
         """A COMMAND_LONG / COMMAND_INT addressed to us, from a sender allowed to send it."""
         if not _finite(*cmd.params):
             self.counters["non_finite"] += 1
@@ -523,7 +575,7 @@ class Aircraft:
         elif c == tr.CMD_DO_SET_MODE:
             if not _finite(p[0], p[1]):
                 result = tr.RESULT_DENIED
-            elif not int(p[0]) & int(tr.mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+            elif not int(p[0]) & tr.MODE_FLAG_CUSTOM_MODE_ENABLED:
                 result = tr.RESULT_FAILED
             else:
                 result = self._mode_result(p[1], t_s)
@@ -543,7 +595,7 @@ class Aircraft:
                 result = tr.RESULT_DENIED
         elif c == tr.CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(p[0], p[1], t_s)
-        elif c == int(tr.mav.MAV_CMD_GET_MESSAGE_INTERVAL):
+        elif c == tr.CMD_GET_MESSAGE_INTERVAL:
             if _finite(p[0]) and int(p[0]) in self.streams:
                 s = self.streams[int(p[0])]
                 out.append(tr.message_interval_msg(int(p[0]), s.interval_s))
@@ -556,16 +608,16 @@ class Aircraft:
                 result = tr.RESULT_ACCEPTED
             else:
                 result = tr.RESULT_DENIED
-        elif c == int(tr.mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+        elif c == tr.CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             out.append(self.message(MSG_AUTOPILOT_VERSION, t_s))
             result = tr.RESULT_ACCEPTED
-        ack = self._ack(c, result, cmd.sender_sysid, cmd.sender_compid)
+        ack = self._ack(c, result, cmd.sysid, cmd.compid)
         return [ack, *out]
 
     def _change_heading(self, p1: float, p2: float, p3: float, t_s: float) -> int:
         if self.mode != tr.PlaneMode.GUIDED:
             return tr.RESULT_FAILED
-        req = tr.decode_heading_request(p1, p2, p3)
+        req = vw.decode_heading_change(p1, p2, p3)
         if req.result != tr.RESULT_ACCEPTED:
             self.log.append(f"heading command denied: {req.reason}")
             return req.result
@@ -651,7 +703,7 @@ class Aircraft:
     def message(self, msg_id: int, t_s: float) -> Message:
         """Build message ``msg_id`` describing the aircraft at ``t_s``."""
         if msg_id == MSG_HEARTBEAT:
-            status = int(tr.mav.MAV_STATE_CRITICAL) if self.failsafe else None
+            status = tr.STATE_CRITICAL if self.failsafe else None
             return tr.heartbeat_msg(self.mode, self.armed, status)
         if msg_id == MSG_SYSTEM_TIME:
             return tr.system_time_msg(t_s, self.unix_epoch_usec)

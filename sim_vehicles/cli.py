@@ -206,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         factory = None
         if args.payload:
-            from sim_vehicles.profiles import second_port_factory
+            from sim_vehicles.second_port import second_port_factory
 
             factory = second_port_factory(args.payload)
         fleet = Fleet(scenario, args.gcs, options, stop=stop, link_factory=factory)

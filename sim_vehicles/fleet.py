@@ -92,10 +92,12 @@ from muav_core.mavlink.faults import FaultSpec
 from muav_core.mavlink.links import Link, TlogWriter, open_link, wait_readable
 from muav_core.mavlink.linkwatch import LinkWatch
 from muav_core.mavlink.signing_state import SigningState
+from muav_core.mavlink.vehicle_wire import vehicle_event_from_msg
 from muav_core.types import VehicleState
-from sim_vehicles.aircraft import Aircraft
+from sim_vehicles.aircraft import MSG_HEARTBEAT, Aircraft
 from sim_vehicles.clock import LockstepClock, RealtimeClock
 from sim_vehicles.faultlink import FaultInjector
+from sim_vehicles.profiles import make_aircraft
 from sim_vehicles.radar import RadarSynth
 
 log = logging.getLogger("muav.vehicles")
@@ -269,7 +271,8 @@ class Fleet:
         self._outbox: dict[int, list[Message]] | None = None
         self._fault_offset_s = 0.0
         self._k_start = 0  # first epoch of this process (> 0: joined a shared clock late)
-        self._epoch_radar: dict[int, Any] = {}  # aircraft index -> its latest epoch radar
+        # aircraft index -> (time_usec, message) of its latest epoch radar
+        self._epoch_radar: dict[int, tuple[int, Message]] = {}
         self.history: list[EpochRecord] = []
         self.report = FleetReport(clock=self.options.clock)
         self._tlog: TlogWriter | None = None
@@ -280,7 +283,8 @@ class Fleet:
                 sysid = i + 1
                 if self.options.only is not None and sysid not in self.options.only:
                     continue
-                ac = Aircraft(sysid, init, scenario, self.lockstep, self.clock.unix_epoch_usec)
+                ac = make_aircraft(sysid, init, scenario, self.lockstep,
+                                   self.clock.unix_epoch_usec)  # fmt: skip
                 link = factory(aircraft_url(gcs_url, sysid), sysid)
                 if self.options.signing_key is not None:
                     link.setup_signing(
@@ -432,8 +436,9 @@ class Fleet:
                     if t_cap_s is not None:
                         t = min(t, t_cap_s)
                     self._t_s = t  # stamps the tlog
-                    heard = heard or msg.get_srcSystem() == station
-                    self._send(i, ac.handle(msg, t))
+                    ev = vehicle_event_from_msg(msg)
+                    heard = heard or ev.sysid == station
+                    self._send(i, ac.handle(ev, t))
             finally:
                 self._flush_out()
             if heard:
@@ -495,7 +500,7 @@ class Fleet:
             if ac.alive and ac.carries_radar:  # arduplane profile: no radar (SITL)
                 meas = self.radar.measure(t_k, ac.sysid, ac.state)
                 radar = self.radar.message(meas, ac.alt_m, self.lockstep)
-                self._epoch_radar[i] = radar
+                self._epoch_radar[i] = (tr.t_to_usec(meas.t_s), radar)
                 self._send(i, [radar])
             self._flush_out()
         self.report.steps = k + 1
@@ -561,7 +566,7 @@ class Fleet:
             if now >= next_hb:
                 next_hb = now + 1.0
                 for i, ac in enumerate(self.aircraft):
-                    self._send(i, [ac.message(0, 0.0)])
+                    self._send(i, [ac.message(MSG_HEARTBEAT, 0.0)])
                 self._flush_logs()
             if not announced:
                 announced = True
@@ -627,8 +632,8 @@ class Fleet:
             if time.monotonic() >= resend_at:
                 resend_at += every_s  # (module docstring)
                 for i, ac in enumerate(self.aircraft):
-                    radar = self._epoch_radar.get(i)
-                    if ac in waiting and radar is not None and radar.time_usec == time_usec:
+                    radar_usec, radar = self._epoch_radar.get(i, (-1, None))
+                    if ac in waiting and radar is not None and radar_usec == time_usec:
                         self._send(i, [radar])
                         self.report.lockstep_resends += 1
                 self._flush_out()

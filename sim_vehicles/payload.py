@@ -81,7 +81,9 @@ from typing import Any
 
 from muav_core import peerclock, world
 from muav_core.config import Scenario
+from muav_core.geometry import geodetic_to_ned
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink import vehicle_wire as vw
 from muav_core.mavlink.links import Link, open_link, wait_readable
 from muav_core.mavlink.linkwatch import LinkWatch
 from muav_core.mavlink.signing import Signer, SigningKeyError, load_key
@@ -96,7 +98,7 @@ Message = Any
 PAYLOAD_COMPID = tr.COMP_ID_PERIPHERAL
 PAYLOAD_SYSID_TO_AIRCRAFT = 254
 """System id the payload uses for its requests to the autopilots (not a GCS: 255)."""
-MSG_GLOBAL_POSITION_INT = 33
+MSG_GLOBAL_POSITION_INT = tr.MSG_ID_GLOBAL_POSITION_INT
 REQUEST_EVERY_S = 5.0
 MAX_GROUND_SPEED_MPS = 80.0
 """Fastest a fixed-wing aircraft of these scenarios flies in still air, with margin [m/s]
@@ -225,31 +227,31 @@ class RadarPayload:
         return tk
 
     def on_position(
-        self, msg: Message, host_s: float | None = None
+        self, pos: tr.PositionEvent, host_s: float | None = None
     ) -> list[tuple[RadarMeasurement, Message]]:
         """One GLOBAL_POSITION_INT received at host time ``host_s``: the epochs it completes.
 
         ``host_s`` is the payload's monotonic clock [s] when the message arrived; None
         (an offline replay) judges the boot clock without the rate bound (``peerclock``).
         """
-        sysid = int(msg.get_srcSystem())
+        sysid = pos.sysid
         if sysid not in self.sysids:
             self.rejected_unknown += 1  # not an aircraft of the scenario: no track, no radar
             return []
         tk = self.track(sysid)
-        has_fix, _h = tr.fix_and_height(msg)
-        if not has_fix:
+        if not pos.has_fix:
             tk.no_fix += 1
             return []
-        gp = tr.parse_global_position(msg, self.scenario.base.origin)
-        fields = (gp.north_m, gp.east_m, gp.down_m, gp.vn_mps, gp.ve_mps, gp.vd_mps)
-        if not (abs(gp.lat_deg) <= 90.0 and abs(gp.lon_deg) <= 180.0) or not all(
+        n_m, e_m, d_m = geodetic_to_ned(pos.lat_deg, pos.lon_deg, pos.alt_m,
+                                        self.scenario.base.origin)  # fmt: skip
+        fields = (n_m, e_m, d_m, pos.vn_mps, pos.ve_mps, pos.vd_mps)
+        if not (abs(pos.lat_deg) <= 90.0 and abs(pos.lon_deg) <= 180.0) or not all(
             math.isfinite(v) for v in fields
         ):
             tk.bad += 1  # not a position on Earth: never measured from
             return []
-        b = Sample(gp.t_boot_s, gp.north_m, gp.east_m, gp.down_m, gp.vn_mps, gp.ve_mps,
-                   gp.vd_mps)  # fmt: skip
+        b = Sample(pos.time_boot_s, n_m, e_m, d_m, pos.vn_mps, pos.ve_mps,
+                   pos.vd_mps)  # fmt: skip
         tk.samples += 1
         if math.hypot(b.vn_mps, b.ve_mps, b.vd_mps) > self.max_speed_mps:
             tk.count_rejected(VELOCITY_IMPLAUSIBLE)  # no airframe here flies that fast
@@ -353,22 +355,17 @@ class Sender:
     def __init__(self, link: Link, signing_key: bytes | None = None,
                  state: SigningState | None = None) -> None:
         self.link = link
-        self._packers: dict[int, Any] = {}
+        self._packers: dict[int, vw.SourcePacker] = {}
         self._signer = Signer(signing_key) if signing_key is not None else None
         if state is not None and self._signer is not None:  # restart: continue above
             state.attach(f"sender {link.url}", signer=self._signer, released=False)
 
     def send(self, sysid: int, msg: Message) -> None:
+        """Send ``msg`` as aircraft ``sysid``'s payload (signed with ``--signing-key``)."""
         p = self._packers.get(sysid)
-        if p is None:
-            p = self._packers[sysid] = tr.mav.MAVLink(None, srcSystem=sysid,
-                                                      srcComponent=PAYLOAD_COMPID)  # fmt: skip
-            if self._signer is not None:  # --signing-key: a stream of our own per sysid
-                p.signing.secret_key = self._signer.key
-                p.signing.sign_outgoing = True
-        if self._signer is not None:
-            p.signing.timestamp = self._signer.next_timestamp()
-        self.link.send_bytes(bytes(msg.pack(p)))
+        if p is None:  # one stream of our own per sysid; signed ones share one clock
+            p = self._packers[sysid] = vw.SourcePacker(sysid, PAYLOAD_COMPID, self._signer)
+        self.link.send_bytes(p.pack(msg))
 
 
 def run(
@@ -425,29 +422,30 @@ def run(
                 for m in lk.recv():
                     if lk is out:
                         continue  # the ground station's traffic is not for us
-                    sysid = int(m.get_srcSystem())
-                    if m.get_srcComponent() != 1 or sysid == PAYLOAD_SYSID_TO_AIRCRAFT:
+                    ev = vw.vehicle_event_from_msg(m)
+                    sysid = ev.sysid
+                    if ev.compid != 1 or sysid == PAYLOAD_SYSID_TO_AIRCRAFT:
                         continue
-                    typ = m.get_type()
                     if sysid not in payload.sysids:
                         # Not an aircraft of the scenario: never a track, a heartbeat or a
                         # radar in its name (a forged sysid would otherwise become one).
                         payload.rejected_unknown += 1
                         continue
                     tk = payload.track(sysid)
-                    if typ == "GLOBAL_POSITION_INT":
+                    if isinstance(ev, tr.PositionEvent):
                         rx_s = time.monotonic()
                         before = tk.clock.peer_s
-                        for _meas, msg in payload.on_position(m, rx_s):
+                        for _meas, msg in payload.on_position(ev, rx_s):
                             sender.send(sysid, msg)
                         boot_s = tk.clock.peer_s
                         if boot_s is not None and boot_s != before:  # accepted samples only
                             tk.offsets_s.append(rx_s - boot_s)
                             del tk.offsets_s[:-50]
                             latest_boot_s = max(latest_boot_s, boot_s)
-                    elif (typ == "COMMAND_ACK" and m.command == tr.CMD_SET_MESSAGE_INTERVAL
-                          and m.target_system in (0, PAYLOAD_SYSID_TO_AIRCRAFT)
-                          and m.result == tr.RESULT_ACCEPTED):  # fmt: skip
+                    elif (isinstance(ev, tr.CommandAckEvent)
+                          and ev.command == tr.CMD_SET_MESSAGE_INTERVAL
+                          and ev.target_system in (0, PAYLOAD_SYSID_TO_AIRCRAFT)
+                          and ev.result == tr.RESULT_ACCEPTED):  # fmt: skip
                         tk.stream_accepted = True
                     if not tk.stream_accepted and now >= tk.next_request_host_s:
                         tk.next_request_host_s = now + REQUEST_EVERY_S

@@ -1,12 +1,14 @@
 """The ``arduplane`` profile: an emulated aircraft that starts like ArduPlane SITL.
 
-``fleet.profile = "arduplane"`` makes :class:`sim_vehicles.aircraft.Aircraft`
-build an :class:`ArduPlaneAircraft` instead; ``"arduplane-notakeoff"`` builds the
+:func:`make_aircraft` builds the aircraft of ``fleet.profile``: for ``"guided"``
+a :class:`sim_vehicles.aircraft.Aircraft`, for ``"arduplane"`` an
+:class:`ArduPlaneAircraft`; ``"arduplane-notakeoff"`` builds the
 same aircraft without TAKEOFF mode (an ArduPlane build or vehicle that lacks it),
-which must take off with a NAV_TAKEOFF mission in AUTO. It reproduces what was observed
-of ArduPlane master under SITL for every step a ground station takes to get it
-flying, refusals included. The model never reads a clock: every time is the
-vehicle-clock ``t_s`` the world passes in (``t = 0`` is boot).
+which must take off with a NAV_TAKEOFF mission in AUTO. It answers every step a
+ground station takes to get it flying, refusals included, as ArduPlane SITL does
+(where its constants come from: ``docs/emulation.md``). The model never reads a
+clock: every time is the vehicle-clock ``t_s`` the world passes in (``t = 0`` is
+boot).
 
 Start-up
 --------
@@ -20,8 +22,7 @@ Start-up
 * Pre-arm checks pass at :data:`PREARM_S` (23 s): from then on SYS_STATUS has
   the ``MAV_SYS_STATUS_PREARM_CHECK`` health bit.
 * A mode set before pre-arm passes is ACCEPTED and then overridden back to
-  MANUAL :data:`RC_OVERRIDE_S` later (ArduPlane's RC mode channel did this to a
-  mode set 1.7 s after boot).
+  MANUAL :data:`RC_OVERRIDE_S` later (ArduPlane's RC mode channel).
 
 Commands
 --------
@@ -53,7 +54,7 @@ Commands
   "Mission complete, changing mode to RTL".
 * TAKEOFF, armed: at the next radar epoch the aircraft starts its take-off run at
   AIRSPEED_CRUISE (see Flight) along its heading and climbs at
-  :data:`TAKEOFF_CLIMB_MPS` (40 m in 7 s, as measured) to ``TKOFF_ALT``
+  :data:`TAKEOFF_CLIMB_MPS` to ``TKOFF_ALT``
   (parameter, default 50 m); then "Takeoff complete" and it circles there,
   still in TAKEOFF.
 * GUIDED: holds the height it entered at and circles the entry point until a
@@ -84,11 +85,11 @@ Commands
   PARAM_VALUE with ``param_index`` 65535, by index with that index (the names in
   sorted order); PARAM_REQUEST_LIST sends them all; PARAM_SET changes one and
   echoes it. ``param_count`` is the number emulated. Integer parameters
-  (ArduPlane's INT8/INT16) keep the integer part of what is set, as SITL did
-  (TKOFF_ALT 100.6 reads back 100), held within their type's range as ArduPilot
-  holds them; a non-finite value is ignored. Unknown names and indices get no
-  answer. ArduPilot stores any other value it is sent, and so does the emulation;
-  what the airframe flies stays within its envelope (Flight).
+  (ArduPlane's INT8/INT16) keep the integer part of what is set, held within
+  their type's range, as ArduPilot holds them; a non-finite value is ignored.
+  Unknown names and indices get no answer. ArduPilot stores any other value it
+  is sent, and so does the emulation; what the airframe flies stays within its
+  envelope (Flight).
 
 Flight (calibrated against ArduPlane SITL, ``docs/emulation.md``)
 -----------------------------------------------------------------
@@ -131,7 +132,7 @@ from muav_core import vehicle
 from muav_core.config import Scenario, VehicleInit
 from muav_core.geometry import geodetic_to_ned, wrap_pi_scalar
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import Link, UdpLink
+from muav_core.mavlink import vehicle_wire as vw
 from muav_core.types import VehicleState
 from sim_vehicles import aircraft as base
 
@@ -162,8 +163,8 @@ AIRSPEED_MIN and AIRSPEED_MAX (PARAM_SET does not enforce it; the airframe does)
 CEILING_AMSL_M = 11_000.0
 """Highest the emulated airframe flies [m AMSL]: the tropopause, the top of the ISA
 layer whose density sets its speed (SITL's EAS / sigma)."""
-CMD_GUIDED_CHANGE_SPEED = int(tr.mav.MAV_CMD_GUIDED_CHANGE_SPEED)  # 43000
-CMD_DO_CHANGE_SPEED = int(tr.mav.MAV_CMD_DO_CHANGE_SPEED)  # 178
+CMD_GUIDED_CHANGE_SPEED = tr.CMD_GUIDED_CHANGE_SPEED
+CMD_DO_CHANGE_SPEED = tr.CMD_DO_CHANGE_SPEED
 SPEED_RESET = -2.0
 """DO_CHANGE_SPEED p2 that returns to AIRSPEED_CRUISE (ArduPlane)."""
 _INT_RANGES = {tr.PARAM_TYPE_INT8: (-128.0, 127.0), tr.PARAM_TYPE_INT16: (-32768.0, 32767.0)}
@@ -226,29 +227,32 @@ class ArduPlaneAircraft(base.Aircraft):
         scenario: Scenario,
         lockstep: bool,
         unix_epoch_usec: int = 0,
+        *,
+        has_takeoff_mode: bool = True,
     ) -> None:
         if lockstep:
             raise ValueError(
                 "fleet.profile = 'arduplane' runs with --clock realtime only: like SITL it "
                 "carries no radar, so no lockstep step would ever be released"
             )
-        super().__init__(sysid, init, scenario, lockstep, unix_epoch_usec)
-        # Like SITL, it flies its own airframe whatever the scenario says (module docstring).
-        self.turn_model = vehicle.TurnModel(
-            kind="bank-limited",
-            lateral_accel_mps2=scenario.fleet.heading_accel_mps2,
-            roll_limit_deg=ROLL_LIMIT_DEG,
+        # Like SITL, it flies its own airframe whatever the scenario says (module docstring),
+        # and starts parked, disarmed, in MANUAL, streaming at ArduPlane's 1 Hz.
+        start = base.Start(
+            turn_model=vehicle.TurnModel(
+                kind="bank-limited",
+                lateral_accel_mps2=scenario.fleet.heading_accel_mps2,
+                roll_limit_deg=ROLL_LIMIT_DEG,
+            ),
+            airspeed_mps=0.0,
+            alt_m=0.0,
+            mode=tr.PlaneMode.MANUAL,
+            armed=False,
+            hold_heading=False,
+            stream_interval_s=DEFAULT_STREAM_INTERVAL_S,
         )
-        h0 = self._S.heading_rad
-        self._S = VehicleState(init.north_m, init.east_m, h0, 0.0)
-        self._segments = [(0.0, h0)]
-        self._invalidate()
-        self.mode = tr.PlaneMode.MANUAL
-        self.armed = False
-        self.guided_heading_rad = None
+        super().__init__(sysid, init, scenario, lockstep, unix_epoch_usec, start=start)
         self.airborne = False
         self.takeoff_complete = False
-        self.alt_m = 0.0
         self._alt_ref = (0.0, 0.0)  # (t_s, height) where the current climb started
         self._alt_target_m = 0.0
         self._climb_mps = TAKEOFF_CLIMB_MPS
@@ -267,18 +271,23 @@ class ArduPlaneAircraft(base.Aircraft):
             "MAV_GCS_SYSID": float(tr.GCS_SYSID),
         }
         self._param_names = sorted(self.params)  # index order
-        for s in self.streams.values():
-            s.default_interval_s = DEFAULT_STREAM_INTERVAL_S
-            s.interval_s = DEFAULT_STREAM_INTERVAL_S
         self.counters["arm_failed"] = 0
         self.counters["mode_overridden"] = 0
         self.counters["mission_refused"] = 0
-        self.has_takeoff_mode = scenario.fleet.profile != "arduplane-notakeoff"
+        self.has_takeoff_mode = has_takeoff_mode
         self._modes = tuple(m for m in _MODES
                             if self.has_takeoff_mode or m != tr.PlaneMode.TAKEOFF)  # fmt: skip
         self.mission: list[tr.MissionItem] = [tr.home_item(self.origin)]
         self.mission_seq = 1  # the item AUTO starts (or resumes) at
         self._upload: _Upload | None = None
+        on: dict[type, Callable[[Any, float], list[Message]]] = {
+            vw.ParamSetEvent: self._on_param,
+            vw.ParamReadEvent: self._on_param,
+            vw.ParamListEvent: self._on_param,
+            vw.MissionCountEvent: self._on_mission,
+            vw.MissionItemEvent: self._on_mission,
+        }
+        self._on.update(on)
 
     def _invalidate(self) -> None:
         """Forget any cached ``state_at`` (the chain or the ground/air state changed)."""
@@ -496,26 +505,29 @@ class ArduPlaneAircraft(base.Aircraft):
         """``MAV_GCS_SYSID``: the ground station that may steer (base class, Hostile input)."""
         return int(self.params["MAV_GCS_SYSID"])
 
-    def handle(self, msg: Message, t_s: float) -> list[Message]:
-        typ = msg.get_type()
-        if typ in ("PARAM_SET", "PARAM_REQUEST_READ", "PARAM_REQUEST_LIST"):
-            if msg.target_system != self.sysid:
-                self.counters["other_target"] += 1
-                return []
-            if typ == "PARAM_SET" and not self._from_gcs(int(msg.get_srcSystem())):
-                return self._reject(base.NOT_GCS, f"PARAM_SET from system {msg.get_srcSystem()}")
-            return self._param(msg, typ)
-        if typ in ("MISSION_COUNT", "MISSION_ITEM_INT"):
-            if msg.target_system != self.sysid:
-                self.counters["other_target"] += 1
-                return []
-            if not self._from_gcs(int(msg.get_srcSystem())):
-                return self._reject(base.NOT_GCS, f"{typ} from system {msg.get_srcSystem()}")
-            sender = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
-            if typ == "MISSION_COUNT":
-                return self._mission_count(sender, int(msg.count), int(msg.mission_type), t_s)
-            return self._mission_item(sender, tr.parse_mission_item_int(msg), t_s)
-        return super().handle(msg, t_s)
+    def _on_param(self, ev: vw.ParamSetEvent | vw.ParamReadEvent | vw.ParamListEvent,
+                  t_s: float) -> list[Message]:  # fmt: skip
+        """PARAM_SET / PARAM_REQUEST_READ / PARAM_REQUEST_LIST (module docstring)."""
+        if ev.target_system != self.sysid:
+            self.counters["other_target"] += 1
+            return []
+        if isinstance(ev, vw.ParamSetEvent) and not self._from_gcs(ev.sysid):
+            return self._reject(base.NOT_GCS, f"PARAM_SET from system {ev.sysid}")
+        return self._param(ev)
+
+    def _on_mission(self, ev: vw.MissionCountEvent | vw.MissionItemEvent,
+                    t_s: float) -> list[Message]:  # fmt: skip
+        """MISSION_COUNT / MISSION_ITEM_INT of an upload (module docstring)."""
+        if ev.target_system != self.sysid:
+            self.counters["other_target"] += 1
+            return []
+        what = "MISSION_COUNT" if isinstance(ev, vw.MissionCountEvent) else "MISSION_ITEM_INT"
+        if not self._from_gcs(ev.sysid):
+            return self._reject(base.NOT_GCS, f"{what} from system {ev.sysid}")
+        sender = (ev.sysid, ev.compid)
+        if isinstance(ev, vw.MissionCountEvent):
+            return self._mission_count(sender, ev.n_items, ev.mission_type, t_s)
+        return self._mission_item(sender, ev.item, t_s)
 
     # ------------------------------------------------------------------ parameters
 
@@ -523,19 +535,20 @@ class ArduPlaneAircraft(base.Aircraft):
         return tr.param_value_msg(name, self.params[name], index, len(self.params),
                                   PARAM_TYPES[name])  # fmt: skip
 
-    def _param(self, msg: Message, typ: str) -> list[Message]:
-        """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET, answered as ArduPlane SITL does."""
+    def _param(self, ev: vw.ParamSetEvent | vw.ParamReadEvent | vw.ParamListEvent
+               ) -> list[Message]:  # fmt: skip
+        """Answered as ArduPlane SITL answers: a list, a read by index or name, a set."""
         names = self._param_names
-        if typ == "PARAM_REQUEST_LIST":
+        if isinstance(ev, vw.ParamListEvent):
             return [self._param_value(n, i) for i, n in enumerate(names)]
-        if typ == "PARAM_REQUEST_READ" and msg.param_index >= 0:
-            i = int(msg.param_index)
+        if isinstance(ev, vw.ParamReadEvent) and ev.param_index >= 0:
+            i = ev.param_index
             return [self._param_value(names[i], i)] if i < len(names) else []
-        name = tr.param_name(msg)
+        name = ev.name
         if name not in self.params:
             return []  # ArduPilot stays silent about parameters it does not have
-        if typ == "PARAM_SET":
-            value = float(msg.param_value)
+        if isinstance(ev, vw.ParamSetEvent):
+            value = ev.value
             if not math.isfinite(value):
                 self.counters["non_finite"] += 1
                 return []
@@ -593,11 +606,11 @@ class ArduPlaneAircraft(base.Aircraft):
             return tr.MISSION_UNSUPPORTED  # not emulated (waypoints, landing, DO_*)
         # ArduPilot's check_lat / check_lng: a location off the Earth is refused.
         if abs(item.lat_deg) > 90.0:
-            return int(tr.mav.MAV_MISSION_INVALID_PARAM5_X)
+            return tr.MISSION_INVALID_PARAM5_X
         if abs(item.lon_deg) > 180.0:
-            return int(tr.mav.MAV_MISSION_INVALID_PARAM6_Y)
+            return tr.MISSION_INVALID_PARAM6_Y
         if not self._flyable(self._item_height_m(item)):
-            return int(tr.mav.MAV_MISSION_INVALID_PARAM7)  # a height the airframe cannot fly
+            return tr.MISSION_INVALID_PARAM7  # a height the airframe cannot fly
         return tr.MISSION_ACCEPTED
 
     def _mission_item(self, sender: tuple[int, int], item: tr.MissionItem,
@@ -636,22 +649,22 @@ class ArduPlaneAircraft(base.Aircraft):
             up.last_request_s = t_s
             self._outbox.append(tr.mission_request_int_msg(*up.sender, len(up.items)))
 
-    def _handle_command(self, cmd: tr.CommandRequest, t_s: float) -> list[Message]:
+    def _handle_command(self, cmd: vw.CommandEvent, t_s: float) -> list[Message]:
         p = cmd.params
         if cmd.command == tr.CMD_ARM_DISARM:
             out: list[Message] = []
             result = self._arm(p[0], p[1], t_s, out)
-            return [self._ack(cmd.command, result, cmd.sender_sysid, cmd.sender_compid), *out]
+            return [self._ack(cmd.command, result, cmd.sysid, cmd.compid), *out]
         if cmd.command == tr.CMD_GUIDED_CHANGE_ALTITUDE:
             result = self._change_altitude(p[6], p[2], t_s)
-            return [self._ack(cmd.command, result, cmd.sender_sysid, cmd.sender_compid)]
+            return [self._ack(cmd.command, result, cmd.sysid, cmd.compid)]
         if cmd.command in (CMD_GUIDED_CHANGE_SPEED, CMD_DO_CHANGE_SPEED):
             out = []
             if cmd.command == CMD_GUIDED_CHANGE_SPEED:
                 result = self._guided_change_speed(p[0], p[1])
             else:
                 result = self._do_change_speed(p[0], p[1], p[2], out)
-            return [self._ack(cmd.command, result, cmd.sender_sysid, cmd.sender_compid), *out]
+            return [self._ack(cmd.command, result, cmd.sysid, cmd.compid), *out]
         return super()._handle_command(cmd, t_s)
 
     def _airspeed_in_range(self, speed_mps: float) -> bool:
@@ -754,44 +767,20 @@ class ArduPlaneAircraft(base.Aircraft):
         return super().message(msg_id, t_s)
 
 
-# ----------------------------------------------------------------------------- SERIAL1
+# ----------------------------------------------------------------------------- the factory
+
+ARDUPLANE_PROFILES = ("arduplane", "arduplane-notakeoff")
+"""The ``fleet.profile`` values flown by an :class:`ArduPlaneAircraft`."""
 
 
-class SecondPortUdpLink(UdpLink):
-    """An aircraft's ``udpout`` link that also talks to a second peer (its SERIAL1).
+def make_aircraft(sysid: int, init: VehicleInit, scenario: Scenario, lockstep: bool,
+                  unix_epoch_usec: int = 0) -> base.Aircraft:  # fmt: skip
+    """The emulated aircraft of ``scenario.fleet.profile`` (module docstring).
 
-    SITL gives each aircraft several MAVLink serial ports carrying the same
-    telemetry; this emulates two with one socket: every datagram goes to the
-    ground station and to ``second`` (a radar payload), and both are heard.
+    Parameters are those of :class:`sim_vehicles.aircraft.Aircraft`.
     """
-
-    def __init__(self, url: str, host: str, port: int, second: tuple[str, int],
-                 source_system: int, source_component: int = 1) -> None:  # fmt: skip
-        super().__init__(url, host, port, False, source_system, source_component)
-        self.second = second
-
-    def send_bytes(self, data: bytes, target_system: int = 0) -> None:
-        super().send_bytes(data, target_system)
-        try:
-            self._sock.sendto(data, self.second)
-        except OSError:
-            self.stats.tx_dropped += 1
-
-
-def second_port_factory(payload_url: str) -> Callable[[str, int], Link]:
-    """``link_factory`` for :class:`~sim_vehicles.fleet.Fleet`: each aircraft's link also
-    reaches ``payload_url`` (``udpout:HOST:PORT``); the ground-station URL must be udpout too."""
-    scheme, _, rest = payload_url.partition(":")
-    host, _, port = rest.rpartition(":")
-    if scheme != "udpout" or not port.isdigit():
-        raise ValueError(f"--payload {payload_url!r}: expected udpout:HOST:PORT")
-    second = (host, int(port))
-
-    def factory(url: str, sysid: int) -> Link:
-        g_scheme, _, g_rest = url.partition(":")
-        g_host, _, g_port = g_rest.rpartition(":")
-        if g_scheme != "udpout" or not g_port.isdigit():
-            raise ValueError(f"--payload needs --gcs udpout:HOST:PORT, not {url!r}")
-        return SecondPortUdpLink(url, g_host, int(g_port), second, sysid)
-
-    return factory
+    profile = scenario.fleet.profile
+    if profile in ARDUPLANE_PROFILES:
+        return ArduPlaneAircraft(sysid, init, scenario, lockstep, unix_epoch_usec,
+                                 has_takeoff_mode=profile != "arduplane-notakeoff")  # fmt: skip
+    return base.Aircraft(sysid, init, scenario, lockstep, unix_epoch_usec)

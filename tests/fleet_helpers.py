@@ -10,6 +10,7 @@ from typing import Any
 
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.vehicle_wire import VehicleEvent, vehicle_event_from_msg
 
 MAV = tr.mav
 
@@ -18,6 +19,11 @@ def wire(msg: Any, sysid: int = 255, compid: int = 190) -> Any:
     """``msg`` as a receiver decodes it after ``sysid``/``compid`` sent it."""
     tx = MAV.MAVLink(None, sysid, compid)
     return MAV.MAVLink(None).decode(bytearray(msg.pack(tx)))
+
+
+def heard(msg: Any, sysid: int = 255, compid: int = 190) -> VehicleEvent:
+    """``msg`` as a vehicle hears it after ``sysid``/``compid`` sent it: its event."""
+    return vehicle_event_from_msg(wire(msg, sysid, compid))
 
 
 def acks(replies: list[Any]) -> list[tuple[int, int]]:

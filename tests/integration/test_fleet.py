@@ -17,7 +17,7 @@ import pytest
 
 from muav_core import measurement, vehicle
 from muav_core.config import FleetConfig, paper_scenario
-from muav_core.geometry import wrap_pi_scalar
+from muav_core.geometry import geodetic_to_ned, wrap_pi_scalar
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
 from sim_vehicles.fleet import Fleet, FleetOptions
@@ -120,7 +120,7 @@ def test_radar_agrees_with_telemetry_within_noise() -> None:
     fleet = Fleet(sc, f"udpout:127.0.0.1:{gcs.local_address[1]}",
                   FleetOptions(speedup=20.0, duration_s=80.0, seed=7))  # fmt: skip
     radar: list[tuple[int, object]] = []
-    pos: dict[tuple[int, int], tr.GlobalPosition] = {}
+    pos: dict[tuple[int, int], tuple[float, float, float, float]] = {}  # n, e, vn, ve
 
     def on(m: object) -> None:
         typ = m.get_type()  # type: ignore[attr-defined]
@@ -129,8 +129,10 @@ def test_radar_agrees_with_telemetry_within_noise() -> None:
         if typ == "MUAV_RADAR_MEASUREMENT":
             radar.append((m.get_srcSystem(), m))  # type: ignore[attr-defined]
         elif typ == "GLOBAL_POSITION_INT":
-            gp = tr.parse_global_position(m, sc.base.origin)
-            pos[(gp.sysid, m.time_boot_ms)] = gp  # type: ignore[attr-defined]
+            gp = tr.event_from_msg(m)
+            assert isinstance(gp, tr.PositionEvent)
+            n, e, _d = geodetic_to_ned(gp.lat_deg, gp.lon_deg, gp.alt_m, sc.base.origin)
+            pos[(gp.sysid, m.time_boot_ms)] = (n, e, gp.vn_mps, gp.ve_mps)  # type: ignore[attr-defined]
 
     with FleetThread(fleet):
         pump(gcs, lambda: len(radar) >= 120, 8.0, on)
@@ -140,13 +142,13 @@ def test_radar_agrees_with_telemetry_within_noise() -> None:
     z = []
     for sid, m in radar:
         meas = tr.radar_from_msg(m)
-        gp = pos.get((sid, int(round(meas.t_s * 1000))))
-        if gp is None:
+        rx = pos.get((sid, int(round(meas.t_s * 1000))))
+        if rx is None:
             continue
+        n, e, vn, ve = rx
         # The measurement's own receiver state agrees with the telemetry (degE7 ~ 1 cm).
-        assert math.hypot(gp.north_m - meas.rx_north_m, gp.east_m - meas.rx_east_m) < 0.03
-        r, rdot = measurement.predict(truth.at(meas.t_s), [[gp.north_m, gp.east_m]],
-                                      [[gp.vn_mps, gp.ve_mps]])  # fmt: skip
+        assert math.hypot(n - meas.rx_north_m, e - meas.rx_east_m) < 0.03
+        r, rdot = measurement.predict(truth.at(meas.t_s), [[n, e]], [[vn, ve]])
         z.append(((meas.range_m - r[0]) / meas.range_std_m,
                   (meas.range_rate_mps - rdot[0]) / meas.range_rate_std_mps))  # fmt: skip
     za = np.array(z)
@@ -278,7 +280,7 @@ def test_bad_input_is_counted_and_visible(caplog: pytest.LogCaptureFixture) -> N
     bad_crc[-2] ^= 0x55
     unknown = bytearray(good)
     unknown[7:10] = (60500).to_bytes(3, "little")
-    status: list[tr.SysStatus] = []
+    status: list[tr.SysStatusEvent] = []
     texts: list[str] = []
     gpi_after: list[int] = []
 
@@ -289,7 +291,9 @@ def test_bad_input_is_counted_and_visible(caplog: pytest.LogCaptureFixture) -> N
         if m.get_srcSystem() != 1:  # type: ignore[attr-defined]
             return
         if typ == "SYS_STATUS":
-            status.append(tr.parse_sys_status(m))
+            ev = tr.event_from_msg(m)
+            assert isinstance(ev, tr.SysStatusEvent)
+            status.append(ev)
         elif typ == "STATUSTEXT":
             texts.append(tr.parse_statustext(m)[1])
         elif typ == "GLOBAL_POSITION_INT" and texts:

@@ -14,8 +14,8 @@ from muav_core.config import VehicleInit, paper_scenario
 from muav_core.geometry import wrap_pi_scalar
 from muav_core.mavlink import translate as tr
 from muav_core.types import VehicleState
-from sim_vehicles.aircraft import Aircraft
-from tests.fleet_helpers import wire
+from sim_vehicles.aircraft import MSG_VFR_HUD, Aircraft
+from tests.fleet_helpers import heard
 
 deg = st.floats(0.0, 359.999)
 
@@ -28,7 +28,7 @@ def _aircraft(heading_deg: float, alpha: float, speed: float = 10.0) -> Aircraft
 
 
 def _command(ac: Aircraft, cmd_deg: float) -> float:
-    ac.handle(wire(tr.heading_command_long(1, math.radians(cmd_deg), 10.0)), 0.0)
+    ac.handle(heard(tr.heading_command_long(1, math.radians(cmd_deg), 10.0)), 0.0)
     return ac.command_rad
 
 
@@ -102,7 +102,8 @@ def test_hud_reaches_command_within_eq3_time(h0: float, c: float) -> None:
     k = math.ceil(t_reach)
     for i in range(1, k + 1):
         ac.begin_epoch(i)
-    hud = tr.parse_vfr_hud(wire(ac.message(74, float(k)), 1))
+    hud = heard(ac.message(MSG_VFR_HUD, float(k)), 1)
+    assert isinstance(hud, tr.HudEvent)
     assert abs(wrap_pi_scalar(hud.heading_rad - math.radians(c))) <= math.radians(2.0)
 
 

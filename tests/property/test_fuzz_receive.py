@@ -21,6 +21,7 @@ from muav_core import config, world
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import FrameParser, LinkStats
 from muav_core.mavlink.signing import Verifier
+from muav_core.mavlink.translate import PositionEvent
 from muav_core.types import RadarMeasurement
 from sim_vehicles.aircraft import Aircraft
 
@@ -207,7 +208,7 @@ def test_ground_station_receive_hostile_but_valid_frames(msgs: list, sysid: int)
        xy=st.tuples(i32, i32), usec=u64)
 def test_aircraft_handle_hostile_commands(kind: str, p: list[float], cmd: int, tgt: int,
                                           comp: int, xy: tuple[int, int], usec: int) -> None:
-    from fleet_helpers import wire
+    from fleet_helpers import heard
 
     ac = Aircraft(1, PAPER.vehicles[0], PAPER, lockstep=False)
     if kind == "long":
@@ -222,7 +223,7 @@ def test_aircraft_handle_hostile_commands(kind: str, p: list[float], cmd: int, t
     else:
         m = MAV.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
     before = dict(ac.counters)
-    replies = ac.handle(wire(m), 0.5)
+    replies = ac.handle(heard(m), 0.5)
     for r in replies:  # every reply still packs (no NaN into an int field, ...)
         r.pack(MAV.MAVLink(None, 1, 1))
     st_ = ac.state_at(0.9)
@@ -249,7 +250,9 @@ def test_radar_payload_hostile_positions(samples: list) -> None:
             out.pack(MAV.MAVLink(None, 1, 1))
 
 
-def _wire_gpi(m: object) -> object:
-    from fleet_helpers import wire
+def _wire_gpi(m: object) -> PositionEvent:
+    from fleet_helpers import heard
 
-    return wire(m, 1, 1)
+    ev = heard(m, 1, 1)
+    assert isinstance(ev, PositionEvent)
+    return ev

@@ -27,7 +27,8 @@ from sim_vehicles import profiles as base_profiles
 from sim_vehicles.aircraft import Aircraft
 from sim_vehicles.fleet import Fleet, FleetOptions
 from sim_vehicles.payload import RadarPayload
-from tests.fleet_helpers import FleetThread, acks, wire
+from sim_vehicles.profiles import make_aircraft
+from tests.fleet_helpers import FleetThread, acks, heard
 
 MAV = tr.mav
 H = tr.CMD_GUIDED_CHANGE_HEADING
@@ -51,7 +52,7 @@ def _genuine(i: int) -> tuple[float, float, float, float]:
 
 def _gpi(t_s: float, n: float, e: float, vn: float = 0.0, ve: float = 10.0,
          sysid: int = 1) -> Any:  # fmt: skip
-    return wire(tr.global_position_msg(t_s, n, e, -100.0, vn, ve, 0.0, O), sysid, 1)
+    return heard(tr.global_position_msg(t_s, n, e, -100.0, vn, ve, 0.0, O), sysid, 1)
 
 
 def _run_payload(forged: tuple[int, Any, float] | None) -> tuple[list[Any], RadarPayload]:
@@ -159,7 +160,7 @@ def _fly(ac: Aircraft, forged: Any | None, at_s: float) -> list[Any]:
     for t_s, m in events:
         while (k + 1) * ac.dt_s <= t_s:
             epoch()
-        replies = ac.handle(m if m is forged else wire(m), t_s)
+        replies = ac.handle(m if m is forged else heard(m), t_s)
         if m is forged:
             assert replies == []  # ignored without an answer
     while k < 4:
@@ -199,9 +200,9 @@ def test_aircraft_unchanged_by_steering_from_another_system(
     sc = PAPER if profile == "guided" else NT
     if src == 2:
         src = 7  # the aircraft's own system id may steer (its components)
-    forged = wire(_steering(kind, 0 if broadcast and kind == "step" else 2, x), src, 1)
-    clean = _fly(Aircraft(2, sc.vehicles[1], sc, lockstep=False), None, at_s)
-    ac = Aircraft(2, sc.vehicles[1], sc, lockstep=False)
+    forged = heard(_steering(kind, 0 if broadcast and kind == "step" else 2, x), src, 1)
+    clean = _fly(make_aircraft(2, sc.vehicles[1], sc, lockstep=False), None, at_s)
+    ac = make_aircraft(2, sc.vehicles[1], sc, lockstep=False)
     assert _fly(ac, forged, at_s) == clean
     if kind in ("param", "mission") and profile == "guided":
         assert ac.rejected == {} and ac.counters["ignored_type"] == 1  # not read at all
@@ -217,18 +218,18 @@ _SPEED_CMDS = (int(MAV.MAV_CMD_GUIDED_CHANGE_SPEED), int(MAV.MAV_CMD_DO_CHANGE_S
 
 def _airborne_arduplane() -> tuple[Aircraft, int]:
     """An arduplane-profile aircraft armed, taken off to 100 m and in GUIDED; its epoch."""
-    ac = Aircraft(1, AP.vehicles[0], AP, lockstep=False)
-    ac.handle(wire(tr.gcs_heartbeat_msg()), 0.0)
+    ac = make_aircraft(1, AP.vehicles[0], AP, lockstep=False)
+    ac.handle(heard(tr.gcs_heartbeat_msg()), 0.0)
     k = 0
     while k < 24:
         k += 1
         ac.begin_epoch(k)
-    ac.handle(wire(tr.arm_command(1, True)), k)
-    ac.handle(wire(tr.set_mode_msg(1, tr.PlaneMode.TAKEOFF)), k)
+    ac.handle(heard(tr.arm_command(1, True)), k)
+    ac.handle(heard(tr.set_mode_msg(1, tr.PlaneMode.TAKEOFF)), k)
     while ac.height_at(k) < ac.params["TKOFF_ALT"]:
         k += 1
         ac.begin_epoch(k)
-    ac.handle(wire(tr.set_mode_msg(1, tr.PlaneMode.GUIDED)), k)
+    ac.handle(heard(tr.set_mode_msg(1, tr.PlaneMode.GUIDED)), k)
     assert ac.airborne and ac.mode == tr.PlaneMode.GUIDED
     return ac, k
 
@@ -250,7 +251,7 @@ def _fly_ap(forged: Any | None, at_s: float) -> tuple[list[Any], list[Any]]:
             k += 1
             ac.begin_epoch(k)
             trace.append((ac.state, ac.alt_m, ac.mode, ac.segments, ac.message(74, k).to_dict()))
-        got = ac.handle(wire(m), k0 + dt)
+        got = ac.handle(heard(m), k0 + dt)
         if m is forged:
             replies = got
     while k < k0 + 4:
@@ -332,9 +333,9 @@ def test_arduplane_flies_within_its_envelope_whatever_the_station_sends(
     ac, k = _airborne_arduplane()
     t = float(k)
     for name, value in params:
-        ac.handle(wire(tr.param_set_msg(1, name, value)), t)
+        ac.handle(heard(tr.param_set_msg(1, name, value)), t)
     for command, p in cmds:
-        ac.handle(wire(tr.command_long(1, command, tuple(p))), t)
+        ac.handle(heard(tr.command_long(1, command, tuple(p))), t)
         t += 0.25
     for _ in range(30):  # long enough to climb or speed to any edge it was allowed to
         k += 1
@@ -361,10 +362,10 @@ def test_future_step_releases_nothing_and_commands_still_fly_from_t_k(
         t_k = k * PAPER.dt_s
         now_usec = tr.t_to_usec(t_k)
         if forge:
-            assert ac.handle(wire(tr.step_msg(2, now_usec + ahead_usec), src, 1), t_k) == []
+            assert ac.handle(heard(tr.step_msg(2, now_usec + ahead_usec), src, 1), t_k) == []
             assert not ac.released_for(now_usec) and not ac.gcs_seen
-        ac.handle(wire(tr.heading_command_long(2, 1.0, 10.0)), t_k + 0.01)  # before the step
-        ac.handle(wire(tr.step_msg(2, now_usec)), t_k + 0.02)
+        ac.handle(heard(tr.heading_command_long(2, 1.0, 10.0)), t_k + 0.01)  # before the step
+        ac.handle(heard(tr.step_msg(2, now_usec)), t_k + 0.02)
         assert ac.released_for(now_usec) and not ac.released_for(now_usec + 1)
         ac.begin_epoch(k + 1)
         return ac.state, ac.segments, ac.released_usec, dict(ac.counters), dict(ac.rejected)

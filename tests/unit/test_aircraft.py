@@ -11,7 +11,8 @@ from muav_core import vehicle
 from muav_core.config import FleetConfig, paper_scenario
 from muav_core.mavlink import translate as tr
 from sim_vehicles.aircraft import MSG_GLOBAL_POSITION_INT, MSG_STATUSTEXT, Aircraft
-from tests.fleet_helpers import acks, wire
+from sim_vehicles.profiles import make_aircraft
+from tests.fleet_helpers import acks, heard, wire
 
 H = tr.CMD_GUIDED_CHANGE_HEADING
 
@@ -29,7 +30,7 @@ def _heading(ac: Aircraft, deg: float, t_s: float = 0.0, p1: float = 1.0, as_int
         msg.param1, msg.param2 = p1, deg
     else:
         msg = tr.command_long(ac.sysid, H, (p1, deg, 10.0))
-    return ac.handle(wire(msg), t_s)
+    return ac.handle(heard(msg), t_s)
 
 
 @pytest.mark.parametrize("as_int", [False, True])
@@ -50,54 +51,54 @@ def test_heading_ack_cases(as_int: bool) -> None:
 
 def test_heading_outside_guided_failed_and_unknown_unsupported() -> None:
     ac = _ac()
-    r = ac.handle(wire(tr.do_set_mode_command(2, tr.PlaneMode.LOITER)), 0.0)
+    r = ac.handle(heard(tr.do_set_mode_command(2, tr.PlaneMode.LOITER)), 0.0)
     assert acks(r) == [(tr.CMD_DO_SET_MODE, tr.RESULT_ACCEPTED)] and ac.mode == tr.PlaneMode.LOITER
     assert acks(_heading(ac, 90.0)) == [(H, tr.RESULT_FAILED)]
-    r = ac.handle(wire(tr.command_long(2, 31000, (1.0,))), 0.0)
+    r = ac.handle(heard(tr.command_long(2, 31000, (1.0,))), 0.0)
     assert acks(r) == [(31000, tr.RESULT_UNSUPPORTED)]
 
 
 def test_ack_goes_back_to_sender() -> None:
     ac = _ac()
-    (ack,) = ac.handle(wire(tr.heading_command_long(2, 1.0, 10.0), sysid=255, compid=77), 0.0)
+    (ack,) = ac.handle(heard(tr.heading_command_long(2, 1.0, 10.0), sysid=255, compid=77), 0.0)
     assert (ack.target_system, ack.target_component) == (255, 77)
     # A read-only request may come from any system (a payload): answered to it.
     req = tr.command_long(2, tr.CMD_REQUEST_MESSAGE, (float(MSG_STATUSTEXT),))
-    ack, _text = ac.handle(wire(req, sysid=254, compid=77), 0.0)
+    ack, _text = ac.handle(heard(req, sysid=254, compid=77), 0.0)
     assert (ack.target_system, ack.target_component, ack.result) == (254, 77, tr.RESULT_ACCEPTED)
 
 
 def test_other_target_ignored_broadcast_honoured() -> None:
     ac = _ac()
-    assert ac.handle(wire(tr.heading_command_long(1, 1.0, 10.0)), 0.0) == []
-    assert ac.handle(wire(tr.heading_command_long(2, 1.0, 10.0, target_component=5)), 0.0) == []
-    assert ac.handle(wire(tr.set_mode_msg(1, tr.PlaneMode.RTL)), 0.0) == []
+    assert ac.handle(heard(tr.heading_command_long(1, 1.0, 10.0)), 0.0) == []
+    assert ac.handle(heard(tr.heading_command_long(2, 1.0, 10.0, target_component=5)), 0.0) == []
+    assert ac.handle(heard(tr.set_mode_msg(1, tr.PlaneMode.RTL)), 0.0) == []
     assert ac.counters["other_target"] == 3 and ac.mode == tr.PlaneMode.GUIDED
-    assert acks(ac.handle(wire(tr.heading_command_long(0, 1.0, 10.0)), 0.0)) == [
+    assert acks(ac.handle(heard(tr.heading_command_long(0, 1.0, 10.0)), 0.0)) == [
         (H, tr.RESULT_ACCEPTED)
     ]
 
 
 def test_modes_set_mode_and_arming() -> None:
     ac = _ac()
-    r = ac.handle(wire(tr.set_mode_msg(2, tr.PlaneMode.CIRCLE)), 0.0)
+    r = ac.handle(heard(tr.set_mode_msg(2, tr.PlaneMode.CIRCLE)), 0.0)
     assert acks(r) == [(11, tr.RESULT_ACCEPTED)] and ac.mode == tr.PlaneMode.CIRCLE
-    assert acks(ac.handle(wire(tr.do_set_mode_command(2, 99)), 0.0)) == [(176, tr.RESULT_FAILED)]
-    assert acks(ac.handle(wire(tr.do_set_mode_command(2, tr.PlaneMode.TAKEOFF)), 0.0)) == [
+    assert acks(ac.handle(heard(tr.do_set_mode_command(2, 99)), 0.0)) == [(176, tr.RESULT_FAILED)]
+    assert acks(ac.handle(heard(tr.do_set_mode_command(2, tr.PlaneMode.TAKEOFF)), 0.0)) == [
         (176, tr.RESULT_FAILED)]
     m = tr.do_set_mode_command(2, 15)
     m.param2 = math.nan
-    assert acks(ac.handle(wire(m), 0.0)) == [(176, tr.RESULT_DENIED)]
-    assert acks(ac.handle(wire(tr.do_set_mode_command(2, 15)), 0.0)) == [(176, 0)]
+    assert acks(ac.handle(heard(m), 0.0)) == [(176, tr.RESULT_DENIED)]
+    assert acks(ac.handle(heard(tr.do_set_mode_command(2, 15)), 0.0)) == [(176, 0)]
     # Re-entering GUIDED drops the hold: it circles until a heading arrives.
     assert ac.mode == tr.PlaneMode.GUIDED and ac.guided_heading_rad is None
     assert ac.next_control_s() == 0.0
-    assert acks(ac.handle(wire(tr.arm_command(2, True)), 0.0)) == [(400, tr.RESULT_ACCEPTED)]
-    r = ac.handle(wire(tr.arm_command(2, False)), 0.0)
+    assert acks(ac.handle(heard(tr.arm_command(2, True)), 0.0)) == [(400, tr.RESULT_ACCEPTED)]
+    r = ac.handle(heard(tr.arm_command(2, False)), 0.0)
     assert acks(r) == [(400, tr.RESULT_FAILED)] and ac.armed
     assert any(x.get_type() == "STATUSTEXT" for x in r)
     forced = tr.command_long(2, 400, (0.0, 21196.0))
-    assert acks(ac.handle(wire(forced), 0.0)) == [(400, tr.RESULT_ACCEPTED)] and not ac.armed
+    assert acks(ac.handle(heard(forced), 0.0)) == [(400, tr.RESULT_ACCEPTED)] and not ac.armed
     hb = wire(ac.message(0, 0.0), sysid=2)
     assert not tr.parse_heartbeat(hb).armed
 
@@ -105,10 +106,10 @@ def test_modes_set_mode_and_arming() -> None:
 def test_failsafe_arms_on_first_gcs_heartbeat_and_loiters() -> None:
     ac = _ac(gcs_timeout_s=3.0)
     assert ac.check_failsafe(100.0) == []  # never heard a GCS: not armed
-    ac.handle(wire(tr.gcs_heartbeat_msg(), sysid=200), 0.5)  # MAV_TYPE_GCS, not sysid 255
+    ac.handle(heard(tr.gcs_heartbeat_msg(), sysid=200), 0.5)  # MAV_TYPE_GCS, not sysid 255
     assert not ac.gcs_seen and ac.check_failsafe(100.0) == []  # ArduPilot: MAV_GCS_SYSID only
-    ac.handle(wire(tr.gcs_heartbeat_msg()), 1.0)
-    ac.handle(wire(tr.command_long(2, H, (1.0, 90.0, 10.0))), 3.5)  # commands don't reset it
+    ac.handle(heard(tr.gcs_heartbeat_msg()), 1.0)
+    ac.handle(heard(tr.command_long(2, H, (1.0, 90.0, 10.0))), 3.5)  # commands don't reset it
     assert ac.check_failsafe(3.9) == []
     out = ac.check_failsafe(4.1)
     assert ac.failsafe and ac.mode == tr.PlaneMode.LOITER
@@ -117,14 +118,14 @@ def test_failsafe_arms_on_first_gcs_heartbeat_and_loiters() -> None:
     hb = tr.parse_heartbeat(wire(ac.message(0, 4.1), sysid=2))
     assert hb.custom_mode == tr.PlaneMode.LOITER and hb.system_status == tr.mav.MAV_STATE_CRITICAL
     # Heartbeats resume: cleared, but it stays in LOITER (ArduPlane).
-    back = ac.handle(wire(tr.gcs_heartbeat_msg()), 5.0)
+    back = ac.handle(heard(tr.gcs_heartbeat_msg()), 5.0)
     assert "Cleared" in tr.parse_statustext(wire(back[0], 2))[1]
     assert not ac.failsafe and ac.mode == tr.PlaneMode.LOITER
 
 
 def test_loiter_stays_near_entry_point() -> None:
     ac = _ac()
-    ac.handle(wire(tr.do_set_mode_command(2, tr.PlaneMode.LOITER)), 0.0)
+    ac.handle(heard(tr.do_set_mode_command(2, tr.PlaneMode.LOITER)), 0.0)
     center = ac.loiter_center
     assert center is not None
     far = 0.0
@@ -143,24 +144,24 @@ def test_streams_interval_and_request() -> None:
     assert set(first) == {"HEARTBEAT", "SYSTEM_TIME", "SYS_STATUS", "GLOBAL_POSITION_INT",
                           "ATTITUDE", "VFR_HUD"}
     assert ac.next_stream_s() == pytest.approx(0.1)
-    r = ac.handle(wire(tr.set_message_interval_command(2, MSG_GLOBAL_POSITION_INT, 0.5)), 0.0)
+    r = ac.handle(heard(tr.set_message_interval_command(2, MSG_GLOBAL_POSITION_INT, 0.5)), 0.0)
     assert acks(r) == [(511, tr.RESULT_ACCEPTED)]
     n_gpi = sum(
         m.get_type() == "GLOBAL_POSITION_INT"
         for j in range(1, 21) for m in ac.due_streams(j * 0.1)
     )
     assert n_gpi == 4  # 0.5, 1.0, 1.5, 2.0
-    ac.handle(wire(tr.set_message_interval_command(2, 30, None)), 2.0)  # ATTITUDE off
+    ac.handle(heard(tr.set_message_interval_command(2, 30, None)), 2.0)  # ATTITUDE off
     assert all(m.get_type() != "ATTITUDE" for j in range(21, 40) for m in ac.due_streams(j * 0.1))
-    r = ac.handle(wire(tr.set_message_interval_command(2, 9999, 1.0)), 4.0)
+    r = ac.handle(heard(tr.set_message_interval_command(2, 9999, 1.0)), 4.0)
     assert acks(r) == [(511, tr.RESULT_DENIED)]
-    r = ac.handle(wire(tr.request_message_command(2, 33)), 4.0)
+    r = ac.handle(heard(tr.request_message_command(2, 33)), 4.0)
     assert acks(r) == [(512, 0)] and r[1].get_type() == "GLOBAL_POSITION_INT"
-    r = ac.handle(wire(tr.request_message_command(2, MSG_STATUSTEXT)), 4.0)
+    r = ac.handle(heard(tr.request_message_command(2, MSG_STATUSTEXT)), 4.0)
     assert "crc0" in tr.parse_statustext(wire(r[1], 2))[1]
-    r = ac.handle(wire(tr.command_long(2, 510, (33.0,))), 4.0)  # GET_MESSAGE_INTERVAL
+    r = ac.handle(heard(tr.command_long(2, 510, (33.0,))), 4.0)  # GET_MESSAGE_INTERVAL
     assert r[1].get_type() == "MESSAGE_INTERVAL" and r[1].interval_us == 500_000
-    r = ac.handle(wire(tr.request_message_command(2, 148)), 4.0)
+    r = ac.handle(heard(tr.request_message_command(2, 148)), 4.0)
     assert r[1].get_type() == "AUTOPILOT_VERSION"
 
 
@@ -182,14 +183,14 @@ def test_lockstep_latches_at_muav_step() -> None:
     ac = _ac(lockstep=True)
     h0 = ac.command_rad
     _heading(ac, 90.0)
-    ac.handle(wire(tr.step_msg(2, 0)), 0.0)
+    ac.handle(heard(tr.step_msg(2, 0)), 0.0)
     assert ac.released_for(0) and not ac.released_for(1_000_000)
     _heading(ac, 180.0)  # after the release: next step
     assert ac.segments == ((0.0, vehicle.command_on_wire(math.radians(90.0))),)
     ac.begin_epoch(1)
     assert ac.command_rad == vehicle.command_on_wire(math.radians(180.0))
     assert h0 != ac.command_rad
-    ac.handle(wire(tr.step_msg(3, 1_000_000)), 1.0)  # someone else's step
+    ac.handle(heard(tr.step_msg(3, 1_000_000)), 1.0)  # someone else's step
     assert not ac.released_for(1_000_000) and ac.counters["other_target"] == 1
 
 
@@ -209,20 +210,25 @@ def test_course_over_ground_uses_wind_triangle() -> None:
 
     sc = paper_scenario().replace(wind=Wind(vn_mps=3.0, ve_mps=0.0))
     ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
-    ac.handle(wire(tr.command_long(1, H, (0.0, 90.0, 10.0))), 0.0)
+    ac.handle(heard(tr.command_long(1, H, (0.0, 90.0, 10.0))), 0.0)
     psi = ac.command_rad
     vn, ve = 10.0 * math.cos(psi) + 3.0, 10.0 * math.sin(psi)
     assert math.atan2(ve, vn) == pytest.approx(math.radians(90.0), abs=1e-6)
 
 
 def test_arduplane_profile_builds_its_aircraft_and_refuses_lockstep() -> None:
-    from sim_vehicles.profiles import ArduPlaneAircraft
+    from sim_vehicles.profiles import ArduPlaneAircraft, make_aircraft
 
     sc = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
-    ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
+    ac = make_aircraft(1, sc.vehicles[0], sc, lockstep=False)
     assert isinstance(ac, ArduPlaneAircraft) and not ac.armed and ac.mode == tr.PlaneMode.MANUAL
+    assert ac.has_takeoff_mode
     with pytest.raises(ValueError, match="realtime"):
-        Aircraft(1, sc.vehicles[0], sc, lockstep=True)
+        make_aircraft(1, sc.vehicles[0], sc, lockstep=True)
+    nt = sc.replace(fleet=FleetConfig(profile="arduplane-notakeoff"))
+    assert not make_aircraft(1, nt.vehicles[0], nt, lockstep=False).has_takeoff_mode
+    guided = make_aircraft(1, paper_scenario().vehicles[0], paper_scenario(), lockstep=True)
+    assert type(guided) is Aircraft and guided.armed and guided.mode == tr.PlaneMode.GUIDED
 
 
 # ----------------------------------------------------------------------------- bank-limited turn
@@ -238,7 +244,7 @@ def test_guided_aircraft_flies_the_scenarios_bank_limited_model_step_for_step() 
     # The emulated aircraft's chain is the in-process simulation's: advance_model, bit for bit.
     sc, v0 = _bank_scenario()
     ac = Aircraft(1, v0, sc, lockstep=False)
-    ac.handle(wire(tr.heading_command_long(1, math.radians(175.0), 10.0)), 0.0)
+    ac.handle(heard(tr.heading_command_long(1, math.radians(175.0), 10.0)), 0.0)
     model = vehicle.turn_model_for(v0, sc.fleet.heading_accel_mps2)
     S = ac.state
     r_max = vehicle.max_turn_rate_rad_s(25.0, 10.0, v0.roll_limit_deg)
@@ -284,12 +290,12 @@ def test_simulation_flies_bank_limited_vehicles() -> None:
 
 def _arduplane(**fleet) -> Aircraft:
     sc = paper_scenario().replace(fleet=FleetConfig(profile="arduplane", **fleet))
-    return Aircraft(1, sc.vehicles[0], sc, lockstep=False)
+    return make_aircraft(1, sc.vehicles[0], sc, lockstep=False)
 
 
 def _param_read(ac: Aircraft, name: str = "", index: int = -1) -> list:
     msg = tr.mav.MAVLink_param_request_read_message(1, 1, name.encode(), index)
-    return ac.handle(wire(msg), 1.0)
+    return ac.handle(heard(msg), 1.0)
 
 
 def test_arduplane_parameters_by_name_index_and_list() -> None:
@@ -301,7 +307,7 @@ def test_arduplane_parameters_by_name_index_and_list() -> None:
     assert (r.param_value, r.param_type) == (65.0, tr.PARAM_TYPE_REAL32)
     for name in ("AIRSPEED_MIN", "AIRSPEED_MAX", "TKOFF_ALT"):
         assert _param_read(ac, name)[0].param_type == tr.PARAM_TYPE_INT16
-    listed = ac.handle(wire(tr.mav.MAVLink_param_request_list_message(1, 1)), 1.0)
+    listed = ac.handle(heard(tr.mav.MAVLink_param_request_list_message(1, 1)), 1.0)
     names = [tr.param_name(m) for m in listed]
     assert names == sorted(names) and {"AIRSPEED_CRUISE", "ROLL_LIMIT_DEG"} <= set(names)
     assert [m.param_index for m in listed] == list(range(len(listed)))
@@ -310,22 +316,22 @@ def test_arduplane_parameters_by_name_index_and_list() -> None:
     assert tr.param_name(r) == "ROLL_LIMIT_DEG" and r.param_index == names.index("ROLL_LIMIT_DEG")
     assert _param_read(ac, index=len(listed)) == [] and _param_read(ac, "NOPE") == []
     other = tr.mav.MAVLink_param_request_read_message(9, 1, b"AIRSPEED_CRUISE", -1)
-    assert ac.handle(wire(other), 1.0) == []
+    assert ac.handle(heard(other), 1.0) == []
 
 
 def _fly_guided(ac: Aircraft) -> float:
     """Arm, TAKEOFF to 100 m, GUIDED; returns the vehicle time it is in GUIDED."""
-    ac.handle(wire(tr.param_set_msg(1, "TKOFF_ALT", 100.0)), 0.0)
+    ac.handle(heard(tr.param_set_msg(1, "TKOFF_ALT", 100.0)), 0.0)
     k = 0
     while k * ac.dt_s < 24.0:
         k += 1
         ac.begin_epoch(k)
-    ac.handle(wire(tr.arm_command(1, True)), k * ac.dt_s)
-    ac.handle(wire(tr.do_set_mode_command(1, tr.PlaneMode.TAKEOFF)), k * ac.dt_s)
+    ac.handle(heard(tr.arm_command(1, True)), k * ac.dt_s)
+    ac.handle(heard(tr.do_set_mode_command(1, tr.PlaneMode.TAKEOFF)), k * ac.dt_s)
     while ac.height_at(k * ac.dt_s) < 100.0:
         k += 1
         ac.begin_epoch(k)
-    ac.handle(wire(tr.do_set_mode_command(1, tr.PlaneMode.GUIDED)), k * ac.dt_s)
+    ac.handle(heard(tr.do_set_mode_command(1, tr.PlaneMode.GUIDED)), k * ac.dt_s)
     return k * ac.dt_s
 
 
@@ -339,7 +345,7 @@ def test_arduplane_flies_airspeed_cruise_and_the_bank_limited_turn_whatever_the_
     hud = ac.message(74, ac.epoch_t_s)
     assert (hud.airspeed, hud.groundspeed) == pytest.approx((22.0, 25.47), abs=0.01)
     h0 = ac.state.heading_rad
-    ac.handle(wire(tr.heading_command_int(1, h0 + math.radians(170.0), 10.0)), ac.epoch_t_s)
+    ac.handle(heard(tr.heading_command_int(1, h0 + math.radians(170.0), 10.0)), ac.epoch_t_s)
     model = ac.turn_model
     assert model.kind == "bank-limited" and model.lateral_accel_mps2 == 10.0
     t = ac.epoch_t_s + 0.7
@@ -347,13 +353,13 @@ def test_arduplane_flies_airspeed_cruise_and_the_bank_limited_turn_whatever_the_
     assert ac.state_at(t) == want
     # PARAM_SET takes effect: a lower AIRSPEED_CRUISE at the next epoch, a lower roll limit
     # caps the turn (g tan(20 deg) = 3.6 m/s^2 < p3 = 10).
-    ac.handle(wire(tr.param_set_msg(1, "AIRSPEED_CRUISE", 18.0)), ac.epoch_t_s)
-    ac.handle(wire(tr.param_set_msg(1, "ROLL_LIMIT_DEG", 20.0)), ac.epoch_t_s)
+    ac.handle(heard(tr.param_set_msg(1, "AIRSPEED_CRUISE", 18.0)), ac.epoch_t_s)
+    ac.handle(heard(tr.param_set_msg(1, "ROLL_LIMIT_DEG", 20.0)), ac.epoch_t_s)
     ac.begin_epoch(ac.epoch_k + 1)
     assert ac.state.airspeed_mps == pytest.approx(18.0 / vehicle.isa_density_ratio(1500.0))
     assert ac.turn_model.max_rate_rad_s(ac.state.airspeed_mps) == pytest.approx(
         vehicle.max_turn_rate_rad_s(ac.state.airspeed_mps, 10.0, 20.0))  # fmt: skip
-    ac.handle(wire(tr.param_set_msg(1, "AIRSPEED_CRUISE", 50.0)), ac.epoch_t_s)
+    ac.handle(heard(tr.param_set_msg(1, "AIRSPEED_CRUISE", 50.0)), ac.epoch_t_s)
     ac.begin_epoch(ac.epoch_k + 1)  # held within AIRSPEED_MAX (30)
     assert ac.state.airspeed_mps == pytest.approx(30.0 / vehicle.isa_density_ratio(1500.0))
 
@@ -375,7 +381,7 @@ def test_isa_density_ratio_is_the_standard_atmosphere_at_every_altitude() -> Non
 
 
 def _command(ac: Aircraft, command: int, *params: float, t_s: float = 0.0) -> list:
-    return ac.handle(wire(tr.command_long(1, command, params)), t_s)
+    return ac.handle(heard(tr.command_long(1, command, params)), t_s)
 
 
 def test_arduplane_refuses_out_of_range_commands_as_arduplane_does() -> None:
@@ -402,7 +408,7 @@ def test_arduplane_refuses_out_of_range_commands_as_arduplane_does() -> None:
     for command, params, want in cases:
         assert acks(_command(ac, command, *params, t_s=t)) == [(command, want)], (command, params)
     assert ac.mode == tr.PlaneMode.GUIDED and ac._alt_target_m == 100.0
-    assert acks(ac.handle(wire(tr.set_mode_msg(1, 99)), t)) == [(11, failed)]
+    assert acks(ac.handle(heard(tr.set_mode_msg(1, 99)), t)) == [(11, failed)]
     # In range: accepted; a climb rate is its magnitude, at most the airframe's.
     assert acks(_command(ac, alt, 0, 0, -1e9, 0, 0, 0, ceiling_m, t_s=t)) == [(alt, ok)]
     assert ac.height_at(t + 10.0) == pytest.approx(100.0 + 10.0 * profiles.TAKEOFF_CLIMB_MPS)
@@ -425,17 +431,17 @@ def test_arduplane_refuses_out_of_range_commands_as_arduplane_does() -> None:
         assert acks(_command(ac, command, *params, t_s=k)) == [(command, failed)]
     # A parameter is held within its type as ArduPilot holds it; the airframe flies
     # within its envelope whatever is stored.
-    (r,) = ac.handle(wire(tr.param_set_msg(1, "TKOFF_ALT", 1e9)), k)
+    (r,) = ac.handle(heard(tr.param_set_msg(1, "TKOFF_ALT", 1e9)), k)
     assert r.param_value == 32767.0
-    (r,) = ac.handle(wire(tr.param_set_msg(1, "FS_LONG_ACTN", -1e9)), k)
+    (r,) = ac.handle(heard(tr.param_set_msg(1, "FS_LONG_ACTN", -1e9)), k)
     assert r.param_value == -128.0
-    ac.handle(wire(tr.param_set_msg(1, "AIRSPEED_MAX", 32767.0)), k)
-    ac.handle(wire(tr.param_set_msg(1, "AIRSPEED_CRUISE", 3e38)), k)
+    ac.handle(heard(tr.param_set_msg(1, "AIRSPEED_MAX", 32767.0)), k)
+    ac.handle(heard(tr.param_set_msg(1, "AIRSPEED_CRUISE", 3e38)), k)
     ac.begin_epoch(k + 1)
     assert ac.state.airspeed_mps == pytest.approx(
         profiles.AIRFRAME_EAS_MPS[1] / vehicle.isa_density_ratio(ac.origin[2] + ac.alt_m))
     # A mission whose take-off goes above the ceiling: refused (INVALID_PARAM7).
-    assert ac.handle(wire(tr.mission_count_msg(1, 2)), k + 1)[0].seq == 0
-    ac.handle(wire(tr.mission_item_int_msg(1, tr.home_item(ac.origin))), k + 1)
-    (ack,) = ac.handle(wire(tr.mission_item_int_msg(1, tr.takeoff_item(1, 0.0, 5e4))), k + 1)
+    assert ac.handle(heard(tr.mission_count_msg(1, 2)), k + 1)[0].seq == 0
+    ac.handle(heard(tr.mission_item_int_msg(1, tr.home_item(ac.origin))), k + 1)
+    (ack,) = ac.handle(heard(tr.mission_item_int_msg(1, tr.takeoff_item(1, 0.0, 5e4))), k + 1)
     assert ack.type == int(tr.mav.MAV_MISSION_INVALID_PARAM7)

@@ -10,12 +10,12 @@ import pytest
 from ground_station.bringup import Bringup as _Bringup
 from ground_station.bringup import Phase
 from muav_core.config import FleetConfig, GcsConfig, Wind, paper_scenario
+from muav_core.geometry import geodetic_to_ned
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.outbound import encode
 from muav_core.orders import Arm, ParamRequest, ParamSet, SetMode
-from sim_vehicles.aircraft import Aircraft
-from sim_vehicles.profiles import PREARM_S, ArduPlaneAircraft
-from tests.fleet_helpers import acks, wire
+from sim_vehicles.profiles import PREARM_S, ArduPlaneAircraft, make_aircraft
+from tests.fleet_helpers import acks, heard, wire
 
 SC = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
 H = tr.CMD_GUIDED_CHANGE_HEADING
@@ -40,7 +40,7 @@ def _ev(msg: Any, sysid: int = 255, compid: int = 190) -> tr.Event:
 
 
 def _plane(sc: Any = SC) -> ArduPlaneAircraft:
-    ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
+    ac = make_aircraft(1, sc.vehicles[0], sc, lockstep=False)
     assert isinstance(ac, ArduPlaneAircraft)
     return ac
 
@@ -75,7 +75,7 @@ class World:
         return out
 
     def send(self, msg: Any, sysid: int = 255) -> list[Any]:
-        return self.ac.handle(wire(msg, sysid), self.t_s)
+        return self.ac.handle(heard(msg, sysid), self.t_s)
 
 
 def _texts(msgs: list[Any]) -> list[str]:
@@ -89,18 +89,19 @@ def test_starts_on_the_ground_and_arming_fails_until_prearm() -> None:
     w = World(_plane())
     msgs = w.run_to(2.0)
     gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
-    assert gpi and all(not tr.fix_and_height(wire(m, 1))[0] for m in gpi)  # no fix yet
-    hb = tr.parse_heartbeat(wire([m for m in msgs if m.get_type() == "HEARTBEAT"][-1], 1))
+    assert gpi and all(not _ev(m, 1).has_fix for m in gpi)  # no fix yet
+    hb = _ev([m for m in msgs if m.get_type() == "HEARTBEAT"][-1], 1)
+    assert isinstance(hb, tr.HeartbeatEvent)
     assert hb.custom_mode == tr.PlaneMode.MANUAL and not hb.armed
     w.run_to(10.0)
     replies = w.send(tr.arm_command(1, True))
     assert acks(replies) == [(tr.CMD_ARM_DISARM, tr.RESULT_FAILED)]
     assert any(t.startswith("Arm: ") for t in _texts(replies))
     sys_status = [m for m in w.sent if m.get_type() == "SYS_STATUS"]
-    assert not tr.parse_sys_status(wire(sys_status[-1], 1)).prearm_ok
+    assert not _ev(sys_status[-1], 1).prearm_ok
     w.run_to(PREARM_S + 1.0)
     sys_status = [m for m in w.sent if m.get_type() == "SYS_STATUS"]
-    assert tr.parse_sys_status(wire(sys_status[-1], 1)).prearm_ok
+    assert _ev(sys_status[-1], 1).prearm_ok
     assert acks(w.send(tr.arm_command(1, True))) == [(tr.CMD_ARM_DISARM, tr.RESULT_ACCEPTED)]
     # Parked, even in wind, and still not moving while armed on the ground in MANUAL.
     assert w.ac.state.north_m == SC.vehicles[0].north_m
@@ -109,9 +110,10 @@ def test_starts_on_the_ground_and_arming_fails_until_prearm() -> None:
 def test_parked_aircraft_does_not_drift_in_wind() -> None:
     w = World(_plane(SC.replace(wind=Wind(vn_mps=5.0, ve_mps=-3.0))))
     msgs = w.run_to(8.0)
-    last = tr.parse_global_position(
-        wire([m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"][-1], 1), SC.base.origin)
-    assert last.north_m == pytest.approx(SC.vehicles[0].north_m, abs=0.02)
+    last = _ev([m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"][-1], 1)
+    assert isinstance(last, tr.PositionEvent)
+    north_m, _e, _d = geodetic_to_ned(last.lat_deg, last.lon_deg, last.alt_m, SC.base.origin)
+    assert north_m == pytest.approx(SC.vehicles[0].north_m, abs=0.02)
     assert last.vn_mps == 0.0 and last.ve_mps == 0.0
 
 
@@ -317,7 +319,7 @@ def test_mission_upload_by_the_protocol_and_its_refusals() -> None:
     assert req0.get_type() == "MISSION_REQUEST_INT" and req0.seq == 0
     assert _mission_acks(w.send(tr.mission_item_int_msg(1, items[1]))) == [
         tr.MISSION_INVALID_SEQUENCE]  # fmt: skip
-    other = wire(tr.mission_count_msg(1, 3), 255, 191)  # another component of the station
+    other = heard(tr.mission_count_msg(1, 3), 255, 191)  # another component of the station
     assert _mission_acks(w.ac.handle(other, w.t_s)) == [tr.MISSION_DENIED]
     (req1,) = w.send(tr.mission_item_int_msg(1, items[0]))
     assert req1.seq == 1

@@ -25,9 +25,8 @@ from muav_core.config import FleetConfig, paper_scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
 from sim_vehicles import calibrate
-from sim_vehicles.aircraft import Aircraft
-from sim_vehicles.profiles import PARAM_TYPES, ArduPlaneAircraft
-from tests.fleet_helpers import wire
+from sim_vehicles.profiles import PARAM_TYPES, ArduPlaneAircraft, make_aircraft
+from tests.fleet_helpers import heard
 
 TLOG = Path(__file__).resolve().parents[1] / "data" / "sitl_heading_steps.tlog"
 HEADING_RMS_MAX_DEG = 2.0
@@ -80,14 +79,14 @@ def test_sitl_ground_speed_is_airspeed_cruise_over_sigma(rec: calibrate.Recordin
 
 def _read(ac: ArduPlaneAircraft, name: str) -> list[object]:
     msg = tr.mav.MAVLink_param_request_read_message(1, 1, name.encode(), -1)
-    return ac.handle(wire(msg), 30.0)
+    return ac.handle(heard(msg), 30.0)
 
 
 def test_profile_answers_parameters_as_sitl_did(rec: calibrate.Recording) -> None:
     # Every parameter both have: the same value (TKOFF_ALT was set by the recorder), type and
     # by-name index; SITL's count is its whole table, the profile's the parameters it has.
     sc = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
-    ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
+    ac = make_aircraft(1, sc.vehicles[0], sc, lockstep=False)
     assert isinstance(ac, ArduPlaneAircraft)
     shared = set(PARAM_TYPES) & set(rec.params)
     assert {"AIRSPEED_CRUISE", "ROLL_LIMIT_DEG", "AIRSPEED_MIN", "AIRSPEED_MAX",
@@ -112,7 +111,7 @@ def test_integer_parameter_keeps_the_integer_part_like_sitl() -> None:
     echo = next(m for sent, m in records[i + 1:] if not sent)  # fmt: skip
     assert set_value == pytest.approx(100.6) and echo is not None
     sc = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
-    ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
-    (reply,) = ac.handle(wire(tr.param_set_msg(1, "TKOFF_ALT", set_value)), 30.0)
+    ac = make_aircraft(1, sc.vehicles[0], sc, lockstep=False)
+    (reply,) = ac.handle(heard(tr.param_set_msg(1, "TKOFF_ALT", set_value)), 30.0)
     assert (reply.param_value, reply.param_type) == (echo.param_value, echo.param_type) == (
         100.0, tr.PARAM_TYPE_INT16)  # fmt: skip

@@ -25,8 +25,8 @@ from muav_core.config import FleetConfig, paper_scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
 from muav_core.mavlink.outbound import encode
-from sim_vehicles.aircraft import Aircraft
-from tests.fleet_helpers import wire
+from sim_vehicles.profiles import make_aircraft
+from tests.fleet_helpers import heard, wire
 
 TLOG = Path(__file__).resolve().parent.parent / "data" / "sitl_heading_steps.tlog"
 MAV = tr.mav
@@ -59,7 +59,8 @@ class EdgeProbe:
         edge = tr.event_from_msg
 
         def counted(msg: Any) -> tr.Event:
-            self.translated[id(msg)] = self.translated.get(id(msg), 0) + 1
+            if self.station:  # the station's edge (the emulated aircraft has its own)
+                self.translated[id(msg)] = self.translated.get(id(msg), 0) + 1
             self.inside = True
             try:
                 return edge(msg)
@@ -124,7 +125,7 @@ def test_synthesised_bringup_and_radar_stream_is_translated_once_per_message(
     probe = EdgeProbe(monkeypatch)
     sc = paper_scenario().replace(fleet=FleetConfig(profile="arduplane"))
     st = GroundStation(sc, RunOptions(expect_scenario_team=False))
-    ac = Aircraft(1, sc.vehicles[0], sc, lockstep=False)
+    ac = make_aircraft(1, sc.vehicles[0], sc, lockstep=False)
     t = 0.0
 
     def deliver(out: list[Outbound]) -> None:
@@ -133,7 +134,7 @@ def test_synthesised_bringup_and_radar_stream_is_translated_once_per_message(
         while queue:
             o = queue.pop(0)
             if o.sysid in (None, 1):
-                for r in ac.handle(wire(encode(o.sysid, o.order)), t):
+                for r in ac.handle(heard(encode(o.sysid, o.order)), t):
                     queue += probe.receive(st, wire(r, 1, 1), t)
 
     def fly_to(t_end: float) -> None:
