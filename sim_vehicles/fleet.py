@@ -95,10 +95,10 @@ from muav_core.mavlink.signing_state import SigningState
 from muav_core.mavlink.vehicle_wire import vehicle_event_from_msg
 from muav_core.types import VehicleState
 from sim_vehicles.aircraft import MSG_HEARTBEAT, Aircraft
-from sim_vehicles.clock import LockstepClock, RealtimeClock
 from sim_vehicles.faultlink import FaultInjector
 from sim_vehicles.profiles import make_aircraft
 from sim_vehicles.radar import RadarSynth
+from sim_vehicles.timesource import SteppedTimeSource, TimeSource, WallTimeSource
 
 log = logging.getLogger("muav.vehicles")
 
@@ -259,10 +259,10 @@ class Fleet:
         self.duration_s = self.options.duration_s or scenario.duration_s
         self.steps = int(round(self.duration_s / scenario.dt_s))
         self.radar = RadarSynth(scenario, self.seed, self.duration_s)
-        self.clock: RealtimeClock | LockstepClock = (
-            LockstepClock()
+        self.time_source: TimeSource = (
+            SteppedTimeSource()
             if self.lockstep
-            else RealtimeClock(self.options.speedup, start_unix_s=self.options.start_unix_s)
+            else WallTimeSource(self.options.speedup, start_unix_s=self.options.start_unix_s)
         )
         factory = link_factory or (lambda url, sysid: open_link(url, sysid, 1))
         self.aircraft: list[Aircraft] = []
@@ -284,7 +284,7 @@ class Fleet:
                 if self.options.only is not None and sysid not in self.options.only:
                     continue
                 ac = make_aircraft(sysid, init, scenario, self.lockstep,
-                                   self.clock.unix_epoch_usec)  # fmt: skip
+                                   self.time_source.unix_epoch_usec)  # fmt: skip
                 link = factory(aircraft_url(gcs_url, sysid), sysid)
                 if self.options.signing_key is not None:
                     link.setup_signing(
@@ -325,11 +325,11 @@ class Fleet:
 
     def _fault_now_s(self) -> float:
         """Realtime fault-delay clock: vehicle time, continuous across the clock's start."""
-        return self.clock.now_s() + self._fault_offset_s
+        return self.time_source.now_s() + self._fault_offset_s
 
     def _tlog_usec(self) -> int:
         """Tlog stamp: vehicle time (+ the UNIX time of t = 0 in realtime)."""
-        return self.clock.unix_epoch_usec + tr.t_to_usec(self._t_s)
+        return self.time_source.unix_epoch_usec + tr.t_to_usec(self._t_s)
 
     def close(self) -> None:
         """Close every link and the tlog (idempotent)."""
@@ -432,7 +432,7 @@ class Fleet:
                 for msg in link.recv():
                     if not ac.alive:
                         continue
-                    t = self.clock.now_s()
+                    t = self.time_source.now_s()
                     if t_cap_s is not None:
                         t = min(t, t_cap_s)
                     self._t_s = t  # stamps the tlog
@@ -478,8 +478,8 @@ class Fleet:
         """Steps 1-3 of the module docstring at ``t_k``."""
         t_k = k * self.scenario.dt_s
         if self.lockstep:
-            assert isinstance(self.clock, LockstepClock)
-            self.clock.set(t_k)
+            assert isinstance(self.time_source, SteppedTimeSource)
+            self.time_source.set(t_k)
         for ac in self.aircraft:
             if k > self._k_start:
                 ac.begin_epoch(k)
@@ -656,11 +656,11 @@ class Fleet:
             if not self._wait_for_gcs(t_cap_s=None if shared else 0.0):
                 return False
             if not shared:
-                held_s = self.clock.now_s()
-                self.clock = RealtimeClock(self.options.speedup)  # t = 0 is now
+                held_s = self.time_source.now_s()
+                self.time_source = WallTimeSource(self.options.speedup)  # t = 0 is now
                 self._fault_offset_s = held_s  # datagrams held by faults keep their due time
                 for ac in self.aircraft:
-                    ac.unix_epoch_usec = self.clock.unix_epoch_usec
+                    ac.unix_epoch_usec = self.time_source.unix_epoch_usec
         self.report.started = True
         return True
 
@@ -670,7 +670,7 @@ class Fleet:
         dt = self.scenario.dt_s
         # On a shared clock (start_unix_s) a process started late joins at the current
         # epoch, its aircraft at their initial state (as a rebooted SITL at home).
-        k = max(0, math.floor(self.clock.now_s() / dt + _EPS_S))
+        k = max(0, math.floor(self.time_source.now_s() / dt + _EPS_S))
         if k > 0:
             self._k_start = k
             for ac in self.aircraft:
@@ -680,7 +680,7 @@ class Fleet:
         self._record()
         t_stop = self.steps * dt
         while not self.stop.is_set():
-            now = self.clock.now_s()
+            now = self.time_source.now_s()
             t_next_epoch = (k + 1) * dt
             t_ev = self._next_event_s()
             if t_next_epoch <= t_stop + _EPS_S and t_next_epoch <= now and (

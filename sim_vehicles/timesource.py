@@ -1,7 +1,7 @@
-"""Clocks of the emulated world. Only :class:`RealtimeClock` reads the wall clock.
+"""Where the emulated world's vehicle time comes from. Only :class:`WallTimeSource` reads a clock.
 
-The models never read a clock; the world asks its clock for the vehicle-clock
-time ``t_s`` and passes it down.
+The models never read a clock; the world asks its time source for the
+vehicle-clock time ``t_s`` and passes it down.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import time
 from collections.abc import Callable
 
 
-class RealtimeClock:
-    """Vehicle time = (wall time since start) x speedup.
+class WallTimeSource:
+    """Vehicle time = (wall time since start) x speedup (the realtime world).
 
     Parameters
     ----------
@@ -40,15 +40,12 @@ class RealtimeClock:
         self.unix_epoch_usec = int(start * 1e6)  # UNIX time of t = 0, for SYSTEM_TIME
 
     def now_s(self) -> float:
+        """Vehicle time now [s]."""
         return (self._wall_s() - self._t0) * self.speedup
 
-    def wall_until_s(self, t_s: float) -> float:
-        """Wall seconds until vehicle time ``t_s`` (negative if past)."""
-        return (t_s - self.now_s()) / self.speedup
 
-
-class LockstepClock:
-    """Vehicle time set by the world, one step at a time; never reads the wall clock."""
+class SteppedTimeSource:
+    """Vehicle time set by the world, one step at a time (lockstep); reads no clock."""
 
     unix_epoch_usec = 0  # unknown: keeps lockstep output identical run to run
 
@@ -56,7 +53,13 @@ class LockstepClock:
         self._t_s = 0.0
 
     def set(self, t_s: float) -> None:
+        """Vehicle time is ``t_s`` from now on."""
         self._t_s = t_s
 
     def now_s(self) -> float:
+        """Vehicle time now [s]."""
         return self._t_s
+
+
+TimeSource = WallTimeSource | SteppedTimeSource
+"""Either source of vehicle time."""
