@@ -230,8 +230,8 @@ class Aircraft:
         self.sysid = sysid
         self.init = init
         self.alpha_psi = init.alpha_psi
-        self.turn_model = st0.turn_model or vehicle.turn_model_for(
-            init, scenario.fleet.heading_accel_mps2)  # fmt: skip
+        self.turn_model = (vehicle.turn_model_for(init, scenario.fleet.heading_accel_mps2)
+                           if st0.turn_model is None else st0.turn_model)  # fmt: skip
         self.alt_m = init.alt_m if st0.alt_m is None else st0.alt_m
         self.dt_s = scenario.dt_s
         self.wind_n_mps = scenario.wind.vn_mps
