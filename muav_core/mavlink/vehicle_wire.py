@@ -260,8 +260,9 @@ class SourcePacker:
     """Packs messages as coming from one (system, component), MAVLink 2, signed or not.
 
     A payload speaks for each aircraft it serves (its system id, its own
-    component) on one link, so it needs one sequence number per system: one
-    packer each.
+    component) on one link, so it numbers the frames of each system on their
+    own (MAVLink's ``seq``, by which a receiver counts what it lost): one packer
+    each.
 
     Parameters
     ----------
@@ -282,4 +283,7 @@ class SourcePacker:
         """The frame of ``msg`` (the next sequence number; the next signing timestamp)."""
         if self._signer is not None:
             self._packer.signing.timestamp = self._signer.next_timestamp()
-        return bytes(msg.pack(self._packer))
+        frame = bytes(msg.pack(self._packer))
+        # pymavlink advances seq in MAVLink.send, which this bypasses (the link sends).
+        self._packer.seq = (self._packer.seq + 1) % 256
+        return frame
