@@ -264,7 +264,7 @@ class Fleet:
             if self.lockstep
             else WallTimeSource(self.options.speedup, start_unix_s=self.options.start_unix_s)
         )
-        factory = link_factory or (lambda url, sysid: open_link(url, sysid, 1))
+        factory = link_factory or (lambda url, sysid: open_link(url, sysid, tr.COMP_ID_AUTOPILOT))
         self.aircraft: list[Aircraft] = []
         self.links: list[Link] = []
         self._t_s = 0.0

@@ -424,7 +424,7 @@ def run(
                         continue  # the ground station's traffic is not for us
                     ev = vw.vehicle_event_from_msg(m)
                     sysid = ev.sysid
-                    if ev.compid != 1 or sysid == PAYLOAD_SYSID_TO_AIRCRAFT:
+                    if ev.compid != tr.COMP_ID_AUTOPILOT or sysid == PAYLOAD_SYSID_TO_AIRCRAFT:
                         continue
                     if sysid not in payload.sysids:
                         # Not an aircraft of the scenario: never a track, a heartbeat or a

@@ -561,7 +561,7 @@ class ArduPlaneAircraft(base.Aircraft):
             if name == "ROLL_LIMIT_DEG" and 0.0 < value < 90.0:
                 self.turn_model = replace(self.turn_model, roll_limit_deg=value)
                 self._invalidate()
-        return [self._param_value(name, 65535)]  # by name: index -1, as ArduPilot answers
+        return [self._param_value(name, tr.UINT16_MAX)]  # by name: index -1, as ArduPilot answers
 
     # ------------------------------------------------------------------ mission upload
 
