@@ -8,7 +8,7 @@ from pathlib import Path
 import sim_vehicles
 
 PACKAGE = Path(sim_vehicles.__file__).parent
-TOOLS = frozenset({"bench", "calibrate", "faultgrid", "sitl"})
+TOOLS = frozenset({"bench", "calibrate", "faultgrid", "px4probe", "px4sitl", "sitl"})
 """Tools that drive a real wire peer (SITL, a ground station) and sit beside the runtime."""
 MESSAGE_READERS = frozenset({"get_type", "get_srcSystem", "get_srcComponent", "get_msgbuf",
                              "get_msgId"})  # fmt: skip
