@@ -242,6 +242,12 @@ def run_station(
     from muav_core.world import make_truth
 
     if getattr(args, "signing_key", None):
+        unsigned = [i + 1 for i, v in enumerate(scenario.vehicles) if v.autopilot == "px4"]
+        if unsigned:
+            # Said up front: a signed link would drop every frame PX4 sends, unsigned.
+            raise ca.ArgError(
+                f"argument --signing-key: aircraft {', '.join(map(str, unsigned))} fly PX4, "
+                "which does not sign (it ignores SETUP_SIGNING): their links cannot be signed")
         from muav_core.mavlink.links import share_replay_protection
         from muav_core.mavlink.signing import SigningKeyError, load_key
         from muav_core.mavlink.signing_state import open_state

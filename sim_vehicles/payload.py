@@ -416,6 +416,11 @@ def run(
                 next_hb = now + 1.0
                 for s in payload.tracks:
                     sender.send(s, tr.payload_heartbeat_msg())
+                for lk in links[:-1]:
+                    if not lk.peers:
+                        # An aircraft that answers only whoever spoke first (PX4's links)
+                        # learns where we are from this; one that speaks first never needs it.
+                        lk.send(tr.payload_heartbeat_msg())
             if watch is not None:
                 watch.sample(now, links[:-1], out)
             for lk in wait_readable(links, 0.05):
