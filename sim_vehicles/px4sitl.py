@@ -87,8 +87,38 @@ MAX_INSTANCES = 10
 """PX4's ports step by one per instance; 10 keeps 18570+i clear of 18580 and up."""
 
 
+LOCK_DIR = Path("/tmp")
+"""Where PX4 keeps ``px4_lock-N`` (a POSIX lock held while instance N runs), machine-wide."""
+
+
 class Px4Error(RuntimeError):
-    """PX4 cannot be started (no package, no ``unshare``, an instance died)."""
+    """PX4 cannot be started (no package, no ``unshare``, an instance in use or died)."""
+
+
+def lock_holder(index: int, lock_dir: Path = LOCK_DIR) -> int | None:
+    """The pid holding PX4 instance ``index``'s lock file, or None where it is free.
+
+    Read from ``/proc/locks`` (nothing is locked or opened for writing here): PX4
+    refuses to start an instance whose lock another PX4 holds, and it does so
+    silently in daemon mode, so the launcher asks first.
+    """
+    try:
+        st = (lock_dir / f"px4_lock-{index}").stat()
+        text = Path("/proc/locks").read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) < 6 or parts[1] not in ("POSIX", "OFDLCK"):
+            continue
+        try:
+            major, minor, inode = parts[5].split(":")
+            pid = int(parts[4])
+        except ValueError:
+            continue
+        if int(inode) == st.st_ino and os.makedev(int(major, 16), int(minor, 16)) == st.st_dev:
+            return pid
+    return None
 
 
 @dataclass(frozen=True)
@@ -244,6 +274,7 @@ class Px4Team:
         self.speed_factor = speed_factor
         self.params = dict(params or {})
         self.log = log
+        self.lock_dir = LOCK_DIR
         self.procs: list[subprocess.Popen[bytes]] = []
 
     def command(self, inst: Px4Instance) -> list[str]:
@@ -268,7 +299,23 @@ class Px4Team:
         return env
 
     def start(self) -> None:
-        """Start every instance in a fresh working directory; on any failure stop them all."""
+        """Start every instance in a fresh working directory; on any failure stop them all.
+
+        Raises
+        ------
+        Px4Error
+            An instance number is in use by a PX4 on this machine (its lock in
+            :data:`LOCK_DIR` is held), a working directory cannot be made, ``px4``
+            cannot be run.
+        """
+        for inst in self.instances:
+            pid = lock_holder(inst.index, self.lock_dir)
+            if pid is not None:
+                raise Px4Error(
+                    f"PX4 instance {inst.index} is in use on this machine (pid {pid} holds "
+                    f"{self.lock_dir / f'px4_lock-{inst.index}'}; PX4 keeps it machine-wide, "
+                    "whatever the network namespace): stop that PX4 first"
+                )
         for inst in self.instances:
             try:
                 if inst.workdir.exists():

@@ -91,7 +91,7 @@ def test_instances_planned_from_the_scenario(tmp_path: Path) -> None:
     from muav_core.geometry import geodetic_to_ned
 
     for inst, v in zip(insts, sc.vehicles, strict=True):
-        n, e, _ = geodetic_to_ned(inst.lat_deg, inst.lon_deg, 0.0, sc.base.origin)
+        n, e, _ = geodetic_to_ned(inst.lat_deg, inst.lon_deg, sc.base.alt_m, sc.base.origin)
         assert n == pytest.approx(v.north_m, abs=0.01) and e == pytest.approx(v.east_m, abs=0.01)
         assert inst.alt_shift_m == sc.base.alt_m == 1400.0
     team = px4sitl.Px4Team(insts, tmp_path, 3.0, {"NAV_DLL_ACT": "2"})
@@ -106,6 +106,23 @@ def test_instances_planned_from_the_scenario(tmp_path: Path) -> None:
         px4sitl.Px4Team(insts, tmp_path, 0.0)
 
 
+def test_an_instance_in_use_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    import fcntl
+
+    sc = load_scenario(str(SCENARIO))
+    insts = px4sitl.plan_instances(sc, tmp_path / "run")
+    team = px4sitl.Px4Team(insts, tmp_path, 1.0)
+    team.lock_dir = tmp_path
+    assert px4sitl.lock_holder(1, tmp_path) is None  # no lock file: free
+    with open(tmp_path / "px4_lock-1", "w") as held:
+        assert px4sitl.lock_holder(1, tmp_path) is None  # a file nobody locks: free
+        fcntl.lockf(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running PX4 holds it
+        assert px4sitl.lock_holder(1, tmp_path) == os.getpid()
+        with pytest.raises(px4sitl.Px4Error, match=f"instance 1 is in use.*pid {os.getpid()}"):
+            team.start()
+    assert team.procs == [] and not (tmp_path / "run").exists()  # nothing was started
+
+
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     env = {**os.environ, "MUAV_PX4_DIR": str(tmp_path / "no-px4")}
     for args, says in (([], "no PX4 SITL package"),
@@ -115,8 +132,10 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
         r = subprocess.run([sys.executable, "-m", "sim_vehicles.px4sitl", *args], cwd=REPO,
                            env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
         assert r.returncode == 2, (args, r.stderr)
-        assert says in r.stderr and "Traceback" not in r.stderr, r.stderr
-        assert len(r.stderr.strip().splitlines()) <= 3, r.stderr  # argparse adds its usage
+        # One line says what is wrong (argparse prints its usage above it).
+        errors = [ln for ln in r.stderr.splitlines() if "error:" in ln]
+        assert len(errors) == 1 and says in errors[0], r.stderr
+        assert r.stderr.strip().splitlines()[-1] == errors[0] and "Traceback" not in r.stderr
 
 
 def test_without_px4_the_tests_skip_and_say_why(tmp_path: Path) -> None:
