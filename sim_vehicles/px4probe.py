@@ -108,6 +108,7 @@ class State:
     texts: list[tuple[float, int, str]] = field(default_factory=list)
     modes: list[tuple[float, str, bool]] = field(default_factory=list)
     counts: collections.Counter[str] = field(default_factory=collections.Counter)
+    total: collections.Counter[str] = field(default_factory=collections.Counter)
     signed_rx: int = 0
     frames_rx: int = 0
 
@@ -164,6 +165,7 @@ class Client:
             return
         typ = m.get_type()
         st.counts[typ] += 1
+        st.total[typ] += 1
         st.frames_rx += 1
         buf = m.get_msgbuf()
         if buf and buf[0] == 0xFD and buf[2] & 0x01:  # incompat_flags: MAVLINK_IFLAG_SIGNED
@@ -638,6 +640,22 @@ def measure_links(px4_dir: Path, speed_factor: float) -> dict[str, Any]:
                 "gcs_ack": gcs.st.acks.get(tr.CMD_SET_MESSAGE_INTERVAL),
                 "payload_ack": pay.st.acks.get(tr.CMD_SET_MESSAGE_INTERVAL),
             }  # fmt: skip
+            # What PX4 obeys on the station's link: REQUEST_DATA_STREAM, then interval 0.
+            def position_hz(px4_s: float = 5.0) -> float:
+                gcs.st.counts.clear()
+                t1 = gcs.st.t_boot_s
+                gcs.wait(lambda: gcs.st.t_boot_s >= t1 + px4_s, "PX4 time", 30.0)
+                return round(gcs.st.counts["GLOBAL_POSITION_INT"] / (gcs.st.t_boot_s - t1), 1)
+
+            out["gcs_position_hz_after_interval_10hz"] = position_hz()
+            gcs.link.send(tr.request_data_stream_msg(inst.sysid, tr.DATA_STREAM_ALL, 2))
+            out["gcs_position_hz_after_request_data_stream_2hz"] = position_hz()
+            gcs.command(tr.set_message_interval_command(inst.sysid, MSG_GLOBAL_POSITION_INT,
+                                                        0.0),
+                        tr.CMD_SET_MESSAGE_INTERVAL, "interval 0")  # fmt: skip
+            out["gcs_position_hz_after_interval_0"] = position_hz()
+            out["gcs_messages_received"] = sum(gcs.st.total.values())
+            out["gcs_system_time_received"] = gcs.st.total["SYSTEM_TIME"]
             for c in both:
                 c.link.close()
             return out
