@@ -37,10 +37,9 @@ from typing import Any
 from ground_station.loop import GroundStation, Outbound, RunOptions
 from ground_station.ticks import ReplayTicks
 from muav_core.config import COSTS, PLANNERS, Scenario
-from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, read_tlog
-from muav_core.mavlink.outbound import decode_order
-from muav_core.orders import HeadingSetpoint, Order, Step
+from muav_core.mavlink.outbound import encode, logged_order
+from muav_core.orders import HeadingSetpoint, Step
 from muav_core.world import Truth
 
 
@@ -141,11 +140,13 @@ def sidecar_scenario(tlog: str | Path, side: dict[str, Any]) -> str | None:
 
 @dataclass(frozen=True)
 class SetPoint:
-    """One heading set-point: which step (when known), which aircraft, param2 degrees."""
+    """One heading set-point: which step (when known), which aircraft, and what the wire
+    said (:func:`muav_core.mavlink.outbound.logged_order`: ArduPilot's float32 degrees,
+    PX4's reposition point)."""
 
     k: int
     sysid: int
-    deg: float
+    wire: tuple[float, ...]
 
 
 @dataclass
@@ -161,22 +162,6 @@ class ReplayResult:
     def ok(self) -> bool:
         """Every logged set-point was recomputed identically."""
         return self.mismatch is None and len(self.logged) > 0
-
-
-def _marker(sysid: int | None, order: Order) -> tuple[str, int] | None:
-    """A tick's outbound trace: a first heading set-point or a lockstep step, and to whom."""
-    if isinstance(order, HeadingSetpoint) and order.attempt == 0 and sysid is not None:
-        return ("heading", sysid)
-    if isinstance(order, Step) and sysid is not None:
-        return ("step", sysid)
-    return None
-
-
-def _first_deg(sysid: int | None, order: Order) -> tuple[int, float] | None:
-    """(sysid, float32 degrees on the wire) of a first heading set-point, else None."""
-    if isinstance(order, HeadingSetpoint) and order.attempt == 0 and sysid is not None:
-        return sysid, tr.heading_deg_on_wire(order.heading_rad)
-    return None
 
 
 def check(
@@ -205,36 +190,38 @@ def check(
     def collect(out: list[Outbound]) -> None:
         expected.clear()
         for o in out:
-            key = _marker(o.sysid, o.order)
-            if key is not None:
-                expected.append(key)
-            first = _first_deg(o.sysid, o.order)
-            if first is not None:
-                res.recomputed.append(SetPoint(step_of_tick, *first))
+            if not isinstance(o.order, HeadingSetpoint | Step):
+                continue
+            seen = logged_order(encode(o.sysid, o.order, o.autopilot))
+            if seen is None:
+                continue
+            kind, sysid, wire = seen
+            expected.append((kind, sysid))
+            if kind == "heading":
+                res.recomputed.append(SetPoint(step_of_tick, sysid, wire))
 
     for t_us, sent, msg in read_tlog(tlog):
         if before_record is not None:
             before_record(t_us, st)
         if sent:
-            logged = decode_order(msg)
+            logged = logged_order(msg)
             if logged is None:
                 continue
-            key = _marker(*logged)
-            if key is not None:
+            kind, sysid, wire = logged
+            key = (kind, sysid)
+            if expected and expected[0] == key:
+                expected.popleft()
+            else:
+                # An epoch planned on nothing (every measurement gated) sends nothing
+                # and leaves no trace in the log: the live run ticked it before the one
+                # that made this marker, so tick on until one does.
+                while st.open_epochs and not expected:
+                    step_of_tick = st.oldest_open_k
+                    collect(st.force_tick(None))
                 if expected and expected[0] == key:
                     expected.popleft()
-                else:
-                    # An epoch planned on nothing (every measurement gated) sends nothing
-                    # and leaves no trace in the log: the live run ticked it before the one
-                    # that made this marker, so tick on until one does.
-                    while st.open_epochs and not expected:
-                        step_of_tick = st.oldest_open_k
-                        collect(st.force_tick(None))
-                    if expected and expected[0] == key:
-                        expected.popleft()
-            first = _first_deg(*logged)
-            if first is not None:
-                res.logged.append(SetPoint(-1, *first))
+            if kind == "heading":
+                res.logged.append(SetPoint(-1, sysid, wire))
             continue
         collect(st.receive(msg, None, None))
     while st.open_epochs:  # measurements after the last logged tick: planned, not compared
@@ -245,10 +232,10 @@ def check(
 
 def _compare(logged: list[SetPoint], recomputed: list[SetPoint]) -> str | None:
     for i, (a, b) in enumerate(zip(logged, recomputed, strict=False)):
-        if a.sysid != b.sysid or a.deg != b.deg:
+        if a.sysid != b.sysid or a.wire != b.wire:
             return (
                 f"first mismatch at step {b.k} (set-point #{i}): logged sysid {a.sysid} "
-                f"{a.deg!r} deg, recomputed sysid {b.sysid} {b.deg!r} deg"
+                f"{a.wire!r}, recomputed sysid {b.sysid} {b.wire!r}"
             )
     if len(logged) > len(recomputed):
         return f"the log has {len(logged) - len(recomputed)} set-points the replay did not decide"

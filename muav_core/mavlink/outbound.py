@@ -42,6 +42,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from muav_core import orders as o
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
@@ -244,6 +246,31 @@ def mode_name(autopilot: o.Autopilot, custom_mode: int | None) -> str:
     if autopilot is o.Autopilot.PX4:
         return px4.mode_name(custom_mode)
     return tr.plane_mode_name(custom_mode)
+
+
+def _f32(v: float) -> float:
+    return float(np.float32(v))  # as the field travels
+
+
+def logged_order(msg: Message) -> tuple[str, int, tuple[float, ...]] | None:
+    """What a replay compares of one outbound message: its kind, addressee and wire values.
+
+    ``("heading", sysid, values)`` for the first transmission of a heading set-point --
+    ArduPilot's param2 degrees (float32), or PX4's reposition point (x, y degE7 and z) --
+    and ``("step", sysid, (time_usec,))`` for a lockstep step; None for anything else
+    (retransmissions carry COMMAND_LONG ``confirmation > 0``). Exact: the same order
+    from the same inbound traffic encodes to the same values.
+    """
+    kind = msg.get_type()
+    if kind == "COMMAND_LONG" and int(msg.command) == tr.CMD_GUIDED_CHANGE_HEADING:
+        if int(msg.confirmation) != 0:
+            return None
+        return "heading", int(msg.target_system), (float(msg.param2),)
+    if kind == "COMMAND_INT" and int(msg.command) == px4.CMD_DO_REPOSITION:
+        return "heading", int(msg.target_system), (float(msg.x), float(msg.y), _f32(msg.z))
+    if kind == "MUAV_STEP":
+        return "step", int(msg.target_system), (float(msg.time_usec),)
+    return None
 
 
 def target_heartbeat(trusted: bool) -> Message:

@@ -63,11 +63,11 @@ def test_replay_with_another_planner_mismatches_at_step_0(paper: Scenario, tmp_p
 
 
 def test_compare_reports_missing_and_empty() -> None:
-    a = [SetPoint(-1, 1, 10.0), SetPoint(-1, 2, 20.0)]
-    assert _compare(a, [SetPoint(0, 1, 10.0), SetPoint(0, 2, 20.0)]) is None
-    assert "did not decide" in str(_compare(a, [SetPoint(0, 1, 10.0)]))
+    a = [SetPoint(-1, 1, (10.0,)), SetPoint(-1, 2, (20.0,))]
+    assert _compare(a, [SetPoint(0, 1, (10.0,)), SetPoint(0, 2, (20.0,))]) is None
+    assert "did not decide" in str(_compare(a, [SetPoint(0, 1, (10.0,))]))
     assert "no heading set-points" in str(_compare([], []))
-    assert "step 4" in str(_compare(a, [SetPoint(4, 1, 11.0), SetPoint(4, 2, 20.0)]))
+    assert "step 4" in str(_compare(a, [SetPoint(4, 1, (11.0,)), SetPoint(4, 2, (20.0,))]))
 
 
 def test_resend_keeps_the_logged_timing_scaled(paper: Scenario, tmp_path: Path) -> None:
