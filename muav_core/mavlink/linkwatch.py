@@ -33,6 +33,11 @@ REJECTION_HINTS: dict[str, str] = {
 
 _LISTENING = ("udpin:", "udp:", "tcpin:")
 
+UNKNOWN_ID_WARN_FRACTION = 0.05
+"""Frames of unknown message ids are said only while they are at least this share of what
+arrived: another dialect makes most frames unknown, an autopilot newer than our dialect a few
+(PX4 SITL: about 0.6% of its frames). They are counted all the same."""
+
 
 def rejections(stats: LinkStats) -> dict[str, int]:
     """The link's rejected frames by kind (the keys of :data:`REJECTION_HINTS`)."""
@@ -117,11 +122,13 @@ class LinkWatch:
         ):
             self._quiet_warned = True
             out.append(self._silence(host_s - self._t0_s, list(stats)))
+        accepted = sum(s.rx_packets for s in stats.values())
         for kind, n in tot.items():
+            if kind == "unknown_id" and n < UNKNOWN_ID_WARN_FRACTION * (n + accepted):
+                continue  # a few messages newer than our dialect (PX4 sends some): counted only
             if n > self._said.get(kind, 0) and host_s >= self._next_say_s.get(kind, -math.inf):
                 self._said[kind] = n
                 self._next_say_s[kind] = host_s + self.repeat_s
-                accepted = sum(s.rx_packets for s in stats.values())
                 tail = "" if accepted else "; nothing accepted yet"
                 out.append(f"{n} frame{'s' if n != 1 else ''} from {self.peer} rejected: "
                            f"{REJECTION_HINTS[kind]}{tail}")

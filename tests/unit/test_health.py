@@ -120,3 +120,20 @@ def test_a_silent_link_is_said_once_with_what_to_check() -> None:
     w2.sample(0.0, {"a": unsigned, "b": LinkStats(rx_packets=9)})
     assert w2.failure() == ("3 frames rejected: unsigned on a signed link (does the sender "
                             "have --signing-key?); nothing accepted from the aircraft on a")
+
+
+def test_a_few_unknown_message_ids_are_counted_but_not_said() -> None:
+    """An autopilot newer than the dialect sends a few unknown ids: counted, no warning; a
+    link where most frames are unknown (another dialect) is warned about."""
+    from muav_core.mavlink.links import LinkStats
+    from muav_core.mavlink.linkwatch import LinkWatch
+
+    watch = LinkWatch("the aircraft")
+    few = LinkStats()
+    few.rx_packets, few.rx_bytes, few.unknown_id = 1000, 40_000, 6
+    assert watch.sample(0.0, {"udpout:127.0.0.1:18570": few}) == []
+    assert watch.totals()["unknown_id"] == 6
+    most = LinkStats()
+    most.rx_packets, most.rx_bytes, most.unknown_id = 10, 400, 90
+    (line,) = LinkWatch("the aircraft").sample(0.0, {"udpin:127.0.0.1:14550": most})
+    assert "90 frames from the aircraft rejected: unknown message id" in line
