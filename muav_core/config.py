@@ -29,6 +29,7 @@ COSTS = ("trace", "info", "entropy")
 PLANNERS = ("brute", "ml", "straight", "guarded")
 PRIORS = ("scenario", "none")
 AMBIGUOUS_PLANS = ("mixture", "discriminate", "leading")
+MOTION_MODELS = ("cv", "imm")
 
 
 class ConfigError(ValueError):
@@ -50,11 +51,52 @@ class Base:
 
 @dataclass(frozen=True)
 class Radar:
-    """Carrier and measurement noise R, in range units (docs/conventions.md)."""
+    """Carrier, measurement noise R (range units, docs/conventions.md) and detection.
+
+    ``p_detect``: probability that a receiver detects the target at an epoch;
+    ``clutter_per_epoch``: mean number of false alarms per receiver and epoch (Poisson),
+    uniform over the receiver's delay/Doppler window of ``window_range_m`` by
+    ``window_range_rate_mps`` (bistatic range and range rate) around the target. The
+    defaults (1, 0) are the paper's: one detection per receiver and epoch, no clutter.
+    """
 
     carrier_hz: float = 1.0e9
     range_var_m2: float = 10.0
     range_rate_var_m2ps2: float = 10.0
+    p_detect: float = 1.0
+    clutter_per_epoch: float = 0.0
+    window_range_m: float = 500.0
+    window_range_rate_mps: float = 50.0
+
+    @property
+    def clutter_density(self) -> float:
+        """False alarms per receiver, epoch and unit of window area [1/(m m/s)]."""
+        return self.clutter_per_epoch / (self.window_range_m * self.window_range_rate_mps)
+
+    @property
+    def detection_is_perfect(self) -> bool:
+        """Every receiver detects the target every epoch and nothing else (the paper)."""
+        return self.p_detect >= 1.0 and self.clutter_per_epoch <= 0.0
+
+
+@dataclass(frozen=True)
+class Manoeuvre:
+    """One ``[[target.manoeuvre]]`` segment of the truth target.
+
+    From ``t_s`` for ``duration_s`` the target turns at ``turn_rate_dps`` (coordinated
+    turn: positive clockwise seen from above, i.e. to the right, as headings count) and
+    accelerates along its track at ``accel_mps2``; in between it flies straight at
+    constant speed.
+    """
+
+    t_s: float
+    duration_s: float
+    turn_rate_dps: float = 0.0
+    accel_mps2: float = 0.0
+
+    @property
+    def end_s(self) -> float:
+        return self.t_s + self.duration_s
 
 
 @dataclass(frozen=True)
@@ -65,6 +107,7 @@ class Target:
     east_m: float = -1000.0
     vn_mps: float = 0.0
     ve_mps: float = 20.0
+    manoeuvre: tuple[Manoeuvre, ...] = ()
 
     @property
     def state(self) -> tuple[float, float, float, float]:
@@ -99,6 +142,12 @@ class FilterConfig:
     # Measurement-update linearisations: 1 is the paper's EKF; more is the iterated EKF
     # (Gauss-Newton on the update). Opt-in: it keeps some tracks the EKF loses, loses others.
     iterations: int = 1
+    # "cv": one constant-velocity EKF ([process_noise]); "imm": an interacting multiple
+    # model of that CV filter and one of white-noise acceleration imm_q_high (manoeuvres),
+    # switching with probability imm_switch_probability per epoch (muav_core.imm).
+    motion: str = "cv"
+    imm_q_high: float = 20.0
+    imm_switch_probability: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -403,12 +452,23 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "carrier_hz": _Num(1e6, 3e11, unit="Hz", why="1 MHz to 300 GHz"),
         "range_var_m2": _Num(0.0, 1e12, lo_open=True, unit="m^2"),
         "range_rate_var_m2ps2": _Num(0.0, 1e12, lo_open=True, unit="m^2/s^2"),
+        "p_detect": _Num(0.0, 1.0, lo_open=True),
+        "clutter_per_epoch": _Num(0.0, 1000.0, unit="false alarms per receiver and epoch"),
+        "window_range_m": _Num(0.0, 1e7, lo_open=True, unit="m"),
+        "window_range_rate_mps": _Num(0.0, 1e5, lo_open=True, unit="m/s"),
     },
     "target": {
         "north_m": _NED_M,
         "east_m": _NED_M,
         "vn_mps": _Num(-1000.0, 1000.0, unit="m/s"),
         "ve_mps": _Num(-1000.0, 1000.0, unit="m/s"),
+        "manoeuvre": _FLAG,  # a list of tables, each checked by the "target.manoeuvre" rules
+    },
+    "target.manoeuvre": {
+        "t_s": _Num(0.0, 1e7, unit="s"),
+        "duration_s": _Num(0.0, 1e6, lo_open=True, unit="s"),
+        "turn_rate_dps": _Num(-90.0, 90.0, unit="deg/s"),
+        "accel_mps2": _Num(-100.0, 100.0, unit="m/s^2"),
     },
     "process_noise": {
         "model": _Choice(PROCESS_NOISE_MODELS),
@@ -422,6 +482,9 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "prior": _Choice(PRIORS),
         "search_area_m": _Vec(_NED_M),
         "speed_std_mps": _Num(0.0, 1000.0, lo_open=True, unit="m/s"),
+        "motion": _Choice(MOTION_MODELS),
+        "imm_q_high": _Num(0.0, 1e6, lo_open=True, unit="m^2/s^3"),
+        "imm_switch_probability": _Num(0.0, 0.5, lo_open=True, hi_open=True, unit="per epoch"),
     },
     "track": {
         "initiate_pos_std_m": _Num(0.0, 1e6, lo_open=True, unit="m"),
@@ -627,7 +690,8 @@ def _build(cls: type, table_name: str, table: Any, index: int | None = None) -> 
                 hint = f"; {key} is a top-level key: put it before the first [table]"
             raise ConfigError(f"{where} {key}: unknown key{hint} (known: {', '.join(fields)})")
     kwargs = {
-        key: _coerce(table_name, key, value, str(fields[key].type), index)
+        key: _manoeuvres(value) if (table_name, key) == ("target", "manoeuvre")
+        else _coerce(table_name, key, value, str(fields[key].type), index)
         for key, value in table.items()
     }
     missing = [
@@ -640,6 +704,16 @@ def _build(cls: type, table_name: str, table: Any, index: int | None = None) -> 
     if missing:
         raise ConfigError(f"{where} {missing[0]}: required key missing")
     return cls(**kwargs)
+
+
+def _manoeuvres(value: Any) -> tuple[Manoeuvre, ...]:
+    """The ``[[target.manoeuvre]]`` tables (double brackets: a list of tables)."""
+    if not isinstance(value, list) or not value:
+        raise ConfigError(
+            f"[target] manoeuvre = {_show(value)}: expected one or more [[target.manoeuvre]] "
+            "tables (double brackets)"
+        )
+    return tuple(_build(Manoeuvre, "target.manoeuvre", v, i) for i, v in enumerate(value))
 
 
 def from_mapping(data: Mapping[str, Any]) -> Scenario:
@@ -752,6 +826,27 @@ def _check_table(table: str, obj: Any, index: int | None = None) -> None:
         _check(table, f.name, getattr(obj, f.name), _RULES[table][f.name], index)
 
 
+def _check_manoeuvres(target: Target) -> None:
+    """Each segment within its rules, in time order, not overlapping, the speed kept > 0."""
+    table = "target.manoeuvre"
+    end_prev = -math.inf
+    speed = math.hypot(target.vn_mps, target.ve_mps)
+    for i, m in enumerate(target.manoeuvre):
+        _check_table(table, m, i)
+        if m.t_s < end_prev:
+            raise _bad(table, "t_s", m.t_s, f"must be at least {_num(end_prev)} s, the end of "
+                       f"the segment before: segments in time order, not overlapping", i)
+        end_prev = m.end_s
+        if m.turn_rate_dps != 0.0 and speed <= 0.0 and m.accel_mps2 == 0.0:
+            raise _bad(table, "turn_rate_dps", m.turn_rate_dps,
+                       "a target at rest cannot turn (give it a velocity or accel_mps2)", i)
+        speed += m.accel_mps2 * m.duration_s
+        if speed < 0.0:
+            raise _bad(table, "accel_mps2", m.accel_mps2,
+                       f"the speed would fall below 0 within the segment ({_num(speed)} m/s "
+                       "at its end): the target flies forwards", i)
+
+
 def _validate(s: Scenario) -> None:
     """Every value of ``s`` within its rule (``_RULES``), and the keys that depend on another."""
     for key in _TOP_SCALARS:
@@ -767,6 +862,7 @@ def _validate(s: Scenario) -> None:
         )
     for i, v in enumerate(s.vehicles):
         _check_table("vehicle", v, i)
+    _check_manoeuvres(s.target)
     area = s.filter.search_area_m
     if area is not None and not (area[0] < area[1] and area[2] < area[3]):
         raise _bad("filter", "search_area_m", area,

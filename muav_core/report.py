@@ -64,6 +64,9 @@ class StepRecord:
     track_status: str = "confirmed"  # muav_core.trackmanager.TRACK_STATUSES
     hypotheses: int = 1  # live target hypotheses after the step
     p_lead: float = 1.0  # probability of the leading one, whose x, P these are
+    # IMM model probabilities of the leading hypothesis (muav_core.imm.MODEL_NAMES order);
+    # empty with the CV filter, and then steps.csv has no p_model_* columns.
+    model_probabilities: tuple[float, ...] = ()
 
 
 _TEXT_COLUMNS = ("track_status",)
@@ -80,14 +83,23 @@ _UAV_FIELDS = (
 )
 
 
-def csv_header(n_vehicles: int) -> list[str]:
+def model_columns(records: Sequence[StepRecord]) -> list[str]:
+    """``p_model_cv``, ``p_model_manoeuvre`` with an IMM (:mod:`muav_core.imm`), else none."""
+    from muav_core.imm import MODEL_NAMES
+
+    n = max((len(r.model_probabilities) for r in records), default=0)
+    return [f"p_model_{name}" for name in MODEL_NAMES[:n]]
+
+
+def csv_header(n_vehicles: int, models: Sequence[str] = ()) -> list[str]:
+    """The steps.csv columns; ``models`` (:func:`model_columns`) come after the text one."""
     cols = ["t_s"]
     for i in range(1, n_vehicles + 1):
         cols += [f"uav{i}_{f}" for f in _UAV_FIELDS]
     cols += ["est_north_m", "est_east_m", "est_vn_mps", "est_ve_mps"]
     cols += [f"P{r}{c}" for r in range(4) for c in range(4)]
     cols += ["true_north_m", "true_east_m", "true_vn_mps", "true_ve_mps", "cost", "planner_ms"]
-    cols += ["hypotheses", "p_lead", *_TEXT_COLUMNS]
+    cols += ["hypotheses", "p_lead", *_TEXT_COLUMNS, *models]
     return cols
 
 
@@ -159,6 +171,15 @@ def summarize(scenario: Scenario, records: Sequence[StepRecord]) -> dict[str, An
     # apart, not averaged (a run with a prior has none).
     judged = np.array([r.track_status != "ambiguous" for r in records], dtype=bool)
     out["ambiguous_steps"] = int(np.count_nonzero(~judged))
+    mp = [r.model_probabilities for r in records if r.model_probabilities]
+    if mp:
+        from muav_core.imm import MODEL_NAMES
+
+        arr = np.array(mp)
+        out["model_probability_mean"] = {
+            name: float(arr[:, j].mean()) for j, name in enumerate(MODEL_NAMES[: arr.shape[1]])
+        }
+        out["manoeuvre_model_steps"] = int(np.count_nonzero(arr[:, -1] > 0.5))
     known = np.all(np.isfinite(truth), axis=1)
     if known.all() and judged.any():
         x, truth, P = x[judged], truth[judged], P[judged]
@@ -312,11 +333,14 @@ def write_run(
     cost = meta.get("cost")
     summary.update(explanations(scenario, cost if cost in COSTS else None))
     n = scenario.n_vehicles
+    models = model_columns(records)
     with open(out / "steps.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(csv_header(n))
+        w.writerow(csv_header(n, models))
         for rec in records:
-            w.writerow([repr(v) for v in _row(rec, n)] + [rec.track_status])
+            extra = [repr(float(v)) for v in rec.model_probabilities]
+            extra += ["nan"] * (len(models) - len(extra))
+            w.writerow([repr(v) for v in _row(rec, n)] + [rec.track_status] + extra)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if figures:
         plot_run(out, scenario, records, summary)

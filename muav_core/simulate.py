@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -129,6 +129,15 @@ def reach_summary(
     return out
 
 
+def first_per_receiver(measurements: Iterable[RadarMeasurement]) -> list[RadarMeasurement]:
+    """One measurement per receiver (its first), by receiver id: a scan of several
+    detections describes its receiver once."""
+    out: dict[int, RadarMeasurement] = {}
+    for m in measurements:
+        out.setdefault(m.receiver_id, m)
+    return [out[k] for k in sorted(out)]
+
+
 def decide(
     track: TrackManager,
     measurements: Sequence[RadarMeasurement],
@@ -154,9 +163,7 @@ def decide(
     report = step.report
     estimate = track.estimate
     applied = set(report.applied) if estimate is not None else set()
-    used = sorted(
-        (m for m in measurements if m.receiver_id in applied), key=lambda m: m.receiver_id
-    )
+    used = first_per_receiver(m for m in measurements if m.receiver_id in applied)
     limits = turn_limits or {}
     team = Team.from_measurements(
         used,
@@ -209,6 +216,7 @@ def record_of(
         track_status=decision.track.status,
         hypotheses=len(decision.track.hypotheses),
         p_lead=decision.track.hypotheses[0].probability if decision.track.hypotheses else 0.0,
+        model_probabilities=decision.track.model_probabilities,
     )
 
 
@@ -238,8 +246,12 @@ def run_loop(
     seed: int | None = None,
     duration_s: float | None = None,
     restart_s: float | None = None,
+    perturb: Callable[[list[RadarMeasurement]], list[RadarMeasurement]] | None = None,
 ) -> Run:
     """The closed loop of :func:`run`, with its track manager.
+
+    ``perturb``: applied to each epoch's measurements before the track manager sees
+    them (an experiment's wrong noise model: :mod:`muav_core.experiments.targets`).
 
     ``restart_s``: at that time the track manager is replaced by a new one holding
     only what a station restarted without its log has, the scenario's prior at t = 0
@@ -258,25 +270,31 @@ def run_loop(
         t_s = k * scenario.dt_s
         if restart_s is not None and abs(t_s - restart_s) < 1e-9:
             track = TrackManager(scenario, seed)
-        meas = [
-            world.synthesize(
-                scenario,
-                seed,
-                truth,
-                t_s,
-                i + 1,
-                st.north_m,
-                st.east_m,
-                *vehicle.ground_velocity(st, wn, we),
-            )
-            for i, st in enumerate(states)
-        ]
+        if scenario.radar.detection_is_perfect:
+            meas = [
+                world.synthesize(
+                    scenario,
+                    seed,
+                    truth,
+                    t_s,
+                    i + 1,
+                    st.north_m,
+                    st.east_m,
+                    *vehicle.ground_velocity(st, wn, we),
+                )
+                for i, st in enumerate(states)
+            ]
+        else:
+            meas = [
+                m
+                for i, st in enumerate(states)
+                for m in world.scan(scenario, seed, truth, t_s, i + 1, st.north_m, st.east_m,
+                                    *vehicle.ground_velocity(st, wn, we))
+            ]  # fmt: skip
+        if perturb is not None:
+            meas = perturb(meas)
         d = decide(track, meas, prev, planner, cost, scenario, limits)
-        used = [
-            m
-            for m in sorted(meas, key=lambda m: m.receiver_id)
-            if m.receiver_id in d.team.receiver_ids
-        ]
+        used = first_per_receiver(m for m in meas if m.receiver_id in d.team.receiver_ids)
         if d.estimate is not None:
             records.append(record_of(d, truth.at(t_s), used))
         for rid, c in zip(d.team.receiver_ids, d.result.cmd_rad, strict=True):

@@ -49,6 +49,12 @@ and, if bad, counted by reason in :attr:`Tracker.rejected` and reported:
 ``gate``
     the receiver's 2-dof innovation :math:`y_i^T S_i^{-1} y_i` exceeds the
     chi-square quantile :math:`-2\ln(1-p)` of the configured gate probability.
+
+Detection as it is (``[radar] p_detect < 1`` or ``clutter_per_epoch > 0``): a
+receiver's epoch is a scan of any number of detections, none of them a
+``duplicate``; each receiver's scan is associated by PDA and applied receiver after
+receiver (:mod:`muav_core.association`). With the defaults (every receiver detects
+the target, no clutter) the update above runs, unchanged.
 """
 
 from __future__ import annotations
@@ -60,7 +66,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from muav_core import measurement, motion, world
+from muav_core import association, measurement, motion, world
 from muav_core.config import ProcessNoise, Scenario
 from muav_core.types import FloatArray, RadarMeasurement, TargetEstimate
 
@@ -83,6 +89,9 @@ class UpdateReport:
     # (receiver, y_i^T S_i^-1 y_i) of every measurement the gate tested, applied or not:
     # the innovations a track-integrity test reads.
     gate_d2: tuple[tuple[int, float], ...] = field(default=())
+    # Scans (PDA): receivers that reported detections of which none passed the gate; their
+    # entries in gate_d2 are absent, those of the others are their best detection's.
+    missed: tuple[int, ...] = field(default=())
 
 
 def is_finite_measurement(m: RadarMeasurement) -> bool:
@@ -143,6 +152,47 @@ def _information_update(
     return x_post, P_post
 
 
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+def log_likelihood(
+    estimate: TargetEstimate, measurements: Sequence[RadarMeasurement]
+) -> float:
+    r"""Joint predictive log-likelihood :math:`\log N(z; h(x), HPH^T + R)`.
+
+    ``estimate`` is the prediction to the measurements' epoch; the measurements are
+    screened already (finite, one per receiver). Information form: no
+    :math:`2N \times 2N` matrix is built (:mod:`muav_core.trackmanager`, "Scoring").
+    """
+    if not measurements:
+        return 0.0
+    cols = np.array(
+        [(m.range_m, m.range_rate_mps, m.range_std_m, m.range_rate_std_mps,
+          m.rx_north_m, m.rx_east_m, m.rx_vn_mps, m.rx_ve_mps) for m in measurements],
+        dtype=np.float64,
+    )  # fmt: skip
+    pos, vel = cols[:, 4:6], cols[:, 6:8]
+    z = np.concatenate([cols[:, 0], cols[:, 1]])
+    r_var = np.concatenate([cols[:, 2] ** 2, cols[:, 3] ** 2])
+    x, P = estimate.x, estimate.P
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        H = measurement.jacobian(x, pos, vel)
+        y = z - measurement.measure(x, pos, vel)
+        Hw = H / r_var[:, None]
+        B = np.eye(4) + P @ (H.T @ Hw)
+        sign, logdet_b = np.linalg.slogdet(B)
+        if not sign > 0:
+            return -math.inf
+        try:
+            P_post = np.linalg.solve(B, P)
+        except np.linalg.LinAlgError:
+            return -math.inf
+        b = Hw.T @ y
+        q = float(y @ (y / r_var) - b @ P_post @ b)
+        ll = -0.5 * (q + float(np.sum(np.log(r_var))) + logdet_b + z.size * _LOG_2PI)
+    return ll if math.isfinite(ll) else -math.inf
+
+
 _IEKF_STEP_TOL = 1e-3  # m and m/s: an iterate moving less than this has converged
 
 
@@ -191,6 +241,9 @@ class Tracker:
     iterations : int
         Linearisations per measurement update: 1 is the EKF, more the iterated
         EKF (module docstring).
+    p_detect, clutter_density : float
+        Detection probability and false alarms per unit of delay/Doppler window
+        [1/(m m/s)]; other than 1 and 0, every epoch is associated by PDA.
     """
 
     def __init__(
@@ -201,6 +254,8 @@ class Tracker:
         process_noise: ProcessNoise,
         gate_probability: float = 0.9999,
         iterations: int = 1,
+        p_detect: float = 1.0,
+        clutter_density: float = 0.0,
     ) -> None:
         x = np.asarray(x0, dtype=np.float64).reshape(4)
         P = np.asarray(P0, dtype=np.float64).reshape(4, 4)
@@ -215,6 +270,10 @@ class Tracker:
         if iterations < 1:
             raise ValueError("iterations must be at least 1")
         self._iterations = int(iterations)
+        self._p_gate = float(gate_probability)
+        self._p_detect = float(p_detect)
+        self._clutter_density = float(clutter_density)
+        self.pda = self._p_detect < 1.0 or self._clutter_density > 0.0
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         self.applied = 0
 
@@ -222,8 +281,9 @@ class Tracker:
     def from_scenario(cls, scenario: Scenario, seed: int, t0_s: float = 0.0) -> Tracker:
         """Tracker with the scenario's seeded prior (:func:`muav_core.world.initial_prior`)."""
         x0, P0 = world.initial_prior(scenario, seed)
-        f = scenario.filter
-        return cls(x0, P0, t0_s, scenario.process_noise, f.gate_probability, f.iterations)
+        f, r = scenario.filter, scenario.radar
+        return cls(x0, P0, t0_s, scenario.process_noise, f.gate_probability, f.iterations,
+                   r.p_detect, r.clutter_density)  # fmt: skip
 
     @property
     def t_s(self) -> float:
@@ -262,6 +322,58 @@ class Tracker:
         P = P + motion.process_noise(self._process_noise, dt)
         return TargetEstimate(t_s=float(t_s), x=x, P=0.5 * (P + P.T))
 
+    def score(self, t_s: float, measurements: Sequence[RadarMeasurement]) -> float:
+        """Log-likelihood of an epoch's screened measurements at the prediction to ``t_s``.
+
+        :func:`log_likelihood` (the joint Gaussian) with perfect detection, the PDA scan
+        likelihood (:func:`muav_core.association.scan_log_likelihood`) otherwise.
+        """
+        pred = self.predicted(t_s)
+        if not self.pda:
+            return log_likelihood(pred, measurements)
+        return association.scan_log_likelihood(
+            pred.x, pred.P, measurements, self._p_detect, self._p_gate, self._gate,
+            self._clutter_density,
+        )
+
+    def set_state(self, x: FloatArray, P: FloatArray) -> None:
+        """Replace the posterior (an IMM's mixing step does)."""
+        self._ekf.x = np.array(x, dtype=np.float64)
+        self._ekf.P = np.array(P, dtype=np.float64)
+
+    def _update_pda(
+        self, finite: list[RadarMeasurement], rejected: list[tuple[int, str]]
+    ) -> UpdateReport:
+        """Each receiver's scan by PDA, receiver after receiver (module docstring)."""
+        x = np.asarray(self._ekf.x, dtype=np.float64)
+        P = np.asarray(self._ekf.P, dtype=np.float64)
+        applied: list[int] = []
+        missed: list[int] = []
+        gate_d2: list[tuple[int, float]] = []
+        for rid, dets in association.by_receiver(finite).items():
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                H, nu, S, _R = association._receiver_terms(x, P, dets)
+                if not np.all(np.isfinite(S)) or not np.linalg.det(S) > 0:
+                    for m in dets:
+                        self._reject(rejected, m, "gate")
+                    missed.append(rid)
+                    continue
+                a = association.weights(nu, S, self._p_detect, self._p_gate, self._gate,
+                                        self._clutter_density)  # fmt: skip
+            for m, ok in zip(dets, a.validated.tolist(), strict=True):
+                if not ok:
+                    self._reject(rejected, m, "gate")
+            if not np.any(a.validated):
+                missed.append(rid)
+                continue
+            x, P = association.pda_update(x, P, H, nu, S, a)
+            applied.append(rid)
+            gate_d2.append((rid, float(np.min(a.d2[a.validated]))))
+        self._ekf.x, self._ekf.P = x, P
+        self.applied += len(applied)
+        return UpdateReport(t_s=self._t_s, applied=tuple(applied), rejected=tuple(rejected),
+                            gate_d2=tuple(gate_d2), missed=tuple(missed))  # fmt: skip
+
     def _reject(self, out: list[tuple[int, str]], m: RadarMeasurement, reason: str) -> None:
         self.rejected[reason] += 1
         out.append((m.receiver_id, reason))
@@ -296,6 +408,8 @@ class Tracker:
                 self._reject(rejected, m, "stale")
             return UpdateReport(t_s=self._t_s, applied=(), rejected=tuple(rejected))
         self.predict(t_s)
+        if self.pda:
+            return self._update_pda(finite, rejected)
 
         x = np.asarray(self._ekf.x, dtype=np.float64)
         P = np.asarray(self._ekf.P, dtype=np.float64)

@@ -77,21 +77,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from muav_core import initiation, measurement
+from muav_core import initiation
 from muav_core.config import Scenario
+from muav_core.imm import ImmTracker, make_filter
 from muav_core.tracker import (
     REJECT_REASONS,
     Tracker,
     UpdateReport,
     chi2_gate_2dof,
     is_finite_measurement,
+    log_likelihood,
 )
+
+__all__ = ["TRACK_STATUSES", "HypothesisView", "TrackManager", "TrackStep", "describe",
+           "log_likelihood"]  # fmt: skip
 from muav_core.types import FloatArray, RadarMeasurement, TargetEstimate
 from muav_core.world import initial_prior
 
 TRACK_STATUSES = ("tentative", "ambiguous", "confirmed", "lost")
 _TIME_EPS_S = 1e-9
-_LOG_2PI = math.log(2.0 * math.pi)
 _MERGE_D2 = 9.0  # 3 standard deviations: two hypotheses this close are one
 
 
@@ -131,6 +135,8 @@ class TrackStep:
     status: str
     initiated: bool
     hypotheses: tuple[HypothesisView, ...]
+    model_probabilities: tuple[float, ...] = ()
+    inconsistent: bool = False
 
 
 def _same(x: FloatArray, P: FloatArray, other: TargetEstimate) -> bool:
@@ -143,53 +149,18 @@ def _same(x: FloatArray, P: FloatArray, other: TargetEstimate) -> bool:
 
 
 class _Hypothesis:
-    __slots__ = ("hid", "tracker", "log_w", "updates", "window", "born")
+    __slots__ = ("hid", "tracker", "log_w", "updates", "window", "born", "misses")
 
-    def __init__(self, hid: int, tracker: Tracker, log_w: float, window: int) -> None:
+    def __init__(self, hid: int, tracker: Tracker | ImmTracker, log_w: float, window: int) -> None:
         self.hid = hid
         self.tracker = tracker
         self.log_w = log_w
         self.updates = 0
-        self.window: deque[tuple[float, int]] = deque(maxlen=window)
+        # (capped NIS sum, dof, gated, tested) of each epoch
+        self.window: deque[tuple[float, int, int, int]] = deque(maxlen=window)
+        # scans (PDA): (receivers with no detection in the gate, receivers that reported)
+        self.misses: deque[tuple[int, int]] = deque(maxlen=window)
         self.born = False  # by the two-receiver watch
-
-
-def log_likelihood(
-    estimate: TargetEstimate, measurements: Sequence[RadarMeasurement]
-) -> float:
-    r"""Joint predictive log-likelihood :math:`\log N(z; h(x), HPH^T + R)` (module docstring).
-
-    ``estimate`` is the prediction to the measurements' epoch; the measurements are
-    screened already (finite, one per receiver). Information form: no
-    :math:`2N \times 2N` matrix is built.
-    """
-    if not measurements:
-        return 0.0
-    cols = np.array(
-        [(m.range_m, m.range_rate_mps, m.range_std_m, m.range_rate_std_mps,
-          m.rx_north_m, m.rx_east_m, m.rx_vn_mps, m.rx_ve_mps) for m in measurements],
-        dtype=np.float64,
-    )  # fmt: skip
-    pos, vel = cols[:, 4:6], cols[:, 6:8]
-    z = np.concatenate([cols[:, 0], cols[:, 1]])
-    r_var = np.concatenate([cols[:, 2] ** 2, cols[:, 3] ** 2])
-    x, P = estimate.x, estimate.P
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        H = measurement.jacobian(x, pos, vel)
-        y = z - measurement.measure(x, pos, vel)
-        Hw = H / r_var[:, None]
-        B = np.eye(4) + P @ (H.T @ Hw)
-        sign, logdet_b = np.linalg.slogdet(B)
-        if not sign > 0:
-            return -math.inf
-        try:
-            P_post = np.linalg.solve(B, P)
-        except np.linalg.LinAlgError:
-            return -math.inf
-        b = Hw.T @ y
-        q = float(y @ (y / r_var) - b @ P_post @ b)
-        ll = -0.5 * (q + float(np.sum(np.log(r_var))) + logdet_b + z.size * _LOG_2PI)
-    return ll if math.isfinite(ll) else -math.inf
 
 
 class TrackManager:
@@ -230,8 +201,7 @@ class TrackManager:
         self._first = True  # the prior still waits for its first epoch
         if self._prior is not None:
             x0, P0 = self._prior
-            self._add(Tracker(x0, P0, t0_s, scenario.process_noise, f.gate_probability,
-                              f.iterations), 0.0)  # fmt: skip
+            self._add(make_filter(scenario, x0, P0, t0_s), 0.0)
         self._t_s = float(t0_s)
         self.status = "tentative"
         self.history: list[tuple[float, str]] = [(float(t0_s), "tentative")]
@@ -243,6 +213,12 @@ class TrackManager:
         self.births = 0  # hypotheses born by the two-receiver watch
         self._since_watch = 0
         self.max_hypotheses_seen = len(self._hyps)
+        self.inconsistent = False  # the leading hypothesis' windowed NIS fails, track held
+        self.inconsistent_epochs = 0
+        self.warnings: list[tuple[float, str]] = []
+        p_gate = min(f.gate_probability, 1.0)
+        self._p_miss = 1.0 - scenario.radar.p_detect * p_gate
+        self._scans = not scenario.radar.detection_is_perfect
 
     # ------------------------------------------------------------------ state
     @property
@@ -287,10 +263,12 @@ class TrackManager:
             "hypotheses": len(self._hyps),
             "max_hypotheses": self.max_hypotheses_seen,
             "leading_probability": float(self._probabilities()[0]) if self._hyps else None,
+            "inconsistent_epochs": self.inconsistent_epochs,
+            "warnings": [{"t_s": t, "warning": w} for t, w in self.warnings],
         }
 
     # ------------------------------------------------------------------ internals
-    def _add(self, tracker: Tracker, log_w: float) -> None:
+    def _add(self, tracker: Tracker | ImmTracker, log_w: float) -> None:
         self._hyps.append(_Hypothesis(self._next_id, tracker, log_w, self.cfg.integrity_window))
         self._next_id += 1
 
@@ -314,7 +292,7 @@ class TrackManager:
                 rejected.append((m.receiver_id, "non_finite"))
             elif m.t_s < self._t_s - _TIME_EPS_S:
                 rejected.append((m.receiver_id, "stale"))
-            elif m.receiver_id in seen:
+            elif m.receiver_id in seen and not self._scans:
                 rejected.append((m.receiver_id, "duplicate"))
             else:
                 seen.add(m.receiver_id)
@@ -347,8 +325,7 @@ class TrackManager:
                 except np.linalg.LinAlgError:
                     q = math.inf
                 log_w = -0.5 * (q + logdet) if sign > 0 and math.isfinite(q) else -math.inf
-            tr = Tracker(s.x, s.P, t_s, self.scenario.process_noise, f.gate_probability,
-                         f.iterations)  # fmt: skip
+            tr = make_filter(self.scenario, s.x, s.P, t_s)
             self._add(tr, log_w)
         if all(h.log_w == -math.inf for h in self._hyps):
             for h in self._hyps:
@@ -402,8 +379,7 @@ class TrackManager:
             held = any(_same(sol.x, sol.P, h.tracker.estimate) for h in self._hyps)
             if held or len(self._hyps) >= self.cfg.max_hypotheses:
                 continue
-            tr = Tracker(sol.x, sol.P, t_s, self.scenario.process_noise, f.gate_probability,
-                         f.iterations)  # fmt: skip
+            tr = make_filter(self.scenario, sol.x, sol.P, t_s)
             # Probabilities are normalised here, so the newborn's share is 2 prune_probability.
             self._add(tr, math.log(2.0 * max(self.cfg.prune_probability, 1e-12)))
             self._hyps[-1].born = True
@@ -412,12 +388,35 @@ class TrackManager:
         if born:
             self._normalise_and_prune()
 
-    def _integrity_ok(self, h: _Hypothesis) -> bool:
-        total = sum(s for s, _ in h.window)
-        dof = sum(n for _, n in h.window)
+    def _nis_ok(self, h: _Hypothesis) -> bool:
+        """The windowed NIS within its ``1 - integrity_false_alarm`` quantile."""
+        total = sum(w[0] for w in h.window)
+        dof = sum(w[1] for w in h.window)
         if dof == 0:
             return True
         return total <= initiation.chi2_quantile(dof, 1.0 - self.cfg.integrity_false_alarm)
+
+    def _integrity_ok(self, h: _Hypothesis) -> bool:
+        """False when the hypothesis has lost the target (module docstring, "Integrity").
+
+        A windowed NIS above its quantile with at least half of the window's tested
+        measurements gated is a lost track; with fewer gated the measurements still fall
+        around the prediction, the track is held and the noise is wrong
+        (:attr:`inconsistent`). With scans, also lost: more receivers without a detection
+        in the gate than ``1 - p_detect p_gate`` explains (binomial tail under
+        ``integrity_false_alarm``).
+        """
+        if not self._nis_ok(h):
+            gated = sum(w[2] for w in h.window)
+            tested = sum(w[3] for w in h.window)
+            if tested and 2 * gated >= tested:
+                return False
+        if self._scans and h.misses:
+            k = sum(m for m, _ in h.misses)
+            n = sum(r for _, r in h.misses)
+            if k and binomial_tail(k, n, self._p_miss) < self.cfg.integrity_false_alarm:
+                return False
+        return True
 
     def _update_status(self, t_s: float) -> None:
         if not self._hyps:
@@ -484,7 +483,7 @@ class TrackManager:
         lead_report: UpdateReport | None = None
         several = len(self._hyps) > 1  # one hypothesis has probability 1 whatever it scores
         if several:
-            ll = [log_likelihood(h.tracker.predicted(t_s), meas) for h in self._hyps]
+            ll = [h.tracker.score(t_s, meas) for h in self._hyps]
             for h, v in zip(self._hyps, ll, strict=True):
                 h.log_w += v
         for i, h in enumerate(self._hyps):
@@ -493,7 +492,10 @@ class TrackManager:
             if rep.gate_d2:
                 capped = sum(min(d2, self._gate) if d2 == d2 else self._gate
                              for _rid, d2 in rep.gate_d2)  # fmt: skip
-                h.window.append((capped, 2 * len(rep.gate_d2)))
+                gated = sum(1 for _rid, d2 in rep.gate_d2 if not d2 <= self._gate)
+                h.window.append((capped, 2 * len(rep.gate_d2), gated, len(rep.gate_d2)))
+            if self._scans:
+                h.misses.append((len(rep.missed), len(rep.applied) + len(rep.missed)))
             if i == 0:
                 lead_report = rep
         assert lead_report is not None
@@ -513,15 +515,36 @@ class TrackManager:
             self.losses += 1
             self._confirmed_hid = None
             self._set_status(t_s, "lost")
+            self.inconsistent = False
         else:
             self._update_status(t_s)
+            bad = self.cfg.integrity and not self._nis_ok(self._hyps[0])
+            if bad and not self.inconsistent:
+                self.warnings.append((float(t_s), "inconsistent"))
+            self.inconsistent = bad
+            self.inconsistent_epochs += int(bad)
         report = UpdateReport(t_s, lead_report.applied,
                               tuple(screen_rej) + lead_report.rejected, lead_report.gate_d2)
         return self._result(report, False)
 
     def _result(self, report: UpdateReport, initiated: bool) -> TrackStep:
+        lead = self._hyps[0].tracker if self._hyps else None
+        models = lead.model_probabilities if isinstance(lead, ImmTracker) else ()
         return TrackStep(report=report, status=self.status, initiated=initiated,
-                         hypotheses=self.hypotheses())  # fmt: skip
+                         hypotheses=self.hypotheses(), model_probabilities=models,
+                         inconsistent=self.inconsistent)  # fmt: skip
+
+
+def binomial_tail(k: int, n: int, p: float) -> float:
+    """``P(X >= k)`` for ``X ~ Binomial(n, p)`` (exact sum)."""
+    if k <= 0:
+        return 1.0
+    if p <= 0.0:
+        return 0.0
+    if p >= 1.0:
+        return 1.0
+    return float(min(1.0, sum(math.comb(n, i) * p**i * (1.0 - p) ** (n - i)
+                              for i in range(k, n + 1))))  # fmt: skip
 
 
 def _renormalise(hyps: Sequence[_Hypothesis]) -> None:
@@ -540,4 +563,6 @@ def describe(track: TrackManager) -> str:
         return f"track ambiguous ({len(hyps)}: {hyps[0].probability:.2f})"
     if track.status == "tentative" and not hyps:
         return "no track yet"
+    if track.inconsistent:
+        return f"track {track.status}, inconsistent (innovations too large: noise wrong?)"
     return f"track {track.status}"
