@@ -147,7 +147,7 @@ class FilterConfig:
     # switching with probability imm_switch_probability per epoch (muav_core.imm).
     motion: str = "cv"
     imm_q_high: float = 20.0
-    imm_switch_probability: float = 0.05
+    imm_switch_probability: float = 0.02
 
 
 @dataclass(frozen=True)

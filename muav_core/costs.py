@@ -248,8 +248,10 @@ def make_problem(
         pos_m=pos,
         airspeed_mps=np.asarray(airspeed_mps, dtype=np.float64).reshape(-1),
         wind_mps=np.array([scenario.wind.vn_mps, scenario.wind.ve_mps]),
-        inv_var_range=1.0 / scenario.radar.range_var_m2,
-        inv_var_rate=1.0 / scenario.radar.range_rate_var_m2ps2,
+        # With missed detections each receiver's information is its expectation,
+        # p_detect I_i (detection_scaled_information): exactly 1 / var with p_detect = 1.
+        inv_var_range=scenario.radar.p_detect / scenario.radar.range_var_m2,
+        inv_var_rate=scenario.radar.p_detect / scenario.radar.range_rate_var_m2ps2,
         horizon=n,
         weights=np.asarray(scenario.planner.trace_weights, dtype=np.float64),
         x_horizon=x_h,
@@ -295,6 +297,42 @@ def uav_information(problem: Problem, headings_rad: ArrayLike, uav: ArrayLike | 
         total = term if total is None else total + term
     assert total is not None
     return total
+
+
+def detection_scaled_information(info_packed: ArrayLike, p_detect: ArrayLike) -> F64:
+    r"""Each receiver's expected information when it detects with probability ``p_detect``.
+
+    The planner's criterion with missed detections is that of the expected posterior
+    information (the modified Riccati recursion of Kalman filtering with intermittent
+    observations):
+
+    .. math::
+
+        E[P_{k+1|k+1}^{-1}] = P_{k+1|k}^{-1} + \sum_i P_{D,i}\, I_i(\psi_i),
+
+    so each receiver's information :math:`I_i` (:func:`uav_information`) is scaled by its
+    :math:`P_{D,i}`. :func:`make_problem` folds the scenario's ``[radar] p_detect`` into
+    ``inv_var_range`` and ``inv_var_rate`` (the same product, computed once per decision;
+    exactly today's numbers at ``p_detect = 1``). Clutter is left out: PDA's further
+    information-reduction factor depends on the clutter in the gate, which at the
+    scenario's densities (a few hundredths of a false alarm per gate) is within a few
+    percent of 1.
+
+    Parameters
+    ----------
+    info_packed : array_like, shape (..., M, 10)
+        Packed per-receiver information.
+    p_detect : array_like, shape (M,) or scalar
+        Detection probability of each receiver.
+
+    Returns
+    -------
+    ndarray, shape (..., M, 10)
+    """
+    info = np.asarray(info_packed, dtype=np.float64)
+    pd = np.asarray(p_detect, dtype=np.float64)
+    out: F64 = info * pd[..., None] if pd.ndim else info * pd
+    return out
 
 
 def objective_from_information_t(problem: Problem, info_t: F64) -> F64:

@@ -156,8 +156,9 @@ class _Hypothesis:
         self.tracker = tracker
         self.log_w = log_w
         self.updates = 0
-        # (capped NIS sum, dof, gated, tested) of each epoch
-        self.window: deque[tuple[float, int, int, int]] = deque(maxlen=window)
+        # each epoch's capped NIS sum and dof, measurements beyond the wide gate, tested,
+        # and the NIS sum and dof of the measurements the gate passed
+        self.window: deque[tuple[float, int, int, int, float, int]] = deque(maxlen=window)
         # scans (PDA): (receivers with no detection in the gate, receivers that reported)
         self.misses: deque[tuple[int, int]] = deque(maxlen=window)
         self.born = False  # by the two-receiver watch
@@ -191,6 +192,10 @@ class TrackManager:
         self.cfg = scenario.track
         f = scenario.filter
         self._gate = chi2_gate_2dof(f.gate_probability)
+        # Lost or inconsistent is judged at the filter's gate, or at 0.9999 without one
+        # (gate_probability = 1): a measurement beyond it is one the track does not explain.
+        self._judge_gate = chi2_gate_2dof(min(f.gate_probability, 0.9999))
+        self._wide_gate = HELD_NOISE_SCALE**2 * self._judge_gate
         self._hyps: list[_Hypothesis] = []
         self._next_id = 1
         self._prior: tuple[FloatArray, FloatArray] | None = None
@@ -389,7 +394,10 @@ class TrackManager:
             self._normalise_and_prune()
 
     def _nis_ok(self, h: _Hypothesis) -> bool:
-        """The windowed NIS within its ``1 - integrity_false_alarm`` quantile."""
+        """The windowed NIS within its ``1 - integrity_false_alarm`` quantile (judged once
+        the window holds :data:`_MIN_EPOCHS` epochs, or all of a shorter window)."""
+        if len(h.window) < min(_MIN_EPOCHS, self.cfg.integrity_window):
+            return True
         total = sum(w[0] for w in h.window)
         dof = sum(w[1] for w in h.window)
         if dof == 0:
@@ -399,17 +407,27 @@ class TrackManager:
     def _integrity_ok(self, h: _Hypothesis) -> bool:
         """False when the hypothesis has lost the target (module docstring, "Integrity").
 
-        A windowed NIS above its quantile with at least half of the window's tested
-        measurements gated is a lost track; with fewer gated the measurements still fall
-        around the prediction, the track is held and the noise is wrong
-        (:attr:`inconsistent`). With scans, also lost: more receivers without a detection
-        in the gate than ``1 - p_detect p_gate`` explains (binomial tail under
-        ``integrity_false_alarm``).
+        A windowed NIS above its quantile says the innovations are too large; whether
+        the track is lost or its noise model wrong is told by the measurements that the
+        gate passed (without a gate, the 0.9999 one). If their NIS alone is within its
+        :data:`_UNGATED_LEVEL` quantile, the gated ones made the
+        test fail: the prediction is off the target and the track is lost. If it fails
+        too, every measurement is too far from a prediction that follows them: the
+        track is held and the noise model is wrong (:attr:`inconsistent`, a warning, no
+        loss) -- unless half of the window's measurements fall beyond the wide gate
+        (:data:`HELD_NOISE_SCALE` squared times the gate), more than any noise level
+        near the assumed one gives: lost. With scans, also lost: more receivers without
+        a detection in the gate than ``1 - p_detect p_gate`` explains (binomial tail
+        under ``integrity_false_alarm``).
         """
         if not self._nis_ok(h):
-            gated = sum(w[2] for w in h.window)
+            far = sum(w[2] for w in h.window)
             tested = sum(w[3] for w in h.window)
-            if tested and 2 * gated >= tested:
+            if not tested or 2 * far >= tested:
+                return False
+            ungated = sum(w[4] for w in h.window)
+            dof = sum(w[5] for w in h.window)
+            if dof == 0 or ungated <= initiation.chi2_quantile(dof, _UNGATED_LEVEL):
                 return False
         if self._scans and h.misses:
             k = sum(m for m, _ in h.misses)
@@ -492,8 +510,10 @@ class TrackManager:
             if rep.gate_d2:
                 capped = sum(min(d2, self._gate) if d2 == d2 else self._gate
                              for _rid, d2 in rep.gate_d2)  # fmt: skip
-                gated = sum(1 for _rid, d2 in rep.gate_d2 if not d2 <= self._gate)
-                h.window.append((capped, 2 * len(rep.gate_d2), gated, len(rep.gate_d2)))
+                far = sum(1 for _rid, d2 in rep.gate_d2 if not d2 <= self._wide_gate)
+                passed = [d2 for _rid, d2 in rep.gate_d2 if d2 <= self._judge_gate]
+                h.window.append((capped, 2 * len(rep.gate_d2), far, len(rep.gate_d2),
+                                 sum(passed), 2 * len(passed)))  # fmt: skip
             if self._scans:
                 h.misses.append((len(rep.missed), len(rep.applied) + len(rep.missed)))
             if i == 0:
@@ -533,6 +553,18 @@ class TrackManager:
         return TrackStep(report=report, status=self.status, initiated=initiated,
                          hypotheses=self.hypotheses(), model_probabilities=models,
                          inconsistent=self.inconsistent)  # fmt: skip
+
+
+_MIN_EPOCHS = 5  # fewer epochs cannot tell a wrong noise level from a lost track
+_UNGATED_LEVEL = 0.99
+"""The passed measurements' NIS above this quantile: they are too far too, the noise is
+wrong (a lost track's passed measurements exceed it in 1% of the epochs, and the next
+epoch judges again)."""
+
+HELD_NOISE_SCALE = 5.0
+"""A measurement whose innovation is within this many times the gate's radius (the gate
+of a noise standard deviation this many times the assumed) is one a held track with a
+wrong noise model could give; a lost track's fall beyond it."""
 
 
 def binomial_tail(k: int, n: int, p: float) -> float:

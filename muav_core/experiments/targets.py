@@ -1,9 +1,10 @@
 """Manoeuvring targets, missed detections and clutter: the tracker's figures, in process.
 
-``python -m muav_core.experiments.targets [--seeds 20] [--duration 600]`` flies the
-paper's geometry (planner ``ml``, cost ``trace``) with a white-noise-acceleration filter
-of ``q = 0.5`` under each condition of :data:`CONDITIONS` for every seed, and prints a
-Markdown table (docs/tracking.md, "Manoeuvres, missed detections and clutter").
+``python -m muav_core.experiments.targets [--seeds 20] [--duration 600]
+[--noiseless-truth]`` flies the paper's geometry (planner ``ml``, cost ``trace``) with a
+white-noise-acceleration filter of ``q = 0.5`` (the truth driven by the same noise
+unless ``--noiseless-truth``) under each condition of :data:`CONDITIONS` for every
+seed, and prints a Markdown table (docs/tracking.md, "Manoeuvres, missed detections and clutter").
 
 Judged by the truth after the run, never during it:
 
@@ -67,14 +68,19 @@ CONDITIONS = (
 )  # fmt: skip
 
 
-def scenario_for(c: Condition, duration_s: float) -> config.Scenario:
-    """The paper's scenario with the condition's target, filter and radar."""
+def scenario_for(c: Condition, duration_s: float, truth_noise: bool = True) -> config.Scenario:
+    """The paper's scenario with the condition's target, filter and radar.
+
+    ``truth_noise``: the truth is driven by the filter's white-noise acceleration too
+    (``in_truth``), so that a consistent filter's NEES is in its band; without it a
+    ``q = 0.5`` filter of a straight-flying truth is conservative by construction.
+    """
     base = config.paper_scenario()
     var = c.noise_scale**2
     return base.replace(
         duration_s=duration_s,
         target=dataclasses.replace(base.target, manoeuvre=c.manoeuvres),
-        process_noise=config.ProcessNoise(model="wna", q=0.5),
+        process_noise=config.ProcessNoise(model="wna", q=0.5, in_truth=truth_noise),
         filter=dataclasses.replace(base.filter, motion=c.motion),
         radar=dataclasses.replace(
             base.radar, range_var_m2=base.radar.range_var_m2 * var,
@@ -106,9 +112,9 @@ class Outcome:
     inconsistent: bool
 
 
-def fly(c: Condition, seed: int, duration_s: float) -> Outcome:
+def fly(c: Condition, seed: int, duration_s: float, truth_noise: bool = True) -> Outcome:
     """One closed loop of the condition."""
-    sc = scenario_for(c, duration_s)
+    sc = scenario_for(c, duration_s, truth_noise)
     perturb = _understate(c.noise_scale) if c.noise_scale != 1.0 else None
     loop = simulate.run_loop(sc, "ml", "trace", seed, perturb=perturb)
     recs = loop.records
@@ -131,12 +137,12 @@ def _band(seeds: int) -> tuple[float, float]:
     return (chi2_quantile(4 * seeds, 0.025) / seeds, chi2_quantile(4 * seeds, 0.975) / seeds)
 
 
-def table(seeds: int, duration_s: float, progress: bool = True) -> str:
+def table(seeds: int, duration_s: float, truth_noise: bool = True, progress: bool = True) -> str:
     """The Markdown table of every condition over ``seeds`` seeds."""
     rows: list[tuple[Condition, float, float, int, int, int, float, float]] = []
     medians: dict[str, float] = {}
     for c in CONDITIONS:
-        outs = [fly(c, s, duration_s) for s in range(seeds)]
+        outs = [fly(c, s, duration_s, truth_noise) for s in range(seeds)]
         rmse = np.array([math.sqrt(float(np.mean(o.err_m[o.t_s >= TRANSIENT_S] ** 2)))
                          for o in outs])  # fmt: skip
         wrong = sum(1 for o in outs if o.err_m[-1] > WRONG_M)
@@ -175,12 +181,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  description=__doc__.splitlines()[0])  # fmt: skip
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--noiseless-truth", action="store_true",
+                    help="the truth flies straight between manoeuvres (no process noise)")
     args = ap.parse_args(argv)
     if args.seeds < 2 or not 500.0 <= args.duration <= 1e5:
         print("targets: --seeds must be >= 2 and --duration in [500, 1e5] s (the manoeuvres "
               "end at 420 s)", file=sys.stderr)  # fmt: skip
         return 2
-    print(table(args.seeds, args.duration))
+    print(table(args.seeds, args.duration, not args.noiseless_truth))
     return 0
 
 

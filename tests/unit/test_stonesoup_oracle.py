@@ -35,6 +35,8 @@ from stonesoup.models.transition.linear import (  # noqa: E402
 from stonesoup.predictor.kalman import ExtendedKalmanPredictor  # noqa: E402
 from stonesoup.types.array import StateVector, StateVectors  # noqa: E402
 from stonesoup.types.detection import Detection  # noqa: E402
+from stonesoup.types.hypothesis import SingleHypothesis  # noqa: E402
+from stonesoup.types.prediction import GaussianStatePrediction  # noqa: E402
 from stonesoup.types.state import GaussianState  # noqa: E402
 from stonesoup.types.track import Track  # noqa: E402
 from stonesoup.updater.kalman import ExtendedKalmanUpdater  # noqa: E402
@@ -61,7 +63,10 @@ class Bistatic(NonLinearGaussianMeasurement):  # type: ignore[misc]
         return measurement.jacobian(x, self.rx_pos, self.rx_vel)
 
 
-def _case(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+Arrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _case(rng: np.random.Generator, n: int) -> Arrays:
     x = np.array([rng.uniform(-3000, 3000), rng.uniform(-3000, 3000),
                   rng.uniform(-20, 20), rng.uniform(-20, 20)])  # fmt: skip
     A = rng.normal(size=(4, 4))
@@ -90,13 +95,10 @@ def test_the_ekf_update_is_stone_soups(n, case):
     tr.update(meas)
     mine = tr.estimate
 
-    model = Bistatic(ndim_state=4, mapping=(0, 1, 2, 3), noise_covar=np.diag([sr**2] * n + [sd**2] * n), rx_pos=pos, rx_vel=vel)
+    model = Bistatic(ndim_state=4, mapping=(0, 1, 2, 3),
+                     noise_covar=np.diag([sr**2] * n + [sd**2] * n), rx_pos=pos, rx_vel=vel)
     z = np.concatenate([[m.range_m for m in meas], [m.range_rate_mps for m in meas]])
-    pred = GaussianState(StateVector(x), P, timestamp=T0)
-    from stonesoup.types.hypothesis import SingleHypothesis
-    from stonesoup.types.prediction import GaussianStatePrediction
-
-    prediction = GaussianStatePrediction(pred.state_vector, pred.covar, timestamp=T0)
+    prediction = GaussianStatePrediction(StateVector(x), P, timestamp=T0)
     det = Detection(StateVector(z), timestamp=T0, measurement_model=model)
     post = ExtendedKalmanUpdater(model).update(SingleHypothesis(prediction, det))
     x_ss = np.asarray(post.state_vector, dtype=np.float64).reshape(4)
