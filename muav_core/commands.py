@@ -128,6 +128,12 @@ def run_simulate(args: argparse.Namespace) -> int:
         failure = "not written: " + ", ".join(missing)
     print(json.dumps(summary, indent=2))
     print(f"outputs in {args.out}/ (summary.json, steps.csv, trajectories.png, criterion.png)")
+    if summary["track"].get("inconsistent_epochs"):
+        first = summary["track"]["warnings"][0]["t_s"]
+        print(f"muav simulate: warning: track inconsistent in "
+              f"{summary['track']['inconsistent_epochs']} epochs from t = {first:g} s: its "
+              "innovations are too large for the noise model while the track is held "
+              "(is the measurement noise wrong?)", file=sys.stderr)  # fmt: skip
     if failure is not None:
         print(f"muav simulate: run failed: {failure}", file=sys.stderr)
         return 1

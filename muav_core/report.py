@@ -365,15 +365,16 @@ def run_figures(
     """The run's figures by file name, unsaved.
 
     ``trajectories.png``: base, aircraft (circle at the start), target truth
-    (diamond at the start) and estimate, in metres north and east.
+    (diamond at the start; its ``[[target.manoeuvre]]`` segments drawn over it) and
+    estimate, in metres north and east.
 
     ``criterion.png``, over time: (1) the criterion at each command
     (:func:`criterion`, its sense in the title); (2) the filter's ``P_{k|k}``
     split into its position (m^2) and velocity ((m/s)^2) variances, so the trace
     cost's panel (1) is not repeated; (3) where the truth is known, the position
     error beside the filter's own ``sqrt(P_nn + P_ee)`` and the PCRLB
-    (:func:`pcrlb_definition`). Axes follow :mod:`muav_core.plotting`: log where
-    values span decades, spikes clipped and counted.
+    (:func:`pcrlb_definition`); the target's manoeuvres shaded. Axes follow
+    :mod:`muav_core.plotting`: log where values span decades, spikes clipped and counted.
     """
     import matplotlib
 
@@ -400,9 +401,16 @@ def run_figures(
         (line,) = ax.plot(pts[:, 1], pts[:, 0], "-", lw=1.2, label=f"UAV {rid}")
         ax.plot(pts[0, 1], pts[0, 0], "o", ms=10, mfc="none", color=line.get_color())
     ax.plot([], [], "o", ms=10, mfc="none", color="0.4", label="start of each UAV")
+    t_rec = np.array([r.t_s for r in records])
+    manoeuvres = scenario.target.manoeuvre
     if known:
         ax.plot(truth[:, 1], truth[:, 0], "k--", lw=1, label="target truth")
         ax.plot(truth[0, 1], truth[0, 0], "kD", ms=9, label="target start")
+        for j, m in enumerate(manoeuvres):
+            seg = (t_rec >= m.t_s) & (t_rec <= m.end_s)
+            if np.any(seg):
+                ax.plot(truth[seg, 1], truth[seg, 0], "-", color="C1", lw=4, alpha=0.6,
+                        label="target manoeuvre" if j == 0 else None)  # fmt: skip
     ax.plot(est[:, 1], est[:, 0], "r:", lw=1.2, label="target estimate")
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
@@ -478,6 +486,11 @@ def run_figures(
         a3.legend(fontsize=8, loc="best", framealpha=0.85)
     for a in axes:
         a.grid(True, which="both", alpha=0.3)
+        for j, m in enumerate(manoeuvres):  # the target's manoeuvres, shaded
+            a.axvspan(m.t_s, m.end_s, color="C1", alpha=0.15,
+                      label="target manoeuvre" if j == 0 and a is axes[-1] else None)
+    if manoeuvres:
+        axes[-1].legend(fontsize=8, loc="best", framealpha=0.85)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(where, fontsize=11)
     fig.tight_layout()
