@@ -538,7 +538,11 @@ class TrackManager:
             self.inconsistent = False
         else:
             self._update_status(t_s)
-            bad = self.cfg.integrity and not self._nis_ok(self._hyps[0])
+            # Warned of once the whole window says so: a young track's first innovations
+            # carry its initial linearisation, not the noise level.
+            lead = self._hyps[0]
+            bad = (self.cfg.integrity and len(lead.window) >= self.cfg.integrity_window
+                   and not self._nis_ok(lead))  # fmt: skip
             if bad and not self.inconsistent:
                 self.warnings.append((float(t_s), "inconsistent"))
             self.inconsistent = bad
