@@ -52,10 +52,14 @@ Integrity
     The leading hypothesis' innovations are tested over the last
     ``integrity_window`` epochs: every measurement the gate tested adds its
     :math:`y_i^T S_i^{-1} y_i` (capped at the gate, so one wild value counts as a
-    gated one) to a sum of 2 degrees of freedom each; the track fails when the sum
+    gated one) to a sum of 2 degrees of freedom each; the test fails when the sum
     exceeds the chi-square quantile of ``1 - integrity_false_alarm``. An epoch in
     which some receivers are gated counts with those receivers at the gate value:
-    partly gated epochs are seen. A failed hypothesis is deleted; when none is left
+    partly gated epochs are seen. A failing test fails the hypothesis when the measurements
+    the gate passed are consistent on their own (the gated ones made it fail: the
+    prediction is off the target); when they fail too the noise model is wrong and the
+    track, held, is ``inconsistent`` (a warning, :meth:`TrackManager._integrity_ok`).
+    A failed hypothesis is deleted; when none is left
     the track is ``lost`` and the next epoch initiates it again, without a prior
     (``[track] integrity = false``: never).
 Status
