@@ -209,3 +209,21 @@ def test_noise_three_times_the_assumed_warns_without_a_false_loss():
     assert loop.track.losses == 0
     clean = simulate.run_loop(sc.replace(radar=PAPER.radar), "ml", "trace", 0)
     assert clean.track.inconsistent_epochs == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_cv_filter_losing_a_turn_is_called_lost_while_it_happens(seed):
+    """q = 0.5 with the CV filter in a 90 degree turn at 9 deg/s: lost within the turn's
+    10 s, said so (not as inconsistent), and found again from the measurements."""
+    sc = PAPER.replace(
+        duration_s=200.0,
+        target=dataclasses.replace(PAPER.target,
+                                   manoeuvre=(config.Manoeuvre(100.0, 10.0, 9.0, 0.0),)),
+        process_noise=config.ProcessNoise("wna", 0.5),
+    )  # fmt: skip
+    loop = simulate.run_loop(sc, "ml", "trace", seed)
+    lost = [t for t, s in loop.track.history if s == "lost"]
+    assert lost and 100.0 < lost[0] <= 110.0
+    assert loop.track.status == "confirmed"
+    last = loop.records[-1]
+    assert np.hypot(*(last.x - last.truth)[:2]) < 30.0
