@@ -75,7 +75,7 @@ Status
 from __future__ import annotations
 
 import math
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -313,11 +313,23 @@ class TrackManager:
             self.status = status
             self.history.append((float(t_s), status))
 
+    def _one_each(self, meas: list[RadarMeasurement]) -> list[RadarMeasurement]:
+        """What an initiation (and the watch) solves from: every measurement; with scans,
+        the detections of the receivers that reported exactly one (a receiver with several
+        cannot say which is the target; a lone false alarm gives a state the integrity
+        test removes)."""
+        if not self._scans:
+            return meas
+        counts = Counter(m.receiver_id for m in meas)
+        return [m for m in meas if counts[m.receiver_id] == 1]
+
     def _initiate(
         self, t_s: float, meas: list[RadarMeasurement], prior: TargetEstimate | None
     ) -> bool:
         """Hypotheses from every solution of this epoch; False when there is none."""
         f = self.scenario.filter
+        if len({m.receiver_id for m in meas}) < 2:
+            return False  # no state from one receiver (initiation.solutions finds none)
         centre, half = initiation.search_box(meas, f.search_area_m)
         sols = initiation.solutions(meas, centre, half, f.speed_std_mps)
         if not sols:
@@ -488,11 +500,12 @@ class TrackManager:
             pos_std = math.sqrt(max(float(np.max(np.linalg.eigvalsh(pred.P[:2, :2]))), 0.0))
             if pos_std > self.cfg.initiate_pos_std_m:
                 initiate, prior_pred = True, pred
+        init_meas = self._one_each(meas)
         if initiate:
-            if self._initiate(t_s, meas, prior_pred):
+            if self._initiate(t_s, init_meas, prior_pred):
                 self._first = False
                 self._t_s = t_s
-                ids = tuple(sorted(m.receiver_id for m in meas))
+                ids = tuple(sorted(m.receiver_id for m in init_meas))
                 self.applied += len(ids)
                 self._update_status(t_s)
                 return self._result(UpdateReport(t_s, ids, tuple(screen_rej)), True)
@@ -533,8 +546,9 @@ class TrackManager:
         if any(h.log_w == -math.inf for h in self._hyps):
             self._hyps = [h for h in self._hyps if h.log_w > -math.inf] or self._hyps[:1]
         self._normalise_and_prune()
-        if self._hyps and len(meas) == 2 and self.initiations and self._confirmed_hid is not None:
-            self._watch(t_s, meas)
+        two = len(init_meas) == 2 and len({m.receiver_id for m in meas}) == 2
+        if self._hyps and two and self.initiations and self._confirmed_hid is not None:
+            self._watch(t_s, init_meas)
         if not self._hyps:
             self.losses += 1
             self._confirmed_hid = None

@@ -227,3 +227,14 @@ def test_a_cv_filter_losing_a_turn_is_called_lost_while_it_happens(seed):
     assert loop.track.status == "confirmed"
     last = loop.records[-1]
     assert np.hypot(*(last.x - last.truth)[:2]) < 30.0
+
+
+def test_without_a_prior_a_track_is_initiated_from_scans_with_clutter():
+    """The receivers that reported exactly one detection initiate; clutter does not stop it."""
+    sc0 = config.from_toml(REPO / "scenarios" / "no-prior.toml")
+    sc = sc0.replace(duration_s=120.0, radar=dataclasses.replace(
+        sc0.radar, p_detect=0.8, clutter_per_epoch=2.0))  # fmt: skip
+    loop = simulate.run_loop(sc, "ml", "trace", 1)
+    assert loop.track.status == "confirmed" and loop.track.initiations >= 1
+    last = loop.records[-1]
+    assert np.hypot(*(last.x - last.truth)[:2]) < 30.0
