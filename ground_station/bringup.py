@@ -88,6 +88,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from muav_core.config import GcsConfig
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.orders import (
     Arm,
@@ -215,39 +216,39 @@ class Bringup:
             return self._enter(Phase.FAILED, now)
         return self._request(now)
 
-    def on_event(self, ev: tr.Event, now: float | None) -> list[Order]:
+    def on_event(self, ev: rx.Event, now: float | None) -> list[Order]:
         """React to one event from the aircraft."""
-        if isinstance(ev, tr.HeartbeatEvent):
+        if isinstance(ev, rx.HeartbeatEvent):
             if not ev.is_autopilot:
                 return []
             self._mode, self._armed = ev.custom_mode, ev.armed
             return self._on_heartbeat(now)
-        if isinstance(ev, tr.CommandAckEvent):
+        if isinstance(ev, rx.CommandAckEvent):
             if ev.target_system not in (0, self.gcs_sysid):
                 return []  # the answer to someone else's command (a payload's)
             return self._on_ack(ev.command, ev.result, now)
-        if isinstance(ev, tr.PositionEvent):
+        if isinstance(ev, rx.PositionEvent):
             return self._on_position(ev, now)
-        if isinstance(ev, tr.MissionRequestEvent | tr.MissionAckEvent):
+        if isinstance(ev, rx.MissionRequestEvent | rx.MissionAckEvent):
             if self.phase is not Phase.MISSION or (
                 ev.target_system not in (0, self.gcs_sysid)
                 or ev.mission_type != tr.MISSION_TYPE_MISSION
             ):
                 return []
-            if isinstance(ev, tr.MissionAckEvent):
+            if isinstance(ev, rx.MissionAckEvent):
                 return self._on_mission_ack(ev.result, now)
             return self._on_item_request(ev.seq, now)
-        if isinstance(ev, tr.SysStatusEvent) and self.phase is Phase.PREARM and ev.prearm_ok:
+        if isinstance(ev, rx.SysStatusEvent) and self.phase is Phase.PREARM and ev.prearm_ok:
             return self._enter(Phase.TKOFF_ALT, now)
         if (
-            isinstance(ev, tr.ParamValueEvent)
+            isinstance(ev, rx.ParamValueEvent)
             and self.phase is Phase.TKOFF_ALT
             and ev.name == "TKOFF_ALT"
             and abs(ev.value - self.takeoff_alt_m) < 0.01
         ):
             return self._enter(Phase.ARM, now)
         if (
-            isinstance(ev, tr.StatusTextEvent)
+            isinstance(ev, rx.StatusTextEvent)
             and self.phase is not Phase.READY
             and ev.text.startswith(("Arm", "PreArm", "No such mode", "Mission"))
         ):
@@ -405,7 +406,7 @@ class Bringup:
             return self._after_guided(now)
         return []
 
-    def _on_position(self, pos: tr.PositionEvent, now: float | None) -> list[Order]:
+    def _on_position(self, pos: rx.PositionEvent, now: float | None) -> list[Order]:
         p = self.phase
         if p not in (Phase.FIX, Phase.CLIMB):
             return []
@@ -471,9 +472,9 @@ class ParamReader:
             return []
         return self._request(now)
 
-    def on_event(self, ev: tr.Event) -> bool:
+    def on_event(self, ev: rx.Event) -> bool:
         """Take a PARAM_VALUE of one of ``names``; True when it brought a new value."""
-        if not isinstance(ev, tr.ParamValueEvent) or ev.compid != tr.COMP_ID_AUTOPILOT:
+        if not isinstance(ev, rx.ParamValueEvent) or ev.compid != tr.COMP_ID_AUTOPILOT:
             return False
         if ev.name not in self.names or not math.isfinite(ev.value):
             return False

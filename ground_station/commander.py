@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ground_station.team import TeamMember, TeamRegistry
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.outbound import steers_to_points
 from muav_core.orders import Autopilot, FlightMode, HeadingSetpoint, Order, SetMode
@@ -121,7 +122,7 @@ class Commander:
             out += self.heading(ac, ac.last_cmd_rad, host_s)
         return out
 
-    def on_ack(self, ac: TeamMember, ev: tr.CommandAckEvent) -> list[Outbound]:
+    def on_ack(self, ac: TeamMember, ev: rx.CommandAckEvent) -> list[Outbound]:
         """An acknowledgement: settle what it answers; a set-point refused outside GUIDED
         asks for GUIDED (the set-point is restated on the mode change)."""
         settled = self.team.ack(ac, ev.command, ev.result)

@@ -52,6 +52,7 @@ from ground_station.team import Reach, TeamMember, TeamRegistry
 from ground_station.ticks import EpochView, LockstepTicks, RealtimeTicks, Ticks, next_deadline
 from ground_station.trust import STALL_S, TimeGuard, TrustGate
 from muav_core.config import Scenario
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.outbound import autopilot_of
@@ -67,9 +68,9 @@ Message = Any
 __all__ = ["GroundStation", "Outbound", "Planned", "RunOptions", "Snapshot"]
 
 _ALIVE_ONLY: frozenset[type] = frozenset({
-    tr.UndecodedEvent, tr.AttitudeEvent, tr.HudEvent, tr.OtherEvent,
+    rx.UndecodedEvent, rx.AttitudeEvent, rx.HudEvent, rx.OtherEvent,
     # read by a bring-up only, and an aircraft on this path has none running:
-    tr.SysStatusEvent, tr.StatusTextEvent, tr.MissionRequestEvent, tr.MissionAckEvent,
+    rx.SysStatusEvent, rx.StatusTextEvent, rx.MissionRequestEvent, rx.MissionAckEvent,
 })  # fmt: skip
 """Events of which the station reads only who sent them, once that aircraft flies in the team."""
 
@@ -267,14 +268,14 @@ class GroundStation:
         The message is translated once, here (:func:`~muav_core.mavlink.translate.event_from_msg`);
         everything after reads the event.
         """
-        return self.on_event(tr.event_from_msg(msg), route, host_s)
+        return self.on_event(rx.event_from_msg(msg), route, host_s)
 
     def happenings(self) -> list[Happening]:
         """What happened since the last call (planned steps, policy and bring-up changes)."""
         out, self._happened = self._happened, []
         return out
 
-    def on_event(self, ev: tr.Event, route: object = None, host_s: float | None = None) -> list[
+    def on_event(self, ev: rx.Event, route: object = None, host_s: float | None = None) -> list[
         Outbound
     ]:
         """Ingest one received event (see :meth:`receive`); returns what to send now."""
@@ -285,7 +286,7 @@ class GroundStation:
             return []
         if self._release_host_s is None and host_s is not None:
             self._release_host_s = host_s  # a lockstep world waits from here
-        raw = ev.frames if isinstance(ev, tr.UndecodedEvent) else 0
+        raw = ev.frames if isinstance(ev, rx.UndecodedEvent) else 0
         if type(ev) in _ALIVE_ONLY:  # one lookup: this runs for most telemetry
             ac = self.team.aircraft.get(sysid)
             if ac is not None and ac.live and self.ready(sysid):
@@ -298,7 +299,7 @@ class GroundStation:
                 self.team.heard(sysid, route, -math.inf if host_s is None else host_s, n)
                 ticked = self._tick_ready(host_s) if self.epochs.open else []
                 return ticked + self._heartbeat_due(host_s)
-        if isinstance(ev, tr.HeartbeatEvent) and ev.is_gcs:
+        if isinstance(ev, rx.HeartbeatEvent) and ev.is_gcs:
             # In the name of a team member: one forged packet must not take it out for good.
             self.gcs_claims += 1
             return []
@@ -328,27 +329,27 @@ class GroundStation:
         out += self._heartbeat_due(host_s)
         return out
 
-    def _admit(self, ev: tr.Event, host_s: float | None) -> bool:
+    def _admit(self, ev: rx.Event, host_s: float | None) -> bool:
         """A system not (yet) trusted: may its event go on?"""
-        if isinstance(ev, tr.HeartbeatEvent) and ev.is_gcs:
+        if isinstance(ev, rx.HeartbeatEvent) and ev.is_gcs:
             # Another ground station (or MAVProxy) on the link: never a team member.
             self.not_aircraft.add(ev.sysid)  # at most 256 sysids
             return False
         if not self.trust.admit(ev, host_s):
-            if isinstance(ev, tr.MalformedEvent) and ev.msg_type == "MUAV_RADAR_MEASUREMENT":
+            if isinstance(ev, rx.MalformedEvent) and ev.msg_type == "MUAV_RADAR_MEASUREMENT":
                 self.counters.bad_radar += 1  # bad input is counted whoever sent it
             return False  # unknown: counted, never greeted, commanded or planned on
         return True
 
     # -- handlers, by event type (HANDLERS)
-    def _on_malformed(self, ac: TeamMember, ev: tr.MalformedEvent,
+    def _on_malformed(self, ac: TeamMember, ev: rx.MalformedEvent,
                       host_s: float | None) -> list[Outbound]:  # fmt: skip
         if ev.msg_type == "MUAV_RADAR_MEASUREMENT":
             self._count_radar(ac)
             self.counters.bad_radar += 1
         return []
 
-    def _on_heartbeat(self, ac: TeamMember, hb: tr.HeartbeatEvent,
+    def _on_heartbeat(self, ac: TeamMember, hb: rx.HeartbeatEvent,
                       host_s: float | None) -> list[Outbound]:  # fmt: skip
         if not hb.is_autopilot:  # a payload's own HEARTBEAT
             return []
@@ -360,11 +361,11 @@ class GroundStation:
             return []  # its bring-up sets the modes
         return self.commander.on_mode(ac, prev_mode, hb.armed, host_s)
 
-    def _on_ack(self, ac: TeamMember, ev: tr.CommandAckEvent,
+    def _on_ack(self, ac: TeamMember, ev: rx.CommandAckEvent,
                 host_s: float | None) -> list[Outbound]:  # fmt: skip
         return self.commander.on_ack(ac, ev)
 
-    def _on_timesync(self, ac: TeamMember, ev: tr.TimesyncEvent,
+    def _on_timesync(self, ac: TeamMember, ev: rx.TimesyncEvent,
                      host_s: float | None) -> list[Outbound]:  # fmt: skip
         self.times.probe(ac.sysid, ev.reported_s, host_s)  # moves nothing: only judged
         return []
@@ -392,11 +393,11 @@ class GroundStation:
         if bool(self._unready) != was:
             self._happened.append(BringingUp(bool(self._unready)))
 
-    def _bringup(self, ac: TeamMember, ev: tr.Event, host_s: float | None) -> list[Outbound]:
+    def _bringup(self, ac: TeamMember, ev: rx.Event, host_s: float | None) -> list[Outbound]:
         """Start (first HEARTBEAT disarmed) or drive an aircraft's bring-up."""
         bu = self.bringups.get(ac.sysid)
         if bu is None:
-            if not self.scenario.gcs.bringup or not isinstance(ev, tr.HeartbeatEvent):
+            if not self.scenario.gcs.bringup or not isinstance(ev, rx.HeartbeatEvent):
                 return []
             if not ev.is_autopilot or ev.armed or ac.custom_mode is not None:
                 return []  # first heard armed: ready as it is (never re-launched later)
@@ -432,13 +433,13 @@ class GroundStation:
         autopilot = ac.autopilot if ac is not None else Autopilot.ARDUPILOT
         return [Outbound(sysid, o, autopilot) for o in orders]
 
-    def _lockstep_world(self, ev: tr.Event) -> bool:
+    def _lockstep_world(self, ev: rx.Event) -> bool:
         """Does the world ``ev`` comes from advance only on our Step?"""
         if isinstance(self.ticks, LockstepTicks):
             return True
         if isinstance(self.ticks, RealtimeTicks):
             return False
-        if isinstance(ev, tr.RadarEvent):
+        if isinstance(ev, rx.RadarEvent):
             return bool(ev.flags & tr.RADAR_FLAG_LOCKSTEP)
         return self._lockstep_seen
 
@@ -457,11 +458,11 @@ class GroundStation:
             stall = dt * math.floor(max(host_s - self._release_host_s, 0.0) / STALL_S)
         return base + dt + stall + 1e-6
 
-    def _on_timed(self, ac: TeamMember, ev: tr.RadarEvent | tr.PositionEvent | tr.SystemTimeEvent,
+    def _on_timed(self, ac: TeamMember, ev: rx.RadarEvent | rx.PositionEvent | rx.SystemTimeEvent,
                   host_s: float | None) -> list[Outbound]:  # fmt: skip
         """Judge the time ``ev`` reports; use it (and what it confirmed) only if plausible."""
         t_s = ev.reported_s
-        if isinstance(ev, tr.RadarEvent) and self.epochs.late(ev.time_usec):
+        if isinstance(ev, rx.RadarEvent) and self.epochs.late(ev.time_usec):
             return self._radar(ac, ev, host_s)  # stale or a duplicate: counted, moves nothing
         ceiling: float | None = None
         rate_host_s = host_s
@@ -472,7 +473,7 @@ class GroundStation:
             if self.epochs.last_usec >= 0 or t_s <= c:
                 ceiling, rate_host_s = c, None
         used = self.times.sample(ac.sysid, t_s, rate_host_s, ev, ceiling)
-        if isinstance(ev, tr.RadarEvent) and not any(u is ev for u in used):
+        if isinstance(ev, rx.RadarEvent) and not any(u is ev for u in used):
             self._count_radar(ac)  # received, its time refused (rejected_times says why)
         out = self._use(ac, ev, used, host_s, ceiling)
         if self.times.team_started:
@@ -482,20 +483,20 @@ class GroundStation:
                     out += self._use(other, None, items, host_s, ceiling)
         return out
 
-    def _use(self, ac: TeamMember, ev: tr.Event | None, used: list[Any], host_s: float | None,
+    def _use(self, ac: TeamMember, ev: rx.Event | None, used: list[Any], host_s: float | None,
              ceiling: float | None) -> list[Outbound]:  # fmt: skip
         """Use the timed events the guard let through (``ev``: the one just received)."""
         out: list[Outbound] = []
         for item in used:
             admitted = self.times.team_admits(ac.sysid, item.reported_s, host_s, ceiling)
-            if isinstance(item, tr.RadarEvent):
+            if isinstance(item, rx.RadarEvent):
                 if admitted:
                     out += self._radar(ac, item, host_s, count=item is ev)
                 elif item is ev:
                     self._count_radar(ac)
             elif admitted:
                 self.team.timed(ac, item.reported_s)
-                if isinstance(item, tr.PositionEvent) and item.compid == tr.COMP_ID_AUTOPILOT:
+                if isinstance(item, rx.PositionEvent) and item.compid == tr.COMP_ID_AUTOPILOT:
                     if item.has_fix:
                         ac.position = item  # where a set-point to a point starts from
                     if host_s is not None:
@@ -507,7 +508,7 @@ class GroundStation:
         self.counters.radar += 1
         ac.radar += 1
 
-    def _radar(self, ac: TeamMember, ev: tr.RadarEvent, host_s: float | None,
+    def _radar(self, ac: TeamMember, ev: rx.RadarEvent, host_s: float | None,
                count: bool = True) -> list[Outbound]:  # fmt: skip
         if count:  # False: held when it arrived (counted then), used now
             self._count_radar(ac)
@@ -795,11 +796,11 @@ class GroundStation:
 
 
 GroundStation.HANDLERS = {
-    tr.PositionEvent: GroundStation._on_timed,
-    tr.RadarEvent: GroundStation._on_timed,
-    tr.SystemTimeEvent: GroundStation._on_timed,
-    tr.MalformedEvent: GroundStation._on_malformed,
-    tr.HeartbeatEvent: GroundStation._on_heartbeat,
-    tr.CommandAckEvent: GroundStation._on_ack,
-    tr.TimesyncEvent: GroundStation._on_timesync,
+    rx.PositionEvent: GroundStation._on_timed,
+    rx.RadarEvent: GroundStation._on_timed,
+    rx.SystemTimeEvent: GroundStation._on_timed,
+    rx.MalformedEvent: GroundStation._on_malformed,
+    rx.HeartbeatEvent: GroundStation._on_heartbeat,
+    rx.CommandAckEvent: GroundStation._on_ack,
+    rx.TimesyncEvent: GroundStation._on_timesync,
 }

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from muav_core.config import GcsConfig
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 from muav_core.orders import Arm, MessageRate, Order, Takeoff, Telemetry
@@ -122,23 +123,23 @@ class Px4Bringup:
             return self._enter(Px4Phase.FAILED, now)
         return self._request(now)
 
-    def on_event(self, ev: tr.Event, now: float | None) -> list[Order]:
+    def on_event(self, ev: rx.Event, now: float | None) -> list[Order]:
         """React to one event from the aircraft."""
-        if isinstance(ev, tr.HeartbeatEvent):
+        if isinstance(ev, rx.HeartbeatEvent):
             if not ev.is_autopilot:
                 return []
             self._mode, self._armed = ev.custom_mode, ev.armed
             return self._on_heartbeat(now)
-        if isinstance(ev, tr.CommandAckEvent):
+        if isinstance(ev, rx.CommandAckEvent):
             if ev.target_system not in (0, self.gcs_sysid):
                 return []  # the answer to someone else's command (a payload's)
             return self._on_ack(ev.command, ev.result, now)
-        if isinstance(ev, tr.PositionEvent) and ev.compid == tr.COMP_ID_AUTOPILOT:
+        if isinstance(ev, rx.PositionEvent) and ev.compid == tr.COMP_ID_AUTOPILOT:
             return self._on_position(ev, now)
-        if (isinstance(ev, tr.SysStatusEvent) and self.phase is Px4Phase.PREARM
+        if (isinstance(ev, rx.SysStatusEvent) and self.phase is Px4Phase.PREARM
                 and ev.prearm_ok):  # fmt: skip
             return self._enter(Px4Phase.TAKEOFF, now)
-        if (isinstance(ev, tr.StatusTextEvent) and self.phase is not Px4Phase.READY
+        if (isinstance(ev, rx.StatusTextEvent) and self.phase is not Px4Phase.READY
                 and ev.text.startswith(_TOLD)):  # fmt: skip
             self.events.append(f"aircraft: {ev.text}")
         return []
@@ -202,7 +203,7 @@ class Px4Bringup:
             return self._enter(Px4Phase.CLIMB, now)
         return []
 
-    def _on_position(self, pos: tr.PositionEvent, now: float | None) -> list[Order]:
+    def _on_position(self, pos: rx.PositionEvent, now: float | None) -> list[Order]:
         p = self.phase
         if p is Px4Phase.FIX and pos.has_fix:
             self.home_amsl_m = pos.alt_m - pos.relative_alt_m

@@ -22,6 +22,7 @@ from typing import Any
 from ground_station.bringup import REACH_PARAMS, ParamReader
 from muav_core import vehicle
 from muav_core.config import Scenario
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.outbound import answered_by, flight_mode, mode_name
@@ -87,7 +88,7 @@ class TeamMember:
     pending: dict[int, PendingOrder] = field(default_factory=dict)  # by answering command
     last_cmd_rad: float | None = None  # latest heading set-point sent [rad]
     autopilot: Autopilot = Autopilot.ARDUPILOT  # from its autopilot's first HEARTBEAT
-    position: tr.PositionEvent | None = None  # its autopilot's latest position with a fix
+    position: rx.PositionEvent | None = None  # its autopilot's latest position with a fix
 
     @property
     def mode_name(self) -> str:
@@ -306,16 +307,16 @@ class Reach:
         # turn_limits() is asked every epoch; it changes only with a parameter answered.
         self._limits: dict[int, TurnLimit] | None = None
 
-    def on_event(self, ev: tr.Event, host_s: float | None) -> list[Order]:
+    def on_event(self, ev: rx.Event, host_s: float | None) -> list[Order]:
         """Start reading an autopilot's parameters, or take its PARAM_VALUE; returns requests."""
         rd = self.readers.get(ev.sysid)
         if rd is None:
-            if isinstance(ev, tr.HeartbeatEvent) and ev.is_autopilot:
+            if isinstance(ev, rx.HeartbeatEvent) and ev.is_autopilot:
                 names = px4.REACH_PARAMS if px4.is_px4(ev) else REACH_PARAMS
                 rd = self.readers[ev.sysid] = ParamReader(ev.sysid, self.retry_s, names)
                 return rd.start(host_s)
             return []
-        if isinstance(ev, tr.ParamValueEvent):
+        if isinstance(ev, rx.ParamValueEvent):
             rd.on_event(ev)
             self._limits = None
         return []

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from muav_core import peerclock as pc
-from muav_core.mavlink import translate as tr
+from muav_core.mavlink import events as rx
 
 MAX_CANDIDATES = 16
 """Unknown systems whose behaviour is followed at once; the rest are only counted."""
@@ -75,7 +75,7 @@ class TrustGate:
         self.packets = 0
         self.earned: list[int] = []  # trusted by behaviour, in order
 
-    def admit(self, ev: tr.Event, host_s: float | None) -> bool:
+    def admit(self, ev: rx.Event, host_s: float | None) -> bool:
         """Whether ``ev``'s sender is trusted; otherwise count it (and follow it, if room)."""
         sysid = ev.sysid
         if sysid in self.trusted:
@@ -99,14 +99,14 @@ class TrustGate:
             return True
         return False
 
-    def _behaves(self, c: _Candidate, ev: tr.Event, host_s: float | None) -> bool:
+    def _behaves(self, c: _Candidate, ev: rx.Event, host_s: float | None) -> bool:
         """Update ``c`` with ``ev``; True once it behaved as an autopilot long enough."""
-        if isinstance(ev, tr.PositionEvent):
+        if isinstance(ev, rx.PositionEvent):
             if ev.compid == 1 and ev.has_fix and ev.time_boot_s > c.last_pos_s:
                 c.positions += 1
                 c.last_pos_s = ev.time_boot_s
             return False
-        if not (isinstance(ev, tr.HeartbeatEvent) and ev.is_autopilot and not ev.is_gcs):
+        if not (isinstance(ev, rx.HeartbeatEvent) and ev.is_autopilot and not ev.is_gcs):
             return False
         now = host_s if host_s is not None else c.last_pos_s  # replay: its own clock
         if not math.isfinite(now):
@@ -181,7 +181,7 @@ class TimeGuard:
         ahead; otherwise it is held until the next confirms it.
         """
         clock = self._clock(sysid)
-        if isinstance(item, tr.RadarEvent):
+        if isinstance(item, rx.RadarEvent):
             own = clock.peer_s
             if own is not None and own - self.radar_lag_s <= t_s <= own and (
                     ceiling_s is None or t_s <= ceiling_s):  # fmt: skip
@@ -201,7 +201,7 @@ class TimeGuard:
             self.reboots[sysid] = self.reboots.get(sysid, 0) + 1
         if v.kind == pc.REPEAT:
             self.repeats += 1
-            if not isinstance(item, tr.RadarEvent):
+            if not isinstance(item, rx.RadarEvent):
                 return []
             if clock.peer_s is not None:
                 return [item]  # the same instant again: a radar of it is used

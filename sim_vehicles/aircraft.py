@@ -97,6 +97,7 @@ from typing import Any
 from muav_core import vehicle
 from muav_core.config import Scenario, VehicleInit
 from muav_core.geometry import wrap_pi_scalar
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
 from muav_core.mavlink.links import LinkStats
@@ -297,7 +298,7 @@ class Aircraft:
         self.log: list[str] = []  # human-readable events the world prints and clears
         # What each event heard does: a table by event type (a profile adds its own).
         self._on: dict[type, Callable[[Any, float], list[Message]]] = {
-            tr.HeartbeatEvent: self._on_heartbeat,
+            rx.HeartbeatEvent: self._on_heartbeat,
             vw.CommandEvent: self._on_command,
             vw.SetModeEvent: self._on_set_mode,
             vw.StepEvent: self._on_step,
@@ -503,7 +504,7 @@ class Aircraft:
             return []
         return on(ev, t_s)
 
-    def _on_heartbeat(self, ev: tr.HeartbeatEvent, t_s: float) -> list[Message]:
+    def _on_heartbeat(self, ev: rx.HeartbeatEvent, t_s: float) -> list[Message]:
         if ev.sysid == self.gcs_sysid:  # ArduPilot's failsafe hears MAV_GCS_SYSID only
             return self._gcs_alive(t_s)
         return []

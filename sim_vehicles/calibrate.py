@@ -34,7 +34,9 @@ import numpy as np
 
 from muav_core import vehicle
 from muav_core.geometry import wrap_pi_scalar
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink import vehicle_wire as vw
 from muav_core.mavlink.links import Link, LinkError, TlogWriter, open_link, read_tlog
 from muav_core.types import VehicleState
 
@@ -107,10 +109,12 @@ class _Sitl:
         if hasattr(m, "time_boot_ms") and m.get_srcComponent() == 1:
             self.t_boot_s = max(self.t_boot_s, m.time_boot_ms / 1000.0)
         if typ == "HEARTBEAT" and m.get_srcComponent() == 1:
-            hb = tr.parse_heartbeat(m)
+            hb = rx.event_from_msg(m)
+            assert isinstance(hb, rx.HeartbeatEvent)
             self.mode, self.armed = hb.custom_mode, hb.armed
         elif typ == "SYS_STATUS":
-            self.prearm = tr.parse_sys_status(m).prearm_ok
+            status = rx.event_from_msg(m)
+            self.prearm = isinstance(status, rx.SysStatusEvent) and status.prearm_ok
         elif typ == "GLOBAL_POSITION_INT":
             self.rel_alt_m = m.relative_alt / 1000.0
         elif typ == "COMMAND_ACK":
@@ -341,7 +345,7 @@ def load_recording(path: str | Path) -> Recording:
     speedup = (wb[-1, 1] - wb[0, 1]) / ((wb[-1, 0] - wb[0, 0]) * 1e-6)
     commands: list[tuple[float, float, float]] = []
     for boot, dwall_us, p2, p3 in sent_cmds:
-        req = tr.decode_heading_request(float(tr.HEADING_TYPE_HEADING), p2, p3)
+        req = vw.decode_heading_change(float(tr.HEADING_TYPE_HEADING), p2, p3)
         t = boot + dwall_us * 1e-6 * speedup
         if commands and abs(commands[-1][0] - t) < 1e-9:
             commands[-1] = (t, req.heading_rad, req.accel_mps2)  # a re-send

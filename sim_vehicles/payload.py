@@ -82,6 +82,7 @@ from typing import Any
 from muav_core import peerclock, world
 from muav_core.config import Scenario
 from muav_core.geometry import geodetic_to_ned
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
 from muav_core.mavlink.links import Link, open_link, wait_readable
@@ -227,7 +228,7 @@ class RadarPayload:
         return tk
 
     def on_position(
-        self, pos: tr.PositionEvent, host_s: float | None = None
+        self, pos: rx.PositionEvent, host_s: float | None = None
     ) -> list[tuple[RadarMeasurement, Message]]:
         """One GLOBAL_POSITION_INT received at host time ``host_s``: the epochs it completes.
 
@@ -437,7 +438,7 @@ def run(
                         payload.rejected_unknown += 1
                         continue
                     tk = payload.track(sysid)
-                    if isinstance(ev, tr.PositionEvent):
+                    if isinstance(ev, rx.PositionEvent):
                         rx_s = time.monotonic()
                         before = tk.clock.peer_s
                         for _meas, msg in payload.on_position(ev, rx_s):
@@ -447,7 +448,7 @@ def run(
                             tk.offsets_s.append(rx_s - boot_s)
                             del tk.offsets_s[:-50]
                             latest_boot_s = max(latest_boot_s, boot_s)
-                    elif (isinstance(ev, tr.CommandAckEvent)
+                    elif (isinstance(ev, rx.CommandAckEvent)
                           and ev.command == tr.CMD_SET_MESSAGE_INTERVAL
                           and ev.target_system in (0, PAYLOAD_SYSID_TO_AIRCRAFT)
                           and ev.result == tr.RESULT_ACCEPTED):  # fmt: skip

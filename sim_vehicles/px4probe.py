@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from muav_core import vehicle
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, TlogWriter, open_link, read_tlog
@@ -102,7 +103,7 @@ class State:
     rel_alt_m: float = math.nan
     course_deg: float = math.nan
     home_alt_m: float | None = None
-    heartbeat: tr.HeartbeatEvent | None = None
+    heartbeat: rx.HeartbeatEvent | None = None
     acks: dict[int, int] = field(default_factory=dict)
     params: dict[str, Message] = field(default_factory=dict)
     texts: list[tuple[float, int, str]] = field(default_factory=list)
@@ -176,13 +177,15 @@ class Client:
         if t is not None:
             st.t_boot_s = max(st.t_boot_s, t)
         if typ == "HEARTBEAT":
-            hb = tr.parse_heartbeat(m)
+            hb = rx.event_from_msg(m)
+            assert isinstance(hb, rx.HeartbeatEvent)
             if hb.custom_mode != st.mode or hb.armed != st.armed:
                 st.modes.append((st.t_boot_s, px4.mode_name(hb.custom_mode), hb.armed))
             st.heartbeat, st.mode, st.armed = hb, hb.custom_mode, hb.armed
             st.system_status = hb.system_status
         elif typ == "SYS_STATUS":
-            st.prearm = tr.parse_sys_status(m).prearm_ok
+            status = rx.event_from_msg(m)
+            st.prearm = isinstance(status, rx.SysStatusEvent) and status.prearm_ok
         elif typ == "GLOBAL_POSITION_INT":
             st.lat_deg, st.lon_deg = m.lat * 1e-7, m.lon * 1e-7
             st.alt_m, st.rel_alt_m = m.alt * 1e-3, m.relative_alt * 1e-3
@@ -194,8 +197,9 @@ class Client:
         elif typ == "PARAM_VALUE":
             st.params[tr.param_name(m)] = m
         elif typ == "STATUSTEXT":
-            sev, text = tr.parse_statustext(m)
-            st.texts.append((st.t_boot_s, sev, text))
+            text_ev = rx.event_from_msg(m)
+            if isinstance(text_ev, rx.StatusTextEvent):
+                st.texts.append((st.t_boot_s, text_ev.severity, text_ev.text))
 
     def command(self, msg: Message, command: int, what: str, timeout_s: float = 20.0,
                 accept: Callable[[int], bool] | None = None) -> int:  # fmt: skip

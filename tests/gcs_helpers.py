@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from muav_core import simulate, vehicle, world
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink import vehicle_wire as vw
 from muav_core.mavlink.links import Link, open_link, wait_readable
 
 
@@ -109,7 +110,7 @@ class MiniTeam:
                 for i in list(waiting):
                     for msg in self.links[i].recv():
                         if msg.get_type() == "COMMAND_LONG" and msg.target_system == i + 1:
-                            req = tr.decode_heading_request(msg.param1, msg.param2, msg.param3)
+                            req = vw.decode_heading_change(msg.param1, msg.param2, msg.param3)
                             self.links[i].send(tr.command_ack_msg(int(msg.command), req.result,
                                                                   255, 190))
                             self.acks.append(req.result)

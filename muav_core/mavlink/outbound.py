@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from muav_core import orders as o
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 
@@ -220,7 +221,7 @@ def steers_to_points(autopilot: o.Autopilot) -> bool:
     return autopilot is o.Autopilot.PX4
 
 
-def autopilot_of(hb: tr.HeartbeatEvent) -> o.Autopilot:
+def autopilot_of(hb: rx.HeartbeatEvent) -> o.Autopilot:
     """Which flight stack sent this autopilot HEARTBEAT (anything but PX4 speaks ArduPilot)."""
     return o.Autopilot.PX4 if px4.is_px4(hb) else o.Autopilot.ARDUPILOT
 

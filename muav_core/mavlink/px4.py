@@ -66,6 +66,7 @@ from typing import Any
 
 from muav_core import vehicle
 from muav_core.geometry import geodetic_to_ned, ned_to_geodetic, wrap_pi_scalar
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.planners import TurnLimit
 
@@ -153,7 +154,7 @@ def mode_name(mode: int) -> str:
     return name
 
 
-def is_px4(hb: tr.HeartbeatEvent) -> bool:
+def is_px4(hb: rx.HeartbeatEvent) -> bool:
     """A HEARTBEAT from a PX4 autopilot (component 1, ``MAV_AUTOPILOT_PX4``)."""
     return hb.autopilot == AUTOPILOT_PX4 and hb.compid == tr.COMP_ID_AUTOPILOT
 

@@ -32,15 +32,13 @@ Conventions
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from muav_core.config import SPEED_OF_LIGHT_MPS
-from muav_core.geometry import geodetic_to_ned, ned_to_geodetic, wrap_pi_scalar
+from muav_core.geometry import ned_to_geodetic, wrap_pi_scalar
 from muav_core.mavlink import dialect
 from muav_core.orders import MissionItem as MissionItem  # the mission functions take it
 from muav_core.types import RadarMeasurement
@@ -304,51 +302,6 @@ def decode_heading_rad(param2_deg: float) -> float:
     return wrap_pi_scalar(math.radians(float(np.float32(param2_deg))))
 
 
-@dataclass(frozen=True)
-class HeadingRequest:
-    """A decoded ``MAV_CMD_GUIDED_CHANGE_HEADING``.
-
-    Attributes
-    ----------
-    heading_type : int
-        0 course over ground, 1 vehicle heading, 2 cancel (HEADING_TYPE).
-    heading_rad : float
-        Decoded set-point (see :func:`decode_heading_rad`); NaN when ``result`` is not accepted.
-    accel_mps2 : float
-        Lateral acceleration limit (param3); ArduPlane clamps values <= 0 to 0.05.
-    result : int
-        ``MAV_RESULT`` ArduPlane gives the parameters alone (ACCEPTED or DENIED).
-    reason : str
-        Why it is denied ("" when accepted).
-    """
-
-    heading_type: int
-    heading_rad: float
-    accel_mps2: float
-    result: int
-    reason: str = ""
-
-
-def decode_heading_request(p1: float, p2: float, p3: float) -> HeadingRequest:
-    """Validate and decode GUIDED_CHANGE_HEADING params as ArduPlane does.
-
-    ArduPlane checks param2 in [0, 360) first (for every heading type), then the
-    heading type. It lets a NaN param2 through its range test; we deny NaN and
-    infinities (a non-finite heading is never a heading).
-    """
-    if not (math.isfinite(p2) and 0.0 <= p2 < 360.0):
-        return HeadingRequest(-1, math.nan, math.nan, RESULT_DENIED, f"bad heading {p2!r}")
-    if not (math.isfinite(p1) and p1 in (0.0, 1.0, 2.0)):
-        return HeadingRequest(-1, math.nan, math.nan, RESULT_DENIED, f"bad heading type {p1!r}")
-    htype = int(p1)
-    if not math.isfinite(p3):
-        return HeadingRequest(htype, math.nan, math.nan, RESULT_DENIED, "non-finite accel")
-    accel = p3 if p3 > 0.05 else 0.05
-    if htype == HEADING_TYPE_DEFAULT:
-        return HeadingRequest(htype, math.nan, accel, RESULT_ACCEPTED)
-    return HeadingRequest(htype, decode_heading_rad(p2), accel, RESULT_ACCEPTED)
-
-
 def heading_command_long(
     target_system: int,
     heading_rad: float,
@@ -407,57 +360,6 @@ def command_long(
     )
 
 
-@dataclass(frozen=True)
-class CommandRequest:
-    """A COMMAND_LONG or COMMAND_INT as received.
-
-    Attributes
-    ----------
-    sender_sysid, sender_compid : int
-        Who sent it (the ACK goes back to them).
-    target_system, target_component : int
-        Addressee (0 = broadcast).
-    command : int
-        MAV_CMD.
-    params : tuple of float
-        param1..param7; for COMMAND_INT, x and y as raw integers in param5/6 and z in param7.
-    is_int : bool
-        Came as COMMAND_INT.
-    """
-
-    sender_sysid: int
-    sender_compid: int
-    target_system: int
-    target_component: int
-    command: int
-    params: tuple[float, float, float, float, float, float, float]
-    is_int: bool
-
-
-def parse_command(msg: Message) -> CommandRequest:
-    """COMMAND_LONG / COMMAND_INT to :class:`CommandRequest`."""
-    is_int = msg.get_type() == "COMMAND_INT"
-    if is_int:
-        params = (
-            float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
-            float(msg.x), float(msg.y), float(msg.z),
-        )  # fmt: skip
-    else:
-        params = (
-            float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
-            float(msg.param5), float(msg.param6), float(msg.param7),
-        )  # fmt: skip
-    return CommandRequest(
-        sender_sysid=int(msg.get_srcSystem()),
-        sender_compid=int(msg.get_srcComponent()),
-        target_system=int(msg.target_system),
-        target_component=int(msg.target_component),
-        command=int(msg.command),
-        params=params,
-        is_int=is_int,
-    )
-
-
 def command_ack_msg(
     command: int, result: int, target_system: int = 0, target_component: int = 0
 ) -> Message:
@@ -470,20 +372,6 @@ def command_ack_msg(
         target_system=target_system,
         target_component=target_component,
     )
-
-
-@dataclass(frozen=True)
-class CommandAck:
-    """A received COMMAND_ACK: who answered, which command, which MAV_RESULT."""
-
-    sysid: int
-    command: int
-    result: int
-
-
-def parse_command_ack(msg: Message) -> CommandAck:
-    """COMMAND_ACK to :class:`CommandAck`."""
-    return CommandAck(int(msg.get_srcSystem()), int(msg.command), int(msg.result))
 
 
 def set_mode_msg(target_system: int, mode: int) -> Message:
@@ -616,18 +504,6 @@ def mission_item_int_msg(
     )  # fmt: skip
 
 
-def parse_mission_item_int(msg: Message) -> MissionItem:
-    """MISSION_ITEM_INT to :class:`MissionItem` (degE7 to degrees)."""
-    return MissionItem(
-        seq=int(msg.seq), command=int(msg.command), frame=int(msg.frame),
-        params_1_to_4=(float(msg.param1), float(msg.param2), float(msg.param3),
-                       float(msg.param4)),
-        lat_deg=msg.x * 1e-7, lon_deg=msg.y * 1e-7, alt_m=float(msg.z),
-        current=bool(msg.current), autocontinue=bool(msg.autocontinue),
-        mission_type=int(getattr(msg, "mission_type", 0)),
-    )  # fmt: skip
-
-
 def mission_count_msg(
     target_system: int, count: int, target_component: int = 1,
     mission_type: int = MISSION_TYPE_MISSION,
@@ -696,21 +572,6 @@ def param_request_read_msg(target_system: int, name: str, target_component: int 
         target_system=target_system, target_component=target_component,
         param_id=name.encode("ascii")[:16], param_index=-1,
     )  # fmt: skip
-
-
-@dataclass(frozen=True)
-class ParamValue:
-    """A decoded PARAM_VALUE: the parameter's name and its value as a float."""
-
-    sysid: int
-    name: str
-    value: float
-
-
-def parse_param_value(msg: Message) -> ParamValue:
-    """PARAM_VALUE to :class:`ParamValue` (ArduPilot sends every type as a float value)."""
-    return ParamValue(sysid=int(msg.get_srcSystem()), name=param_name(msg),
-                      value=float(msg.param_value))  # fmt: skip
 
 
 def param_name(msg: Message) -> str:
@@ -783,13 +644,6 @@ def gcs_heartbeat_msg() -> Message:
     return component_heartbeat_msg(mav.MAV_TYPE_GCS)
 
 
-def parse_heartbeat(msg: Message) -> HeartbeatEvent:
-    """HEARTBEAT to its :class:`HeartbeatEvent`, as :func:`event_from_msg` gives it."""
-    return HeartbeatEvent(int(msg.get_srcSystem()), int(msg.get_srcComponent()), int(msg.type),
-                          int(msg.autopilot), int(msg.base_mode), int(msg.custom_mode),
-                          int(msg.system_status))  # fmt: skip
-
-
 # ----------------------------------------------------------------------------- telemetry
 
 
@@ -805,33 +659,6 @@ def _clamp_i16(v: float) -> int:
 
 def _clamp_i32(v: float) -> int:
     return max(-(2**31), min(2**31 - 1, int(round(v))))
-
-
-@dataclass(frozen=True)
-class GlobalPosition:
-    """A decoded GLOBAL_POSITION_INT, with the local NED position about the base.
-
-    ``course_rad`` is None when the sender reports ``hdg`` unknown.
-    """
-
-    sysid: int
-    t_boot_s: float
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
-    relative_alt_m: float
-    north_m: float
-    east_m: float
-    down_m: float
-    vn_mps: float
-    ve_mps: float
-    vd_mps: float
-    course_rad: float | None
-
-    @property
-    def has_fix(self) -> bool:
-        """ArduPilot sends lat = lon = 0 until its EKF has an origin (no position yet)."""
-        return not (self.lat_deg == 0.0 and self.lon_deg == 0.0)
 
 
 def global_position_msg(
@@ -861,58 +688,12 @@ def global_position_msg(
     )
 
 
-def fix_and_height(msg: Message) -> tuple[bool, float]:
-    """Of a GLOBAL_POSITION_INT: (has a position, relative_alt [m above home])."""
-    return not (msg.lat == 0 and msg.lon == 0), msg.relative_alt * 1e-3
-
-
 def no_fix_global_position_msg(t_s: float) -> Message:
     """GLOBAL_POSITION_INT before a position fix: zeros, as ArduPilot sends it."""
     return mav.MAVLink_global_position_int_message(
         time_boot_ms=_ms(t_s), lat=0, lon=0, alt=0, relative_alt=0, vx=0, vy=0, vz=0,
         hdg=UINT16_MAX,
     )  # fmt: skip
-
-
-def _course_rad(hdg_cdeg: int) -> float | None:
-    """GLOBAL_POSITION_INT ``hdg`` [cdeg] to a course in [-pi, pi); None when unknown."""
-    return None if hdg_cdeg == UINT16_MAX else wrap_pi_scalar(math.radians(hdg_cdeg / 100.0))
-
-
-def parse_global_position(msg: Message, origin: tuple[float, float, float]) -> GlobalPosition:
-    """GLOBAL_POSITION_INT to :class:`GlobalPosition` (local NED about ``origin``)."""
-    lat_deg = msg.lat * 1e-7
-    lon_deg = msg.lon * 1e-7
-    alt_m = msg.alt * 1e-3
-    n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, origin)
-    return GlobalPosition(
-        sysid=int(msg.get_srcSystem()),
-        t_boot_s=msg.time_boot_ms / 1000.0,
-        lat_deg=lat_deg,
-        lon_deg=lon_deg,
-        alt_m=alt_m,
-        relative_alt_m=msg.relative_alt * 1e-3,
-        north_m=n,
-        east_m=e,
-        down_m=d,
-        vn_mps=msg.vx / 100.0,
-        ve_mps=msg.vy / 100.0,
-        vd_mps=msg.vz / 100.0,
-        course_rad=_course_rad(msg.hdg),
-    )
-
-
-@dataclass(frozen=True)
-class Hud:
-    """A decoded VFR_HUD: vehicle heading [rad, -pi..pi), speeds, altitude."""
-
-    sysid: int
-    airspeed_mps: float
-    groundspeed_mps: float
-    heading_rad: float
-    alt_m: float
-    climb_mps: float
-    throttle_pct: int
 
 
 def vfr_hud_msg(
@@ -935,31 +716,6 @@ def vfr_hud_msg(
     )
 
 
-def parse_vfr_hud(msg: Message) -> Hud:
-    """VFR_HUD to :class:`Hud`."""
-    return Hud(
-        sysid=int(msg.get_srcSystem()),
-        airspeed_mps=float(msg.airspeed),
-        groundspeed_mps=float(msg.groundspeed),
-        heading_rad=wrap_pi_scalar(math.radians(msg.heading)),
-        alt_m=float(msg.alt),
-        climb_mps=float(msg.climb),
-        throttle_pct=int(msg.throttle),
-    )
-
-
-@dataclass(frozen=True)
-class Attitude:
-    """A decoded ATTITUDE [rad, rad/s]."""
-
-    sysid: int
-    t_boot_s: float
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
-    yaw_rate_radps: float
-
-
 def attitude_msg(
     t_s: float, roll_rad: float, pitch_rad: float, yaw_rad: float, yaw_rate_radps: float
 ) -> Message:
@@ -973,34 +729,6 @@ def attitude_msg(
         pitchspeed=0.0,
         yawspeed=yaw_rate_radps,
     )
-
-
-def parse_attitude(msg: Message) -> Attitude:
-    """ATTITUDE to :class:`Attitude`."""
-    return Attitude(
-        sysid=int(msg.get_srcSystem()),
-        t_boot_s=msg.time_boot_ms / 1000.0,
-        roll_rad=float(msg.roll),
-        pitch_rad=float(msg.pitch),
-        yaw_rad=float(msg.yaw),
-        yaw_rate_radps=float(msg.yawspeed),
-    )
-
-
-@dataclass(frozen=True)
-class SysStatus:
-    """A decoded SYS_STATUS; the emulated aircraft reports its input-error counters here.
-
-    ``errors_comm`` = all rejected frames; ``errors_count1..4`` = bad CRC, unknown
-    message ids, truncated or oversized frames, commands with non-finite or
-    out-of-range values.
-    """
-
-    sysid: int
-    prearm_ok: bool
-    load_pct: float
-    errors_comm: int
-    errors_count: tuple[int, int, int, int]
 
 
 _SENSORS = (
@@ -1043,35 +771,10 @@ def sys_status_msg(
     )
 
 
-_PREARM_CHECK = int(mav.MAV_SYS_STATUS_PREARM_CHECK)
-
-
-def parse_sys_status(msg: Message) -> SysStatus:
-    """SYS_STATUS to :class:`SysStatus`."""
-    return SysStatus(
-        sysid=int(msg.get_srcSystem()),
-        prearm_ok=bool(msg.onboard_control_sensors_health & _PREARM_CHECK),
-        load_pct=msg.load / 10.0,
-        errors_comm=int(msg.errors_comm),
-        errors_count=(
-            int(msg.errors_count1),
-            int(msg.errors_count2),
-            int(msg.errors_count3),
-            int(msg.errors_count4),
-        ),
-    )
-
-
 def system_time_msg(t_s: float, unix_epoch_usec: int) -> Message:
     """SYSTEM_TIME: boot time ``t_s`` and UNIX time ``unix_epoch_usec + t_s`` (0 = unknown)."""
     unix = unix_epoch_usec + t_to_usec(t_s) if unix_epoch_usec > 0 else 0
     return mav.MAVLink_system_time_message(time_unix_usec=unix, time_boot_ms=_ms(t_s))
-
-
-def parse_system_time(msg: Message) -> tuple[float, float | None]:
-    """SYSTEM_TIME to (boot time [s], UNIX time [s] or None when unknown)."""
-    unix = None if msg.time_unix_usec == 0 else msg.time_unix_usec / 1e6
-    return msg.time_boot_ms / 1000.0, unix
 
 
 def autopilot_version_msg(uid: int) -> Message:
@@ -1125,400 +828,3 @@ def statustext_msg(text: str, severity: int = SEVERITY_INFO) -> Message:
     return mav.MAVLink_statustext_message(
         severity=severity, text=text.encode("utf-8", "replace")[:50], id=0, chunk_seq=0
     )
-
-
-def parse_statustext(msg: Message) -> tuple[int, str]:
-    """STATUSTEXT to (severity, text)."""
-    return int(msg.severity), _statustext(msg.text)
-
-
-def _statustext(text: str | bytes) -> str:
-    """STATUSTEXT ``text`` as a str: invalid UTF-8 replaced, trailing NULs dropped."""
-    if isinstance(text, bytes | bytearray):
-        text = bytes(text).decode("utf-8", "replace")
-    return str(text).rstrip("\x00")
-
-
-# ----------------------------------------------------------------------------- received events
-#
-# The ground station's edge: :func:`event_from_msg` turns each received message into
-# one of the immutable events below, once, and the station's state machines consume
-# events only. Every event keeps the sender's system and component id (``sysid``,
-# ``compid``); a :data:`TimedEvent` also has the time the sender reported, in a
-# unit-named field and as ``reported_s`` [s, on the sender's clock]. Events are typed
-# NamedTuples: built several times faster than frozen dataclasses, and one is built
-# for every message the station receives.
-
-
-class HeartbeatEvent(NamedTuple):
-    """A HEARTBEAT: what the sender is, and for an autopilot its mode and arming state."""
-
-    sysid: int
-    compid: int
-    mav_type: int
-    autopilot: int
-    base_mode: int
-    custom_mode: int
-    system_status: int
-
-    @property
-    def armed(self) -> bool:
-        return bool(self.base_mode & _SAFETY_ARMED)
-
-    @property
-    def is_autopilot(self) -> bool:
-        """Sent by a flight controller (not a GCS, payload or companion computer)."""
-        return self.autopilot != _AUTOPILOT_INVALID
-
-    @property
-    def is_gcs(self) -> bool:
-        """Counts as a ground station for the failsafe (sysid 255 or MAV_TYPE_GCS)."""
-        return self.sysid == GCS_SYSID or self.mav_type == _TYPE_GCS
-
-
-_SAFETY_ARMED = int(mav.MAV_MODE_FLAG_SAFETY_ARMED)
-_AUTOPILOT_INVALID = int(mav.MAV_AUTOPILOT_INVALID)
-_TYPE_GCS = int(mav.MAV_TYPE_GCS)
-
-
-class RadarEvent(NamedTuple):
-    """A valid MUAV_RADAR_MEASUREMENT (an invalid one is a :class:`MalformedEvent`).
-
-    Attributes
-    ----------
-    time_usec : int
-        Time of validity on the wire [us, vehicle clock]: the epoch key, exact.
-    t_s : float
-        The same in seconds (``meas.t_s``).
-    flags : int
-        ``MUAV_RADAR_FLAGS`` bits.
-    meas : RadarMeasurement
-        The measurement in range units (:func:`radar_from_msg`).
-    """
-
-    sysid: int
-    compid: int
-    time_usec: int
-    t_s: float
-    flags: int
-    meas: RadarMeasurement
-
-    @property
-    def reported_s(self) -> float:
-        return self.t_s
-
-
-class PositionEvent(NamedTuple):
-    """A GLOBAL_POSITION_INT in SI units (see the module docstring for ``alt``/``hdg``).
-
-    ``course_rad`` is None when the sender reports ``hdg`` unknown.
-    """
-
-    sysid: int
-    compid: int
-    time_boot_s: float
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
-    relative_alt_m: float
-    vn_mps: float
-    ve_mps: float
-    vd_mps: float
-    course_rad: float | None
-
-    @property
-    def reported_s(self) -> float:
-        return self.time_boot_s
-
-    @property
-    def has_fix(self) -> bool:
-        """ArduPilot sends lat = lon = 0 until its EKF has an origin (no position yet)."""
-        return not (self.lat_deg == 0.0 and self.lon_deg == 0.0)
-
-
-class AttitudeEvent(NamedTuple):
-    """An ATTITUDE [rad, rad/s]; ``yaw_rad`` is the vehicle heading."""
-
-    sysid: int
-    compid: int
-    time_boot_s: float
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
-    yaw_rate_radps: float
-
-    @property
-    def reported_s(self) -> float:
-        return self.time_boot_s
-
-
-class HudEvent(NamedTuple):
-    """A VFR_HUD: vehicle heading [rad, -pi..pi), speeds, altitude."""
-
-    sysid: int
-    compid: int
-    airspeed_mps: float
-    groundspeed_mps: float
-    heading_rad: float
-    alt_m: float
-    climb_mps: float
-    throttle_pct: int
-
-
-class SysStatusEvent(NamedTuple):
-    """A SYS_STATUS: the pre-arm health bit, load and input-error counters (:class:`SysStatus`)."""
-
-    sysid: int
-    compid: int
-    prearm_ok: bool
-    load_pct: float
-    errors_comm: int
-    errors_count: tuple[int, int, int, int]
-
-
-class SystemTimeEvent(NamedTuple):
-    """A SYSTEM_TIME: boot time and UNIX time (None when the sender does not know it)."""
-
-    sysid: int
-    compid: int
-    time_boot_s: float
-    time_unix_s: float | None
-
-    @property
-    def reported_s(self) -> float:
-        return self.time_boot_s
-
-
-class TimesyncEvent(NamedTuple):
-    """A TIMESYNC: a request (``tc1_ns = 0``, ``ts1_ns`` the sender's clock) or a reply.
-
-    In a reply ``tc1_ns`` is the sender's clock and ``ts1_ns`` echoes the request's.
-    """
-
-    sysid: int
-    compid: int
-    tc1_ns: int
-    ts1_ns: int
-
-    @property
-    def is_request(self) -> bool:
-        return self.tc1_ns == 0
-
-    @property
-    def reported_s(self) -> float:
-        """The sender's own clock [s]."""
-        return (self.ts1_ns if self.tc1_ns == 0 else self.tc1_ns) / 1e9
-
-
-class CommandAckEvent(NamedTuple):
-    """A COMMAND_ACK; ``target_*`` is who it answers (0 when a MAVLink 1 ACK omits it)."""
-
-    sysid: int
-    compid: int
-    command: int
-    result: int
-    target_system: int
-    target_component: int
-
-
-class ParamValueEvent(NamedTuple):
-    """A PARAM_VALUE: the parameter's name and its value as a float (NaN passes as NaN)."""
-
-    sysid: int
-    compid: int
-    name: str
-    value: float
-
-
-class StatusTextEvent(NamedTuple):
-    """A STATUSTEXT: MAV_SEVERITY and text."""
-
-    sysid: int
-    compid: int
-    severity: int
-    text: str
-
-
-class MissionRequestEvent(NamedTuple):
-    """A MISSION_REQUEST_INT (``is_int``) or MISSION_REQUEST: the aircraft asks for item ``seq``."""
-
-    sysid: int
-    compid: int
-    seq: int
-    target_system: int
-    target_component: int
-    mission_type: int
-    is_int: bool
-
-
-class MissionAckEvent(NamedTuple):
-    """A MISSION_ACK; ``result`` is its MAV_MISSION_RESULT (``type`` on the wire)."""
-
-    sysid: int
-    compid: int
-    result: int
-    target_system: int
-    target_component: int
-    mission_type: int
-
-
-class UndecodedEvent(NamedTuple):
-    """Frames passed on undecoded (``ground_station.fastlink``): evidence the sender is alive.
-
-    ``msg_id`` is the first frame's message id, ``frames`` how many frames there are.
-    """
-
-    sysid: int
-    compid: int
-    msg_id: int
-    frames: int
-
-
-class MalformedEvent(NamedTuple):
-    """A message whose values cannot be a valid domain object (:class:`WireError`)."""
-
-    sysid: int
-    compid: int
-    msg_type: str
-    reason: str
-
-
-class OtherEvent(NamedTuple):
-    """A message no event above describes (the ground station only notes who sent it)."""
-
-    sysid: int
-    compid: int
-    msg_type: str
-
-
-Event = (
-    HeartbeatEvent | RadarEvent | PositionEvent | AttitudeEvent | HudEvent | SysStatusEvent
-    | SystemTimeEvent | TimesyncEvent | CommandAckEvent | ParamValueEvent | StatusTextEvent
-    | MissionRequestEvent | MissionAckEvent | UndecodedEvent | MalformedEvent | OtherEvent
-)  # fmt: skip
-"""Any received event (what :func:`event_from_msg` returns)."""
-
-TimedEvent = RadarEvent | PositionEvent | AttitudeEvent | SystemTimeEvent | TimesyncEvent
-"""The events that carry a time the sender reported (``reported_s``)."""
-
-
-def _heartbeat_event(msg: Message, sysid: int, compid: int) -> Event:
-    return HeartbeatEvent(sysid, compid, int(msg.type), int(msg.autopilot), int(msg.base_mode),
-                          int(msg.custom_mode), int(msg.system_status))  # fmt: skip
-
-
-def _radar_event(msg: Message, sysid: int, compid: int) -> Event:
-    m = radar_from_msg(msg)
-    return RadarEvent(sysid, compid, int(msg.time_usec), m.t_s, int(msg.flags), m)
-
-
-def _position_event(msg: Message, sysid: int, compid: int) -> Event:
-    return PositionEvent(
-        sysid, compid, msg.time_boot_ms / 1000.0, msg.lat * 1e-7, msg.lon * 1e-7,
-        msg.alt * 1e-3, msg.relative_alt * 1e-3, msg.vx / 100.0, msg.vy / 100.0,
-        msg.vz / 100.0, _course_rad(msg.hdg),
-    )  # fmt: skip
-
-
-def _attitude_event(msg: Message, sysid: int, compid: int) -> Event:
-    return AttitudeEvent(sysid, compid, msg.time_boot_ms / 1000.0, float(msg.roll),
-                         float(msg.pitch), float(msg.yaw), float(msg.yawspeed))  # fmt: skip
-
-
-def _hud_event(msg: Message, sysid: int, compid: int) -> Event:
-    return HudEvent(sysid, compid, float(msg.airspeed), float(msg.groundspeed),
-                    wrap_pi_scalar(math.radians(msg.heading)), float(msg.alt), float(msg.climb),
-                    int(msg.throttle))  # fmt: skip
-
-
-def _sys_status_event(msg: Message, sysid: int, compid: int) -> Event:
-    return SysStatusEvent(
-        sysid, compid, bool(msg.onboard_control_sensors_health & _PREARM_CHECK), msg.load / 10.0,
-        int(msg.errors_comm),
-        (int(msg.errors_count1), int(msg.errors_count2), int(msg.errors_count3),
-         int(msg.errors_count4)),
-    )  # fmt: skip
-
-
-def _system_time_event(msg: Message, sysid: int, compid: int) -> Event:
-    boot_s, unix_s = parse_system_time(msg)
-    return SystemTimeEvent(sysid, compid, boot_s, unix_s)
-
-
-def _timesync_event(msg: Message, sysid: int, compid: int) -> Event:
-    return TimesyncEvent(sysid, compid, int(msg.tc1), int(msg.ts1))
-
-
-def _command_ack_event(msg: Message, sysid: int, compid: int) -> Event:
-    return CommandAckEvent(sysid, compid, int(msg.command), int(msg.result),
-                           int(getattr(msg, "target_system", 0)),
-                           int(getattr(msg, "target_component", 0)))  # fmt: skip
-
-
-def _param_value_event(msg: Message, sysid: int, compid: int) -> Event:
-    return ParamValueEvent(sysid, compid, param_name(msg), float(msg.param_value))
-
-
-def _statustext_event(msg: Message, sysid: int, compid: int) -> Event:
-    return StatusTextEvent(sysid, compid, int(msg.severity), _statustext(msg.text))
-
-
-def _mission_request_event(msg: Message, sysid: int, compid: int) -> Event:
-    return MissionRequestEvent(sysid, compid, int(msg.seq), int(msg.target_system),
-                               int(msg.target_component), int(getattr(msg, "mission_type", 0)),
-                               msg.get_type() == "MISSION_REQUEST_INT")  # fmt: skip
-
-
-def _mission_ack_event(msg: Message, sysid: int, compid: int) -> Event:
-    return MissionAckEvent(sysid, compid, int(msg.type), int(msg.target_system),
-                           int(msg.target_component),
-                           int(getattr(msg, "mission_type", 0)))  # fmt: skip
-
-
-_EVENT_OF: dict[str, Callable[[Message, int, int], Event]] = {
-    "HEARTBEAT": _heartbeat_event,
-    "MUAV_RADAR_MEASUREMENT": _radar_event,
-    "GLOBAL_POSITION_INT": _position_event,
-    "ATTITUDE": _attitude_event,
-    "VFR_HUD": _hud_event,
-    "SYS_STATUS": _sys_status_event,
-    "SYSTEM_TIME": _system_time_event,
-    "TIMESYNC": _timesync_event,
-    "COMMAND_ACK": _command_ack_event,
-    "PARAM_VALUE": _param_value_event,
-    "STATUSTEXT": _statustext_event,
-    "MISSION_REQUEST_INT": _mission_request_event,
-    "MISSION_REQUEST": _mission_request_event,
-    "MISSION_ACK": _mission_ack_event,
-}
-
-
-def event_from_msg(msg: Message) -> Event:
-    """The one translation of a received message into a domain event.
-
-    Parameters
-    ----------
-    msg : pymavlink message
-        As a link decoded it, or a ``ground_station.fastlink.RawFrame`` (frames passed
-        on undecoded, MAVLink 2: the component id is read from the first header).
-
-    Returns
-    -------
-    Event
-        The message's event; :class:`MalformedEvent` when its values cannot be one
-        (a radar measurement with a non-finite field or a non-positive carrier), and
-        :class:`OtherEvent` for a message type the ground station does not read.
-        Fields keep the ``parse_*`` functions' readings (invalid text replaced,
-        ``hdg`` unknown as None, NaN parameter values as NaN).
-    """
-    frames = getattr(msg, "frames", 0)
-    if frames:
-        return UndecodedEvent(msg.get_srcSystem(), msg.get_msgbuf()[6], msg.get_msgId(), frames)
-    typ = msg.get_type()
-    make = _EVENT_OF.get(typ)
-    if make is None:
-        return OtherEvent(msg.get_srcSystem(), msg.get_srcComponent(), typ)
-    try:
-        return make(msg, msg.get_srcSystem(), msg.get_srcComponent())
-    except WireError as e:
-        return MalformedEvent(msg.get_srcSystem(), msg.get_srcComponent(), typ, str(e))

@@ -23,8 +23,10 @@ import math
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.signing import Signer
+from muav_core.orders import MissionItem
 
 Message = Any  # a pymavlink MAVLink_message (untyped for mypy)
 
@@ -121,7 +123,7 @@ class MissionItemEvent(NamedTuple):
 
 VehicleEvent = (
     CommandEvent | SetModeEvent | StepEvent | ParamSetEvent | ParamReadEvent | ParamListEvent
-    | MissionCountEvent | MissionItemEvent | tr.Event
+    | MissionCountEvent | MissionItemEvent | rx.Event
 )  # fmt: skip
 """Any event a vehicle hears (what :func:`vehicle_event_from_msg` returns)."""
 
@@ -167,8 +169,17 @@ def _mission_count_event(msg: Message, sysid: int, compid: int) -> VehicleEvent:
 
 
 def _mission_item_event(msg: Message, sysid: int, compid: int) -> VehicleEvent:
+    # MISSION_ITEM_INT: degE7 to degrees.
+    item = MissionItem(
+        seq=int(msg.seq), command=int(msg.command), frame=int(msg.frame),
+        params_1_to_4=(float(msg.param1), float(msg.param2), float(msg.param3),
+                       float(msg.param4)),
+        lat_deg=msg.x * 1e-7, lon_deg=msg.y * 1e-7, alt_m=float(msg.z),
+        current=bool(msg.current), autocontinue=bool(msg.autocontinue),
+        mission_type=int(getattr(msg, "mission_type", 0)),
+    )  # fmt: skip
     return MissionItemEvent(sysid, compid, int(msg.target_system), int(msg.target_component),
-                            tr.parse_mission_item_int(msg))  # fmt: skip
+                            item)  # fmt: skip
 
 
 _VEHICLE_EVENT_OF: dict[str, Callable[[Message, int, int], VehicleEvent]] = {
@@ -200,7 +211,7 @@ def vehicle_event_from_msg(msg: Message) -> VehicleEvent:
     """
     make = _VEHICLE_EVENT_OF.get(msg.get_type())
     if make is None:
-        return tr.event_from_msg(msg)
+        return rx.event_from_msg(msg)
     return make(msg, int(msg.get_srcSystem()), int(msg.get_srcComponent()))
 
 

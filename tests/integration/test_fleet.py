@@ -18,6 +18,7 @@ import pytest
 from muav_core import measurement, vehicle
 from muav_core.config import FleetConfig, paper_scenario
 from muav_core.geometry import geodetic_to_ned, wrap_pi_scalar
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
 from sim_vehicles.fleet import Fleet, FleetOptions
@@ -129,8 +130,8 @@ def test_radar_agrees_with_telemetry_within_noise() -> None:
         if typ == "MUAV_RADAR_MEASUREMENT":
             radar.append((m.get_srcSystem(), m))  # type: ignore[attr-defined]
         elif typ == "GLOBAL_POSITION_INT":
-            gp = tr.event_from_msg(m)
-            assert isinstance(gp, tr.PositionEvent)
+            gp = rx.event_from_msg(m)
+            assert isinstance(gp, rx.PositionEvent)
             n, e, _d = geodetic_to_ned(gp.lat_deg, gp.lon_deg, gp.alt_m, sc.base.origin)
             pos[(gp.sysid, m.time_boot_ms)] = (n, e, gp.vn_mps, gp.ve_mps)  # type: ignore[attr-defined]
 
@@ -280,7 +281,7 @@ def test_bad_input_is_counted_and_visible(caplog: pytest.LogCaptureFixture) -> N
     bad_crc[-2] ^= 0x55
     unknown = bytearray(good)
     unknown[7:10] = (60500).to_bytes(3, "little")
-    status: list[tr.SysStatusEvent] = []
+    status: list[rx.SysStatusEvent] = []
     texts: list[str] = []
     gpi_after: list[int] = []
 
@@ -291,11 +292,11 @@ def test_bad_input_is_counted_and_visible(caplog: pytest.LogCaptureFixture) -> N
         if m.get_srcSystem() != 1:  # type: ignore[attr-defined]
             return
         if typ == "SYS_STATUS":
-            ev = tr.event_from_msg(m)
-            assert isinstance(ev, tr.SysStatusEvent)
+            ev = rx.event_from_msg(m)
+            assert isinstance(ev, rx.SysStatusEvent)
             status.append(ev)
         elif typ == "STATUSTEXT":
-            texts.append(tr.parse_statustext(m)[1])
+            texts.append(rx.event_from_msg(m).text)
         elif typ == "GLOBAL_POSITION_INT" and texts:
             gpi_after.append(1)
 
@@ -335,7 +336,7 @@ def test_gcs_failsafe_over_udp() -> None:
         if typ == "HEARTBEAT":
             modes[m.get_srcSystem()] = m.custom_mode  # type: ignore[attr-defined]
         elif typ == "STATUSTEXT":
-            texts.append((m.get_srcSystem(), tr.parse_statustext(m)[1]))  # type: ignore[attr-defined]
+            texts.append((m.get_srcSystem(), rx.event_from_msg(m).text))  # type: ignore[attr-defined]
 
     with FleetThread(fleet):
         assert pump(gcs, lambda: len(gcs.peers) == 2, 3.0, on)

@@ -21,6 +21,7 @@ import pytest
 
 from muav_core import simulate
 from muav_core.config import from_toml
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
 from muav_core.report import write_run
@@ -64,13 +65,13 @@ def test_serial_is_raw_8n1_both_ways_over_a_pty() -> None:
         text = "a\r\nb\x11\x13\x03\x04\x1a"
         os.write(master, _frame(tr.statustext_msg(text)))
         got = _poll([link], lambda: link.stats.rx_packets >= 1)
-        assert [tr.parse_statustext(m)[1] for m in got] == [text]  # type: ignore[arg-type]
+        assert [rx.event_from_msg(m).text for m in got] == [text]  # type: ignore[arg-type]
         sent = tr.statustext_msg(text)
         link.send(sent)
         raw = _read_all(master, 20)
         p = links.FrameParser(links.LinkStats())
         back = p.feed(raw, False)
-        assert [tr.parse_statustext(m)[1] for m in back] == [text]  # no echo, no translation
+        assert [rx.event_from_msg(m).text for m in back] == [text]  # no echo, no translation
         assert link.stats.junk_bytes == 0 and link.stats.rejected == 0
     finally:
         link.close()
@@ -126,7 +127,7 @@ def test_serial_device_unplugged_then_replugged_is_reopened(tmp_path: Path) -> N
         assert events[1:] == [f"{url}: device reopened"]
         os.write(m2, _frame(tr.statustext_msg("two")))
         got = _poll([link], lambda: link.stats.rx_packets >= 2)
-        assert [tr.parse_statustext(m)[1] for m in got] == ["two"]  # type: ignore[arg-type]
+        assert [rx.event_from_msg(m).text for m in got] == ["two"]  # type: ignore[arg-type]
     finally:
         link.close()
         for fd in (m2, s2):

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from muav_core import vehicle
 from muav_core.config import VehicleInit, paper_scenario
 from muav_core.geometry import wrap_pi_scalar
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.types import VehicleState
 from sim_vehicles.aircraft import MSG_VFR_HUD, Aircraft
@@ -103,7 +104,7 @@ def test_hud_reaches_command_within_eq3_time(h0: float, c: float) -> None:
     for i in range(1, k + 1):
         ac.begin_epoch(i)
     hud = heard(ac.message(MSG_VFR_HUD, float(k)), 1)
-    assert isinstance(hud, tr.HudEvent)
+    assert isinstance(hud, rx.HudEvent)
     assert abs(wrap_pi_scalar(hud.heading_rad - math.radians(c))) <= math.radians(2.0)
 
 

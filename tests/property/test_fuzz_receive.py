@@ -19,9 +19,9 @@ from ground_station.fastlink import SelectiveUdpLink
 from ground_station.loop import GroundStation, RunOptions
 from muav_core import config, world
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.events import PositionEvent
 from muav_core.mavlink.links import FrameParser, LinkStats
 from muav_core.mavlink.signing import Verifier
-from muav_core.mavlink.translate import PositionEvent
 from muav_core.types import RadarMeasurement
 from sim_vehicles.aircraft import Aircraft
 

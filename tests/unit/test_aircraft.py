@@ -9,6 +9,7 @@ import pytest
 
 from muav_core import vehicle
 from muav_core.config import FleetConfig, paper_scenario
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from sim_vehicles.aircraft import MSG_GLOBAL_POSITION_INT, MSG_STATUSTEXT, Aircraft
 from sim_vehicles.profiles import make_aircraft
@@ -100,7 +101,7 @@ def test_modes_set_mode_and_arming() -> None:
     forced = tr.command_long(2, 400, (0.0, 21196.0))
     assert acks(ac.handle(heard(forced), 0.0)) == [(400, tr.RESULT_ACCEPTED)] and not ac.armed
     hb = wire(ac.message(0, 0.0), sysid=2)
-    assert not tr.parse_heartbeat(hb).armed
+    assert not rx.event_from_msg(hb).armed
 
 
 def test_failsafe_arms_on_first_gcs_heartbeat_and_loiters() -> None:
@@ -113,13 +114,13 @@ def test_failsafe_arms_on_first_gcs_heartbeat_and_loiters() -> None:
     assert ac.check_failsafe(3.9) == []
     out = ac.check_failsafe(4.1)
     assert ac.failsafe and ac.mode == tr.PlaneMode.LOITER
-    texts = [tr.parse_statustext(wire(m, 2))[1] for m in out]
+    texts = [rx.event_from_msg(wire(m, 2)).text for m in out]
     assert any("GCS" in t for t in texts)
-    hb = tr.parse_heartbeat(wire(ac.message(0, 4.1), sysid=2))
+    hb = rx.event_from_msg(wire(ac.message(0, 4.1), sysid=2))
     assert hb.custom_mode == tr.PlaneMode.LOITER and hb.system_status == tr.mav.MAV_STATE_CRITICAL
     # Heartbeats resume: cleared, but it stays in LOITER (ArduPlane).
     back = ac.handle(heard(tr.gcs_heartbeat_msg()), 5.0)
-    assert "Cleared" in tr.parse_statustext(wire(back[0], 2))[1]
+    assert "Cleared" in rx.event_from_msg(wire(back[0], 2)).text
     assert not ac.failsafe and ac.mode == tr.PlaneMode.LOITER
 
 
@@ -158,7 +159,7 @@ def test_streams_interval_and_request() -> None:
     r = ac.handle(heard(tr.request_message_command(2, 33)), 4.0)
     assert acks(r) == [(512, 0)] and r[1].get_type() == "GLOBAL_POSITION_INT"
     r = ac.handle(heard(tr.request_message_command(2, MSG_STATUSTEXT)), 4.0)
-    assert "crc0" in tr.parse_statustext(wire(r[1], 2))[1]
+    assert "crc0" in rx.event_from_msg(wire(r[1], 2)).text
     r = ac.handle(heard(tr.command_long(2, 510, (33.0,))), 4.0)  # GET_MESSAGE_INTERVAL
     assert r[1].get_type() == "MESSAGE_INTERVAL" and r[1].interval_us == 500_000
     r = ac.handle(heard(tr.request_message_command(2, 148)), 4.0)

@@ -11,6 +11,7 @@ from ground_station.bringup import Bringup as _Bringup
 from ground_station.bringup import Phase
 from muav_core.config import FleetConfig, GcsConfig, Wind, paper_scenario
 from muav_core.geometry import geodetic_to_ned
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.outbound import encode
 from muav_core.orders import Arm, ParamRequest, ParamSet, SetMode
@@ -30,13 +31,13 @@ class Bringup(_Bringup):
     def poll(self, now: float | None) -> list[Any]:  # type: ignore[override]
         return [encode(self.sysid, o) for o in super().poll(now)]
 
-    def on_event(self, ev: tr.Event, now: float | None) -> list[Any]:  # type: ignore[override]
+    def on_event(self, ev: rx.Event, now: float | None) -> list[Any]:  # type: ignore[override]
         return [encode(self.sysid, o) for o in super().on_event(ev, now)]
 
 
-def _ev(msg: Any, sysid: int = 255, compid: int = 190) -> tr.Event:
+def _ev(msg: Any, sysid: int = 255, compid: int = 190) -> rx.Event:
     """``msg`` as the ground station's edge hands it on after ``sysid``/``compid`` sent it."""
-    return tr.event_from_msg(wire(msg, sysid, compid))
+    return rx.event_from_msg(wire(msg, sysid, compid))
 
 
 def _plane(sc: Any = SC) -> ArduPlaneAircraft:
@@ -79,7 +80,7 @@ class World:
 
 
 def _texts(msgs: list[Any]) -> list[str]:
-    return [tr.parse_statustext(m)[1] for m in msgs if m.get_type() == "STATUSTEXT"]
+    return [rx.event_from_msg(m).text for m in msgs if m.get_type() == "STATUSTEXT"]
 
 
 # ----------------------------------------------------------------------------- the profile
@@ -91,7 +92,7 @@ def test_starts_on_the_ground_and_arming_fails_until_prearm() -> None:
     gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
     assert gpi and all(not _ev(m, 1).has_fix for m in gpi)  # no fix yet
     hb = _ev([m for m in msgs if m.get_type() == "HEARTBEAT"][-1], 1)
-    assert isinstance(hb, tr.HeartbeatEvent)
+    assert isinstance(hb, rx.HeartbeatEvent)
     assert hb.custom_mode == tr.PlaneMode.MANUAL and not hb.armed
     w.run_to(10.0)
     replies = w.send(tr.arm_command(1, True))
@@ -111,7 +112,7 @@ def test_parked_aircraft_does_not_drift_in_wind() -> None:
     w = World(_plane(SC.replace(wind=Wind(vn_mps=5.0, ve_mps=-3.0))))
     msgs = w.run_to(8.0)
     last = _ev([m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"][-1], 1)
-    assert isinstance(last, tr.PositionEvent)
+    assert isinstance(last, rx.PositionEvent)
     north_m, _e, _d = geodetic_to_ned(last.lat_deg, last.lon_deg, last.alt_m, SC.base.origin)
     assert north_m == pytest.approx(SC.vehicles[0].north_m, abs=0.02)
     assert last.vn_mps == 0.0 and last.ve_mps == 0.0
@@ -222,7 +223,7 @@ def test_bringup_takes_the_emulated_arduplane_to_guided() -> None:
     assert [e for e in bu.events if "->" in e][-1] == "altitude -> ready"
 
 
-def _ack(command: int, result: int, target: int = 255) -> tr.Event:
+def _ack(command: int, result: int, target: int = 255) -> rx.Event:
     return _ev(tr.command_ack_msg(command, result, target, 190), 1, 1)
 
 
@@ -301,7 +302,7 @@ def test_notakeoff_answers_takeoff_like_an_unknown_mode() -> None:
     assert acks(w.send(tr.set_mode_msg(1, tr.PlaneMode.TAKEOFF))) == [(11, tr.RESULT_FAILED)]
     msgs = w.run_to(w.t_s + 1.0)
     assert _texts(msgs).count("No such mode 13") == 2
-    hb = tr.parse_heartbeat(wire([m for m in msgs if m.get_type() == "HEARTBEAT"][-1], 1))
+    hb = rx.event_from_msg(wire([m for m in msgs if m.get_type() == "HEARTBEAT"][-1], 1))
     assert hb.custom_mode == tr.PlaneMode.MANUAL
     # The full profile still has it.
     w2 = World(_plane())
@@ -401,11 +402,11 @@ def test_bringup_takes_the_notakeoff_arduplane_up_with_a_mission() -> None:
     assert w.ac.height_at(w.t_s) >= 40.0 - GcsConfig().alt_reached_m
 
 
-def _mack(result: int) -> tr.Event:
+def _mack(result: int) -> rx.Event:
     return _ev(tr.mission_ack_msg(255, 190, result), 1, 1)
 
 
-def _mreq(seq: int) -> tr.Event:
+def _mreq(seq: int) -> rx.Event:
     return _ev(tr.mission_request_int_msg(255, 190, seq), 1, 1)
 
 

@@ -22,6 +22,7 @@ from ground_station.fastlink import RawFrame
 from ground_station.loop import GroundStation, Outbound, RunOptions
 from muav_core import vehicle
 from muav_core.config import FleetConfig, paper_scenario
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
 from muav_core.mavlink.outbound import encode
@@ -31,8 +32,8 @@ from tests.fleet_helpers import heard, wire
 TLOG = Path(__file__).resolve().parent.parent / "data" / "sitl_heading_steps.tlog"
 MAV = tr.mav
 # Every function of translate that reads a received message's fields.
-READERS = sorted(n for n in dir(tr) if n.startswith("parse_")) + [
-    "radar_from_msg", "fix_and_height", "param_name"]  # fmt: skip
+READERS = ["radar_from_msg", "param_name"]
+"""The wire readers besides the edge (which calls them)."""
 
 
 class Sealed:
@@ -56,9 +57,9 @@ class EdgeProbe:
         self.translated: dict[int, int] = {}  # id(sealed message) -> calls
         self.outside: list[str] = []
         self.fed: list[Sealed] = []  # kept alive: ids stay unique
-        edge = tr.event_from_msg
+        edge = rx.event_from_msg
 
-        def counted(msg: Any) -> tr.Event:
+        def counted(msg: Any) -> rx.Event:
             if self.station:  # the station's edge (the emulated aircraft has its own)
                 self.translated[id(msg)] = self.translated.get(id(msg), 0) + 1
             self.inside = True
@@ -67,7 +68,7 @@ class EdgeProbe:
             finally:
                 self.inside = False
 
-        monkeypatch.setattr(tr, "event_from_msg", counted)
+        monkeypatch.setattr(rx, "event_from_msg", counted)
         for name in READERS:
             monkeypatch.setattr(tr, name, self._guarded(name, getattr(tr, name)))
 

@@ -88,6 +88,7 @@ def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
 
     from ground_station.team import Reach
     from muav_core.config import paper_scenario
+    from muav_core.mavlink import events as rx
     from muav_core.mavlink import translate as tr
     from tests.fleet_helpers import wire
 
@@ -98,8 +99,8 @@ def test_reach_from_the_aircraft_parameters_or_the_scenario() -> None:
     sc = sc.replace(vehicles=(sc.vehicles[0], v2))
     reach = Reach(sc, retry_s=1.0)
 
-    def _ev(msg: object, sysid: int, compid: int) -> tr.Event:
-        return tr.event_from_msg(wire(msg, sysid, compid))
+    def _ev(msg: object, sysid: int, compid: int) -> rx.Event:
+        return rx.event_from_msg(wire(msg, sysid, compid))
 
     hb = tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)
     assert [o.name for o in reach.on_event(_ev(hb, 1, 1), 0.0)] == [

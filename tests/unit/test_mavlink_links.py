@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink import mavutil
 
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
 from tests.fleet_helpers import drain
@@ -139,7 +140,7 @@ def test_stream_frames_may_span_reads() -> None:
     out = []
     for i in range(0, len(data), 7):
         out += p.feed(data[i : i + 7], datagram=False)
-    assert [tr.parse_statustext(m)[1] for m in out] == [f"m{i}" for i in range(5)]
+    assert [rx.event_from_msg(m).text for m in out] == [f"m{i}" for i in range(5)]
 
 
 @settings(max_examples=200, deadline=None)
@@ -177,7 +178,7 @@ def test_tcp_client_against_local_server() -> None:
     try:
         with links.open_link(f"tcp:127.0.0.1:{port}", 255, 190) as link:
             got = drain(link, 3)
-            assert [tr.parse_statustext(m)[1] for m in got] == ["t0", "t1", "t2"]
+            assert [rx.event_from_msg(m).text for m in got] == ["t0", "t1", "t2"]
             link.send(tr.gcs_heartbeat_msg())
             th.join(3.0)
         assert received and received[0][0] == 0xFD

@@ -11,8 +11,10 @@ from hypothesis import strategies as st
 
 from muav_core import vehicle
 from muav_core.config import SPEED_OF_LIGHT_MPS
-from muav_core.geometry import ned_to_geodetic
+from muav_core.geometry import geodetic_to_ned, ned_to_geodetic
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink import vehicle_wire as vw
 from muav_core.types import RadarMeasurement
 
 ORIGIN = (40.2469, -111.6493, 1400.0)
@@ -103,7 +105,7 @@ def test_heading_decodes_to_command_on_wire(cmd_rad: float) -> None:
     deg = tr.heading_deg_on_wire(cmd_rad)
     assert 0.0 <= deg < 360.0 and float(np.float32(deg)) == deg
     msg = _wire(tr.heading_command_long(2, cmd_rad, 10.0))
-    req = tr.decode_heading_request(msg.param1, msg.param2, msg.param3)
+    req = vw.decode_heading_change(msg.param1, msg.param2, msg.param3)
     assert req.result == tr.RESULT_ACCEPTED
     assert req.heading_rad == vehicle.command_on_wire(cmd_rad)  # bit for bit
     assert -math.pi <= req.heading_rad < math.pi
@@ -132,21 +134,23 @@ def test_heading_near_360_lands_on_zero() -> None:
     ],
 )
 def test_heading_request_validation(p1: float, p2: float, p3: float, result: int) -> None:
-    assert tr.decode_heading_request(p1, p2, p3).result == result
+    assert vw.decode_heading_change(p1, p2, p3).result == result
 
 
 def test_heading_accel_clamped_like_arduplane() -> None:
-    assert tr.decode_heading_request(1.0, 10.0, 0.0).accel_mps2 == 0.05
-    assert tr.decode_heading_request(1.0, 10.0, 10.0).accel_mps2 == 10.0
+    assert vw.decode_heading_change(1.0, 10.0, 0.0).accel_mps2 == 0.05
+    assert vw.decode_heading_change(1.0, 10.0, 10.0).accel_mps2 == 10.0
 
 
 def test_command_int_and_parse() -> None:
     msg = _wire(tr.heading_command_int(2, math.radians(90.0), 10.0), sysid=255)
-    cmd = tr.parse_command(msg)
+    cmd = vw.vehicle_event_from_msg(msg)
+    assert isinstance(cmd, vw.CommandEvent)
     assert cmd.is_int and cmd.command == tr.CMD_GUIDED_CHANGE_HEADING
-    assert cmd.target_system == 2 and cmd.sender_sysid == 255
+    assert cmd.target_system == 2 and cmd.sysid == 255
     assert cmd.params[:3] == (1.0, 90.0, 10.0)
-    long_ = tr.parse_command(_wire(tr.do_set_mode_command(1, tr.PlaneMode.LOITER)))
+    long_ = vw.vehicle_event_from_msg(_wire(tr.do_set_mode_command(1, tr.PlaneMode.LOITER)))
+    assert isinstance(long_, vw.CommandEvent)
     assert not long_.is_int and long_.params[:2] == (1.0, 12.0)
 
 
@@ -155,9 +159,11 @@ def test_command_int_and_parse() -> None:
 def test_global_position_round_trip(n: float, e: float, psi: float) -> None:
     vn, ve = 10.0 * math.cos(psi), 10.0 * math.sin(psi)
     msg = _wire(tr.global_position_msg(12.3, n, e, -100.0, vn, ve, 0.0, ORIGIN))
-    gp = tr.parse_global_position(msg, ORIGIN)
-    assert gp.sysid == 2 and gp.t_boot_s == pytest.approx(12.3, abs=1e-3)
-    assert math.hypot(gp.north_m - n, gp.east_m - e) < 0.02  # degE7 ~ 1.1 cm
+    gp = rx.event_from_msg(msg)
+    assert isinstance(gp, rx.PositionEvent)
+    assert gp.sysid == 2 and gp.time_boot_s == pytest.approx(12.3, abs=1e-3)
+    north_m, east_m, _down = geodetic_to_ned(gp.lat_deg, gp.lon_deg, gp.alt_m, ORIGIN)
+    assert math.hypot(north_m - n, east_m - e) < 0.02  # degE7 ~ 1.1 cm
     assert gp.relative_alt_m == pytest.approx(100.0, abs=1e-3)
     assert gp.vn_mps == pytest.approx(vn, abs=0.006) and gp.ve_mps == pytest.approx(ve, abs=0.006)
     assert gp.course_rad is not None
@@ -165,33 +171,33 @@ def test_global_position_round_trip(n: float, e: float, psi: float) -> None:
 
 
 def test_hud_attitude_heading() -> None:
-    hud = tr.parse_vfr_hud(_wire(tr.vfr_hud_msg(10.0, 10.0, math.radians(-90.4), 100.0)))
+    hud = rx.event_from_msg(_wire(tr.vfr_hud_msg(10.0, 10.0, math.radians(-90.4), 100.0)))
     assert hud.heading_rad == pytest.approx(math.radians(-90.0))
     assert _wire(tr.vfr_hud_msg(10.0, 10.0, math.radians(359.7), 100.0)).heading == 0
-    att = tr.parse_attitude(_wire(tr.attitude_msg(1.0, 0.3, 0.0, 4.0, 0.1)))
+    att = rx.event_from_msg(_wire(tr.attitude_msg(1.0, 0.3, 0.0, 4.0, 0.1)))
     assert att.yaw_rad == pytest.approx(4.0 - 2 * math.pi, abs=1e-6)
 
 
 def test_heartbeat_and_gcs() -> None:
-    hb = tr.parse_heartbeat(_wire(tr.heartbeat_msg(tr.PlaneMode.GUIDED, armed=True), sysid=1))
+    hb = rx.event_from_msg(_wire(tr.heartbeat_msg(tr.PlaneMode.GUIDED, armed=True), sysid=1))
     assert hb.mav_type == MAV.MAV_TYPE_FIXED_WING
     assert hb.autopilot == MAV.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.custom_mode == 15 and hb.armed and not hb.is_gcs
-    gcs = tr.parse_heartbeat(_wire(tr.gcs_heartbeat_msg(), sysid=200))
+    gcs = rx.event_from_msg(_wire(tr.gcs_heartbeat_msg(), sysid=200))
     assert gcs.is_gcs and not gcs.armed
-    other = tr.parse_heartbeat(_wire(tr.heartbeat_msg(0, armed=False), sysid=255))
+    other = rx.event_from_msg(_wire(tr.heartbeat_msg(0, armed=False), sysid=255))
     assert other.is_gcs  # ArduPlane's MAV_GCS_SYSID default
 
 
 def test_sys_status_system_time_statustext() -> None:
-    ss = tr.parse_sys_status(_wire(tr.sys_status_msg(True, 3.5, 9, (1, 2, 3, 70000))))
+    ss = rx.event_from_msg(_wire(tr.sys_status_msg(True, 3.5, 9, (1, 2, 3, 70000))))
     assert ss.prearm_ok and ss.errors_comm == 9 and ss.errors_count == (1, 2, 3, 65535)
-    assert not tr.parse_sys_status(_wire(tr.sys_status_msg(False, 0, 0))).prearm_ok
-    boot, unix = tr.parse_system_time(_wire(tr.system_time_msg(2.5, 1_700_000_000_000_000)))
-    assert boot == 2.5 and unix == pytest.approx(1_700_000_002.5)
-    assert tr.parse_system_time(_wire(tr.system_time_msg(2.5, 0)))[1] is None
-    sev, text = tr.parse_statustext(_wire(tr.statustext_msg("x" * 80, tr.SEVERITY_WARNING)))
-    assert sev == tr.SEVERITY_WARNING and text == "x" * 50
+    assert not rx.event_from_msg(_wire(tr.sys_status_msg(False, 0, 0))).prearm_ok
+    st_ = rx.event_from_msg(_wire(tr.system_time_msg(2.5, 1_700_000_000_000_000)))
+    assert st_.time_boot_s == 2.5 and st_.time_unix_s == pytest.approx(1_700_000_002.5)
+    assert rx.event_from_msg(_wire(tr.system_time_msg(2.5, 0))).time_unix_s is None
+    txt = rx.event_from_msg(_wire(tr.statustext_msg("x" * 80, tr.SEVERITY_WARNING)))
+    assert txt.severity == tr.SEVERITY_WARNING and txt.text == "x" * 50
 
 
 def test_time_and_step_helpers() -> None:
@@ -210,5 +216,5 @@ def test_param_request_read_and_value_round_trip():
     assert (req.target_system, req.target_component, req.param_index) == (3, 1, -1)
     assert tr.param_name(req) == "ROLL_LIMIT_DEG"
     # A 16-character name fills param_id without a terminator, and still reads back whole.
-    pv = tr.parse_param_value(_wire(tr.param_value_msg("AIRSPEED_CRUISE_", 22.5), sysid=3))
+    pv = rx.event_from_msg(_wire(tr.param_value_msg("AIRSPEED_CRUISE_", 22.5), sysid=3))
     assert (pv.sysid, pv.name, pv.value) == (3, "AIRSPEED_CRUISE_", 22.5)

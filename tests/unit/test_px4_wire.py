@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import common
 
 from muav_core import vehicle
 from muav_core.geometry import wrap_pi_scalar
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
@@ -172,7 +173,7 @@ def test_message_interval_rates_and_stop() -> None:
 
 
 def test_is_px4_from_the_heartbeat() -> None:
-    hb = tr.HeartbeatEvent(1, 1, 1, 12, 0, px4.HOLD, 3)
+    hb = rx.HeartbeatEvent(1, 1, 1, 12, 0, px4.HOLD, 3)
     assert px4.is_px4(hb)
     assert not px4.is_px4(hb._replace(autopilot=3))  # ArduPilot
     assert not px4.is_px4(hb._replace(compid=158))
@@ -198,7 +199,7 @@ def test_recorded_px4_is_recognised_takes_off_and_flies_in_hold() -> None:
             first_setpoint_after = changes[-1]
         if sent or m.get_type() != "HEARTBEAT":
             continue
-        e = tr.parse_heartbeat(m)
+        e = rx.event_from_msg(m)
         assert px4.is_px4(e) and e.mav_type == px4.TYPE_FIXED_WING
         state = (px4.mode_name(e.custom_mode), e.armed)
         if not changes or changes[-1] != state:

@@ -8,6 +8,7 @@ from collections.abc import Callable
 
 import pytest
 
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
 
@@ -43,7 +44,7 @@ def _poll(link: links.Link, until: Callable[[], bool], timeout_s: float = 5.0) -
 
 
 def _texts(msgs: list[object]) -> list[str]:
-    return [tr.parse_statustext(m)[1] for m in msgs if m.get_type() == "STATUSTEXT"]  # type: ignore[attr-defined]
+    return [rx.event_from_msg(m).text for m in msgs if m.get_type() == "STATUSTEXT"]  # type: ignore[attr-defined]
 
 
 def test_tcp_waits_for_a_peer_that_is_not_listening_yet_then_connects() -> None:
