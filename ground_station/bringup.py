@@ -1,7 +1,7 @@
 """Bring-up of one aircraft from the ground to GUIDED, as ArduPlane expects (sans-I/O).
 
 :class:`Bringup` is fed every event from its aircraft (each received message,
-translated once by :func:`muav_core.mavlink.translate.event_from_msg`) with
+translated once by :func:`muav_core.mavlink.events.event_from_msg`) with
 :meth:`~Bringup.on_event` and asked for due re-sends with :meth:`~Bringup.poll`;
 both take the host time ``now`` (seconds, or None in replay, which never
 re-sends) and return the messages to send to that aircraft. It reads no clock

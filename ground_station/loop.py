@@ -7,7 +7,7 @@ items of :mod:`muav_core.orders`, which :func:`muav_core.mavlink.outbound.encode
 puts on the wire), and what happened meanwhile (a planned step, a change of the
 tick policy or of the bring-up) is queued for :meth:`~GroundStation.happenings`.
 Each received message is translated once, on entry, into a domain event
-(:func:`muav_core.mavlink.translate.event_from_msg`) and dispatched by its type
+(:func:`muav_core.mavlink.events.event_from_msg`) and dispatched by its type
 (:data:`GroundStation.HANDLERS`). It never reads a clock. The vehicles' clock
 (radar times of validity, SYSTEM_TIME, telemetry boot times) is the loop time; the
 host time ``host_s`` that the real-time adapter passes in only paces
@@ -265,7 +265,7 @@ class GroundStation:
     ]:
         """Ingest one decoded message from an aircraft; returns what to send now.
 
-        The message is translated once, here (:func:`~muav_core.mavlink.translate.event_from_msg`);
+        The message is translated once, here (:func:`~muav_core.mavlink.events.event_from_msg`);
         everything after reads the event.
         """
         return self.on_event(rx.event_from_msg(msg), route, host_s)

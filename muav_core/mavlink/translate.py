@@ -3,8 +3,8 @@
 degE7, millimetres, centimetres per second, centidegrees, microseconds and
 float32 degree set-points live here and nowhere else; what goes in and comes out
 is SI with unit-suffixed names (``heading_rad``, ``t_s``, ``north_m``).
-Received messages become typed, immutable events with :func:`event_from_msg`,
-the ground station's one translation of each message (section "received events").
+Received messages become typed, immutable events in :mod:`muav_core.mavlink.events`
+(the one decoder); the station's orders are encoded by :mod:`muav_core.mavlink.outbound`.
 
 Conventions
 -----------

@@ -5,7 +5,7 @@ only. :func:`vehicle_event_from_msg` is their one translation of a received
 message: the requests a ground station sends to a vehicle (COMMAND_LONG /
 COMMAND_INT, SET_MODE, MUAV_STEP, PARAM_*, MISSION_COUNT / MISSION_ITEM_INT)
 become the events of this module, and every other message the event
-:func:`muav_core.mavlink.translate.event_from_msg` gives it (a HEARTBEAT, a
+:func:`muav_core.mavlink.events.event_from_msg` gives it (a HEARTBEAT, a
 GLOBAL_POSITION_INT, a COMMAND_ACK, ...). Every event keeps the sender's system
 and component id (``sysid``, ``compid``) first, as the station's events do.
 
@@ -207,7 +207,7 @@ def vehicle_event_from_msg(msg: Message) -> VehicleEvent:
     -------
     VehicleEvent
         A request to the vehicle as an event of this module; any other message
-        as :func:`muav_core.mavlink.translate.event_from_msg` gives it.
+        as :func:`muav_core.mavlink.events.event_from_msg` gives it.
     """
     make = _VEHICLE_EVENT_OF.get(msg.get_type())
     if make is None:
