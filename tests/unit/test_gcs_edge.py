@@ -4,7 +4,7 @@ Two streams go through :meth:`GroundStation.receive`: the recorded ArduPlane SIT
 traffic in ``tests/data`` and a synthesised one (an emulated ArduPlane brought up
 from the ground by the station, then radar epochs, plus a TIMESYNC, a STATUSTEXT,
 an invalid radar measurement, undecoded frames and another ground station). A probe
-counts the calls of ``translate.event_from_msg``, flags any ``parse_*`` call made
+counts the calls of ``events.event_from_msg``, flags any wire reader called
 outside it, and hands the station each message sealed: reading it anywhere but in
 the edge function is recorded. About 2 s in all.
 """

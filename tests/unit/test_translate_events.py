@@ -1,4 +1,4 @@
-"""The ground station's edge: ``translate.event_from_msg`` on every message type it reads.
+"""The ground station's edge: ``events.event_from_msg`` on every message type it reads.
 
 Each event must say what the ``parse_*`` function of its message says, for hostile
 field values too (out of range, NaN, invalid text), and keep the sender's ids.
