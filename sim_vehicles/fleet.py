@@ -97,6 +97,7 @@ from muav_core.types import VehicleState
 from sim_vehicles.aircraft import MSG_HEARTBEAT, Aircraft
 from sim_vehicles.faultlink import FaultInjector
 from sim_vehicles.profiles import make_aircraft
+from sim_vehicles.px4profile import bringup_allowance_s
 from sim_vehicles.radar import RadarSynth
 from sim_vehicles.timesource import SteppedTimeSource, TimeSource, WallTimeSource
 
@@ -256,7 +257,8 @@ class Fleet:
         self.lockstep = self.options.clock == "lockstep"
         self.stop = stop or threading.Event()
         self.seed = scenario.seed if self.options.seed is None else self.options.seed
-        self.duration_s = self.options.duration_s or scenario.duration_s
+        self.duration_s = (self.options.duration_s or scenario.duration_s) + bringup_allowance_s(
+            scenario)
         self.steps = int(round(self.duration_s / scenario.dt_s))
         self.radar = RadarSynth(scenario, self.seed, self.duration_s)
         self.time_source: TimeSource = (
@@ -286,7 +288,7 @@ class Fleet:
                 ac = make_aircraft(sysid, init, scenario, self.lockstep,
                                    self.time_source.unix_epoch_usec)  # fmt: skip
                 link = factory(aircraft_url(gcs_url, sysid), sysid)
-                if self.options.signing_key is not None:
+                if self.options.signing_key is not None and getattr(ac, "signs", True):
                     link.setup_signing(
                         self.options.signing_key,
                         allow_unsigned_heartbeat=self.options.allow_unsigned_heartbeat,
@@ -525,7 +527,7 @@ class Fleet:
             self.report.wall_s = time.monotonic() - wall0
             for ac, link in zip(self.aircraft, self.links, strict=True):
                 self.report.aircraft[ac.sysid] = {
-                    "mode": ac.mode.name,
+                    "mode": getattr(ac, "mode_name", ac.mode.name),
                     "failsafe": ac.failsafe,
                     **ac.counters,
                     "rejected": dict(sorted(ac.rejected.items())),

@@ -135,6 +135,7 @@ from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
 from muav_core.types import VehicleState
 from sim_vehicles import aircraft as base
+from sim_vehicles.px4profile import Px4Aircraft
 
 Message = Any
 
@@ -777,10 +778,16 @@ def make_aircraft(sysid: int, init: VehicleInit, scenario: Scenario, lockstep: b
                   unix_epoch_usec: int = 0) -> base.Aircraft:  # fmt: skip
     """The emulated aircraft of ``scenario.fleet.profile`` (module docstring).
 
-    Parameters are those of :class:`sim_vehicles.aircraft.Aircraft`.
+    Parameters are those of :class:`sim_vehicles.aircraft.Aircraft`. An ``autopilot =
+    "px4"`` vehicle is a :class:`~sim_vehicles.px4profile.Px4Aircraft`, radar-less as SITL
+    among the SITL-like profiles.
     """
     profile = scenario.fleet.profile
+    if init.autopilot == "px4":
+        return Px4Aircraft(sysid, init, scenario, lockstep, unix_epoch_usec,
+                           carries_radar=profile not in ARDUPLANE_PROFILES)  # fmt: skip
     if profile in ARDUPLANE_PROFILES:
         return ArduPlaneAircraft(sysid, init, scenario, lockstep, unix_epoch_usec,
                                  has_takeoff_mode=profile != "arduplane-notakeoff")  # fmt: skip
     return base.Aircraft(sysid, init, scenario, lockstep, unix_epoch_usec)
+

@@ -159,6 +159,23 @@ def is_px4(hb: rx.HeartbeatEvent) -> bool:
     return hb.autopilot == AUTOPILOT_PX4 and hb.compid == tr.COMP_ID_AUTOPILOT
 
 
+def heartbeat_msg(mode: int, armed: bool) -> Message:
+    """The HEARTBEAT a PX4 fixed-wing sends: autopilot 12, type 1, ``mode`` as ``custom_mode``.
+
+    ``base_mode`` as PX4 SITL reports it in AUTO: custom mode enabled, auto, guided and
+    stabilised (29), plus the armed flag (157 armed).
+    """
+    base = int(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) | int(mav.MAV_MODE_FLAG_AUTO_ENABLED) | int(
+        mav.MAV_MODE_FLAG_GUIDED_ENABLED) | int(mav.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    if armed:
+        base |= int(mav.MAV_MODE_FLAG_SAFETY_ARMED)
+    return mav.MAVLink_heartbeat_message(
+        type=TYPE_FIXED_WING, autopilot=AUTOPILOT_PX4, base_mode=base, custom_mode=int(mode),
+        system_status=int(mav.MAV_STATE_ACTIVE if armed else mav.MAV_STATE_STANDBY),
+        mavlink_version=3,
+    )  # fmt: skip
+
+
 def set_mode_command(target_system: int, mode: int, target_component: int = 1) -> Message:
     """COMMAND_LONG ``MAV_CMD_DO_SET_MODE``: p1 = 1 (custom), p2 = main, p3 = sub."""
     main, sub = split_mode(mode)
