@@ -499,7 +499,9 @@ class GroundStation:
                 if isinstance(item, rx.PositionEvent) and item.compid == tr.COMP_ID_AUTOPILOT:
                     if item.has_fix:
                         ac.position = item  # where a set-point to a point starts from
-                    if host_s is not None:
+                    if host_s is not None and not self._lockstep_seen:
+                        # Clocks drift apart in real time only: a lockstep world sends each
+                        # aircraft's step of telemetry at once, one aircraft after the other.
                         self.health.observe(ac.sysid, item.time_boot_s, host_s)
         return out
 
@@ -531,6 +533,10 @@ class GroundStation:
             # autopilot's HEARTBEAT says whether the aircraft needs a bring-up first, and a
             # set-point sent to an aircraft on the ground would race that bring-up.
             self.counters.not_ready += 1
+            if lockstep and ac.sysid in self._unready and ac.live:
+                # A lockstep world waits for every aircraft's Step, and no epoch is planned
+                # on one still on its way up: release it now, or it waits out the timeout.
+                return [Outbound(ac.sysid, Step(ev.time_usec, 0))]
             return []
         verdict = self.epochs.add(m, ev.time_usec, lockstep, host_s)
         if verdict is Verdict.STALE:

@@ -43,7 +43,7 @@ from ground_station.fastlink import (
 from ground_station.loop import BringingUp, GroundStation, Outbound, Planned, TicksChosen
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import Link, TlogWriter, UdpLink, wait_readable
-from muav_core.mavlink.outbound import encode, target_heartbeat
+from muav_core.mavlink.outbound import encode, steers_to_points, target_heartbeat
 
 if TYPE_CHECKING:
     from ground_station.web import WebFeed
@@ -321,18 +321,25 @@ class StationRunner:
                     # A lockstep world sends each step's telemetry corked (few datagrams),
                     # and waits for our answer: pausing to coalesce would only delay it.
                     self.coalesce_s = 0.0
-                    for lk in self.links:
-                        if isinstance(lk, SelectiveUdpLink):
-                            lk.skip_ids = SKIPPED_IDS | {GLOBAL_POSITION_INT_ID}
+                    self._set_skip_ids()
             elif type(h) is BringingUp:
-                # A bring-up waits for the SYS_STATUS pre-arm bit: decode it meanwhile.
-                for lk in self.links:
-                    if isinstance(lk, SelectiveUdpLink):
-                        if h.active:
-                            lk.skip_ids = lk.skip_ids - {SYS_STATUS_ID}
-                        else:
-                            lk.skip_ids = lk.skip_ids | {SYS_STATUS_ID}
+                self._set_skip_ids()
         return planned
+
+    def _set_skip_ids(self) -> None:
+        """What the links may leave undecoded, from what the station reads now."""
+        st = self.station
+        skip = set(SKIPPED_IDS)
+        # In lockstep the radar carries each aircraft's state, but an aircraft that steers
+        # to points (PX4) needs its position for every set-point, and a bring-up reads it.
+        if self.ticks == "lockstep" and not st.bringing_up and not any(
+                steers_to_points(a.autopilot) for a in st.team.aircraft.values()):  # fmt: skip
+            skip.add(GLOBAL_POSITION_INT_ID)
+        if st.bringing_up:
+            skip.discard(SYS_STATUS_ID)  # a bring-up waits for the pre-arm bit
+        for lk in self.links:
+            if isinstance(lk, SelectiveUdpLink):
+                lk.skip_ids = frozenset(skip)
 
     def _flush_deferred(self, host_s: float, limit: int | None = None) -> None:
         """Hand the core the traffic held back while an epoch's radar arrived, in order
