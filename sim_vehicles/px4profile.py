@@ -214,6 +214,22 @@ class Px4Aircraft(base.Aircraft):
         }
         self._on.update(on)
 
+    def start_airborne(self, state: VehicleState, alt_m: float) -> None:
+        """Put it in flight at epoch ``t_k``: armed, in Hold circling where it is, at ``alt_m``.
+
+        For a world (or a calibration) that starts with the aircraft flying; ``state`` is
+        ``S_k`` (a :class:`~muav_core.vehicle.TurnState` carries its turn rate).
+        """
+        self._S = state
+        self._segments = [(0.0, state.heading_rad)]
+        self.airborne = self.armed = True
+        self.alt_m = alt_m
+        self._alt_ref, self._alt_target_m = (self.epoch_t_s, alt_m), alt_m
+        self.target, self.circling = (state.north_m, state.east_m), True
+        self._set_px4_mode(Px4Mode.AUTO_LOITER)
+        self._next_control_n = math.ceil(self.epoch_t_s / CONTROL_INTERVAL_S - 1e-9)
+        self._memo_t_s = math.nan
+
     @property
     def mode_name(self) -> str:
         """PX4's name of the current mode (``AUTO.LOITER``...), for the world's report."""
