@@ -499,9 +499,7 @@ class GroundStation:
                 if isinstance(item, rx.PositionEvent) and item.compid == tr.COMP_ID_AUTOPILOT:
                     if item.has_fix:
                         ac.position = item  # where a set-point to a point starts from
-                    if host_s is not None and not self._lockstep_seen:
-                        # Clocks drift apart in real time only: a lockstep world sends each
-                        # aircraft's step of telemetry at once, one aircraft after the other.
+                    if host_s is not None and not self._lockstep_seen:  # drift: real time only
                         self.health.observe(ac.sysid, item.time_boot_s, host_s)
         return out
 
@@ -533,11 +531,9 @@ class GroundStation:
             # autopilot's HEARTBEAT says whether the aircraft needs a bring-up first, and a
             # set-point sent to an aircraft on the ground would race that bring-up.
             self.counters.not_ready += 1
-            if lockstep and ac.sysid in self._unready and ac.live:
-                # A lockstep world waits for every aircraft's Step, and no epoch is planned
-                # on one still on its way up: release it now, or it waits out the timeout.
-                return [Outbound(ac.sysid, Step(ev.time_usec, 0))]
-            return []
+            # No epoch is planned on it, but a lockstep world waits for its Step: release it.
+            up = lockstep and ac.sysid in self._unready and ac.live
+            return [Outbound(ac.sysid, Step(ev.time_usec, 0))] if up else []
         verdict = self.epochs.add(m, ev.time_usec, lockstep, host_s)
         if verdict is Verdict.STALE:
             self.counters.stale += 1  # its epoch (or a later one) was already planned
