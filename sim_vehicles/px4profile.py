@@ -321,13 +321,8 @@ class Px4Aircraft(base.Aircraft):
 
     # ------------------------------------------------------------------ input
 
-    def _on_heartbeat(self, ev: tr.HeartbeatEvent, t_s: float) -> list[Message]:
-        if ev.sysid == self.gcs_sysid:
-            self.gcs_seen = True
-            self.last_gcs_t_s = t_s
-        return []
-
     def _gcs_alive(self, t_s: float) -> list[Message]:
+        """A ground-station HEARTBEAT (or lockstep step) heard: PX4 announces nothing."""
         self.gcs_seen = True
         self.last_gcs_t_s = t_s
         return []

@@ -22,6 +22,7 @@ import pytest
 from muav_core import vehicle
 from muav_core.config import Scenario, paper_scenario
 from muav_core.geometry import geodetic_to_ned, ned_to_geodetic, wrap_pi_scalar
+from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
@@ -150,8 +151,8 @@ def test_heartbeat_is_px4_in_hold_disarmed_on_the_ground() -> None:
     hb = hbs[0]
     assert (hb.autopilot, hb.type, hb.custom_mode) == (12, 1, px4.HOLD)
     assert not hb.base_mode & tr.mav.MAV_MODE_FLAG_SAFETY_ARMED
-    ev = tr.event_from_msg(hb)
-    assert isinstance(ev, tr.HeartbeatEvent) and px4.is_px4(ev) and not ev.armed
+    ev = rx.event_from_msg(hb)
+    assert isinstance(ev, rx.HeartbeatEvent) and px4.is_px4(ev) and not ev.armed
     assert not _of(out, "SYSTEM_TIME")  # PX4 sends none
 
 
