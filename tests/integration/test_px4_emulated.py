@@ -4,7 +4,8 @@
 emulated ArduPlane in GUIDED, vehicle 2 PX4), each through the unmodified demo: the fleet
 in its own process and the ground station on 127.0.0.1. Each PX4 aircraft is brought up
 (streams, fix, pre-arm, NAV_TAKEOFF, arm, climb to Hold) and then flown with reposition
-set-points, every one ACCEPTED; the run plans its 300 steps and exits 0. The position
+set-points, every one ACCEPTED; the run plans its 300 steps, exits 0 and its tlog replays
+with every set-point matching. The position
 RMSE after step 100 is printed (``-s``): it is the figure a PX4 SITL run is held to
 within 1.5x of (``docs/px4.md``).
 """
@@ -75,6 +76,9 @@ def test_demo_flies_emulated_px4_from_the_ground(tmp_path: Path, scenario: str,
             acked[(s, px4.CMD_DO_REPOSITION, tr.RESULT_ACCEPTED)])
         assert sent[(s, tr.CMD_GUIDED_CHANGE_HEADING)] == 0
     assert all(n < 5 for n in reversals_per_aircraft(rows, 2).values())
+    # The tlog replays with every set-point (each reposition point) matching.
+    rep = run_muav(["replay", str(out / "gcs.tlog")], timeout_s=120)
+    assert rep.returncode == 0 and "replay ok" in rep.stdout + rep.stderr, rep.stderr[-2000:]
     rmse = position_rmse_after(rows, 100)
     print(f"{scenario}: position RMSE after step 100: {rmse:.2f} m")
     assert rmse < 10.0
