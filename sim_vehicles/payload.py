@@ -307,14 +307,14 @@ class RadarPayload:
         while tk.next_k * self.dt_s <= b.t_s + 1e-9:
             t_k = tk.next_k * self.dt_s
             tk.next_k += 1
-            rx = b if abs(b.t_s - t_k) <= 1e-9 else interpolate(a, b, t_k)
+            rx_state = b if abs(b.t_s - t_k) <= 1e-9 else interpolate(a, b, t_k)
             meas = world.synthesize(
-                self.scenario, self.seed, self.truth, t_k, sysid, rx.n_m, rx.e_m, rx.vn_mps,
-                rx.ve_mps,
+                self.scenario, self.seed, self.truth, t_k, sysid, rx_state.n_m, rx_state.e_m,
+                rx_state.vn_mps, rx_state.ve_mps,
             )  # fmt: skip
             msg_out = tr.radar_to_msg(
                 meas, self.scenario.radar.carrier_hz, self.scenario.base.origin,
-                rx_down_m=rx.d_m, rx_vd_mps=rx.vd_mps, flags=self.flags,
+                rx_down_m=rx_state.d_m, rx_vd_mps=rx_state.vd_mps, flags=self.flags,
             )  # fmt: skip
             tk.emitted += 1
             out.append((meas, msg_out))

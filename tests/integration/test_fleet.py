@@ -143,10 +143,10 @@ def test_radar_agrees_with_telemetry_within_noise() -> None:
     z = []
     for sid, m in radar:
         meas = tr.radar_from_msg(m)
-        rx = pos.get((sid, int(round(meas.t_s * 1000))))
-        if rx is None:
+        rx_state = pos.get((sid, int(round(meas.t_s * 1000))))
+        if rx_state is None:
             continue
-        n, e, vn, ve = rx
+        n, e, vn, ve = rx_state
         # The measurement's own receiver state agrees with the telemetry (degE7 ~ 1 cm).
         assert math.hypot(n - meas.rx_north_m, e - meas.rx_east_m) < 0.03
         r, rdot = measurement.predict(truth.at(meas.t_s), [[n, e]], [[vn, ve]])
