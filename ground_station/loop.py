@@ -48,6 +48,7 @@ from ground_station.commander import Commander, Outbound
 from ground_station.epochs import Epoch, EpochBook, Verdict
 from ground_station.health import RunHealth
 from ground_station.px4bringup import Px4Bringup
+from ground_station.snapshot import MemberView, Snapshot
 from ground_station.team import Reach, TeamMember, TeamRegistry
 from ground_station.ticks import EpochView, LockstepTicks, RealtimeTicks, Ticks, next_deadline
 from ground_station.trust import STALL_S, TimeGuard, TrustGate
@@ -65,7 +66,7 @@ from muav_core.world import Truth
 
 Message = Any
 
-__all__ = ["GroundStation", "Outbound", "Planned", "RunOptions", "Snapshot"]
+__all__ = ["GroundStation", "Outbound", "Planned", "RunOptions"]
 
 _ALIVE_ONLY: frozenset[type] = frozenset({
     rx.UndecodedEvent, rx.AttitudeEvent, rx.HudEvent, rx.OtherEvent,
@@ -152,44 +153,6 @@ class BringingUp:
 
 
 Happening = Planned | TicksChosen | BringingUp
-
-
-@dataclass(frozen=True)
-class MemberView:
-    """One aircraft as the station sees it now (see :meth:`GroundStation.snapshot`)."""
-
-    sysid: int
-    live: bool
-    mode: str
-    armed: bool
-    phase: str | None  # its bring-up's phase (None: none ran)
-    degraded: bool
-    route: object
-    packets: int
-    radar: int
-    drops: int
-    rejoins: int
-    retries: int
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """The station's state now: what the status line, the summary and the live page show.
-
-    ``counters`` holds :class:`Counters` plus the commander's ``commands``,
-    ``retries`` and ``rate_limited``.
-    """
-
-    vehicle_s: float
-    counters: dict[str, int]
-    aircraft: tuple[MemberView, ...]
-    team_text: str
-    track_text: str
-    trace_p_m2: float
-    planner_ms: float
-    ticks: str | None
-    records: int
-    rejected: dict[str, int]
 
 
 class GroundStation:
