@@ -209,8 +209,7 @@ class Bringup:
         if now - self._last_sent < self.config.retry_s:
             return []
         if self.phase is Phase.STREAMS and self._tries >= STREAM_TRIES:
-            self.events.append("no answer to SET_MESSAGE_INTERVAL: REQUEST_DATA_STREAM")
-            return self._fallback(now)
+            return self._streams_unanswered(now)
         if self.phase is Phase.MISSION and self._tries >= MISSION_TRIES:
             self.events.append(f"mission upload unanswered after {MISSION_TRIES} tries")
             return self._enter(Phase.FAILED, now)
@@ -239,7 +238,7 @@ class Bringup:
                 return self._on_mission_ack(ev.result, now)
             return self._on_item_request(ev.seq, now)
         if isinstance(ev, rx.SysStatusEvent) and self.phase is Phase.PREARM and ev.prearm_ok:
-            return self._enter(Phase.TKOFF_ALT, now)
+            return self._enter(self.AFTER_PREARM, now)
         if (
             isinstance(ev, rx.ParamValueEvent)
             and self.phase is Phase.TKOFF_ALT
@@ -250,12 +249,21 @@ class Bringup:
         if (
             isinstance(ev, rx.StatusTextEvent)
             and self.phase is not Phase.READY
-            and ev.text.startswith(("Arm", "PreArm", "No such mode", "Mission"))
+            and ev.text.startswith(self.TOLD)
         ):
             self.events.append(f"aircraft: {ev.text}")
         return []
 
     # ------------------------------------------------------------------ transitions
+    AFTER_PREARM = Phase.TKOFF_ALT
+    """The phase that follows the pre-arm bit."""
+    TOLD = ("Arm", "PreArm", "No such mode", "Mission")
+    """STATUSTEXTs that say why a bring-up stalls (kept in its events)."""
+
+    def _streams_unanswered(self, now: float | None) -> list[Order]:
+        self.events.append("no answer to SET_MESSAGE_INTERVAL: REQUEST_DATA_STREAM")
+        return self._fallback(now)
+
     def _enter(self, phase: Phase, now: float | None) -> list[Order]:
         if phase is not self.phase:
             self.events.append(f"{self.phase.value} -> {phase.value}")

@@ -207,7 +207,7 @@ class GroundStation:
         self._next_silence_check_s = -math.inf
         self._hb_pending = True
         self.last_planner_ms = math.nan
-        self.bringups: dict[int, Bringup | Px4Bringup] = {}  # first heard disarmed
+        self.bringups: dict[int, Bringup] = {}  # aircraft first heard disarmed (bringup.py)
         self._unready: set[int] = set()  # of those, the ones not ready (yet, or failed)
         self.reach = Reach(scenario, g.retry_s)  # each aircraft's turn limit
         self.health = RunHealth(drift_warn_s=g.drift_warn_s,
