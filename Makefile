@@ -23,12 +23,12 @@ demo: $(STAMP)
 	$(BIN)/muav demo --out out/demo
 
 test: $(TEST_STAMP)
-	$(BIN)/ruff check muav_core ground_station sim_vehicles tests
+	$(BIN)/ruff check muav_core ground_station sim_vehicles muav tests
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
 lint: $(TEST_STAMP)
-	$(BIN)/ruff check muav_core ground_station sim_vehicles tests
+	$(BIN)/ruff check muav_core ground_station sim_vehicles muav tests
 
 typecheck: $(TEST_STAMP)
 	$(BIN)/mypy

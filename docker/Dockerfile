@@ -1,4 +1,4 @@
-# One image for muav's three packages (muav_core, ground_station, sim_vehicles).
+# One image for muav's four packages (muav_core, ground_station, sim_vehicles, muav).
 #
 #   docker build -f docker/Dockerfile -t muav .                 # from the repository root
 #   docker build -f docker/Dockerfile --build-arg BASE_IMAGE=localhost/debian:bookworm -t muav .
@@ -31,6 +31,7 @@ COPY pyproject.toml README.md ./
 COPY muav_core ./muav_core
 COPY ground_station ./ground_station
 COPY sim_vehicles ./sim_vehicles
+COPY muav ./muav
 COPY scenarios ./scenarios
 # Generate the MAVLink dialect once at build time into a cache every user can read.
 # Behind a TLS-intercepting proxy, pass its CA bundle as a build secret (never stored in the

@@ -3,7 +3,7 @@
 Closed loop over MAVLink (``loop.py``: ingest -> estimate -> plan -> command,
 sans-I/O; ``runner.py``: the socket adapter), the per-sysid aircraft registry
 (``team.py``), the tick clocks (``clock.py``), tlog replay (``replay.py``), the
-mirror and the ``muav gcs | demo | replay`` commands (``cli.py``).
+mirror and the ``muav gcs | replay`` commands (``cli.py``).
 """
 
 import os

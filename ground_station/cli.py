@@ -1,13 +1,10 @@
-"""``muav gcs``, ``muav demo`` and ``muav replay``."""
+"""``muav gcs`` and ``muav replay``; ``muav demo`` (muav/demo.py) runs :func:`run_station`."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
-import os
-import signal
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -31,8 +28,8 @@ TARGET_SYSID_HELP = 251
 """``ground_station.runner.TARGET_SYSID``, for ``--mirror``'s help (tests/unit/test_cli.py)."""
 
 
-def register(sub: Any) -> None:
-    """Add ``gcs``, ``demo`` and ``replay`` to the ``muav`` subparsers."""
+def register_gcs(sub: Any) -> None:
+    """Add ``gcs`` to the ``muav`` subparsers."""
     g = sub.add_parser(
         "gcs",
         help="ground station: track and command the team over MAVLink",
@@ -60,34 +57,9 @@ def register(sub: Any) -> None:
                                         "(after the first)"))
     g.set_defaults(func=run_gcs)
 
-    d = sub.add_parser(
-        "demo",
-        help="emulated fleet + ground station on loopback",
-        description="Start muav vehicles (or, with --sitl, ArduPlane SITL and muav radar) as "
-        "child processes and fly the scenario with the ground station on 127.0.0.1; outputs "
-        "as muav gcs, a short summary as JSON on stdout.",
-    )
-    _common(d, out_default=Path("out/demo"))
-    d.add_argument("--speedup", type=ca.positive_float, default=10.0,
-                   help=ca.default_help("fleet speed-up with --clock realtime"))
-    d.add_argument("--no-pin", dest="pin", action="store_false",
-                   help="in lockstep, do not run the fleet and the ground station on one CPU")
-    d.add_argument("--sitl", action="store_true",
-                   help="fly ArduPlane SITL instead of the emulated fleet: muav sitl, muav "
-                   "radar and the ground station, started and stopped in order (realtime; "
-                   "--out default out/sitl-demo)")
-    d.add_argument("--netns", choices=("auto", "on", "off"), default="auto",
-                   help="--sitl: run the whole loop in a loopback-only network namespace "
-                   "(unshare -rn), since SITL listens on every interface; auto: when unshare "
-                   "works and there is no --mirror (default: %(default)s)")
-    d.add_argument("--binary", default=None, metavar="PATH",
-                   help="--sitl: ArduPlane SITL binary (default: $MUAV_SITL_BINARY, else "
-                   "arduplane on PATH)")
-    d.add_argument("--defaults", default=None, metavar="FILE",
-                   help="--sitl: SITL parameter defaults (default: $MUAV_SITL_DEFAULTS, else "
-                   "plane.parm beside the binary)")
-    d.set_defaults(func=run_demo)
 
+def register_replay(sub: Any) -> None:
+    """Add ``replay`` to the ``muav`` subparsers."""
     r = sub.add_parser(
         "replay",
         help="re-check a tlog's decisions, or re-send its traffic",
@@ -459,222 +431,6 @@ def _say_why(cmd: str, why: str | None) -> None:
     if why is not None:
         sys.stdout.flush()
         print(f"muav {cmd}: {why}", file=sys.stderr, flush=True)
-
-
-def fleet_command(
-    scenario_spec: str, gcs_port: int, clock: str, seed: int, speedup: float
-) -> list[str]:
-    """The ``muav vehicles`` command line that the demo starts."""
-    return [
-        sys.executable, "-m", "muav_core.cli", "vehicles",
-        "--scenario", scenario_spec,
-        "--gcs", f"udpout:127.0.0.1:{gcs_port}",
-        "--clock", clock,
-        "--seed", str(seed),
-        "--speedup", str(speedup),
-    ]  # fmt: skip
-
-
-def share_one_cpu() -> int | None:
-    """Pin this process, and so the children it starts next, to one CPU; which, or None.
-
-    A lockstep world and its ground station strictly take turns (one computes
-    while the other waits for it), so a second CPU gains nothing and costs a
-    cross-CPU wake-up per turn, with caches warmed on the other side: on this
-    project's 2-CPU VM the 900 s paper loop takes ~0.3-0.5 s less on one CPU
-    (README, "Ground station performance"). Not for real time, where the two
-    run at once. Linux only; elsewhere, or when already on one CPU, None.
-    """
-    if not hasattr(os, "sched_setaffinity"):
-        return None
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        return None
-    os.sched_setaffinity(0, {cpus[-1]})
-    return cpus[-1]
-
-
-def run_demo(args: argparse.Namespace) -> int:
-    """``muav demo``: ``muav vehicles`` in a subprocess and the ground station, on loopback."""
-    if args.sitl:
-        return run_sitl_demo(args)
-    scenario = load_scenario(args.scenario)
-    ca.check_duration(args.duration, scenario.dt_s)
-    if scenario.fleet.profile != "guided":
-        # These aircraft carry no radar: a demo of them alone would never plan a step.
-        raise ca.ArgError(
-            f"argument --scenario: {args.scenario}: [fleet] profile = "
-            f'"{scenario.fleet.profile}" flies aircraft without radar and muav demo starts no '
-            "radar payload; fly them with muav vehicles --payload, muav radar and muav gcs "
-            '(README, "ArduPlane-like aircraft and the radar payload")')
-    seed = scenario.seed if args.seed is None else args.seed
-    args.out = ca.make_dir(args.out or Path("out/demo"), "--out")
-    clock = "lockstep" if args.clock in ("auto", "lockstep") else "realtime"
-    _start_web(args, scenario, "demo", args.planner, args.cost, not args.no_truth)
-    link = _open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
-    bound = link.local_address
-    assert bound is not None  # a UDP link always has one
-    port = bound[1]
-    cmd = fleet_command(_spec(args.scenario), port, clock, seed, args.speedup)
-    if args.signing_key:
-        cmd += ["--signing-key", str(Path(args.signing_key).resolve())]
-    if args.duration is not None:
-        cmd += ["--duration", str(args.duration)]
-    if clock == "lockstep" and args.pin:
-        share_one_cpu()  # before the fleet starts, which inherits it
-    t0 = time.perf_counter()
-    fleet = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=dict(os.environ))
-    try:
-        code, summary, why = run_station(scenario, args.scenario, args, [link], "demo",
-                                         idle_timeout_s=5.0, peer_gone=_exited(fleet, "fleet"))
-    finally:
-        link.close()
-        _stop_child(fleet, 5.0)  # its last words come before the demo's verdict
-    if summary:
-        _print_demo_summary(summary)
-        print(f"demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/")
-    _say_why("demo", why)
-    return code
-
-
-def _exited(proc: subprocess.Popen[Any], name: str) -> Callable[[], str | None]:
-    """For ``StationRunner.run(peer_gone=...)``: has the child process ended, and how."""
-
-    def gone() -> str | None:
-        rc = proc.poll()
-        return None if rc is None else f"the {name} exited with status {rc}"
-
-    return gone
-
-
-def _stop_child(proc: subprocess.Popen[Any], timeout_s: float) -> None:
-    """SIGTERM (the child writes its report and stops), SIGKILL if it lingers."""
-    if proc.poll() is None:
-        proc.terminate()
-    try:
-        proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
-def _print_demo_summary(summary: dict[str, Any]) -> None:
-    keys = ("scenario", "planner", "cost", "seed", "steps", "n_vehicles", "mean_trace_P",
-            "final_trace_P", "pos_rmse_m", "vel_rmse_mps", "planner_ms_mean", "wall_s",
-            "clock", "tlog")
-    brief = {k: summary.get(k) for k in keys}
-    track = summary.get("track") or {}
-    brief["track_status"] = track.get("status")
-    brief["track_confirmed_at_s"] = track.get("confirmed_at_s")
-    print(json.dumps(brief, indent=2))
-
-
-NETNS_ENV = "MUAV_IN_NETNS"
-
-
-def _unshare_works() -> bool:
-    try:
-        return subprocess.run(["unshare", "-rn", "true"], capture_output=True,
-                              timeout=10).returncode == 0  # fmt: skip
-    except (OSError, subprocess.TimeoutExpired):
-        return False
-
-
-def _in_netns(argv: list[str]) -> int:
-    """Run ``muav ARGV`` again inside a new loopback-only network namespace; its status."""
-    script = 'ip link set lo up && exec "$@"'
-    cmd = ["unshare", "-rn", "sh", "-c", script, "sh", sys.executable, "-m", "muav_core.cli",
-           *argv]  # fmt: skip
-    # Its own process group: a Ctrl-C at the terminal reaches this process alone, which
-    # passes it on once. Were the child to get the terminal's SIGINT and then the one passed
-    # on, the second would cut short the outputs it writes after the first.
-    child = subprocess.Popen(cmd, env={**os.environ, NETNS_ENV: "1"}, process_group=0)
-    while True:
-        try:
-            return child.wait()
-        except KeyboardInterrupt:  # Ctrl-C, SIGTERM or SIGHUP: the child ends the same way
-            child.send_signal(signal.SIGTERM)
-
-
-def run_sitl_demo(args: argparse.Namespace) -> int:
-    """``muav demo --sitl``: SITL instances, the radar payload and the ground station.
-
-    Order: ``muav sitl`` starts one instance per aircraft (each waits for its
-    SERIAL0 client); the ground station connects to every SERIAL0, which starts
-    their clocks together; ``muav radar`` connects to the SERIAL1s (bound a moment
-    later: its links wait). Stopped in reverse order, outputs written.
-    """
-    if args.clock == "lockstep":
-        raise ca.ArgError("argument --clock: --sitl runs in realtime (SITL has no lockstep)")
-    from sim_vehicles.sitl import SitlError, find_binary, find_defaults
-
-    try:  # as muav sitl will, so that a missing binary is the demo's own error line
-        find_defaults(args.defaults, find_binary(args.binary))
-    except SitlError as exc:
-        raise ca.ArgError(str(exc)) from None
-    mirror = bool(args.mirror) or args.web is not None  # a namespace would hide the page too
-    want_ns = args.netns == "on" or (args.netns == "auto" and not mirror)
-    if want_ns and os.environ.get(NETNS_ENV) != "1":
-        if _unshare_works():
-            return _in_netns(list(args.argv))
-        if args.netns == "on":
-            raise ca.ArgError("argument --netns: on, but unshare -rn is not permitted here")
-        print("muav demo: unshare -rn is not permitted here; SITL listens on every interface",
-              file=sys.stderr)  # fmt: skip
-    scenario = load_scenario(args.scenario)
-    ca.check_duration(args.duration, scenario.dt_s)
-    spec = _spec(args.scenario)
-    args.out = ca.make_dir(args.out or Path("out/sitl-demo"), "--out")
-    _start_web(args, scenario, "demo", args.planner, args.cost, not args.no_truth)
-    args.vehicle = True  # one link per aircraft: announce ourselves before they are heard
-    args.clock = "realtime"
-    sitl_cmd = [sys.executable, "-m", "muav_core.cli", "sitl", "--json", "--scenario", spec,
-                "--speedup", f"{args.speedup:g}", "--workdir", str(args.out / "sitl")]  # fmt: skip
-    for opt in ("binary", "defaults"):
-        if getattr(args, opt):
-            sitl_cmd += [f"--{opt}", str(Path(getattr(args, opt)).resolve())]
-    t0 = time.perf_counter()
-    sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, text=True)
-    radar: subprocess.Popen[str] | None = None
-    links: list[Link] = []
-    code, summary, why = 1, dict[str, Any](), None
-    try:
-        assert sitl.stdout is not None
-        first = sitl.stdout.readline()
-        if not first:
-            sitl.wait()
-            return sitl.returncode or 1  # it said why on stderr
-        instances = json.loads(first)["instances"]
-        links = [_open_or_explain(i["gcs"], "demo", gcs=True) for i in instances]
-        radar_link = _open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
-        links.append(radar_link)
-        bound = radar_link.local_address
-        assert bound is not None
-        radar_cmd = [sys.executable, "-m", "muav_core.cli", "radar", "--scenario", spec,
-                     "--out-link", f"udpout:127.0.0.1:{bound[1]}", "--quiet"]  # fmt: skip
-        for i in instances:
-            radar_cmd += ["--vehicle", i["payload"]]
-        # The payload judges each boot clock against the host's at up to --max-speedup.
-        radar_cmd += ["--max-speedup", repr(max(20.0, 2.0 * float(args.speedup)))]
-        if args.seed is not None:
-            radar_cmd += ["--seed", str(args.seed)]
-        if args.signing_key:
-            radar_cmd += ["--signing-key", str(Path(args.signing_key).resolve())]
-        radar = subprocess.Popen(radar_cmd, stdout=subprocess.DEVNULL, text=True)
-        code, summary, why = run_station(scenario, args.scenario, args, links, "demo",
-                                         idle_timeout_s=10.0, peer_gone=_exited(sitl, "SITL"))
-    finally:
-        for lk in links:
-            lk.close()
-        for proc in (radar, sitl):
-            if proc is not None:
-                _stop_child(proc, 10.0)
-    if summary:
-        _print_demo_summary(summary)
-        print(f"SITL demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/ "
-              f"(SITL working directories and dataflash logs in {args.out}/sitl/)")  # fmt: skip
-    _say_why("demo", why)
-    return code
 
 
 def _resend_progress(speed: float, every_s: float = 5.0) -> Callable[[int, float], None]:

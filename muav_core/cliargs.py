@@ -5,7 +5,7 @@ while its arguments are parsed, before it does any work, and reports a bad one
 as a single line ``muav COMMAND: error: argument --NAME: WHAT`` with exit
 status 2 (:class:`Parser`). Checks that need more than one argument or the
 scenario (a duration shorter than one step, N listening ports) raise
-:class:`ArgError`, which :func:`muav_core.cli.main` prints the same way.
+:class:`ArgError`, which :func:`muav.cli.main` prints the same way.
 
 Output paths follow one rule: an output directory (``--out DIR``,
 ``--workdir``) and the missing parent folders of an output file (``--tlog``)

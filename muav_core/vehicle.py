@@ -61,7 +61,7 @@ TURN_MODELS = ("first-order", "bank-limited")
 BANK_MAX_STEP_S = 0.05
 """Largest RK4 sub-step of the bank-limited model [s] (ArduPlane's control loop: 50 Hz)."""
 
-# Fitted to ArduPlane SITL heading steps at 1500 m AMSL (python -m sim_vehicles.calibrate fit).
+# Fitted to ArduPlane SITL heading steps at 1500 m AMSL (python -m muav.calibrate fit).
 BANK_HEADING_GAIN_PER_S = 0.27
 """k: commanded turn rate per radian of heading error [1/s]."""
 BANK_ROLL_TAU_S = 0.45

@@ -197,7 +197,7 @@ def fleet_process(
     extra: list[str] | None = None,
 ) -> Iterator[subprocess.Popen[str]]:
     """``muav vehicles`` sending to 127.0.0.1:gcs_port (plus ``extra`` flags); always killed."""
-    from ground_station.cli import fleet_command
+    from muav.demo import fleet_command
 
     cmd = fleet_command(scenario, gcs_port, clock, seed, speedup)
     cmd += ["--duration", str(duration_s), "--quiet", "--start-timeout", str(start_timeout_s)]
@@ -221,14 +221,14 @@ def fleet_process(
 def run_muav(args: list[str], timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
     """``muav ARGS`` as a subprocess (killed on timeout)."""
     return subprocess.run(
-        [sys.executable, "-m", "muav_core.cli", *args],
+        [sys.executable, "-m", "muav.cli", *args],
         capture_output=True, text=True, timeout=timeout_s,
     )
 
 
 def muav_cmd(*args: str) -> list[str]:
     """The ``muav ARGS`` command line for a subprocess."""
-    return [sys.executable, "-m", "muav_core.cli", *args]
+    return [sys.executable, "-m", "muav.cli", *args]
 
 
 def stop_process(proc: subprocess.Popen[str]) -> str:

@@ -566,11 +566,12 @@ def param_value_msg(name: str, value: float, index: int = 65535, count: int = 0,
     )  # fmt: skip
 
 
-def param_request_read_msg(target_system: int, name: str, target_component: int = 1) -> Message:
-    """PARAM_REQUEST_READ of one parameter by name (``param_index = -1``)."""
+def param_request_read_msg(target_system: int, name: str, target_component: int = 1,
+                           param_index: int = -1) -> Message:  # fmt: skip
+    """PARAM_REQUEST_READ of one parameter by name (``param_index = -1``) or by index."""
     return mav.MAVLink_param_request_read_message(
         target_system=target_system, target_component=target_component,
-        param_id=name.encode("ascii")[:16], param_index=-1,
+        param_id=name.encode("ascii")[:16], param_index=param_index,
     )  # fmt: skip
 
 

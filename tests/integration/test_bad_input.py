@@ -31,7 +31,7 @@ from muav_core.mavlink.links import TlogWriter
 TIMEOUT_S = 20.0
 REPO = Path(__file__).resolve().parents[2]
 MUAV = Path(sys.executable).with_name("muav")
-CMD = [str(MUAV)] if MUAV.exists() else [sys.executable, "-m", "muav_core.cli"]
+CMD = [str(MUAV)] if MUAV.exists() else [sys.executable, "-m", "muav.cli"]
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
 # Placeholders in the rows, filled in by the fixture: files made in tmp_path and two

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from muav_core.cli import build_parser
-from sim_vehicles.sitl import plan_instances
+from muav.cli import build_parser
+from muav.sitl import plan_instances
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker" / "compose.yaml"

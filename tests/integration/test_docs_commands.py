@@ -157,7 +157,7 @@ def test_make_demo_installs_the_runtime_alone_and_make_test_the_test_extras(
     assert test[0].startswith("test -x .venv/bin/python || ")  # a fresh clone gets its .venv
     assert ".venv/bin/python -m pip install -q -e '.[test]'" in test
     assert any("--no-deps 'mavproxy" in c for c in test)
-    assert test[-3:] == [".venv/bin/ruff check muav_core ground_station sim_vehicles tests",
+    assert test[-3:] == [".venv/bin/ruff check muav_core ground_station sim_vehicles muav tests",
                          ".venv/bin/mypy", ".venv/bin/python -m pytest -q"]  # fmt: skip
     ci = (REPO / ".ci" / "run").read_text().strip().splitlines()
     assert ci[-1] == "make test"
@@ -191,7 +191,7 @@ def _prose(path: Path) -> str:
 
 
 def _muav_stderr(*args: str) -> str:
-    r = subprocess.run([sys.executable, "-m", "muav_core.cli", *args], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "muav.cli", *args], capture_output=True,
                        text=True, timeout=60)  # fmt: skip
     assert r.returncode == 2, r.stderr
     return r.stderr.strip()
@@ -283,7 +283,7 @@ def test_every_file_a_block_names_exists_or_an_earlier_block_makes_it() -> None:
 
 
 def test_paper_help_gives_the_number_of_runs_it_flies() -> None:
-    from muav_core.cli import build_parser
+    from muav.cli import build_parser
     from muav_core.config import paper_scenario
     from muav_core.experiments import paper
 

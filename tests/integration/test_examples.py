@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from muav_core import cli, sources
+from muav import cli
+from muav_core import sources
 
 REPO = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(

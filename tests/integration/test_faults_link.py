@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import math
 
+from muav.faultgrid import reference_rmse, run_cell
 from muav_core.config import Scenario
-from sim_vehicles.faultgrid import reference_rmse, run_cell
 
 
 def test_20pct_loss_100ms_jitter_both_ways_tracks_within_2x_of_lossless(paper: Scenario) -> None:

@@ -43,7 +43,7 @@ def test_cli_realtime_done_when() -> None:
     port = gcs.local_address[1]
     env = dict(os.environ)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", "paper", "--gcs",
+        [sys.executable, "-m", "muav.cli", "vehicles", "--scenario", "paper", "--gcs",
          f"udpout:127.0.0.1:{port}", "--clock", "realtime", "--duration", "60", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
@@ -351,7 +351,7 @@ def test_gcs_failsafe_over_udp() -> None:
 
 
 def test_bench_smoke() -> None:
-    from sim_vehicles.bench import run_bench
+    from muav.fleet_bench import run_bench
 
     r = run_bench(4, 2.0, warmup_s=2.5)
     assert r["aircraft"] == 4
@@ -403,7 +403,7 @@ _RACE_S = 30  # vehicle seconds: 1.5 s of wall time at 20x
 
 def _fleet_cli(port: int, *extra: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", "paper", "--gcs",
+        [sys.executable, "-m", "muav.cli", "vehicles", "--scenario", "paper", "--gcs",
          f"udpout:127.0.0.1:{port}", "--clock", "realtime", "--speedup", "20",
          "--duration", str(_RACE_S), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -412,7 +412,7 @@ def _fleet_cli(port: int, *extra: str) -> subprocess.Popen[str]:
 
 def _gcs_cli(port: int, out: str, duration_s: float) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "muav_core.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
+        [sys.executable, "-m", "muav.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
          "--scenario", "paper", "--duration", f"{duration_s:g}", "--out", out, "--no-figures",
          "--quiet", "--idle-timeout", "5", "--max-wall", "60"],
         capture_output=True, text=True, timeout=90,
@@ -461,7 +461,7 @@ def test_station_started_first_plans_up_to_the_fleets_last_epoch(tmp_path) -> No
 
     port = free_udp_port()
     gcs_proc = subprocess.Popen(
-        [sys.executable, "-m", "muav_core.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
+        [sys.executable, "-m", "muav.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
          "--scenario", "paper", "--duration", str(_RACE_S + 1), "--out", str(tmp_path / "gcs"),
          "--no-figures", "--quiet", "--idle-timeout", "5", "--max-wall", "60"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -148,7 +148,7 @@ def test_fleet_aircraft_killed_mid_run_is_dropped_and_rejoins(paper: Scenario) -
 def test_second_ground_station_on_a_busy_port_fails_clearly(tmp_path: Path) -> None:
     port = free_udp_port()
     first = subprocess.Popen(
-        [sys.executable, "-m", "muav_core.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
+        [sys.executable, "-m", "muav.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
          "--out", str(tmp_path / "a"), "--max-wall", "30", "--quiet"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
@@ -287,7 +287,7 @@ def test_one_link_per_aircraft_with_vehicle_urls(paper: Scenario) -> None:
             base = free_udp_port()
     links = [open_gcs_link(f"udpout:127.0.0.1:{base + i}") for i in range(2)]
     st = GroundStation(paper, RunOptions(announce=True))
-    cmd = [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", "paper",
+    cmd = [sys.executable, "-m", "muav.cli", "vehicles", "--scenario", "paper",
            "--gcs", f"udpin:127.0.0.1:{base}", "--clock", "lockstep", "--duration", str(steps),
            "--quiet", "--start-timeout", "20"]
     fleet = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -343,7 +343,7 @@ def test_muav_gcs_writes_its_tlog_as_it_goes(tmp_path: Path) -> None:
     port = free_udp_port()
     out = tmp_path / "run"
     gcs = subprocess.Popen(
-        [sys.executable, "-m", "muav_core.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
+        [sys.executable, "-m", "muav.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
          "--duration", "5", "--out", str(out), "--no-figures", "--max-wall", "40"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -373,8 +373,8 @@ def test_muav_gcs_writes_its_tlog_as_it_goes(tmp_path: Path) -> None:
 def test_a_realtime_team_s_tlog_replays_to_the_same_set_points(tmp_path: Path) -> None:
     """16 aircraft in real time (10x): the station hands each epoch's radar on first, and
     the tlog, which holds the order it saw, replays to every set-point it sent."""
-    from ground_station.bench import team_scenario_toml
     from ground_station.replay import check
+    from muav.gcs_bench import team_scenario_toml
     from muav_core.mavlink.links import TlogWriter
     from muav_core.sources import load_scenario
 

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from muav_core import cli
+from muav import cli
 from muav_core.experiments import montecarlo as mc
 
 RUNS, DURATION, SEED = 4, 30.0, 11

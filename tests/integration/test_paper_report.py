@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from muav_core import cli, costs, simulate
+from muav import cli
+from muav_core import costs, simulate
 from muav_core.config import paper_scenario
 from muav_core.experiments import paper
 from muav_core.types import TargetEstimate

@@ -29,7 +29,7 @@ SPEEDUP = 10.0
 
 def _vehicles(port: int, start_unix: float, only: str | None, duration_s: float,
               quiet: bool = True) -> subprocess.Popen[str]:
-    cmd = [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", "paper",
+    cmd = [sys.executable, "-m", "muav.cli", "vehicles", "--scenario", "paper",
            "--gcs", f"udpout:127.0.0.1:{port}", "--clock", "realtime",
            "--speedup", str(SPEEDUP), "--duration", str(duration_s),
            "--start-unix", repr(start_unix)]
@@ -42,7 +42,7 @@ def _vehicles(port: int, start_unix: float, only: str | None, duration_s: float,
 
 def _gcs_cmd(port: int) -> list[str]:
     """A ground station listening on ``port``, bounded in wall time and idle time."""
-    return [sys.executable, "-m", "muav_core.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
+    return [sys.executable, "-m", "muav.cli", "gcs", "--listen", f"udpin:127.0.0.1:{port}",
             "--no-figures", "--quiet", "--max-wall", "25", "--idle-timeout", "5"]
 
 
@@ -131,7 +131,7 @@ def test_ground_station_sigkill_failsafe_readable_tlog_and_restart(tmp_path: Pat
     assert {a["mode"] for a in summary["aircraft"].values()} == {"GUIDED"}
     # Comparable to an uninterrupted track: within 3x `muav simulate`'s pos RMSE (the
     # restarted team flies a different, loiter-perturbed geometry, hence the margin).
-    ref = subprocess.run([sys.executable, "-m", "muav_core.cli", "simulate", "--scenario",
+    ref = subprocess.run([sys.executable, "-m", "muav.cli", "simulate", "--scenario",
                           "paper", "--out", str(tmp_path / "ref"), "--no-figures"],
                          capture_output=True, text=True, timeout=60)
     assert ref.returncode == 0, ref.stderr[-2000:]

@@ -152,7 +152,7 @@ def test_replay_to_resends_aircraft_traffic_with_its_timing(demo: Path) -> None:
     port = free_udp_port()
     listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="muav")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "muav_core.cli", "replay", str(demo / "gcs.tlog"),
+        [sys.executable, "-m", "muav.cli", "replay", str(demo / "gcs.tlog"),
          "--to", f"udpout:127.0.0.1:{port}", "--speed", "40"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )

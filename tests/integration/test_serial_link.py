@@ -89,7 +89,7 @@ def test_bad_serial_device_fails_in_one_clear_line(tmp_path: Path) -> None:
         with pytest.raises(links.LinkError, match=words):
             links.open_link(url)
     r = subprocess.run(
-        [sys.executable, "-m", "muav_core.cli", "gcs", "--vehicle",
+        [sys.executable, "-m", "muav.cli", "gcs", "--vehicle",
          "serial:/nonexistent/ttyUSB9:57600", "--out", str(tmp_path / "o"), "--quiet"],
         capture_output=True, text=True, timeout=60, cwd=REPO,
     )  # fmt: skip
@@ -207,13 +207,13 @@ def test_tracked_run_over_an_emulated_57600_radio(tmp_path: Path) -> None:
         air = f"serial:{radio.device_a}:57600"
         ground = f"serial:{radio.device_b}:57600"
         gcs = subprocess.Popen(
-            [sys.executable, "-m", "muav_core.cli", "gcs", "--scenario", str(spec),
+            [sys.executable, "-m", "muav.cli", "gcs", "--scenario", str(spec),
              "--vehicle", ground, "--duration", str(_DURATION_S), "--out", str(out),
              "--no-figures", "--quiet", "--max-wall", "150"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
         )  # fmt: skip
         fleet = subprocess.Popen(
-            [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", str(spec),
+            [sys.executable, "-m", "muav.cli", "vehicles", "--scenario", str(spec),
              "--gcs", air, "--clock", "realtime", "--speedup", str(_SPEEDUP),
              "--duration", str(_DURATION_S + 5), "--quiet"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,

@@ -47,7 +47,7 @@ def test_trace_cost_matches_independent_check(paper_runs):
 
 def _run_cli(out: Path, *args: str) -> dict:
     res = subprocess.run(
-        [sys.executable, "-m", "muav_core.cli", "simulate", "--out", str(out), *args],
+        [sys.executable, "-m", "muav.cli", "simulate", "--out", str(out), *args],
         capture_output=True,
         text=True,
         timeout=300,

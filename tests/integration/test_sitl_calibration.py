@@ -1,6 +1,6 @@
 """Re-record the calibration flight on real ArduPlane SITL and score the profile against it.
 
-``python -m sim_vehicles.calibrate record`` starts SITL in a loopback-only network
+``python -m muav.calibrate record`` starts SITL in a loopback-only network
 namespace of its own, flies the bring-up and the heading sequence at 10x (about a
 minute of wall time) and writes the tlog; the calibrated ``arduplane`` profile must
 then fly it within the same 2 deg RMS as the shipped recording
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_vehicles import calibrate
+from muav import calibrate
 from tests.sitl_helpers import require_sitl
 
 pytestmark = pytest.mark.slow
@@ -26,7 +26,7 @@ def test_recorded_sitl_flight_matches_the_calibrated_profile(tmp_path: Path) -> 
     binary = require_sitl()  # skips, saying why, where there is none (fails in CI)
     out = tmp_path / "steps.tlog"
     proc = subprocess.run(
-        [sys.executable, "-m", "sim_vehicles.calibrate", "record", "--binary", str(binary),
+        [sys.executable, "-m", "muav.calibrate", "record", "--binary", str(binary),
          "--out", str(out), "--speedup", "10"],
         capture_output=True, text=True, timeout=400, cwd=calibrate.REPO,
     )  # fmt: skip

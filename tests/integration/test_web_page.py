@@ -174,7 +174,7 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("web")
     port = _free_tcp_port()
     out = tmp / "demo"
-    cmd = [sys.executable, "-m", "muav_core.cli", "demo", "--web", f"127.0.0.1:{port}",
+    cmd = [sys.executable, "-m", "muav.cli", "demo", "--web", f"127.0.0.1:{port}",
            "--clock", "realtime", "--speedup", "20", "--duration", "120", "--out", str(out),
            "--no-figures", "--quiet"]  # fmt: skip
     got = _run_with_page(cmd, port, "muav demo", shot=tmp / "web.png")
@@ -235,7 +235,7 @@ def test_demo_page_draws_the_run_live(demo_run: dict[str, Any]) -> None:
 def test_replay_page_shows_the_tlog_run_live(demo_run: dict[str, Any]) -> None:
     out = demo_run["out"]
     port = _free_tcp_port()
-    cmd = [sys.executable, "-m", "muav_core.cli", "replay", str(out / "gcs.tlog"),
+    cmd = [sys.executable, "-m", "muav.cli", "replay", str(out / "gcs.tlog"),
            "--web", f"127.0.0.1:{port}", "--speed", "40"]  # fmt: skip
     got = _run_with_page(cmd, port, "muav replay")
     assert got["returncode"] == 0, got["stderr"]
@@ -338,7 +338,7 @@ def team_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("web3")
     port = _free_tcp_port()
     out = tmp / "demo"
-    cmd = [sys.executable, "-m", "muav_core.cli", "demo", "--scenario", "scenarios/example.toml",
+    cmd = [sys.executable, "-m", "muav.cli", "demo", "--scenario", "scenarios/example.toml",
            "--web", f"127.0.0.1:{port}", "--clock", "realtime", "--speedup", "20",
            "--duration", "120", "--out", str(out), "--no-figures", "--quiet"]  # fmt: skip
     got: dict[str, Any] = {"bad": [], "checks": {}, "texts": {}, "resized": [], "shots": []}
@@ -467,7 +467,7 @@ def test_an_ambiguous_track_shows_every_hypothesis_with_its_probability(tmp_path
     alive the page draws each hypothesis with its probability (in the map's free area, not
     under an overlay) and says the track is ambiguous; at the end it says confirmed."""
     port = _free_tcp_port()
-    cmd = [sys.executable, "-m", "muav_core.cli", "demo", "--web", f"127.0.0.1:{port}",
+    cmd = [sys.executable, "-m", "muav.cli", "demo", "--web", f"127.0.0.1:{port}",
            "--scenario", "scenarios/no-prior.toml", "--clock", "realtime", "--speedup", "1",
            "--duration", "12", "--out", str(tmp_path / "np"), "--no-figures", "--quiet"]
     with _served(cmd, port, "muav demo") as (browser, ended):

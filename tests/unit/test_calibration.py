@@ -2,9 +2,9 @@
 
 ``tests/data/sitl_heading_steps.tlog`` is SITL flying 15 GUIDED heading steps (+-30, +-90,
 three ~175 degree reversals, +-10) at 1500 m AMSL, recorded by ``python -m
-sim_vehicles.calibrate record``. Each test replays the recorded commands, at the vehicle
+muav.calibrate record``. Each test replays the recorded commands, at the vehicle
 times SITL received them, on the emulation from SITL's heading and turn rate at the first
-scored command. ``python -m sim_vehicles.calibrate compare`` prints the same figures:
+scored command. ``python -m muav.calibrate compare`` prints the same figures:
 
 - before (eq. 3, alpha_psi = 1/s, 10 m/s): heading RMS 28.8 deg, ground speed -15.4 m/s;
 - the calibrated profile (bank-limited, 25.47 m/s): heading RMS 0.53 deg (max 3.8 deg),
@@ -20,11 +20,11 @@ from pathlib import Path
 
 import pytest
 
+from muav import calibrate
 from muav_core import vehicle
 from muav_core.config import FleetConfig, paper_scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import read_tlog
-from sim_vehicles import calibrate
 from sim_vehicles.profiles import PARAM_TYPES, ArduPlaneAircraft, make_aircraft
 from tests.fleet_helpers import heard
 

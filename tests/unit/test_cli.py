@@ -3,32 +3,42 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import math
 import socket
 import subprocess
 import sys
+from collections.abc import Callable
+from typing import Any
 
 import pytest
 
-from muav_core import cli, cliargs
+from muav import cli
+from muav_core import cliargs
 from muav_core.progress import Progress, format_duration
 
 
-def _commands_of(module_name: str) -> set[str]:
+def _commands_of(register: Callable[[Any], None]) -> list[str]:
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
-    importlib.import_module(module_name).register(sub)
-    return set(sub.choices)
+    register(sub)
+    return list(sub.choices)
 
 
 def test_owner_table_matches_registration():
-    seen: dict[str, str] = {}
-    for name in cli.COMMAND_MODULES:
-        for command in _commands_of(name):
-            assert command not in seen, f"{command} registered by {seen.get(command)} and {name}"
-            seen[command] = name
+    seen: dict[str, Callable[[Any], None]] = {}
+    for register in cli.COMMAND_MODULES:
+        for command in _commands_of(register):
+            assert command not in seen, f"{command} registered twice"
+            seen[command] = register
     assert seen == cli.COMMAND_OWNERS
+
+
+def test_help_lists_the_commands_in_the_readme_order():
+    """The registrars' order is the order of ``muav --help`` and of the README's table."""
+    listed = [c for r in cli.COMMAND_MODULES for c in _commands_of(r)]
+    assert listed == ["simulate", "bench", "tracks", "paper", "montecarlo", "vehicles", "radar",
+                      "sitl", "gcs", "demo", "replay"]  # fmt: skip
+    assert listed == [c for c in cli.build_parser()._actions[-1].choices]
 
 
 @pytest.mark.parametrize("command", sorted(cli.COMMAND_OWNERS))
@@ -41,7 +51,7 @@ def test_each_command_parses_help_alone(command, capsys):
 
 def test_vehicles_does_not_import_the_estimator():
     code = (
-        "import sys; from muav_core import cli; cli.build_parser('vehicles'); "
+        "import sys; from muav import cli; cli.build_parser('vehicles'); "
         "print('filterpy' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
@@ -55,7 +65,7 @@ def test_share_one_cpu_pins_the_process_and_its_children() -> None:
 
     code = (
         "import os, subprocess, sys\n"
-        "from ground_station.cli import share_one_cpu\n"
+        "from muav.demo import share_one_cpu\n"
         "before = len(os.sched_getaffinity(0))\n"
         "cpu = share_one_cpu()\n"
         "child = subprocess.run([sys.executable, '-c', "

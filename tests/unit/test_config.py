@@ -89,7 +89,7 @@ def test_cli_reports_bad_file_and_runs_nothing(tmp_path):
         [
             sys.executable,
             "-m",
-            "muav_core.cli",
+            "muav.cli",
             "simulate",
             "--scenario",
             str(p),

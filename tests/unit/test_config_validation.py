@@ -392,7 +392,7 @@ def test_muav_simulate_refuses_a_bad_file_in_one_line(tmp_path, table, key, valu
     p.write_text(_dump(_with(table, key, value)), "utf-8")
     out = tmp_path / "out"
     muav = Path(sys.executable).with_name("muav")
-    cmd = [str(muav)] if muav.exists() else [sys.executable, "-m", "muav_core.cli"]
+    cmd = [str(muav)] if muav.exists() else [sys.executable, "-m", "muav.cli"]
     res = subprocess.run(
         [*cmd, "simulate", "--scenario", str(p), "--duration", "2", "--out", str(out)],
         capture_output=True, text=True, timeout=120,

@@ -123,7 +123,7 @@ def test_check_planner_is_judged_and_equals_brute_on_brute_s_own_grid():
 
 
 def test_montecarlo_cli_refuses_a_check_on_the_reference_grid(tmp_path, capsys):
-    from muav_core.cli import main
+    from muav.cli import main
 
     argv = ["montecarlo", "--runs", "1", "--duration", "2", "--out", str(tmp_path / "o")]
     assert main([*argv, "--check-grid-deg", "1", "--check-offset-deg", "2"]) == 2

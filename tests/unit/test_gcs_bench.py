@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from ground_station import bench
+from muav import gcs_bench as bench
 
 
 def _row(n: int, p99: float, retries: int, drops: int | None) -> dict[str, object]:

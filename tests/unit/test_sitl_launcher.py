@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from muav.sitl import SitlError, SitlTeam, find_binary, find_defaults, plan_instances
 from muav_core.config import ConfigError
 from muav_core.geometry import geodetic_to_ned
 from muav_core.sources import load_scenario
-from sim_vehicles.sitl import SitlError, SitlTeam, find_binary, find_defaults, plan_instances
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -339,7 +339,7 @@ def test_server_sends_each_client_the_curves_it_selected(station: GroundStation)
 
 
 def _muav(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "muav_core.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "muav.cli", *args], capture_output=True,
                           text=True, timeout=60)  # fmt: skip
 
 

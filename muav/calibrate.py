@@ -1,13 +1,13 @@
 """Record ArduPlane SITL flying a heading-step sequence, and score an emulation against it.
 
-``python -m sim_vehicles.calibrate record`` starts one ArduPlane SITL instance
+``python -m muav.calibrate record`` starts one ArduPlane SITL instance
 (inside a loopback-only network namespace of its own, via ``unshare -rn``),
 brings it up as ``muav gcs`` does (message intervals, pre-arm, TAKEOFF_ALT, arm,
 TAKEOFF, GUIDED, altitude hold), reads the parameters the emulation models, then
 flies :data:`SEQUENCE` with ``MAV_CMD_GUIDED_CHANGE_HEADING`` (COMMAND_INT, p1 = 1,
 p3 = :data:`ACCEL_MPS2`) and writes the trimmed tlog.
 
-``python -m sim_vehicles.calibrate compare TLOG`` replays the commands read from
+``python -m muav.calibrate compare TLOG`` replays the commands read from
 the tlog on the emulation's models from the recorded initial state and prints the
 heading RMS error and the ground-speed error of each; ``fit`` grid-searches the
 bank-limited model's constants. :func:`load_recording` and :func:`score` are what
@@ -144,19 +144,11 @@ class _Sitl:
 
     def read_param(self, name: str, timeout_s: float = 3.0) -> Message | None:
         self.params.pop(name, None)
-        self.link.send(param_request_read_msg(1, name))
+        self.link.send(tr.param_request_read_msg(1, name))
         end = time.monotonic() + timeout_s
         while name not in self.params and time.monotonic() < end:
             self.pump()
         return self.params.get(name)
-
-
-def param_request_read_msg(target_system: int, name: str, index: int = -1) -> Message:
-    """PARAM_REQUEST_READ by name (``index = -1``) or by index."""
-    return tr.mav.MAVLink_param_request_read_message(
-        target_system=target_system, target_component=1,
-        param_id=name.encode("ascii")[:16], param_index=index,
-    )  # fmt: skip
 
 
 def record(binary: Path, defaults: Path, out: Path, speedup: float, home_alt_m: float = HOME[2],
@@ -225,7 +217,7 @@ def _fly(s: _Sitl, log: Any) -> None:
             f"{m.param_value:g} type={m.param_type} index={m.param_index} "
             f"count={m.param_count}"))  # fmt: skip
     s.params.clear()  # by name ArduPilot answers param_index 65535: ask for index 0 instead
-    s.link.send(param_request_read_msg(1, "", 0))
+    s.link.send(tr.param_request_read_msg(1, "", param_index=0))
     s.wait(lambda: bool(s.params), "PARAM_VALUE by index", 5.0)
     for name, m in s.params.items():
         log(f"  index 0: {name} = {m.param_value:g} type={m.param_type} index={m.param_index}")
@@ -506,7 +498,7 @@ def _print_score(label: str, sc: Score) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sim_vehicles.calibrate",
+    ap = argparse.ArgumentParser(prog="python -m muav.calibrate",
                                  description=(__doc__ or "").split("\n")[0])  # fmt: skip
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("record", help="fly the heading sequence on ArduPlane SITL")
@@ -548,7 +540,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _record_cmd(args: argparse.Namespace) -> int:
-    from sim_vehicles.sitl import SitlError, find_binary, find_defaults
+    from muav.sitl import SitlError, find_binary, find_defaults
 
     try:  # where ``muav sitl`` looks: --binary, $MUAV_SITL_BINARY, arduplane on PATH
         binary = find_binary(None if args.binary is None else str(args.binary))
@@ -558,7 +550,7 @@ def _record_cmd(args: argparse.Namespace) -> int:
         return 2
     if not args.no_netns:
         # SITL binds every interface: run it, and this recorder, in a loopback-only namespace.
-        inner = [sys.executable, "-m", "sim_vehicles.calibrate", "record", "--no-netns",
+        inner = [sys.executable, "-m", "muav.calibrate", "record", "--no-netns",
                  "--binary", str(binary.resolve()), "--defaults", str(defaults.resolve()),
                  "--out", str(args.out.resolve()), "--speedup", f"{args.speedup:g}",
                  "--home-alt", f"{args.home_alt:g}"]  # fmt: skip

@@ -1,8 +1,8 @@
 """How responsive the live page stays with a large team (printed, not a timed test).
 
-``python -m ground_station.web_bench --n 64 --duration 60 --speedup 2``
+``python -m muav.web_bench --n 64 --duration 60 --speedup 2``
     Runs ``muav demo --web`` with N aircraft on a ring (the paper scenario
-    otherwise, :func:`ground_station.bench.team_scenario_toml`), opens the page
+    otherwise, :func:`muav.gcs_bench.team_scenario_toml`), opens the page
     in headless Chromium (Debian's ``chromium``, driven by Playwright) for the
     whole run and prints, as JSON: update latency (from the server's send of a
     state message to the end of the page's draw of it, same host clock), the
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.bench import team_scenario_toml
+from muav.gcs_bench import team_scenario_toml
 
 CHROMIUM_ARGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -52,7 +52,7 @@ def run(n: int, duration_s: float, speedup: float, clock: str, chromium: str) ->
         probe.close()
         sc = Path(tmp) / f"ring{n}.toml"
         sc.write_text(team_scenario_toml(n))
-        cmd = [sys.executable, "-m", "muav_core.cli", "demo", "--scenario", str(sc),
+        cmd = [sys.executable, "-m", "muav.cli", "demo", "--scenario", str(sc),
                "--web", f"127.0.0.1:{port}", "--clock", clock, "--speedup", str(speedup),
                "--duration", str(duration_s), "--out", str(Path(tmp) / "out"), "--no-figures",
                "--quiet"]  # fmt: skip
@@ -102,7 +102,7 @@ def run(n: int, duration_s: float, speedup: float, clock: str, chromium: str) ->
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m ground_station.web_bench", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m muav.web_bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--n", type=int, default=64, help="aircraft (default: %(default)s)")
     p.add_argument("--duration", type=float, default=60.0, help="vehicle s (default: %(default)s)")

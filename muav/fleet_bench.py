@@ -1,6 +1,6 @@
 """Benchmark: N emulated aircraft in realtime, measured from a ground station's side.
 
-``python -m sim_vehicles.bench --aircraft 64 --seconds 20`` starts ``muav
+``python -m muav.fleet_bench --aircraft 64 --seconds 20`` starts ``muav
 vehicles`` as a separate process (N aircraft on a ring, one UDP socket each)
 against a listener on 127.0.0.1 that behaves like a ground station (a GCS
 HEARTBEAT every second, one heading command per aircraft per radar epoch). After
@@ -78,7 +78,7 @@ def run_bench(n: int, seconds: float, warmup_s: float = 3.0, hz: float = 10.0) -
         scen = Path(tmp) / "bench.toml"
         scen.write_text(ring_scenario_toml(n))
         proc = subprocess.Popen(
-            [sys.executable, "-m", "muav_core.cli", "vehicles", "--scenario", str(scen),
+            [sys.executable, "-m", "muav.cli", "vehicles", "--scenario", str(scen),
              "--gcs", f"udpout:127.0.0.1:{addr[1]}", "--clock", "realtime",
              "--quiet"],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -93,8 +93,8 @@ def run_bench(n: int, seconds: float, warmup_s: float = 3.0, hz: float = 10.0) -
             cpu0 = wall0 = 0.0
             own0 = 0.0
             next_hb = 0.0
-            bar = Progress("python -m sim_vehicles.bench", int(math.ceil(seconds)), "s measured")
-            print(f"python -m sim_vehicles.bench: {n} aircraft, {warmup_s:g} s warm-up",
+            bar = Progress("python -m muav.fleet_bench", int(math.ceil(seconds)), "s measured")
+            print(f"python -m muav.fleet_bench: {n} aircraft, {warmup_s:g} s warm-up",
                   file=sys.stderr, flush=True)  # fmt: skip
             while (now := time.monotonic()) < t_end:
                 if measuring and int(now - wall0) > bar.done:  # stderr, every few seconds
@@ -151,7 +151,7 @@ def run_bench(n: int, seconds: float, warmup_s: float = 3.0, hz: float = 10.0) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sim_vehicles.bench", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m muav.fleet_bench", description=__doc__)
     p.add_argument("--aircraft", type=int, default=64)
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--json", action="store_true")

@@ -1,9 +1,8 @@
-"""The one ``muav`` entry point. Each package registers its own subcommands.
+"""The one ``muav`` entry point: each command's module registers its own subcommands.
 
 A subcommand module exposes ``register(subparsers)``, adding parsers whose
-``func`` default takes the parsed namespace and returns an exit code. Modules
-are imported by name so that ``muav_core`` itself never depends on the ground
-station or the aircraft; a package that is absent simply adds no commands.
+``func`` default takes the parsed namespace and returns an exit code. This module
+sits in the top package, so it imports the three packages below it plainly.
 
 Only the module that owns the invoked command is imported (``COMMAND_OWNERS``),
 so ``muav vehicles`` does not pay for the ground station's imports; ``muav``
@@ -14,41 +13,88 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import importlib
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from muav_core.cliargs import ArgError, Parser
 from muav_core.config import ConfigError
 
-COMMAND_MODULES = (
-    "muav_core.commands",
-    "muav_core.experiments",
-    "sim_vehicles.cli",
-    "sim_vehicles.sitl",
-    "ground_station.cli",
+
+def _register_core(sub: Any) -> None:
+    from muav_core import commands
+
+    commands.register(sub)
+
+
+def _register_experiments(sub: Any) -> None:
+    from muav_core import experiments
+
+    experiments.register(sub)
+
+
+def _register_vehicles(sub: Any) -> None:
+    from sim_vehicles import cli
+
+    cli.register(sub)
+
+
+def _register_sitl(sub: Any) -> None:
+    from muav import sitl
+
+    sitl.register(sub)
+
+
+def _register_gcs(sub: Any) -> None:
+    from ground_station import cli
+
+    cli.register_gcs(sub)
+
+
+def _register_replay(sub: Any) -> None:
+    from ground_station import cli
+
+    cli.register_replay(sub)
+
+
+def _register_demo(sub: Any) -> None:
+    from muav import demo
+
+    demo.register(sub)
+
+
+# Each registrar imports its module inside the function, so that a command pays only
+# for its own module's imports; the order is the order of ``muav --help``.
+COMMAND_MODULES: tuple[Callable[[Any], None], ...] = (
+    _register_core,
+    _register_experiments,
+    _register_vehicles,
+    _register_sitl,
+    _register_gcs,
+    _register_demo,
+    _register_replay,
 )
 
 
-COMMAND_OWNERS = {
-    "simulate": "muav_core.commands",
-    "bench": "muav_core.commands",
-    "tracks": "muav_core.commands",
-    "paper": "muav_core.experiments",
-    "montecarlo": "muav_core.experiments",
-    "vehicles": "sim_vehicles.cli",
-    "radar": "sim_vehicles.cli",
-    "sitl": "sim_vehicles.sitl",
-    "gcs": "ground_station.cli",
-    "demo": "ground_station.cli",
-    "replay": "ground_station.cli",
+COMMAND_OWNERS: dict[str, Callable[[Any], None]] = {
+    "simulate": _register_core,
+    "bench": _register_core,
+    "tracks": _register_core,
+    "paper": _register_experiments,
+    "montecarlo": _register_experiments,
+    "vehicles": _register_vehicles,
+    "radar": _register_vehicles,
+    "sitl": _register_sitl,
+    "gcs": _register_gcs,
+    "demo": _register_demo,
+    "replay": _register_replay,
 }
-"""Which module registers each command; a command not listed here makes every module load."""
+"""Which registrar adds each command; a command not listed here makes every one run."""
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -61,14 +107,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     owner = COMMAND_OWNERS.get(command) if command else None
-    for name in (owner,) if owner else COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
-        module.register(sub)
+    for register in (owner,) if owner else COMMAND_MODULES:
+        register(sub)
     return parser
 
 

@@ -1,6 +1,6 @@
 """How well the closed loop tracks through a bad link: a grid of loss and jitter.
 
-``python -m sim_vehicles.faultgrid [--loss 0,0.1,0.2,0.4] [--jitter-ms 0,100,300]
+``python -m muav.faultgrid [--loss 0,0.1,0.2,0.4] [--jitter-ms 0,100,300]
 [--duration 300] [--speedup 20] [--seed 0]`` runs, for every pair, ``muav vehicles``
 in realtime in its own process with ``--loss L --jitter-ms J`` (both directions)
 against an in-process ground station on 127.0.0.1, and prints one row per pair:
@@ -20,10 +20,10 @@ import sys
 import time
 from typing import Any
 
-from ground_station.cli import fleet_command
 from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
+from muav.demo import fleet_command
 from muav_core import simulate, world
 from muav_core.config import Scenario
 from muav_core.report import summarize
@@ -93,7 +93,7 @@ def reference_rmse(scenario: Scenario, seed: int, duration_s: float) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the grid and print the table."""
-    ap = argparse.ArgumentParser(prog="python -m sim_vehicles.faultgrid")
+    ap = argparse.ArgumentParser(prog="python -m muav.faultgrid")
     ap.add_argument("--scenario", default="paper")
     ap.add_argument("--loss", default="0,0.1,0.2,0.4", help="comma-separated probabilities")
     ap.add_argument("--jitter-ms", default="0,100,300", help="comma-separated, vehicle ms")

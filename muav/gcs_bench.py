@@ -1,12 +1,12 @@
 """Benchmarks of the ground station over loopback UDP (printed, not timed tests).
 
-``python -m ground_station.bench lockstep``
+``python -m muav.gcs_bench lockstep``
     The paper's 900 s closed loop in lockstep: wall time of the ground station
     (``gcs_wall_s``, from its start, so the fleet process's start-up included),
     of the closed loop itself (``loop_wall_s``, first step planned to last) and
     of the fleet, and the CPU time of both. Both processes share one CPU, as
     under ``muav demo`` in lockstep (``--no-pin``: free).
-``python -m ground_station.bench team --n 64,128,250 --repeats 3 --duration 60``
+``python -m muav.gcs_bench team --n 64,128,250 --repeats 3 --duration 60``
     N aircraft in real time (10 Hz telemetry, 1 Hz radar), each N ``--repeats``
     times: radar received against sent and used in plans, stale measurements,
     drops (aircraft the station gave up on, and datagrams the kernel dropped
@@ -43,10 +43,10 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.cli import fleet_command, share_one_cpu
 from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
+from muav.demo import fleet_command, share_one_cpu
 from muav_core.mavlink.links import TlogWriter
 from muav_core.progress import Progress
 from muav_core.sources import load_scenario
@@ -198,7 +198,7 @@ def _run(
     first_step_s: list[float] = []
     fleet_sockets: set[int] = set()
     fleet_drops: list[int | None] = [None]
-    bar = Progress("python -m ground_station.bench", steps, "steps")
+    bar = Progress("python -m muav.gcs_bench", steps, "steps")
 
     def done(s: GroundStation) -> bool:
         if s.counters.steps and not first_step_s:
@@ -353,7 +353,7 @@ def _positive_int(text: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run a benchmark; lockstep prints its JSON row, team its table."""
-    ap = argparse.ArgumentParser(prog="python -m ground_station.bench")
+    ap = argparse.ArgumentParser(prog="python -m muav.gcs_bench")
     sub = ap.add_subparsers(dest="which", required=True)
     ls = sub.add_parser("lockstep", help="the paper's 900 s closed loop in lockstep")
     ls.add_argument("--duration", type=float, default=900.0)
@@ -393,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
             row["date"] = time.strftime("%Y-%m-%d")
             row["machine"] = machine
             rows.append(row)
-            print(f"python -m ground_station.bench: {n} aircraft, run {rep + 1}: p99 "
+            print(f"python -m muav.gcs_bench: {n} aircraft, run {rep + 1}: p99 "
                   f"{row['command_latency_ms_p99']} ms, {row['command_retries']} retries, "
                   f"load {row['load_1min']}", file=sys.stderr, flush=True)  # fmt: skip
     if args.json:
