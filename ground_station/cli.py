@@ -11,11 +11,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ground_station.fastlink import open_gcs_link
 from ground_station.ticks import LockstepTicks, RealtimeTicks, Ticks
 from muav_core import cliargs as ca
 from muav_core.config import COSTS, PLANNERS, Scenario
-from muav_core.mavlink.links import Link, LinkError, TlogWriter, open_link
+from muav_core.mavlink.framing import LinkError, TlogWriter
+from muav_core.mavlink.links import open_link
+from muav_core.mavlink.transport import Link
 from muav_core.sources import SCENARIO_HELP, is_named_scenario, load_scenario
 
 # The ground station (its estimator: filterpy, scipy) is imported when a command runs, not
@@ -156,7 +157,7 @@ def _open_or_explain(
     given = f"argument {arg}: " if arg else ""
     try:
         if gcs:
-            return open_gcs_link(url, source_system)  # type: ignore[no-any-return]
+            return open_link(url, source_system=source_system, hold_frames=True)
         return open_link(url, source_system=source_system, source_component=component)
     except LinkError as exc:
         raise ca.ArgError(f"{given}{exc}") from exc
@@ -220,9 +221,9 @@ def run_station(
             raise ca.ArgError(
                 f"argument --signing-key: aircraft {', '.join(map(str, unsigned))} fly PX4, "
                 "which does not sign (it ignores SETUP_SIGNING): their links cannot be signed")
-        from muav_core.mavlink.links import share_replay_protection
         from muav_core.mavlink.signing import SigningKeyError, load_key
         from muav_core.mavlink.signing_state import open_state
+        from muav_core.mavlink.transport import share_replay_protection
 
         try:
             key, state = load_key(args.signing_key), open_state(args.signing_key, "gcs")
@@ -467,7 +468,7 @@ def _tlog_warning(tlog: Path, done: str) -> str | None:
 def _replay_settings(args: argparse.Namespace) -> tuple[str, dict[str, Any], str | None]:
     """The scenario spec, the sidecar (``{}`` when absent) and a warning when it is absent."""
     from ground_station.replay import SidecarError, read_sidecar, sidecar_path, sidecar_scenario
-    from muav_core.mavlink.links import read_tlog
+    from muav_core.mavlink.local_links import read_tlog
 
     if next(read_tlog(args.tlog), None) is None:  # the reader closes its file once dropped
         raise ca.ArgError(f"argument tlog: {args.tlog}: not a tlog (no MAVLink message in it "

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from muav_core.mavlink.links import LinkStats
+from muav_core.mavlink.framing import LinkStats
 from muav_core.mavlink.linkwatch import LinkWatch
 
 

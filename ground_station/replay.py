@@ -37,8 +37,9 @@ from typing import Any
 from ground_station.loop import GroundStation, Outbound, RunOptions
 from ground_station.ticks import ReplayTicks
 from muav_core.config import COSTS, PLANNERS, Scenario
-from muav_core.mavlink.links import Link, read_tlog
+from muav_core.mavlink.local_links import read_tlog
 from muav_core.mavlink.outbound import encode, logged_order
+from muav_core.mavlink.transport import Link
 from muav_core.orders import HeadingSetpoint, Step
 from muav_core.world import Truth
 

@@ -13,7 +13,7 @@ so a lockstep run that took 3 s of wall time logs its 900 s of flight, and
 
 Radar first, in real time: once an epoch's first measurement has been handed
 on, everything else read (telemetry, heartbeats, acknowledgements) waits, in
-arrival order and undecoded (:class:`~ground_station.fastlink.HeldFrame`),
+arrival order and undecoded (:class:`~muav_core.mavlink.selective_udp.HeldFrame`),
 until that epoch is planned and its set-points have left; meanwhile, whenever
 the socket is read up, :attr:`StationRunner.defer_chunk` of it goes on per
 pass, and all of it once the oldest has waited :attr:`StationRunner.max_defer_s`.
@@ -34,16 +34,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TextIO
 
-from ground_station.fastlink import (
+from ground_station.loop import BringingUp, GroundStation, Outbound, Planned, TicksChosen
+from muav_core.mavlink import translate as tr
+from muav_core.mavlink.framing import TlogWriter
+from muav_core.mavlink.outbound import encode, steers_to_points, target_heartbeat
+from muav_core.mavlink.selective_udp import (
     GLOBAL_POSITION_INT_ID,
     SKIPPED_IDS,
     HeldFrame,
     SelectiveUdpLink,
 )
-from ground_station.loop import BringingUp, GroundStation, Outbound, Planned, TicksChosen
-from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import Link, TlogWriter, UdpLink, wait_readable
-from muav_core.mavlink.outbound import encode, steers_to_points, target_heartbeat
+from muav_core.mavlink.transport import Link, UdpLink, wait_readable
 
 if TYPE_CHECKING:
     from ground_station.web import WebFeed

@@ -42,7 +42,7 @@ from muav_core.report import StepRecord
 
 if TYPE_CHECKING:
     from ground_station.loop import GroundStation
-    from muav_core.mavlink.links import Link
+    from muav_core.mavlink.transport import Link
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_RATE_HZ = 4.0

@@ -24,7 +24,7 @@ from muav_core.types import TargetEstimate
 
 if TYPE_CHECKING:
     from ground_station.loop import GroundStation
-    from muav_core.mavlink.links import Link
+    from muav_core.mavlink.transport import Link
 
 F64 = NDArray[np.float64]
 

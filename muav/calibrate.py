@@ -37,7 +37,10 @@ from muav_core.geometry import wrap_pi_scalar
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
-from muav_core.mavlink.links import Link, LinkError, TlogWriter, open_link, read_tlog
+from muav_core.mavlink.framing import LinkError, TlogWriter
+from muav_core.mavlink.links import open_link
+from muav_core.mavlink.local_links import read_tlog
+from muav_core.mavlink.transport import Link
 from muav_core.types import VehicleState
 
 Message = Any

@@ -28,7 +28,7 @@ from ground_station.cli import (
     run_station,
 )
 from muav_core import cliargs as ca
-from muav_core.mavlink.links import Link
+from muav_core.mavlink.transport import Link
 from muav_core.sources import load_scenario
 
 

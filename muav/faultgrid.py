@@ -20,12 +20,12 @@ import sys
 import time
 from typing import Any
 
-from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav.demo import fleet_command
 from muav_core import simulate, world
 from muav_core.config import Scenario
+from muav_core.mavlink.links import open_link
 from muav_core.report import summarize
 from muav_core.sources import load_scenario
 
@@ -42,7 +42,8 @@ def run_cell(
     """One closed-loop run through the faulty link; its figures."""
     scenario = load_scenario(scenario_spec)
     steps = int(round(duration_s / scenario.dt_s))
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
+    assert link.local_address is not None  # a udpin link is bound
     port = link.local_address[1]
     cmd = fleet_command(scenario_spec, port, "realtime", seed, speedup)
     cmd += ["--duration", str(duration_s), "--quiet", "--loss", str(loss),

@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from muav_core.mavlink import links
+from muav_core.mavlink import links, transport
 from muav_core.mavlink import translate as tr
 from muav_core.progress import Progress
 
@@ -108,7 +108,7 @@ def run_bench(n: int, seconds: float, warmup_s: float = 3.0, hz: float = 10.0) -
                 if now >= next_hb:
                     next_hb = now + 1.0
                     gcs.send(tr.gcs_heartbeat_msg())
-                links.wait_readable([gcs], 0.05)
+                transport.wait_readable([gcs], 0.05)
                 got = gcs.recv()
                 total += len(got)
                 for m in got:

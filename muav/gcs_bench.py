@@ -43,11 +43,12 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav.demo import fleet_command, share_one_cpu
-from muav_core.mavlink.links import TlogWriter
+from muav_core.mavlink.framing import TlogWriter
+from muav_core.mavlink.links import open_link
+from muav_core.mavlink.selective_udp import SelectiveUdpLink
 from muav_core.progress import Progress
 from muav_core.sources import load_scenario
 
@@ -183,7 +184,8 @@ def _run(
     scenario = load_scenario(scenario_spec)
     cpu = share_one_cpu() if pin else None  # as muav demo does in lockstep
     steps = int(round(duration_s / scenario.dt_s))
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
+    assert isinstance(link, SelectiveUdpLink) and link.local_address is not None  # a udpin
     link.stamp_arrivals()  # the latency from arrival too (Linux)
     port = link.local_address[1]
     cmd = fleet_command(scenario_spec, port, clock, scenario.seed, speedup)

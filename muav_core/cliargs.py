@@ -379,7 +379,8 @@ def check_link_url(url: str, probe: bool = True) -> str:
     argparse.ArgumentTypeError
         The URL and what is wrong with it.
     """
-    from muav_core.mavlink.links import LinkError, parse_url
+    from muav_core.mavlink.framing import LinkError
+    from muav_core.mavlink.links import parse_url
 
     try:
         scheme, where, number = parse_url(url)

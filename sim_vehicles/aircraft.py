@@ -100,7 +100,7 @@ from muav_core.geometry import wrap_pi_scalar
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
-from muav_core.mavlink.links import LinkStats
+from muav_core.mavlink.framing import LinkStats
 from muav_core.types import VehicleState
 
 Message = Any

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from typing import Any
 
 from muav_core.mavlink.faults import FaultModel, FaultSpec
-from muav_core.mavlink.links import Link
+from muav_core.mavlink.transport import Link
 
 _UP = 0
 _DOWN = 1

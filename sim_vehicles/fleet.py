@@ -89,9 +89,11 @@ from typing import Any
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.faults import FaultSpec
-from muav_core.mavlink.links import Link, TlogWriter, open_link, wait_readable
+from muav_core.mavlink.framing import TlogWriter
+from muav_core.mavlink.links import open_link
 from muav_core.mavlink.linkwatch import LinkWatch
 from muav_core.mavlink.signing_state import SigningState
+from muav_core.mavlink.transport import Link, wait_readable
 from muav_core.mavlink.vehicle_wire import vehicle_event_from_msg
 from muav_core.types import VehicleState
 from sim_vehicles.aircraft import MSG_HEARTBEAT, Aircraft

@@ -85,10 +85,11 @@ from muav_core.geometry import geodetic_to_ned
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
-from muav_core.mavlink.links import Link, open_link, wait_readable
+from muav_core.mavlink.links import open_link
 from muav_core.mavlink.linkwatch import LinkWatch
 from muav_core.mavlink.signing import Signer, SigningKeyError, load_key
 from muav_core.mavlink.signing_state import SigningState, open_state
+from muav_core.mavlink.transport import Link, wait_readable
 from muav_core.sources import SCENARIO_HELP, load_scenario
 from muav_core.types import RadarMeasurement
 from sim_vehicles.process import stop_event

@@ -55,7 +55,10 @@ from muav_core import vehicle
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import Link, TlogWriter, open_link, read_tlog
+from muav_core.mavlink.framing import TlogWriter
+from muav_core.mavlink.links import open_link
+from muav_core.mavlink.local_links import read_tlog
+from muav_core.mavlink.transport import Link
 from muav_core.sources import load_scenario
 from sim_vehicles import calibrate
 from sim_vehicles.px4sitl import (

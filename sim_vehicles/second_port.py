@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from muav_core.mavlink.links import Link, UdpLink
+from muav_core.mavlink.transport import Link, UdpLink
 
 
 class SecondPortUdpLink(UdpLink):

@@ -8,8 +8,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from muav_core.mavlink import links
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink import transport
 from muav_core.mavlink.vehicle_wire import VehicleEvent, vehicle_event_from_msg
 
 MAV = tr.mav
@@ -67,7 +67,7 @@ class FleetThread:
 
 
 def pump(
-    link: links.Link,
+    link: transport.Link,
     until: Callable[[], bool],
     timeout_s: float,
     on_msg: Callable[[Any], None] | None = None,
@@ -77,7 +77,7 @@ def pump(
     while time.monotonic() < deadline:
         if until():
             return True
-        links.wait_readable([link], 0.05)
+        transport.wait_readable([link], 0.05)
         for m in link.recv():
             if on_msg is not None:
                 on_msg(m)
@@ -94,7 +94,7 @@ class ScriptedGcs:
 
     def __init__(
         self,
-        link: links.Link,
+        link: transport.Link,
         n_aircraft: int,
         dt_s: float,
         policy: Callable[[int, int, Any], float | None],
@@ -147,11 +147,11 @@ class ScriptedGcs:
         return pump(self.link, done, timeout_s, self.handle)
 
 
-def drain(link: links.Link, want: int, timeout_s: float = 2.0) -> list[Any]:
+def drain(link: transport.Link, want: int, timeout_s: float = 2.0) -> list[Any]:
     """Read from ``link`` until ``want`` messages arrived or ``timeout_s`` passed."""
     got: list[Any] = []
     deadline = time.monotonic() + timeout_s
     while len(got) < want and time.monotonic() < deadline:
-        links.wait_readable([link], 0.05)
+        transport.wait_readable([link], 0.05)
         got += link.recv()
     return got

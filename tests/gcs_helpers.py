@@ -23,7 +23,8 @@ from muav_core import simulate, vehicle, world
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
-from muav_core.mavlink.links import Link, open_link, wait_readable
+from muav_core.mavlink.links import open_link
+from muav_core.mavlink.transport import Link, wait_readable
 
 
 def free_udp_port() -> int:
@@ -162,7 +163,7 @@ class Wire:
     """
 
     def __init__(self) -> None:
-        from muav_core.mavlink.links import FrameParser, LinkStats
+        from muav_core.mavlink.framing import FrameParser, LinkStats
 
         self.stats = LinkStats()
         self._parser = FrameParser(self.stats)

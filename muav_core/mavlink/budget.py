@@ -26,7 +26,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from muav_core.mavlink.links import read_tlog
+from muav_core.mavlink.local_links import read_tlog
 
 GCS_SYSIDS = frozenset({255})  # the ground station's own system id
 # The same bytes (sequence number included) logged again this soon are one frame on

@@ -267,7 +267,7 @@ class MissionAckEvent(NamedTuple):
 
 
 class UndecodedEvent(NamedTuple):
-    """Frames passed on undecoded (``ground_station.fastlink``): evidence the sender is alive.
+    """Frames passed on undecoded (``selective_udp``): evidence the sender is alive.
 
     ``msg_id`` is the first frame's message id, ``frames`` how many frames there are.
     """
@@ -403,7 +403,7 @@ def event_from_msg(msg: Message) -> Event:
     Parameters
     ----------
     msg : pymavlink message
-        As a link decoded it, or a ``ground_station.fastlink.RawFrame`` (frames passed
+        As a link decoded it, or a ``selective_udp.RawFrame`` (frames passed
         on undecoded, MAVLink 2: the component id is read from the first header).
 
     Returns

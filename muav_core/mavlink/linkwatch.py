@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from muav_core.mavlink.links import LinkStats
+from muav_core.mavlink.framing import LinkStats
 
 REJECTION_HINTS: dict[str, str] = {
     "bad_signature": "bad signature (check --signing-key: both ends need the same key)",

@@ -4,10 +4,10 @@ The device is opened non-blocking and set to raw 8N1 at ``BAUD`` with
 ``termios`` from the standard library (no pyserial at run time): no parity,
 one stop bit, no flow control (RTS/CTS off, XON/XOFF off), no line
 discipline (no echo, no CR/LF translation), reads return whatever arrived.
-It is a stream link (:class:`~muav_core.mavlink.links.StreamLink`), like TCP.
+It is a stream link (:class:`~muav_core.mavlink.stream_link.StreamLink`), like TCP.
 
 A device that cannot be opened when the link is opened raises
-:class:`~muav_core.mavlink.links.LinkError` at once (bad path, not a
+:class:`~muav_core.mavlink.framing.LinkError` at once (bad path, not a
 terminal, a baud rate the system has no constant for). A device that
 disappears later (a USB radio unplugged, read error or hang-up) is closed and
 reopened by path with backoff (0.5 s up to 2 s), with one event line each way:
@@ -30,15 +30,15 @@ import select
 import termios
 import time
 
-from muav_core.mavlink.links import (
+from muav_core.mavlink.framing import LinkError
+from muav_core.mavlink.stream_link import (
     BACKOFF_FIRST_S,
     BACKOFF_MAX_S,
-    LinkError,
+    Conn,
     StreamHub,
     StreamLink,
-    _Conn,
-    _why,
     shared_hub,
+    why,
 )
 
 _BITS_PER_BYTE = 10  # 8N1: start bit, 8 data bits, stop bit
@@ -95,7 +95,7 @@ def open_raw(device: str, baud: int) -> int:
 class _SerialHub(StreamHub):
     """One serial device: opened at once, reopened when it disappears."""
 
-    def end_of_input(self, c: _Conn) -> str | None:
+    def end_of_input(self, c: Conn) -> str | None:
         # A terminal's read can return nothing without a hang-up: ask poll which it was.
         p = select.poll()
         p.register(c.fd, select.POLLIN)
@@ -132,7 +132,7 @@ class _SerialHub(StreamHub):
         self._add_conn(fd, None, self.device)
         self.emit(f"{self.url}: device reopened")
 
-    def lost(self, c: _Conn, reason: str) -> None:
+    def lost(self, c: Conn, reason: str) -> None:
         self._retry_at_s = time.monotonic() + BACKOFF_FIRST_S
         self._backoff_s = min(2 * BACKOFF_FIRST_S, BACKOFF_MAX_S)
         self.emit(f"{self.url}: device lost ({reason}); reopening")
@@ -142,7 +142,7 @@ def _words(exc: BaseException) -> str:
     if isinstance(exc, termios.error):
         return str(exc.args[-1]).lower() if exc.args else "termios error"
     if isinstance(exc, OSError) and exc.errno is not None:
-        return _why(exc)
+        return why(exc)
     return str(exc)
 
 

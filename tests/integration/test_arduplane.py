@@ -14,7 +14,7 @@ import subprocess
 from pathlib import Path
 
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import read_tlog
+from muav_core.mavlink.local_links import read_tlog
 from tests.gcs_helpers import fly_emulated_arduplanes
 
 REPO = Path(__file__).resolve().parents[2]

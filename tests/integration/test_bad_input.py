@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import TlogWriter
+from muav_core.mavlink.framing import TlogWriter
 
 TIMEOUT_S = 20.0
 REPO = Path(__file__).resolve().parents[2]

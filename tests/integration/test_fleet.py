@@ -19,7 +19,7 @@ from muav_core import measurement, vehicle
 from muav_core.config import FleetConfig, paper_scenario
 from muav_core.geometry import geodetic_to_ned, wrap_pi_scalar
 from muav_core.mavlink import events as rx
-from muav_core.mavlink import links
+from muav_core.mavlink import links, local_links, transport
 from muav_core.mavlink import translate as tr
 from sim_vehicles.fleet import Fleet, FleetOptions
 from sim_vehicles.radar import RadarSynth
@@ -33,7 +33,7 @@ def _policy(sysid: int, k: int, _m: object) -> float:
     return math.radians((37.0 * k + 100.0 * sysid) % 360.0)
 
 
-def _gcs() -> links.Link:
+def _gcs() -> transport.Link:
     return links.open_link("udpin:127.0.0.1:0", 255, 190)
 
 
@@ -192,7 +192,7 @@ def test_lockstep_chain_matches_in_process_bit_for_bit(tmp_path) -> None:
     fleet, g = _lockstep_run(0, steps, url=f"mem:fleet-{os.getpid()}-{next(_bus)}",
                              record_states=True, tlog_path=str(tlog))  # fmt: skip
     # The tlog is stamped with vehicle time (lockstep: UNIX epoch unknown = 0).
-    recs = list(links.read_tlog(tlog))
+    recs = list(local_links.read_tlog(tlog))
     sent_radar = [(t, m.time_usec) for t, sent, m in recs
                   if sent and m.get_type() == "MUAV_RADAR_MEASUREMENT"]  # fmt: skip
     assert len(sent_radar) == 2 * steps and all(t == tu for t, tu in sent_radar)

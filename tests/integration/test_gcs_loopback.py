@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 from gcs_helpers import MiniTeam, fleet_process, free_udp_port, run_muav
 
-from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import TARGET_SYSID, Mirror, StationRunner
 from ground_station.ticks import LockstepTicks
@@ -41,7 +40,7 @@ def _run_station(
 def test_lockstep_over_udp_reproduces_muav_simulate(paper: Scenario) -> None:
     """Link transparency: same commands and estimates as the in-process loop, to 1e-9."""
     steps = 150
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     try:
         port = link.local_address[1]
         st = GroundStation(paper, RunOptions(planner="ml", cost="trace", seed=0))
@@ -67,7 +66,7 @@ def test_realtime_over_udp_tracks_like_lockstep(paper: Scenario, tmp_path: Path)
     """Realtime at 20x: every epoch planned with both aircraft, error close to lockstep."""
     duration_s = 60.0
     steps = int(duration_s)
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     truth = world.make_truth(paper, 0)
     try:
         port = link.local_address[1]
@@ -90,7 +89,7 @@ def test_realtime_over_udp_tracks_like_lockstep(paper: Scenario, tmp_path: Path)
 def test_aircraft_silent_mid_run_is_dropped_and_rejoins(paper: Scenario) -> None:
     """Lockstep: aircraft 2 goes dark for steps 8..12; planning goes on without it."""
     steps = 22
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     port = link.local_address[1]
     team = MiniTeam(paper, f"udpout:127.0.0.1:{port}", steps=steps, outage={2: (8, 12)})
     st = GroundStation(paper, RunOptions(), ticks=LockstepTicks(wait_host_s=0.3))
@@ -113,7 +112,7 @@ def test_aircraft_silent_mid_run_is_dropped_and_rejoins(paper: Scenario) -> None
 
 def test_fleet_aircraft_killed_mid_run_is_dropped_and_rejoins(paper: Scenario) -> None:
     """The real fleet in realtime (in-process thread): aircraft 2 stops for ~8 s."""
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     port = link.local_address[1]
     fleet = Fleet(paper, f"udpout:127.0.0.1:{port}",
                   FleetOptions(clock="realtime", speedup=10.0, duration_s=40.0))
@@ -181,7 +180,7 @@ def test_mirror_shows_the_team_and_the_target_to_a_pymavlink_listener(paper: Sce
     dialect.load()
     mport = free_udp_port()
     listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{mport}", dialect="muav")
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     port = link.local_address[1]
     steps = 12
     team = MiniTeam(paper, f"udpout:127.0.0.1:{port}", steps=steps)
@@ -237,7 +236,7 @@ def test_mirror_publishes_no_position_while_the_track_is_ambiguous() -> None:
     dialect.load()
     mport = free_udp_port()
     listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{mport}", dialect="muav")
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     steps = 12
     team = MiniTeam(sc, f"udpout:127.0.0.1:{link.local_address[1]}", steps=steps)
     mirror = Mirror(open_link(f"udpout:127.0.0.1:{mport}", source_system=TARGET_SYSID,
@@ -285,7 +284,7 @@ def test_one_link_per_aircraft_with_vehicle_urls(paper: Scenario) -> None:
             break
         except OSError:
             base = free_udp_port()
-    links = [open_gcs_link(f"udpout:127.0.0.1:{base + i}") for i in range(2)]
+    links = [open_link(f"udpout:127.0.0.1:{base + i}", hold_frames=True) for i in range(2)]
     st = GroundStation(paper, RunOptions(announce=True))
     cmd = [sys.executable, "-m", "muav.cli", "vehicles", "--scenario", "paper",
            "--gcs", f"udpin:127.0.0.1:{base}", "--clock", "lockstep", "--duration", str(steps),
@@ -318,7 +317,7 @@ def test_mavproxy_detects_the_mirrored_target_as_a_vehicle(paper: Scenario, tmp_
          "--state-basedir", str(tmp_path)],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     team = MiniTeam(paper, f"udpout:127.0.0.1:{link.local_address[1]}", steps=10,
                     step_timeout_s=5.0)
     mirror = Mirror(open_link(f"udpout:127.0.0.1:{mport}", source_system=TARGET_SYSID,
@@ -375,13 +374,13 @@ def test_a_realtime_team_s_tlog_replays_to_the_same_set_points(tmp_path: Path) -
     the tlog, which holds the order it saw, replays to every set-point it sent."""
     from ground_station.replay import check
     from muav.gcs_bench import team_scenario_toml
-    from muav_core.mavlink.links import TlogWriter
+    from muav_core.mavlink.framing import TlogWriter
     from muav_core.sources import load_scenario
 
     path = tmp_path / "ring16.toml"
     path.write_text(team_scenario_toml(16))
     scenario = load_scenario(str(path))
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     port = link.local_address[1]
     fleet = Fleet(scenario, f"udpout:127.0.0.1:{port}",
                   FleetOptions(clock="realtime", speedup=10.0, duration_s=25.0))

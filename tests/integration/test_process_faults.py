@@ -17,12 +17,12 @@ from pathlib import Path
 
 from gcs_helpers import free_udp_port
 
-from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav_core.config import Scenario
 from muav_core.mavlink import dialect
-from muav_core.mavlink.links import read_tlog
+from muav_core.mavlink.links import open_link
+from muav_core.mavlink.local_links import read_tlog
 
 SPEEDUP = 10.0
 
@@ -54,7 +54,7 @@ def _stop(*procs: subprocess.Popen[str] | None) -> None:
 
 
 def test_aircraft_process_killed_and_restarted_is_dropped_and_rejoins(paper: Scenario) -> None:
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     port = link.local_address[1]
     start = time.time() + 1.0  # both processes share the vehicle clock from here
     st = GroundStation(paper.replace(gcs=replace(paper.gcs, silent_after_s=2.0)), RunOptions())

@@ -14,7 +14,8 @@ from gcs_helpers import free_udp_port, run_muav
 
 from muav_core.mavlink import dialect
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import TlogWriter, read_tlog
+from muav_core.mavlink.framing import TlogWriter
+from muav_core.mavlink.local_links import read_tlog
 
 DEMO_S = 60
 

@@ -22,7 +22,7 @@ import pytest
 from muav_core import simulate
 from muav_core.config import from_toml
 from muav_core.mavlink import events as rx
-from muav_core.mavlink import links
+from muav_core.mavlink import framing, links, transport
 from muav_core.mavlink import translate as tr
 from muav_core.report import write_run
 from sim_vehicles.radiolink import RadioLink
@@ -35,11 +35,13 @@ def _frame(msg: object, sysid: int = 1) -> bytes:
     return bytes(msg.pack(MAV.MAVLink(None, sysid, 1)))  # type: ignore[attr-defined]
 
 
-def _poll(lks: list[links.Link], until: Callable[[], bool], timeout_s: float = 3.0) -> list[object]:
+def _poll(
+    lks: list[transport.Link], until: Callable[[], bool], timeout_s: float = 3.0
+) -> list[object]:
     got: list[object] = []
     deadline = time.monotonic() + timeout_s
     while not until() and time.monotonic() < deadline:
-        for lk in links.wait_readable(lks, 0.1):
+        for lk in transport.wait_readable(lks, 0.1):
             got += lk.recv()
     return got
 
@@ -69,7 +71,7 @@ def test_serial_is_raw_8n1_both_ways_over_a_pty() -> None:
         sent = tr.statustext_msg(text)
         link.send(sent)
         raw = _read_all(master, 20)
-        p = links.FrameParser(links.LinkStats())
+        p = framing.FrameParser(framing.LinkStats())
         back = p.feed(raw, False)
         assert [rx.event_from_msg(m).text for m in back] == [text]  # no echo, no translation
         assert link.stats.junk_bytes == 0 and link.stats.rejected == 0
@@ -86,7 +88,7 @@ def test_bad_serial_device_fails_in_one_clear_line(tmp_path: Path) -> None:
         ("serial:/dev/null:12345", "unsupported baud rate"),
         ("serial:/dev/ttyUSB0", "expected serial:DEVICE:BAUD"),
     ):
-        with pytest.raises(links.LinkError, match=words):
+        with pytest.raises(framing.LinkError, match=words):
             links.open_link(url)
     r = subprocess.run(
         [sys.executable, "-m", "muav.cli", "gcs", "--vehicle",
@@ -142,7 +144,7 @@ def test_one_device_opened_by_several_aircraft_is_shared() -> None:
     a = links.open_link(f"serial:{dev}:57600", 1, 1)
     b = links.open_link(f"serial:{dev}:57600", 2, 1)
     try:
-        with pytest.raises(links.LinkError, match="already open at 57600"):
+        with pytest.raises(framing.LinkError, match="already open at 57600"):
             links.open_link(f"serial:{dev}:115200", 3, 1)
         os.write(master, _frame(tr.gcs_heartbeat_msg(), 255))
         _poll([a, b], lambda: a.stats.rx_packets >= 1 and b.stats.rx_packets >= 1)
@@ -152,7 +154,7 @@ def test_one_device_opened_by_several_aircraft_is_shared() -> None:
         b.send(tr.heartbeat_msg(15, True))
         os.set_blocking(master, False)
         raw = _read_all(master, 2 * 21)
-        p = links.FrameParser(links.LinkStats())
+        p = framing.FrameParser(framing.LinkStats())
         assert sorted(m.get_srcSystem() for m in p.feed(raw, False)) == [1, 2]
     finally:
         a.close()

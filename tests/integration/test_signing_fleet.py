@@ -12,24 +12,24 @@ import numpy as np
 from fleet_helpers import FleetThread
 from gcs_helpers import fleet_process
 
-from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav_core import simulate
 from muav_core.config import Scenario
-from muav_core.mavlink import links
+from muav_core.mavlink import links, transport
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import open_link
 from sim_vehicles.fleet import Fleet, FleetOptions
 
 KEY = hashlib.sha256(b"fleet key").digest()
 _n = itertools.count()
 
 
-def _acks(link: links.Link, timeout_s: float) -> list:
+def _acks(link: transport.Link, timeout_s: float) -> list:
     out: list = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        links.wait_readable([link], 0.05)
+        transport.wait_readable([link], 0.05)
         out += [m for m in link.recv() if m.get_type() == "COMMAND_ACK"]
     return out
 
@@ -72,7 +72,7 @@ def test_signed_lockstep_over_udp_is_still_transparent(paper: Scenario, tmp_path
     key_file = tmp_path / "key.txt"
     key_file.write_text("a passphrase, as MAVProxy takes one\n")
     steps = 30
-    link = open_gcs_link("udpin:127.0.0.1:0")
+    link = open_link("udpin:127.0.0.1:0", hold_frames=True)
     try:
         from muav_core.mavlink.signing import load_key
 

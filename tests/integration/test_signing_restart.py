@@ -18,9 +18,9 @@ from pathlib import Path
 
 from gcs_helpers import free_udp_port, muav_cmd
 
-from ground_station.fastlink import open_gcs_link
-from muav_core.mavlink import links
+from muav_core.mavlink import links, transport
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import open_link
 from muav_core.mavlink.signing import load_key
 from muav_core.mavlink.signing_state import SAVE_INTERVAL_S, open_state, state_path
 
@@ -66,7 +66,7 @@ class Gcs:
                 self._next_hb = time.monotonic() + 0.2
                 hb = tr.mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
                 self.link.send_bytes(bytes(hb.pack(self._plain)))
-            links.wait_readable([self.link], 0.05)
+            transport.wait_readable([self.link], 0.05)
             acks += [m for m in self.link.recv()
                      if m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == 1]
         return acks
@@ -186,17 +186,17 @@ def test_replayed_aircraft_frame_is_refused_by_a_restarted_ground_station(
     hb = tr.mav.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3)
     status = tr.mav.MAVLink_sys_status_message(0, 0, 0, 500, 12000, -1, 90, 0, 0, 0, 0, 0, 0)
 
-    def station() -> links.Link:
-        lk = open_gcs_link(f"udpin:127.0.0.1:{port}")
+    def station() -> transport.Link:
+        lk = open_link(f"udpin:127.0.0.1:{port}", hold_frames=True)
         lk.setup_signing(key, link_id=0, state=open_state(key_file, "gcs"))
         return lk
 
-    def heard(lk: links.Link, frames: bytes) -> list[str]:
+    def heard(lk: transport.Link, frames: bytes) -> list[str]:
         aircraft.send_bytes(frames)
         got: list[str] = []
         deadline = time.monotonic() + 0.2
         while time.monotonic() < deadline:
-            links.wait_readable([lk], 0.05)
+            transport.wait_readable([lk], 0.05)
             got += [m.get_type() for m in lk.recv()]
         return got
 

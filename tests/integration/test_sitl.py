@@ -29,7 +29,7 @@ from pathlib import Path
 import pytest
 
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import read_tlog
+from muav_core.mavlink.local_links import read_tlog
 from muav_core.metrics import position_rmse_after, reversals_per_aircraft
 from muav_core.report import read_steps
 from tests.docblocks import command_blocks

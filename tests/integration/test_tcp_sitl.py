@@ -15,7 +15,7 @@ from tests.sitl_helpers import REPO, require_sitl, run_in_netns, sitl_env
 
 _SCRIPT = r'''
 import json, subprocess, sys, time
-from muav_core.mavlink import links
+from muav_core.mavlink import links, transport
 
 binary, parm, work = sys.argv[1:4]
 out = {}
@@ -31,7 +31,7 @@ def heartbeats(link, seconds, lks):
     n = 0
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        links.wait_readable(lks, 0.1)
+        transport.wait_readable(lks, 0.1)
         for lk in lks:
             for m in lk.recv():
                 if lk is link and m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1:
@@ -58,7 +58,7 @@ proc.terminate()
 proc.wait(10)
 end = time.monotonic() + 5
 while time.monotonic() < end and (gcs.stats.disconnects == 0 or payload.stats.disconnects == 0):
-    links.wait_readable(both, 0.1)
+    transport.wait_readable(both, 0.1)
     for lk in both:
         lk.recv()
 proc = sitl()  # restarted

@@ -15,12 +15,12 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ground_station.fastlink import SelectiveUdpLink
 from ground_station.loop import GroundStation, RunOptions
 from muav_core import config, world
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.events import PositionEvent
-from muav_core.mavlink.links import FrameParser, LinkStats
+from muav_core.mavlink.framing import FrameParser, LinkStats
+from muav_core.mavlink.selective_udp import SelectiveUdpLink
 from muav_core.mavlink.signing import Verifier
 from muav_core.types import RadarMeasurement
 from sim_vehicles.aircraft import Aircraft

@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from muav_core import config, vehicle
-from muav_core.mavlink import links
+from muav_core.mavlink import links, local_links
 from muav_core.mavlink import translate as tr
 from sim_vehicles import profiles as base_profiles
 from sim_vehicles.aircraft import Aircraft
@@ -415,7 +415,7 @@ def test_payload_loop_is_not_stopped_by_a_forged_far_future_time() -> None:
         PAPER, [veh], out, 0, max_wall_s=1.5, duration_s=2.0, rejected=rejected)))  # fmt: skip
     th.start()
     deadline = time.monotonic() + 5.0
-    while not links._MemBus.buses.get(veh[4:]) and time.monotonic() < deadline:
+    while not local_links._MemBus.buses.get(veh[4:]) and time.monotonic() < deadline:
         time.sleep(0.01)  # the payload's end of the bus is open: nothing sent is lost
     autopilot = links.open_link(veh, 1, 1)
     try:

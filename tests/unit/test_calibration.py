@@ -24,7 +24,7 @@ from muav import calibrate
 from muav_core import vehicle
 from muav_core.config import FleetConfig, paper_scenario
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import read_tlog
+from muav_core.mavlink.local_links import read_tlog
 from sim_vehicles.profiles import PARAM_TYPES, ArduPlaneAircraft, make_aircraft
 from tests.fleet_helpers import heard
 

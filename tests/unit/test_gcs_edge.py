@@ -18,14 +18,14 @@ from typing import Any
 import pytest
 from gcs_helpers import radar_msg
 
-from ground_station.fastlink import RawFrame
 from ground_station.loop import GroundStation, Outbound, RunOptions
 from muav_core import vehicle
 from muav_core.config import FleetConfig, paper_scenario
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import read_tlog
+from muav_core.mavlink.local_links import read_tlog
 from muav_core.mavlink.outbound import encode
+from muav_core.mavlink.selective_udp import RawFrame
 from sim_vehicles.profiles import make_aircraft
 from tests.fleet_helpers import heard, wire
 

@@ -14,7 +14,7 @@ from ground_station.ticks import LockstepTicks
 from muav_core import simulate, vehicle, world
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import TlogWriter
+from muav_core.mavlink.framing import TlogWriter
 from muav_core.mavlink.outbound import encode
 from muav_core.orders import HeadingSetpoint
 

@@ -8,13 +8,13 @@ import math
 import time
 from pathlib import Path
 
-from ground_station.fastlink import open_gcs_link
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav_core import world
 from muav_core.config import Scenario
-from muav_core.mavlink import links
+from muav_core.mavlink import framing, links, local_links, transport
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.links import open_link
 from muav_core.orders import HeadingSetpoint
 
 _SETPOINT = HeadingSetpoint(math.radians(10.0), 1.0)
@@ -63,14 +63,14 @@ def test_a_new_aircraft_is_greeted_alone(paper: Scenario) -> None:
             st = GroundStation(paper, RunOptions())
             runner = StationRunner(st, [gcs])
             a1.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
-            links.wait_readable([gcs], 2.0)
+            transport.wait_readable([gcs], 2.0)
             runner.step(0.0)  # aircraft 1: its greeting (and the first team heartbeat)
-            links.wait_readable([a1], 2.0)
+            transport.wait_readable([a1], 2.0)
             assert [m.get_type() for m in a1.recv()][:1] == ["HEARTBEAT"]
             a2.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
-            links.wait_readable([gcs], 2.0)
+            transport.wait_readable([gcs], 2.0)
             runner.step(0.1)  # aircraft 2 greeted; no team heartbeat due yet
-            links.wait_readable([a2], 2.0)
+            transport.wait_readable([a2], 2.0)
             assert [m.get_type() for m in a2.recv()][:1] == ["HEARTBEAT"]
             time.sleep(0.05)
             assert a1.recv() == []
@@ -100,7 +100,7 @@ def _team_burst(paper: Scenario, t_s: float, sysids: list[int]) -> list[list[obj
 def _received_and_sent(path: Path) -> list[str]:
     """The tlog as the station saw it: ``in:TYPE:sysid`` / ``out:TYPE``, heartbeats left out."""
     rows = []
-    for _t, sent, m in links.read_tlog(path):
+    for _t, sent, m in local_links.read_tlog(path):
         if m.get_type() == "HEARTBEAT":
             continue
         rows.append(f"out:{m.get_type()}" if sent else f"in:{m.get_type()}:{m.get_srcSystem()}")
@@ -111,12 +111,12 @@ class _Team:
     """The paper's aircraft on their own ``udpout`` links to one station over loopback."""
 
     def __init__(self, paper: Scenario, tmp_path: Path) -> None:
-        self.gcs = open_gcs_link("udpin:127.0.0.1:0")
+        self.gcs = open_link("udpin:127.0.0.1:0", hold_frames=True)
         port = self.gcs.local_address[1]
         self.ids = list(range(1, paper.n_vehicles + 1))
         self.aircraft = [links.open_link(f"udpout:127.0.0.1:{port}", s, 1) for s in self.ids]
         self.tlog_path = tmp_path / "gcs.tlog"
-        self.tlog = links.TlogWriter(self.tlog_path)
+        self.tlog = framing.TlogWriter(self.tlog_path)
         self.st = GroundStation(paper, RunOptions())
         self.runner = StationRunner(self.st, [self.gcs], tlog=self.tlog)
 

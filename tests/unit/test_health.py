@@ -73,7 +73,7 @@ def test_an_aircraft_flying_without_radar_is_reported_once_and_when_it_resumes()
 
 
 def test_rejected_frames_are_said_as_they_happen_once_per_interval() -> None:
-    from muav_core.mavlink.links import LinkStats
+    from muav_core.mavlink.framing import LinkStats
 
     h = RunHealth()
     s = LinkStats()
@@ -103,7 +103,7 @@ def test_rejected_frames_are_said_as_they_happen_once_per_interval() -> None:
 
 
 def test_a_silent_link_is_said_once_with_what_to_check() -> None:
-    from muav_core.mavlink.links import LinkStats
+    from muav_core.mavlink.framing import LinkStats
     from muav_core.mavlink.linkwatch import LinkWatch
 
     s = LinkStats(tx_dropped=40)
@@ -125,7 +125,7 @@ def test_a_silent_link_is_said_once_with_what_to_check() -> None:
 def test_a_few_unknown_message_ids_are_counted_but_not_said() -> None:
     """An autopilot newer than the dialect sends a few unknown ids: counted, no warning; a
     link where most frames are unknown (another dialect) is warned about."""
-    from muav_core.mavlink.links import LinkStats
+    from muav_core.mavlink.framing import LinkStats
     from muav_core.mavlink.linkwatch import LinkWatch
 
     watch = LinkWatch("the aircraft")

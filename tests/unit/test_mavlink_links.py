@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 
 from muav_core.mavlink import events as rx
-from muav_core.mavlink import links
+from muav_core.mavlink import framing, links, local_links, transport
 from muav_core.mavlink import translate as tr
 from tests.fleet_helpers import drain
 
@@ -35,7 +35,7 @@ def test_bad_urls() -> None:
     for url in ("nothing", "udpin:127.0.0.1", "udpin:127.0.0.1:x", "foo:1:2", "mem:",
                 "tlog:/nonexistent/x.tlog", "tcp:127.0.0.1", "tcpin:127.0.0.1:x",
                 "serial:/dev/null", "serial:/nonexistent:57600", "serial:/dev/null:57600"):
-        with pytest.raises(links.LinkError):
+        with pytest.raises(framing.LinkError):
             links.open_link(url)
 
 
@@ -43,7 +43,7 @@ def test_mem_bus_round_trip_and_select() -> None:
     url = _bus()
     with links.open_link(url, 255, 190) as gcs, links.open_link(url, 1, 1) as ac:
         ac.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
-        assert links.wait_readable([gcs], 1.0) == [gcs]
+        assert transport.wait_readable([gcs], 1.0) == [gcs]
         (m,) = gcs.recv()
         assert m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
         assert gcs.peers == {1: url[4:]}
@@ -78,13 +78,13 @@ def test_udpin_routes_replies_by_sysid() -> None:
 
 def test_udp_recv_says_whether_it_read_everything(monkeypatch: pytest.MonkeyPatch) -> None:
     """A read that stops at its batch limit leaves ``drained`` False until one reads up."""
-    monkeypatch.setattr(links, "_RECV_BATCH", 4)
+    monkeypatch.setattr(transport, "RECV_BATCH", 4)  # as UdpLink reads it
     with links.open_link("udpin:127.0.0.1:0", 255, 190) as gcs:
         a1 = links.open_link(f"udpout:127.0.0.1:{gcs.local_address[1]}", 1, 1)
         try:
             for _ in range(6):
                 a1.send(tr.heartbeat_msg(15, True))
-            links.wait_readable([gcs], 2.0)
+            transport.wait_readable([gcs], 2.0)
             time.sleep(0.05)  # loopback: all six are queued on the socket by now
             assert len(gcs.recv()) == 4
             assert not gcs.drained
@@ -101,8 +101,8 @@ def test_udpin_without_peers_counts_drop() -> None:
 
 
 def test_parser_counts_each_kind_of_bad_input() -> None:
-    stats = links.LinkStats()
-    p = links.FrameParser(stats)
+    stats = framing.LinkStats()
+    p = framing.FrameParser(stats)
     good = _frame(tr.heartbeat_msg(15, True))
     assert len(p.feed(good, datagram=True)) == 1
     # junk, then a good frame in one datagram
@@ -135,7 +135,7 @@ def test_parser_counts_each_kind_of_bad_input() -> None:
 
 
 def test_stream_frames_may_span_reads() -> None:
-    p = links.FrameParser(links.LinkStats())
+    p = framing.FrameParser(framing.LinkStats())
     data = b"".join(_frame(tr.statustext_msg(f"m{i}")) for i in range(5))
     out = []
     for i in range(0, len(data), 7):
@@ -146,8 +146,8 @@ def test_stream_frames_may_span_reads() -> None:
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=600), st.booleans())
 def test_parser_never_raises(data: bytes, datagram: bool) -> None:
-    stats = links.LinkStats()
-    p = links.FrameParser(stats)
+    stats = framing.LinkStats()
+    p = framing.FrameParser(stats)
     good = _frame(tr.heartbeat_msg(12, False))
     out = p.feed(data + good, datagram=datagram)
     if datagram:
@@ -190,7 +190,7 @@ def test_tlog_writer_reader_and_pymavlink(tmp_path: Path) -> None:
     path = tmp_path / "run.tlog"
     url = _bus()
     t_us = [1_000_000]
-    with links.TlogWriter(path, flush_interval_s=0.0) as log, \
+    with framing.TlogWriter(path, flush_interval_s=0.0) as log, \
             links.open_link(url, 255, 190) as gcs, links.open_link(url, 1, 1) as ac:
         gcs.log_to(log, lambda: t_us[0])
         ac.send(tr.heartbeat_msg(15, True))
@@ -199,7 +199,7 @@ def test_tlog_writer_reader_and_pymavlink(tmp_path: Path) -> None:
         t_us[0] = 3_000_000
         gcs.send(tr.gcs_heartbeat_msg())
         assert path.stat().st_size > 0  # flushed while open
-    recs = list(links.read_tlog(path))
+    recs = list(local_links.read_tlog(path))
     assert [(t, s, m.get_srcSystem()) for t, s, m in recs] == [
         (2_000_000, False, 1),
         (3_000_000, True, 255),
@@ -210,7 +210,7 @@ def test_tlog_writer_reader_and_pymavlink(tmp_path: Path) -> None:
     with links.open_link(f"tlog:{path}") as rd:
         first = rd.recv()
         assert first[0]._timestamp == 2.0
-        with pytest.raises(links.LinkError):
+        with pytest.raises(framing.LinkError):
             rd.send(tr.gcs_heartbeat_msg())
     try:
         conn = mavutil.mavlink_connection(str(path), dialect="muav")
@@ -229,7 +229,7 @@ def test_cork_holds_a_burst_in_few_datagrams_in_order() -> None:
         ac.cork()
         for k in range(60):  # 40 bytes each: more than one datagram's worth
             ac.send(MAV.MAVLink_attitude_message(k, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5))
-        per = links.MAX_DATAGRAM_BYTES // 40
+        per = framing.MAX_DATAGRAM_BYTES // 40
         assert ac.stats.tx_datagrams == 60 // per  # only full datagrams left while corked
         early = drain(gcs, per)
         assert gcs.recv() == []  # the rest is held
@@ -250,7 +250,7 @@ def test_link_budget_counts_wire_bytes_per_aircraft_second(tmp_path: Path) -> No
     path = tmp_path / "b.tlog"
     hb = [_frame(tr.heartbeat_msg(15, True), s) for s in (1, 2)]
     cmd = bytes(tr.heading_command_long(1, 1.0, 10.0).pack(MAV.MAVLink(None, 255, 190)))
-    with links.TlogWriter(path) as log:
+    with framing.TlogWriter(path) as log:
         for k in range(11):  # 10 s: one HEARTBEAT a second from each aircraft
             for f in hb:
                 log.write(k * 1_000_000, f, sent=False)

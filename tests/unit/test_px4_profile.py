@@ -25,7 +25,7 @@ from muav_core.geometry import geodetic_to_ned, ned_to_geodetic, wrap_pi_scalar
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import read_tlog
+from muav_core.mavlink.local_links import read_tlog
 from muav_core.mavlink.vehicle_wire import VehicleEvent, vehicle_event_from_msg
 from sim_vehicles import px4probe
 from sim_vehicles import px4profile as pp

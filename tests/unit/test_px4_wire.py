@@ -21,7 +21,7 @@ from muav_core.geometry import wrap_pi_scalar
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import read_tlog
+from muav_core.mavlink.local_links import read_tlog
 
 TLOG = Path(__file__).resolve().parents[1] / "data" / "px4_heading_steps.tlog"
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from muav_core.mavlink import links, signing
+from muav_core.mavlink import links, signing, transport
 from muav_core.mavlink import translate as tr
 from tests.fleet_helpers import drain
 
@@ -23,12 +23,12 @@ def _bus() -> str:
     return f"mem:test-signing-{next(_names)}"
 
 
-def _settle(link: links.Link, timeout_s: float = 0.3) -> list:
+def _settle(link: transport.Link, timeout_s: float = 0.3) -> list:
     """Everything that arrives within ``timeout_s`` (to show that nothing did)."""
     got: list = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        links.wait_readable([link], 0.05)
+        transport.wait_readable([link], 0.05)
         got += link.recv()
     return got
 
@@ -156,7 +156,7 @@ def test_a_frame_accepted_on_one_link_is_a_replay_on_another_of_the_same_station
             a.setup_signing(KEY)
             b.setup_signing(KEY)
             if shared:
-                links.share_replay_protection([a, b])
+                transport.share_replay_protection([a, b])
             a.deliver(frame, ("127.0.0.1", 9))
             b.deliver(frame, ("127.0.0.1", 9))  # the frame captured on a, replayed into b
             assert len(a.recv()) == 1

@@ -9,7 +9,7 @@ from collections.abc import Callable
 import pytest
 
 from muav_core.mavlink import events as rx
-from muav_core.mavlink import links
+from muav_core.mavlink import framing, links, stream_link, transport
 from muav_core.mavlink import translate as tr
 
 MAV = tr.mav
@@ -33,12 +33,12 @@ def _listen(port: int) -> socket.socket:
     return srv
 
 
-def _poll(link: links.Link, until: Callable[[], bool], timeout_s: float = 5.0) -> list[object]:
+def _poll(link: transport.Link, until: Callable[[], bool], timeout_s: float = 5.0) -> list[object]:
     """Drive ``link`` as a command's loop does until ``until()``; returns what it read."""
     got: list[object] = []
     deadline = time.monotonic() + timeout_s
     while not until() and time.monotonic() < deadline:
-        links.wait_readable([link], 0.1)
+        transport.wait_readable([link], 0.1)
         got += link.recv()
     return got
 
@@ -58,7 +58,7 @@ def test_tcp_waits_for_a_peer_that_is_not_listening_yet_then_connects() -> None:
         t0 = time.monotonic()
         loops = 0
         while time.monotonic() - t0 < 2.5:  # several refused retries at 0.5, 1, 2 s
-            links.wait_readable([link], 0.5)
+            transport.wait_readable([link], 0.5)
             loops += 1
             assert link.recv() == []
         # The wait is not a busy loop: bounded by the caller's timeout and the retries.
@@ -101,7 +101,7 @@ def test_tcp_reconnects_across_a_peer_restart_and_drops_the_partial_frame() -> N
         _poll(link, lambda: link.stats.disconnects == 1)
         assert events == [f"{url}: connected", f"{url}: peer closed the connection; reconnecting"]
         assert link.stats.truncated == 1
-        assert isinstance(link, links.StreamLink) and not link.connected
+        assert isinstance(link, stream_link.StreamLink) and not link.connected
         assert link.recv() == []
         time.sleep(1.0)
         link.recv()
@@ -131,7 +131,7 @@ def test_tcp_fileno_is_stable_across_reconnects_and_select_sees_data() -> None:
             _poll(link, lambda r=round_: link.stats.connects == r + 1)  # type: ignore[misc]
             conn, _ = srv.accept()
             conn.sendall(_frame(tr.statustext_msg(f"r{round_}")))
-            ready = links.wait_readable([link], 2.0)
+            ready = transport.wait_readable([link], 2.0)
             assert ready == [link] and link.fileno() == fd
             assert _texts(link.recv()) == [f"r{round_}"]
             conn.close()
@@ -143,7 +143,7 @@ def test_tcp_fileno_is_stable_across_reconnects_and_select_sees_data() -> None:
 
 def test_bad_tcp_urls_still_fail_at_once() -> None:
     for url in ("tcp:127.0.0.1", "tcp:127.0.0.1:x", "tcp::5760", "tcpin:127.0.0.1:99999"):
-        with pytest.raises(links.LinkError):
+        with pytest.raises(framing.LinkError):
             links.open_link(url)
 
 
@@ -184,8 +184,8 @@ def test_tcpin_serves_several_clients_and_routes_by_sysid() -> None:
             s.settimeout(2.0)
         time.sleep(0.2)
         rx_a, rx_b = a.recv(4096), b.recv(4096)
-        pa = links.FrameParser(links.LinkStats())
-        pb = links.FrameParser(links.LinkStats())
+        pa = framing.FrameParser(framing.LinkStats())
+        pb = framing.FrameParser(framing.LinkStats())
         assert [m.get_type() for m in pa.feed(rx_a, False)] == ["HEARTBEAT"]
         assert sorted(m.get_type() for m in pb.feed(rx_b, False)) == ["COMMAND_LONG", "HEARTBEAT"]
         a.close()

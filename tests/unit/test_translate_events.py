@@ -14,10 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ground_station.fastlink import RawFrame
 from muav_core import config
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.selective_udp import RawFrame
 from muav_core.types import RadarMeasurement
 
 MAV = tr.mav

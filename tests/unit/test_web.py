@@ -36,7 +36,8 @@ from ground_station.webstate import (
 from muav_core import world
 from muav_core.config import Scenario
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import TlogWriter, open_link
+from muav_core.mavlink.framing import TlogWriter
+from muav_core.mavlink.links import open_link
 from muav_core.planners import ml_minimiser
 
 P1 = (1500.0, 50.0, 10.0, 0.0)

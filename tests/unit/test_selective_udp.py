@@ -9,10 +9,10 @@ from collections.abc import Iterator
 
 import pytest
 
-from ground_station.fastlink import HeldFrame, RawFrame, SelectiveUdpLink
 from muav_core.mavlink import dialect
 from muav_core.mavlink import translate as tr
-from muav_core.mavlink.links import wait_readable
+from muav_core.mavlink.selective_udp import HeldFrame, RawFrame, SelectiveUdpLink
+from muav_core.mavlink.transport import wait_readable
 
 MAV = dialect.load()
 ORIGIN = (40.0, -105.0, 1600.0)

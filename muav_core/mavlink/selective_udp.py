@@ -1,4 +1,5 @@
-"""A ``udpin`` link that does not decode the telemetry the ground station never reads.
+"""``open_link("udpin:...", hold_frames=True)``: a ``udpin`` link that does not decode the
+telemetry a ground station never reads, and can hold the rest undecoded.
 
 A team at 10 Hz sends ~40 packets per aircraft per second, of which the
 ground station acts on a handful (radar, HEARTBEAT, COMMAND_ACK, SYSTEM_TIME,
@@ -11,7 +12,7 @@ evidence that the aircraft is alive. Everything else, and any frame from a
 system not yet seen, goes through the full parser with its CRC check, so a
 corrupt header can never create an aircraft.
 
-With ``held`` set (the ground-station runner sets it), the frames from known
+With ``held`` set (the ground station's runner sets it), the frames from known
 systems that the station does read travel as :class:`HeldFrame`: their
 signature is checked on arrival, in order, and their decoding (CRC check
 included) waits until the runner hands them to the station
@@ -27,9 +28,8 @@ import struct
 import sys
 from typing import Any
 
-from muav_core.mavlink.links import UdpLink
-
-_MAGIC_V2 = 0xFD
+from muav_core.mavlink.framing import MAGIC_V2
+from muav_core.mavlink.transport import UdpLink
 
 # Message ids the ground station never looks into (common.xml numbers).
 SKIPPED_IDS = frozenset({1, 24, 30, 74})  # SYS_STATUS, GPS_RAW_INT, ATTITUDE, VFR_HUD
@@ -166,7 +166,7 @@ class SelectiveUdpLink(UdpLink):
         i = 0
         run: RawFrame | None = None
         while i < n:
-            if n - i < 12 or data[i] != _MAGIC_V2:
+            if n - i < 12 or data[i] != MAGIC_V2:
                 break
             total = 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)
             if i + total > n:
@@ -202,12 +202,10 @@ class SelectiveUdpLink(UdpLink):
             super()._ingest(data[i:], addr)
 
 
-def open_gcs_link(url: str, source_system: int = 255) -> Any:
-    """Like :func:`muav_core.mavlink.links.open_link`, with the selective ``udpin``."""
-    from muav_core.mavlink.links import _host_port, open_link
-
-    scheme, _, rest = url.partition(":")
-    if scheme in ("udpin", "udp"):
-        host, port = _host_port(url, rest)
-        return SelectiveUdpLink(host, port, source_system)
-    return open_link(url, source_system=source_system)
+__all__ = [
+    "GLOBAL_POSITION_INT_ID",
+    "HeldFrame",
+    "RawFrame",
+    "SKIPPED_IDS",
+    "SelectiveUdpLink",
+]
