@@ -227,11 +227,11 @@ def test_the_documents_describe_muav_not_its_development() -> None:
             assert m is None, f"{path.relative_to(REPO)}:{n}: {m.group(0)!r}: {line.strip()}"
 
 
-def test_implementation_detail_is_on_the_contributors_page_alone() -> None:
+def test_implementation_detail_is_on_the_contributors_pages_alone() -> None:
     internals = REPO / "docs" / "internals.md"
     for word in ("gc.freeze", "HeldFrame"):
-        holders = [p.name for p in DOCUMENTS if word in p.read_text(encoding="utf-8")]
-        assert holders == ["internals.md"], (word, holders)
+        holders = {p.name for p in DOCUMENTS if word in p.read_text(encoding="utf-8")}
+        assert "internals.md" in holders <= {"internals.md", "architecture.md"}, (word, holders)
     assert "(docs/internals.md)" in (REPO / "README.md").read_text(encoding="utf-8")
     assert "(internals.md)" in (REPO / "docs" / "ground-station.md").read_text(encoding="utf-8")
     assert internals.read_text(encoding="utf-8").startswith("# Internals")
