@@ -48,8 +48,6 @@ TRANSLATE = "muav_core.mavlink.translate"
 PENDING: dict[str, str] = {
     "cycle: sim_vehicles.aircraft <-> sim_vehicles.profiles":
         "Aircraft.__new__ picks the profile subclass; a factory removes the cycle",
-    "dialect: ground_station.runner uses translate.mav":
-        "the runner builds its HEARTBEAT from the dialect; a typed heartbeat command removes it",
     "dialect: sim_vehicles.aircraft uses translate.mav":
         "the emulated aircraft compare raw MAV_CMD/MAV_STATE constants",
     "dialect: sim_vehicles.payload uses translate.mav":
