@@ -231,7 +231,7 @@ def heading_setpoint_command(
     heading_rad : float
         The wanted heading (course over ground, PX4 flies the line to the point).
     alt_amsl_m : float
-        The altitude to hold, in PX4's AMSL (see ``sim_vehicles.px4sitl``: shifted).
+        The altitude to hold, in PX4's AMSL (see ``muav.px4sitl``: shifted).
     lookahead_m : float
         How far ahead the point is (:data:`LOOKAHEAD_M`).
     """

@@ -20,10 +20,10 @@ from typing import Any
 
 import pytest
 
+from muav import px4sitl
 from muav_core.config import ConfigError
 from muav_core.mavlink import translate as tr
 from muav_core.sources import load_scenario
-from sim_vehicles import px4sitl
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "scenarios" / "sitl-pair.toml"
@@ -129,7 +129,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
                        (["--scenario", str(tmp_path / "x.toml")], "no such scenario file"),
                        (["--count", "5", "--scenario", str(SCENARIO)], "--count must be 1..2"),
                        (["--speed-factor", "-2"], "must be a positive number")):  # fmt: skip
-        r = subprocess.run([sys.executable, "-m", "sim_vehicles.px4sitl", *args], cwd=REPO,
+        r = subprocess.run([sys.executable, "-m", "muav.px4sitl", *args], cwd=REPO,
                            env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
         assert r.returncode == 2, (args, r.stderr)
         # One line says what is wrong (argparse prints its usage above it).
@@ -158,7 +158,7 @@ from pathlib import Path
 from muav_core.mavlink import px4, translate as tr
 from muav_core.mavlink.links import open_link
 from muav_core.sources import load_scenario
-from sim_vehicles.px4sitl import plan_instances
+from muav.px4sitl import plan_instances
 out = {}
 for inst in plan_instances(load_scenario(sys.argv[1]), Path(".")):
     sysid = inst.sysid
@@ -200,7 +200,7 @@ def test_both_links_and_stop_by_pid(tmp_path: Path) -> None:
     """Two instances: the station's and the payload's links each hear and command both."""
     px4_dir = require_px4()
     launcher = subprocess.Popen(
-        [sys.executable, "-m", "sim_vehicles.px4sitl", "--netns", "--json", "--px4-dir",
+        [sys.executable, "-m", "muav.px4sitl", "--netns", "--json", "--px4-dir",
          str(px4_dir), "--scenario", str(SCENARIO), "--speed-factor", "2", "--workdir",
          str(tmp_path / "run"), "--then", sys.executable, "-c", LINKS_CHECK, str(SCENARIO)],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -240,7 +240,7 @@ def test_px4_does_not_outlive_the_launcher(tmp_path: Path, how: str) -> None:
     px4_dir = require_px4()
     # unshare and sh exec the launcher: the pid signalled is the launcher's own.
     launcher = subprocess.Popen(
-        px4sitl.netns_argv([sys.executable, "-m", "sim_vehicles.px4sitl", "--json",
+        px4sitl.netns_argv([sys.executable, "-m", "muav.px4sitl", "--json",
                             "--px4-dir", str(px4_dir), "--scenario", str(SCENARIO), "--count",
                             "1", "--workdir", str(tmp_path / "run")]),
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -263,7 +263,7 @@ def test_px4_does_not_outlive_the_launcher(tmp_path: Path, how: str) -> None:
 
 
 def _probe(*args: str, timeout_s: float) -> dict[str, object]:
-    r = subprocess.run([sys.executable, "-m", "sim_vehicles.px4probe", *args], cwd=REPO,
+    r = subprocess.run([sys.executable, "-m", "muav.px4probe", *args], cwd=REPO,
                        capture_output=True, text=True, timeout=timeout_s)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     out: dict[str, object] = json.loads(r.stdout.strip().splitlines()[-1])

@@ -239,7 +239,7 @@ def test_recorded_setpoints_were_all_accepted_and_px4_never_signed() -> None:
 
 
 def test_the_px4_model_flies_the_recorded_sequence_within_its_figure() -> None:
-    from sim_vehicles import calibrate, px4probe
+    from muav import calibrate, px4probe
 
     rec = px4probe.load_recording(TLOG)
     # The set-points decode back to the sequence's headings, in order, one run per step.

@@ -418,9 +418,9 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """``python -m sim_vehicles.px4sitl``'s options."""
+    """``python -m muav.px4sitl``'s options."""
     p = argparse.ArgumentParser(
-        prog="python -m sim_vehicles.px4sitl",
+        prog="python -m muav.px4sitl",
         description=(
             "Start PX4 SITL instance i (SIH fixed-wing) for the scenario's [[vehicle]] i "
             "(sysid i+1, home at its position, 0 m AMSL), print the ground-station and "
@@ -457,7 +457,7 @@ def main(argv: Sequence[str] | None = None,
         if not unshare_works():
             print(f"{prog}: error: unshare -rn is not permitted here", file=sys.stderr)
             return 2
-        inner = [sys.executable, "-m", "sim_vehicles.px4sitl",
+        inner = [sys.executable, "-m", "muav.px4sitl",
                  *(argv if argv is not None else sys.argv[1:])]  # fmt: skip
         env = {**os.environ, "MUAV_PX4_IN_NETNS": "1"}
         return subprocess.call(netns_argv(inner), env=env)

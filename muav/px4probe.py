@@ -1,20 +1,20 @@
 """Measure PX4 SITL from a ground station's side, and record its calibration flight.
 
-``python -m sim_vehicles.px4probe COMMAND`` starts its own PX4 instances
-(:mod:`sim_vehicles.px4sitl`) in a loopback-only network namespace of its own
+``python -m muav.px4probe COMMAND`` starts its own PX4 instances
+(:mod:`muav.px4sitl`) in a loopback-only network namespace of its own
 (``unshare -rn``; ``--no-netns`` when already in one), talks to them over muav's
 own links and prints one JSON object of what it measured:
 
 ``record``
     Bring one aircraft up (:func:`bring_up`: the wire sequence muav's ground station
-    is to send) and fly :data:`sim_vehicles.calibrate.SEQUENCE` with the heading
+    is to send) and fly :data:`muav.calibrate.SEQUENCE` with the heading
     set-point of :mod:`muav_core.mavlink.px4` (Hold + ``MAV_CMD_DO_REPOSITION``, re-sent
     every simulated second), writing the trimmed tlog
     (``tests/data/px4_heading_steps.tlog`` by default).
 ``compare`` / ``fit``
     Score the bank-limited first-order model against a recorded tlog, with the
     ``px4`` constants (:data:`PX4_MODEL`) or fitted afresh by
-    :func:`sim_vehicles.calibrate.fit`.
+    :func:`muav.calibrate.fit`.
 ``speed``
     For ``--count`` instances at each ``--factors``: the simulated time reached per
     host second while every aircraft flies, and the time each takes to come within
@@ -51,6 +51,15 @@ from typing import Any
 
 import numpy as np
 
+from muav import calibrate
+from muav.px4sitl import (
+    Px4Error,
+    Px4Team,
+    find_px4_dir,
+    netns_argv,
+    plan_instances,
+    unshare_works,
+)
 from muav_core import vehicle
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
@@ -60,15 +69,6 @@ from muav_core.mavlink.links import open_link
 from muav_core.mavlink.local_links import read_tlog
 from muav_core.mavlink.transport import Link
 from muav_core.sources import load_scenario
-from sim_vehicles import calibrate
-from sim_vehicles.px4sitl import (
-    Px4Error,
-    Px4Team,
-    find_px4_dir,
-    netns_argv,
-    plan_instances,
-    unshare_works,
-)
 
 Message = Any
 REPO = Path(__file__).resolve().parents[1]
@@ -438,7 +438,7 @@ def trim(raw: Path, out: Path, hud_every: int = 4) -> int:
 
 
 def load_recording(path: str | Path) -> calibrate.Recording:
-    """A PX4 tlog as :class:`sim_vehicles.calibrate.Recording`, for its ``score``/``fit``.
+    """A PX4 tlog as :class:`muav.calibrate.Recording`, for its ``score``/``fit``.
 
     Each reposition set-point becomes a heading command: its bearing from the
     position the station had when it sent it (the last GLOBAL_POSITION_INT before it
@@ -504,7 +504,7 @@ PX4_MODEL = vehicle.TurnModel(kind="bank-limited", roll_limit_deg=50.0,
                               heading_gain_per_s=0.5222, roll_tau_s=0.6333,
                               turn_efficiency=0.8889)  # fmt: skip
 """The bank-limited model fitted to ``tests/data/px4_heading_steps.tlog`` by
-``python -m sim_vehicles.px4probe fit`` (:func:`sim_vehicles.calibrate.fit`'s grid, at
+``python -m muav.px4probe fit`` (:func:`muav.calibrate.fit`'s grid, at
 the recorded 13.6 m/s, ``FW_R_LIM`` 50 deg): the constants the ``px4`` emulation
 profile is to fly, and the heading RMS it is held to (``docs/px4.md``)."""
 
@@ -759,7 +759,7 @@ def measure_signing(px4_dir: Path, speed_factor: float) -> dict[str, Any]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m sim_vehicles.px4probe",
+    ap = argparse.ArgumentParser(prog="python -m muav.px4probe",
                                  description=(__doc__ or "").split("\n")[0])  # fmt: skip
     sub = ap.add_subparsers(dest="cmd", required=True)
     for name, what in (("record", "fly the heading sequence and write the calibration tlog"),
@@ -815,7 +815,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"{prog}: error: unshare -rn is not permitted here (PX4 binds every "
                   "interface: it runs in a loopback-only network namespace)", file=sys.stderr)
             return 2
-        inner = [sys.executable, "-m", "sim_vehicles.px4probe",
+        inner = [sys.executable, "-m", "muav.px4probe",
                  *(argv if argv is not None else sys.argv[1:]), "--no-netns"]  # fmt: skip
         if args.cmd == "record":
             inner += ["--out", str(args.out.resolve())]
