@@ -46,16 +46,8 @@ MAVLINK_HOME = "muav_core.mavlink"
 TRANSLATE = "muav_core.mavlink.translate"
 
 PENDING: dict[str, str] = {
-    "cycle: sim_vehicles.aircraft <-> sim_vehicles.profiles":
-        "Aircraft.__new__ picks the profile subclass; a factory removes the cycle",
     "dialect: muav.px4probe uses translate.mav":
         "the PX4 signing probe builds SETUP_SIGNING and a wrongly signed frame from the dialect",
-    "dialect: sim_vehicles.aircraft uses translate.mav":
-        "the emulated aircraft compare raw MAV_CMD/MAV_STATE constants",
-    "dialect: sim_vehicles.payload uses translate.mav":
-        "the payload builds its own packer per aircraft",
-    "dialect: sim_vehicles.profiles uses translate.mav":
-        "the ArduPlane profile compares raw MAV_CMD/MAV_MISSION constants",
 }
 """Violations owned by work in progress elsewhere, each with what removes it."""
 
