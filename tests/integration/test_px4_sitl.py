@@ -323,7 +323,7 @@ def test_the_ground_station_flies_two_px4_aircraft_and_the_run_replays(tmp_path:
     bin_dir = str(Path(sys.executable).parent)
     env = {**os.environ, "PATH": bin_dir + os.pathsep + os.environ.get("PATH", "")}
     r = subprocess.run(
-        [sys.executable, "-m", "sim_vehicles.px4sitl", "--netns", "--px4-dir", str(px4_dir),
+        [sys.executable, "-m", "muav.px4sitl", "--netns", "--px4-dir", str(px4_dir),
          "--scenario", str(scenario), "--speed-factor", "2", "--workdir", str(tmp_path / "run"),
          "--then", "sh", "-c", GCS_AND_RADAR, "sh", str(scenario), str(out)],
         cwd=REPO, env=env, capture_output=True, text=True, timeout=400,
@@ -338,6 +338,6 @@ def test_the_ground_station_flies_two_px4_aircraft_and_the_run_replays(tmp_path:
         assert summary["aircraft"][sysid]["mode"] == "AUTO.LOITER"
         assert summary["reach"][sysid]["source"] == "params"  # FW_* read from PX4 itself
     assert summary["command_retries"] == 0  # every reposition set-point acknowledged
-    rep = subprocess.run([sys.executable, "-m", "muav_core.cli", "replay", str(out / "gcs.tlog")],
+    rep = subprocess.run([sys.executable, "-m", "muav.cli", "replay", str(out / "gcs.tlog")],
                          cwd=REPO, capture_output=True, text=True, timeout=120)  # fmt: skip
     assert rep.returncode == 0 and "replay ok" in rep.stdout + rep.stderr, rep.stderr[-2000:]
