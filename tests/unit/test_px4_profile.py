@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from muav import px4probe
 from muav_core import vehicle
 from muav_core.config import Scenario, paper_scenario
 from muav_core.geometry import geodetic_to_ned, ned_to_geodetic, wrap_pi_scalar
@@ -27,7 +28,6 @@ from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.local_links import read_tlog
 from muav_core.mavlink.vehicle_wire import VehicleEvent, vehicle_event_from_msg
-from sim_vehicles import px4probe
 from sim_vehicles import px4profile as pp
 from sim_vehicles.profiles import ArduPlaneAircraft, make_aircraft
 from tests.fleet_helpers import acks, heard, wire
