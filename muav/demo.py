@@ -37,7 +37,7 @@ def register(sub: Any) -> None:
     d = sub.add_parser(
         "demo",
         help="emulated fleet + ground station on loopback",
-        description="Start muav vehicles (or, with --sitl, ArduPlane SITL and muav radar) as "
+        description="Start muav vehicles (or, with --sitl, SITL autopilots and muav radar) as "
         "child processes and fly the scenario with the ground station on 127.0.0.1; outputs "
         "as muav gcs, a short summary as JSON on stdout.",
     )
@@ -47,9 +47,10 @@ def register(sub: Any) -> None:
     d.add_argument("--no-pin", dest="pin", action="store_false",
                    help="in lockstep, do not run the fleet and the ground station on one CPU")
     d.add_argument("--sitl", action="store_true",
-                   help="fly ArduPlane SITL instead of the emulated fleet: muav sitl, muav "
-                   "radar and the ground station, started and stopped in order (realtime; "
-                   "--out default out/sitl-demo)")
+                   help="fly SITL autopilots instead of the emulated fleet (ArduPlane, or PX4 "
+                   "for [[vehicle]] autopilot = \"px4\"): muav sitl, muav radar and the ground "
+                   "station, started and stopped in order (realtime; --out default "
+                   "out/sitl-demo; PX4 holds --speedup 2 on 2 cores)")
     d.add_argument("--netns", choices=("auto", "on", "off"), default="auto",
                    help="--sitl: run the whole loop in a loopback-only network namespace "
                    "(unshare -rn), since SITL listens on every interface; auto: when unshare "
@@ -60,6 +61,9 @@ def register(sub: Any) -> None:
     d.add_argument("--defaults", default=None, metavar="FILE",
                    help="--sitl: SITL parameter defaults (default: $MUAV_SITL_DEFAULTS, else "
                    "plane.parm beside the binary)")
+    d.add_argument("--px4-dir", default=None, metavar="DIR",
+                   help="--sitl: the PX4 SITL package (default: $MUAV_PX4_DIR, else "
+                   "../shared/px4 beside the repository)")
     d.set_defaults(func=run_demo)
 
 
@@ -208,11 +212,16 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     """
     if args.clock == "lockstep":
         raise ca.ArgError("argument --clock: --sitl runs in realtime (SITL has no lockstep)")
+    from muav.px4sitl import Px4Error, find_px4_dir
     from muav.sitl import SitlError, find_binary, find_defaults
 
+    autopilots = {v.autopilot for v in load_scenario(args.scenario).vehicles}
     try:  # as muav sitl will, so that a missing binary is the demo's own error line
-        find_defaults(args.defaults, find_binary(args.binary))
-    except SitlError as exc:
+        if autopilots - {"px4"}:
+            find_defaults(args.defaults, find_binary(args.binary))
+        if "px4" in autopilots:
+            find_px4_dir(args.px4_dir)
+    except (SitlError, Px4Error) as exc:
         raise ca.ArgError(str(exc)) from None
     mirror = bool(args.mirror) or args.web is not None  # a namespace would hide the page too
     want_ns = args.netns == "on" or (args.netns == "auto" and not mirror)
@@ -232,9 +241,9 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     args.clock = "realtime"
     sitl_cmd = [sys.executable, "-m", "muav.cli", "sitl", "--json", "--scenario", spec,
                 "--speedup", f"{args.speedup:g}", "--workdir", str(args.out / "sitl")]  # fmt: skip
-    for opt in ("binary", "defaults"):
+    for opt in ("binary", "defaults", "px4_dir"):
         if getattr(args, opt):
-            sitl_cmd += [f"--{opt}", str(Path(getattr(args, opt)).resolve())]
+            sitl_cmd += [f"--{opt.replace('_', '-')}", str(Path(getattr(args, opt)).resolve())]
     t0 = time.perf_counter()
     sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, text=True)
     radar: subprocess.Popen[str] | None = None

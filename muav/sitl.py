@@ -1,4 +1,10 @@
-"""``muav sitl``: start N ArduPlane SITL instances for a scenario, as ``sim_vehicle.py --count``.
+"""``muav sitl``: start one SITL autopilot per aircraft of a scenario: ArduPlane or PX4.
+
+A ``[[vehicle]]`` with ``autopilot = "px4"`` gets a PX4 SITL instance (its SIH
+fixed-wing, :mod:`muav.px4sitl`: ports, the 0 m AMSL home and how it is stopped are
+described there); every other one an ArduPlane SITL instance, as below. One team may
+mix both: each aircraft keeps its sysid (``i + 1``) and its own pair of links, so one
+ground station and one radar payload fly them all.
 
 Instance ``i`` (``-I i``) of ArduPilot's ``arduplane`` SITL binary flies the
 scenario's ``[[vehicle]]`` ``i``: MAVLink system id ``i + 1``, home at that
@@ -42,6 +48,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
+from muav import px4sitl
+from muav.px4sitl import Px4Error, Px4Instance, Px4Team
 from muav_core.config import ConfigError, Scenario
 from muav_core.geometry import ned_to_geodetic
 from muav_core.sources import SCENARIO_HELP, load_scenario
@@ -226,8 +234,22 @@ class SitlTeam:
         self.stop()
 
 
+Instance = SitlInstance | Px4Instance
+
+
+def plan_team(scenario: Scenario, workdir: Path, count: int | None = None) -> tuple[
+    list[SitlInstance], list[Px4Instance]
+]:
+    """The ArduPlane and the PX4 instances for ``scenario``'s first ``count`` vehicles."""
+    ardu = plan_instances(scenario, workdir, count)
+    px4 = [p for p in px4sitl.plan_instances(scenario, workdir, len(ardu))
+           if scenario.vehicles[p.index].autopilot == "px4"]  # fmt: skip
+    on_px4 = {p.index for p in px4}
+    return [a for a in ardu if a.index not in on_px4], px4
+
+
 def gcs_and_radar_commands(
-    instances: list[SitlInstance], scenario_spec: str, radar_port: int, out: str
+    instances: list[Instance], scenario_spec: str, radar_port: int, out: str
 ) -> tuple[list[str], list[str]]:
     """The ``muav gcs`` and ``muav radar`` command lines that fly these instances."""
     gcs = ["muav", "gcs"]
@@ -250,6 +272,10 @@ def add_sitl_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--defaults", default=None, metavar="FILE",
                    help=f"parameter defaults (default: ${DEFAULTS_ENV}, else plane.parm "
                    "beside the binary)")  # fmt: skip
+    p.add_argument("--px4-dir", default=None, metavar="DIR",
+                   help=f"the PX4 SITL package, for aircraft with autopilot = \"px4\" "
+                   f"(default: ${px4sitl.PX4_DIR_ENV}, else ../shared/px4 beside the "
+                   "repository)")  # fmt: skip
 
 
 def register(subparsers: Any) -> None:
@@ -258,12 +284,14 @@ def register(subparsers: Any) -> None:
 
     p = subparsers.add_parser(
         "sitl",
-        help="start one ArduPlane SITL instance per scenario aircraft and print their links",
+        help="start one SITL autopilot (ArduPlane or PX4) per scenario aircraft and print "
+        "their links",
         description=(
-            "Start ArduPlane SITL instance i for the scenario's [[vehicle]] i (sysid i+1, home "
-            "at its position and heading, own working directory), print the ground-station "
-            "and payload links and the muav gcs / muav radar commands that fly them, and "
-            "run until Ctrl-C, SIGTERM or SIGHUP, then stop every instance."
+            "Start a SITL instance i for the scenario's [[vehicle]] i (sysid i+1, home at its "
+            "position, own working directory): PX4 SITL for autopilot = \"px4\", ArduPlane "
+            "SITL otherwise; print the ground-station and payload links and the muav gcs / "
+            "muav radar commands that fly them, and run until Ctrl-C, SIGTERM or SIGHUP, "
+            "then stop every instance (by pid)."
         ),
     )
     p.add_argument("--scenario", default="paper", type=ca.scenario_spec,
@@ -283,17 +311,33 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _describe(inst: Instance) -> dict[str, object]:
+    if isinstance(inst, Px4Instance):
+        return {**inst.as_dict(), "autopilot": "px4"}
+    return {"index": inst.index, "sysid": inst.sysid, "home": inst.home_arg, "gcs": inst.gcs_url,
+            "payload": inst.payload_url, "workdir": str(inst.workdir), "autopilot": "arduplane"}
+
+
 def run(args: argparse.Namespace) -> int:
     """``muav sitl``: start the instances, print their links, wait for a stop signal."""
     if not (args.speedup > 0 and args.speedup < float("inf")):
         print("muav sitl: error: --speedup must be a positive number", file=sys.stderr)
         return 2
     scenario = load_scenario(args.scenario)
-    plan_instances(scenario, Path("."), args.count)  # --count checked before the binary
+    ardu, px4 = plan_team(scenario, Path("."), args.count)  # --count checked first
+    binary = defaults = px4_dir = None
     try:
-        binary = find_binary(args.binary)
-        defaults = find_defaults(args.defaults, binary)
-    except SitlError as exc:
+        if ardu:
+            binary = find_binary(args.binary)
+            defaults = find_defaults(args.defaults, binary)
+        if px4:
+            px4_dir = px4sitl.find_px4_dir(args.px4_dir)
+            for p in px4:
+                holder = px4sitl.lock_holder(p.index)
+                if holder is not None:
+                    raise Px4Error(f"PX4 instance {p.index} is already running here (pid "
+                                   f"{holder}): stop it first")  # fmt: skip
+    except (SitlError, Px4Error) as exc:
         print(f"muav sitl: error: {exc}", file=sys.stderr)
         return 2
     tmp = None
@@ -304,41 +348,49 @@ def run(args: argparse.Namespace) -> int:
         from muav_core.cliargs import make_dir
 
         workdir = make_dir(args.workdir, "--workdir")
-    instances = plan_instances(scenario, workdir, args.count)
+    ardu, px4 = plan_team(scenario, workdir, args.count)
+    instances: list[Instance] = sorted([*ardu, *px4], key=lambda i: i.sysid)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
-    team = SitlTeam(instances, binary, defaults, args.speedup)
+    teams: list[SitlTeam | Px4Team] = []
+    if ardu:
+        assert binary is not None and defaults is not None
+        teams.append(SitlTeam(ardu, binary, defaults, args.speedup))
+    if px4:
+        assert px4_dir is not None
+        teams.append(Px4Team(px4, px4_dir, args.speedup))
     code = 0
     try:
-        team.start()
+        for team in teams:
+            team.start()
         if args.json:
-            print(json.dumps({"instances": [
-                {"index": i.index, "sysid": i.sysid, "home": i.home_arg, "gcs": i.gcs_url,
-                 "payload": i.payload_url, "workdir": str(i.workdir)} for i in instances
-            ]}), flush=True)  # fmt: skip
+            print(json.dumps({"instances": [_describe(i) for i in instances]}), flush=True)
         else:
-            for line in team.describe():
-                print(line, flush=True)
+            for team in teams:
+                for line in team.describe():
+                    print(line, flush=True)
             gcs, radar = gcs_and_radar_commands(instances, args.scenario, args.radar_port,
                                                 "run/sitl")  # fmt: skip
             print("fly them with (either order):", flush=True)
             print("  " + " ".join(gcs), flush=True)
             print("  " + " ".join(radar), flush=True)
         while not stop.wait(0.5):
-            dead = team.dead()
+            dead = [(inst, rc) for team in teams for inst, rc in team.dead()]
             if dead:
                 inst, rc = dead[0]
-                print(f"muav sitl: instance -I{inst.index} exited with status {rc} (see "
-                      f"{inst.workdir / 'sitl.log'})", file=sys.stderr)  # fmt: skip
+                log = inst.workdir / ("px4.log" if isinstance(inst, Px4Instance) else "sitl.log")
+                print(f"muav sitl: instance {inst.index} (sysid {inst.sysid}) exited with "
+                      f"status {rc} (see {log})", file=sys.stderr)  # fmt: skip
                 code = 1
                 break
-    except SitlError as exc:
+    except (SitlError, Px4Error) as exc:
         print(f"muav sitl: error: {exc}", file=sys.stderr)
         code = 2
     finally:
-        started = bool(team.procs)
-        team.stop()
+        started = any(team.procs for team in teams)
+        for team in teams:
+            team.stop()
         if tmp is not None:
             tmp.cleanup()
     if started:

@@ -24,6 +24,7 @@ from muav import px4sitl
 from muav_core.config import ConfigError
 from muav_core.mavlink import translate as tr
 from muav_core.sources import load_scenario
+from tests.sitl_helpers import require_sitl, sitl_env
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "scenarios" / "sitl-pair.toml"
@@ -338,6 +339,70 @@ def test_the_ground_station_flies_two_px4_aircraft_and_the_run_replays(tmp_path:
         assert summary["aircraft"][sysid]["mode"] == "AUTO.LOITER"
         assert summary["reach"][sysid]["source"] == "params"  # FW_* read from PX4 itself
     assert summary["command_retries"] == 0  # every reposition set-point acknowledged
+    rep = subprocess.run([sys.executable, "-m", "muav.cli", "replay", str(out / "gcs.tlog")],
+                         cwd=REPO, capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert rep.returncode == 0 and "replay ok" in rep.stdout + rep.stderr, rep.stderr[-2000:]
+
+
+STATION_FIRST = r"""
+set -e
+ip link set lo up
+muav gcs --vehicle udpout:127.0.0.1:18570 --vehicle udpout:127.0.0.1:18571 \
+    --vehicle udpin:127.0.0.1:14551 --scenario "$1" --clock realtime --out "$2" --quiet \
+    --no-figures --duration 30 &
+gcs=$!
+muav radar --vehicle udpout:127.0.0.1:14580 --vehicle udpout:127.0.0.1:14581 \
+    --out-link udpout:127.0.0.1:14551 --scenario "$1" --quiet --max-speedup 20 &
+radar=$!
+sleep 3  # the station and the payload first, talking to ports nobody holds yet
+"$3" -m muav.px4sitl --px4-dir "$4" --scenario "$1" --speed-factor 2 --workdir "$5" &
+px4=$!
+set +e
+wait $gcs
+rc=$?
+kill $radar $px4; wait
+exit $rc
+"""
+
+
+@pytest.mark.slow
+def test_a_station_started_before_px4_flies_it(tmp_path: Path) -> None:
+    """The other order: muav gcs and muav radar first, PX4 a few seconds later (each PX4 link
+    latches on to whoever speaks first: the station's and the payload's greetings)."""
+    px4_dir = require_px4()
+    scenario = REPO / "scenarios" / "px4-pair.toml"
+    out = tmp_path / "gcs"
+    bin_dir = str(Path(sys.executable).parent)
+    env = {**os.environ, "PATH": bin_dir + os.pathsep + os.environ.get("PATH", "")}
+    r = subprocess.run(
+        ["unshare", "-rn", "sh", "-c", STATION_FIRST, "sh", str(scenario), str(out),
+         sys.executable, str(px4_dir), str(tmp_path / "run")],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=400,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failure"] is None and summary["steps"] >= 29
+    assert {summary["aircraft"][s]["mode"] for s in ("1", "2")} == {"AUTO.LOITER"}
+
+
+@pytest.mark.slow
+def test_muav_demo_sitl_flies_a_mixed_team(tmp_path: Path) -> None:
+    """muav demo --sitl on one ArduPlane and one PX4: each started as its autopilot, one
+    station and one payload fly both, and the run replays with every set-point matching."""
+    require_px4()
+    env = sitl_env(require_sitl())  # the ArduPlane binary, as its own tests find it
+    out = tmp_path / "demo"
+    r = subprocess.run(
+        [sys.executable, "-m", "muav.cli", "demo", "--sitl", "--scenario",
+         str(REPO / "scenarios" / "mixed-pair.toml"), "--speedup", "2", "--duration", "40",
+         "--out", str(out), "--no-figures"],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=500,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failure"] is None and summary["steps"] >= 39
+    assert summary["aircraft"]["1"]["mode"] == "GUIDED"  # ArduPlane
+    assert summary["aircraft"]["2"]["mode"] == "AUTO.LOITER"  # PX4 in Hold
     rep = subprocess.run([sys.executable, "-m", "muav.cli", "replay", str(out / "gcs.tlog")],
                          cwd=REPO, capture_output=True, text=True, timeout=120)  # fmt: skip
     assert rep.returncode == 0 and "replay ok" in rep.stdout + rep.stderr, rep.stderr[-2000:]
