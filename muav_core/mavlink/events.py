@@ -23,6 +23,7 @@ from muav_core.mavlink.translate import (
     mav,
     param_name,
     radar_from_msg,
+    radar_scan_position,
 )
 from muav_core.types import RadarMeasurement
 
@@ -97,7 +98,12 @@ class RadarEvent(NamedTuple):
     flags : int
         ``MUAV_RADAR_FLAGS`` bits.
     meas : RadarMeasurement
-        The measurement in range units (:func:`radar_from_msg`).
+        The detection in range units (:func:`radar_from_msg`); in an empty scan its
+        range and range rate are NaN and only its receiver fields mean something.
+    scan_size, scan_index : int
+        The detection's place in its receiver's scan of ``time_usec``: ``scan_size``
+        detections, this one the ``scan_index``-th; ``scan_size`` 0 is an empty scan (a
+        missed detection). A message without the scan fields is a scan of one (1, 0).
     """
 
     sysid: int
@@ -106,6 +112,13 @@ class RadarEvent(NamedTuple):
     t_s: float
     flags: int
     meas: RadarMeasurement
+    scan_size: int = 1
+    scan_index: int = 0
+
+    @property
+    def empty_scan(self) -> bool:
+        """The receiver reports no detection at ``time_usec`` (not a lost packet)."""
+        return self.scan_size == 0
 
     @property
     def reported_s(self) -> float:
@@ -313,7 +326,8 @@ def _heartbeat_event(msg: Message, sysid: int, compid: int) -> Event:
 
 def _radar_event(msg: Message, sysid: int, compid: int) -> Event:
     m = radar_from_msg(msg)
-    return RadarEvent(sysid, compid, int(msg.time_usec), m.t_s, int(msg.flags), m)
+    size, index = radar_scan_position(msg)
+    return RadarEvent(sysid, compid, int(msg.time_usec), m.t_s, int(msg.flags), m, size, index)
 
 
 def _position_event(msg: Message, sysid: int, compid: int) -> Event:

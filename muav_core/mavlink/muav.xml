@@ -6,11 +6,15 @@
   common.xml) and adds two private messages in the unallocated id range 61000+
   (docs/conventions.md, "MAVLink"):
 
-  * MUAV_RADAR_MEASUREMENT (61000), aircraft -> ground station, once per radar epoch.
+  * MUAV_RADAR_MEASUREMENT (61000), aircraft -> ground station: one detection of a receiver's
+    scan per message, scan_size messages per radar epoch (one message, scan_size 0, for an
+    empty scan).
   * MUAV_STEP (61001), ground station -> aircraft, the lockstep handshake.
 
   Units are physical and every value that the tracker uses bit for bit is a double.
-  Change a field and the CRC_EXTRA changes: both ends must be rebuilt from this file.
+  Change a field and the CRC_EXTRA changes: both ends must be rebuilt from this file. Fields after
+  <extensions/> are outside the CRC_EXTRA: a frame without them (an older sender, an older tlog)
+  decodes with them zero, which is why MUAV_RADAR_FLAG_SCAN says when the scan fields are valid.
 -->
 <mavlink>
   <include>ardupilotmega.xml</include>
@@ -29,6 +33,10 @@
       <entry value="8" name="MUAV_RADAR_FLAG_LOCKSTEP">
         <description>Sent by a world in lockstep: the sender waits for MUAV_STEP with this time_usec.</description>
       </entry>
+      <entry value="16" name="MUAV_RADAR_FLAG_SCAN">
+        <description>scan_size and scan_index are valid. Without this bit (a sender that predates
+          the extension fields) the message is a scan of one detection: scan_size 1, scan_index 0.</description>
+      </entry>
     </enum>
   </enums>
   <messages>
@@ -36,7 +44,14 @@
       <description>One bistatic delay/Doppler measurement of one target by the receiver aboard the
         sending aircraft (the receiver id is the sender's system id). Self-contained: the receiver's
         position and ground velocity at the time of validity travel with it. Doppler follows
-        f_D = -(f_c / c) * d(R_b + R_i)/dt; delay tau = (R_b + R_i) / c, c = 299792458 m/s.</description>
+        f_D = -(f_c / c) * d(R_b + R_i)/dt; delay tau = (R_b + R_i) / c, c = 299792458 m/s.
+        A receiver's epoch is a scan of zero, one or several detections: scan_size messages with the
+        same time_usec and scan_index 0 .. scan_size - 1, each a detection (the target's or a false
+        alarm, the receiver cannot tell). An empty scan (no detection: a missed detection) is one
+        message with scan_size 0, scan_index 0 and delay and doppler NaN; its receiver position,
+        velocity and noise fields are valid as in any other. A ground station that holds all
+        scan_size detections (or the empty scan) of a receiver's epoch has its whole scan, so a
+        missing message is a lost packet, not a missed detection.</description>
       <field type="uint64_t" name="time_usec" units="us">Time of validity on the vehicle clock (0 at the start of the run; t_k = k * dt).</field>
       <field type="double" name="delay" units="s">Bistatic delay tau = (R_b + R_i) / c.</field>
       <field type="double" name="doppler" units="Hz">Bistatic Doppler shift f_D.</field>
@@ -54,6 +69,9 @@
       <field type="int32_t" name="alt" units="mm">Receiver altitude at time_usec (above the WGS-84 ellipsoid).</field>
       <field type="uint16_t" name="flags" enum="MUAV_RADAR_FLAGS" display="bitmask">Flags.</field>
       <field type="uint8_t" name="target_id">Which target this measures (0 for the paper's single target).</field>
+      <extensions/>
+      <field type="uint8_t" name="scan_size">Detections in this receiver's scan at time_usec (0: an empty scan). Valid with MUAV_RADAR_FLAG_SCAN.</field>
+      <field type="uint8_t" name="scan_index">This detection's position in the scan, 0 .. scan_size - 1 (0 in an empty scan). Valid with MUAV_RADAR_FLAG_SCAN.</field>
     </message>
     <message id="61001" name="MUAV_STEP">
       <description>Lockstep handshake, ground station -> aircraft. Sent to each aircraft after the

@@ -18,6 +18,10 @@ Conventions
   ``m`` bit for bit in ~90 % of draws and is within 1 ulp otherwise (the map
   ``d -> d * c`` skips some doubles). Receiver position/velocity are doubles
   and round-trip exactly.
+* Scans: a receiver's epoch is a scan of ``scan_size`` messages (``scan_index`` 0 ..
+  ``scan_size - 1``), flagged ``RADAR_FLAG_SCAN``; an empty scan is one message with
+  ``scan_size`` 0 and NaN delay and Doppler. A message without the flag (an older
+  sender or tlog, whose frames lack the extension fields) is a scan of one.
 * Heading set-points: float32 degrees in [0, 360) in ``param2`` of
   ``MAV_CMD_GUIDED_CHANGE_HEADING``. :func:`heading_deg_on_wire` does the rounding;
   :func:`decode_heading_rad` gives exactly ``muav_core.vehicle.command_on_wire``
@@ -31,6 +35,7 @@ Conventions
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from enum import IntEnum
 from typing import Any
@@ -78,6 +83,9 @@ RADAR_FLAG_SIMULATED = int(mav.MUAV_RADAR_FLAG_SIMULATED)
 RADAR_FLAG_RX_POSITION_VALID = int(mav.MUAV_RADAR_FLAG_RX_POSITION_VALID)
 RADAR_FLAG_RX_VELOCITY_VALID = int(mav.MUAV_RADAR_FLAG_RX_VELOCITY_VALID)
 RADAR_FLAG_LOCKSTEP = int(mav.MUAV_RADAR_FLAG_LOCKSTEP)
+RADAR_FLAG_SCAN = int(mav.MUAV_RADAR_FLAG_SCAN)
+SCAN_SIZE_MAX = 255
+"""Most detections one scan can carry (``scan_size`` is a uint8)."""
 
 MSG_ID_RADAR = int(mav.MAVLINK_MSG_ID_MUAV_RADAR_MEASUREMENT)
 MSG_ID_STEP = int(mav.MAVLINK_MSG_ID_MUAV_STEP)
@@ -202,6 +210,8 @@ def radar_to_msg(
     rx_down_m: float = 0.0,
     rx_vd_mps: float = 0.0,
     flags: int = RADAR_FLAG_RX_POSITION_VALID | RADAR_FLAG_RX_VELOCITY_VALID,
+    scan_size: int | None = None,
+    scan_index: int = 0,
 ) -> Message:
     """A ``MUAV_RADAR_MEASUREMENT`` from a measurement in range units.
 
@@ -217,7 +227,15 @@ def radar_to_msg(
         Receiver's down position and velocity (the paper's model is planar).
     flags : int
         ``MUAV_RADAR_FLAGS`` bits.
+    scan_size, scan_index : int
+        The detection's place in its receiver's scan; with ``scan_size`` the message
+        carries ``RADAR_FLAG_SCAN`` and the extension fields, without it (None) it is
+        the single-measurement message of a sender that knows no scans.
     """
+    if scan_size is not None:
+        if not (0 <= scan_size <= SCAN_SIZE_MAX and 0 <= scan_index < max(scan_size, 1)):
+            raise ValueError(f"scan_index {scan_index} of a scan of {scan_size}")
+        flags |= RADAR_FLAG_SCAN
     lat_deg, lon_deg, alt_m = ned_to_geodetic(meas.rx_north_m, meas.rx_east_m, rx_down_m, origin)
     return mav.MAVLink_muav_radar_measurement_message(
         time_usec=t_to_usec(meas.t_s),
@@ -239,19 +257,66 @@ def radar_to_msg(
         alt=_clamp_i32(alt_m * 1000.0),
         flags=flags,
         target_id=meas.target_id,
+        scan_size=scan_size or 0,
+        scan_index=scan_index,
     )
+
+
+def radar_scan_to_msgs(
+    scan: list[RadarMeasurement],
+    receiver: RadarMeasurement,
+    carrier_hz: float,
+    origin: tuple[float, float, float],
+    rx_down_m: float = 0.0,
+    rx_vd_mps: float = 0.0,
+    flags: int = RADAR_FLAG_RX_POSITION_VALID | RADAR_FLAG_RX_VELOCITY_VALID,
+) -> list[Message]:
+    """A receiver's scan as ``MUAV_RADAR_MEASUREMENT`` messages, in scan order.
+
+    Parameters
+    ----------
+    scan : list of RadarMeasurement
+        The scan's detections (all of one receiver and time); at most
+        :data:`SCAN_SIZE_MAX` (a larger scan raises ``ValueError``).
+    receiver : RadarMeasurement
+        Any measurement of the same receiver and time: an empty scan takes its receiver
+        position, velocity and noise fields (its delay and Doppler go as NaN).
+    carrier_hz, origin, rx_down_m, rx_vd_mps, flags
+        As :func:`radar_to_msg`.
+    """
+    if len(scan) > SCAN_SIZE_MAX:
+        raise ValueError(f"a scan of {len(scan)} detections exceeds {SCAN_SIZE_MAX}")
+    if not scan:
+        empty = dataclasses.replace(receiver, range_m=math.nan, range_rate_mps=math.nan)
+        return [radar_to_msg(empty, carrier_hz, origin, rx_down_m, rx_vd_mps, flags, 0, 0)]
+    n = len(scan)
+    return [radar_to_msg(m, carrier_hz, origin, rx_down_m, rx_vd_mps, flags, n, i)
+            for i, m in enumerate(scan)]  # fmt: skip
+
+
+def radar_scan_position(msg: Message) -> tuple[int, int]:
+    """``(scan_size, scan_index)`` of a ``MUAV_RADAR_MEASUREMENT``: ``(1, 0)`` without
+    ``RADAR_FLAG_SCAN`` (a sender that knows no scans sends a scan of one)."""
+    if not int(msg.flags) & RADAR_FLAG_SCAN:
+        return 1, 0
+    return int(msg.scan_size), int(msg.scan_index)
 
 
 def radar_from_msg(msg: Message) -> RadarMeasurement:
     """A measurement in range units from a ``MUAV_RADAR_MEASUREMENT``.
 
-    ``receiver_id`` is the sender's system id. Raises :class:`WireError` on
-    non-finite values or a non-positive carrier.
+    ``receiver_id`` is the sender's system id. An empty scan (:func:`radar_scan_position`
+    size 0) gives NaN range and range rate, its receiver fields as sent. Raises
+    :class:`WireError` on non-finite values (but an empty scan's delay and Doppler), a
+    non-positive carrier, or a ``scan_index`` outside its scan.
     """
+    size, index = radar_scan_position(msg)
+    if index >= max(size, 1):
+        raise WireError(f"MUAV_RADAR_MEASUREMENT: scan_index {index} of a scan of {size}")
     vals = (
-        msg.delay, msg.doppler, msg.carrier_freq, msg.delay_std, msg.doppler_std,
+        msg.carrier_freq, msg.delay_std, msg.doppler_std,
         msg.rx_north, msg.rx_east, msg.rx_vn, msg.rx_ve,
-    )  # fmt: skip
+    ) + ((msg.delay, msg.doppler) if size else ())  # fmt: skip
     if not all(math.isfinite(v) for v in vals):
         raise WireError("MUAV_RADAR_MEASUREMENT: non-finite field")
     if msg.carrier_freq <= 0.0:
@@ -259,8 +324,9 @@ def radar_from_msg(msg: Message) -> RadarMeasurement:
     return RadarMeasurement(
         t_s=usec_to_t(msg.time_usec),
         receiver_id=int(msg.get_srcSystem()),
-        range_m=delay_to_range_m(msg.delay),
-        range_rate_mps=doppler_to_range_rate_mps(msg.doppler, msg.carrier_freq),
+        range_m=delay_to_range_m(msg.delay) if size else math.nan,
+        range_rate_mps=(doppler_to_range_rate_mps(msg.doppler, msg.carrier_freq) if size
+                        else math.nan),  # fmt: skip
         range_std_m=delay_to_range_m(msg.delay_std),
         range_rate_std_mps=abs(doppler_to_range_rate_mps(msg.doppler_std, msg.carrier_freq)),
         rx_north_m=float(msg.rx_north),
