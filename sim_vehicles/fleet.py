@@ -272,7 +272,7 @@ class Fleet:
         self._fault_offset_s = 0.0
         self._k_start = 0  # first epoch of this process (> 0: joined a shared clock late)
         # aircraft index -> (time_usec, message) of its latest epoch radar
-        self._epoch_radar: dict[int, tuple[int, Message]] = {}
+        self._epoch_radar: dict[int, tuple[int, list[Message]]] = {}  # the epoch's scan
         self.history: list[EpochRecord] = []
         self.report = FleetReport(clock=self.options.clock)
         self._tlog: TlogWriter | None = None
@@ -498,10 +498,10 @@ class Fleet:
             while ac.alive and min(ac.next_stream_s(), ac.next_control_s()) <= t_k + _EPS_S:
                 self._aircraft_events_at(i, ac, t_k)
             if ac.alive and ac.carries_radar:  # arduplane profile: no radar (SITL)
-                meas = self.radar.measure(t_k, ac.sysid, ac.state)
-                radar = self.radar.message(meas, ac.alt_m, self.lockstep)
-                self._epoch_radar[i] = (tr.t_to_usec(meas.t_s), radar)
-                self._send(i, [radar])
+                rx_meas, dets = self.radar.scan(t_k, ac.sysid, ac.state)
+                radar = self.radar.messages(rx_meas, dets, ac.alt_m, self.lockstep)
+                self._epoch_radar[i] = (tr.t_to_usec(rx_meas.t_s), radar)
+                self._send(i, radar)
             self._flush_out()
         self.report.steps = k + 1
         self.report.t_end_s = t_k
@@ -634,7 +634,7 @@ class Fleet:
                 for i, ac in enumerate(self.aircraft):
                     radar_usec, radar = self._epoch_radar.get(i, (-1, None))
                     if ac in waiting and radar is not None and radar_usec == time_usec:
-                        self._send(i, [radar])
+                        self._send(i, radar)
                         self.report.lockstep_resends += 1
                 self._flush_out()
             now = time.monotonic()

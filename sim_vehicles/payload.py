@@ -2,9 +2,10 @@
 
 It reads each aircraft's GLOBAL_POSITION_INT, simulates the scenario's truth
 target (:mod:`muav_core.world`, the same counter-based truth and noise as the
-emulated fleet and ``muav simulate``) and sends one ``MUAV_RADAR_MEASUREMENT``
-per epoch for that aircraft into the ground station's link, as MAVLink system
-= the aircraft's sysid, component :data:`PAYLOAD_COMPID` (158,
+emulated fleet and ``muav simulate``) and sends that aircraft's scan of each epoch
+(:func:`muav_core.world.scan`: the scenario's ``p_detect`` and clutter; ``scan_size``
+``MUAV_RADAR_MEASUREMENT`` messages, or one empty scan) into the ground station's
+link, as MAVLink system = the aircraft's sysid, component :data:`PAYLOAD_COMPID` (158,
 MAV_COMP_ID_PERIPHERAL). The ground station routes commands to the aircraft's
 autopilot (component 1), never to the payload (``links.Link`` keeps a system's
 route where its component 1 speaks from).
@@ -70,6 +71,7 @@ the socket loop behind the command.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -164,7 +166,7 @@ class ReceiverTrack:
     next_k: int | None = None
     samples: int = 0
     no_fix: int = 0
-    emitted: int = 0
+    emitted: int = 0  # scans (epochs measured), whatever their size
     gaps: int = 0
     reboots: int = 0
     resyncs: int = 0
@@ -308,16 +310,19 @@ class RadarPayload:
             t_k = tk.next_k * self.dt_s
             tk.next_k += 1
             rx = b if abs(b.t_s - t_k) <= 1e-9 else interpolate(a, b, t_k)
-            meas = world.synthesize(
-                self.scenario, self.seed, self.truth, t_k, sysid, rx.n_m, rx.e_m, rx.vn_mps,
-                rx.ve_mps,
-            )  # fmt: skip
-            msg_out = tr.radar_to_msg(
-                meas, self.scenario.radar.carrier_hz, self.scenario.base.origin,
+            args = (self.scenario, self.seed, self.truth, t_k, sysid, rx.n_m, rx.e_m,
+                    rx.vn_mps, rx.ve_mps)  # fmt: skip
+            dets = world.scan(*args)
+            receiver = dets[0] if dets else world.synthesize(*args)
+            msgs = tr.radar_scan_to_msgs(
+                dets, receiver, self.scenario.radar.carrier_hz, self.scenario.base.origin,
                 rx_down_m=rx.d_m, rx_vd_mps=rx.vd_mps, flags=self.flags,
             )  # fmt: skip
             tk.emitted += 1
-            out.append((meas, msg_out))
+            # An empty scan's message goes with its NaN-ranged receiver measurement.
+            parts = dets or [dataclasses.replace(receiver, range_m=math.nan,
+                                                 range_rate_mps=math.nan)]  # fmt: skip
+            out.extend(zip(parts, msgs, strict=True))
         return out
 
     def report(self) -> dict[str, dict[str, Any]]:
