@@ -22,10 +22,13 @@ and repeated ones), :mod:`ground_station.bringup` brings aircraft up from the gr
 
 A planning tick for the epoch ``t_k`` (fired by the tick policy):
 
-1. the epoch's measurements, one per live receiver, ordered by sysid, go to
+1. the epoch's scans -- every detection held, ordered by sysid and each receiver's in
+   scan order, as ``muav simulate`` hands them over -- go to
    :func:`muav_core.simulate.decide` -- the very step ``muav simulate`` runs --
    which predicts the track to ``t_k``, applies them (each carries its
-   receiver's own state at ``t_k``) and plans;
+   receiver's own state at ``t_k``; several of one receiver are associated by PDA)
+   and plans. A receiver's empty scan (a missed detection) completes its part of the
+   epoch with no detection to apply;
 2. each planned aircraft gets a heading set-point (:class:`ground_station.commander.Commander`);
 3. in lockstep, every live aircraft then gets a :class:`~muav_core.orders.Step` for
    ``t_k``: the world may advance to ``t_{k+1}``.
@@ -58,7 +61,7 @@ from muav_core.mavlink import translate as tr
 from muav_core.mavlink.outbound import autopilot_of
 from muav_core.orders import GCS_HEARTBEAT, Autopilot, Order, Step
 from muav_core.report import StepRecord
-from muav_core.simulate import Decision, decide, initial_commands, record_of
+from muav_core.simulate import Decision, decide, first_per_receiver, initial_commands, record_of
 from muav_core.trackmanager import TrackManager, describe
 from muav_core.types import RadarMeasurement
 from muav_core.world import Truth
@@ -127,6 +130,12 @@ class Counters:
     not_ready: int = 0  # radar from aircraft still in their bring-up (not planned on)
     track_initiations: int = 0  # (re)initiations of the track from an epoch's measurements
     gate_lost_epochs: int = 0  # planned epochs in which the gate rejected every measurement
+    # Missed detections against lost packets, counted at each epoch's tick:
+    empty_scans: int = 0  # receivers that reported an empty scan (a missed detection)
+    incomplete_scans: int = 0  # scans planned with parts missing (lost packets)
+    lost_scan_parts: int = 0  # the parts those scans missed
+    absent_scans: int = 0  # expected receivers with no part of a scan at the tick
+    inconsistent_scans: int = 0  # parts whose scan_size contradicts their scan's (dropped)
 
 
 @dataclass(frozen=True)
@@ -532,11 +541,14 @@ class GroundStation:
             # set-point sent to an aircraft on the ground would race that bring-up.
             self.counters.not_ready += 1
             return []
-        verdict = self.epochs.add(m, ev.time_usec, lockstep, host_s)
+        verdict = self.epochs.add(m, ev.time_usec, lockstep, host_s, ev.scan_size,
+                                  ev.scan_index)  # fmt: skip
         if verdict is Verdict.STALE:
             self.counters.stale += 1  # its epoch (or a later one) was already planned
         elif verdict is Verdict.DUPLICATE:
             self.counters.duplicates += 1
+        elif verdict is Verdict.INCONSISTENT:
+            self.counters.inconsistent_scans += 1
         return []
 
     # ------------------------------------------------------------------ timers
@@ -604,7 +616,9 @@ class GroundStation:
         return self._expected_ids
 
     def _drop_missing(self, ep: Epoch) -> None:
-        for sysid in sorted(self._expected() - set(ep.meas)):
+        missing = sorted(self._expected() - set(ep.scans))
+        self.counters.absent_scans += len(missing)  # given up below: not counted at the tick
+        for sysid in missing:
             self.team.give_up(sysid, f"no measurement at t={ep.t_s:g} s")
 
     def _view(self, ep: Epoch) -> EpochView:
@@ -617,13 +631,13 @@ class GroundStation:
                 c if (c := team[s].own_clock_s if s in team else -math.inf) > -math.inf
                 else team_s
                 for s in expected
-                if s not in ep.meas
+                if s not in ep.complete_ids
             ]  # fmt: skip
             return min(own) if own else math.inf
 
         return EpochView(
             t_s=ep.t_s,
-            reported=ep.meas.keys(),
+            reported=ep.complete_ids,
             expected=expected,
             vehicle_s=self.team.vehicle_s,
             opened_host_s=ep.opened_host_s,
@@ -681,12 +695,19 @@ class GroundStation:
         return prev
 
     def _tick(self, ep: Epoch, host_s: float | None) -> list[Outbound]:
-        self.counters.stale += self.epochs.close(ep)
-        meas = [ep.meas[s] for s in sorted(ep.meas)]
+        c = self.counters
+        c.stale += self.epochs.close(ep)
+        for sc in ep.scans.values():
+            c.empty_scans += sc.size == 0
+            c.incomplete_scans += sc.missing > 0
+            c.lost_scan_parts += sc.missing
+        c.absent_scans += len(self._expected() - set(ep.scans))
+        meas = ep.detections()
         prev = {m.receiver_id: self._prev_for(m) for m in meas}
         self.counters.steps += 1
         out: list[Outbound] = []
-        d = self._decide(meas, prev) if meas else None
+        # Scans that are all empty still reach the track manager (as in process): no update.
+        d = self._decide(meas, prev) if ep.scans else None
         if d is not None:
             rep = d.report
             self.counters.track_initiations += int(d.track.initiated)
@@ -697,7 +718,7 @@ class GroundStation:
             self.counters.unplanned_steps += 1
         else:
             planned = set(d.team.receiver_ids)
-            used = [m for m in meas if m.receiver_id in planned]
+            used = first_per_receiver(m for m in meas if m.receiver_id in planned)
             truth_x = (
                 self.truth.at(ep.t_s)
                 if self.truth is not None and self.simulated
@@ -780,11 +801,27 @@ class GroundStation:
         )
 
     def forged_summary(self) -> dict[str, Any]:
-        """What ``summary.json`` says of forged and implausible input (docs/reliability.md)."""
+        """What ``summary.json`` says of the input beyond the counters: forged and
+        implausible input (docs/reliability.md) and, under ``scans``, the radar scans
+        (:meth:`scan_summary`)."""
         return {"rejected_times": self.times.summary(), "unknown_systems": self.trust.summary(),
                 "time_repeats": self.times.repeats,
                 "reboots": {str(s): n for s, n in sorted(self.times.reboots.items())},
-                "gcs_heartbeats_from_aircraft": self.gcs_claims}
+                "gcs_heartbeats_from_aircraft": self.gcs_claims,
+                "scans": self.scan_summary()}
+
+    def scan_summary(self) -> dict[str, int]:
+        """Missed detections against lost packets, over the planned epochs.
+
+        ``empty_scans``: a receiver said it detected nothing (a missed detection, or the
+        target outside its window); ``incomplete_scans`` (``lost_scan_parts`` of them)
+        and ``absent_scans``: a scan lost in part or whole on the link;
+        ``inconsistent_scans``: parts whose ``scan_size`` contradicted their scan's.
+        """
+        c = self.counters
+        return {"empty_scans": c.empty_scans, "incomplete_scans": c.incomplete_scans,
+                "lost_scan_parts": c.lost_scan_parts, "absent_scans": c.absent_scans,
+                "inconsistent_scans": c.inconsistent_scans}
 
     def rejected(self) -> dict[str, int]:
         """Rejected measurements by reason (tracker's plus the loop's own)."""
