@@ -263,3 +263,79 @@ def test_a_stale_prior_is_initiated_once_two_aircraft_report(paper: Scenario, wi
     st.receive(wire.from_(2, radar_msg(sc, 2, 1, *P2, truth=truth)), None, 1.0)  # joins
     st.receive(wire.from_(1, radar_msg(sc, 1, 1, *P1, truth=truth)), None, 1.0)
     assert st.counters.steps == 2 and st.counters.track_initiations == 1
+
+
+def _scan_msgs(scenario: Scenario, truth: world.Truth, seed: int, k: int, sysid: int,
+               rx_state: tuple[float, float, float, float]) -> list[object]:  # fmt: skip
+    """Receiver ``sysid``'s scan at epoch ``k`` as the emulated fleet sends it."""
+    dets = world.scan(scenario, seed, truth, k * scenario.dt_s, sysid, *rx_state)
+    rec = dets[0] if dets else world.synthesize(scenario, seed, truth, k * scenario.dt_s,
+                                                sysid, *rx_state)  # fmt: skip
+    flags = tr.RADAR_FLAG_SIMULATED | tr.RADAR_FLAG_RX_POSITION_VALID
+    flags |= tr.RADAR_FLAG_RX_VELOCITY_VALID | tr.RADAR_FLAG_LOCKSTEP
+    return tr.radar_scan_to_msgs(dets, rec, scenario.radar.carrier_hz, scenario.base.origin,
+                                 flags=flags)  # fmt: skip
+
+
+def _clutter_epoch0(paper: Scenario) -> tuple[Scenario, int, list[tuple[float, ...]]]:
+    """Paper geometry with p_detect 0.5 and clutter: a seed whose epoch 0 has several
+    detections from aircraft 1 and an empty scan from aircraft 2."""
+    sc = replace(paper, radar=replace(paper.radar, p_detect=0.5, clutter_per_epoch=1.5))
+    wn, we = sc.wind.vn_mps, sc.wind.ve_mps
+    states = simulate.initial_states(sc)
+    rx_states = [(s.north_m, s.east_m, *vehicle.ground_velocity(s, wn, we)) for s in states]
+    for seed in range(200):
+        truth = world.make_truth(sc, seed)
+        n1 = len(world.scan(sc, seed, truth, 0.0, 1, *rx_states[0]))
+        n2 = len(world.scan(sc, seed, truth, 0.0, 2, *rx_states[1]))
+        if n1 >= 2 and n2 == 0:
+            return sc, seed, rx_states
+    raise AssertionError("no such seed in 200")
+
+
+def test_an_empty_scan_closes_the_epoch_and_the_scans_plan_as_in_process(
+    paper: Scenario, wire: Wire
+) -> None:
+    sc, seed, rxs = _clutter_epoch0(paper)
+    truth = world.make_truth(sc, seed)
+    st = GroundStation(sc, RunOptions(seed=seed), truth=truth)
+    msgs1 = _scan_msgs(sc, truth, seed, 0, 1, rxs[0])
+    for m in msgs1:
+        st.receive(wire.from_(1, m), None, 0.0)
+    assert st.counters.steps == 0  # aircraft 2 has said nothing yet
+    (empty,) = _scan_msgs(sc, truth, seed, 0, 2, rxs[1])
+    out = st.receive(wire.from_(2, empty), None, 0.0)
+    # Planned on the empty scan's arrival: nobody waits for a detection that will not come.
+    assert st.counters.steps == 1 and st.counters.empty_scans == 1
+    assert st.scan_summary() == {"empty_scans": 1, "incomplete_scans": 0, "lost_scan_parts": 0,
+                                 "absent_scans": 0, "inconsistent_scans": 0}
+    # Every detection of aircraft 1 went to the track manager, as muav simulate hands them.
+    ref = simulate.run(sc, "ml", "trace", seed, duration_s=1.0)[0]
+    assert st.records[0].receiver_ids == ref.receiver_ids == (1,)
+    np.testing.assert_allclose(st.records[0].x, ref.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(st.records[0].P, ref.P, rtol=1e-12, atol=1e-9)
+    h = _headings(out)
+    assert h.keys() == {1} and h[1] == pytest.approx(float(ref.cmd_heading_rad[0]), abs=1e-9)
+    # Both aircraft are released: the one with the empty scan flies its last command.
+    assert sorted(o.sysid for o in out if isinstance(o.order, Step)) == [1, 2]
+
+
+def test_a_scan_missing_a_part_waits_and_is_counted_as_a_lost_packet(
+    paper: Scenario, wire: Wire
+) -> None:
+    sc, seed, rxs = _clutter_epoch0(paper)
+    truth = world.make_truth(sc, seed)
+    st = GroundStation(sc, RunOptions(seed=seed), truth=truth)
+    msgs1 = _scan_msgs(sc, truth, seed, 0, 1, rxs[0])
+    for m in msgs1[:-1]:  # the last part is lost on the link
+        st.receive(wire.from_(1, m), None, 0.0)
+    st.receive(wire.from_(2, _scan_msgs(sc, truth, seed, 0, 2, rxs[1])[0]), None, 0.0)
+    assert st.counters.steps == 0  # aircraft 1's scan is incomplete: the epoch waits
+    st.force_tick()
+    c = st.counters
+    assert (c.steps, c.empty_scans, c.incomplete_scans, c.lost_scan_parts) == (1, 1, 1, 1)
+    assert c.absent_scans == 0 and st.team.live_ids() == [1, 2]  # nobody given up
+    # The lost part arriving after the tick is late; a copy of a planned part is a duplicate.
+    st.receive(wire.from_(1, msgs1[-1]), None, 0.1)
+    st.receive(wire.from_(1, msgs1[0]), None, 0.1)
+    assert (st.counters.stale, st.counters.duplicates) == (1, 1)
