@@ -90,7 +90,7 @@ class Epoch:
     @property
     def parts(self) -> int:
         """Scan parts held (an empty scan is one part)."""
-        return sum(max(len(sc.parts), 1 if sc.size == 0 else 0) for sc in self.scans.values())
+        return sum(len(sc.parts) if sc.size else 1 for sc in self.scans.values())
 
 
 class EpochBook:
