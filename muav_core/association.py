@@ -33,6 +33,11 @@ Without clutter (:math:`\lambda = 0`) a validated detection is the target
 (:math:`\beta_0 = 0`). The scan's likelihood (a hypothesis' or an IMM model's score)
 is, per receiver and relative to all-clutter, :math:`1 - P_D P_G + \sum_j \ell_j`, at
 the prediction (:func:`scan_log_likelihood`).
+
+The tracker's update runs :func:`sequential_pda`: the same arithmetic as
+:func:`_receiver_terms`, :func:`weights` and :func:`pda_update` in Python floats, since
+each receiver's update is linearised where the previous one left the estimate (no batch
+over receivers) and numpy's per-call cost on 2x2 and 4x4 arrays is what a receiver costs.
 """
 
 from __future__ import annotations
@@ -173,3 +178,141 @@ def scan_log_likelihood(
             _H, nu, S, _R = _receiver_terms(x, P, dets)
             total += receiver_log_likelihood(nu, S, p_detect, p_gate, gate, clutter_density)
     return total if math.isfinite(total) else -math.inf
+
+
+@dataclass(frozen=True)
+class ReceiverOutcome:
+    """What :func:`sequential_pda` did with one receiver's scan.
+
+    ``validated``: per detection, inside the gate (all False when ``S`` was not a
+    covariance); ``d2_min``: the smallest validated ``d2`` (NaN when none was).
+    """
+
+    receiver_id: int
+    validated: tuple[bool, ...]
+    d2_min: float
+
+    @property
+    def applied(self) -> bool:
+        return any(self.validated)
+
+
+def _receiver_step(
+    x: list[float], P: list[list[float]], dets: Sequence[RadarMeasurement], p_detect: float,
+    p_gate: float, gate: float, clutter_density: float,
+) -> tuple[list[float], list[list[float]], tuple[bool, ...], float]:
+    """One receiver's PDA update in scalar arithmetic: the arithmetic of
+    :func:`_receiver_terms`, :func:`weights` and :func:`pda_update` written out for the
+    4-state, 2-measurement case (a 2x2 ``S``), without an array per operation: at a
+    few hundred receivers an epoch the per-call cost of numpy's small arrays is the
+    whole cost. Returns ``(x, P, validated, d2_min)``; ``x, P`` unchanged when no
+    detection is validated."""
+    sn, se, vn, ve = x
+    m0 = dets[0]
+    # Python floats throughout (a field may hold a numpy scalar, slower and warning
+    # instead of raising on overflow).
+    dn, de = sn - float(m0.rx_north_m), se - float(m0.rx_east_m)
+    wn, we = vn - float(m0.rx_vn_mps), ve - float(m0.rx_ve_mps)
+    rb0, ri0 = math.hypot(sn, se), math.hypot(dn, de)
+    rb, ri = max(rb0, measurement.MIN_RANGE_M), max(ri0, measurement.MIN_RANGE_M)
+    r_hat = rb0 + ri0
+    rdot_hat = (sn * vn + se * ve) / rb + (dn * wn + de * we) / ri
+    ebn, ebe, ein, eie = sn / rb, se / rb, dn / ri, de / ri
+    pb, pi = ebn * vn + ebe * ve, ein * wn + eie * we
+    g0, g1 = ebn + ein, ebe + eie
+    h0 = (vn - pb * ebn) / rb + (wn - pi * ein) / ri
+    h1 = (ve - pb * ebe) / rb + (we - pi * eie) / ri
+    # P H^T: column a for the range row g = (g0, g1, 0, 0), b for the rate row (h0, h1, g0, g1).
+    a = [row[0] * g0 + row[1] * g1 for row in P]
+    b = [row[0] * h0 + row[1] * h1 + row[2] * g0 + row[3] * g1 for row in P]
+    s00 = g0 * a[0] + g1 * a[1] + float(m0.range_std_m) ** 2
+    s01 = g0 * b[0] + g1 * b[1]
+    s10 = h0 * a[0] + h1 * a[1] + g0 * a[2] + g1 * a[3]
+    s11 = h0 * b[0] + h1 * b[1] + g0 * b[2] + g1 * b[3] + float(m0.range_rate_std_mps) ** 2
+    det = s00 * s11 - s01 * s10
+    if not (math.isfinite(s00) and math.isfinite(s01) and math.isfinite(s10)
+            and math.isfinite(s11) and det > 0.0 and math.isfinite(det)):  # fmt: skip
+        raise _NotCovarianceError
+    i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
+    nus = [(float(d.range_m) - r_hat, float(d.range_rate_mps) - rdot_hat) for d in dets]
+    d2 = [u * (i00 * u + i01 * v) + v * (i10 * u + i11 * v) for u, v in nus]
+    ok = tuple(q <= gate for q in d2)
+    if not any(ok):
+        return x, P, ok, math.nan
+    norm = -0.5 * (math.log(det) + 2.0 * _LOG_2PI)
+    log_n = [-0.5 * q + norm for q, k in zip(d2, ok, strict=True) if k]
+    nv = [u for u, k in zip(nus, ok, strict=True) if k]
+    miss = 1.0 - p_detect * p_gate
+    if clutter_density <= 0.0:
+        top = max(log_n)
+        w = [math.exp(v - top) for v in log_n]
+        beta0, beta = 0.0, [v / math.fsum(w) for v in w]
+    else:
+        shift = math.log(p_detect) - math.log(clutter_density)
+        log_l = [shift + v for v in log_n]
+        top = max(max(log_l), math.log(miss) if miss > 0 else -math.inf)
+        terms = [miss * math.exp(-top) if miss > 0 else 0.0] + [math.exp(v - top) for v in log_l]
+        total = math.fsum(terms)
+        beta0, beta = terms[0] / total, [t / total for t in terms[1:]]
+    cu = math.fsum(bj * u for bj, (u, _v) in zip(beta, nv, strict=True))
+    cv = math.fsum(bj * v for bj, (_u, v) in zip(beta, nv, strict=True))
+    # spread = sum_j beta_j nu_j nu_j^T - nu nu^T (symmetric)
+    q00 = math.fsum(bj * u * u for bj, (u, _v) in zip(beta, nv, strict=True)) - cu * cu
+    q01 = math.fsum(bj * u * v for bj, (u, v) in zip(beta, nv, strict=True)) - cu * cv
+    q11 = math.fsum(bj * v * v for bj, (_u, v) in zip(beta, nv, strict=True)) - cv * cv
+    # K = P H^T (S^-1)^T, as numpy's solve(S, H P).T
+    k0 = [a[i] * i00 + b[i] * i01 for i in range(4)]
+    k1 = [a[i] * i10 + b[i] * i11 for i in range(4)]
+    x_post = [x[i] + k0[i] * cu + k1[i] * cv for i in range(4)]
+    # K (beta0 ... ): P+ = P - (1 - beta0) K S K^T + K spread K^T = P - K M K^T,
+    # M = (1 - beta0) S - spread.
+    c = 1.0 - beta0
+    m00, m01, m10, m11 = c * s00 - q00, c * s01 - q01, c * s10 - q01, c * s11 - q11
+    km0 = [k0[i] * m00 + k1[i] * m10 for i in range(4)]
+    km1 = [k0[i] * m01 + k1[i] * m11 for i in range(4)]
+    upd = [[P[i][j] - (km0[i] * k0[j] + km1[i] * k1[j]) for j in range(4)] for i in range(4)]
+    P_post = [[0.5 * (upd[i][j] + upd[j][i]) for j in range(4)] for i in range(4)]
+    return x_post, P_post, ok, min(q for q, k in zip(d2, ok, strict=True) if k)
+
+
+class _NotCovarianceError(ArithmeticError):
+    """A receiver's ``S`` is not a finite positive-definite matrix."""
+
+
+def sequential_pda(
+    x: FloatArray, P: FloatArray, by_rx: dict[int, list[RadarMeasurement]], p_detect: float,
+    p_gate: float, gate: float, clutter_density: float,
+) -> tuple[FloatArray, FloatArray, list[ReceiverOutcome]]:
+    """Every receiver's scan by PDA, receiver after receiver (module docstring).
+
+    The same update as :func:`_receiver_terms`, :func:`weights` and :func:`pda_update`
+    applied in turn (equal to rounding, 1e-12 relative), in scalar arithmetic; a receiver
+    whose scalar arithmetic overflows (values near the float64 limit) is updated by those
+    array functions instead, so their behaviour there is kept.
+    """
+    xs: list[float] = [float(v) for v in x]
+    Ps: list[list[float]] = [[float(v) for v in row] for row in P]
+    out: list[ReceiverOutcome] = []
+    for rid, dets in by_rx.items():
+        try:
+            xs, Ps, ok, d2_min = _receiver_step(xs, Ps, dets, p_detect, p_gate, gate,
+                                                clutter_density)  # fmt: skip
+        except _NotCovarianceError:
+            out.append(ReceiverOutcome(rid, tuple(False for _ in dets), math.nan))
+            continue
+        except (ArithmeticError, ValueError):
+            xa, Pa = np.array(xs), np.array(Ps)
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                H, nu, S, _R = _receiver_terms(xa, Pa, dets)
+                if not np.all(np.isfinite(S)) or not np.linalg.det(S) > 0:
+                    out.append(ReceiverOutcome(rid, tuple(False for _ in dets), math.nan))
+                    continue
+                assoc = weights(nu, S, p_detect, p_gate, gate, clutter_density)
+            ok = tuple(bool(v) for v in assoc.validated)
+            d2_min = math.nan
+            if any(ok):
+                xa, Pa = pda_update(xa, Pa, H, nu, S, assoc)
+                xs, Ps = xa.tolist(), Pa.tolist()
+                d2_min = float(np.min(assoc.d2[assoc.validated]))
+        out.append(ReceiverOutcome(rid, ok, d2_min))
+    return np.array(xs, dtype=np.float64), np.array(Ps, dtype=np.float64), out

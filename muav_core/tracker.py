@@ -345,30 +345,23 @@ class Tracker:
         self, finite: list[RadarMeasurement], rejected: list[tuple[int, str]]
     ) -> UpdateReport:
         """Each receiver's scan by PDA, receiver after receiver (module docstring)."""
-        x = np.asarray(self._ekf.x, dtype=np.float64)
-        P = np.asarray(self._ekf.P, dtype=np.float64)
         applied: list[int] = []
         missed: list[int] = []
         gate_d2: list[tuple[int, float]] = []
-        for rid, dets in association.by_receiver(finite).items():
-            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                H, nu, S, _R = association._receiver_terms(x, P, dets)
-                if not np.all(np.isfinite(S)) or not np.linalg.det(S) > 0:
-                    for m in dets:
-                        self._reject(rejected, m, "gate")
-                    missed.append(rid)
-                    continue
-                a = association.weights(nu, S, self._p_detect, self._p_gate, self._gate,
-                                        self._clutter_density)  # fmt: skip
-            for m, ok in zip(dets, a.validated.tolist(), strict=True):
+        groups = association.by_receiver(finite)
+        x, P, outcomes = association.sequential_pda(
+            np.asarray(self._ekf.x, dtype=np.float64), np.asarray(self._ekf.P, dtype=np.float64),
+            groups, self._p_detect, self._p_gate, self._gate, self._clutter_density,
+        )  # fmt: skip
+        for o in outcomes:
+            for m, ok in zip(groups[o.receiver_id], o.validated, strict=True):
                 if not ok:
                     self._reject(rejected, m, "gate")
-            if not np.any(a.validated):
-                missed.append(rid)
-                continue
-            x, P = association.pda_update(x, P, H, nu, S, a)
-            applied.append(rid)
-            gate_d2.append((rid, float(np.min(a.d2[a.validated]))))
+            if o.applied:
+                applied.append(o.receiver_id)
+                gate_d2.append((o.receiver_id, o.d2_min))
+            else:
+                missed.append(o.receiver_id)
         self._ekf.x, self._ekf.P = x, P
         self.applied += len(applied)
         return UpdateReport(t_s=self._t_s, applied=tuple(applied), rejected=tuple(rejected),
