@@ -173,11 +173,40 @@ def scan_log_likelihood(
 ) -> float:
     """Sum over receivers of :func:`receiver_log_likelihood` at the prediction ``x, P``."""
     total = 0.0
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        for dets in by_receiver(meas).values():
-            _H, nu, S, _R = _receiver_terms(x, P, dets)
-            total += receiver_log_likelihood(nu, S, p_detect, p_gate, gate, clutter_density)
+    xs: list[float] = [float(v) for v in x]
+    Ps: list[list[float]] = [[float(v) for v in row] for row in P]
+    for dets in by_receiver(meas).values():
+        try:
+            total += _scalar_log_likelihood(xs, Ps, dets, p_detect, p_gate, gate,
+                                            clutter_density)  # fmt: skip
+        except (ArithmeticError, ValueError):  # not a covariance, or near the float64 limit
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                _H, nu, S, _R = _receiver_terms(x, P, dets)
+                total += receiver_log_likelihood(nu, S, p_detect, p_gate, gate,
+                                                 clutter_density)  # fmt: skip
     return total if math.isfinite(total) else -math.inf
+
+
+def _scalar_log_likelihood(
+    x: list[float], P: list[list[float]], dets: Sequence[RadarMeasurement], p_detect: float,
+    p_gate: float, gate: float, clutter_density: float,
+) -> float:
+    """:func:`receiver_log_likelihood` of a non-empty scan, in Python floats."""
+    _a, _b, _s, det, _nus, d2 = _scalar_terms(x, P, dets)
+    miss = 1.0 - p_detect * p_gate
+    norm = -0.5 * (math.log(det) + 2.0 * _LOG_2PI)
+    log_n = [-0.5 * q + norm for q in d2 if q <= gate]
+    if not log_n:
+        return math.log(miss) if miss > 0 else -math.inf
+    if clutter_density <= 0.0:
+        parts = log_n
+        shift = math.log(p_detect)
+    else:
+        shift = 0.0
+        lead = math.log(p_detect) - math.log(clutter_density)
+        parts = ([math.log(miss)] if miss > 0 else []) + [lead + v for v in log_n]
+    top = max(parts)
+    return shift + top + math.log(math.fsum(math.exp(v - top) for v in parts))
 
 
 @dataclass(frozen=True)
@@ -197,16 +226,14 @@ class ReceiverOutcome:
         return any(self.validated)
 
 
-def _receiver_step(
-    x: list[float], P: list[list[float]], dets: Sequence[RadarMeasurement], p_detect: float,
-    p_gate: float, gate: float, clutter_density: float,
-) -> tuple[list[float], list[list[float]], tuple[bool, ...], float]:
-    """One receiver's PDA update in scalar arithmetic: the arithmetic of
-    :func:`_receiver_terms`, :func:`weights` and :func:`pda_update` written out for the
-    4-state, 2-measurement case (a 2x2 ``S``), without an array per operation: at a
-    few hundred receivers an epoch the per-call cost of numpy's small arrays is the
-    whole cost. Returns ``(x, P, validated, d2_min)``; ``x, P`` unchanged when no
-    detection is validated."""
+def _scalar_terms(
+    x: list[float], P: list[list[float]], dets: Sequence[RadarMeasurement]
+) -> tuple[list[float], list[float], tuple[float, float, float, float], float,
+           list[tuple[float, float]], list[float]]:  # fmt: skip
+    """:func:`_receiver_terms` and the gate distances in Python floats: ``P H^T`` as its two
+    columns ``a`` (range row) and ``b`` (rate row), ``S`` as ``(s00, s01, s10, s11)``, its
+    determinant, the innovations and their ``d2``. Raises :class:`_NotCovarianceError`
+    when ``S`` is not a finite positive-definite matrix."""
     sn, se, vn, ve = x
     m0 = dets[0]
     # Python floats throughout (a field may hold a numpy scalar, slower and warning
@@ -236,6 +263,21 @@ def _receiver_step(
     i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
     nus = [(float(d.range_m) - r_hat, float(d.range_rate_mps) - rdot_hat) for d in dets]
     d2 = [u * (i00 * u + i01 * v) + v * (i10 * u + i11 * v) for u, v in nus]
+    return a, b, (s00, s01, s10, s11), det, nus, d2
+
+
+def _receiver_step(
+    x: list[float], P: list[list[float]], dets: Sequence[RadarMeasurement], p_detect: float,
+    p_gate: float, gate: float, clutter_density: float,
+) -> tuple[list[float], list[list[float]], tuple[bool, ...], float]:
+    """One receiver's PDA update in scalar arithmetic: the arithmetic of
+    :func:`_receiver_terms`, :func:`weights` and :func:`pda_update` written out for the
+    4-state, 2-measurement case (a 2x2 ``S``), without an array per operation: at a
+    few hundred receivers an epoch the per-call cost of numpy's small arrays is the
+    whole cost. Returns ``(x, P, validated, d2_min)``; ``x, P`` unchanged when no
+    detection is validated."""
+    a, b, (s00, s01, s10, s11), det, nus, d2 = _scalar_terms(x, P, dets)
+    i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
     ok = tuple(q <= gate for q in d2)
     if not any(ok):
         return x, P, ok, math.nan

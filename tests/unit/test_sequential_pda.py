@@ -94,3 +94,23 @@ def test_values_near_the_float64_limit_take_the_array_path(paper: Scenario) -> N
     xs, Ps, got = association.sequential_pda(x0, P0, groups, 0.9, 0.99, 9.21, 1e-4)
     assert [(o.receiver_id, o.validated) for o in got] == [(r, v) for r, v, _ in ref]
     np.testing.assert_array_equal(np.isfinite(xs), np.isfinite(xr))
+
+
+@pytest.mark.parametrize(("n_rx", "clutter", "p_detect"), [(25, 2.0, 0.8), (250, 2.0, 1.0),
+                                                          (40, 0.0, 0.7)])  # fmt: skip
+def test_the_scan_likelihood_is_the_array_one_to_rounding(
+    paper: Scenario, n_rx: int, clutter: float, p_detect: float
+) -> None:
+    for seed in range(3):
+        sc, groups = _epoch(paper, seed, 7, n_rx, clutter, p_detect)
+        x0 = world.make_truth(sc, seed).at(7.0) + np.array([20.0, -15.0, 1.0, -2.0])
+        P0 = np.diag([400.0, 400.0, 4.0, 4.0])
+        lam = (clutter / (sc.radar.window_range_m * sc.radar.window_range_rate_mps)
+               if clutter else 0.0)  # fmt: skip
+        ref = 0.0
+        for dets in groups.values():
+            _H, nu, S, _R = association._receiver_terms(x0, P0, dets)
+            ref += association.receiver_log_likelihood(nu, S, p_detect, 0.99, 9.21, lam)
+        meas = [m for dets in groups.values() for m in dets]
+        got = association.scan_log_likelihood(x0, P0, meas, p_detect, 0.99, 9.21, lam)
+        assert got == pytest.approx(ref, rel=1e-12, abs=1e-9)
