@@ -813,8 +813,8 @@ class GroundStation:
     def scan_summary(self) -> dict[str, int]:
         """Missed detections against lost packets, over the planned epochs.
 
-        ``empty_scans``: a receiver said it detected nothing (a missed detection, or the
-        target outside its window); ``incomplete_scans`` (``lost_scan_parts`` of them)
+        ``empty_scans``: a receiver said it detected nothing, neither the target nor a false
+        alarm (a missed detection); ``incomplete_scans`` (``lost_scan_parts`` of them)
         and ``absent_scans``: a scan lost in part or whole on the link;
         ``inconsistent_scans``: parts whose ``scan_size`` contradicted their scan's.
         """
