@@ -105,3 +105,37 @@ def test_payload_radar_is_the_aircraft_s_and_never_takes_its_route() -> None:
     finally:
         for lk in (gcs, autopilot, payload_out):
             lk.close()
+
+
+def test_the_payload_sends_each_epoch_as_its_scan() -> None:
+    import dataclasses
+
+    radar = dataclasses.replace(SC.radar, p_detect=0.6, clutter_per_epoch=1.5)
+    sc = dataclasses.replace(SC, radar=radar)
+    pl = RadarPayload(sc, seed=5)
+    truth = world.make_truth(sc, 5, extra_steps=sc.steps)
+    by_epoch: dict[int, list[Any]] = {}
+    for k in range(40):
+        for meas, msg in pl.on_position(_gpi(float(k), 1000.0 + 10.0 * k, 0.0, 10.0, 0.0)):
+            by_epoch.setdefault(msg.time_usec, []).append((meas, msg))
+    assert sorted(by_epoch) == [k * 1_000_000 for k in range(len(by_epoch))]
+    assert len(by_epoch) >= 38
+    sizes = []
+    for usec, out in by_epoch.items():
+        msgs = [msg for _m, msg in out]
+        assert all(msg.flags & tr.RADAR_FLAG_SCAN for msg in msgs)
+        rec = out[0][0]
+        want = world.scan(sc, 5, truth, usec / 1e6, 1, rec.rx_north_m, rec.rx_east_m,
+                          rec.rx_vn_mps, rec.rx_ve_mps)  # fmt: skip
+        if not want:  # an empty scan: one message, NaN delay, the receiver's state
+            (msg,) = msgs
+            assert msg.scan_size == 0 and math.isnan(msg.delay)
+            assert math.isnan(rec.range_m)
+            assert rec.rx_north_m == pytest.approx(1000.0 + 10.0 * usec / 1e6, abs=0.02)
+        else:
+            assert [(msg.scan_size, msg.scan_index) for msg in msgs] == [
+                (len(want), i) for i in range(len(want))]
+            assert [m for m, _msg in out] == want
+        sizes.append(len(want))
+    assert 0 in sizes and max(sizes) >= 3  # empty scans and cluttered ones both drawn
+    assert pl.tracks[1].emitted == len(by_epoch)  # scans, whatever their size
