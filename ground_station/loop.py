@@ -51,7 +51,7 @@ from ground_station.commander import Commander, Outbound
 from ground_station.epochs import Epoch, EpochBook, Verdict
 from ground_station.health import RunHealth
 from ground_station.px4bringup import Px4Bringup
-from ground_station.snapshot import MemberView, Snapshot
+from ground_station.snapshot import Counters, MemberView, Snapshot
 from ground_station.team import Reach, TeamMember, TeamRegistry
 from ground_station.ticks import EpochView, LockstepTicks, RealtimeTicks, Ticks, next_deadline
 from ground_station.trust import STALL_S, TimeGuard, TrustGate
@@ -115,28 +115,6 @@ class RunOptions:
 HEARTBEAT_PERIOD_S = 1.0
 """GCS HEARTBEAT period, on the vehicle clock and on the host clock, whichever comes
 first (at 10x speed-up an aircraft's 5 s failsafe is 0.5 s of wall time)."""
-
-
-@dataclass
-class Counters:
-    """Traffic and rejection counts (shown in the status line and the summary)."""
-
-    received: int = 0
-    radar: int = 0
-    stale: int = 0
-    bad_radar: int = 0
-    duplicates: int = 0
-    steps: int = 0
-    unplanned_steps: int = 0
-    not_ready: int = 0  # radar from aircraft still in their bring-up (not planned on)
-    track_initiations: int = 0  # (re)initiations of the track from an epoch's measurements
-    gate_lost_epochs: int = 0  # planned epochs in which the gate rejected every measurement
-    # Missed detections against lost packets, counted at each epoch's tick:
-    empty_scans: int = 0  # receivers that reported an empty scan (a missed detection)
-    incomplete_scans: int = 0  # scans planned with parts missing (lost packets)
-    lost_scan_parts: int = 0  # the parts those scans missed
-    absent_scans: int = 0  # expected receivers with no part of a scan at the tick
-    inconsistent_scans: int = 0  # parts whose scan_size contradicts their scan's (dropped)
 
 
 @dataclass(frozen=True)

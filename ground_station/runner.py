@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TextIO
 
 from ground_station.loop import BringingUp, GroundStation, Outbound, Planned, TicksChosen
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.framing import TlogWriter
 from muav_core.mavlink.outbound import encode, steers_to_points, target_heartbeat
@@ -100,7 +101,7 @@ class Mirror:
             return
         self.link.send(self._hb)
         self.link.send(
-            tr.global_position_msg(
+            tm.global_position_msg(
                 t_s, float(x[0]), float(x[1]), 0.0, float(x[2]), float(x[3]), 0.0, self.origin
             )
         )

@@ -98,6 +98,7 @@ from muav_core import vehicle
 from muav_core.config import Scenario, VehicleInit
 from muav_core.geometry import wrap_pi_scalar
 from muav_core.mavlink import events as rx
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
 from muav_core.mavlink.framing import LinkStats
@@ -707,23 +708,23 @@ class Aircraft:
             status = tr.STATE_CRITICAL if self.failsafe else None
             return tr.heartbeat_msg(self.mode, self.armed, status)
         if msg_id == MSG_SYSTEM_TIME:
-            return tr.system_time_msg(t_s, self.unix_epoch_usec)
+            return tm.system_time_msg(t_s, self.unix_epoch_usec)
         if msg_id == MSG_SYS_STATUS:
             e = self.error_counts()
             if e != self._sys_status_key:  # unchanged counters: the same message (10 Hz)
                 self._sys_status_key = e
-                self._sys_status = tr.sys_status_msg(True, 5.0, e[0], (e[1], e[2], e[3], e[4]))
+                self._sys_status = tm.sys_status_msg(True, 5.0, e[0], (e[1], e[2], e[3], e[4]))
             return self._sys_status
         if msg_id == MSG_HOME_POSITION:
-            return tr.home_position_msg(self.origin, t_s)
+            return tm.home_position_msg(self.origin, t_s)
         if msg_id == MSG_AUTOPILOT_VERSION:
-            return tr.autopilot_version_msg(self.sysid)
+            return tm.autopilot_version_msg(self.sysid)
         if msg_id == MSG_STATUSTEXT:
             return tr.statustext_msg(self.error_text(), tr.SEVERITY_INFO)
         st = self.state_at(t_s)
         if msg_id == MSG_GLOBAL_POSITION_INT:
             vn, ve = vehicle.ground_velocity(st, self.wind_n_mps, self.wind_e_mps)
-            return tr.global_position_msg(t_s, st.north_m, st.east_m, -self.alt_m, vn, ve, 0.0,
+            return tm.global_position_msg(t_s, st.north_m, st.east_m, -self.alt_m, vn, ve, 0.0,
                                           self.origin)  # fmt: skip
         cmd = self._command_at(t_s - self.epoch_t_s)
         yaw_rate = vehicle.turn_rate_now(st, cmd, self.turn_model)
@@ -732,9 +733,9 @@ class Aircraft:
                 roll = self.turn_model.bank_rad(st)
             else:
                 roll = math.atan(st.airspeed_mps * yaw_rate / GRAVITY_MPS2)
-            return tr.attitude_msg(t_s, roll, 0.0, st.heading_rad, yaw_rate)
+            return tm.attitude_msg(t_s, roll, 0.0, st.heading_rad, yaw_rate)
         if msg_id == MSG_VFR_HUD:
             vn, ve = vehicle.ground_velocity(st, self.wind_n_mps, self.wind_e_mps)
-            return tr.vfr_hud_msg(st.airspeed_mps, math.hypot(vn, ve), st.heading_rad,
+            return tm.vfr_hud_msg(st.airspeed_mps, math.hypot(vn, ve), st.heading_rad,
                                   self.origin[2] + self.alt_m)  # fmt: skip
         raise KeyError(msg_id)

@@ -131,6 +131,7 @@ from typing import Any
 from muav_core import vehicle
 from muav_core.config import Scenario, VehicleInit
 from muav_core.geometry import geodetic_to_ned, wrap_pi_scalar
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
 from muav_core.types import VehicleState
@@ -744,10 +745,10 @@ class ArduPlaneAircraft(base.Aircraft):
     def message(self, msg_id: int, t_s: float) -> Message:
         if msg_id == base.MSG_SYS_STATUS:
             e = self.error_counts()
-            return tr.sys_status_msg(t_s >= PREARM_S, 5.0, e[0], (e[1], e[2], e[3], e[4]))
+            return tm.sys_status_msg(t_s >= PREARM_S, 5.0, e[0], (e[1], e[2], e[3], e[4]))
         if msg_id == base.MSG_GLOBAL_POSITION_INT:
             if t_s < FIX_S:
-                return tr.no_fix_global_position_msg(t_s)
+                return tm.no_fix_global_position_msg(t_s)
             st = self.state_at(t_s)
             h = self.height_at(t_s)
             vn = ve = vd = 0.0
@@ -755,7 +756,7 @@ class ArduPlaneAircraft(base.Aircraft):
                 vn, ve = vehicle.ground_velocity(st, self.wind_n_mps, self.wind_e_mps)
                 if h != self._alt_target_m:
                     vd = -math.copysign(self._climb_mps, self._alt_target_m - h)
-            return tr.global_position_msg(t_s, st.north_m, st.east_m, -h, vn, ve, vd,
+            return tm.global_position_msg(t_s, st.north_m, st.east_m, -h, vn, ve, vd,
                                           self.origin)  # fmt: skip
         if msg_id == base.MSG_VFR_HUD:
             st = self.state_at(t_s)
@@ -763,7 +764,7 @@ class ArduPlaneAircraft(base.Aircraft):
             alt_amsl_m = self.origin[2] + self.height_at(t_s)
             # ArduPlane reports its equivalent airspeed; SITL flies EAS / sigma (see above).
             eas = st.airspeed_mps * vehicle.isa_density_ratio(alt_amsl_m)
-            return tr.vfr_hud_msg(eas, gs if self.airborne else 0.0,
+            return tm.vfr_hud_msg(eas, gs if self.airborne else 0.0,
                                   wrap_pi_scalar(st.heading_rad), alt_amsl_m)  # fmt: skip
         return super().message(msg_id, t_s)
 

@@ -89,6 +89,7 @@ from muav_core import vehicle
 from muav_core.config import Scenario, VehicleInit
 from muav_core.geometry import geodetic_to_ned, wrap_pi_scalar
 from muav_core.mavlink import px4
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
 from muav_core.types import VehicleState
@@ -499,10 +500,10 @@ class Px4Aircraft(base.Aircraft):
             return px4.heartbeat_msg(self.px4_mode, self.armed)
         if msg_id == base.MSG_SYS_STATUS:
             e = self.error_counts()
-            return tr.sys_status_msg(self._prearm_ok(t_s), 5.0, e[0], (e[1], e[2], e[3], e[4]))
+            return tm.sys_status_msg(self._prearm_ok(t_s), 5.0, e[0], (e[1], e[2], e[3], e[4]))
         if msg_id == base.MSG_GLOBAL_POSITION_INT:
             if t_s < FIX_S:
-                return tr.no_fix_global_position_msg(t_s)
+                return tm.no_fix_global_position_msg(t_s)
             st = self.state_at(t_s)
             h = self.height_at(t_s)
             vn = ve = vd = 0.0
@@ -510,12 +511,12 @@ class Px4Aircraft(base.Aircraft):
                 vn, ve = vehicle.ground_velocity(st, self.wind_n_mps, self.wind_e_mps)
                 if h != self._alt_target_m and t_s >= self._alt_ref[0]:
                     vd = -math.copysign(TAKEOFF_CLIMB_MPS, self._alt_target_m - h)
-            return tr.global_position_msg(t_s, st.north_m, st.east_m, -h, vn, ve, vd,
+            return tm.global_position_msg(t_s, st.north_m, st.east_m, -h, vn, ve, vd,
                                           self.origin)  # fmt: skip
         if msg_id == base.MSG_VFR_HUD:
             st = self.state_at(t_s)
             gs = math.hypot(*vehicle.ground_velocity(st, self.wind_n_mps, self.wind_e_mps))
-            return tr.vfr_hud_msg(st.airspeed_mps, gs if self.airborne else 0.0,
+            return tm.vfr_hud_msg(st.airspeed_mps, gs if self.airborne else 0.0,
                                   wrap_pi_scalar(st.heading_rad),
                                   self.origin[2] + self.height_at(t_s))  # fmt: skip
         return super().message(msg_id, t_s)

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 from muav_core import simulate, vehicle, world
 from muav_core.config import Scenario
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
 from muav_core.mavlink.links import open_link
@@ -91,9 +92,9 @@ class MiniTeam:
                 lk = self.links[i]
                 lk.send(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))
                 for _ in range(self.telemetry_per_step):
-                    lk.send(tr.global_position_msg(t_s, st.north_m, st.east_m, -100.0, vn, ve,
+                    lk.send(tm.global_position_msg(t_s, st.north_m, st.east_m, -100.0, vn, ve,
                                                    0.0, sc.base.origin))
-                lk.send(tr.system_time_msg(t_s, 0))
+                lk.send(tm.system_time_msg(t_s, 0))
             for i in live:
                 st = states[i]
                 vn, ve = vehicle.ground_velocity(st, wn, we)

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from muav_core import config
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from tests.gcs_helpers import fleet_process, free_udp_port, muav_cmd, radar_msg, stop_process
 
@@ -56,10 +57,10 @@ def _attack(port: int) -> None:
     v = PAPER.vehicles[0]
     radar = radar_msg(PAPER, 1, 15, v.north_m, v.east_m, 0.0, v.speed_mps, lockstep=False)
     radar.time_usec = int(1e13)  # type: ignore[attr-defined]
-    pos = tr.global_position_msg(15.0, v.north_m, v.east_m, -100.0, 0.0, v.speed_mps, 0.0,
+    pos = tm.global_position_msg(15.0, v.north_m, v.east_m, -100.0, 0.0, v.speed_mps, 0.0,
                                  PAPER.base.origin)  # fmt: skip
     pos.time_boot_ms = 4_000_000_000
-    systime = tr.system_time_msg(3.0e6, 0)
+    systime = tm.system_time_msg(3.0e6, 0)
     rng = random.Random(7)
     flood = [
         _frame(sid, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True))

@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 from ground_station.loop import GroundStation, RunOptions
 from muav_core import config, world
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.events import PositionEvent
 from muav_core.mavlink.framing import FrameParser, LinkStats
@@ -47,7 +48,7 @@ def _frame(msg: object, sysid: int = 1, compid: int = 1) -> bytes:
 def _good_frames() -> list[bytes]:
     return [
         _frame(tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)),
-        _frame(tr.system_time_msg(3.0, 0)),
+        _frame(tm.system_time_msg(3.0, 0)),
         _frame(tr.heading_command_long(1, 1.0, 10.0), 255, 190),
     ]
 

@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 
 from muav_core import config, vehicle
 from muav_core.mavlink import links, local_links
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from sim_vehicles import profiles as base_profiles
 from sim_vehicles.aircraft import Aircraft
@@ -52,7 +53,7 @@ def _genuine(i: int) -> tuple[float, float, float, float]:
 
 def _gpi(t_s: float, n: float, e: float, vn: float = 0.0, ve: float = 10.0,
          sysid: int = 1) -> Any:  # fmt: skip
-    return heard(tr.global_position_msg(t_s, n, e, -100.0, vn, ve, 0.0, O), sysid, 1)
+    return heard(tm.global_position_msg(t_s, n, e, -100.0, vn, ve, 0.0, O), sysid, 1)
 
 
 def _run_payload(forged: tuple[int, Any, float] | None) -> tuple[list[Any], RadarPayload]:
@@ -422,9 +423,9 @@ def test_payload_loop_is_not_stopped_by_a_forged_far_future_time() -> None:
         t0 = time.monotonic()
         for i in range(24):  # 2.3 s of boot time, paced at 0.01 s per 0.1 s (10x)
             t, _h, n, e = _genuine(i)
-            autopilot.send(tr.global_position_msg(t, n, e, -100.0, 0.0, 10.0, 0.0, O))
+            autopilot.send(tm.global_position_msg(t, n, e, -100.0, 0.0, 10.0, 0.0, O))
             if i == 5:
-                autopilot.send(tr.global_position_msg(4.0e6, n, e, -100.0, 0.0, 10.0, 0.0, O))
+                autopilot.send(tm.global_position_msg(4.0e6, n, e, -100.0, 0.0, 10.0, 0.0, O))
             time.sleep(0.01)
         th.join(5.0)
         assert not th.is_alive()

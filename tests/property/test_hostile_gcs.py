@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 
 from ground_station.loop import GroundStation, RunOptions
 from muav_core import config, world
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 
 MAV = tr.mav
@@ -44,9 +45,9 @@ def _genuine() -> list[Frame]:
                 n, e = v.north_m + vn * t, v.east_m + ve * t
                 if j == 0:
                     out.append((t, i + 1, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)))
-                out.append((t, i + 1, tr.global_position_msg(t, n, e, -100.0, vn, ve, 0.0, O)))
+                out.append((t, i + 1, tm.global_position_msg(t, n, e, -100.0, vn, ve, 0.0, O)))
                 if j == 0:
-                    out.append((t, i + 1, tr.system_time_msg(t, 0)))
+                    out.append((t, i + 1, tm.system_time_msg(t, 0)))
                     out.append((t, i + 1, radar_msg(PAPER, i + 1, k, n, e, vn, ve, truth=truth,
                                                     lockstep=False)))
     return out
@@ -104,10 +105,10 @@ def _radar_at(usec: int, sysid: int = 1) -> Any:
 FORGERIES: dict[str, Any] = {
     "radar_future": lambda: _radar_at(10**13),
     "radar_past": lambda: _radar_at(1_000_000),
-    "position_4e9": lambda: tr.global_position_msg(4e6, 0.0, 0.0, -100.0, 0.0, 0.0, 0.0, O),
+    "position_4e9": lambda: tm.global_position_msg(4e6, 0.0, 0.0, -100.0, 0.0, 0.0, 0.0, O),
     "system_time_ahead": lambda: MAV.MAVLink_system_time_message(0, 4_000_000_000),
     "timesync_ahead": lambda: MAV.MAVLink_timesync_message(0, 4 * 10**18),
-    "fake_reboot": lambda: tr.global_position_msg(0.2, 1500.0, 50.0, -100.0, 10.0, 0.0, 0.0, O),
+    "fake_reboot": lambda: tm.global_position_msg(0.2, 1500.0, 50.0, -100.0, 10.0, 0.0, 0.0, O),
 }
 
 

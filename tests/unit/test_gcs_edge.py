@@ -22,6 +22,7 @@ from ground_station.loop import GroundStation, Outbound, RunOptions
 from muav_core import vehicle
 from muav_core.config import FleetConfig, paper_scenario
 from muav_core.mavlink import events as rx
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.local_links import read_tlog
 from muav_core.mavlink.outbound import encode
@@ -171,7 +172,7 @@ def test_synthesised_bringup_and_radar_stream_is_translated_once_per_message(
     bad: Any = radar_msg(sc, 1, ac.epoch_k, 0.0, 0.0, 10.0, 0.0, lockstep=False)
     bad.carrier_freq = -1.0
     deliver(probe.receive(st, wire(bad, 1, tr.COMP_ID_PERIPHERAL), t))
-    frame = bytes(tr.attitude_msg(t, 0.0, 0.0, 0.0, 0.0).pack(MAV.MAVLink(None, 1, 1)))
+    frame = bytes(tm.attitude_msg(t, 0.0, 0.0, 0.0, 0.0).pack(MAV.MAVLink(None, 1, 1)))
     deliver(probe.receive(st, RawFrame(frame, 1, 30), t))
     deliver(probe.receive(st, wire(tr.gcs_heartbeat_msg(), 7, 190), t))
     fly_to(t + 10.0)

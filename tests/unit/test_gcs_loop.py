@@ -13,6 +13,7 @@ from ground_station.loop import GroundStation, Outbound, Planned, RunOptions, Ti
 from ground_station.ticks import LockstepTicks, RealtimeTicks
 from muav_core import simulate, vehicle, world
 from muav_core.config import Scenario
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.orders import FlightMode, HeadingSetpoint, SetMode, Step
 
@@ -108,10 +109,10 @@ def test_realtime_ticks_on_vehicle_time_without_dropping(paper: Scenario, wire: 
     st = GroundStation(paper, RunOptions(), ticks=RealtimeTicks(grace_s=0.5))
     st.receive(wire.from_(2, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)), None, None)
     st.receive(wire.from_(1, radar_msg(paper, 1, 0, *P1, lockstep=False)), None, None)
-    gpi = tr.global_position_msg(0.4, 1504.0, 50.0, -100.0, 10.0, 0.0, 0.0, paper.base.origin)
+    gpi = tm.global_position_msg(0.4, 1504.0, 50.0, -100.0, 10.0, 0.0, 0.0, paper.base.origin)
     st.receive(wire.from_(1, gpi), None, None)
     assert st.counters.steps == 0
-    gpi = tr.global_position_msg(0.6, 1506.0, 50.0, -100.0, 10.0, 0.0, 0.0, paper.base.origin)
+    gpi = tm.global_position_msg(0.6, 1506.0, 50.0, -100.0, 10.0, 0.0, 0.0, paper.base.origin)
     out = st.receive(wire.from_(1, gpi), None, None)
     assert st.counters.steps == 1 and _headings(out).keys() == {1}
     assert not [o for o in out if isinstance(o.order, Step)]  # realtime: no handshake

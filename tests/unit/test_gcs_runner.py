@@ -13,6 +13,7 @@ from ground_station.runner import StationRunner
 from muav_core import world
 from muav_core.config import Scenario
 from muav_core.mavlink import framing, links, local_links, transport
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import open_link
 from muav_core.orders import HeadingSetpoint
@@ -81,7 +82,7 @@ def test_a_new_aircraft_is_greeted_alone(paper: Scenario) -> None:
 
 def _position(paper: Scenario, t_s: float, sysid: int) -> object:
     v = paper.vehicles[sysid - 1]
-    return tr.global_position_msg(t_s, v.north_m, v.east_m, -100.0, 10.0, 0.0, 0.0,
+    return tm.global_position_msg(t_s, v.north_m, v.east_m, -100.0, 10.0, 0.0, 0.0,
                                   paper.base.origin)  # fmt: skip
 
 

@@ -13,6 +13,7 @@ from muav_core import vehicle
 from muav_core.config import SPEED_OF_LIGHT_MPS
 from muav_core.geometry import geodetic_to_ned, ned_to_geodetic
 from muav_core.mavlink import events as rx
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
 from muav_core.types import RadarMeasurement
@@ -158,7 +159,7 @@ def test_command_int_and_parse() -> None:
 @given(n=st.floats(-2e4, 2e4), e=st.floats(-2e4, 2e4), psi=st.floats(-math.pi, math.pi))
 def test_global_position_round_trip(n: float, e: float, psi: float) -> None:
     vn, ve = 10.0 * math.cos(psi), 10.0 * math.sin(psi)
-    msg = _wire(tr.global_position_msg(12.3, n, e, -100.0, vn, ve, 0.0, ORIGIN))
+    msg = _wire(tm.global_position_msg(12.3, n, e, -100.0, vn, ve, 0.0, ORIGIN))
     gp = rx.event_from_msg(msg)
     assert isinstance(gp, rx.PositionEvent)
     assert gp.sysid == 2 and gp.time_boot_s == pytest.approx(12.3, abs=1e-3)
@@ -171,10 +172,10 @@ def test_global_position_round_trip(n: float, e: float, psi: float) -> None:
 
 
 def test_hud_attitude_heading() -> None:
-    hud = rx.event_from_msg(_wire(tr.vfr_hud_msg(10.0, 10.0, math.radians(-90.4), 100.0)))
+    hud = rx.event_from_msg(_wire(tm.vfr_hud_msg(10.0, 10.0, math.radians(-90.4), 100.0)))
     assert hud.heading_rad == pytest.approx(math.radians(-90.0))
-    assert _wire(tr.vfr_hud_msg(10.0, 10.0, math.radians(359.7), 100.0)).heading == 0
-    att = rx.event_from_msg(_wire(tr.attitude_msg(1.0, 0.3, 0.0, 4.0, 0.1)))
+    assert _wire(tm.vfr_hud_msg(10.0, 10.0, math.radians(359.7), 100.0)).heading == 0
+    att = rx.event_from_msg(_wire(tm.attitude_msg(1.0, 0.3, 0.0, 4.0, 0.1)))
     assert att.yaw_rad == pytest.approx(4.0 - 2 * math.pi, abs=1e-6)
 
 
@@ -190,12 +191,12 @@ def test_heartbeat_and_gcs() -> None:
 
 
 def test_sys_status_system_time_statustext() -> None:
-    ss = rx.event_from_msg(_wire(tr.sys_status_msg(True, 3.5, 9, (1, 2, 3, 70000))))
+    ss = rx.event_from_msg(_wire(tm.sys_status_msg(True, 3.5, 9, (1, 2, 3, 70000))))
     assert ss.prearm_ok and ss.errors_comm == 9 and ss.errors_count == (1, 2, 3, 65535)
-    assert not rx.event_from_msg(_wire(tr.sys_status_msg(False, 0, 0))).prearm_ok
-    st_ = rx.event_from_msg(_wire(tr.system_time_msg(2.5, 1_700_000_000_000_000)))
+    assert not rx.event_from_msg(_wire(tm.sys_status_msg(False, 0, 0))).prearm_ok
+    st_ = rx.event_from_msg(_wire(tm.system_time_msg(2.5, 1_700_000_000_000_000)))
     assert st_.time_boot_s == 2.5 and st_.time_unix_s == pytest.approx(1_700_000_002.5)
-    assert rx.event_from_msg(_wire(tr.system_time_msg(2.5, 0))).time_unix_s is None
+    assert rx.event_from_msg(_wire(tm.system_time_msg(2.5, 0))).time_unix_s is None
     txt = rx.event_from_msg(_wire(tr.statustext_msg("x" * 80, tr.SEVERITY_WARNING)))
     assert txt.severity == tr.SEVERITY_WARNING and txt.text == "x" * 50
 

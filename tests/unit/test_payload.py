@@ -11,6 +11,7 @@ import pytest
 from ground_station.loop import GroundStation, RunOptions
 from muav_core import world
 from muav_core.config import paper_scenario
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.links import open_link
 from sim_vehicles.payload import PAYLOAD_COMPID, RadarPayload, Sample, Sender, interpolate
@@ -21,7 +22,7 @@ O = SC.base.origin
 
 
 def _gpi(t_s: float, n: float, e: float, vn: float, ve: float, h: float = 100.0) -> Any:
-    return heard(tr.global_position_msg(t_s, n, e, -h, vn, ve, 0.0, O), 1, 1)
+    return heard(tm.global_position_msg(t_s, n, e, -h, vn, ve, 0.0, O), 1, 1)
 
 
 def test_hermite_is_exact_for_a_cubic_path() -> None:
@@ -41,7 +42,7 @@ def test_hermite_is_exact_for_a_cubic_path() -> None:
 
 def test_epochs_on_the_boot_clock_from_bracketing_samples() -> None:
     pl = RadarPayload(SC, seed=3)
-    assert pl.on_position(heard(tr.no_fix_global_position_msg(0.2), 1, 1)) == []
+    assert pl.on_position(heard(tm.no_fix_global_position_msg(0.2), 1, 1)) == []
     assert pl.on_position(_gpi(0.4, 100.0, 0.0, 10.0, 0.0)) == []  # no epoch in (-, 0.4]
     out = pl.on_position(_gpi(1.4, 110.0, 0.0, 10.0, 0.0))  # brackets t_1 = 1.0
     assert len(out) == 1

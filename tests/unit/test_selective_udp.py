@@ -10,6 +10,7 @@ from collections.abc import Iterator
 import pytest
 
 from muav_core.mavlink import dialect
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.selective_udp import HeldFrame, RawFrame, SelectiveUdpLink
 from muav_core.mavlink.transport import wait_readable
@@ -31,7 +32,7 @@ def _frame(msg: object, sysid: int = 1, compid: int = 1, key: bytes | None = Non
 
 
 def _position(t_s: float) -> object:
-    return tr.global_position_msg(t_s, 100.0, 200.0, -50.0, 10.0, 0.0, 0.0, ORIGIN)
+    return tm.global_position_msg(t_s, 100.0, 200.0, -50.0, 10.0, 0.0, 0.0, ORIGIN)
 
 
 @pytest.fixture

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from muav_core.mavlink import links, signing, transport
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from tests.fleet_helpers import drain
 
@@ -220,7 +221,7 @@ def test_batched_datagram_of_signed_frames() -> None:
     with links.open_link(url, 1, 1) as ac, links.open_link(url, 255, 190) as gcs:
         ac.setup_signing(KEY)
         gcs.setup_signing(KEY)
-        ac.send_batch([tr.heartbeat_msg(tr.PlaneMode.GUIDED, True), tr.system_time_msg(1.0, 0),
+        ac.send_batch([tr.heartbeat_msg(tr.PlaneMode.GUIDED, True), tm.system_time_msg(1.0, 0),
                        tr.statustext_msg("hello")])
         got = drain(gcs, 3)
         assert [m.get_type() for m in got] == ["HEARTBEAT", "SYSTEM_TIME", "STATUSTEXT"]

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from muav_core import config
 from muav_core.mavlink import events as rx
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.selective_udp import RawFrame
 from muav_core.types import RadarMeasurement
@@ -99,10 +100,10 @@ def test_invalid_radar_is_malformed_with_the_parse_reason(bad: dict[str, float])
 
 
 def test_position_event_without_fix_and_with_unknown_course() -> None:
-    ev = _ev(tr.no_fix_global_position_msg(4.2), 1, 1)
+    ev = _ev(tm.no_fix_global_position_msg(4.2), 1, 1)
     assert isinstance(ev, rx.PositionEvent) and not ev.has_fix and ev.course_rad is None
     assert ev.time_boot_s == ev.reported_s == 4.2
-    moving = _ev(tr.global_position_msg(5.0, 100.0, 0.0, -80.0, 0.0, 12.0, 0.0, SC.base.origin))
+    moving = _ev(tm.global_position_msg(5.0, 100.0, 0.0, -80.0, 0.0, 12.0, 0.0, SC.base.origin))
     assert isinstance(moving, rx.PositionEvent) and moving.has_fix
     assert moving.relative_alt_m == pytest.approx(80.0, abs=1e-3)
     assert moving.course_rad == pytest.approx(math.pi / 2, abs=1e-4)  # due east
@@ -110,23 +111,23 @@ def test_position_event_without_fix_and_with_unknown_course() -> None:
 
 
 def test_attitude_hud_and_sys_status_events() -> None:
-    att = _ev(tr.attitude_msg(2.5, 0.1, -0.2, 3.0, 0.05), 4, 1)
+    att = _ev(tm.attitude_msg(2.5, 0.1, -0.2, 3.0, 0.05), 4, 1)
     assert isinstance(att, rx.AttitudeEvent) and (att.sysid, att.compid) == (4, 1)
     assert att.time_boot_s == att.reported_s == 2.5 and att.yaw_rad == pytest.approx(3.0)
-    hud = _ev(tr.vfr_hud_msg(21.0, 19.5, math.radians(270.0), 95.0, 1.5, 60))
+    hud = _ev(tm.vfr_hud_msg(21.0, 19.5, math.radians(270.0), 95.0, 1.5, 60))
     assert isinstance(hud, rx.HudEvent) and hud.heading_rad == pytest.approx(-math.pi / 2)
     assert (hud.airspeed_mps, hud.groundspeed_mps, hud.throttle_pct) == (21.0, 19.5, 60)
-    ss = _ev(tr.sys_status_msg(True, 12.5, 9, (1, 2, 3, 70000)), 2, 1)
+    ss = _ev(tm.sys_status_msg(True, 12.5, 9, (1, 2, 3, 70000)), 2, 1)
     assert isinstance(ss, rx.SysStatusEvent) and ss.prearm_ok
     assert (ss.load_pct, ss.errors_comm, ss.errors_count) == (12.5, 9, (1, 2, 3, 65535))
-    assert not _ev(tr.sys_status_msg(False, 0.0, 0)).prearm_ok  # type: ignore[union-attr]
+    assert not _ev(tm.sys_status_msg(False, 0.0, 0)).prearm_ok  # type: ignore[union-attr]
 
 
 def test_system_time_and_timesync_carry_the_senders_clock() -> None:
-    st_ = _ev(tr.system_time_msg(2.5, 1_700_000_000_000_000), 3, 1)
+    st_ = _ev(tm.system_time_msg(2.5, 1_700_000_000_000_000), 3, 1)
     assert isinstance(st_, rx.SystemTimeEvent) and st_.time_boot_s == st_.reported_s == 2.5
     assert st_.time_unix_s == pytest.approx(1_700_000_002.5)
-    assert _ev(tr.system_time_msg(2.5, 0)).time_unix_s is None  # type: ignore[union-attr]
+    assert _ev(tm.system_time_msg(2.5, 0)).time_unix_s is None  # type: ignore[union-attr]
     req = _ev(MAV.MAVLink_timesync_message(tc1=0, ts1=7_250_000_000), 3, 1)
     assert isinstance(req, rx.TimesyncEvent) and req.is_request and req.reported_s == 7.25
     rep = _ev(MAV.MAVLink_timesync_message(tc1=9_500_000_000, ts1=123), 3, 1)
@@ -160,7 +161,7 @@ def test_mission_request_and_ack_events() -> None:
 
 
 def test_undecoded_frames_and_unread_types_keep_the_sender() -> None:
-    att = bytes(tr.attitude_msg(1.0, 0.0, 0.0, 0.0, 0.0).pack(MAV.MAVLink(None, 5, 158)))
+    att = bytes(tm.attitude_msg(1.0, 0.0, 0.0, 0.0, 0.0).pack(MAV.MAVLink(None, 5, 158)))
     raw = RawFrame(att, 5, 30)
     raw.append(att)
     assert rx.event_from_msg(raw) == rx.UndecodedEvent(5, 158, 30, 2)

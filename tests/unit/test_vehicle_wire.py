@@ -8,6 +8,7 @@ import pytest
 
 from muav_core import vehicle
 from muav_core.mavlink import events as rx
+from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink import vehicle_wire as vw
 from tests.fleet_helpers import MAV, heard
@@ -48,10 +49,10 @@ def test_mode_step_param_and_mission_requests() -> None:
 def test_anything_else_is_the_stations_event() -> None:
     hb = heard(tr.gcs_heartbeat_msg(), 255, 190)
     assert isinstance(hb, rx.HeartbeatEvent) and hb.is_gcs
-    pos = heard(tr.global_position_msg(2.5, 10.0, 20.0, -100.0, 3.0, 4.0, 0.0,
+    pos = heard(tm.global_position_msg(2.5, 10.0, 20.0, -100.0, 3.0, 4.0, 0.0,
                                        (40.0, -111.0, 1400.0)), 1, 1)  # fmt: skip
     assert isinstance(pos, rx.PositionEvent) and pos.time_boot_s == 2.5 and pos.vn_mps == 3.0
-    assert isinstance(heard(tr.system_time_msg(1.0, 0)), rx.SystemTimeEvent)
+    assert isinstance(heard(tm.system_time_msg(1.0, 0)), rx.SystemTimeEvent)
 
 
 @pytest.mark.parametrize(("p1", "p2", "p3", "result"), [
