@@ -8,6 +8,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -38,7 +39,7 @@ def register_gcs(sub: Any) -> None:
         "over MAVLink until the scenario's steps are planned; write summary.json, steps.csv, "
         "the figures and a tlog to --out, and print the summary as JSON on stdout.",
     )
-    _common(g, out_required=True)
+    common_args(g, out_required=True)
     src = g.add_mutually_exclusive_group()
     src.add_argument("--listen", default=None, metavar="URL", type=ca.link_url,
                      help="one socket for the whole team (default: udpin:0.0.0.0:14550)")
@@ -95,7 +96,7 @@ def register_replay(sub: Any) -> None:
     r.set_defaults(func=run_replay)
 
 
-def _common(
+def common_args(
     p: argparse.ArgumentParser, out_required: bool = False, out_default: Path | None = None
 ) -> None:
     p.add_argument("--scenario", default="paper", type=ca.scenario_spec,
@@ -140,12 +141,12 @@ def _ticks(name: str) -> Ticks | None:
     return None
 
 
-def _spec(spec: str) -> str:
+def scenario_spec_text(spec: str) -> str:
     """Scenario spec as stored in the sidecar: a built-in name or an absolute path."""
     return spec if is_named_scenario(spec) else str(Path(spec).resolve())
 
 
-def _open_or_explain(
+def open_or_explain(
     url: str,
     cmd: str,
     source_system: int = 255,
@@ -177,7 +178,7 @@ def _web_address(text: str) -> tuple[str, int]:
     return web_address(text)
 
 
-def _start_web(args: argparse.Namespace, scenario: Scenario, cmd: str, planner: str, cost: str,
+def start_web(args: argparse.Namespace, scenario: Scenario, cmd: str, planner: str, cost: str,
                truth: bool, speed: float | None = None) -> Any:
     """``--web``: start the page's server before anything else (its errors exit 2)."""
     if getattr(args, "web", None) is None:
@@ -186,14 +187,55 @@ def _start_web(args: argparse.Namespace, scenario: Scenario, cmd: str, planner: 
     from ground_station.webstate import hello_message
 
     hello = hello_message(scenario, planner, cost, cmd, truth, DEFAULT_RATE_HZ, speed)
-    args.web_server = open_web(args.web, hello, cmd)
-    return args.web_server
+    return open_web(args.web, hello, cmd)
+
+
+@dataclass(frozen=True)
+class StationOptions:
+    """What a ``muav gcs`` (or ``muav demo``) run asks of the station: the command line's
+    choices, read once from the parsed arguments (:meth:`from_args`) and then passed down.
+
+    ``announce``: greet the aircraft before they are heard (links to aircraft that listen);
+    ``ticks``: ``auto``, ``lockstep`` or ``realtime`` (``--clock``); ``web_server``: the live
+    page's server, already started (``--web``).
+    """
+
+    out: Path
+    planner: str = "ml"
+    cost: str = "trace"
+    seed: int | None = None
+    duration_s: float | None = None
+    ticks: str = "auto"
+    announce: bool = False
+    truth: bool = True
+    figures: bool = True
+    quiet: bool = False
+    tlog: Path | None = None
+    mirror: str | None = None
+    resume: Path | None = None
+    signing_key: Path | None = None
+    web_server: Any = None
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace, **overrides: Any) -> StationOptions:
+        """The options of a parsed command line (``overrides`` win)."""
+        vals: dict[str, Any] = {
+            "out": args.out, "planner": args.planner, "cost": args.cost, "seed": args.seed,
+            "duration_s": args.duration, "ticks": args.clock,
+            "announce": bool(getattr(args, "vehicle", None)), "truth": not args.no_truth,
+            "figures": not args.no_figures, "quiet": args.quiet,
+            "tlog": getattr(args, "tlog", None), "mirror": getattr(args, "mirror", None),
+            "resume": getattr(args, "resume", None),
+            "signing_key": getattr(args, "signing_key", None) or None,
+        }  # fmt: skip
+        vals.update(overrides)
+        return cls(**vals)
 
 
 def run_station(
     scenario: Scenario,
     scenario_spec: str,
-    args: argparse.Namespace,
+    opts: StationOptions,
     links: list[Link],
     cmd: str,
     max_wall_s: float = math.inf,
@@ -214,7 +256,7 @@ def run_station(
     from muav_core.report import write_run
     from muav_core.world import make_truth
 
-    if getattr(args, "signing_key", None):
+    if opts.signing_key:
         unsigned = [i + 1 for i, v in enumerate(scenario.vehicles) if v.autopilot == "px4"]
         if unsigned:
             # Said up front: a signed link would drop every frame PX4 sends, unsigned.
@@ -226,42 +268,43 @@ def run_station(
         from muav_core.mavlink.transport import share_replay_protection
 
         try:
-            key, state = load_key(args.signing_key), open_state(args.signing_key, "gcs")
+            key, state = load_key(opts.signing_key), open_state(opts.signing_key, "gcs")
         except SigningKeyError as exc:
             raise ca.ArgError(f"--signing-key {exc}") from exc
         for i, lk in enumerate(links):
             lk.setup_signing(key, link_id=i % 256, state=state)
         share_replay_protection(links)  # a frame seen on one link is a replay on the others
-    seed = scenario.seed if args.seed is None else args.seed
-    steps = scenario.steps if args.duration is None else int(round(args.duration / scenario.dt_s))
-    config = RunOptions(planner=args.planner, cost=args.cost, seed=seed,
-                           announce=bool(getattr(args, "vehicle", None)))
-    truth = None if args.no_truth else make_truth(scenario, seed, extra_steps=max(2, steps))
-    st = GroundStation(scenario, config, ticks=_ticks(args.clock), truth=truth)
-    st.health.links.signing = bool(getattr(args, "signing_key", None))
-    resume = getattr(args, "resume", None)
+    seed = scenario.seed if opts.seed is None else opts.seed
+    steps = (scenario.steps if opts.duration_s is None
+             else int(round(opts.duration_s / scenario.dt_s)))  # fmt: skip
+    config = RunOptions(planner=opts.planner, cost=opts.cost, seed=seed, announce=opts.announce)
+    truth = None if not opts.truth else make_truth(scenario, seed, extra_steps=max(2, steps))
+    st = GroundStation(scenario, config, ticks=_ticks(opts.ticks), truth=truth)
+    st.health.links.signing = opts.signing_key is not None
+    resume = opts.resume
     if resume is not None:  # an existing, readable file: checked when the arguments were parsed
         # read_tlog stops cleanly at a record cut off by the crash.
         st.adopt_track(check(resume, scenario, config, truth).station)
-    out_dir: Path = args.out
+    out_dir: Path = opts.out
     out_dir.mkdir(parents=True, exist_ok=True)
-    tlog_path: Path = getattr(args, "tlog", None) or out_dir / "gcs.tlog"
+    tlog_path: Path = opts.tlog or out_dir / "gcs.tlog"
     mirror = None
-    if args.mirror:
-        mirror = Mirror(_open_or_explain(args.mirror, cmd, TARGET_SYSID, component=1,
-                                         arg="--mirror"), scenario.base.origin)
-    meta_run = {"scenario": _spec(scenario_spec), "planner": args.planner, "cost": args.cost,
-                "seed": seed, "truth": truth is not None, "gcs_sysid": config.gcs_sysid}
+    if opts.mirror:
+        mirror = Mirror(open_or_explain(opts.mirror, cmd, TARGET_SYSID, component=1,
+                                        arg="--mirror"), scenario.base.origin)
+    meta_run = {"scenario": scenario_spec_text(scenario_spec), "planner": opts.planner,
+                "cost": opts.cost, "seed": seed, "truth": truth is not None,
+                "gcs_sysid": config.gcs_sysid}
     write_sidecar(tlog_path, meta_run)
     with TlogWriter(tlog_path) as tlog:
-        web_server = getattr(args, "web_server", None)
+        web_server = opts.web_server
         feed = None
         if web_server is not None:
             from ground_station.web import WebFeed
 
             feed = WebFeed(web_server, links)
         runner = StationRunner(st, links, tlog=tlog, mirror=mirror, web=feed,
-                               status=None if args.quiet else (stderr_if_tty() or sys.stderr))
+                               status=None if opts.quiet else (stderr_if_tty() or sys.stderr))
         res = runner.run(lambda s: s.counters.steps >= steps, max_wall_s=max_wall_s,
                          idle_timeout_s=idle_timeout_s, peer_gone=peer_gone)
         records_tlog = tlog.records
@@ -283,8 +326,8 @@ def run_station(
     snap = st.snapshot()
     c = snap.counters
     meta: dict[str, Any] = {
-        "planner": args.planner,
-        "cost": args.cost,
+        "planner": opts.planner,
+        "cost": opts.cost,
         "seed": seed,
         "wall_s": res.wall_s,
         "clock": snap.ticks or "none",
@@ -320,7 +363,7 @@ def run_station(
         "epochs_missing": missing_epochs(st, res),
         **st.forged_summary(),  # rejected_times, unknown_systems (docs/reliability.md)
     }
-    summary = write_run(out_dir, scenario, meta, st.records, figures=not args.no_figures)
+    summary = write_run(out_dir, scenario, meta, st.records, figures=opts.figures)
     failure = run_failure(st, summary, steps, res)
     summary["failure"] = failure
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -402,19 +445,21 @@ def run_gcs(args: argparse.Namespace) -> int:
     ca.make_dir(args.out, "--out")
     if args.tlog is not None:
         ca.make_parent(args.tlog, "--tlog")
-    _start_web(args, scenario, "gcs", args.planner, args.cost, not args.no_truth)
+    web = start_web(args, scenario, "gcs", args.planner, args.cost, not args.no_truth)
     urls = args.vehicle or [args.listen or DEFAULT_LISTEN]
     arg = "--vehicle" if args.vehicle else "--listen"
     links = []
     try:
         for u in urls:
-            links.append(_open_or_explain(u, "gcs", gcs=True, arg=arg))
+            links.append(open_or_explain(u, "gcs", gcs=True, arg=arg))
     except ca.ArgError:
         for lk in links:
             lk.close()
         raise
     try:
-        code, summary, why = run_station(scenario, args.scenario, args, links, "gcs",
+        code, summary, why = run_station(scenario, args.scenario,
+                                         StationOptions.from_args(args, web_server=web), links,
+                                         "gcs",
                                          max_wall_s=args.max_wall,
                                          idle_timeout_s=args.idle_timeout)  # fmt: skip
     finally:
@@ -423,11 +468,11 @@ def run_gcs(args: argparse.Namespace) -> int:
     if summary:
         print(json.dumps(summary, indent=2))
         print(f"outputs in {args.out}/ (summary.json, steps.csv, figures, gcs.tlog)")
-    _say_why("gcs", why)
+    say_why("gcs", why)
     return code
 
 
-def _say_why(cmd: str, why: str | None) -> None:
+def say_why(cmd: str, why: str | None) -> None:
     """A failed run's reason: the last line on stderr."""
     if why is not None:
         sys.stdout.flush()
@@ -503,7 +548,7 @@ def run_replay(args: argparse.Namespace) -> int:
                           "traffic serves the page: muav gcs --web)")
     cut = _tlog_warning(args.tlog, "re-sent" if args.to else "replayed")
     if args.to:
-        link = _open_or_explain(args.to, "replay", arg="--to")
+        link = open_or_explain(args.to, "replay", arg="--to")
         if cut is not None:
             print(f"muav replay: warning: {cut}", file=sys.stderr, flush=True)
         sent = [0]
@@ -523,7 +568,7 @@ def run_replay(args: argparse.Namespace) -> int:
             link.close()
         print(f"re-sent {n} packets to {args.to}")
         if n == 0:
-            _say_why("replay", f"{args.tlog}: no aircraft traffic in the log to re-send")
+            say_why("replay", f"{args.tlog}: no aircraft traffic in the log to re-send")
             return 1
         return 0
     spec, side, no_sidecar = _replay_settings(args)
@@ -546,7 +591,7 @@ def run_replay(args: argparse.Namespace) -> int:
     )
     truth = make_truth(scenario, seed, extra_steps=max(2, scenario.steps)) if side.get(
         "truth", True) else None
-    web = _start_web(args, scenario, "replay", config.planner, config.cost, truth is not None,
+    web = start_web(args, scenario, "replay", config.planner, config.cost, truth is not None,
                      speed=args.speed)
     pace = None
     if web is not None:

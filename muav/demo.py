@@ -20,12 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from ground_station.cli import (
-    _common,
-    _open_or_explain,
-    _say_why,
-    _spec,
-    _start_web,
+    StationOptions,
+    common_args,
+    open_or_explain,
     run_station,
+    say_why,
+    scenario_spec_text,
+    start_web,
 )
 from muav_core import cliargs as ca
 from muav_core.mavlink.transport import Link
@@ -41,7 +42,7 @@ def register(sub: Any) -> None:
         "child processes and fly the scenario with the ground station on 127.0.0.1; outputs "
         "as muav gcs, a short summary as JSON on stdout.",
     )
-    _common(d, out_default=Path("out/demo"))
+    common_args(d, out_default=Path("out/demo"))
     d.add_argument("--speedup", type=ca.positive_float, default=10.0,
                    help=ca.default_help("fleet speed-up with --clock realtime"))
     d.add_argument("--no-pin", dest="pin", action="store_false",
@@ -114,14 +115,15 @@ def run_demo(args: argparse.Namespace) -> int:
             "radar payload; fly them with muav vehicles --payload, muav radar and muav gcs "
             '(README, "ArduPlane-like aircraft and the radar payload")')
     seed = scenario.seed if args.seed is None else args.seed
-    args.out = ca.make_dir(args.out or Path("out/demo"), "--out")
+    out = ca.make_dir(args.out or Path("out/demo"), "--out")
     clock = "lockstep" if args.clock in ("auto", "lockstep") else "realtime"
-    _start_web(args, scenario, "demo", args.planner, args.cost, not args.no_truth)
-    link = _open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
+    web = start_web(args, scenario, "demo", args.planner, args.cost, not args.no_truth)
+    opts = StationOptions.from_args(args, out=out, web_server=web)
+    link = open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
     bound = link.local_address
     assert bound is not None  # a UDP link always has one
     port = bound[1]
-    cmd = fleet_command(_spec(args.scenario), port, clock, seed, args.speedup)
+    cmd = fleet_command(scenario_spec_text(args.scenario), port, clock, seed, args.speedup)
     if args.signing_key:
         cmd += ["--signing-key", str(Path(args.signing_key).resolve())]
     if args.duration is not None:
@@ -131,15 +133,15 @@ def run_demo(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     fleet = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=dict(os.environ))
     try:
-        code, summary, why = run_station(scenario, args.scenario, args, [link], "demo",
+        code, summary, why = run_station(scenario, args.scenario, opts, [link], "demo",
                                          idle_timeout_s=5.0, peer_gone=_exited(fleet, "fleet"))
     finally:
         link.close()
         _stop_child(fleet, 5.0)  # its last words come before the demo's verdict
     if summary:
         _print_demo_summary(summary)
-        print(f"demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/")
-    _say_why("demo", why)
+        print(f"demo done in {time.perf_counter() - t0:.2f} s; outputs in {out}/")
+    say_why("demo", why)
     return code
 
 
@@ -234,13 +236,14 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
               file=sys.stderr)  # fmt: skip
     scenario = load_scenario(args.scenario)
     ca.check_duration(args.duration, scenario.dt_s)
-    spec = _spec(args.scenario)
-    args.out = ca.make_dir(args.out or Path("out/sitl-demo"), "--out")
-    _start_web(args, scenario, "demo", args.planner, args.cost, not args.no_truth)
-    args.vehicle = True  # one link per aircraft: announce ourselves before they are heard
-    args.clock = "realtime"
+    spec = scenario_spec_text(args.scenario)
+    out = ca.make_dir(args.out or Path("out/sitl-demo"), "--out")
+    web = start_web(args, scenario, "demo", args.planner, args.cost, not args.no_truth)
+    # One link per aircraft: announce ourselves before they are heard. SITL runs in realtime.
+    opts = StationOptions.from_args(args, out=out, web_server=web, announce=True,
+                                    ticks="realtime")  # fmt: skip
     sitl_cmd = [sys.executable, "-m", "muav.cli", "sitl", "--json", "--scenario", spec,
-                "--speedup", f"{args.speedup:g}", "--workdir", str(args.out / "sitl")]  # fmt: skip
+                "--speedup", f"{args.speedup:g}", "--workdir", str(out / "sitl")]  # fmt: skip
     for opt in ("binary", "defaults", "px4_dir"):
         if getattr(args, opt):
             sitl_cmd += [f"--{opt.replace('_', '-')}", str(Path(getattr(args, opt)).resolve())]
@@ -256,8 +259,8 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
             sitl.wait()
             return sitl.returncode or 1  # it said why on stderr
         instances = json.loads(first)["instances"]
-        links = [_open_or_explain(i["gcs"], "demo", gcs=True) for i in instances]
-        radar_link = _open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
+        links = [open_or_explain(i["gcs"], "demo", gcs=True) for i in instances]
+        radar_link = open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
         links.append(radar_link)
         bound = radar_link.local_address
         assert bound is not None
@@ -272,7 +275,7 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
         if args.signing_key:
             radar_cmd += ["--signing-key", str(Path(args.signing_key).resolve())]
         radar = subprocess.Popen(radar_cmd, stdout=subprocess.DEVNULL, text=True)
-        code, summary, why = run_station(scenario, args.scenario, args, links, "demo",
+        code, summary, why = run_station(scenario, args.scenario, opts, links, "demo",
                                          idle_timeout_s=10.0, peer_gone=_exited(sitl, "SITL"))
     finally:
         for lk in links:
@@ -282,7 +285,7 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
                 _stop_child(proc, 10.0)
     if summary:
         _print_demo_summary(summary)
-        print(f"SITL demo done in {time.perf_counter() - t0:.2f} s; outputs in {args.out}/ "
-              f"(SITL working directories and dataflash logs in {args.out}/sitl/)")  # fmt: skip
-    _say_why("demo", why)
+        print(f"SITL demo done in {time.perf_counter() - t0:.2f} s; outputs in {out}/ "
+              f"(SITL working directories and dataflash logs in {out}/sitl/)")  # fmt: skip
+    say_why("demo", why)
     return code

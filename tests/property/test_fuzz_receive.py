@@ -192,10 +192,14 @@ def test_ground_station_receive_hostile_but_valid_frames(msgs: list, sysid: int)
         gs.receive(wire.from_(sysid, m), None, host)
         gs.poll(host)
     rej = gs.rejected()
-    n_bad = sum(1 for it in msgs if it[0] == "radar" and not all(
-        math.isfinite(it[1][k]) for k in ("delay", "doppler", "carrier_freq", "delay_std",
-                                           "doppler_std", "rx_north", "rx_east", "rx_vn",
-                                           "rx_ve")))
+    def malformed(f: dict) -> bool:
+        # An empty scan (the scan flag, scan_size 0) carries NaN delay and Doppler by design.
+        empty = bool(f.get("flags", 0) & tr.RADAR_FLAG_SCAN) and f.get("scan_size", 0) == 0
+        keys = ("carrier_freq", "delay_std", "doppler_std", "rx_north", "rx_east", "rx_vn",
+                "rx_ve") + (() if empty else ("delay", "doppler"))
+        return not all(math.isfinite(f[k]) for k in keys)
+
+    n_bad = sum(1 for it in msgs if it[0] == "radar" and malformed(it[1]))
     assert rej["bad_wire"] >= n_bad > bad_before - 1
     # Whatever got through the gates, every hypothesis stays a finite estimate.
     assert gs.track.estimate is not None
