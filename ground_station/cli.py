@@ -133,11 +133,11 @@ def common_args(
                    "rejected and counted (default: unsigned)")
 
 
-def _ticks(name: str) -> Ticks | None:
+def _ticks(name: str, scenario: Scenario) -> Ticks | None:
     if name == "lockstep":
         return LockstepTicks()
     if name == "realtime":
-        return RealtimeTicks()
+        return RealtimeTicks.lagging(scenario.gcs.max_clock_lag_s)
     return None
 
 
@@ -279,7 +279,7 @@ def run_station(
              else int(round(opts.duration_s / scenario.dt_s)))  # fmt: skip
     config = RunOptions(planner=opts.planner, cost=opts.cost, seed=seed, announce=opts.announce)
     truth = None if not opts.truth else make_truth(scenario, seed, extra_steps=max(2, steps))
-    st = GroundStation(scenario, config, ticks=_ticks(opts.ticks), truth=truth)
+    st = GroundStation(scenario, config, ticks=_ticks(opts.ticks, scenario), truth=truth)
     st.health.links.signing = opts.signing_key is not None
     resume = opts.resume
     if resume is not None:  # an existing, readable file: checked when the arguments were parsed

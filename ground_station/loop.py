@@ -470,7 +470,8 @@ class GroundStation:
         if not ev.flags & tr.RADAR_FLAG_SIMULATED:
             self.simulated = False
         if self.ticks is None:
-            self.ticks = LockstepTicks() if lockstep else RealtimeTicks()
+            self.ticks = (LockstepTicks() if lockstep
+                          else RealtimeTicks.lagging(self.scenario.gcs.max_clock_lag_s))
             self._happened.append(TicksChosen(self.ticks.name))
         self.team.timed(ac, m.t_s)
         payload_first = (

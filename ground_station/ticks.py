@@ -121,6 +121,13 @@ class RealtimeTicks:
         self.wait_host_s = wait_host_s
         self.max_lag_s = max_lag_s
 
+    @classmethod
+    def lagging(cls, max_lag_s: float) -> RealtimeTicks:
+        """Waiting up to ``max_lag_s`` of vehicle time for the aircraft behind; the host-time
+        last resort grows with it (``max_lag_s - 1`` s, at least 1 s: the defaults' 2 and 1),
+        or a team whose clocks started apart would be forced past its lagging aircraft."""
+        return cls(max_lag_s=max_lag_s, wait_host_s=max(1.0, max_lag_s - 1.0))
+
     def ready(self, ep: EpochView, host_s: float | None) -> bool:
         """Should the oldest open epoch ``ep`` be planned now?"""
         due = ep.t_s + self.grace_s

@@ -308,6 +308,11 @@ class GcsConfig:
         vehicle time; a decision inside the interval is not sent (0 = no limit).
     drift_warn_s : float
         Real time: warn while the aircraft's clocks are more than this apart [vehicle s].
+    max_clock_lag_s : float
+        Real time: an epoch waits for an aircraft whose own clock is at most this far behind
+        the team's [vehicle s]; beyond it, its measurement of the epoch comes stale. Teams
+        whose clocks start apart need more: ArduPlane SITL's clock starts when the station
+        connects, PX4 SITL's when it boots.
     max_stale_fraction : float
         A run in which more than this fraction of the radar arrived after its epoch was
         planned (stale) failed: it planned on partial data. Also the live warning's level.
@@ -343,6 +348,7 @@ class GcsConfig:
     retry_s: float = 1.0
     heading_min_interval_s: float = 0.0
     drift_warn_s: float = 0.5
+    max_clock_lag_s: float = 2.0
     max_stale_fraction: float = 0.05
     sysids: tuple[int, ...] = ()
     trust_after_s: float = 10.0
@@ -567,6 +573,7 @@ _RULES: dict[str, dict[str, _Rule]] = {
         "retry_s": _Num(0.0, 60.0, lo_open=True, unit="s"),
         "heading_min_interval_s": _Num(0.0, 3600.0, unit="s", why="0: no limit"),
         "drift_warn_s": _Num(0.0, 3600.0, lo_open=True, unit="s"),
+        "max_clock_lag_s": _Num(0.0, 3600.0, lo_open=True, unit="s"),
         "max_stale_fraction": _FRACTION,
         "sysids": _Vec(_Num(1, 254, why="MAVLink system ids; 255 is the ground station")),
         "trust_after_s": _Num(0.0, 3600.0, unit="s", why="0: never"),

@@ -394,7 +394,7 @@ def test_muav_demo_sitl_flies_a_mixed_team(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     r = subprocess.run(
         [sys.executable, "-m", "muav.cli", "demo", "--sitl", "--scenario",
-         str(REPO / "scenarios" / "mixed-pair.toml"), "--speedup", "2", "--duration", "40",
+         str(REPO / "scenarios" / "mixed-pair.toml"), "--speedup", "2", "--duration", "120",
          "--out", str(out), "--no-figures"],
         cwd=REPO, env=env, capture_output=True, text=True, timeout=500,
     )  # fmt: skip

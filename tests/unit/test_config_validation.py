@@ -138,6 +138,7 @@ KEYS: dict[tuple[str, str], tuple[str, list[Any]]] = {
     ("gcs", "host_silent_after_s"): ("pos", [3601.0]),
     ("gcs", "ack_timeout_s"): ("pos", [61.0]),
     ("gcs", "max_retries"): ("int_nonneg", [101]),
+    ("gcs", "max_clock_lag_s"): ("pos", [3601.0]),
 }
 
 # Values on the edge of a range that must load.
