@@ -38,7 +38,10 @@ def test_demo_flies_emulated_px4_from_the_ground(tmp_path: Path, scenario: str,
                     "--out", str(out), "--quiet", "--no-figures"], timeout_s=240)  # fmt: skip
     assert res.returncode == 0, res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["steps"] == STEPS and summary["clock"] == "lockstep"
+    # The mixed team starts without a prior (its aircraft are up at different times): no
+    # estimate until both report, about 35 s in.
+    tracked = STEPS if scenario == "px4-pair" else STEPS - 40
+    assert summary["steps"] >= tracked and summary["clock"] == "lockstep"
     assert summary["failure"] is None and summary["track"]["status"] == "confirmed"
     assert summary["command_retries"] == 0
     assert "no MUAV_STEP" not in res.stderr  # no step waited out its lockstep timeout
@@ -64,10 +67,10 @@ def test_demo_flies_emulated_px4_from_the_ground(tmp_path: Path, scenario: str,
         elif not is_sent and typ == "COMMAND_ACK" and m.target_system == 255:
             acked[(m.get_srcSystem(), m.command, m.result)] += 1
     rows = read_steps(out / "steps.csv")
-    assert len(rows) == STEPS
+    assert len(rows) == summary["steps"]
     for s in px4_ids:
         planned = sum(1 for r in rows if math.isfinite(r[f"uav{s}_cmd_heading_rad"]))
-        assert planned > STEPS - 40  # planned on from its take-off (about 33 s) on
+        assert planned > tracked - 40  # planned on from its take-off (about 33 s) on
         n = sent[(s, px4.CMD_DO_REPOSITION)]
         assert n >= planned - 1  # the step it joins on, it keeps its own course
         # Every one ACCEPTED (but the last, whose answer comes after the station stopped).

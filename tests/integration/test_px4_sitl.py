@@ -400,7 +400,8 @@ def test_muav_demo_sitl_flies_a_mixed_team(tmp_path: Path) -> None:
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["failure"] is None and summary["steps"] >= 39
+    # PX4 is up first; the track starts (no prior) once both receivers report.
+    assert summary["failure"] is None and summary["steps"] >= 90
     assert summary["aircraft"]["1"]["mode"] == "GUIDED"  # ArduPlane
     assert summary["aircraft"]["2"]["mode"] == "AUTO.LOITER"  # PX4 in Hold
     rep = subprocess.run([sys.executable, "-m", "muav.cli", "replay", str(out / "gcs.tlog")],
