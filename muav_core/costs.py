@@ -511,10 +511,3 @@ def evaluate(problem: Problem, headings_rad: ArrayLike) -> F64:
     """The criterion's natural value (trace, log-det, entropy) for candidates (..., N)."""
     return SENSE[problem.cost] * objective(problem, headings_rad)
 
-
-def posterior_covariance(problem: Problem, headings_rad: ArrayLike) -> F64:
-    """Predicted posterior ``P_{k+1|k+1}`` (..., 4, 4) for candidates (..., N) (eq. 12)."""
-    if problem.cost == "info":
-        raise ValueError("the info cost has no posterior covariance")
-    info = uav_information(problem, headings_rad).sum(axis=-2)
-    return np.asarray(np.linalg.inv(unpack(info + problem.Y_pred_packed)), dtype=np.float64)

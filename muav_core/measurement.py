@@ -40,8 +40,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from muav_core.config import SPEED_OF_LIGHT_MPS
-
 MIN_RANGE_M = 1e-3
 """Distances below this are clamped (see the module docstring)."""
 
@@ -130,26 +128,3 @@ def measure(x: ArrayLike, rx_pos: ArrayLike, rx_vel: ArrayLike) -> F64:
     """Stacked measurement ``z = [r_1..r_N, rdot_1..rdot_N]``, shape (..., 2N)."""
     r, rdot = predict(x, rx_pos, rx_vel)
     return np.concatenate([r, rdot], axis=-1)
-
-
-# ----------------------------------------------------------------------- unit conversions
-
-
-def delay_to_range(delay_s: ArrayLike) -> F64:
-    """Bistatic range ``r = c tau`` [m] from delay [s] (eq. 1)."""
-    return _as(delay_s) * SPEED_OF_LIGHT_MPS
-
-
-def range_to_delay(range_m: ArrayLike) -> F64:
-    """Delay ``tau = r / c`` [s] from bistatic range [m] (eq. 1)."""
-    return _as(range_m) / SPEED_OF_LIGHT_MPS
-
-
-def doppler_to_range_rate(doppler_hz: ArrayLike, carrier_hz: ArrayLike) -> F64:
-    """Bistatic range rate ``rdot = -(c / f_c) f_D`` [m/s] from Doppler [Hz] (eq. 2)."""
-    return -_as(doppler_hz) * (SPEED_OF_LIGHT_MPS / _as(carrier_hz))
-
-
-def range_rate_to_doppler(range_rate_mps: ArrayLike, carrier_hz: ArrayLike) -> F64:
-    """Doppler ``f_D = -(f_c / c) rdot`` [Hz] from bistatic range rate [m/s] (eq. 2)."""
-    return -_as(range_rate_mps) * (_as(carrier_hz) / SPEED_OF_LIGHT_MPS)

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from muav_core import measurement
 from muav_core.config import SPEED_OF_LIGHT_MPS
+from muav_core.mavlink import translate as tr
 
 coord = st.floats(-5000.0, 5000.0)
 speed = st.floats(-40.0, 40.0)
@@ -79,17 +80,16 @@ def test_degenerate_geometry_is_finite(x, pos):
 
 @given(st.floats(0.0, 1e-3), st.floats(1e6, 1e11), st.floats(-1e5, 1e5))
 def test_conversions_round_trip(delay_s, carrier_hz, doppler_hz):
-    assert float(measurement.range_to_delay(measurement.delay_to_range(delay_s))) == pytest.approx(
+    # The wire's delay and Doppler (eqs. 1-2), converted in one place: the MAVLink layer.
+    assert tr.range_to_delay_s(tr.delay_to_range_m(delay_s)) == pytest.approx(
         delay_s, rel=1e-15, abs=1e-30
     )
-    rr = measurement.doppler_to_range_rate(doppler_hz, carrier_hz)
-    back = measurement.range_rate_to_doppler(rr, carrier_hz)
-    assert float(back) == pytest.approx(doppler_hz, rel=1e-14, abs=1e-12)
+    rr = tr.doppler_to_range_rate_mps(doppler_hz, carrier_hz)
+    back = tr.range_rate_to_doppler_hz(rr, carrier_hz)
+    assert back == pytest.approx(doppler_hz, rel=1e-14, abs=1e-12)
 
 
 def test_conversion_constants():
-    assert float(measurement.delay_to_range(1e-6)) == pytest.approx(SPEED_OF_LIGHT_MPS * 1e-6)
+    assert tr.delay_to_range_m(1e-6) == pytest.approx(SPEED_OF_LIGHT_MPS * 1e-6)
     # Closing target (negative range rate) gives positive Doppler: f_D = -(f_c / c) rdot.
-    assert float(
-        measurement.range_rate_to_doppler(-SPEED_OF_LIGHT_MPS / 1e9, 1e9)
-    ) == pytest.approx(1.0)
+    assert tr.range_rate_to_doppler_hz(-SPEED_OF_LIGHT_MPS / 1e9, 1e9) == pytest.approx(1.0)
