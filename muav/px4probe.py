@@ -62,8 +62,9 @@ from muav.px4sitl import (
 )
 from muav_core import vehicle
 from muav_core.mavlink import events as rx
-from muav_core.mavlink import px4
+from muav_core.mavlink import px4, signing
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink import vehicle_wire as vw
 from muav_core.mavlink.framing import TlogWriter
 from muav_core.mavlink.links import open_link
 from muav_core.mavlink.local_links import read_tlog
@@ -722,22 +723,17 @@ def measure_signing(px4_dir: Path, speed_factor: float) -> dict[str, Any]:
             c.wait(lambda: c.st.heartbeat is not None, "HEARTBEAT", 30)
             key = bytes(range(32))
             c.st.counts.clear()
-            c.link.send(tr.mav.MAVLink_setup_signing_message(
-                target_system=inst.sysid, target_component=1, secret_key=list(key),
-                initial_timestamp=int((time.time() - 1420070400) * 1e5)))  # fmt: skip
+            c.link.send(tr.setup_signing_msg(inst.sysid, key,
+                                             signing.unix_to_ticks(time.time())))  # fmt: skip
             c.wait_sim(3.0, 30.0)
             after_setup = {"signed_frames": c.st.signed_rx, "frames": c.st.frames_rx,
-                           "ack": c.st.acks.get(int(tr.mav.MAVLINK_MSG_ID_SETUP_SIGNING))}
+                           "ack": c.st.acks.get(tr.MSG_ID_SETUP_SIGNING)}
             # A command signed with a key PX4 never had: acted on (ACK), or dropped?
-            signer = tr.mav.MAVLink(None, srcSystem=255, srcComponent=190)
-            signer.signing.secret_key = bytes(reversed(key))
-            signer.signing.link_id = 1
-            signer.signing.sign_outgoing = True
-            signer.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+            signer = vw.SourcePacker(tr.GCS_SYSID, 190, signing.Signer(bytes(reversed(key))))
             msg = tr.request_message_command(inst.sysid, 148)  # AUTOPILOT_VERSION
             c.st.acks.pop(tr.CMD_REQUEST_MESSAGE, None)
             c.st.counts.pop("AUTOPILOT_VERSION", None)
-            data = bytes(msg.pack(signer))
+            data = signer.pack(msg)
             c.link.send_bytes(data, inst.sysid)
             c.wait(lambda: tr.CMD_REQUEST_MESSAGE in c.st.acks, "the signed command's ACK", 10)
             c.pump(0.5)

@@ -89,6 +89,7 @@ SCAN_SIZE_MAX = 255
 
 MSG_ID_RADAR = int(mav.MAVLINK_MSG_ID_MUAV_RADAR_MEASUREMENT)
 MSG_ID_STEP = int(mav.MAVLINK_MSG_ID_MUAV_STEP)
+MSG_ID_SETUP_SIGNING = int(mav.MAVLINK_MSG_ID_SETUP_SIGNING)
 
 # What the emulated autopilots answer and stream (sim_vehicles names no wire number).
 CMD_GET_MESSAGE_INTERVAL = int(mav.MAV_CMD_GET_MESSAGE_INTERVAL)  # 510
@@ -484,6 +485,15 @@ def set_message_interval_command(
         target_system, CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval_us), target_component,
         confirmation,
     )
+
+
+def setup_signing_msg(target_system: int, key: bytes, initial_timestamp: int,
+                      target_component: int = 1) -> Message:  # fmt: skip
+    """SETUP_SIGNING: hand ``target_system`` the 32-byte ``key`` (MAVLink 2 signing)."""
+    return mav.MAVLink_setup_signing_message(
+        target_system=target_system, target_component=target_component,
+        secret_key=list(key), initial_timestamp=int(initial_timestamp),
+    )  # fmt: skip
 
 
 def request_message_command(target_system: int, msg_id: int, target_component: int = 1) -> Message:

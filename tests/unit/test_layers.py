@@ -18,10 +18,6 @@ runs):
 
 A name passed to ``importlib.import_module`` that is not a literal hides an edge
 from the walk, so it is itself a violation.
-
-Violations that other work still owns are listed once, in ``PENDING``: each is
-expected to be present (``xfail(strict=True)``), so the entry must be deleted in
-the change that removes the violation, and every other rule holds now.
 """
 
 from __future__ import annotations
@@ -31,8 +27,6 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -45,11 +39,6 @@ DIALECT_MODULES = ("pymavlink.dialects", "muav_core.mavlink.dialect", "pymavlink
 MAVLINK_HOME = "muav_core.mavlink"
 TRANSLATE = "muav_core.mavlink.translate"
 
-PENDING: dict[str, str] = {
-    "dialect: muav.px4probe uses translate.mav":
-        "the PX4 signing probe builds SETUP_SIGNING and a wrongly signed frame from the dialect",
-}
-"""Violations owned by work in progress elsewhere, each with what removes it."""
 
 
 @dataclass(frozen=True)
@@ -312,17 +301,7 @@ def test_relative_imports_resolve() -> None:
     assert _resolve("muav_core.mavlink.links", False, 2, "config") == "muav_core.config"
 
 
-def test_no_violation_but_the_pending_ones() -> None:
+def test_no_violation() -> None:
     """No dialect import outside muav_core/mavlink, no import cycle, no upward import."""
-    unexpected = sorted(v for v in all_violations() if v not in PENDING)
-    assert not unexpected, "\n".join(unexpected)
-
-
-@pytest.mark.parametrize(
-    "violation",
-    [pytest.param(v, marks=pytest.mark.xfail(strict=True, reason=why))
-     for v, why in PENDING.items()],  # fmt: skip
-)
-def test_pending_violation_is_gone(violation: str) -> None:
-    """Each pending violation, still present: delete its ``PENDING`` entry as it goes."""
-    assert violation not in all_violations()
+    found = sorted(all_violations())
+    assert not found, "\n".join(found)
