@@ -9,7 +9,9 @@ the team, and on any mode change into GUIDED (ArduPlane's heading hold does not
 survive one). An aircraft that refuses a set-point because it is not in GUIDED is
 asked for GUIDED. ``gcs.heading_min_interval_s`` spaces the set-points of one
 aircraft on the vehicle clock: a decision inside the interval is not sent (the
-aircraft keeps flying its last one).
+aircraft keeps flying its last one). An aircraft whose autopilot steers to points rather
+than headings (PX4) is sent the set-point from its latest position, holding its cruise
+height in its own AMSL; before its first position fix it gets none (``unplaced``).
 """
 
 from __future__ import annotations
