@@ -320,7 +320,8 @@ def run_station(
         brief = {"steps": 0, "ended": res.reason, "failure": reason, "wall_s": res.wall_s,
                  "tlog": str(tlog_path), "links": {lk.url: lk.stats.as_dict() for lk in links},
                  "link_health": st.health.links.summary(), "clock_health": st.health.summary(),
-                 "track": st.track.summary(), **st.forged_summary()}
+                 "track": st.track.summary(), "scans": st.scan_summary(),
+                 **st.forged_summary()}
         (out_dir / "summary.json").write_text(json.dumps(brief, indent=2) + "\n")
         return 1, {}, reason
     snap = st.snapshot()
@@ -361,6 +362,7 @@ def run_station(
         "clock_health": st.health.summary(),
         "link_health": st.health.links.summary(),
         "epochs_missing": missing_epochs(st, res),
+        "scans": st.scan_summary(),  # missed detections against lost packets
         **st.forged_summary(),  # rejected_times, unknown_systems (docs/reliability.md)
     }
     summary = write_run(out_dir, scenario, meta, st.records, figures=opts.figures)

@@ -745,14 +745,11 @@ class GroundStation:
         )
 
     def forged_summary(self) -> dict[str, Any]:
-        """What ``summary.json`` says of the input beyond the counters: forged and
-        implausible input (docs/reliability.md) and, under ``scans``, the radar scans
-        (:meth:`scan_summary`)."""
+        """What ``summary.json`` says of forged and implausible input (docs/reliability.md)."""
         return {"rejected_times": self.times.summary(), "unknown_systems": self.trust.summary(),
                 "time_repeats": self.times.repeats,
                 "reboots": {str(s): n for s, n in sorted(self.times.reboots.items())},
-                "gcs_heartbeats_from_aircraft": self.gcs_claims,
-                "scans": self.scan_summary()}
+                "gcs_heartbeats_from_aircraft": self.gcs_claims}
 
     def scan_summary(self) -> dict[str, int]:
         """Missed detections against lost packets, over the planned epochs.
