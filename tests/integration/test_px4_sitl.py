@@ -299,51 +299,6 @@ def test_px4_does_not_sign() -> None:
     assert res["autopilot_version_sent"] >= 1
 
 
-GCS_AND_RADAR = r"""
-set -e
-muav radar --vehicle udpout:127.0.0.1:14580 --vehicle udpout:127.0.0.1:14581 \
-    --out-link udpout:127.0.0.1:14551 --scenario "$1" --quiet --max-speedup 20 &
-radar=$!
-set +e
-muav gcs --vehicle udpout:127.0.0.1:18570 --vehicle udpout:127.0.0.1:18571 \
-    --vehicle udpin:127.0.0.1:14551 --scenario "$1" --clock realtime --out "$2" --quiet \
-    --no-figures --duration 40
-rc=$?
-kill $radar; wait
-exit $rc
-"""
-
-
-@pytest.mark.slow
-def test_the_ground_station_flies_two_px4_aircraft_and_the_run_replays(tmp_path: Path) -> None:
-    """muav gcs + muav radar on two PX4 SITL aircraft: recognised, brought up from the ground,
-    flown in Hold with reposition set-points (each acknowledged), the tlog replays exactly."""
-    px4_dir = require_px4()
-    scenario = REPO / "scenarios" / "px4-pair.toml"
-    out = tmp_path / "gcs"
-    bin_dir = str(Path(sys.executable).parent)
-    env = {**os.environ, "PATH": bin_dir + os.pathsep + os.environ.get("PATH", "")}
-    r = subprocess.run(
-        [sys.executable, "-m", "muav.px4sitl", "--netns", "--px4-dir", str(px4_dir),
-         "--scenario", str(scenario), "--speed-factor", "2", "--workdir", str(tmp_path / "run"),
-         "--then", "sh", "-c", GCS_AND_RADAR, "sh", str(scenario), str(out)],
-        cwd=REPO, env=env, capture_output=True, text=True, timeout=400,
-    )  # fmt: skip
-    assert r.returncode == 0, r.stderr[-3000:]
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["failure"] is None and summary["steps"] >= 39
-    for sysid in ("1", "2"):
-        bu = summary["bringup"][sysid]
-        assert bu["phase"] == "ready" and bu["takeoff_method"] == "command", bu
-        assert (tr.CMD_NAV_TAKEOFF, tr.RESULT_ACCEPTED) in [tuple(a) for a in bu["acks"]]
-        assert summary["aircraft"][sysid]["mode"] == "AUTO.LOITER"
-        assert summary["reach"][sysid]["source"] == "params"  # FW_* read from PX4 itself
-    assert summary["command_retries"] == 0  # every reposition set-point acknowledged
-    rep = subprocess.run([sys.executable, "-m", "muav.cli", "replay", str(out / "gcs.tlog")],
-                         cwd=REPO, capture_output=True, text=True, timeout=120)  # fmt: skip
-    assert rep.returncode == 0 and "replay ok" in rep.stdout + rep.stderr, rep.stderr[-2000:]
-
-
 STATION_FIRST = r"""
 set -e
 ip link set lo up
@@ -367,8 +322,10 @@ exit $rc
 
 @pytest.mark.slow
 def test_a_station_started_before_px4_flies_it(tmp_path: Path) -> None:
-    """The other order: muav gcs and muav radar first, PX4 a few seconds later (each PX4 link
-    latches on to whoever speaks first: the station's and the payload's greetings)."""
+    """muav gcs + muav radar on two PX4 SITL aircraft, started first (each PX4 link latches on
+    to whoever speaks first: the station's and the payload's greetings), PX4 a few seconds
+    later: recognised, brought up from the ground, flown in Hold with reposition set-points
+    (each acknowledged), and the tlog replays exactly."""
     px4_dir = require_px4()
     scenario = REPO / "scenarios" / "px4-pair.toml"
     out = tmp_path / "gcs"
@@ -382,7 +339,16 @@ def test_a_station_started_before_px4_flies_it(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["failure"] is None and summary["steps"] >= 29
-    assert {summary["aircraft"][s]["mode"] for s in ("1", "2")} == {"AUTO.LOITER"}
+    for sysid in ("1", "2"):
+        bu = summary["bringup"][sysid]
+        assert bu["phase"] == "ready" and bu["takeoff_method"] == "command", bu
+        assert (tr.CMD_NAV_TAKEOFF, tr.RESULT_ACCEPTED) in [tuple(a) for a in bu["acks"]]
+        assert summary["aircraft"][sysid]["mode"] == "AUTO.LOITER"
+        assert summary["reach"][sysid]["source"] == "params"  # FW_* read from PX4 itself
+    assert summary["command_retries"] == 0  # every reposition set-point acknowledged
+    rep = subprocess.run([sys.executable, "-m", "muav.cli", "replay", str(out / "gcs.tlog")],
+                         cwd=REPO, capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert rep.returncode == 0 and "replay ok" in rep.stdout + rep.stderr, rep.stderr[-2000:]
 
 
 @pytest.mark.slow
