@@ -61,12 +61,12 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
+from muav.processes import ended, stop_all
 from muav_core.config import ConfigError, Scenario
 from muav_core.geometry import ned_to_geodetic
 from muav_core.sources import SCENARIO_HELP, load_scenario
@@ -340,11 +340,7 @@ class Px4Team:
 
     def dead(self) -> list[tuple[Px4Instance, int]]:
         """Instances whose process has ended, with its exit status."""
-        return [
-            (inst, int(rc))
-            for inst, p in zip(self.instances, self.procs, strict=False)
-            if (rc := p.poll()) is not None
-        ]
+        return ended(self.instances, self.procs)
 
     def pids(self) -> list[int]:
         """The pids of the instances started."""
@@ -352,16 +348,7 @@ class Px4Team:
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """SIGTERM every instance by pid, SIGKILL what is still there after ``timeout_s``."""
-        for p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        t_end = time.monotonic() + timeout_s
-        for p in self.procs:
-            try:
-                p.wait(timeout=max(0.0, t_end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_all(self.procs, timeout_s)
 
     def describe(self) -> list[str]:
         """One line per instance: sysid, home and its two links."""

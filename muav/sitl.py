@@ -43,12 +43,12 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
 from muav import px4sitl
+from muav.processes import ended, stop_all
 from muav.px4sitl import Px4Error, Px4Instance, Px4Team
 from muav_core.config import ConfigError, Scenario
 from muav_core.geometry import ned_to_geodetic
@@ -199,24 +199,11 @@ class SitlTeam:
 
     def dead(self) -> list[tuple[SitlInstance, int]]:
         """Instances whose process has ended, with its exit status."""
-        return [
-            (inst, int(rc))
-            for inst, p in zip(self.instances, self.procs, strict=False)
-            if (rc := p.poll()) is not None
-        ]
+        return ended(self.instances, self.procs)
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """SIGTERM every instance, SIGKILL what is still there after ``timeout_s``."""
-        for p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        t_end = time.monotonic() + timeout_s
-        for p in self.procs:
-            try:
-                p.wait(timeout=max(0.0, t_end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_all(self.procs, timeout_s)
 
     def describe(self) -> list[str]:
         """One line per instance: sysid, home and its two links."""
