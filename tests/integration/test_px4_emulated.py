@@ -39,8 +39,9 @@ def test_demo_flies_emulated_px4_from_the_ground(tmp_path: Path, scenario: str,
     assert res.returncode == 0, res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     # The mixed team starts without a prior (its aircraft are up at different times): no
-    # estimate until both report, about 35 s in.
-    tracked = STEPS if scenario == "px4-pair" else STEPS - 40
+    # estimate until both report, about 35 s in. A pair may join one epoch apart (the
+    # bring-up's re-sends are paced by the host clock): its first epoch has one receiver.
+    tracked = STEPS - 1 if scenario == "px4-pair" else STEPS - 40
     assert summary["steps"] >= tracked and summary["clock"] == "lockstep"
     assert summary["failure"] is None and summary["track"]["status"] == "confirmed"
     assert summary["command_retries"] == 0
