@@ -35,6 +35,9 @@ Ports of instance ``i`` (UDP, PX4's SITL layout):
 * ``14580 + i``: the radar payload's (PX4's "API/offboard" instance, Onboard
   mode). It latches on to its first sender the same way, so the payload's
   ``udpout:127.0.0.1:14580+i`` is a second, independent link to the same autopilot.
+* ``19410 + i``: where PX4 sends its SIH viewer link (simulated time in
+  HIL_ACTUATOR_CONTROLS); in a team with ArduPlane, :mod:`muav.pacer` reads PX4's
+  clock there.
 
 PX4 binds these on every interface: run it, and everything that talks to it,
 inside a network namespace with only loopback (``unshare -rn``), as ArduPlane

@@ -20,7 +20,9 @@ MAVLink serial ports on TCP (ArduPilot's SITL layout):
 * ``5762 + 10 i`` SERIAL1: the radar payload's (``muav radar``). SITL binds it only
   after SERIAL0 has a client; muav's ``tcp:`` links wait and retry, so the start
   order of ``muav gcs`` and ``muav radar`` does not matter.
-* ``5763 + 10 i`` SERIAL2, unused; and UDP ``5501 + 10 i`` for RC input.
+* ``5763 + 10 i`` SERIAL2: in a team with PX4, the clock pacer's
+  (:mod:`muav.pacer`: ArduPlane's ``SIM_SPEEDUP`` follows PX4's clock; ``--no-pace``
+  leaves it); else unused. UDP ``5501 + 10 i`` for RC input.
 
 SITL binds these on every interface: run it, and everything that talks to it,
 inside a network namespace with only loopback (``unshare -rn``) unless the
@@ -48,6 +50,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from muav import px4sitl
+from muav.pacer import PacerThread
 from muav.processes import ended, stop_all
 from muav.px4sitl import Px4Error, Px4Instance, Px4Team
 from muav_core.config import ConfigError, Scenario
@@ -294,6 +297,10 @@ def register(subparsers: Any) -> None:
                    help="print the instances as one JSON line (for programs) instead of text")
     p.add_argument("--radar-port", type=ca.port, default=14551,
                    help=ca.default_help("UDP port of the printed commands' radar link"))
+    p.add_argument("--no-pace", action="store_true",
+                   help="in a team of ArduPlane and PX4, leave each simulator at its own "
+                   "speed-up (default: ArduPlane's SIM_SPEEDUP follows PX4's clock, "
+                   "muav.pacer)")  # fmt: skip
     add_sitl_args(p)
     p.set_defaults(func=run)
 
@@ -303,6 +310,23 @@ def _describe(inst: Instance) -> dict[str, object]:
         return {**inst.as_dict(), "autopilot": "px4"}
     return {"index": inst.index, "sysid": inst.sysid, "home": inst.home_arg, "gcs": inst.gcs_url,
             "payload": inst.payload_url, "workdir": str(inst.workdir), "autopilot": "arduplane"}
+
+
+def _report_pacing(report: dict[str, Any], workdir: Path | None) -> None:
+    """One line per paced ArduPlane on stderr; ``pacing.json`` in the working directory."""
+    rates = ", ".join(f"sysid {k} {r:.3f}" for k, r in report["reference_rates"].items()
+                      if r is not None) or "not heard"  # fmt: skip
+    print(f"muav sitl: PX4 clock ran at {rates} s per host s", file=sys.stderr)
+    for sysid, f in report["followers"].items():
+        if f["speedup_min"] is None:
+            print(f"muav sitl: ArduPlane sysid {sysid} not paced (its clock was not heard "
+                  "with PX4's)", file=sys.stderr)  # fmt: skip
+            continue
+        print(f"muav sitl: ArduPlane sysid {sysid} paced onto PX4's clock: SIM_SPEEDUP "
+              f"{f['speedup_min']:g}-{f['speedup_max']:g}, gap at the end {f['last_gap_s']:+.2f} s"
+              f", at most {f['max_gap_after_lock_s']:.2f} s once locked", file=sys.stderr)
+    if workdir is not None:
+        (workdir / "pacing.json").write_text(json.dumps(report, indent=1) + "\n")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -347,10 +371,15 @@ def run(args: argparse.Namespace) -> int:
     if px4:
         assert px4_dir is not None
         teams.append(Px4Team(px4, px4_dir, args.speedup))
+    pacer: PacerThread | None = None
     code = 0
     try:
         for team in teams:
             team.start()
+        if ardu and px4 and not args.no_pace:
+            pacer = PacerThread({p.sysid: p.index for p in px4},
+                                {a.sysid: a.index for a in ardu}, args.speedup, sys.stderr)
+            pacer.start()
         if args.json:
             print(json.dumps({"instances": [_describe(i) for i in instances]}), flush=True)
         else:
@@ -376,6 +405,8 @@ def run(args: argparse.Namespace) -> int:
         code = 2
     finally:
         started = any(team.procs for team in teams)
+        if pacer is not None:
+            _report_pacing(pacer.stop(), None if tmp is not None else workdir)
         for team in teams:
             team.stop()
         if tmp is not None:

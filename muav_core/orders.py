@@ -34,6 +34,7 @@ class Telemetry(StrEnum):
 
     POSITION = "position"  # GLOBAL_POSITION_INT
     STATUS = "status"  # SYS_STATUS (the pre-arm health bit)
+    CLOCK = "clock"  # SYSTEM_TIME (the boot clock)
     ALL = "all"  # every stream an autopilot sends by default (only to stop them)
 
 

@@ -206,6 +206,22 @@ class SystemTimeEvent(NamedTuple):
         return self.time_boot_s
 
 
+class SimClockEvent(NamedTuple):
+    """A simulator's time (PX4 SITL's HIL_ACTUATOR_CONTROLS ``time_usec``).
+
+    PX4's SIH viewer link streams it; in lockstep it is the simulated time that the
+    aircraft's ``time_boot_ms`` counts too (within one 4 ms step).
+    """
+
+    sysid: int
+    compid: int
+    time_s: float
+
+    @property
+    def reported_s(self) -> float:
+        return self.time_s
+
+
 class TimesyncEvent(NamedTuple):
     """A TIMESYNC: a request (``tc1_ns = 0``, ``ts1_ns`` the sender's clock) or a reply.
 
@@ -310,8 +326,9 @@ class OtherEvent(NamedTuple):
 
 Event = (
     HeartbeatEvent | RadarEvent | PositionEvent | AttitudeEvent | HudEvent | SysStatusEvent
-    | SystemTimeEvent | TimesyncEvent | CommandAckEvent | ParamValueEvent | StatusTextEvent
-    | MissionRequestEvent | MissionAckEvent | UndecodedEvent | MalformedEvent | OtherEvent
+    | SystemTimeEvent | SimClockEvent | TimesyncEvent | CommandAckEvent | ParamValueEvent
+    | StatusTextEvent | MissionRequestEvent | MissionAckEvent | UndecodedEvent | MalformedEvent
+    | OtherEvent
 )  # fmt: skip
 """Any received event (what :func:`event_from_msg` returns)."""
 
@@ -363,6 +380,10 @@ def _system_time_event(msg: Message, sysid: int, compid: int) -> Event:
     return SystemTimeEvent(sysid, compid, boot_s, unix_s)
 
 
+def _sim_clock_event(msg: Message, sysid: int, compid: int) -> Event:
+    return SimClockEvent(sysid, compid, msg.time_usec / 1e6)
+
+
 def _timesync_event(msg: Message, sysid: int, compid: int) -> Event:
     return TimesyncEvent(sysid, compid, int(msg.tc1), int(msg.ts1))
 
@@ -401,6 +422,7 @@ _EVENT_OF: dict[str, Callable[[Message, int, int], Event]] = {
     "VFR_HUD": _hud_event,
     "SYS_STATUS": _sys_status_event,
     "SYSTEM_TIME": _system_time_event,
+    "HIL_ACTUATOR_CONTROLS": _sim_clock_event,
     "TIMESYNC": _timesync_event,
     "COMMAND_ACK": _command_ack_event,
     "PARAM_VALUE": _param_value_event,

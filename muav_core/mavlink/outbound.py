@@ -52,6 +52,7 @@ from muav_core.mavlink import translate as tr
 Message = Any
 
 MSG_ID_SYS_STATUS = 1
+MSG_ID_SYSTEM_TIME = 2
 MSG_ID_GLOBAL_POSITION_INT = 33
 
 _MODE_NUMBER = {
@@ -60,7 +61,8 @@ _MODE_NUMBER = {
     o.FlightMode.AUTO: tr.PlaneMode.AUTO,
 }
 _STREAM_MSG_ID = {o.Telemetry.POSITION: MSG_ID_GLOBAL_POSITION_INT,
-                  o.Telemetry.STATUS: MSG_ID_SYS_STATUS}  # fmt: skip
+                  o.Telemetry.STATUS: MSG_ID_SYS_STATUS,
+                  o.Telemetry.CLOCK: MSG_ID_SYSTEM_TIME}  # fmt: skip
 _STREAM_GROUP = {
     o.Telemetry.POSITION: tr.DATA_STREAM_POSITION,
     o.Telemetry.STATUS: tr.DATA_STREAM_EXTENDED_STATUS,

@@ -23,6 +23,8 @@ import pytest
 from muav import px4sitl
 from muav_core.config import ConfigError
 from muav_core.mavlink import translate as tr
+from muav_core.metrics import position_rmse_after, reversals_per_aircraft
+from muav_core.report import read_steps
 from muav_core.sources import load_scenario
 from tests.sitl_helpers import require_sitl, sitl_env
 
@@ -353,23 +355,32 @@ def test_a_station_started_before_px4_flies_it(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_muav_demo_sitl_flies_a_mixed_team(tmp_path: Path) -> None:
-    """muav demo --sitl on one ArduPlane and one PX4: each started as its autopilot, one
-    station and one payload fly both, and the run replays with every set-point matching."""
+    """muav demo --sitl on one ArduPlane and one PX4, 300 s: each started as its autopilot,
+    one station and one payload fly both, ArduPlane's clock paced onto PX4's (unpaced they
+    drift 12 s apart), tracked as well as the emulated team, and the run replays exactly."""
     require_px4()
     env = sitl_env(require_sitl())  # the ArduPlane binary, as its own tests find it
     out = tmp_path / "demo"
     r = subprocess.run(
         [sys.executable, "-m", "muav.cli", "demo", "--sitl", "--scenario",
-         str(REPO / "scenarios" / "mixed-pair.toml"), "--speedup", "2", "--duration", "120",
+         str(REPO / "scenarios" / "mixed-pair.toml"), "--speedup", "2",
          "--out", str(out), "--no-figures"],
-        cwd=REPO, env=env, capture_output=True, text=True, timeout=500,
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=700,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     # PX4 is up first; the track starts (no prior) once both receivers report.
-    assert summary["failure"] is None and summary["steps"] >= 90
+    assert summary["failure"] is None and summary["steps"] >= 270
+    assert summary["stale_fraction"] < 0.02
     assert summary["aircraft"]["1"]["mode"] == "GUIDED"  # ArduPlane
     assert summary["aircraft"]["2"]["mode"] == "AUTO.LOITER"  # PX4 in Hold
+    pacing = json.loads((out / "sitl" / "pacing.json").read_text())
+    assert pacing["locked"], pacing
+    assert pacing["followers"]["1"]["max_gap_after_lock_s"] < 1.0, pacing
+    rows = read_steps(out / "steps.csv")
+    # The emulated mixed team's figure is 1.75 m (docs/px4.md); within 1.5x of it.
+    assert position_rmse_after(rows, 100) < 1.5 * 1.75
+    assert all(n < 5 for n in reversals_per_aircraft(rows, 2).values())
     rep = subprocess.run([sys.executable, "-m", "muav.cli", "replay", str(out / "gcs.tlog")],
                          cwd=REPO, capture_output=True, text=True, timeout=120)  # fmt: skip
     assert rep.returncode == 0 and "replay ok" in rep.stdout + rep.stderr, rep.stderr[-2000:]
