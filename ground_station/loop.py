@@ -60,7 +60,7 @@ from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.outbound import autopilot_of
-from muav_core.orders import GCS_HEARTBEAT, Autopilot, Order, Step
+from muav_core.orders import GCS_HEARTBEAT, Autopilot, Order, Step, TickMark
 from muav_core.report import StepRecord
 from muav_core.simulate import Decision, decide, first_per_receiver, initial_commands, record_of
 from muav_core.trackmanager import TrackManager, describe
@@ -649,7 +649,9 @@ class GroundStation:
         meas = ep.detections()
         prev = {m.receiver_id: self._prev_for(m) for m in meas}
         self.counters.steps += 1
-        out: list[Outbound] = []
+        # Realtime: the tick's mark first, so that the log shows where it ticked (a lockstep
+        # tick's MUAV_STEPs show it already).
+        out: list[Outbound] = [] if ep.lockstep else [Outbound(None, TickMark(ep.usec))]
         # Scans that are all empty still reach the track manager (as in process): no update.
         d = self._decide(meas, prev) if ep.scans else None
         if d is not None:

@@ -5,10 +5,12 @@
 :class:`~ground_station.ticks.ReplayTicks`, and compares every heading set-point
 it decides with the ones the logged run sent (first transmissions only:
 retransmissions carry ``confirmation > 0``). The replay ticks where the logged
-run ticked: at the first logged outbound set-point or ``MUAV_STEP`` that the
-replay has not just produced itself (the rest of a tick's set-points, or a
-set-point restated on a mode change, belong to what came before). Nothing else
-is taken from the outbound side.
+run ticked: at each logged tick mark (a realtime run logs one before every tick's
+set-points, :class:`~muav_core.orders.TickMark`, never sent), and in a log without
+marks (lockstep, whose ``MUAV_STEP`` marks its ticks, or an older log) at the first
+logged outbound set-point or ``MUAV_STEP`` that the replay has not just produced
+itself (the rest of a tick's set-points, or a set-point restated on a mode change,
+belong to what came before). Nothing else is taken from the outbound side.
 
 :func:`resend` re-sends the logged aircraft traffic (inbound packets) to a link
 with its original timing, scaled by ``speed``, so a stock ground station can
@@ -40,7 +42,7 @@ from muav_core.config import COSTS, PLANNERS, Scenario
 from muav_core.mavlink.local_links import read_tlog
 from muav_core.mavlink.outbound import encode, logged_order
 from muav_core.mavlink.transport import Link
-from muav_core.orders import HeadingSetpoint, Step
+from muav_core.orders import HeadingSetpoint, Step, TickMark
 from muav_core.world import Truth
 
 
@@ -187,10 +189,16 @@ def check(
     # must not tick the next epoch early. The log holds frames in the order the station
     # handled them, so a tick's markers follow the message that caused it, together.
     expected: collections.deque[tuple[str, int]] = collections.deque()
+    marked = False  # the log marks every realtime tick (TickMark): no tick is inferred
+    last_mark_us = -1  # the time of the replay's own latest tick mark
 
     def collect(out: list[Outbound]) -> None:
+        nonlocal last_mark_us
         expected.clear()
         for o in out:
+            if isinstance(o.order, TickMark):
+                last_mark_us = o.order.time_usec
+                continue
             if not isinstance(o.order, HeadingSetpoint | Step):
                 continue
             seen = logged_order(encode(o.sysid, o.order, o.autopilot))
@@ -209,13 +217,22 @@ def check(
             if logged is None:
                 continue
             kind, sysid, wire = logged
+            if kind == "tick":
+                # The run planned the epoch at wire[0] here: tick up to it (an epoch the
+                # replay holds that the run never had would be older: planned on the way).
+                marked = True
+                while st.open_epochs and last_mark_us < wire[0]:
+                    step_of_tick = st.oldest_open_k
+                    collect(st.force_tick(None))
+                continue
             key = (kind, sysid)
             if expected and expected[0] == key:
                 expected.popleft()
-            else:
-                # An epoch planned on nothing (every measurement gated) sends nothing
-                # and leaves no trace in the log: the live run ticked it before the one
-                # that made this marker, so tick on until one does.
+            elif not marked:
+                # An unmarked log (lockstep, or written before tick marks): an epoch planned
+                # on nothing (every measurement gated) sends nothing and leaves no trace, so
+                # the live run ticked it before the one that made this marker: tick on until
+                # one does.
                 while st.open_epochs and not expected:
                     step_of_tick = st.oldest_open_k
                     collect(st.force_tick(None))

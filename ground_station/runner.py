@@ -38,7 +38,13 @@ from ground_station.loop import BringingUp, GroundStation, Outbound, Planned, Ti
 from muav_core.mavlink import telemetry as tm
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.framing import TlogWriter
-from muav_core.mavlink.outbound import encode, steers_to_points, target_heartbeat
+from muav_core.mavlink.outbound import (
+    GCS_COMPONENT,
+    encode,
+    log_only_frame,
+    steers_to_points,
+    target_heartbeat,
+)
 from muav_core.mavlink.selective_udp import (
     GLOBAL_POSITION_INT_ID,
     SKIPPED_IDS,
@@ -46,6 +52,7 @@ from muav_core.mavlink.selective_udp import (
     SelectiveUdpLink,
 )
 from muav_core.mavlink.transport import Link, UdpLink, wait_readable
+from muav_core.orders import TickMark
 
 if TYPE_CHECKING:
     from ground_station.web import WebFeed
@@ -211,6 +218,14 @@ class StationRunner:
     def _send(self, items: list[Outbound]) -> None:
         if not items:
             return
+        if any(type(o.order) is TickMark for o in items):
+            for o in items:
+                if type(o.order) is TickMark and self.tlog is not None:
+                    frame = log_only_frame(o.order, self.station.config.gcs_sysid, GCS_COMPONENT)
+                    self.tlog.write(self._tlog_us(), frame, sent=True)
+            items = [o for o in items if type(o.order) is not TickMark]
+            if not items:
+                return
         if len(self.links) == 1 and isinstance(self.links[0], UdpLink) and self.links[0].listen:
             self._send_coalesced(self.links[0], items)
             return

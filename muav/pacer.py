@@ -95,8 +95,8 @@ class PacerConfig:
 
     speedup: float
     """The speed-up every simulator was asked for."""
-    gain_per_s: float = 0.25
-    window_s: float = 10.0
+    gain_per_s: float = 0.5
+    window_s: float = 5.0
     min_span_s: float = 2.0
     resend_s: float = 2.0
     step: float = 0.01

@@ -166,13 +166,25 @@ class Step:
 
 
 @dataclass(frozen=True, slots=True)
+class TickMark:
+    """Realtime: the station planned the epoch at ``time_usec`` here (for the log only).
+
+    Never transmitted: the runner writes it into the tlog, so that a replay ticks each
+    epoch where the run did, also when the tick sent nothing (no track yet, every
+    measurement gated) and a measurement that came later was stale.
+    """
+
+    time_usec: int
+
+
+@dataclass(frozen=True, slots=True)
 class GcsHeartbeat:
     """The ground station's HEARTBEAT (an aircraft's failsafe counts them)."""
 
 
 Order = (
     HeadingSetpoint | SetMode | Arm | Takeoff | ChangeAltitude | MessageRate | DataStreams
-    | ParamSet | ParamRequest | MissionCount | MissionUpload | Step | GcsHeartbeat
+    | ParamSet | ParamRequest | MissionCount | MissionUpload | Step | TickMark | GcsHeartbeat
 )  # fmt: skip
 """Anything the station sends."""
 

@@ -48,9 +48,12 @@ from muav_core import orders as o
 from muav_core.mavlink import events as rx
 from muav_core.mavlink import px4
 from muav_core.mavlink import translate as tr
+from muav_core.mavlink.encode import frame as frame_bytes
 
 Message = Any
 
+GCS_COMPONENT = 190
+"""MAV_COMP_ID_MISSIONPLANNER: the ground station's component id on every link."""
 MSG_ID_SYS_STATUS = 1
 MSG_ID_SYSTEM_TIME = 2
 MSG_ID_GLOBAL_POSITION_INT = 33
@@ -123,6 +126,11 @@ def _step(s: int, c: o.Step) -> Message:
     return tr.step_msg(s, c.time_usec, c.n_commands)
 
 
+def _tick_mark(_s: int, c: o.TickMark) -> Message:
+    # MUAV_STEP to system 0: a lockstep step always names its aircraft (1-250).
+    return tr.step_msg(0, c.time_usec, 0)
+
+
 def _heartbeat(_s: int, _c: o.GcsHeartbeat) -> Message:
     return _GCS_HEARTBEAT
 
@@ -139,6 +147,7 @@ _ENCODERS: dict[type, Callable[[int, Any], Message]] = {
     o.MissionCount: _mission_count,
     o.MissionUpload: _mission_item,
     o.Step: _step,
+    o.TickMark: _tick_mark,
     o.GcsHeartbeat: _heartbeat,
 }
 
@@ -205,9 +214,19 @@ def encode(sysid: int | None, order: o.Order,
     enc = _TABLES[autopilot][0].get(type(order))
     if enc is None:
         raise TypeError(f"not an order for {autopilot}: {order!r}")
-    if sysid is None and not isinstance(order, o.GcsHeartbeat):
+    if sysid is None and not isinstance(order, o.GcsHeartbeat | o.TickMark):
         raise TypeError(f"{type(order).__name__} needs one aircraft to go to")
     return enc(0 if sysid is None else sysid, order)
+
+
+def log_only_frame(order: o.TickMark, src_system: int, src_component: int) -> bytes:
+    """The tlog record of an order that is logged and never sent (sequence number 0, so
+    that no link's sequence skips a number the aircraft would count as lost)."""
+    msg = encode(None, order)
+    buf = frame_bytes(msg, 0, src_system, src_component)
+    if buf is None:  # pragma: no cover - the fast encoder handles MUAV_STEP
+        buf = bytes(msg.pack(tr.mav.MAVLink(None, src_system, src_component)))
+    return buf
 
 
 def answered_by(order: o.Order, autopilot: o.Autopilot = o.Autopilot.ARDUPILOT) -> int | None:
@@ -260,7 +279,8 @@ def logged_order(msg: Message) -> tuple[str, int, tuple[float, ...]] | None:
 
     ``("heading", sysid, values)`` for the first transmission of a heading set-point --
     ArduPilot's param2 degrees (float32), or PX4's reposition point (x, y degE7 and z) --
-    and ``("step", sysid, (time_usec,))`` for a lockstep step; None for anything else
+    ``("step", sysid, (time_usec,))`` for a lockstep step, ``("tick", 0, (time_usec,))``
+    for a realtime tick's mark (:class:`~muav_core.orders.TickMark`); None for anything else
     (retransmissions carry COMMAND_LONG ``confirmation > 0``). Exact: the same order
     from the same inbound traffic encodes to the same values.
     """
@@ -272,7 +292,8 @@ def logged_order(msg: Message) -> tuple[str, int, tuple[float, ...]] | None:
     if kind == "COMMAND_INT" and int(msg.command) == px4.CMD_DO_REPOSITION:
         return "heading", int(msg.target_system), (float(msg.x), float(msg.y), _f32(msg.z))
     if kind == "MUAV_STEP":
-        return "step", int(msg.target_system), (float(msg.time_usec),)
+        to = int(msg.target_system)
+        return "tick" if to == 0 else "step", to, (float(msg.time_usec),)
     return None
 
 
@@ -292,7 +313,7 @@ def decode_order(msg: Message) -> tuple[int, o.Order] | None:
     """The station's own order in a logged outbound message, and its addressee.
 
     The inverse of :func:`encode` for what a replay compares (heading set-points and
-    lockstep steps); None for anything else. A set-point's heading is the one the
+    lockstep steps, tick marks); None for anything else. A set-point's heading is the one the
     wire carried (float32 degrees), in radians.
     """
     kind = msg.get_type()
@@ -300,6 +321,8 @@ def decode_order(msg: Message) -> tuple[int, o.Order] | None:
         heading_rad = math.radians(float(msg.param2))
         return int(msg.target_system), o.HeadingSetpoint(heading_rad, float(msg.param3),
                                                          int(msg.confirmation))  # fmt: skip
+    if kind == "MUAV_STEP" and int(msg.target_system) == 0:
+        return 0, o.TickMark(int(msg.time_usec))
     if kind == "MUAV_STEP":
         return int(msg.target_system), o.Step(int(msg.time_usec), int(msg.n_commands))
     return None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import pytest
 from hypothesis import given, settings
@@ -17,7 +18,7 @@ from muav_core.mavlink import translate as tr
 
 def fly(
     pacer: Pacer,
-    ref_rate: float,
+    ref_rate: float | Callable[[float], float],
     start_gap_s: float,
     host_end_s: float,
     lag_s: float = 0.0,
@@ -35,7 +36,7 @@ def fly(
     n = int(host_end_s / dt)
     for k in range(n):
         h = k * dt
-        t_ref += ref_rate * dt
+        t_ref += (ref_rate(h) if callable(ref_rate) else ref_rate) * dt
         while pending and pending[0][0] <= h:
             speed = pending.pop(0)[1]
         t_ap += speed * dt
@@ -66,6 +67,13 @@ def test_the_arduplane_catches_up_with_px4_and_then_runs_on_its_clock() -> None:
     assert rep["reference_rates"]["2"] == pytest.approx(1.9, rel=1e-3)
 
 
+def test_a_load_spike_on_px4_keeps_the_clocks_within_the_station_grace() -> None:
+    # PX4 falls from 1.9 to 1.5 of real time at once (another job takes the CPU), and back.
+    pacer = Pacer(PacerConfig(speedup=2.0))
+    gaps = fly(pacer, lambda h: 1.5 if 100.0 <= h < 160.0 else 1.9, 0.0, 220.0, lag_s=0.1)
+    assert max(abs(g) for h, g in gaps if h >= 30.0) < 0.5  # the station's 0.5 s grace
+
+
 def test_nothing_is_sent_before_the_px4_rate_is_known() -> None:
     pacer = Pacer(PacerConfig(speedup=2.0))
     pacer.follower(1, 10.0, 0.0)
@@ -76,7 +84,7 @@ def test_nothing_is_sent_before_the_px4_rate_is_known() -> None:
     pacer.reference(2, 17.7, 3.0)
     (sysid, s), = pacer.due(3.0)
     # PX4 at 1.9; the ArduPlane, heard once, assumed at the asked 2: 16 s, 1.7 s behind.
-    assert sysid == 1 and s == pytest.approx(1.9 + 0.25 * 1.7)
+    assert sysid == 1 and s == pytest.approx(1.9 + 0.5 * 1.7)
 
 
 def test_the_slowest_px4_is_the_reference() -> None:
