@@ -51,7 +51,7 @@ from ground_station.commander import Commander, Outbound
 from ground_station.epochs import Epoch, EpochBook, Verdict
 from ground_station.health import RunHealth
 from ground_station.px4bringup import Px4Bringup
-from ground_station.snapshot import Counters, MemberView, Snapshot
+from ground_station.snapshot import Counters, MemberView, ScanTally, Snapshot
 from ground_station.team import Reach, TeamMember, TeamRegistry
 from ground_station.ticks import EpochView, LockstepTicks, RealtimeTicks, Ticks, next_deadline
 from ground_station.trust import STALL_S, TimeGuard, TrustGate
@@ -186,6 +186,7 @@ class GroundStation:
         self.records: list[StepRecord] = []
         self.decisions: list[tuple[int, dict[int, float]]] = []  # (k, {sysid: cmd_rad})
         self.counters = Counters()
+        self.scan_tally = ScanTally()  # the scan counters per receiver (the live page's)
         self.simulated = True  # every radar so far says it was synthesised from a truth
         self.not_aircraft: set[int] = set()  # systems that announced themselves as a GCS
         self._happened: list[Happening] = []
@@ -562,6 +563,7 @@ class GroundStation:
     def _drop_missing(self, ep: Epoch) -> None:
         missing = sorted(self._expected() - set(ep.scans))
         self.counters.absent_scans += len(missing)  # given up below: not counted at the tick
+        self.scan_tally.count({}, missing)
         for sysid in missing:
             self.team.give_up(sysid, f"no measurement at t={ep.t_s:g} s")
 
@@ -646,6 +648,7 @@ class GroundStation:
             c.incomplete_scans += sc.missing > 0
             c.lost_scan_parts += sc.missing
         c.absent_scans += len(self._expected() - set(ep.scans))
+        self.scan_tally.count(ep.scans, self._expected() - set(ep.scans))
         meas = ep.detections()
         prev = {m.receiver_id: self._prev_for(m) for m in meas}
         self.counters.steps += 1
@@ -730,6 +733,7 @@ class GroundStation:
             ticks=self.ticks.name if self.ticks is not None else None,
             records=len(self.records),
             rejected=self.rejected(),
+            scans=self.scan_tally.rows(),
         )
 
     def status_line(self, snap: Snapshot | None = None) -> str:

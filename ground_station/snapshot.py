@@ -3,7 +3,12 @@ the summary and the live page (:meth:`ground_station.loop.GroundStation.snapshot
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ground_station.epochs import Scan
 
 
 @dataclass(frozen=True)
@@ -42,6 +47,51 @@ class Snapshot:
     ticks: str | None
     records: int
     rejected: dict[str, int]
+    scans: tuple[ReceiverScans, ...] = ()  # each receiver's, by sysid (ScanTally)
+
+
+@dataclass(frozen=True)
+class ReceiverScans:
+    """One receiver's scans over the planned epochs, counted at each epoch's tick.
+
+    The per-receiver split of :class:`Counters`' ``empty_scans``,
+    ``incomplete_scans``, ``lost_scan_parts`` and ``absent_scans``: a missed
+    detection is an empty scan the receiver sent; a lost packet is a part of a
+    scan that never arrived (``lost_parts``) or a scan of which nothing arrived
+    (``absent``).
+    """
+
+    sysid: int
+    scans: int  # scans planned on (empty ones included)
+    empty: int  # empty scans: nothing detected, neither the target nor a false alarm
+    detections: int  # detections held and handed to the track (false alarms among them)
+    incomplete: int  # scans planned with parts missing
+    lost_parts: int  # the parts those scans missed
+    absent: int  # epochs it was expected at with no part of its scan
+
+
+class ScanTally:
+    """Each receiver's :class:`ReceiverScans`, fed where the station counts its totals."""
+
+    def __init__(self) -> None:
+        # sysid -> [scans, empty, detections, incomplete, lost_parts, absent]
+        self._n: dict[int, list[int]] = {}
+
+    def count(self, scans: Mapping[int, Scan], absent: Iterable[int] = ()) -> None:
+        """One planned epoch's scans, by sysid, and the expected receivers it had none of."""
+        for sysid, sc in scans.items():
+            n = self._n.setdefault(sysid, [0] * 6)
+            n[0] += 1
+            n[1] += sc.size == 0
+            n[2] += len(sc.parts)
+            n[3] += sc.missing > 0
+            n[4] += sc.missing
+        for sysid in absent:
+            self._n.setdefault(sysid, [0] * 6)[5] += 1
+
+    def rows(self) -> tuple[ReceiverScans, ...]:
+        """The counts now, by sysid."""
+        return tuple(ReceiverScans(s, *self._n[s]) for s in sorted(self._n))
 
 
 @dataclass

@@ -19,11 +19,13 @@ from numpy.typing import NDArray
 from muav_core import costs, planners
 from muav_core.config import Scenario
 from muav_core.geometry import TWO_PI
+from muav_core.imm import MODEL_NAMES
 from muav_core.report import StepRecord, criterion
 from muav_core.types import TargetEstimate
 
 if TYPE_CHECKING:
     from ground_station.loop import GroundStation
+    from ground_station.snapshot import Snapshot
     from muav_core.mavlink.transport import Link
 
 F64 = NDArray[np.float64]
@@ -119,6 +121,8 @@ def step_entry(k: int, rec: StepRecord) -> Json:
 
     The criterion is sent exactly (the page's series is the ``cost`` column of
     ``steps.csv``); what is only drawn is rounded to what a screen can show.
+    ``model_p`` holds the IMM's model probabilities (the ``p_model_*`` columns, to
+    1e-4) or None with one motion model.
     """
     return {
         "k": k,
@@ -127,6 +131,7 @@ def step_entry(k: int, rec: StepRecord) -> Json:
         "trace_P": _g(float(np.trace(rec.P))),
         "est": _state4(rec.x),
         "truth": _state4(rec.truth) if np.all(np.isfinite(rec.truth)) else None,
+        "model_p": _fl(rec.model_probabilities, 4) if rec.model_probabilities else None,
         "uav": {
             "sysid": [int(s) for s in rec.receiver_ids],
             "north_m": _fl(rec.uav_pos_m[:, 0], POS_DECIMALS),
@@ -237,7 +242,45 @@ def hello_message(
         "rate_hz": rate_hz,
         "speed": speed,
         "chi2_95": CHI2_95_2DOF,
+        "manoeuvres": manoeuvres(scenario),
+        "imm": imm_models(scenario),
+        "detection": detection(scenario),
     }
+
+
+def manoeuvres(scenario: Scenario) -> list[Json]:
+    """The scenario's ``[[target.manoeuvre]]`` segments of the truth target, in time order."""
+    return [
+        {"t_s": m.t_s, "duration_s": m.duration_s, "end_s": m.end_s,
+         "turn_rate_dps": m.turn_rate_dps, "accel_mps2": m.accel_mps2}
+        for m in sorted(scenario.target.manoeuvre, key=lambda m: m.t_s)
+    ]  # fmt: skip
+
+
+def imm_models(scenario: Scenario) -> Json | None:
+    """The IMM's models (``[filter] motion = "imm"``), or None for one motion model.
+
+    ``models`` in :data:`muav_core.imm.MODEL_NAMES` order (the order of every
+    ``model_p``), each with its process noise; ``switch_probability`` per epoch.
+    """
+    f = scenario.filter
+    if f.motion != "imm":
+        return None
+    pn = scenario.process_noise
+    noise = [{"model": pn.model, "q": pn.q}, {"model": "wna", "q": f.imm_q_high}]
+    return {
+        "models": [{"name": n, "process_noise": q} for n, q in zip(MODEL_NAMES, noise,
+                                                                    strict=True)],
+        "switch_probability": f.imm_switch_probability,
+    }  # fmt: skip
+
+
+def detection(scenario: Scenario) -> Json:
+    """The radar's detection model: ``p_detect``, ``clutter_per_epoch`` and ``perfect``
+    (every receiver detects the target every epoch and nothing else: one detection a scan)."""
+    r = scenario.radar
+    return {"p_detect": r.p_detect, "clutter_per_epoch": r.clutter_per_epoch,
+            "perfect": r.detection_is_perfect}  # fmt: skip
 
 
 LISTENING_SCHEMES = ("udpin", "tcpin")
@@ -397,7 +440,41 @@ def state_message(
         "counters": {k: c[k] for k in PAGE_COUNTERS},
         "rejected": snap.rejected,
         "warnings": list(st.health.warnings[-5:]),
+        "imm": imm_state(st),
+        "scans": scan_counts(snap),
     }
+
+
+def imm_state(station: GroundStation) -> Json | None:
+    """The IMM's model probabilities of the latest planned step's track (the leading
+    hypothesis'), as steps.csv's ``p_model_*`` columns; None with one motion model."""
+    if station.scenario.filter.motion != "imm":
+        return None
+    recs = station.records
+    rec = recs[-1] if recs and recs[-1].model_probabilities else None
+    return {
+        "k": len(recs) - 1 if rec is not None else None,
+        "t_s": _f(rec.t_s, 6) if rec is not None else None,
+        "p": _fl(rec.model_probabilities, 4) if rec is not None else None,
+    }
+
+
+SCAN_FIELDS = ("scans", "empty", "detections", "incomplete", "lost_parts", "absent")
+"""Each receiver's scan counters (:class:`ground_station.snapshot.ReceiverScans`)."""
+
+
+def scan_counts(snap: Snapshot) -> Json:
+    """The scan counters per receiver and in all, as the epoch book counts them.
+
+    ``receivers[]``: ``sysid`` and :data:`SCAN_FIELDS`; ``total``: their sums, with
+    ``inconsistent`` (parts whose ``scan_size`` contradicted their scan's, dropped).
+    The totals of ``empty``, ``incomplete``, ``lost_parts``, ``absent`` and
+    ``inconsistent`` are ``summary.json``'s ``scans``.
+    """
+    rows = [{"sysid": r.sysid, **{k: getattr(r, k) for k in SCAN_FIELDS}} for r in snap.scans]
+    total: Json = {k: sum(r[k] for r in rows) for k in SCAN_FIELDS}
+    total["inconsistent"] = snap.counters.get("inconsistent_scans", 0)
+    return {"receivers": rows, "total": total}
 
 
 def parse_select(text: str) -> set[int] | None:

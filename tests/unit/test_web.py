@@ -14,6 +14,7 @@ import math
 import socket
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,8 +34,8 @@ from ground_station.webstate import (
     parse_select,
     select_costs,
 )
-from muav_core import world
-from muav_core.config import Scenario
+from muav_core import simulate, vehicle, world
+from muav_core.config import Scenario, from_toml
 from muav_core.mavlink import translate as tr
 from muav_core.mavlink.framing import TlogWriter
 from muav_core.mavlink.links import open_link
@@ -42,6 +43,7 @@ from muav_core.planners import ml_minimiser
 
 P1 = (1500.0, 50.0, 10.0, 0.0)
 P2 = (-2000.0, -2000.0, 10.0, 0.0)
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 
 @pytest.fixture
@@ -364,3 +366,113 @@ def test_web_port_in_use_or_bad_address_exits_2_with_one_line(tmp_path: Path) ->
     r = _muav("replay", str(tlog), "--web", "0", "--to", "udpout:127.0.0.1:9")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert r.stderr.startswith("muav replay: error: argument --web: not with --to")
+
+
+# ---------------------------------------------------------------- manoeuvres, IMM, scans
+def test_hello_carries_the_manoeuvres_the_imm_and_the_detection_model(paper: Scenario) -> None:
+    sc = from_toml(SCENARIOS / "manoeuvre-clutter.toml")
+    h = hello_message(sc, "ml", "trace", "demo", True, 4.0)
+    json.dumps(h, allow_nan=False)
+    assert h["manoeuvres"] == [
+        {"t_s": 300.0, "duration_s": 10.0, "end_s": 310.0, "turn_rate_dps": 9.0,
+         "accel_mps2": 0.0},
+        {"t_s": 400.0, "duration_s": 20.0, "end_s": 420.0, "turn_rate_dps": 0.0,
+         "accel_mps2": 0.5},
+    ]  # fmt: skip
+    assert [m["name"] for m in h["imm"]["models"]] == ["cv", "manoeuvre"]
+    assert [m["process_noise"] for m in h["imm"]["models"]] == [
+        {"model": "wna", "q": 0.5}, {"model": "wna", "q": sc.filter.imm_q_high}]
+    assert h["imm"]["switch_probability"] == sc.filter.imm_switch_probability
+    assert h["detection"] == {"p_detect": 0.8, "clutter_per_epoch": 2.0, "perfect": False}
+    # The paper's run has none of them: the page shows no panel for them.
+    hp = hello_message(paper, "ml", "trace", "demo", True, 4.0)
+    assert hp["manoeuvres"] == [] and hp["imm"] is None and hp["detection"]["perfect"] is True
+
+
+def test_state_carries_the_imm_model_probabilities_of_each_step(
+    station: GroundStation, paper: Scenario
+) -> None:
+    sc = from_toml(SCENARIOS / "manoeuvre.toml")
+    truth = world.make_truth(sc, 0)
+    st = GroundStation(sc, RunOptions(), truth=truth)
+    wire = Wire()
+    feed = WebFeed(None, [])
+    for k in range(5):
+        for sysid, (n, e, vn, ve) in ((1, P1), (2, P2)):
+            st.receive(wire.from_(sysid, radar_msg(sc, sysid, k, n + vn * k, e, vn, ve,
+                                                   truth=truth)), None, float(k))  # fmt: skip
+        if k in (1, 4):
+            feed.publish(st, float(k))
+    assert len(st.records) == 5
+    steps = [s for _snap, ss in feed.sent for s in ss]
+    assert [s["k"] for s in steps] == list(range(5))
+    for s, rec in zip(steps, st.records, strict=True):
+        assert len(rec.model_probabilities) == 2
+        assert s["model_p"] == [round(float(p), 4) for p in rec.model_probabilities]
+        assert sum(s["model_p"]) == pytest.approx(1.0, abs=2e-4)
+    imm = feed.sent[-1][0]["imm"]
+    assert imm["k"] == 4 and imm["t_s"] == pytest.approx(4.0)
+    assert imm["p"] == steps[-1]["model_p"]
+    # The probabilities moved from the prior's 0.9 / 0.1: they are the filter's, not a constant.
+    assert steps[-1]["model_p"] != [0.9, 0.1]
+    # One motion model: no IMM in the state and none in the steps.
+    cv = WebFeed(None, [])
+    cv.publish(station, 1.0)
+    snap, cv_steps = cv.sent[-1]
+    assert snap["imm"] is None and cv_steps[0]["model_p"] is None
+
+
+def test_scan_counters_tell_missed_detections_from_lost_packets(paper: Scenario) -> None:
+    # Epoch 0: aircraft 1 reports several detections and loses one on the link, aircraft 2
+    # an empty scan. Epoch 1: aircraft 1's whole scan, nothing at all of aircraft 2's.
+    sc = replace(paper, radar=replace(paper.radar, p_detect=0.5, clutter_per_epoch=1.5))
+    wn, we = sc.wind.vn_mps, sc.wind.ve_mps
+    rxs = [(s.north_m, s.east_m, *vehicle.ground_velocity(s, wn, we))
+           for s in simulate.initial_states(sc)]  # fmt: skip
+    for seed in range(200):
+        truth = world.make_truth(sc, seed)
+        n = [len(world.scan(sc, seed, truth, 0.0, i + 1, *rxs[i])) for i in (0, 1)]
+        if n[0] >= 2 and n[1] == 0 and world.scan(sc, seed, truth, 1.0, 1, *rxs[0]):
+            break
+    else:
+        raise AssertionError("no such seed in 200")
+    st = GroundStation(sc, RunOptions(seed=seed), truth=truth)
+    wire = Wire()
+
+    def scan(k: int, sysid: int) -> list[object]:
+        dets = world.scan(sc, seed, truth, float(k), sysid, *rxs[sysid - 1])
+        rec = dets[0] if dets else world.synthesize(sc, seed, truth, float(k), sysid,
+                                                    *rxs[sysid - 1])  # fmt: skip
+        flags = (tr.RADAR_FLAG_SIMULATED | tr.RADAR_FLAG_RX_POSITION_VALID
+                 | tr.RADAR_FLAG_RX_VELOCITY_VALID | tr.RADAR_FLAG_LOCKSTEP)  # fmt: skip
+        return tr.radar_scan_to_msgs(dets, rec, sc.radar.carrier_hz, sc.base.origin,
+                                     flags=flags)  # fmt: skip
+
+    s0 = scan(0, 1)
+    for m in s0[:-1]:
+        st.receive(wire.from_(1, m), None, 0.0)
+    st.receive(wire.from_(2, scan(0, 2)[0]), None, 0.0)
+    st.force_tick()
+    s1 = scan(1, 1)
+    for m in s1:
+        st.receive(wire.from_(1, m), None, 1.0)
+    st.force_tick()  # a lockstep epoch: aircraft 2, missing, is given up
+    assert st.counters.steps == 2
+    feed = WebFeed(None, [])
+    feed.publish(st, 2.0)
+    got = feed.sent[-1][0]["scans"]
+    assert got["receivers"] == [
+        {"sysid": 1, "scans": 2, "empty": 0, "detections": len(s0) - 1 + len(s1),
+         "incomplete": 1, "lost_parts": 1, "absent": 0},
+        {"sysid": 2, "scans": 1, "empty": 1, "detections": 0, "incomplete": 0,
+         "lost_parts": 0, "absent": 1},
+    ]  # fmt: skip
+    total = got["total"]
+    assert total == {"scans": 3, "empty": 1, "detections": len(s0) - 1 + len(s1),
+                     "incomplete": 1, "lost_parts": 1, "absent": 1, "inconsistent": 0}
+    # In all, what summary.json's "scans" says.
+    s = st.scan_summary()
+    assert (total["empty"], total["incomplete"], total["lost_parts"], total["absent"],
+            total["inconsistent"]) == (s["empty_scans"], s["incomplete_scans"],
+                                       s["lost_scan_parts"], s["absent_scans"],
+                                       s["inconsistent_scans"])  # fmt: skip
