@@ -7,17 +7,21 @@
   const COLORS = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf",
                   "#bcbd22", "#7f7f7f", "#393b79", "#ad494a", "#637939", "#7b4173"];
   const color = (sysid) => COLORS[(sysid - 1) % COLORS.length];
+  const MAN_COLOR = "rgba(255,127,14,0.6)";  // a target manoeuvre, as the run's figures draw it
+  const MAN_SHADE = "rgba(255,127,14,0.15)";
+  const MODEL_COLORS = ["#1565c0", "#7b1fa2"];  // the IMM's models in hello.imm.models order
   const $ = (id) => document.getElementById(id);
 
   // What the page holds and what it drew: read by tests and other tools.
   const W = {
     schema: SCHEMA, hello: null, state: null, messages: 0, ended: null, connected: false,
-    steps: [],            // {k, t_s, criterion, trace_P, est, truth}
+    steps: [],            // {k, t_s, criterion, trace_P, est, truth, model_p}
     trails: new Map(),    // sysid -> {n: [], e: []}
     // view: the map's transform (centre [m], scale [px/m], canvas size [px]); overlays: what
     // the map draws over itself ({name, x0, y0, x1, y1} [px]), which the fitted view keeps clear.
+    // manoeuvres, imm, scans: what their panels show (null where they do not apply).
     drawn: { aircraft: 0, ellipse: null, inset: null, criterion: [], k: -1, steps: 0, cost_sysid: null,
-             cost: null, view: null, overlays: [] },
+             cost: null, view: null, overlays: [], manoeuvres: null, imm: null, scans: null },
     stats: { latency_ms: [], draw_ms: [], frame_interval_ms: [], bytes: 0 },
   };
   window.muavWeb = W;
@@ -48,13 +52,36 @@
       `planner ${h.planner}, cost ${h.cost}` + (h.speed ? `, replay x${h.speed}` : "");
     $("crit-note").textContent = `${h.criterion_symbol.replace(/\$|[{}]/g, "")} ` +
       `[${h.criterion_unit}], ${h.criterion_better} is better`;
+    document.body.classList.toggle("extra", !!(manoeuvres().length || h.imm ||
+                                               (h.detection && !h.detection.perfect)));
+    $("legend-man").hidden = !manoeuvres().length;
+    $("man-panel").hidden = !manoeuvres().length;
+    $("imm-panel").hidden = !h.imm;
+    if (h.imm) {
+      $("imm-note").textContent = `switch ${h.imm.switch_probability} per epoch`;
+      $("imm").innerHTML = h.imm.models.map((m, i) =>
+        `<div class="mbar" data-model="${m.name}"><span class="lbl">${m.name} ` +
+        `(${m.process_noise.model} q ${m.process_noise.q})</span><span class="track">` +
+        `<i style="width:0%;background:${MODEL_COLORS[i % MODEL_COLORS.length]}"></i></span>` +
+        `<span class="val">-</span></div>`).join("");
+    }
+    const d = h.detection;
+    $("scan-note").textContent = d ? `p_detect ${d.p_detect}, clutter ${d.clutter_per_epoch} per epoch` : "";
   }
+
+  // The scenario's target manoeuvres (hello), and the one in progress at time t [s] (-1: none).
+  function manoeuvres() { return (W.hello && W.hello.manoeuvres) || []; }
+  function manoeuvreAt(t) {
+    return t === null ? -1 : manoeuvres().findIndex((m) => t >= m.t_s && t <= m.end_s);
+  }
+  // The time every panel shows: the latest planned step's, the team's clock before one.
+  function shownTime(m) { return m.estimate ? m.estimate.t_s : m.vehicle_s; }
 
   function onState(m) {
     if (m.first_k === 0 && W.steps.length) { W.steps = []; W.trails = new Map(); }
     for (const s of m.steps) {
       W.steps.push({ k: s.k, t_s: s.t_s, criterion: s.criterion, trace_P: s.trace_P,
-                     est: s.est, truth: s.truth });
+                     est: s.est, truth: s.truth, model_p: s.model_p || null });
       const u = s.uav;
       for (let i = 0; i < u.sysid.length; i++) {
         let t = W.trails.get(u.sysid[i]);
@@ -67,6 +94,9 @@
     if (!W.ended) setStatus("live", "live");
     updateSelect(m);
     updateTables(m);
+    updateManoeuvres(m);
+    updateImm(m);
+    updateScans(m);
   }
 
   function setStatus(cls, text) {
@@ -278,6 +308,24 @@
       }
       ctx.stroke();
     };
+    // The truth's manoeuvres: a wide orange band under its trail, as in trajectories.png.
+    let manPts = 0;
+    ctx.strokeStyle = MAN_COLOR; ctx.lineWidth = 6; ctx.lineCap = "round"; ctx.lineJoin = "round";
+    for (const mv of manoeuvres()) {
+      ctx.beginPath();
+      let first = true;
+      for (const s of W.steps) {
+        const v = s.truth;
+        if (!v || v[0] === null || s.t_s < mv.t_s || s.t_s > mv.end_s) { first = true; continue; }
+        const x = toX(v[1]), y = toY(v[0]);
+        if (first) { ctx.moveTo(x, y); ctx.lineTo(x, y); } else ctx.lineTo(x, y);
+        first = false;
+        manPts += 1;
+      }
+      ctx.stroke();
+    }
+    ctx.lineCap = "butt"; ctx.lineJoin = "miter";
+    if (W.drawn.manoeuvres) W.drawn.manoeuvres.trail_points = manPts;
     trail("truth", "#2e7d32");
     trail("est", "rgba(211,47,47,0.55)");
     let ellipse = null;
@@ -510,9 +558,50 @@
     axes(ctx, c.width, c.height, pad, t0, t1, y0, y1, (t) => `${t.toFixed(0)} s`, fmtNum);
     const X = (t) => pad.l + (t - t0) / (t1 - t0) * (c.width - pad.l - pad.r);
     const Y = (v) => c.height - pad.b - (v - y0) / (y1 - y0) * (c.height - pad.t - pad.b);
+    if (W.drawn.manoeuvres) W.drawn.manoeuvres.crit_bands = shade(ctx, c, pad, t0, t1, X);
     ctx.strokeStyle = "#1565c0"; ctx.lineWidth = 1.5; ctx.beginPath();
     pts.forEach((s, i) => { if (i === 0) ctx.moveTo(X(s.t_s), Y(s.criterion)); else ctx.lineTo(X(s.t_s), Y(s.criterion)); });
     ctx.stroke();
+  }
+
+  // The manoeuvres on a time axis [t0, t1]: shaded bands; returns the ones drawn, in px.
+  function shade(ctx, c, pad, t0, t1, X) {
+    const out = [];
+    ctx.fillStyle = MAN_SHADE;
+    for (const m of manoeuvres()) {
+      const a = Math.max(m.t_s, t0), b = Math.min(m.end_s, t1);
+      if (b < a) continue;
+      const x0 = X(a), x1 = Math.max(X(b), x0 + 1);
+      ctx.fillRect(x0, pad.t, x1 - x0, c.height - pad.t - pad.b);
+      out.push({ t_s: m.t_s, end_s: m.end_s, x0, x1 });
+    }
+    return out;
+  }
+
+  // Each IMM model's probability over time (0 to 1), the manoeuvres shaded.
+  function drawImm() {
+    const c = $("immplot"), ctx = c.getContext("2d");
+    ctx.clearRect(0, 0, c.width, c.height);
+    const h = W.hello && W.hello.imm;
+    if (!h || !W.drawn.imm) return;
+    const pts = W.steps.filter((s) => s.model_p);
+    W.drawn.imm.series = pts.length;
+    if (!pts.length) return;
+    const pad = { l: 58, r: 6, t: 4, b: 14 };
+    const t0 = pts[0].t_s, t1 = Math.max(pts[pts.length - 1].t_s, t0 + 1e-9);
+    axes(ctx, c.width, c.height, pad, t0, t1, 0, 1, (t) => `${t.toFixed(0)} s`, (v) => `p ${v}`);
+    const X = (t) => pad.l + (t - t0) / (t1 - t0) * (c.width - pad.l - pad.r);
+    const Y = (v) => c.height - pad.b - v * (c.height - pad.t - pad.b);
+    W.drawn.imm.bands = shade(ctx, c, pad, t0, t1, X);
+    h.models.forEach((_, j) => {
+      ctx.strokeStyle = MODEL_COLORS[j % MODEL_COLORS.length]; ctx.lineWidth = 1.5; ctx.beginPath();
+      pts.forEach((s, i) => {
+        const v = s.model_p[j];
+        if (v === null || v === undefined) return;
+        if (i === 0) ctx.moveTo(X(s.t_s), Y(v)); else ctx.lineTo(X(s.t_s), Y(v));
+      });
+      ctx.stroke();
+    });
   }
 
   function drawCost() {
@@ -626,6 +715,67 @@
       "<th>pkts</th><th>radar</th><th>drops</th><th>rejoins</th><th>retries</th></tr>" + rows;
   }
 
+  // The manoeuvres' table: the one in progress at the step shown highlighted.
+  function updateManoeuvres(m) {
+    const list = manoeuvres();
+    if (!list.length) { W.drawn.manoeuvres = null; return; }
+    const t = shownTime(m), at = manoeuvreAt(t);
+    const what = (mv) => [
+      mv.turn_rate_dps ? `turn ${Math.abs(mv.turn_rate_dps)}°/s ${mv.turn_rate_dps > 0 ? "right" : "left"} ` +
+        `(${Math.abs(+(mv.turn_rate_dps * mv.duration_s).toFixed(1))}°)` : "",
+      mv.accel_mps2 ? `accel ${mv.accel_mps2} m/s² (${mv.accel_mps2 > 0 ? "+" : ""}` +
+        `${+(mv.accel_mps2 * mv.duration_s).toFixed(2)} m/s)` : "",
+    ].filter(Boolean).join(", ") || "straight";
+    const state = (mv, i) => i === at ? "in progress" : (t !== null && t > mv.end_s ? "done"
+      : (t === null ? "to come" : `in ${(mv.t_s - t).toFixed(0)} s`));
+    $("man").innerHTML = "<tr><th>#</th><th>from</th><th>to</th><th>what</th><th>now</th></tr>" +
+      list.map((mv, i) => `<tr class="${i === at ? "active" : (t !== null && t > mv.end_s ? "done" : "")}">` +
+        `<td>${i + 1}</td><td>${mv.t_s} s</td><td>${mv.end_s} s</td><td>${what(mv)}</td>` +
+        `<td>${state(mv, i)}</td></tr>`).join("");
+    W.drawn.manoeuvres = { ...(W.drawn.manoeuvres || {}), rows: list.length, t_s: t,
+                           active: at >= 0 ? at : null };
+  }
+
+  // The IMM's model probabilities at the step shown (steps.csv's p_model_* columns).
+  function updateImm(m) {
+    const h = W.hello && W.hello.imm;
+    if (!h || !m.imm) { W.drawn.imm = null; return; }
+    const p = m.imm.p;
+    h.models.forEach((mod, j) => {
+      const row = $("imm").querySelector(`[data-model="${mod.name}"]`);
+      if (!row) return;
+      const v = p ? p[j] : null;
+      row.querySelector("i").style.width = v === null ? "0%" : `${(100 * v).toFixed(1)}%`;
+      row.querySelector(".val").textContent = v === null ? "-" : `${(100 * v).toFixed(1)}%`;
+    });
+    W.drawn.imm = { ...(W.drawn.imm || {}), k: m.imm.k, p, models: h.models.map((x) => x.name) };
+  }
+
+  // The scan counters: missed detections (empty scans) against lost packets, per receiver.
+  function updateScans(m) {
+    const d = W.hello && W.hello.detection, sc = m.scans;
+    const t = sc ? sc.total : null;
+    // Where it applies: detection as it is, or a scan other than one whole detection seen.
+    const odd = t && (t.empty || t.incomplete || t.absent || t.inconsistent || t.detections !== t.scans);
+    const show = !!t && (!!(d && !d.perfect) || !!odd);
+    $("scan-panel").hidden = !show;
+    if (!show) { W.drawn.scans = null; return; }
+    const per = (r) => (r.scans ? (r.detections / r.scans).toFixed(2) : "-");
+    const row = (cls, id, r) => `<tr class="${cls}" data-rx="${id}"><td>${id}</td><td>${r.scans}</td>` +
+      `<td>${r.empty}</td><td>${r.detections}</td><td>${per(r)}</td><td>${r.lost_parts}</td>` +
+      `<td>${r.absent}</td></tr>`;
+    $("scans").innerHTML = "<tr><th>rx</th><th>scans</th>" +
+      '<th title="empty scans: nothing detected (missed detections)">empty</th>' +
+      '<th title="detections held, false alarms among them">detections</th><th>per scan</th>' +
+      '<th title="parts of scans lost on the link">lost</th>' +
+      '<th title="scans of which nothing arrived">absent</th></tr>' +
+      sc.receivers.map((r) => row("", r.sysid, r)).join("") + row("total", "all", t);
+    $("scan-sum").textContent = `missed detections: ${t.empty} empty scans; lost packets: ` +
+      `${t.lost_parts} parts of ${t.incomplete} scans, ${t.absent} scans absent` +
+      (t.inconsistent ? `; ${t.inconsistent} inconsistent parts dropped` : "");
+    W.drawn.scans = { receivers: sc.receivers.length, total: t };
+  }
+
   // ------------------------------------------------------------------ interaction
   let drag = null;
   map.addEventListener("mousedown", (ev) => { drag = { x: ev.clientX, y: ev.clientY }; $("follow").checked = false; view.auto = false; });
@@ -656,11 +806,13 @@
     if (lastFrame !== null && W.connected && !W.ended) push(W.stats.frame_interval_ms, now - lastFrame, 600);
     lastFrame = now;
     let resized = false;
-    for (const c of [map, $("crit"), $("cost")]) resized = sizeCanvas(c) || resized;
+    for (const c of [map, $("crit"), $("cost"), $("immplot")]) {
+      if (c.offsetParent !== null) resized = sizeCanvas(c) || resized;  // a hidden panel's: not sized
+    }
     if (dirty || resized) {
       const t0 = performance.now();
       if (view.auto && !$("follow").checked && W.trails.size) fit();
-      drawMap(); drawCriterion(); drawCost();
+      drawMap(); drawCriterion(); drawCost(); drawImm();
       W.drawn.k = W.state && W.state.estimate ? W.state.estimate.k : -1;
       W.drawn.steps = W.steps.length;
       push(W.stats.draw_ms, performance.now() - t0, 600);
