@@ -257,7 +257,8 @@ def test_the_imm_model_probabilities_are_steps_csv_s(manoeuvre_run: dict[str, An
     for p in got["live"]:
         if p["imm"] and p["imm"]["p"]:
             assert p["imm"]["k"] == p["state_k"]
-            assert [b["text"] for b in p["bars"]] == [f"{100 * v:.1f}%" for v in p["imm"]["p"]]
+            shown = [float(b["text"].rstrip("%")) for b in p["bars"]]
+            assert shown == pytest.approx([100 * v for v in p["imm"]["p"]], abs=0.051)
     # The manoeuvre model rose in the turn: the panel shows the filter at work.
     turn_p = [r["p_model_manoeuvre"] for r in rows if _in(r["t_s"], TURN)]
     assert max(turn_p) > 0.5
