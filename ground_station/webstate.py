@@ -466,15 +466,17 @@ SCAN_FIELDS = ("scans", "empty", "detections", "incomplete", "lost_parts", "abse
 def scan_counts(snap: Snapshot) -> Json:
     """The scan counters per receiver and in all, as the epoch book counts them.
 
-    ``receivers[]``: ``sysid`` and :data:`SCAN_FIELDS`; ``total``: their sums, with
-    ``inconsistent`` (parts whose ``scan_size`` contradicted their scan's, dropped).
-    The totals of ``empty``, ``incomplete``, ``lost_parts``, ``absent`` and
-    ``inconsistent`` are ``summary.json``'s ``scans``.
+    ``receivers``: columns over the receivers counted so far (as a step's ``uav``),
+    ``sysid`` and :data:`SCAN_FIELDS`; ``total``: their sums, with ``inconsistent``
+    (parts whose ``scan_size`` contradicted their scan's, dropped). The totals of
+    ``empty``, ``incomplete``, ``lost_parts``, ``absent`` and ``inconsistent`` are
+    ``summary.json``'s ``scans``.
     """
-    rows = [{"sysid": r.sysid, **{k: getattr(r, k) for k in SCAN_FIELDS}} for r in snap.scans]
-    total: Json = {k: sum(r[k] for r in rows) for k in SCAN_FIELDS}
+    cols: Json = {"sysid": [r.sysid for r in snap.scans]}
+    cols.update({k: [getattr(r, k) for r in snap.scans] for k in SCAN_FIELDS})
+    total: Json = {k: sum(cols[k]) for k in SCAN_FIELDS}
     total["inconsistent"] = snap.counters.get("inconsistent_scans", 0)
-    return {"receivers": rows, "total": total}
+    return {"receivers": cols, "total": total}
 
 
 def parse_select(text: str) -> set[int] | None:

@@ -760,6 +760,8 @@
     const show = !!t && (!!(d && !d.perfect) || !!odd);
     $("scan-panel").hidden = !show;
     if (!show) { W.drawn.scans = null; return; }
+    const cols = sc.receivers;  // columns over the receivers: one row each
+    const rx = cols.sysid.map((_, i) => Object.fromEntries(Object.keys(cols).map((k) => [k, cols[k][i]])));
     const per = (r) => (r.scans ? (r.detections / r.scans).toFixed(2) : "-");
     const row = (cls, id, r) => `<tr class="${cls}" data-rx="${id}"><td>${id}</td><td>${r.scans}</td>` +
       `<td>${r.empty}</td><td>${r.detections}</td><td>${per(r)}</td><td>${r.lost_parts}</td>` +
@@ -769,11 +771,11 @@
       '<th title="detections held, false alarms among them">detections</th><th>per scan</th>' +
       '<th title="parts of scans lost on the link">lost</th>' +
       '<th title="scans of which nothing arrived">absent</th></tr>' +
-      sc.receivers.map((r) => row("", r.sysid, r)).join("") + row("total", "all", t);
+      rx.map((r) => row("", r.sysid, r)).join("") + row("total", "all", t);
     $("scan-sum").textContent = `missed detections: ${t.empty} empty scans; lost packets: ` +
       `${t.lost_parts} parts of ${t.incomplete} scans, ${t.absent} scans absent` +
       (t.inconsistent ? `; ${t.inconsistent} inconsistent parts dropped` : "");
-    W.drawn.scans = { receivers: sc.receivers.length, total: t };
+    W.drawn.scans = { receivers: rx.length, total: t };
   }
 
   // ------------------------------------------------------------------ interaction

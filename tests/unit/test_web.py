@@ -461,12 +461,12 @@ def test_scan_counters_tell_missed_detections_from_lost_packets(paper: Scenario)
     feed = WebFeed(None, [])
     feed.publish(st, 2.0)
     got = feed.sent[-1][0]["scans"]
-    assert got["receivers"] == [
-        {"sysid": 1, "scans": 2, "empty": 0, "detections": len(s0) - 1 + len(s1),
-         "incomplete": 1, "lost_parts": 1, "absent": 0},
-        {"sysid": 2, "scans": 1, "empty": 1, "detections": 0, "incomplete": 0,
-         "lost_parts": 0, "absent": 1},
-    ]  # fmt: skip
+    # Columns over the receivers, as a step's "uav".
+    assert got["receivers"] == {
+        "sysid": [1, 2], "scans": [2, 1], "empty": [0, 1],
+        "detections": [len(s0) - 1 + len(s1), 0], "incomplete": [1, 0], "lost_parts": [1, 0],
+        "absent": [0, 1],
+    }  # fmt: skip
     total = got["total"]
     assert total == {"scans": 3, "empty": 1, "detections": len(s0) - 1 + len(s1),
                      "incomplete": 1, "lost_parts": 1, "absent": 1, "inconsistent": 0}
