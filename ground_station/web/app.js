@@ -70,7 +70,8 @@
   }
 
   // The scenario's target manoeuvres (hello), and the one in progress at time t [s] (-1: none).
-  function manoeuvres() { return (W.hello && W.hello.manoeuvres) || []; }
+  // Not on a run told the scenario's truth is not the target's (--no-truth: real aircraft).
+  function manoeuvres() { return (W.hello && W.hello.truth && W.hello.manoeuvres) || []; }
   function manoeuvreAt(t) {
     return t === null ? -1 : manoeuvres().findIndex((m) => t >= m.t_s && t <= m.end_s);
   }

@@ -302,3 +302,24 @@ def test_a_paper_run_shows_none_of_them(tmp_path: Path) -> None:
     assert got["k"] > 0
     assert got["vis"] == {"man": False, "imm": False, "scans": False, "legend": False}
     assert got["drawn"] == {"man": None, "imm": None, "scans": None}
+
+
+def test_without_a_truth_the_manoeuvres_are_not_shown(tmp_path: Path) -> None:
+    # --no-truth: the scenario's truth is not the target's (real aircraft), so neither are its
+    # manoeuvres; the IMM and the scans still are the station's own.
+    port = _free_tcp_port()
+    cmd = [sys.executable, "-m", "muav.cli", "demo", "--scenario", str(_scenario(tmp_path)),
+           "--no-truth", "--web", f"127.0.0.1:{port}", "--clock", "realtime", "--speedup", "10",
+           "--duration", "25", "--out", str(tmp_path / "nt"), "--no-figures",
+           "--quiet"]  # fmt: skip
+    with _served(cmd, port) as (browser, ended):
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(f"http://127.0.0.1:{port}/")
+        page.wait_for_function("window.muavWeb && window.muavWeb.ended !== null",
+                               timeout=60_000)  # fmt: skip
+        page.wait_for_timeout(200)
+        got = page.evaluate(PANELS_JS)
+    assert ended["returncode"] == 0, ended["stderr"][-2000:]
+    assert got["k"] > int(TURN[0])  # the run went through the turn's window
+    assert got["vis"] == {"man": False, "imm": True, "scans": True, "legend": False}
+    assert got["drawn"]["man"] is None and got["drawn"]["imm"]["series"] == got["k"] + 1
