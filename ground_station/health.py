@@ -13,7 +13,8 @@ aircraft's reported boot time with the host time it arrived (``observe``) and
 asked, from time to time, to take a sample (``sample``). Each aircraft's clock
 is projected to the sample's host time at the team's achieved rate (vehicle
 seconds per host second: the speed-up actually reached), and the drift is the
-spread of those projections across the aircraft heard in the last window. The
+spread of those projections across the aircraft planned on (``flying``) and heard
+in the last window. The
 stale fraction is judged over the same window. An aircraft that flies (it is
 planned on) but sends no radar for ``radar_silence_warn_s`` of its own clock
 is reported too: its payload is not running, or sends elsewhere. Crossing a
@@ -84,6 +85,7 @@ class RunHealth:
         self._clocks: dict[int, _Clock] = {}
         self._next_sample_s = -math.inf
         self._samples: collections.deque[tuple[float, int, int]] = collections.deque()
+        self._flying: set[int] = set()  # aircraft planned on (their clocks are judged)
         self.drifts_s: list[float] = []
         self.max_drift_s = 0.0
         self._drifting = False
@@ -117,6 +119,7 @@ class RunHealth:
         """Aircraft ``sysid`` is planned on and its own clock reads ``clock_s``."""
         if not math.isfinite(clock_s):
             return
+        self._flying.add(sysid)
         since = self._radar_s.setdefault(sysid, clock_s)
         quiet = clock_s - since
         if quiet > self.radar_silence_warn_s and sysid not in self._radar_silent:
@@ -134,7 +137,10 @@ class RunHealth:
 
     def drift_s(self, host_s: float) -> float:
         """Spread of the aircraft's clocks projected to ``host_s`` [vehicle s]."""
-        live = [c for c in self._clocks.values() if host_s - c.last[0] <= self.window_s]
+        # Only aircraft being planned on: before that no epoch waits for them, and a team's
+        # clocks may still be converging (a mixed SITL team is paced onto one clock).
+        live = [c for s, c in self._clocks.items()
+                if s in self._flying and host_s - c.last[0] <= self.window_s]  # fmt: skip
         if len(live) < 2:
             return 0.0
         rates = [r for s in self._clocks if math.isfinite(r := self.rate(s)) and r > 0]

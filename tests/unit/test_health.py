@@ -29,11 +29,17 @@ def test_a_lagging_aircraft_is_waited_for_on_its_own_clock() -> None:
 
 def test_drift_between_aircraft_clocks_is_measured_and_warned_once() -> None:
     h = RunHealth(drift_warn_s=0.5, period_s=0.5)
-    # Two aircraft at 10x; aircraft 2 runs 0.8 s behind aircraft 1.
-    for i in range(60):
+    # Two aircraft at 10x; aircraft 2 runs 0.8 s behind aircraft 1, and 3 s behind while
+    # neither is planned on yet (a bring-up: no epoch waits for them, nothing is judged).
+    for i in range(90):
         host = i * 0.05
+        behind = 3.0 if i < 30 else 0.8
         h.observe(1, 10 * host, host)
-        h.observe(2, 10 * host - 0.8, host)
+        h.observe(2, 10 * host - behind, host)
+        if i >= 30:
+            for sysid, clock_s in ((1, 10 * host), (2, 10 * host - behind)):
+                h.radar(sysid, clock_s)
+                h.flying(sysid, clock_s)
         if h.due(host):
             h.sample(host, stale=0, radar=0)
     assert math.isclose(h.max_drift_s, 0.8, abs_tol=0.05)
@@ -42,7 +48,7 @@ def test_drift_between_aircraft_clocks_is_measured_and_warned_once() -> None:
     assert len(warned) == 1 and "0.80 s apart" in warned[0]
     assert h.new_warnings() == []
     s = h.summary()
-    assert s["speedup_achieved"] == {"1": 10.0, "2": 10.0}
+    assert s["speedup_achieved"]["1"] == 10.0  # (aircraft 2 closed a 2.2 s gap meanwhile)
 
 
 def test_stale_fraction_over_the_window_warns_and_clears() -> None:
