@@ -27,17 +27,12 @@ Cost: about 15-20 s for the first two, about 10 s for the three-aircraft run.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
 import re
 import shutil
-import socket
-import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -45,66 +40,11 @@ import numpy as np
 import pytest
 
 from muav_core.report import read_steps
+from tests.browser_helpers import free_tcp_port, playwright_or_skip, served
 
-CHROMIUM = os.environ.get("MUAV_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-]  # fmt: skip
 ROOT = Path(__file__).resolve().parents[2]
 
-sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright is not installed "
-                               "(pip install -e '.[test]')")  # fmt: skip
-if not (Path(CHROMIUM).exists() or shutil.which("chromium")):
-    _why = f"no Chromium at {CHROMIUM} (apt-get install chromium)"
-    if os.environ.get("MUAV_REQUIRE_BROWSER") == "1":  # .ci/run installs it: missing is a failure
-        pytest.fail(_why, pytrace=False)
-    pytest.skip(_why, allow_module_level=True)
-
-
-def _free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _wait_listening(port: int, proc: subprocess.Popen[str], timeout_s: float, name: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise AssertionError(f"{name} exited early:\n{proc.communicate()[1]}")
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.05)
-    raise AssertionError(f"nothing listens on {port} after {timeout_s} s")
-
-
-@contextlib.contextmanager
-def _served(cmd: list[str], port: int, name: str) -> Iterator[tuple[Any, dict[str, Any]]]:
-    """Start ``muav ...`` serving the page on ``port`` and a headless Chromium.
-
-    Yields the browser and a dict that, once the block ends (the browser closed, the
-    process waited for, killed after 60 s), holds ``returncode``, ``stdout`` and ``stderr``.
-    """
-    exe = CHROMIUM if Path(CHROMIUM).exists() else str(shutil.which("chromium"))
-    ended: dict[str, Any] = {}
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                cwd=ROOT)  # fmt: skip
-        try:
-            _wait_listening(port, proc, 30.0, name)
-            yield browser, ended
-        finally:
-            browser.close()
-            try:
-                stdout, stderr = proc.communicate(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                stdout, stderr = proc.communicate()
-            ended.update(returncode=proc.returncode, stdout=stdout, stderr=stderr)
+playwright_or_skip()  # these tests need Playwright and Chromium
 
 
 def _ellipse95(P: np.ndarray) -> tuple[float, float, float]:
@@ -123,7 +63,7 @@ def _run_with_page(cmd: list[str], port: int, name: str,
     exit status and output.
     """
     got: dict[str, Any] = {}
-    with _served(cmd, port, name) as (browser, ended):
+    with served(cmd, port, name) as (browser, ended):
         page = browser.new_page(viewport={"width": 1400, "height": 860})
         page.goto(f"http://127.0.0.1:{port}/")
         # Live: state messages arrive and the drawn step advances while the run goes.
@@ -172,7 +112,7 @@ PROBE_JS = """() => {
 def demo_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """A realtime demo at x20 watched live in Chromium (its output folder in ``out``)."""
     tmp = tmp_path_factory.mktemp("web")
-    port = _free_tcp_port()
+    port = free_tcp_port()
     out = tmp / "demo"
     cmd = [sys.executable, "-m", "muav.cli", "demo", "--web", f"127.0.0.1:{port}",
            "--clock", "realtime", "--speedup", "20", "--duration", "120", "--out", str(out),
@@ -234,7 +174,7 @@ def test_demo_page_draws_the_run_live(demo_run: dict[str, Any]) -> None:
 
 def test_replay_page_shows_the_tlog_run_live(demo_run: dict[str, Any]) -> None:
     out = demo_run["out"]
-    port = _free_tcp_port()
+    port = free_tcp_port()
     cmd = [sys.executable, "-m", "muav.cli", "replay", str(out / "gcs.tlog"),
            "--web", f"127.0.0.1:{port}", "--speed", "40"]  # fmt: skip
     got = _run_with_page(cmd, port, "muav replay")
@@ -336,7 +276,7 @@ def _cover(page: Any, where: str, bad: list[str]) -> dict[str, Any] | None:
 def team_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """A 3-aircraft realtime demo at x20, watched at 1280 x 800 and 1920 x 1080 all through."""
     tmp = tmp_path_factory.mktemp("web3")
-    port = _free_tcp_port()
+    port = free_tcp_port()
     out = tmp / "demo"
     cmd = [sys.executable, "-m", "muav.cli", "demo", "--scenario", "scenarios/example.toml",
            "--web", f"127.0.0.1:{port}", "--clock", "realtime", "--speedup", "20",
@@ -344,7 +284,7 @@ def team_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     got: dict[str, Any] = {"bad": [], "checks": {}, "texts": {}, "resized": [], "shots": []}
     artefacts = ROOT / "out" / "test-artifacts"
     artefacts.mkdir(parents=True, exist_ok=True)
-    with _served(cmd, port, "muav demo") as (browser, ended):
+    with served(cmd, port, "muav demo") as (browser, ended):
         pages = {}
         for w, h in SIZES:
             pages[(w, h)] = browser.new_page(viewport={"width": w, "height": h})
@@ -466,11 +406,11 @@ def test_an_ambiguous_track_shows_every_hypothesis_with_its_probability(tmp_path
     """No prior, two receivers, in real time at x1: while the target and its mirror are both
     alive the page draws each hypothesis with its probability (in the map's free area, not
     under an overlay) and says the track is ambiguous; at the end it says confirmed."""
-    port = _free_tcp_port()
+    port = free_tcp_port()
     cmd = [sys.executable, "-m", "muav.cli", "demo", "--web", f"127.0.0.1:{port}",
            "--scenario", "scenarios/no-prior.toml", "--clock", "realtime", "--speedup", "1",
            "--duration", "12", "--out", str(tmp_path / "np"), "--no-figures", "--quiet"]
-    with _served(cmd, port, "muav demo") as (browser, ended):
+    with served(cmd, port, "muav demo") as (browser, ended):
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         page.goto(f"http://127.0.0.1:{port}/")
         page.wait_for_function("window.muavWeb && (window.muavWeb.drawn.hypotheses || [])"

@@ -20,78 +20,23 @@ Skipped where Playwright or Chromium is missing, as ``test_web_page.py``. Cost: 
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import re
-import shutil
-import socket
-import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from muav_core.report import read_steps
+from tests.browser_helpers import free_tcp_port, playwright_or_skip, served
 
-CHROMIUM = os.environ.get("MUAV_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]  # fmt: skip
 ROOT = Path(__file__).resolve().parents[2]
 TURN = (20.0, 30.0)  # the manoeuvres of the test's scenario [s]: from, to
 ACCEL = (40.0, 60.0)
 
-sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright is not installed "
-                               "(pip install -e '.[test]')")  # fmt: skip
-if not (Path(CHROMIUM).exists() or shutil.which("chromium")):
-    _why = f"no Chromium at {CHROMIUM} (apt-get install chromium)"
-    if os.environ.get("MUAV_REQUIRE_BROWSER") == "1":  # .ci/run installs it: missing is a failure
-        pytest.fail(_why, pytrace=False)
-    pytest.skip(_why, allow_module_level=True)
-
-
-def _free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@contextlib.contextmanager
-def _served(cmd: list[str], port: int) -> Iterator[tuple[Any, dict[str, Any]]]:
-    """``muav ...`` serving the page on 127.0.0.1:``port`` and a headless Chromium; once the
-    block ends (browser closed, the process waited for, killed after 60 s) the dict holds
-    ``returncode`` and ``stderr``."""
-    exe = CHROMIUM if Path(CHROMIUM).exists() else str(shutil.which("chromium"))
-    ended: dict[str, Any] = {}
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS)
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                cwd=ROOT)  # fmt: skip
-        try:
-            deadline = time.monotonic() + 30.0
-            while True:
-                if proc.poll() is not None:
-                    raise AssertionError(f"exited early:\n{proc.communicate()[1]}")
-                try:
-                    with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                        break
-                except OSError:
-                    if time.monotonic() > deadline:
-                        raise AssertionError(f"nothing listens on {port} after 30 s") from None
-                    time.sleep(0.05)
-            yield browser, ended
-        finally:
-            browser.close()
-            try:
-                _out, err = proc.communicate(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                _out, err = proc.communicate()
-            ended.update(returncode=proc.returncode, stderr=err)
+playwright_or_skip()  # these tests need Playwright and Chromium
 
 
 def _scenario(tmp: Path) -> Path:
@@ -166,13 +111,13 @@ def _in(t: float, win: tuple[float, float]) -> bool:
 @pytest.fixture(scope="module")
 def manoeuvre_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("web-imm")
-    port = _free_tcp_port()
+    port = free_tcp_port()
     out = tmp / "demo"
     cmd = [sys.executable, "-m", "muav.cli", "demo", "--scenario", str(_scenario(tmp)),
            "--web", f"127.0.0.1:{port}", "--clock", "realtime", "--speedup", "10",
            "--duration", "70", "--out", str(out), "--no-figures", "--quiet"]  # fmt: skip
     got: dict[str, Any] = {"live": []}
-    with _served(cmd, port) as (browser, ended):
+    with served(cmd, port) as (browser, ended):
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         page.goto(f"http://127.0.0.1:{port}/")
         page.wait_for_function("window.muavWeb && window.muavWeb.drawn.k >= 0", timeout=20_000)
@@ -286,19 +231,25 @@ def test_the_scan_counters_are_the_runs(manoeuvre_run: dict[str, Any]) -> None:
                                       f"lost packets: {scans['lost_scan_parts']} parts")
 
 
-def test_a_paper_run_shows_none_of_them(tmp_path: Path) -> None:
-    port = _free_tcp_port()
-    cmd = [sys.executable, "-m", "muav.cli", "demo", "--web", f"127.0.0.1:{port}",
-           "--clock", "realtime", "--speedup", "20", "--duration", "20",
-           "--out", str(tmp_path / "paper"), "--no-figures", "--quiet"]  # fmt: skip
-    with _served(cmd, port) as (browser, ended):
+def _panels_at_the_end(cmd: list[str], port: int) -> dict[str, Any]:
+    """Serve ``cmd``'s page, wait for the run's end; what the three panels show then."""
+    with served(cmd, port) as (browser, ended):
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         page.goto(f"http://127.0.0.1:{port}/")
         page.wait_for_function("window.muavWeb && window.muavWeb.ended !== null",
                                timeout=60_000)  # fmt: skip
         page.wait_for_timeout(200)
-        got = page.evaluate(PANELS_JS)
+        got: dict[str, Any] = page.evaluate(PANELS_JS)
     assert ended["returncode"] == 0, ended["stderr"][-2000:]
+    return got
+
+
+def test_a_paper_run_shows_none_of_them(tmp_path: Path) -> None:
+    port = free_tcp_port()
+    cmd = [sys.executable, "-m", "muav.cli", "demo", "--web", f"127.0.0.1:{port}",
+           "--clock", "realtime", "--speedup", "20", "--duration", "20",
+           "--out", str(tmp_path / "paper"), "--no-figures", "--quiet"]  # fmt: skip
+    got = _panels_at_the_end(cmd, port)
     assert got["k"] > 0
     assert got["vis"] == {"man": False, "imm": False, "scans": False, "legend": False}
     assert got["drawn"] == {"man": None, "imm": None, "scans": None}
@@ -307,19 +258,12 @@ def test_a_paper_run_shows_none_of_them(tmp_path: Path) -> None:
 def test_without_a_truth_the_manoeuvres_are_not_shown(tmp_path: Path) -> None:
     # --no-truth: the scenario's truth is not the target's (real aircraft), so neither are its
     # manoeuvres; the IMM and the scans still are the station's own.
-    port = _free_tcp_port()
+    port = free_tcp_port()
     cmd = [sys.executable, "-m", "muav.cli", "demo", "--scenario", str(_scenario(tmp_path)),
            "--no-truth", "--web", f"127.0.0.1:{port}", "--clock", "realtime", "--speedup", "10",
            "--duration", "25", "--out", str(tmp_path / "nt"), "--no-figures",
            "--quiet"]  # fmt: skip
-    with _served(cmd, port) as (browser, ended):
-        page = browser.new_page(viewport={"width": 1280, "height": 800})
-        page.goto(f"http://127.0.0.1:{port}/")
-        page.wait_for_function("window.muavWeb && window.muavWeb.ended !== null",
-                               timeout=60_000)  # fmt: skip
-        page.wait_for_timeout(200)
-        got = page.evaluate(PANELS_JS)
-    assert ended["returncode"] == 0, ended["stderr"][-2000:]
+    got = _panels_at_the_end(cmd, port)
     assert got["k"] > int(TURN[0])  # the run went through the turn's window
     assert got["vis"] == {"man": False, "imm": True, "scans": True, "legend": False}
     assert got["drawn"]["man"] is None and got["drawn"]["imm"]["series"] == got["k"] + 1
