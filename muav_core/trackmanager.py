@@ -200,6 +200,11 @@ class TrackManager:
         # (gate_probability = 1): a measurement beyond it is one the track does not explain.
         self._judge_gate = chi2_gate_2dof(min(f.gate_probability, 0.9999))
         self._wide_gate = HELD_NOISE_SCALE**2 * self._judge_gate
+        # A held track whose noise is up to HELD_NOISE_SCALE times the assumed puts a
+        # receiver's measurement beyond the wide gate only when it missed the target or
+        # the innovation fell beyond the judging gate's quantile at that scale.
+        p_judge = 1.0 - math.exp(-0.5 * self._judge_gate)
+        self._p_far = 1.0 - scenario.radar.p_detect * p_judge
         self._hyps: list[_Hypothesis] = []
         self._next_id = 1
         self._prior: tuple[FloatArray, FloatArray] | None = None
@@ -410,35 +415,57 @@ class TrackManager:
             self._normalise_and_prune()
 
     def _nis_ok(self, h: _Hypothesis) -> bool:
-        """The windowed NIS within its ``1 - integrity_false_alarm`` quantile (judged once
-        the window holds :data:`_MIN_EPOCHS` epochs, or all of a shorter window)."""
-        if len(h.window) < min(_MIN_EPOCHS, self.cfg.integrity_window):
-            return True
+        """The windowed NIS within its ``1 - integrity_false_alarm`` quantile (an empty
+        window, or one without a tested measurement, passes)."""
         total = sum(w[0] for w in h.window)
         dof = sum(w[1] for w in h.window)
         if dof == 0:
             return True
         return total <= initiation.chi2_quantile(dof, 1.0 - self.cfg.integrity_false_alarm)
 
+    def _can_tell(self, h: _Hypothesis) -> bool:
+        """The window can tell a lost track from a wrong noise level by the measurements
+        the gate passed: it is full, or it holds :data:`_MIN_EPOCHS` epochs and
+        :data:`_MIN_PASSED` passed measurements."""
+        if len(h.window) >= self.cfg.integrity_window:
+            return True
+        passed = sum(w[5] for w in h.window) // 2
+        return len(h.window) >= _MIN_EPOCHS and passed >= _MIN_PASSED
+
     def _integrity_ok(self, h: _Hypothesis) -> bool:
         """False when the hypothesis has lost the target (module docstring, "Integrity").
 
-        A windowed NIS above its quantile says the innovations are too large; whether
-        the track is lost or its noise model wrong is told by the measurements that the
-        gate passed (without a gate, the 0.9999 one). If their NIS alone is within its
-        :data:`_UNGATED_LEVEL` quantile, the gated ones made the
-        test fail: the prediction is off the target and the track is lost. If it fails
-        too, every measurement is too far from a prediction that follows them: the
-        track is held and the noise model is wrong (:attr:`inconsistent`, a warning, no
-        loss) -- unless half of the window's measurements fall beyond the wide gate
-        (:data:`HELD_NOISE_SCALE` squared times the gate), more than any noise level
-        near the assumed one gives: lost. With scans, also lost: more receivers without
-        a detection in the gate than ``1 - p_detect p_gate`` explains (binomial tail
-        under ``integrity_false_alarm``).
+        Three tests, each of which a held track fails with probability about
+        ``integrity_false_alarm`` whatever its noise level up to
+        :data:`HELD_NOISE_SCALE` times the assumed:
+
+        1. *Far*: measurements beyond the wide gate (:data:`HELD_NOISE_SCALE` squared
+           times the gate), more of them than a held track gives (binomial tail of the
+           window's count, each at ``1 - p_detect P_judge``, ``P_judge`` the judging
+           gate's probability: the rate of a held track whose noise is
+           :data:`HELD_NOISE_SCALE` times the assumed). Judged from the first epoch on:
+           a jump of the target is seen at once.
+        2. *Gated*: the windowed NIS (gated measurements at the gate value) above its
+           quantile says the innovations are too large; whether the track is lost or
+           its noise model wrong is told by the measurements that the gate passed
+           (without a gate, the 0.9999 one). If their NIS alone is within its
+           :data:`_UNGATED_LEVEL` quantile, the gated ones made the test fail: the
+           prediction is off the target and the track is lost. If it fails too, every
+           measurement is too far from a prediction that follows them: the track is
+           held and the noise model is wrong (:attr:`inconsistent`, a warning, no loss)
+           -- unless half of the window's measurements are far. Passed measurements of
+           a noise larger than the assumed, truncated at the gate, look consistent when
+           they are few, so this verdict waits until :meth:`_can_tell` (a young track
+           with large innovations is judged by the far test alone until then).
+        3. *Missed*, with scans: more receivers without a detection in the gate than
+           ``1 - p_detect p_gate`` explains (binomial tail under
+           ``integrity_false_alarm``).
         """
-        if not self._nis_ok(h):
-            far = sum(w[2] for w in h.window)
-            tested = sum(w[3] for w in h.window)
+        far = sum(w[2] for w in h.window)
+        tested = sum(w[3] for w in h.window)
+        if far and binomial_tail(far, tested, self._p_far) < self.cfg.integrity_false_alarm:
+            return False
+        if self._can_tell(h) and not self._nis_ok(h):
             if not tested or 2 * far >= tested:
                 return False
             ungated = sum(w[4] for w in h.window)
@@ -577,7 +604,15 @@ class TrackManager:
                          inconsistent=self.inconsistent)  # fmt: skip
 
 
-_MIN_EPOCHS = 5  # fewer epochs cannot tell a wrong noise level from a lost track
+_MIN_EPOCHS = 5
+"""Fewer epochs of a young track carry its initial linearisation, not the noise level."""
+
+_MIN_PASSED = 16
+"""Passed measurements the gated test needs before it calls a track lost. Noise
+``s`` times the assumed, truncated at the 0.9999 gate, gives passed NIS whose sum stays
+within the :data:`_UNGATED_LEVEL` quantile of a consistent track's (the verdict "lost")
+with probability 3% at 7 measurements (5 epochs of two receivers), 2e-4 at 16, under
+1e-5 at 20 for ``s = 3`` (and 0.8% at 16 for ``s = 2``)."""
 _UNGATED_LEVEL = 0.99
 """The passed measurements' NIS above this quantile: they are too far too, the noise is
 wrong (a lost track's passed measurements exceed it in 1% of the epochs, and the next
