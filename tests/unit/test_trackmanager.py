@@ -186,3 +186,66 @@ def test_the_bench_epoch_rows_measure_what_they_say():
     assert by[("track+ml", 2)]["hypotheses"] == by[("track+ml", 64)]["hypotheses"] == 1
     assert by[("track+discriminate", 2)]["hypotheses"] == 2
     assert all(0 < r["median_ms"] <= r["p90_ms"] for r in by.values())
+
+
+def _understated(sc: config.Scenario, scale: float, motion: str = "cv") -> tuple:
+    """The experiment's noise-``scale`` case: the world's measurement noise std ``scale``
+    times the one the filter is told (white-noise acceleration q = 0.5 in the truth)."""
+    var = scale**2
+    world_sc = sc.replace(
+        process_noise=config.ProcessNoise("wna", 0.5, in_truth=True),
+        filter=replace(sc.filter, motion=motion),
+        radar=replace(sc.radar, range_var_m2=sc.radar.range_var_m2 * var,
+                      range_rate_var_m2ps2=sc.radar.range_rate_var_m2ps2 * var),
+    )  # fmt: skip
+
+    def told(meas):  # type: ignore[no-untyped-def]
+        return [replace(m, range_std_m=m.range_std_m / scale,
+                        range_rate_std_mps=m.range_rate_std_mps / scale) for m in meas]
+
+    return world_sc, told
+
+
+@pytest.mark.parametrize("motion, seed", [("cv", 5), ("cv", 16), ("cv", 17), ("imm", 0)])
+def test_noise_three_times_the_assumed_on_a_young_track_is_inconsistent_not_lost(motion, seed):
+    """A held track whose first epochs have innovations 3x too large (seeds a 5-epoch
+    window called lost): no loss, and warned ``inconsistent`` once its window is full.
+    The truth judges after: the track was held all along."""
+    sc, told = _understated(PAPER.replace(duration_s=40.0), 3.0, motion)
+    loop = simulate.run_loop(sc, "ml", "trace", seed, perturb=told)
+    assert loop.track.losses == 0, loop.track.history
+    assert loop.track.warnings and loop.track.warnings[0][1] == "inconsistent"
+    assert loop.track.warnings[0][0] <= PAPER.track.integrity_window
+    assert loop.track.inconsistent and loop.track.status == "confirmed"
+    err = [float(np.hypot(*(r.x - r.truth)[:2])) for r in loop.records]
+    assert max(err) < 30.0
+
+
+def test_a_young_track_whose_target_jumps_is_lost_at_the_jump():
+    """Two epochs after a fresh prior the measured target is 1.5 km away: both receivers'
+    innovations are beyond the wide gate, more than any held track gives, and the track
+    is lost at that epoch (the gated test, which a young track waits for, is not needed)."""
+    truth = world.make_truth(PAPER, 0)
+    jumped = world.Truth(dt_s=truth.dt_s, states=truth.states + np.array([1500.0, 0, 0, 0]))
+    tm = TrackManager(PAPER, 0)
+    statuses = [tm.step(_epoch(PAPER, truth if k < 2 else jumped, float(k))).status
+                for k in range(4)]  # fmt: skip
+    assert statuses[:2] == ["tentative", "tentative"] and statuses[2] == "lost"
+    assert tm.losses == 1 and tm.initiations == 1  # and initiated again at the next epoch
+
+
+def test_a_wrong_mirror_lock_is_called_lost_while_it_happens():
+    """A Monte Carlo geometry (seed 0, run 20) in which the EKF slides onto the mirror
+    branch: called lost within its first 10 s, when the truth is more than 100 m away,
+    and found again (the truth judges after)."""
+    from muav_core.experiments import montecarlo as mc
+
+    sc, _ = mc.random_scenario(mc.Task(0, 20, 60.0))
+    sc = sc.replace(track=replace(sc.track, integrity=True))
+    run = simulate.run_loop(sc, "straight", "trace")
+    lost = [t for t, s in run.track.history if s == "lost"]
+    assert lost and lost[0] <= 10.0
+    before = [r for r in run.records if r.t_s < lost[0]][-1]
+    assert float(np.hypot(*(before.x - before.truth)[:2])) > 100.0
+    last = run.records[-1]
+    assert run.track.status == "confirmed" and float(np.hypot(*(last.x - last.truth)[:2])) < 30.0
