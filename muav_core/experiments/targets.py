@@ -15,8 +15,11 @@ Judged by the truth after the run, never during it:
   manoeuvres and the 30 s after each, and the share of those steps whose 20-seed mean
   NEES lies in its two-sided 95% band ``chi2(4 n, {0.025, 0.975}) / n``;
 - *wrong*: the final position error above 100 m; *lost online*: runs in which the
-  track manager called the track lost; *inconsistent*: runs it warned of a windowed NIS
-  failing while holding the track.
+  track manager called the track lost; *false lost*: runs in which it did so while the
+  track was in fact held: at the epoch before the loss the truth lies within the
+  estimate's 99.99% ellipsoid, its covariance scaled by the true-to-assumed noise
+  variance (:func:`held`); *inconsistent*: runs it warned of a windowed NIS failing
+  while holding the track, and the median time of the first warning.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ ACCEL = config.Manoeuvre(t_s=400.0, duration_s=20.0, accel_mps2=0.5)
 WRONG_M = 100.0
 TRANSIENT_S = 100.0
 SETTLE_S = 30.0  # after a manoeuvre, the steps left out of the NEES
+HELD_LEVEL = 0.9999  # the truth within this ellipsoid of the estimate: the track is held
 
 
 @dataclass(frozen=True)
@@ -110,6 +114,8 @@ class Outcome:
     nees: np.ndarray
     lost_online: bool
     inconsistent: bool
+    false_lost: bool = False
+    first_warned_s: float = math.nan
 
 
 def fly(c: Condition, seed: int, duration_s: float, truth_noise: bool = True) -> Outcome:
@@ -121,8 +127,34 @@ def fly(c: Condition, seed: int, duration_s: float, truth_noise: bool = True) ->
     t = np.array([r.t_s for r in recs])
     e = np.array([r.x - r.truth for r in recs])
     nees = np.einsum("ki,kij,kj->k", e, np.linalg.inv(np.array([r.P for r in recs])), e)
-    return Outcome(t, np.hypot(e[:, 0], e[:, 1]), nees, loop.track.losses > 0,
-                   loop.track.inconsistent_epochs > 0)  # fmt: skip
+    lost_at = [ts for ts, status in loop.track.history if status == "lost"]
+    err_m = np.hypot(e[:, 0], e[:, 1])
+    false_lost = any(held(t, err_m, nees, ts, c.noise_scale) for ts in lost_at)
+    warned = [ts for ts, w in loop.track.warnings if w == "inconsistent"]
+    return Outcome(t, err_m, nees, loop.track.losses > 0,
+                   loop.track.inconsistent_epochs > 0, false_lost,
+                   warned[0] if warned else math.nan)  # fmt: skip
+
+
+def held(
+    t_s: np.ndarray, err_m: np.ndarray, nees: np.ndarray, lost_t_s: float, noise_scale: float
+) -> bool:
+    """The truth says the track was held when it was called lost at ``lost_t_s``.
+
+    At the last step before the loss the NEES, divided by the true-to-assumed noise
+    variance (a filter told ``1 / noise_scale`` of the noise std has a covariance about
+    ``1 / noise_scale**2`` of its error's, while its measurements are applied), is within
+    the :data:`HELD_LEVEL` quantile of 4 degrees of freedom, and the position error
+    ``err_m`` within :data:`WRONG_M` (a covariance grown over gated epochs can hold an
+    error the final-wrong column calls wrong). A loss at the first step (nothing before
+    it) is not judged.
+    """
+    before = np.flatnonzero(t_s < lost_t_s)
+    if not before.size:
+        return False
+    i = before[-1]
+    bound = chi2_quantile(4, HELD_LEVEL)
+    return bool(nees[i] / noise_scale**2 <= bound and err_m[i] <= WRONG_M)
 
 
 def _judged(t: np.ndarray, manoeuvres: Sequence[config.Manoeuvre]) -> np.ndarray:
@@ -139,7 +171,7 @@ def _band(seeds: int) -> tuple[float, float]:
 
 def table(seeds: int, duration_s: float, truth_noise: bool = True, progress: bool = True) -> str:
     """The Markdown table of every condition over ``seeds`` seeds."""
-    rows: list[tuple[Condition, float, float, int, int, int, float, float]] = []
+    rows: list[tuple[Condition, float, float, int, int, int, int, float, float, float]] = []
     medians: dict[str, float] = {}
     for c in CONDITIONS:
         outs = [fly(c, s, duration_s, truth_noise) for s in range(seeds)]
@@ -147,7 +179,10 @@ def table(seeds: int, duration_s: float, truth_noise: bool = True, progress: boo
                          for o in outs])  # fmt: skip
         wrong = sum(1 for o in outs if o.err_m[-1] > WRONG_M)
         lost = sum(1 for o in outs if o.lost_online)
+        false_lost = sum(1 for o in outs if o.false_lost)
         incons = sum(1 for o in outs if o.inconsistent)
+        firsts = [o.first_warned_s for o in outs if not math.isnan(o.first_warned_s)]
+        first = float(np.median(firsts)) if firsts else math.nan
         n = min(len(o.t_s) for o in outs)
         t = outs[0].t_s[:n]
         keep = _judged(t, c.manoeuvres)
@@ -155,19 +190,21 @@ def table(seeds: int, duration_s: float, truth_noise: bool = True, progress: boo
         lo, hi = _band(seeds)
         in_band = float(np.mean((nees >= lo) & (nees <= hi)))
         medians[c.label] = float(np.median(rmse))
-        rows.append((c, float(np.median(rmse)), float(np.max(rmse)), wrong, lost, incons,
-                     float(np.mean(nees)), in_band))  # fmt: skip
+        rows.append((c, float(np.median(rmse)), float(np.max(rmse)), wrong, lost, false_lost,
+                     incons, first, float(np.mean(nees)), in_band))  # fmt: skip
         if progress:
             print(f"{c.label}: done", file=sys.stderr, flush=True)
     lines = [
         "| filter, condition | RMSE median (worst) | ratio | final wrong | lost online "
-        "| inconsistent warned | mean NEES outside manoeuvres | in 95% band |",
-        "|---|---|---|---|---|---|---|---|",
+        "| false lost | inconsistent warned (first, median) | mean NEES outside manoeuvres "
+        "| in 95% band |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for c, med, worst, wrong, lost, incons, nees_mean, band in rows:
+    for c, med, worst, wrong, lost, false_lost, incons, first, nees_mean, band in rows:
         ratio = f"{med / medians[c.reference]:.2f}" if c.reference else "-"
+        warned = f"{incons}/{seeds}" + (f" ({first:.0f} s)" if incons else "")
         lines.append(f"| {c.label} | {med:.2f} ({worst:.3g}) m | {ratio} | {wrong}/{seeds} "
-                     f"| {lost}/{seeds} | {incons}/{seeds} | {nees_mean:.2f} "
+                     f"| {lost}/{seeds} | {false_lost}/{seeds} | {warned} | {nees_mean:.2f} "
                      f"| {100 * band:.0f}% |")  # fmt: skip
     lo, hi = _band(seeds)
     lines.append("")
