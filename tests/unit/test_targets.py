@@ -238,3 +238,18 @@ def test_without_a_prior_a_track_is_initiated_from_scans_with_clutter():
     assert loop.track.status == "confirmed" and loop.track.initiations >= 1
     last = loop.records[-1]
     assert np.hypot(*(last.x - last.truth)[:2]) < 30.0
+
+
+def test_the_experiment_calls_a_loss_false_only_when_the_truth_held_the_track():
+    """``held``: the NEES before the loss over the noise variance ratio within its 99.99%
+    quantile, and the error within 100 m; a loss at the first step is not judged."""
+    from muav_core.experiments.targets import held
+
+    t = np.arange(5.0)
+    err = np.array([5.0, 5.0, 5.0, 150.0, 5.0])
+    nees = np.array([1.0, 100.0, 3.0, 3.0, 1.0])
+    assert held(t, err, nees, 3.0, 1.0)  # judged at t = 2: NEES 3, 5 m
+    assert not held(t, err, nees, 2.0, 1.0)  # NEES 100 at t = 1: the truth is outside
+    assert held(t, err, nees, 2.0, 3.0)  # ... unless the noise is 3x: 100 / 9 within
+    assert not held(t, err, nees, 4.0, 3.0)  # 150 m off: lost whatever the NEES
+    assert not held(t, err, nees, 0.0, 1.0)  # nothing before the first step

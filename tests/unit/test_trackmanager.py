@@ -7,6 +7,7 @@ only). In process, about 10 s.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -17,7 +18,7 @@ from hypothesis import strategies as st
 from muav_core import config, initiation, measurement, simulate, world
 from muav_core.tracker import Tracker
 from muav_core.trackmanager import TRACK_STATUSES, TrackManager, log_likelihood
-from muav_core.types import TargetEstimate
+from muav_core.types import RadarMeasurement, TargetEstimate
 
 PAPER = config.paper_scenario()
 NO_PRIOR = PAPER.replace(filter=replace(PAPER.filter, prior="none"))
@@ -188,7 +189,12 @@ def test_the_bench_epoch_rows_measure_what_they_say():
     assert all(0 < r["median_ms"] <= r["p90_ms"] for r in by.values())
 
 
-def _understated(sc: config.Scenario, scale: float, motion: str = "cv") -> tuple:
+Perturb = Callable[[list[RadarMeasurement]], list[RadarMeasurement]]
+
+
+def _understated(
+    sc: config.Scenario, scale: float, motion: str = "cv"
+) -> tuple[config.Scenario, Perturb]:
     """The experiment's noise-``scale`` case: the world's measurement noise std ``scale``
     times the one the filter is told (white-noise acceleration q = 0.5 in the truth)."""
     var = scale**2
@@ -199,7 +205,7 @@ def _understated(sc: config.Scenario, scale: float, motion: str = "cv") -> tuple
                       range_rate_var_m2ps2=sc.radar.range_rate_var_m2ps2 * var),
     )  # fmt: skip
 
-    def told(meas):  # type: ignore[no-untyped-def]
+    def told(meas: list[RadarMeasurement]) -> list[RadarMeasurement]:
         return [replace(m, range_std_m=m.range_std_m / scale,
                         range_rate_std_mps=m.range_rate_std_mps / scale) for m in meas]
 
