@@ -59,6 +59,11 @@ Integrity
     the gate passed are consistent on their own (the gated ones made it fail: the
     prediction is off the target); when they fail too the noise model is wrong and the
     track, held, is ``inconsistent`` (a warning, :meth:`TrackManager._integrity_ok`).
+    A few passed measurements of a noise larger than the assumed, truncated at the gate,
+    look consistent, so a young window (not full, and fewer than :data:`_MIN_PASSED`
+    passed measurements) is not judged so; from its first epoch on, a hypothesis fails
+    when more measurements fall far beyond the gate (25 times it) than a held track with
+    5 times the assumed noise gives: a jump is seen at once, a noise level is not.
     A failed hypothesis is deleted; when none is left
     the track is ``lost`` and the next epoch initiates it again, without a prior
     (``[track] integrity = false``: never).
