@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import socket
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
@@ -185,6 +186,25 @@ def test_input_files(tmp_path):
             cliargs.scenario_spec(str(bad))
 
 
+@contextlib.contextmanager
+def _udp_port_with_a_free_neighbour() -> Iterator[tuple[socket.socket, int]]:
+    """A UDP socket bound on 127.0.0.1, whose port - 1 nobody holds (other jobs bind ports)."""
+    for _ in range(50):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            try:
+                probe.bind(("127.0.0.1", port - 1))
+            except OSError:
+                s.close()
+                continue
+        with s:
+            yield s, port
+        return
+    raise AssertionError("no UDP port with a free neighbour on 127.0.0.1")
+
+
 def test_link_urls_use_the_link_parser_and_probe_listening_ports():
     from muav_core.mavlink import links
 
@@ -195,9 +215,7 @@ def test_link_urls_use_the_link_parser_and_probe_listening_ports():
                       ("serial:/dev/ttyUSB0", "DEVICE:BAUD"), ("mem:", "mem:NAME")):
         with pytest.raises(argparse.ArgumentTypeError, match=says):
             cliargs.link_url(bad)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    with _udp_port_with_a_free_neighbour() as (s, port):
         with pytest.raises(argparse.ArgumentTypeError, match="already in use"):
             cliargs.link_url(f"udpin:127.0.0.1:{port}")
         # The fleet's udpin: aircraft s listens on PORT + s - 1.
