@@ -100,6 +100,14 @@ class EpochBook:
     ----------
     dt_s : float
         The scenario's epoch length (for epoch indices).
+
+    Attributes
+    ----------
+    planned_scans : int
+        Scans of the epochs closed so far (an empty scan is one).
+    planned_detections : int
+        Detections those scans held: with clutter more than one per scan, with missed
+        detections fewer.
     """
 
     def __init__(self, dt_s: float) -> None:
@@ -107,6 +115,8 @@ class EpochBook:
         self.open: dict[int, Epoch] = {}
         self.last_usec = -1  # time of validity of the latest epoch planned (-1: none)
         self._planned: dict[int, frozenset[tuple[int, int]]] = {}
+        self.planned_scans = 0
+        self.planned_detections = 0
 
     def late(self, usec: int) -> bool:
         """Is a scan part valid at ``usec`` too late to be planned on (or a copy)?"""
@@ -149,6 +159,8 @@ class EpochBook:
         made stale (they can no longer be planned)."""
         del self.open[ep.usec]
         self.last_usec = max(self.last_usec, ep.usec)
+        self.planned_scans += len(ep.scans)
+        self.planned_detections += sum(len(sc.parts) for sc in ep.scans.values())
         self._planned[ep.usec] = frozenset(
             (s, i) for s, sc in ep.scans.items() for i in (sc.parts if sc.size else (0,))
         )

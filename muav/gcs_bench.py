@@ -23,6 +23,16 @@
     its tlog as ``muav gcs`` does (``--no-tlog``: not). Prints a table with the
     range over the repeats (``--json FILE``: every run's row as well).
 
+Both take ``--clutter N`` (mean false alarms per receiver and epoch) and
+``--p-detect P`` (the probability that a receiver detects the target), written
+into the scenario as ``[radar] clutter_per_epoch`` and ``p_detect``: the fleet
+then sends each receiver's epoch as a scan of that many detections, and the
+station associates them (PDA). ``radar recv`` counts radar messages (a scan of
+k detections is k messages, an empty scan one), ``used`` the receivers planned
+on and ``sent`` the scans (one per aircraft and epoch); ``det/scan`` is the
+detections per scan the station planned on (1 without clutter, about
+``P + N`` with it).
+
 The fleet runs as a separate ``muav vehicles`` process, as in ``muav demo``.
 """
 
@@ -46,6 +56,7 @@ import numpy as np
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav.demo import fleet_command, share_one_cpu
+from muav_core.cliargs import Parser, positive_float
 from muav_core.mavlink.framing import TlogWriter
 from muav_core.mavlink.links import open_link
 from muav_core.mavlink.selective_udp import SelectiveUdpLink
@@ -53,10 +64,38 @@ from muav_core.progress import Progress
 from muav_core.sources import load_scenario
 
 
-def team_scenario_toml(n: int, radius_m: float = 3000.0) -> str:
-    """The paper scenario with ``n`` aircraft on a ring about the base, headings tangential."""
-    paper = (Path(__file__).resolve().parent.parent / "muav_core" / "scenarios" / "paper.toml")
-    text = paper.read_text()
+def _paper_toml() -> str:
+    return (Path(__file__).resolve().parent.parent / "muav_core" / "scenarios"
+            / "paper.toml").read_text()  # fmt: skip
+
+
+def with_detection(text: str, p_detect: float = 1.0, clutter_per_epoch: float = 0.0) -> str:
+    """Scenario ``text`` with ``[radar] p_detect`` and ``clutter_per_epoch`` set.
+
+    The keys go at the top of the scenario's ``[radar]`` table, which must hold neither
+    yet; with the defaults (1, 0: every receiver detects the target, no false alarm)
+    the text is returned as it is.
+    """
+    if p_detect == 1.0 and clutter_per_epoch == 0.0:
+        return text
+    lines = text.splitlines(keepends=True)
+    at = [i for i, ln in enumerate(lines) if ln.split("#")[0].strip() == "[radar]"]
+    if len(at) != 1:
+        raise ValueError("the scenario has no single [radar] table to set detection in")
+    keys = ("p_detect", "clutter_per_epoch")
+    if any(ln.split("=")[0].strip() in keys for ln in lines):
+        raise ValueError("the scenario sets p_detect or clutter_per_epoch already")
+    # repr: the shortest text that reads back as the same float (valid TOML).
+    added = f"p_detect = {float(p_detect)!r}\nclutter_per_epoch = {float(clutter_per_epoch)!r}\n"
+    return "".join(lines[: at[0] + 1]) + added + "".join(lines[at[0] + 1 :])
+
+
+def team_scenario_toml(
+    n: int, radius_m: float = 3000.0, p_detect: float = 1.0, clutter_per_epoch: float = 0.0
+) -> str:
+    """The paper scenario with ``n`` aircraft on a ring about the base, headings tangential,
+    and the radar's detection probability and false alarms (:func:`with_detection`)."""
+    text = with_detection(_paper_toml(), p_detect, clutter_per_epoch)
     head = text.split("[[vehicle]]")[0].replace('name = "paper"', f'name = "ring{n}"')
     parts = [head]
     for i in range(n):
@@ -88,13 +127,18 @@ def reference_tick_ms(scenario_spec: str, repeats: int = 15) -> float:
     for the scenario's team, in process, without any I/O [ms].
 
     A shared VM's speed can drift by 2x within minutes; the latency figures of runs are
-    comparable only with this beside them.
+    comparable only with this beside them. The scenario's detection is set to the paper's
+    (every receiver detects the target, no false alarm), so that the reference is the same
+    work whatever ``--clutter`` and ``--p-detect`` ask of the run.
     """
     from muav_core.simulate import decide, initial_commands
     from muav_core.trackmanager import TrackManager
     from muav_core.world import make_truth, synthesize
 
     scenario = load_scenario(scenario_spec)
+    scenario = scenario.replace(
+        radar=dataclasses.replace(scenario.radar, p_detect=1.0, clutter_per_epoch=0.0)
+    )
     truth = make_truth(scenario, scenario.seed)
     prev = initial_commands(scenario)
     # The prior trusted at every k: one EKF update and plan, never an initiation.
@@ -236,12 +280,16 @@ def _run(
     # What each aircraft got through to the station (all of its messages, per second of the
     # run): the fleet keeps its rates, or the benchmark measures the fleet.
     packets = [ac.packets for sid, ac in st.team.aircraft.items() if sid <= scenario.n_vehicles]
-    radar_sent = steps * scenario.n_vehicles
+    radar_sent = steps * scenario.n_vehicles  # scans: one per aircraft and epoch
     radar_used = sum(len(r.receiver_ids) for r in st.records)
+    book = st.epochs
     return {
         "scenario": scenario.name,
         "clock": clock,
         "n_vehicles": scenario.n_vehicles,
+        # As the scenario the fleet and the station loaded says (not as asked).
+        "p_detect": scenario.radar.p_detect,
+        "clutter_per_epoch": scenario.radar.clutter_per_epoch,
         "steps_planned": len(st.records),
         "one_cpu": cpu,
         "gcs_wall_s": round(res.wall_s, 3),
@@ -256,6 +304,11 @@ def _run(
         "radar_received": st.counters.radar,
         "radar_expected": radar_sent,
         "radar_used_in_plans": radar_used,
+        # What the scans on the wire carried, as the station planned them.
+        "scans_planned": book.planned_scans,
+        "detections_planned": book.planned_detections,
+        "detections_per_scan": (round(book.planned_detections / book.planned_scans, 3)
+                                if book.planned_scans else None),  # fmt: skip
         "stale": st.counters.stale,
         "commands": st.commander.sent,
         "command_retries": st.commander.retries,
@@ -288,6 +341,7 @@ def _run(
 _TABLE = (
     # (heading, row keys, format): one column of the team table
     ("radar recv/used/sent", ("radar_received", "radar_used_in_plans", "radar_expected"), "{}"),
+    ("det/scan", ("detections_per_scan",), "{:.2f}"),
     ("stale", ("stale",), "{}"),
     ("dropped aircraft", ("aircraft_dropped",), "{}"),
     ("udp drops gcs/fleet", ("udp_drops_gcs", "udp_drops_fleet"), "{}"),
@@ -353,27 +407,80 @@ def _positive_int(text: str) -> int:
     return v
 
 
+MAX_CLUTTER_PER_EPOCH = 1000.0
+"""The scenario's bound on ``[radar] clutter_per_epoch`` (:mod:`muav_core.config`)."""
+
+
+def _clutter(text: str) -> float:
+    """Mean false alarms per receiver and epoch: a number in [0, 1000], as the scenario key."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= v <= MAX_CLUTTER_PER_EPOCH:  # nan fails too
+        raise argparse.ArgumentTypeError(
+            f"must be in [0, {MAX_CLUTTER_PER_EPOCH:g}] false alarms per receiver and "
+            f"epoch: {text!r}"
+        )
+    return v
+
+
+def _p_detect(text: str) -> float:
+    """A detection probability in (0, 1], as the scenario key ``[radar] p_detect``."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 < v <= 1.0:  # nan fails too
+        raise argparse.ArgumentTypeError(f"must be a probability in (0, 1]: {text!r}")
+    return v
+
+
+def _add_detection_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--clutter", type=_clutter, default=0.0, metavar="N",
+                   help="mean false alarms per receiver and epoch ([radar] clutter_per_epoch, "
+                        "0-1000; default 0)")  # fmt: skip
+    p.add_argument("--p-detect", type=_p_detect, default=1.0, metavar="P",
+                   help="probability that a receiver detects the target at an epoch "
+                        "([radar] p_detect, (0, 1]; default 1)")  # fmt: skip
+
+
+def _detection_text(p_detect: float, clutter_per_epoch: float) -> str:
+    return f"clutter {clutter_per_epoch:g} per receiver and epoch, p_detect {p_detect:g}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run a benchmark; lockstep prints its JSON row, team its table."""
-    ap = argparse.ArgumentParser(prog="python -m muav.gcs_bench")
+    ap = Parser(prog="python -m muav.gcs_bench")  # a bad value: one line, exit 2
     sub = ap.add_subparsers(dest="which", required=True)
     ls = sub.add_parser("lockstep", help="the paper's 900 s closed loop in lockstep")
-    ls.add_argument("--duration", type=float, default=900.0)
+    ls.add_argument("--duration", type=positive_float, default=900.0)
     ls.add_argument("--no-pin", dest="pin", action="store_false",
                     help="leave the two processes free to run on any CPU (muav demo --no-pin)")
+    _add_detection_flags(ls)
     tm = sub.add_parser("team", help="N aircraft in real time (a table over team sizes)")
     tm.add_argument("--n", type=_team_sizes, default=[64],
                     help=f"team sizes, comma-separated (1-{MAX_AIRCRAFT}; default 64)")
     tm.add_argument("--repeats", type=_positive_int, default=1, help="runs per team size")
-    tm.add_argument("--duration", type=float, default=30.0)
-    tm.add_argument("--speedup", type=float, default=1.0)
+    tm.add_argument("--duration", type=positive_float, default=30.0)
+    tm.add_argument("--speedup", type=positive_float, default=1.0)
     tm.add_argument("--json", metavar="FILE", help="also write every run's row here (JSON)")
     tm.add_argument("--no-tlog", dest="tlog", action="store_false",
                     help="do not write the tlog (muav gcs always writes one)")
+    _add_detection_flags(tm)
     args = ap.parse_args(argv)
     machine = f"{os.cpu_count()} CPUs, {os.uname().machine}, Python {sys.version.split()[0]}"
+    detection = (args.p_detect, args.clutter)
     if args.which == "lockstep":
-        row = _run("paper", "lockstep", args.duration, 1.0, pin=args.pin)
+        print(f"python -m muav.gcs_bench lockstep: {_detection_text(*detection)}",
+              file=sys.stderr, flush=True)  # fmt: skip
+        with tempfile.TemporaryDirectory() as d:
+            spec = "paper"
+            if detection != (1.0, 0.0):
+                path = Path(d) / "paper.toml"
+                path.write_text(with_detection(_paper_toml(), *detection))
+                spec = str(path)
+            row = _run(spec, "lockstep", args.duration, 1.0, pin=args.pin)
         row["date"] = time.strftime("%Y-%m-%d")
         row["machine"] = machine
         print(json.dumps(row, indent=2))
@@ -384,7 +491,8 @@ def main(argv: list[str] | None = None) -> int:
             load0 = os.getloadavg()[0]
             with tempfile.TemporaryDirectory() as d:
                 path = Path(d) / f"ring{n}.toml"
-                path.write_text(team_scenario_toml(n))
+                path.write_text(team_scenario_toml(n, p_detect=args.p_detect,
+                                                   clutter_per_epoch=args.clutter))  # fmt: skip
                 tlog_path = Path(d) / "gcs.tlog" if args.tlog else None
                 ref_ms = reference_tick_ms(str(path))
                 row = _run(str(path), "realtime", args.duration, args.speedup,
@@ -397,11 +505,12 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             print(f"python -m muav.gcs_bench: {n} aircraft, run {rep + 1}: p99 "
                   f"{row['command_latency_ms_p99']} ms, {row['command_retries']} retries, "
+                  f"{row['detections_per_scan']} detections per scan, "
                   f"load {row['load_1min']}", file=sys.stderr, flush=True)  # fmt: skip
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
     print(f"{time.strftime('%Y-%m-%d')}, {machine}, {args.duration:g} s per run, "
-          f"tlog {'written' if args.tlog else 'off'}, "
+          f"{_detection_text(*detection)}, tlog {'written' if args.tlog else 'off'}, "
           f"1-min load {min(r['load_1min'] for r in rows):.2f}-"
           f"{max(r['load_1min'] for r in rows):.2f}")  # fmt: skip
     print(team_table(rows))

@@ -1,4 +1,4 @@
-"""The team benchmark's table and arguments (the benchmark itself is run by hand)."""
+"""The team benchmark's table and arguments, and a short lockstep run with and without clutter."""
 
 from __future__ import annotations
 
@@ -58,3 +58,89 @@ def test_machine_references_beside_the_figures(tmp_path) -> None:  # type: ignor
     cells = [c.strip() for c in lines[2].strip("|").split("|")]
     assert cells[head.index("from arrival p50/p99 ms")] == "6.0/9.5"
     assert cells[head.index("steal %")] == "-"  # not measured
+
+
+def test_detection_flags_set_the_scenario_s_radar(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """--clutter and --p-detect become [radar] keys of the scenario the bench writes."""
+    from muav_core.sources import load_scenario
+
+    path = tmp_path / "ring4.toml"
+    path.write_text(bench.team_scenario_toml(4, p_detect=0.8, clutter_per_epoch=2.5))
+    radar = load_scenario(str(path)).radar
+    assert (radar.p_detect, radar.clutter_per_epoch) == (0.8, 2.5)
+    assert load_scenario(str(path)).n_vehicles == 4
+    # The defaults leave the paper's scenario text as it is.
+    plain = bench.team_scenario_toml(4)
+    assert "clutter_per_epoch" not in plain and "p_detect" not in plain
+    path.write_text(plain)
+    assert load_scenario(str(path)).radar.detection_is_perfect
+    with pytest.raises(ValueError, match="already"):
+        bench.with_detection(bench.with_detection("[radar]\n", 0.5, 1.0), 0.5, 1.0)
+    with pytest.raises(ValueError, match=r"\[radar\]"):
+        bench.with_detection("[target]\n", 0.5, 1.0)
+
+
+def test_the_team_run_is_given_the_flags(monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
+    """main writes the flags into the scenario each run loads, and prints them in its header."""
+    from muav_core.sources import load_scenario
+
+    seen: list[tuple[float, float]] = []
+
+    def fake_run(spec: str, clock: str, duration_s: float, speedup: float,
+                 pin: bool = False, tlog_path: object = None) -> dict[str, object]:  # fmt: skip
+        radar = load_scenario(spec).radar
+        seen.append((radar.p_detect, radar.clutter_per_epoch))
+        return {**_row(load_scenario(spec).n_vehicles, 5.0, 0, 0), "detections_per_scan": 2.9}
+
+    monkeypatch.setattr(bench, "_run", fake_run)
+    monkeypatch.setattr(bench, "reference_tick_ms", lambda spec: 0.5)
+    assert bench.main(["team", "--n", "3,5", "--clutter", "2", "--p-detect", "0.9",
+                       "--no-tlog"]) == 0  # fmt: skip
+    assert seen == [(0.9, 2.0), (0.9, 2.0)]
+    out = capsys.readouterr().out
+    assert "clutter 2 per receiver and epoch, p_detect 0.9" in out.splitlines()[0]
+    head = [c.strip() for c in out.splitlines()[1].strip("|").split("|")]
+    assert [c.strip() for c in out.splitlines()[3].strip("|").split("|")][
+        head.index("det/scan")] == "2.90"  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("flag", "text"),
+    [("--clutter", "-1"), ("--clutter", "1001"), ("--clutter", "nan"), ("--clutter", "x"),
+     ("--p-detect", "0"), ("--p-detect", "1.5"), ("--p-detect", "nan"), ("--duration", "0"),
+     ("--speedup", "-2")],
+)  # fmt: skip
+def test_bad_detection_values_are_one_line_and_exit_2(capsys, flag: str, text: str) -> None:  # type: ignore[no-untyped-def]
+    for which in ("team", "lockstep"):
+        if flag == "--speedup" and which == "lockstep":
+            continue  # lockstep has no speed-up
+        with pytest.raises(SystemExit) as e:
+            bench.main([which, flag, text])
+        assert e.value.code == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"argument {flag}" in err, err
+
+
+def _lockstep_row(capsys, *flags: str) -> dict[str, object]:  # type: ignore[no-untyped-def]
+    import json
+
+    assert bench.main(["lockstep", "--duration", "20", "--no-pin", *flags]) == 0
+    captured = capsys.readouterr()
+    assert "lockstep: clutter" in captured.err
+    row: dict[str, object] = json.loads(captured.out)
+    return row
+
+
+def test_clutter_reaches_the_station_over_the_wire(capsys) -> None:  # type: ignore[no-untyped-def]
+    """20 s of the paper's pair over loopback UDP: with --clutter 2 the scans the station
+    plans on carry false alarms (about 3 detections a scan), without it one each."""
+    clean = _lockstep_row(capsys)
+    cluttered = _lockstep_row(capsys, "--clutter", "2")
+    assert clean["steps_planned"] == cluttered["steps_planned"] == 20
+    assert clean["scans_planned"] == cluttered["scans_planned"] == 40
+    assert (clean["clutter_per_epoch"], clean["p_detect"]) == (0.0, 1.0)
+    assert (cluttered["clutter_per_epoch"], cluttered["p_detect"]) == (2.0, 1.0)
+    assert clean["detections_planned"] == 40 and clean["detections_per_scan"] == 1.0
+    n_clutter = cluttered["detections_planned"]
+    assert isinstance(n_clutter, int) and n_clutter > 40 + 40  # Poisson(2) a scan: ~120
+    assert cluttered["radar_received"] == n_clutter  # every scan has >= 1 detection here
