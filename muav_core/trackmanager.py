@@ -590,15 +590,37 @@ wrong noise model could give; a lost track's fall beyond it."""
 
 
 def binomial_tail(k: int, n: int, p: float) -> float:
-    """``P(X >= k)`` for ``X ~ Binomial(n, p)`` (exact sum)."""
+    """``P(X >= k)`` for ``X ~ Binomial(n, p)`` (to ~1e-11 relative).
+
+    The terms are summed in floats from the one at ``k`` (its log from ``lgamma``), each
+    from the last by their ratio, away from the mode until they no longer count:
+    ``math.comb(n, i)`` exceeds a float from ``n`` ~ 1030 (a window of 20 epochs of 52
+    receivers) and an exact sum costs ``n`` big integers an epoch. Below the mean the
+    tail is ``1 -`` the lower sum, which is then at most about a half.
+    """
     if k <= 0:
         return 1.0
-    if p <= 0.0:
+    if k > n or p <= 0.0:
         return 0.0
     if p >= 1.0:
         return 1.0
-    return float(min(1.0, sum(math.comb(n, i) * p**i * (1.0 - p) ** (n - i)
-                              for i in range(k, n + 1))))  # fmt: skip
+    lp, lq = math.log(p), math.log1p(-p)
+    start = k - 1 if k - 1 < n * p else k
+    log_t = (math.lgamma(n + 1) - math.lgamma(start + 1) - math.lgamma(n - start + 1)
+             + start * lp + (n - start) * lq)  # fmt: skip
+    total, i = 0.0, start
+    while 0 <= i <= n:
+        t = math.exp(log_t)
+        total += t
+        if t <= total * 1e-17:
+            break
+        if start < k:  # downwards: pmf(i - 1) / pmf(i) = i q / ((n - i + 1) p)
+            log_t += math.log(i / (n - i + 1)) + lq - lp if i > 0 else 0.0
+            i -= 1
+        else:  # upwards: pmf(i + 1) / pmf(i) = (n - i) p / ((i + 1) q)
+            log_t += math.log((n - i) / (i + 1)) + lp - lq if i < n else 0.0
+            i += 1
+    return min(1.0, max(0.0, 1.0 - total)) if start < k else min(1.0, total)
 
 
 def _renormalise(hyps: Sequence[_Hypothesis]) -> None:
