@@ -250,12 +250,18 @@ def _scalar_terms(
     h0 = (vn - pb * ebn) / rb + (wn - pi * ein) / ri
     h1 = (ve - pb * ebe) / rb + (we - pi * eie) / ri
     # P H^T: column a for the range row g = (g0, g1, 0, 0), b for the rate row (h0, h1, g0, g1).
-    a = [row[0] * g0 + row[1] * g1 for row in P]
-    b = [row[0] * h0 + row[1] * h1 + row[2] * g0 + row[3] * g1 for row in P]
-    s00 = g0 * a[0] + g1 * a[1] + float(m0.range_std_m) ** 2
-    s01 = g0 * b[0] + g1 * b[1]
-    s10 = h0 * a[0] + h1 * a[1] + g0 * a[2] + g1 * a[3]
-    s11 = h0 * b[0] + h1 * b[1] + g0 * b[2] + g1 * b[3] + float(m0.range_rate_std_mps) ** 2
+    (p00, p01, p02, p03), (p10, p11, p12, p13), (p20, p21, p22, p23), (p30, p31, p32, p33) = P
+    a0, a1, a2, a3 = p00 * g0 + p01 * g1, p10 * g0 + p11 * g1, p20 * g0 + p21 * g1, \
+        p30 * g0 + p31 * g1
+    b0 = p00 * h0 + p01 * h1 + p02 * g0 + p03 * g1
+    b1 = p10 * h0 + p11 * h1 + p12 * g0 + p13 * g1
+    b2 = p20 * h0 + p21 * h1 + p22 * g0 + p23 * g1
+    b3 = p30 * h0 + p31 * h1 + p32 * g0 + p33 * g1
+    a, b = [a0, a1, a2, a3], [b0, b1, b2, b3]
+    s00 = g0 * a0 + g1 * a1 + float(m0.range_std_m) ** 2
+    s01 = g0 * b0 + g1 * b1
+    s10 = h0 * a0 + h1 * a1 + g0 * a2 + g1 * a3
+    s11 = h0 * b0 + h1 * b1 + g0 * b2 + g1 * b3 + float(m0.range_rate_std_mps) ** 2
     det = s00 * s11 - s01 * s10
     if not (math.isfinite(s00) and math.isfinite(s01) and math.isfinite(s10)
             and math.isfinite(s11) and det > 0.0 and math.isfinite(det)):  # fmt: skip
@@ -275,46 +281,98 @@ def _receiver_step(
     4-state, 2-measurement case (a 2x2 ``S``), without an array per operation: at a
     few hundred receivers an epoch the per-call cost of numpy's small arrays is the
     whole cost. Returns ``(x, P, validated, d2_min)``; ``x, P`` unchanged when no
-    detection is validated."""
+    detection is validated.
+
+    Written out element by element, in the order of operations of the formulas (a
+    sum of one term is that term, as ``math.fsum`` of one float is that float), so
+    that every receiver of a team of 250 costs what its arithmetic does.
+    """
     a, b, (s00, s01, s10, s11), det, nus, d2 = _scalar_terms(x, P, dets)
     i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
     ok = tuple(q <= gate for q in d2)
-    if not any(ok):
+    n_ok = ok.count(True)
+    if not n_ok:
         return x, P, ok, math.nan
     norm = -0.5 * (math.log(det) + 2.0 * _LOG_2PI)
-    log_n = [-0.5 * q + norm for q, k in zip(d2, ok, strict=True) if k]
-    nv = [u for u, k in zip(nus, ok, strict=True) if k]
     miss = 1.0 - p_detect * p_gate
-    if clutter_density <= 0.0:
-        top = max(log_n)
-        w = [math.exp(v - top) for v in log_n]
-        beta0, beta = 0.0, [v / math.fsum(w) for v in w]
+    if n_ok == 1:
+        # The usual scan: the target's detection in the gate, the false alarms outside.
+        j = ok.index(True)
+        q = d2[j]
+        u, v = nus[j]
+        log_n = -0.5 * q + norm
+        if clutter_density <= 0.0:
+            beta0, bj = 0.0, 1.0  # exp(0) / fsum([exp(0)])
+        else:
+            log_l = math.log(p_detect) - math.log(clutter_density) + log_n
+            top = max(log_l, math.log(miss) if miss > 0 else -math.inf)
+            t0 = miss * math.exp(-top) if miss > 0 else 0.0
+            t1 = math.exp(log_l - top)
+            total = t0 + t1  # fsum of two floats: their correctly rounded sum
+            beta0, bj = t0 / total, t1 / total
+        cu, cv = bj * u, bj * v
+        q00 = bj * u * u - cu * cu
+        q01 = bj * u * v - cu * cv
+        q11 = bj * v * v - cv * cv
+        d2_min = q
     else:
-        shift = math.log(p_detect) - math.log(clutter_density)
-        log_l = [shift + v for v in log_n]
-        top = max(max(log_l), math.log(miss) if miss > 0 else -math.inf)
-        terms = [miss * math.exp(-top) if miss > 0 else 0.0] + [math.exp(v - top) for v in log_l]
-        total = math.fsum(terms)
-        beta0, beta = terms[0] / total, [t / total for t in terms[1:]]
-    cu = math.fsum(bj * u for bj, (u, _v) in zip(beta, nv, strict=True))
-    cv = math.fsum(bj * v for bj, (_u, v) in zip(beta, nv, strict=True))
-    # spread = sum_j beta_j nu_j nu_j^T - nu nu^T (symmetric)
-    q00 = math.fsum(bj * u * u for bj, (u, _v) in zip(beta, nv, strict=True)) - cu * cu
-    q01 = math.fsum(bj * u * v for bj, (u, v) in zip(beta, nv, strict=True)) - cu * cv
-    q11 = math.fsum(bj * v * v for bj, (_u, v) in zip(beta, nv, strict=True)) - cv * cv
-    # K = P H^T (S^-1)^T, as numpy's solve(S, H P).T
-    k0 = [a[i] * i00 + b[i] * i01 for i in range(4)]
-    k1 = [a[i] * i10 + b[i] * i11 for i in range(4)]
-    x_post = [x[i] + k0[i] * cu + k1[i] * cv for i in range(4)]
+        log_ns = [-0.5 * q + norm for q, k in zip(d2, ok, strict=True) if k]
+        nv = [w for w, k in zip(nus, ok, strict=True) if k]
+        if clutter_density <= 0.0:
+            top = max(log_ns)
+            w = [math.exp(v - top) for v in log_ns]
+            beta0, beta = 0.0, [v / math.fsum(w) for v in w]
+        else:
+            shift = math.log(p_detect) - math.log(clutter_density)
+            log_ls = [shift + v for v in log_ns]
+            top = max(max(log_ls), math.log(miss) if miss > 0 else -math.inf)
+            terms = [miss * math.exp(-top) if miss > 0 else 0.0]
+            terms += [math.exp(v - top) for v in log_ls]
+            total = math.fsum(terms)
+            beta0, beta = terms[0] / total, [t / total for t in terms[1:]]
+        cu = math.fsum(bj * u for bj, (u, _v) in zip(beta, nv, strict=True))
+        cv = math.fsum(bj * v for bj, (_u, v) in zip(beta, nv, strict=True))
+        # spread = sum_j beta_j nu_j nu_j^T - nu nu^T (symmetric)
+        q00 = math.fsum(bj * u * u for bj, (u, _v) in zip(beta, nv, strict=True)) - cu * cu
+        q01 = math.fsum(bj * u * v for bj, (u, v) in zip(beta, nv, strict=True)) - cu * cv
+        q11 = math.fsum(bj * v * v for bj, (_u, v) in zip(beta, nv, strict=True)) - cv * cv
+        d2_min = min(q for q, k in zip(d2, ok, strict=True) if k)
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    # K = P H^T (S^-1)^T, as numpy's solve(S, H P).T: its columns k0 (range), k1 (rate).
+    k00, k01, k02, k03 = a0 * i00 + b0 * i01, a1 * i00 + b1 * i01, a2 * i00 + b2 * i01, \
+        a3 * i00 + b3 * i01
+    k10, k11, k12, k13 = a0 * i10 + b0 * i11, a1 * i10 + b1 * i11, a2 * i10 + b2 * i11, \
+        a3 * i10 + b3 * i11
+    x0, x1, x2, x3 = x
+    x_post = [x0 + k00 * cu + k10 * cv, x1 + k01 * cu + k11 * cv,
+              x2 + k02 * cu + k12 * cv, x3 + k03 * cu + k13 * cv]  # fmt: skip
     # K (beta0 ... ): P+ = P - (1 - beta0) K S K^T + K spread K^T = P - K M K^T,
     # M = (1 - beta0) S - spread.
     c = 1.0 - beta0
     m00, m01, m10, m11 = c * s00 - q00, c * s01 - q01, c * s10 - q01, c * s11 - q11
-    km0 = [k0[i] * m00 + k1[i] * m10 for i in range(4)]
-    km1 = [k0[i] * m01 + k1[i] * m11 for i in range(4)]
-    upd = [[P[i][j] - (km0[i] * k0[j] + km1[i] * k1[j]) for j in range(4)] for i in range(4)]
-    P_post = [[0.5 * (upd[i][j] + upd[j][i]) for j in range(4)] for i in range(4)]
-    return x_post, P_post, ok, min(q for q, k in zip(d2, ok, strict=True) if k)
+    e0, e1, e2, e3 = k00 * m00 + k10 * m10, k01 * m00 + k11 * m10, k02 * m00 + k12 * m10, \
+        k03 * m00 + k13 * m10  # (K M) column 0
+    f0, f1, f2, f3 = k00 * m01 + k10 * m11, k01 * m01 + k11 * m11, k02 * m01 + k12 * m11, \
+        k03 * m01 + k13 * m11  # (K M) column 1
+    (p00, p01, p02, p03), (p10, p11, p12, p13), (p20, p21, p22, p23), (p30, p31, p32, p33) = P
+    # P+ made exactly symmetric, (U + U^T) / 2 of U = P - K M K^T; U's (i, j) and (j, i)
+    # both enter, as the sum is the same either way round.
+    u00 = p00 - (e0 * k00 + f0 * k10)
+    u11 = p11 - (e1 * k01 + f1 * k11)
+    u22 = p22 - (e2 * k02 + f2 * k12)
+    u33 = p33 - (e3 * k03 + f3 * k13)
+    s_01 = 0.5 * ((p01 - (e0 * k01 + f0 * k11)) + (p10 - (e1 * k00 + f1 * k10)))
+    s_02 = 0.5 * ((p02 - (e0 * k02 + f0 * k12)) + (p20 - (e2 * k00 + f2 * k10)))
+    s_03 = 0.5 * ((p03 - (e0 * k03 + f0 * k13)) + (p30 - (e3 * k00 + f3 * k10)))
+    s_12 = 0.5 * ((p12 - (e1 * k02 + f1 * k12)) + (p21 - (e2 * k01 + f2 * k11)))
+    s_13 = 0.5 * ((p13 - (e1 * k03 + f1 * k13)) + (p31 - (e3 * k01 + f3 * k11)))
+    s_23 = 0.5 * ((p23 - (e2 * k03 + f2 * k13)) + (p32 - (e3 * k02 + f3 * k12)))
+    P_post = [[0.5 * (u00 + u00), s_01, s_02, s_03],
+              [s_01, 0.5 * (u11 + u11), s_12, s_13],
+              [s_02, s_12, 0.5 * (u22 + u22), s_23],
+              [s_03, s_13, s_23, 0.5 * (u33 + u33)]]  # fmt: skip
+    return x_post, P_post, ok, d2_min
 
 
 class _NotCovarianceError(ArithmeticError):
