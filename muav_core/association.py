@@ -71,9 +71,14 @@ class Association:
 def by_receiver(meas: Sequence[RadarMeasurement]) -> dict[int, list[RadarMeasurement]]:
     """The detections of an epoch grouped by receiver, receivers in id order."""
     out: dict[int, list[RadarMeasurement]] = {}
-    for m in sorted(meas, key=lambda m: m.receiver_id):
-        out.setdefault(m.receiver_id, []).append(m)
-    return out
+    for m in meas:  # each receiver's in the order given, as a stable sort keeps them
+        rid = m.receiver_id
+        group = out.get(rid)
+        if group is None:
+            out[rid] = [m]
+        else:
+            group.append(m)
+    return {rid: out[rid] for rid in sorted(out)}
 
 
 def _receiver_terms(
