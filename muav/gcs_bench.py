@@ -56,7 +56,7 @@ import numpy as np
 from ground_station.loop import GroundStation, RunOptions
 from ground_station.runner import StationRunner
 from muav.demo import fleet_command, share_one_cpu
-from muav_core.cliargs import Parser, positive_float
+from muav_core.cliargs import Parser, float_in, positive_float, positive_int
 from muav_core.mavlink.framing import TlogWriter
 from muav_core.mavlink.links import open_link
 from muav_core.mavlink.selective_udp import SelectiveUdpLink
@@ -397,16 +397,6 @@ def _team_sizes(text: str) -> list[int]:
     return ns
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1: {text!r}")
-    return v
-
-
 MAX_CLUTTER_PER_EPOCH = 1000.0
 """The scenario's bound on ``[radar] clutter_per_epoch`` (:mod:`muav_core.config`)."""
 
@@ -425,22 +415,11 @@ def _clutter(text: str) -> float:
     return v
 
 
-def _p_detect(text: str) -> float:
-    """A detection probability in (0, 1], as the scenario key ``[radar] p_detect``."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 < v <= 1.0:  # nan fails too
-        raise argparse.ArgumentTypeError(f"must be a probability in (0, 1]: {text!r}")
-    return v
-
-
 def _add_detection_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clutter", type=_clutter, default=0.0, metavar="N",
                    help="mean false alarms per receiver and epoch ([radar] clutter_per_epoch, "
                         "0-1000; default 0)")  # fmt: skip
-    p.add_argument("--p-detect", type=_p_detect, default=1.0, metavar="P",
+    p.add_argument("--p-detect", type=float_in(0.0, 1.0), default=1.0, metavar="P",
                    help="probability that a receiver detects the target at an epoch "
                         "([radar] p_detect, (0, 1]; default 1)")  # fmt: skip
 
@@ -461,7 +440,7 @@ def main(argv: list[str] | None = None) -> int:
     tm = sub.add_parser("team", help="N aircraft in real time (a table over team sizes)")
     tm.add_argument("--n", type=_team_sizes, default=[64],
                     help=f"team sizes, comma-separated (1-{MAX_AIRCRAFT}; default 64)")
-    tm.add_argument("--repeats", type=_positive_int, default=1, help="runs per team size")
+    tm.add_argument("--repeats", type=positive_int, default=1, help="runs per team size")
     tm.add_argument("--duration", type=positive_float, default=30.0)
     tm.add_argument("--speedup", type=positive_float, default=1.0)
     tm.add_argument("--json", metavar="FILE", help="also write every run's row here (JSON)")

@@ -70,6 +70,7 @@ from pathlib import Path
 from typing import TextIO
 
 from muav.processes import ended, stop_all
+from muav_core.cliargs import positive_float, positive_int
 from muav_core.config import ConfigError, Scenario
 from muav_core.geometry import ned_to_geodetic
 from muav_core.sources import SCENARIO_HELP, load_scenario
@@ -387,26 +388,6 @@ def unshare_works() -> bool:
     return r.returncode == 0
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (v > 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
-    return v
-
-
 def build_parser() -> argparse.ArgumentParser:
     """``python -m muav.px4sitl``'s options."""
     p = argparse.ArgumentParser(
@@ -418,9 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("--scenario", default="paper", help=f"{SCENARIO_HELP} (default: paper)")
-    p.add_argument("--count", type=_positive_int, default=None,
+    p.add_argument("--count", type=positive_int, default=None,
                    help="instances (default: one per [[vehicle]])")  # fmt: skip
-    p.add_argument("--speed-factor", type=_positive_float, default=1.0,
+    p.add_argument("--speed-factor", type=positive_float, default=1.0,
                    help="PX4_SIM_SPEED_FACTOR (default: 1)")  # fmt: skip
     p.add_argument("--workdir", default=None, metavar="DIR",
                    help="instance working directories go here as i0, i1, ... (wiped first; "

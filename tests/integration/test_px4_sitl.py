@@ -131,7 +131,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     for args, says in (([], "no PX4 SITL package"),
                        (["--scenario", str(tmp_path / "x.toml")], "no such scenario file"),
                        (["--count", "5", "--scenario", str(SCENARIO)], "--count must be 1..2"),
-                       (["--speed-factor", "-2"], "must be a positive number")):  # fmt: skip
+                       (["--speed-factor", "-2"], "must be a positive finite number")):  # fmt: skip
         r = subprocess.run([sys.executable, "-m", "muav.px4sitl", *args], cwd=REPO,
                            env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
         assert r.returncode == 2, (args, r.stderr)
