@@ -241,8 +241,8 @@ def _fly(s: _Sitl, log: Any) -> None:
         log(f"  heading {hdg_deg:5.1f} from t_boot={t0:.1f}s")
 
 
-def trim(raw: Path, out: Path, hud_every: int = 10) -> int:
-    """Copy the records of :data:`KEEP` types from the first PARAM_REQUEST_READ on.
+def trim(raw: Path, out: Path, hud_every: int = 10, keep: frozenset[str] = KEEP) -> int:
+    """Copy the records of ``keep``'s types from the first PARAM_REQUEST_READ on.
 
     Our own HEARTBEATs are left out and only every ``hud_every``-th VFR_HUD is kept
     (its airspeed is all the comparison reads), so the file stays small.
@@ -254,9 +254,9 @@ def trim(raw: Path, out: Path, hud_every: int = 10) -> int:
         for t_us, sent, m in read_tlog(raw):
             typ = m.get_type()
             started = started or typ == "PARAM_REQUEST_READ"
-            if not started or typ not in KEEP or (sent and typ == "HEARTBEAT"):
+            if not started or typ not in keep or (sent and typ == "HEARTBEAT"):
                 continue
-            if not sent and m.get_srcComponent() != 1:
+            if not sent and m.get_srcComponent() != tr.COMP_ID_AUTOPILOT:
                 continue
             if typ == "VFR_HUD":
                 n_hud += 1

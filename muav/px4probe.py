@@ -419,23 +419,7 @@ def _record_once(px4_dir: Path, out: Path, speed_factor: float,
 
 def trim(raw: Path, out: Path, hud_every: int = 4) -> int:
     """The records of :data:`KEEP` from the first PARAM_REQUEST_READ on (no own HEARTBEATs)."""
-    n = n_hud = 0
-    started = False
-    with TlogWriter(out) as w:
-        for t_us, sent, m in read_tlog(raw):
-            typ = m.get_type()
-            started = started or typ == "PARAM_REQUEST_READ"
-            if not started or typ not in KEEP or (sent and typ == "HEARTBEAT"):
-                continue
-            if not sent and m.get_srcComponent() != tr.COMP_ID_AUTOPILOT:
-                continue
-            if typ == "VFR_HUD":
-                n_hud += 1
-                if (n_hud - 1) % hud_every:
-                    continue
-            w.write(t_us, bytes(m.get_msgbuf()), sent)
-            n += 1
-    return n
+    return calibrate.trim(raw, out, hud_every, KEEP)
 
 
 def load_recording(path: str | Path) -> calibrate.Recording:

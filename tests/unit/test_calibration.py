@@ -115,3 +115,37 @@ def test_integer_parameter_keeps_the_integer_part_like_sitl() -> None:
     (reply,) = ac.handle(heard(tr.param_set_msg(1, "TKOFF_ALT", set_value)), 30.0)
     assert (reply.param_value, reply.param_type) == (echo.param_value, echo.param_type) == (
         100.0, tr.PARAM_TYPE_INT16)  # fmt: skip
+
+
+def test_trim_keeps_the_recorded_flight_and_thins_the_airspeed(tmp_path: Path) -> None:
+    """The calibration tlog (ArduPlane's and PX4's): from the first PARAM_REQUEST_READ, the
+    kept types only, no own HEARTBEATs, only the autopilot's inbound, every n-th VFR_HUD."""
+    from muav import calibrate, px4probe
+    from muav_core.mavlink import translate as tr
+    from muav_core.mavlink.framing import TlogWriter
+    from muav_core.mavlink.local_links import read_tlog
+
+    def frame(msg: object, sysid: int, compid: int) -> bytes:
+        return bytes(msg.pack(tr.mav.MAVLink(None, sysid, compid)))  # type: ignore[attr-defined]
+
+    hb = tr.mav.MAVLink_heartbeat_message(1, 3, 0, 0, 0, 3)
+    hud = tr.mav.MAVLink_vfr_hud_message(20.0, 22.0, 90, 50, 100.0, 0.0)
+    text = tr.mav.MAVLink_statustext_message(6, b"hello")
+    records = [(hb, 1, 1, False),  # before the first parameter request: dropped
+               (tr.param_request_read_msg(1, "TKOFF_ALT"), 255, 190, True),
+               (hb, 255, 190, True),  # our own heartbeat: dropped
+               (hb, 1, 1, False), (hb, 1, 158, False),  # the payload's: dropped
+               *[(hud, 1, 1, False)] * 5, (text, 1, 1, False)]
+    raw = tmp_path / "raw.tlog"
+    with TlogWriter(raw) as w:
+        for k, (msg, sysid, compid, sent) in enumerate(records):
+            w.write(k * 1000, frame(msg, sysid, compid), sent)
+    n = calibrate.trim(raw, tmp_path / "a.tlog", hud_every=2)
+    kept = [(m.get_type(), sent) for _t, sent, m in read_tlog(tmp_path / "a.tlog")]
+    assert kept == [("PARAM_REQUEST_READ", True), ("HEARTBEAT", False),
+                    ("VFR_HUD", False), ("VFR_HUD", False), ("VFR_HUD", False)]
+    assert n == len(kept)
+    # PX4's recording keeps STATUSTEXT too (px4probe.KEEP), the same way otherwise.
+    px4probe.trim(raw, tmp_path / "p.tlog", hud_every=5)
+    kept = [m.get_type() for _t, _s, m in read_tlog(tmp_path / "p.tlog")]
+    assert kept == ["PARAM_REQUEST_READ", "HEARTBEAT", "VFR_HUD", "STATUSTEXT"]
