@@ -357,7 +357,8 @@ def test_bench_smoke() -> None:
     assert r["aircraft"] == 4
     assert float(r["gpi_hz_min"]) >= 9.0  # type: ignore[arg-type]
     assert float(r["radar_hz_min"]) >= 0.5  # type: ignore[arg-type]
-    assert 0.0 < float(r["fleet_cpu_pct_of_one_core"]) < 100.0  # type: ignore[arg-type]
+    # CPU is counted in 10 ms clock ticks: 2 s of 4 aircraft may take less than one tick.
+    assert 0.0 <= float(r["fleet_cpu_pct_of_one_core"]) < 100.0  # type: ignore[arg-type]
 
 
 def _two_free_consecutive_udp_ports() -> int:
