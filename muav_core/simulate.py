@@ -149,10 +149,11 @@ def decide(
 ) -> Decision:
     """Hand one epoch's measurements to the track manager and plan the next commands.
 
-    Only receivers whose measurement the leading hypothesis applied take part in
-    the plan; the team is ordered by receiver id so the decision does not depend on
-    arrival order. ``turn_limits`` (by receiver id; absent = unlimited) bound each
-    aircraft's one-step reach at the speed its measurement reports. While the track
+    Only receivers whose measurement the leading hypothesis applied (or held: a stale
+    prior waiting for a second receiver) take part in the plan; the team is ordered by
+    receiver id so the decision does not depend on arrival order. ``turn_limits`` (by
+    receiver id; absent = unlimited) bound each aircraft's one-step reach at the speed
+    its measurement reports. While the track
     is ambiguous (more than one hypothesis, none confirmed), and while a confirmed
     track's other hypotheses hold more than ``[track] challenge_probability``, the plan
     follows ``[track] ambiguous_plan`` (:func:`~muav_core.planners.plan_mixture`,
@@ -162,7 +163,7 @@ def decide(
     step = track.step(measurements)
     report = step.report
     estimate = track.estimate
-    applied = set(report.applied) if estimate is not None else set()
+    applied = set(report.applied) | set(report.held) if estimate is not None else set()
     used = first_per_receiver(m for m in measurements if m.receiver_id in applied)
     limits = turn_limits or {}
     team = Team.from_measurements(

@@ -92,6 +92,9 @@ class UpdateReport:
     # Scans (PDA): receivers that reported detections of which none passed the gate; their
     # entries in gate_d2 are absent, those of the others are their best detection's.
     missed: tuple[int, ...] = field(default=())
+    # Receivers whose measurements were valid but deliberately not applied: a stale prior
+    # waiting for an epoch it can be initiated from (trackmanager). They are still planned.
+    held: tuple[int, ...] = field(default=())
 
 
 def is_finite_measurement(m: RadarMeasurement) -> bool:

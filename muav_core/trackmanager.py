@@ -15,7 +15,9 @@ Initiation
     state consistent with the epoch (:func:`muav_core.initiation.solutions`: with
     two receivers the truth and its mirror images) becomes a hypothesis with weight
     :math:`N(x_h;\ \bar x, \bar P + P_h)` under the stale prior, or equal weights
-    without one.
+    without one. A stale prior is only predicted through epochs that cannot be
+    initiated from (one receiver: the first aircraft up, alone), never filtered on by
+    them, and the track stays ``tentative`` until one can.
 Scoring
     Each hypothesis :math:`h` is filtered on by its own EKF; before its update the
     epoch's measurements are scored by their joint predictive likelihood
@@ -544,9 +546,17 @@ class TrackManager:
             if prior_pred is None:
                 # Nothing to initiate from yet (one receiver, or no consistent state).
                 return self._result(UpdateReport(self._t_s, (), tuple(screen_rej)), False)
-        # A stale prior that could not be initiated from (the first aircraft up, alone)
-        # is filtered on, and the next epoch tries again.
-        self._first = prior_pred is not None
+            # A stale prior that this epoch cannot initiate from (the first aircraft up,
+            # alone): predicted, not filtered on, and the next epoch tries again. One
+            # receiver's delay and Doppler do not place a target that the prior places only
+            # to within initiate_pos_std_m, and an EKF update there grows confident along
+            # the delay ellipse without being right: it would pass the stale-prior check
+            # next epoch and be confirmed on one receiver. Its receivers are still planned.
+            for h in self._hyps:
+                h.tracker.predict(t_s)
+            self._first, self._t_s = True, t_s
+            held = tuple(sorted({m.receiver_id for m in meas}))
+            return self._result(UpdateReport(t_s, (), tuple(screen_rej), held=held), False)
         lead_report: UpdateReport | None = None
         several = len(self._hyps) > 1  # one hypothesis has probability 1 whatever it scores
         if several:

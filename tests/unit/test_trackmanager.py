@@ -80,6 +80,34 @@ def test_one_receiver_cannot_initiate_and_nothing_is_estimated():
     assert not step.initiated and step.report.applied == () and tm.estimate is None
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_a_stale_prior_waits_unfiltered_while_one_receiver_reports_alone(seed: int) -> None:
+    """The first aircraft up reports alone for 15 epochs, 30 s after the prior's time (as a
+    team whose second aircraft takes off late): the prior is predicted, never filtered on
+    by the lone receiver (one receiver's updates grow confident along its delay ellipse
+    without being right, and were then confirmed), the track stays tentative, and the first
+    epoch with both receivers initiates it, its leading hypothesis on the target. The truth
+    judges (filtered on, seeds 1-4 were confirmed at NEES 100 to 400000)."""
+    truth = world.make_truth(PAPER, seed)
+    tm = TrackManager(PAPER, seed)
+    for k in range(30, 45):
+        step = tm.step(_epoch(PAPER, truth, float(k), n=1))
+        assert step.status == "tentative" and step.report.applied == ()
+        assert step.report.held == (1,)  # planned on, not applied
+        est = tm.estimate
+        assert est is not None and est.t_s == float(k)
+        e = est.x - truth.at(float(k))
+        assert float(e @ np.linalg.solve(est.P, e)) < 18.5  # chi-square 4 dof, 0.999
+    step = tm.step(_epoch(PAPER, truth, 45.0))
+    assert step.initiated and tm.initiations == 1 and step.report.applied == (1, 2)
+    for k in range(46, 60):
+        tm.step(_epoch(PAPER, truth, float(k)))
+    # These two receivers fly straight (nothing plans them), so the mirror keeps its share
+    # and the track stays ambiguous; the leading hypothesis is the target.
+    assert tm.estimate is not None and tm.status in ("ambiguous", "confirmed")
+    assert float(np.hypot(*(tm.estimate.x[:2] - truth.at(59.0)[:2]))) < 20.0
+
+
 def test_log_likelihood_is_the_joint_gaussian_density():
     """Information form against the explicit 2N x 2N innovation covariance."""
     truth = world.make_truth(PAPER, 0)
