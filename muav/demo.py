@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -29,6 +30,7 @@ from ground_station.cli import (
     start_web,
 )
 from muav_core import cliargs as ca
+from muav_core.config import Scenario
 from muav_core.mavlink.transport import Link
 from muav_core.sources import load_scenario
 
@@ -210,11 +212,14 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     Order: ``muav sitl`` starts one instance per aircraft (each waits for its
     SERIAL0 client); the ground station connects to every SERIAL0, which starts
     their clocks together; ``muav radar`` connects to the SERIAL1s (bound a moment
-    later: its links wait). Stopped in reverse order, outputs written.
+    later: its links wait). Stopped in reverse order, outputs written. When ``muav
+    sitl`` stops the team because a PX4's simulated sensors stalled (a PX4 SITL fault),
+    the run starts again, at most :data:`SITL_ATTEMPTS` runs in all, the stalled
+    run's SITL directories kept as ``sitl-stalled-N``.
     """
     if args.clock == "lockstep":
         raise ca.ArgError("argument --clock: --sitl runs in realtime (SITL has no lockstep)")
-    from muav.px4sitl import Px4Error, find_px4_dir
+    from muav.px4sitl import STALL_EXIT, Px4Error, find_px4_dir
     from muav.sitl import SitlError, find_binary, find_defaults
 
     autopilots = {v.autopilot for v in load_scenario(args.scenario).vehicles}
@@ -242,12 +247,47 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
     # One link per aircraft: announce ourselves before they are heard. SITL runs in realtime.
     opts = StationOptions.from_args(args, out=out, web_server=web, announce=True,
                                     ticks="realtime")  # fmt: skip
+    t0 = time.perf_counter()
+    code, summary, why = 1, dict[str, Any](), None
+    for attempt in range(1, SITL_ATTEMPTS + 1):
+        code, summary, why, sitl_rc = _sitl_attempt(args, scenario, spec, out, opts)
+        if sitl_rc != STALL_EXIT or attempt == SITL_ATTEMPTS:
+            break
+        kept = _keep_stalled(out, attempt)
+        print(f"muav demo: a PX4 instance's simulated sensors stalled (a PX4 SITL fault; its "
+              f"log is kept in {kept}/): starting the run again (attempt {attempt + 1} of "
+              f"{SITL_ATTEMPTS})", file=sys.stderr)  # fmt: skip
+    if summary:
+        _print_demo_summary(summary)
+        print(f"SITL demo done in {time.perf_counter() - t0:.2f} s; outputs in {out}/ "
+              f"(SITL working directories and dataflash logs in {out}/sitl/)")  # fmt: skip
+    say_why("demo", why)
+    return code
+
+
+SITL_ATTEMPTS = 3
+"""Runs ``muav demo --sitl`` starts at most, each again after ``muav sitl`` stopped the last
+because a PX4's simulated sensors stalled (:data:`muav.px4sitl.STALL_EXIT`)."""
+
+
+def _keep_stalled(out: Path, attempt: int) -> Path:
+    """Move a stalled attempt's SITL working directories aside (``sitl-stalled-N``)."""
+    kept = out / f"sitl-stalled-{attempt}"
+    shutil.rmtree(kept, ignore_errors=True)
+    if (out / "sitl").is_dir():
+        (out / "sitl").rename(kept)
+    return kept
+
+
+def _sitl_attempt(
+    args: argparse.Namespace, scenario: Scenario, spec: str, out: Path, opts: StationOptions
+) -> tuple[int, dict[str, Any], str | None, int | None]:
+    """One run of ``muav sitl``, ``muav radar`` and the station; also ``muav sitl``'s status."""
     sitl_cmd = [sys.executable, "-m", "muav.cli", "sitl", "--json", "--scenario", spec,
                 "--speedup", f"{args.speedup:g}", "--workdir", str(out / "sitl")]  # fmt: skip
     for opt in ("binary", "defaults", "px4_dir"):
         if getattr(args, opt):
             sitl_cmd += [f"--{opt.replace('_', '-')}", str(Path(getattr(args, opt)).resolve())]
-    t0 = time.perf_counter()
     sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, text=True)
     radar: subprocess.Popen[str] | None = None
     links: list[Link] = []
@@ -257,7 +297,7 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
         first = sitl.stdout.readline()
         if not first:
             sitl.wait()
-            return sitl.returncode or 1  # it said why on stderr
+            return sitl.returncode or 1, {}, None, sitl.returncode  # it said why on stderr
         instances = json.loads(first)["instances"]
         links = [open_or_explain(i["gcs"], "demo", gcs=True) for i in instances]
         radar_link = open_or_explain("udpin:127.0.0.1:0", "demo", gcs=True)
@@ -283,9 +323,4 @@ def run_sitl_demo(args: argparse.Namespace) -> int:
         for proc in (radar, sitl):
             if proc is not None:
                 _stop_child(proc, 10.0)
-    if summary:
-        _print_demo_summary(summary)
-        print(f"SITL demo done in {time.perf_counter() - t0:.2f} s; outputs in {out}/ "
-              f"(SITL working directories and dataflash logs in {out}/sitl/)")  # fmt: skip
-    say_why("demo", why)
-    return code
+    return code, summary, why, sitl.returncode

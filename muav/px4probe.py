@@ -53,6 +53,7 @@ import numpy as np
 
 from muav import calibrate
 from muav.px4sitl import (
+    STALL_TEXTS,
     Px4Error,
     Px4Team,
     find_px4_dir,
@@ -253,8 +254,6 @@ class SensorStallError(RuntimeError):
     """PX4's simulated sensors stopped after arming (a PX4 SITL fault: restart it fresh)."""
 
 
-STALL_TEXTS = ("No valid data from Baro", "No valid data from Compass")
-"""STATUSTEXTs of the SIH sensor stall seen after arming (in about 1 of 15 boots here)."""
 
 
 @dataclass

@@ -99,6 +99,23 @@ class Px4Error(RuntimeError):
     """PX4 cannot be started (no package, no ``unshare``, an instance in use or died)."""
 
 
+STALL_TEXTS = ("No valid data from Baro", "No valid data from Compass")
+"""What PX4 prints (and sends as STATUSTEXT) when its SIH baro and compass stop: a PX4 SITL
+fault, seen in about 1 boot in 15 here, right after arming. The aircraft never flies
+again (failsafe, AUTO.LAND); only a fresh PX4 does."""
+
+STALL_EXIT = 3
+"""Exit status of a launcher that stopped its team because an instance's sensors stalled
+(:data:`STALL_TEXTS`): the run can be started again as it was."""
+
+
+def stall_message(inst: Px4Instance) -> str:
+    """The one line a launcher prints for a stalled instance."""
+    return (f"PX4 -i {inst.index} (sysid {inst.sysid}): its simulated baro and compass "
+            f"stopped (\"No valid data from Baro 0\", a PX4 SITL fault; see "
+            f"{inst.workdir / 'px4.log'}); every instance stopped: start the run again")
+
+
 def lock_holder(index: int, lock_dir: Path = LOCK_DIR) -> int | None:
     """The pid holding PX4 instance ``index``'s lock file, or None where it is free.
 
@@ -280,6 +297,7 @@ class Px4Team:
         self.log = log
         self.lock_dir = LOCK_DIR
         self.procs: list[subprocess.Popen[bytes]] = []
+        self._log_read: dict[int, int] = {}  # instance index -> bytes of px4.log scanned
 
     def command(self, inst: Px4Instance) -> list[str]:
         """PX4's command line for one instance (daemon mode: no shell on stdin)."""
@@ -345,6 +363,27 @@ class Px4Team:
     def dead(self) -> list[tuple[Px4Instance, int]]:
         """Instances whose process has ended, with its exit status."""
         return ended(self.instances, self.procs)
+
+    def stalled(self) -> list[Px4Instance]:
+        """Instances whose ``px4.log`` says their simulated sensors stopped
+        (:data:`STALL_TEXTS`); each log is read on from where the last call stopped
+        (:meth:`start` wipes every working directory first: no log is an older run's)."""
+        out = []
+        for inst in self.instances:
+            start = self._log_read.get(inst.index, 0)
+            try:
+                with open(inst.workdir / "px4.log", "rb") as f:
+                    f.seek(start)
+                    chunk = f.read()
+            except OSError:
+                continue
+            # Scan whole lines only: a text half-written now is read whole next time.
+            end = chunk.rfind(b"\n") + 1
+            self._log_read[inst.index] = start + end
+            text = chunk[:end].decode("utf-8", "replace")
+            if any(t in text for t in STALL_TEXTS):
+                out.append(inst)
+        return out
 
     def pids(self) -> list[int]:
         """The pids of the instances started."""
@@ -470,6 +509,11 @@ def main(argv: Sequence[str] | None = None,
             child = subprocess.Popen(args.then)
         wait = sleep or stop.wait
         while not wait(0.2):
+            stalled = team.stalled()
+            if stalled:
+                print(f"{prog}: {stall_message(stalled[0])}", file=sys.stderr)
+                code = STALL_EXIT
+                break
             dead = team.dead()
             if dead:
                 inst, rc = dead[0]

@@ -392,6 +392,11 @@ def run(args: argparse.Namespace) -> int:
             print("  " + " ".join(gcs), flush=True)
             print("  " + " ".join(radar), flush=True)
         while not stop.wait(0.5):
+            stalled = [i for team in teams if isinstance(team, Px4Team) for i in team.stalled()]
+            if stalled:
+                print(f"muav sitl: {px4sitl.stall_message(stalled[0])}", file=sys.stderr)
+                code = px4sitl.STALL_EXIT
+                break
             dead = [(inst, rc) for team in teams for inst, rc in team.dead()]
             if dead:
                 inst, rc = dead[0]

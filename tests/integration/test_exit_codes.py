@@ -211,11 +211,13 @@ def test_muav_alone_prints_its_usage_on_stderr_with_status_2() -> None:
 
 
 def test_the_readme_exit_code_table_lists_the_codes_commands_exit_with() -> None:
-    """0, 1, 2 and 130 (interrupted in-process commands), each said where it is used."""
+    """0, 1, 2, 3 (a PX4 SITL sensor stall: muav sitl) and 130 (interrupted in-process
+    commands), each said where it is used."""
     text = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
     section = text.split("## Errors and exit codes", 1)[1].split("\n## ", 1)[0]
     table = re.findall(r"(?m)^\| (\d+) \| (.+) \|$", section)
-    assert [code for code, _ in table] == ["0", "1", "2", "130"]
+    assert [code for code, _ in table] == ["0", "1", "2", "3", "130"]
     meaning = dict(table)
     assert "no command" in meaning["2"]
+    assert "muav sitl" in meaning["3"] and "start the run again" in meaning["3"]
     assert "interrupted" in meaning["130"] and "what it kept" in meaning["130"]

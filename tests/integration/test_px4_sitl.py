@@ -153,6 +153,89 @@ def test_without_px4_the_tests_skip_and_say_why(tmp_path: Path) -> None:
     assert "1 skipped" in r.stdout and "no PX4 SITL package" in r.stdout, r.stdout
 
 
+STALL_LOG = (
+    "INFO  [commander] Ready for takeoff!\n"
+    "INFO  [commander] Armed by external command\t\n"
+    "WARN  [health_and_arming_checks] Preflight Fail: No valid data from Baro 0\n"
+    "WARN  [health_and_arming_checks] Preflight Fail: No valid data from Compass 0\n"
+)  # as PX4 SITL printed it when its SIH sensors stalled
+
+
+def _fake_px4(root: Path, stall: bool = True) -> Path:
+    """A PX4 package whose ``bin/px4`` prints what PX4 prints when its simulated sensors
+    stall (or a normal boot), then waits to be stopped: the launchers' side of the fault."""
+    (root / "etc").mkdir(parents=True)
+    (root / "bin").mkdir()
+    (root / "bin" / "px4-alias.sh").write_text("alias param='px4-param --instance 0'\n")
+    boot = ("INFO  [px4] Startup script returned successfully\n"
+            "WARN  [health_and_arming_checks] Preflight Fail: Airspeed selector module down\n")
+    text = boot + (STALL_LOG if stall else "")
+    px4 = root / "bin" / "px4"
+    px4.write_text(f"#!/bin/sh\nprintf '%s' '{text}'\nexec sleep 60\n")
+    px4.chmod(0o755)
+    return root
+
+
+def test_a_stalled_instance_is_seen_in_its_log_once_the_line_is_whole(tmp_path: Path) -> None:
+    sc = load_scenario(str(REPO / "scenarios" / "px4-pair.toml"))
+    insts = px4sitl.plan_instances(sc, tmp_path)
+    team = px4sitl.Px4Team(insts, tmp_path, 1.0)
+    for inst in insts:
+        inst.workdir.mkdir()
+    assert team.stalled() == []  # no log yet
+    boot = "INFO  [px4] Startup script returned successfully\nWARN  [health_and_arming_" \
+           "checks] Preflight Fail: Airspeed selector module down\n"  # normal in a boot
+    (insts[0].workdir / "px4.log").write_text(boot)
+    cut = STALL_LOG.index("from Ba") + 7  # PX4 is writing the line now
+    (insts[1].workdir / "px4.log").write_text(boot + STALL_LOG[:cut])
+    assert team.stalled() == []
+    with open(insts[1].workdir / "px4.log", "a") as f:
+        f.write(STALL_LOG[cut:])
+    assert team.stalled() == [insts[1]]
+    assert team.stalled() == []  # said once; nothing new since
+
+
+@pytest.mark.parametrize("launcher", ["px4sitl", "muav sitl"])
+def test_a_launcher_stops_the_team_when_an_instance_stalls(tmp_path: Path, launcher: str) -> None:
+    """PX4's SIH sensors stop after arming in about 1 boot in 15 (a PX4 fault; that aircraft
+    lands and never flies again): the launcher says so in one line, stops every instance by
+    pid and exits 3, so that the run can be started again."""
+    fake = _fake_px4(tmp_path / "px4")
+    scenario = str(REPO / "scenarios" / "px4-pair.toml")
+    common = ["--scenario", scenario, "--px4-dir", str(fake), "--workdir", str(tmp_path / "w")]
+    argv = ([sys.executable, "-m", "muav.px4sitl", "--json", *common] if launcher == "px4sitl"
+            else [sys.executable, "-m", "muav.cli", "sitl", "--json", *common])  # fmt: skip
+    r = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert r.returncode == px4sitl.STALL_EXIT == 3, r.stderr[-2000:]
+    said = [ln for ln in r.stderr.splitlines() if "stopped (\"No valid data from Baro 0" in ln]
+    assert len(said) == 1 and "start the run again" in said[0], r.stderr
+    assert "Traceback" not in r.stderr
+    pids = [p for line in r.stdout.splitlines() if line.startswith("{")
+            for p in json.loads(line).get("pids", [])]  # fmt: skip
+    assert _wait_gone(pids) == []
+
+
+def test_muav_demo_sitl_starts_a_stalled_run_again_and_keeps_its_logs(tmp_path: Path) -> None:
+    """Every boot of this PX4 stalls: three runs, two restarts said, each stalled run's PX4
+    logs kept, and the last run's failure is the exit status."""
+    fake = _fake_px4(tmp_path / "px4")
+    out = tmp_path / "demo"
+    r = subprocess.run(
+        [sys.executable, "-m", "muav.cli", "demo", "--sitl", "--netns", "off", "--scenario",
+         str(REPO / "scenarios" / "px4-pair.toml"), "--px4-dir", str(fake), "--out", str(out),
+         "--duration", "30", "--no-figures"],
+        cwd=REPO, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode != 0, r.stderr[-2000:]
+    again = [ln for ln in r.stderr.splitlines() if "starting the run again" in ln]
+    assert [ln.split("(attempt ")[1] for ln in again] == ["2 of 3)", "3 of 3)"], r.stderr
+    assert "Traceback" not in r.stderr
+    for n in (1, 2):
+        assert "No valid data from Baro 0" in (out / f"sitl-stalled-{n}" / "i0" / "px4.log"
+                                               ).read_text()  # fmt: skip
+    assert "No valid data from Baro 0" in (out / "sitl" / "i0" / "px4.log").read_text()
+
+
 # ----------------------------------------------------------------------------- real PX4
 
 LINKS_CHECK = r"""
@@ -330,14 +413,19 @@ def test_a_station_started_before_px4_flies_it(tmp_path: Path) -> None:
     (each acknowledged), and the tlog replays exactly."""
     px4_dir = require_px4()
     scenario = REPO / "scenarios" / "px4-pair.toml"
-    out = tmp_path / "gcs"
     bin_dir = str(Path(sys.executable).parent)
     env = {**os.environ, "PATH": bin_dir + os.pathsep + os.environ.get("PATH", "")}
-    r = subprocess.run(
-        ["unshare", "-rn", "sh", "-c", STATION_FIRST, "sh", str(scenario), str(out),
-         sys.executable, str(px4_dir), str(tmp_path / "run")],
-        cwd=REPO, env=env, capture_output=True, text=True, timeout=400,
-    )  # fmt: skip
+    for attempt in range(1, 4):
+        out, run = tmp_path / f"gcs{attempt}", tmp_path / f"run{attempt}"
+        r = subprocess.run(
+            ["unshare", "-rn", "sh", "-c", STATION_FIRST, "sh", str(scenario), str(out),
+             sys.executable, str(px4_dir), str(run)],
+            cwd=REPO, env=env, capture_output=True, text=True, timeout=400,
+        )  # fmt: skip
+        # Started by hand, a run whose PX4 sensors stalled (a PX4 SITL fault the launcher
+        # names) is started again by hand, as docs/px4.md says.
+        if "its simulated baro and compass stopped" not in r.stderr:
+            break
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["failure"] is None and summary["steps"] >= 29
