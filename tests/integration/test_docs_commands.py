@@ -158,7 +158,8 @@ def test_make_demo_installs_the_runtime_alone_and_make_test_the_test_extras(
     assert ".venv/bin/python -m pip install -q -e '.[test]'" in test
     assert any("--no-deps 'mavproxy" in c for c in test)
     assert test[-3:] == [".venv/bin/ruff check muav_core ground_station sim_vehicles muav tests",
-                         ".venv/bin/mypy", ".venv/bin/python -m pytest -q"]  # fmt: skip
+                         ".venv/bin/mypy",
+                         ".venv/bin/python -m pytest -q --durations=25"]  # fmt: skip
     ci = (REPO / ".ci" / "run").read_text().strip().splitlines()
     assert ci[-1] == "make test"
 
