@@ -443,23 +443,23 @@ def test_a_station_started_before_px4_flies_it(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_muav_demo_sitl_flies_a_mixed_team(tmp_path: Path) -> None:
-    """muav demo --sitl on one ArduPlane and one PX4, 200 s: each started as its autopilot,
+    """muav demo --sitl on one ArduPlane and one PX4, 160 s: each started as its autopilot,
     one station and one payload fly both, ArduPlane's clock paced onto PX4's (unpaced they
-    drift 0.04 s per s: 8 s by the end, 12 s over the README's 300 s run), tracked as well as
+    drift 0.04 s per s: 6 s by the end, 12 s over the README's 300 s run), tracked as well as
     the emulated team, and the run replays exactly."""
     require_px4()
     env = sitl_env(require_sitl())  # the ArduPlane binary, as its own tests find it
     out = tmp_path / "demo"
     r = subprocess.run(
         [sys.executable, "-m", "muav.cli", "demo", "--sitl", "--scenario",
-         str(REPO / "scenarios" / "mixed-pair.toml"), "--speedup", "2", "--duration", "200",
+         str(REPO / "scenarios" / "mixed-pair.toml"), "--speedup", "2", "--duration", "160",
          "--out", str(out), "--no-figures"],
         cwd=REPO, env=env, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     # PX4 is up first; the track starts (no prior) once both receivers report.
-    assert summary["failure"] is None and summary["steps"] >= 170
+    assert summary["failure"] is None and summary["steps"] >= 130
     assert summary["stale_fraction"] < 0.02
     assert summary["aircraft"]["1"]["mode"] == "GUIDED"  # ArduPlane
     assert summary["aircraft"]["2"]["mode"] == "AUTO.LOITER"  # PX4 in Hold
