@@ -39,6 +39,9 @@ MAX_HEARTBEAT_HZ = 50.0
 TEAM_SLACK_S = 5.0
 """How far one aircraft's clock may lead the team's beyond the host rate [s]: SITL
 instances start milliseconds apart (times the speed-up) and drift under load."""
+PENDING_REPEATS = 3
+"""Radar of a system's first, unconfirmed instant held besides one whole scan of it."""
+
 STALL_S = 1.0
 """Lockstep: a world left without its MUAV_STEP advances one epoch per ``--lockstep-timeout``
 (5 s by default) on its own; the ceiling allows one epoch per this much host time [s]."""
@@ -206,7 +209,9 @@ class TimeGuard:
             if clock.peer_s is not None:
                 return [item]  # the same instant again: a radar of it is used
             pending = self._pending.setdefault(sysid, [])
-            if len(pending) < 4:
+            # One whole scan (clutter makes it several detections of the same instant) and
+            # a few repeats besides; a flood of more is not held.
+            if len(pending) < PENDING_REPEATS + max(item.scan_size, 1):
                 pending.append(item)
             else:
                 self.count("time_unconfirmed", sysid)

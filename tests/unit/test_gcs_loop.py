@@ -278,6 +278,45 @@ def _scan_msgs(scenario: Scenario, truth: world.Truth, seed: int, k: int, sysid:
                                  flags=flags)  # fmt: skip
 
 
+def test_a_first_scan_of_many_detections_is_held_whole_until_its_clock_starts(
+    paper: Scenario, wire: Wire
+) -> None:
+    """With clutter an aircraft's first scan is several detections of one instant, all
+    arriving before its clock is confirmed: they are held and planned whole. (Held four at
+    most, the rest were refused: the first epoch of a large team had incomplete scans,
+    taken for missed detections, and the track was called lost at once.)"""
+    sc = replace(paper, radar=replace(paper.radar, clutter_per_epoch=5.0))
+    wn, we = sc.wind.vn_mps, sc.wind.ve_mps
+    states = simulate.initial_states(sc)
+    rxs = [(s.north_m, s.east_m, *vehicle.ground_velocity(s, wn, we)) for s in states]
+    flags = tr.RADAR_FLAG_SIMULATED | tr.RADAR_FLAG_RX_POSITION_VALID
+    flags |= tr.RADAR_FLAG_RX_VELOCITY_VALID  # realtime: no lockstep flag
+    seed = next(s for s in range(200)
+                if len(world.scan(sc, s, world.make_truth(sc, s), 0.0, 1, *rxs[0])) >= 7)
+    truth = world.make_truth(sc, seed)
+    st = GroundStation(sc, RunOptions(), ticks=RealtimeTicks(grace_s=0.5))
+    for sysid in (1, 2):
+        st.receive(wire.from_(sysid, tr.heartbeat_msg(tr.PlaneMode.GUIDED, True)), None, 0.0)
+    sizes = []
+    for sysid, rx_state in ((1, rxs[0]), (2, rxs[1])):
+        dets = world.scan(sc, seed, truth, 0.0, sysid, *rx_state)
+        rec = dets[0] if dets else world.synthesize(sc, seed, truth, 0.0, sysid, *rx_state)
+        msgs = tr.radar_scan_to_msgs(dets, rec, sc.radar.carrier_hz, sc.base.origin,
+                                     flags=flags)  # fmt: skip
+        sizes.append(len(dets))
+        for m in msgs:
+            st.receive(wire.from_(sysid, m, tr.COMP_ID_AUTOPILOT), None, 0.01)
+    assert sizes[0] >= 7 and st.counters.steps == 0
+    for sysid, (n, e, vn, ve) in ((1, rxs[0]), (2, rxs[1])):
+        gpi = tm.global_position_msg(0.6, n + 0.6 * vn, e + 0.6 * ve, -100.0, vn, ve, 0.0,
+                                     sc.base.origin)  # fmt: skip
+        st.receive(wire.from_(sysid, gpi), None, 0.6)
+    assert st.counters.steps == 1
+    assert st.counters.incomplete_scans == 0 and st.counters.lost_scan_parts == 0
+    assert st.epochs.planned_detections == sum(sizes)
+    assert st.track.status != "lost"
+
+
 def _clutter_epoch0(paper: Scenario) -> tuple[Scenario, int, list[tuple[float, ...]]]:
     """Paper geometry with p_detect 0.5 and clutter: a seed whose epoch 0 has several
     detections from aircraft 1 and an empty scan from aircraft 2."""
