@@ -656,7 +656,8 @@ class GroundStation:
         # tick's MUAV_STEPs show it already).
         out: list[Outbound] = [] if ep.lockstep else [Outbound(None, TickMark(ep.usec))]
         # Scans that are all empty still reach the track manager (as in process): no update.
-        d = self._decide(meas, prev) if ep.scans else None
+        incomplete = frozenset(sid for sid, sc in ep.scans.items() if sc.missing)
+        d = self._decide(meas, prev, incomplete) if ep.scans else None
         if d is not None:
             rep = d.report
             self.counters.track_initiations += int(d.track.initiated)
@@ -690,10 +691,11 @@ class GroundStation:
         self._happened.append(Planned(ep.k, record))
         return out
 
-    def _decide(self, meas: list[RadarMeasurement], prev: dict[int, float]) -> Decision:
+    def _decide(self, meas: list[RadarMeasurement], prev: dict[int, float],
+                incomplete: frozenset[int] = frozenset()) -> Decision:  # fmt: skip
         cfg = self.config
         return decide(self.track, meas, prev, cfg.planner, cfg.cost, self.scenario,
-                      self.reach.turn_limits())  # fmt: skip
+                      self.reach.turn_limits(), incomplete)  # fmt: skip
 
     def adopt_track(self, other: GroundStation) -> None:
         """Continue ``other``'s track: its hypotheses, previous commands and planned epochs.

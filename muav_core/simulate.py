@@ -146,6 +146,7 @@ def decide(
     cost: str,
     scenario: Scenario,
     turn_limits: Mapping[int, TurnLimit] | None = None,
+    incomplete: frozenset[int] = frozenset(),
 ) -> Decision:
     """Hand one epoch's measurements to the track manager and plan the next commands.
 
@@ -158,9 +159,10 @@ def decide(
     track's other hypotheses hold more than ``[track] challenge_probability``, the plan
     follows ``[track] ambiguous_plan`` (:func:`~muav_core.planners.plan_mixture`,
     :func:`~muav_core.planners.plan_discriminate`, or the leading hypothesis);
-    otherwise it is the planner's on the leading hypothesis.
+    otherwise it is the planner's on the leading hypothesis. ``incomplete``: receivers
+    whose scans lost parts on the link (:meth:`TrackManager.step`).
     """
-    step = track.step(measurements)
+    step = track.step(measurements, incomplete)
     report = step.report
     estimate = track.estimate
     applied = set(report.applied) | set(report.held) if estimate is not None else set()

@@ -467,6 +467,9 @@ class TrackManager:
         3. *Missed*, with scans: more receivers without a detection in the gate than
            ``1 - p_detect p_gate`` explains (binomial tail under
            ``integrity_false_alarm``).
+
+        A scan that lost parts on the link enters none of the three: its target may be in
+        a lost packet.
         """
         far = sum(w[2] for w in h.window)
         tested = sum(w[3] for w in h.window)
@@ -509,8 +512,14 @@ class TrackManager:
             self._set_status(t_s, "ambiguous" if len(self._hyps) > 1 else "tentative")
 
     # ------------------------------------------------------------------ the step
-    def step(self, measurements: Sequence[RadarMeasurement]) -> TrackStep:
+    def step(
+        self, measurements: Sequence[RadarMeasurement], incomplete: frozenset[int] = frozenset()
+    ) -> TrackStep:
         """Take one epoch's measurements (all of one time of validity); returns the decision.
+
+        ``incomplete``: receivers whose scans lost parts on the link (a ground station's
+        epoch): a target not among the detections that arrived may be in a lost packet, so
+        their scans do not enter the integrity test (:meth:`_integrity_ok`).
 
         Raises
         ------
@@ -566,15 +575,20 @@ class TrackManager:
         for i, h in enumerate(self._hyps):
             rep = h.tracker.update(meas)
             h.updates += 1
-            if rep.gate_d2:
+            # A scan that lost parts says nothing of the target's innovation: its best
+            # detection held may be clutter while the target was in the lost packet.
+            gate_d2 = ([g for g in rep.gate_d2 if g[0] not in incomplete] if incomplete
+                       else rep.gate_d2)  # fmt: skip
+            if gate_d2:
                 capped = sum(min(d2, self._gate) if d2 == d2 else self._gate
-                             for _rid, d2 in rep.gate_d2)  # fmt: skip
-                far = sum(1 for _rid, d2 in rep.gate_d2 if not d2 <= self._wide_gate)
-                passed = [d2 for _rid, d2 in rep.gate_d2 if d2 <= self._judge_gate]
-                h.window.append((capped, 2 * len(rep.gate_d2), far, len(rep.gate_d2),
+                             for _rid, d2 in gate_d2)  # fmt: skip
+                far = sum(1 for _rid, d2 in gate_d2 if not d2 <= self._wide_gate)
+                passed = [d2 for _rid, d2 in gate_d2 if d2 <= self._judge_gate]
+                h.window.append((capped, 2 * len(gate_d2), far, len(gate_d2),
                                  sum(passed), 2 * len(passed)))  # fmt: skip
             if self._scans:
-                h.misses.append((len(rep.missed), len(rep.applied) + len(rep.missed)))
+                missed = sum(1 for r in rep.missed if r not in incomplete)
+                h.misses.append((missed, len(rep.applied) + missed))
             if i == 0:
                 lead_report = rep
         assert lead_report is not None

@@ -108,6 +108,37 @@ def test_a_stale_prior_waits_unfiltered_while_one_receiver_reports_alone(seed: i
     assert float(np.hypot(*(tm.estimate.x[:2] - truth.at(59.0)[:2]))) < 20.0
 
 
+def test_a_scan_whose_target_part_was_lost_is_not_a_missed_detection():
+    """Receiver 2's scans lose the packet that holds the target one epoch in three (its
+    clutter arrives): said incomplete, the track is held; taken for missed detections
+    (p_detect 1), the integrity test calls it lost. The truth judges which detection is
+    the target."""
+    sc = PAPER.replace(radar=replace(PAPER.radar, clutter_per_epoch=2.0))
+    truth = world.make_truth(sc, 0)
+
+    def epoch(t: float) -> list[RadarMeasurement]:
+        out = []
+        for i, (rn, re, vn, ve) in enumerate(RX[:3]):
+            rid, pos = i + 1, (rn + vn * t, re + ve * t)
+            dets = world.scan(sc, 0, truth, t, rid, *pos, vn, ve)
+            if rid == 2 and int(t) % 3 == 0:
+                z, _ = measurement.predict(truth.at(t), np.array([pos]), np.array([[vn, ve]]))
+                dets.sort(key=lambda m: abs(m.range_m - float(z[0])))
+                dets = dets[1:]  # the target's part is lost
+            out += dets
+        return out
+
+    held, judged = TrackManager(sc, 0), TrackManager(sc, 0)
+    lost_held = lost_judged = False
+    for k in range(30):
+        meas = epoch(float(k))
+        lost_held |= held.step(meas, incomplete=frozenset({2})).status == "lost"
+        lost_judged |= judged.step(meas).status == "lost"
+    assert not lost_held and held.status == "confirmed" and held.estimate is not None
+    assert float(np.hypot(*(held.estimate.x[:2] - truth.at(29.0)[:2]))) < 30.0
+    assert lost_judged  # the same scans, counted as missed detections
+
+
 def test_log_likelihood_is_the_joint_gaussian_density():
     """Information form against the explicit 2N x 2N innovation covariance."""
     truth = world.make_truth(PAPER, 0)
