@@ -134,12 +134,18 @@ def test_lockstep_fleet_ends_soon_after_its_station_and_says_why(tmp_path: Path)
     assert report["steps"] <= 24 and report["lockstep_timeouts"] <= 2 * 2  # 2 aircraft
 
 
-def test_fleet_with_nobody_there_gives_up_after_the_default_start_timeout() -> None:
+def test_fleet_with_nobody_there_gives_up_after_its_start_timeout() -> None:
+    """Nobody on a UDP or a TCP link: the fleet gives up after --start-timeout (30 s unless
+    given, as its --help says; 3 s here) with one line naming the link."""
+    r = subprocess.run(muav_cmd("vehicles", "--help"), capture_output=True, text=True,
+                       timeout=60)  # fmt: skip
+    assert "without one the run ends with status 1 (default: 30.0)" in " ".join(r.stdout.split())
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         tcp_port = s.getsockname()[1]  # closed again: nobody listens there
     urls = (f"udpout:127.0.0.1:{free_udp_port()}", f"tcp:127.0.0.1:{tcp_port}")
-    fleets = [(u, _start("vehicles", "--gcs", u, "--duration", "2", "--quiet")) for u in urls]
+    fleets = [(u, _start("vehicles", "--gcs", u, "--duration", "2", "--start-timeout", "3",
+                         "--quiet")) for u in urls]  # fmt: skip
     t0 = time.monotonic()
     for url, proc in fleets:
         code, out, err = _finish(proc, 45.0)
@@ -147,11 +153,11 @@ def test_fleet_with_nobody_there_gives_up_after_the_default_start_timeout() -> N
         assert "error:" not in err and "Traceback" not in err, err[-2000:]
         last = _last(err)
         assert re.fullmatch(r"muav vehicles: nothing received from the ground station in "
-                            r"(29|30) s on " + re.escape(url) + r" \(is it running and "
-                            r"sending here\?\); gave up after --start-timeout 30 s",
+                            r"(2|3) s on " + re.escape(url) + r" \(is it running and "
+                            r"sending here\?\); gave up after --start-timeout 3 s",
                             last), last  # fmt: skip
         assert json.loads(out.splitlines()[-1])["steps"] == 0
-    assert time.monotonic() - t0 < 40.0
+    assert time.monotonic() - t0 < 15.0
 
 
 def test_demo_replay_and_their_failures(tmp_path: Path) -> None:
