@@ -398,9 +398,13 @@ sleep 3  # the station and the payload first, talking to ports nobody holds yet
 "$3" -m muav.px4sitl --px4-dir "$4" --scenario "$1" --speed-factor 2 --workdir "$5" &
 px4=$!
 set +e
+# Until the station ends, or the launcher does (a PX4 sensor stall: exit 3, said on stderr);
+# the payload keeps greeting the station, so a station left alone would wait for ever.
+while kill -0 $gcs 2>/dev/null && kill -0 $px4 2>/dev/null; do sleep 0.5; done
+kill -0 $gcs 2>/dev/null && kill $gcs
 wait $gcs
 rc=$?
-kill $radar $px4; wait
+kill $radar $px4 2>/dev/null; wait
 exit $rc
 """
 
